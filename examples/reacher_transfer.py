@@ -1,0 +1,20 @@
+"""Train CPeSFA-SAC on Reacher tasks 1 and 2 in sequence and print the evaluations (a few minutes on a CPU)."""
+
+import gymnasium as gym
+from stable_baselines3.common.monitor import Monitor
+
+import sb3_cpesfa  # noqa: F401  (registers the environments)
+from sb3_cpesfa import CPeSFASAC, TaskScheduleCallback, tasks_from_spec
+from sb3_cpesfa.tasks import format_task
+
+ids, weights = tasks_from_spec("reacher", "1-2")
+model = CPeSFASAC("MlpPolicy", gym.make("cpesfa/Reacher-v0"), gamma=0.95, seed=0)
+schedule = TaskScheduleCallback(
+    weights, steps_per_task=5_000, eval_env=Monitor(gym.make("cpesfa/Reacher-v0")), eval_freq=1_000
+)
+model.learn(schedule.total_timesteps, callback=schedule, progress_bar=True)
+for step, task, returns in zip(
+    schedule.evaluations_timesteps, schedule.evaluations_tasks, schedule.evaluations_results, strict=True
+):
+    w = format_task(weights[task])
+    print(f"step {step:6d}  task {ids[task]} {w}: mean return {sum(returns) / len(returns):6.2f}")

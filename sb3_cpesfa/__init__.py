@@ -1,0 +1,35 @@
+"""sb3-cpesfa: successor features for continuous-action RL, as a Stable-Baselines3 extension.
+
+Importing the package registers its environments with Gymnasium (``cpesfa/Reacher-v0``, ...).
+"""
+
+import os
+
+if not os.environ.get("DISPLAY"):
+    # Headless machine: render MuJoCo scenes off-screen through EGL unless the user chose a backend.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+from sb3_cpesfa import envs as envs  # registers the environments
+from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.callbacks import TaskScheduleCallback
+from sb3_cpesfa.common.encoders import OPREncoder
+from sb3_cpesfa.common.task_models import apply_task
+from sb3_cpesfa.cpesfa_sac import CPeSFAPolicy, CPeSFASAC
+from sb3_cpesfa.tasks import parse_task_spec, task_table, tasks_from_spec, validate_task
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CPeSFAPolicy",
+    "CPeSFASAC",
+    "OPREncoder",
+    "PhiReplayBuffer",
+    "PhiReplayBufferSamples",
+    "TaskScheduleCallback",
+    "__version__",
+    "apply_task",
+    "parse_task_spec",
+    "task_table",
+    "tasks_from_spec",
+    "validate_task",
+]

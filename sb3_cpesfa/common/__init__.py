@@ -1,0 +1,1 @@
+"""Pieces shared by the algorithms: the φ replay buffer, the policy encoders, task handling, callbacks."""

@@ -1,0 +1,119 @@
+"""A replay buffer that stores the features φ and relabels rewards for the current task."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_cpesfa.tasks import validate_task
+
+
+class PhiReplayBufferSamples(NamedTuple):
+    """SB3's replay samples plus the features: ``rewards == phis @ w`` for the buffer's current task."""
+
+    observations: th.Tensor
+    actions: th.Tensor
+    next_observations: th.Tensor
+    dones: th.Tensor
+    rewards: th.Tensor  # (batch, 1)
+    phis: th.Tensor  # (batch, feature_dim)
+    discounts: th.Tensor | None = None
+
+
+class PhiReplayBuffer(ReplayBuffer):
+    """
+    SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer` that also stores ``info["phi"]`` of
+    every transition and, at sampling time, recomputes the rewards as ``phi @ w`` for its *current*
+    task ``w``: after a task switch all old data serves the new task (DESIGN §4, "Replay").
+
+    Rewards are not normalised by a ``VecNormalize`` env (they are recomputed from φ).
+
+    :param buffer_size: Max number of transitions.
+    :param observation_space: Observation space.
+    :param action_space: Action space.
+    :param feature_dim: Length d of φ and of the task weights.
+    :param task: Initial task weights (default: zeros, set later with :meth:`set_task`).
+    :param device: PyTorch device of the sampled tensors.
+    :param n_envs: Number of parallel envs.
+    :param kwargs: Passed to :class:`~stable_baselines3.common.buffers.ReplayBuffer`.
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        feature_dim: int,
+        task: object | None = None,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs, **kwargs)
+        if not isinstance(feature_dim, int) or feature_dim < 1:
+            raise ValueError(f"feature_dim must be a positive int, got {feature_dim!r}.")
+        self.feature_dim = feature_dim
+        self.phis = np.zeros((self.buffer_size, self.n_envs, feature_dim), dtype=np.float32)
+        self.task = np.zeros(feature_dim, dtype=np.float32)
+        if task is not None:
+            self.set_task(task)
+
+    def set_task(self, w: object) -> None:
+        """
+        Set the task used to relabel sampled rewards.
+
+        :param w: Task weights, shape (feature_dim,).
+        """
+        self.task = validate_task(w, self.feature_dim).astype(np.float32)
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        try:
+            phi = np.stack([np.asarray(info["phi"], dtype=np.float32) for info in infos])
+        except KeyError as err:
+            raise ValueError(
+                "The env reports no info['phi']: PhiReplayBuffer needs a successor-feature task env "
+                "(see sb3_cpesfa.envs.core), or wrap an MO-Gymnasium env with MOTaskWrapper."
+            ) from err
+        if phi.shape != (self.n_envs, self.feature_dim):
+            raise ValueError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
+        self.phis[self.pos] = phi  # written before super().add() advances self.pos
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> PhiReplayBufferSamples:  # type: ignore[override]
+        if self.n_envs == 1:
+            samples = super()._get_samples(batch_inds, env)
+            env_indices: np.ndarray | int = 0
+        else:
+            # SB3 draws the env index of each sample from the global numpy RNG as its first random
+            # call; replaying that draw from the state before it gives the same indices, so φ lines up
+            # with the rest of the sample without copying SB3's sampling code (tests check it).
+            before = np.random.get_state()
+            samples = super()._get_samples(batch_inds, env)
+            after = np.random.get_state()
+            np.random.set_state(before)
+            env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+            np.random.set_state(after)
+        phis = self.phis[batch_inds, env_indices]
+        rewards = (phis @ self.task).reshape(-1, 1)
+        return PhiReplayBufferSamples(
+            observations=samples.observations,
+            actions=samples.actions,
+            next_observations=samples.next_observations,
+            dones=samples.dones,
+            rewards=self.to_torch(rewards),
+            phis=self.to_torch(phis),
+            discounts=samples.discounts,
+        )

@@ -1,0 +1,227 @@
+"""The task schedule of paper Algorithm 1 as an SB3 callback: tasks 1, 2, ... in sequence in one learn()."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
+
+from sb3_cpesfa.common.io import atomic_savez
+from sb3_cpesfa.common.task_models import apply_task, env_feature_dim
+from sb3_cpesfa.tasks import format_task, validate_task
+
+#: Name of the evaluation log inside ``log_path`` (rl-zoo3's).
+EVALUATIONS_FILE = "evaluations.npz"
+
+
+class TaskScheduleCallback(BaseCallback):
+    """
+    Train on a sequence of tasks within one ``learn()`` call (paper Algorithm 1): task ``k`` runs for
+    exactly ``steps_per_task`` env steps, then the model, its φ replay buffer, the training envs and
+    the eval env switch to task ``k + 1``; training stops after the last task.
+
+    Every ``eval_freq`` steps (and so at the end of each task, before the switch, when ``eval_freq``
+    divides ``steps_per_task``) the model is evaluated on the current task with SB3's
+    :func:`~stable_baselines3.common.evaluation.evaluate_policy`. Evaluations are written to
+    ``log_path/evaluations.npz`` in rl-zoo3's format (``timesteps``, ``results``, ``ep_lengths``)
+    plus ``tasks`` (the schedule position of each evaluation, 0-based) and ``task_weights``.
+
+    The schedule position is stored on the model (``model.task_schedule``), so a saved model that is
+    loaded and given the same schedule continues where it stopped.
+
+    :param tasks: Task weights, shape (n_tasks, feature_dim), in schedule order.
+    :param steps_per_task: Env steps per task (a multiple of the number of training envs).
+    :param eval_env: Env to evaluate on (kept on the current task), or ``None`` for no evaluation.
+    :param eval_freq: Evaluate every this many env steps (0: never).
+    :param n_eval_episodes: Episodes per evaluation.
+    :param log_path: Folder for ``evaluations.npz`` (``None``: keep the results in memory only).
+    :param deterministic: Evaluate the deterministic policy.
+    :param on_task_end: Called with the finished task's schedule position just before a switch and
+        after the last task (e.g. to save a model at each task boundary).
+    :param verbose: 1 prints each switch and evaluation.
+    """
+
+    def __init__(
+        self,
+        tasks: Sequence[Sequence[float]] | np.ndarray,
+        steps_per_task: int,
+        eval_env: gym.Env | VecEnv | None = None,
+        eval_freq: int = 0,
+        n_eval_episodes: int = 5,
+        log_path: str | os.PathLike[str] | None = None,
+        deterministic: bool = True,
+        on_task_end: Callable[[int], None] | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        weights = (
+            np.asarray(tasks, dtype=np.float64)
+            if not isinstance(tasks, np.ndarray)
+            else tasks.astype(np.float64)
+        )
+        if weights.ndim != 2 or len(weights) == 0:
+            raise ValueError(
+                f"tasks must have shape (n_tasks, feature_dim) with n_tasks >= 1, got {weights.shape}."
+            )
+        self.tasks = np.stack([validate_task(w, weights.shape[1]) for w in weights])
+        for name, value, minimum in (
+            ("steps_per_task", steps_per_task, 1),
+            ("eval_freq", eval_freq, 0),
+            ("n_eval_episodes", n_eval_episodes, 1),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+                raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}.")
+        self.steps_per_task = int(steps_per_task)
+        self.eval_freq = int(eval_freq)
+        self.n_eval_episodes = int(n_eval_episodes)
+        self.eval_env: VecEnv | None = None
+        if eval_env is not None:
+            self.eval_env = eval_env if isinstance(eval_env, VecEnv) else DummyVecEnv([lambda: eval_env])
+        self.log_path = None if log_path is None else os.fspath(log_path)
+        self.deterministic = deterministic
+        self.on_task_end = on_task_end
+        self.task_index = 0
+        self.start_timestep = 0
+        self.last_mean_reward: float | None = None
+        self.evaluations_timesteps: list[int] = []
+        self.evaluations_results: list[list[float]] = []
+        self.evaluations_length: list[list[int]] = []
+        self.evaluations_tasks: list[int] = []
+
+    @property
+    def n_tasks(self) -> int:
+        """Number of tasks in the schedule."""
+        return len(self.tasks)
+
+    @property
+    def total_timesteps(self) -> int:
+        """Env steps of the whole schedule: pass it to ``learn``."""
+        return self.n_tasks * self.steps_per_task
+
+    @property
+    def current_task(self) -> np.ndarray:
+        """Weights of the task being trained now."""
+        return self.tasks[self.task_index].copy()
+
+    def _schedule_state(self) -> dict[str, Any]:
+        return {
+            "tasks": self.tasks.tolist(),
+            "steps_per_task": self.steps_per_task,
+            "start": self.start_timestep,
+        }
+
+    def _init_callback(self) -> None:
+        n_envs = self.training_env.num_envs
+        for name, value in (("steps_per_task", self.steps_per_task), ("eval_freq", self.eval_freq)):
+            if value % n_envs != 0:
+                raise ValueError(
+                    f"{name}={value} must be a multiple of the number of training envs ({n_envs})."
+                )
+        feature_dim = env_feature_dim(self.training_env)
+        if self.tasks.shape[1] != feature_dim:
+            raise ValueError(
+                f"The tasks have {self.tasks.shape[1]} weights but the env has {feature_dim} features."
+            )
+        saved = getattr(self.model, "task_schedule", None)
+        if (
+            isinstance(saved, dict)
+            and saved.get("tasks") == self.tasks.tolist()
+            and saved.get("steps_per_task") == self.steps_per_task
+        ):
+            self.start_timestep = int(saved["start"])  # continue a loaded model's schedule
+        else:
+            self.start_timestep = self.model.num_timesteps
+        elapsed = self.model.num_timesteps - self.start_timestep
+        self.task_index = min(elapsed // self.steps_per_task, self.n_tasks - 1)
+        self.model.task_schedule = self._schedule_state()  # type: ignore[attr-defined]
+        self._switch_to(self.task_index)
+        if self.log_path is not None:
+            self._load_previous_evaluations()
+
+    def _load_previous_evaluations(self) -> None:
+        # A resumed run appends to the evaluations already on disk, dropping any made after the resume point.
+        path = os.path.join(self.log_path or "", EVALUATIONS_FILE)
+        if not os.path.exists(path):
+            return
+        with np.load(path) as data:
+            keep = data["timesteps"] <= self.model.num_timesteps
+            self.evaluations_timesteps = data["timesteps"][keep].tolist()
+            self.evaluations_results = data["results"][keep].tolist()
+            self.evaluations_length = data["ep_lengths"][keep].tolist()
+            self.evaluations_tasks = data["tasks"][keep].tolist()
+
+    def _switch_to(self, index: int) -> None:
+        self.task_index = index
+        weights = apply_task(self.model, self.tasks[index])
+        if self.eval_env is not None:
+            self.eval_env.env_method("set_task", weights)
+        if self.verbose >= 1:
+            print(f"Task {index + 1}/{self.n_tasks}: w = {format_task(weights)} at step {self.num_timesteps}")
+
+    def _on_step(self) -> bool:
+        elapsed = self.num_timesteps - self.start_timestep
+        if self.eval_freq > 0 and self.eval_env is not None and elapsed % self.eval_freq == 0:
+            self.evaluate()
+        self.logger.record("task/index", self.task_index)
+        if elapsed % self.steps_per_task != 0:
+            return True
+        if self.on_task_end is not None:
+            self.on_task_end(self.task_index)
+        if self.task_index + 1 >= self.n_tasks:
+            return False  # the schedule is done
+        self._switch_to(self.task_index + 1)
+        return True
+
+    def evaluate(self) -> tuple[list[float], list[int]]:
+        """
+        Evaluate the model on the current task now and record the result.
+
+        :return: The episode returns and lengths.
+        """
+        assert self.eval_env is not None, "evaluate() needs an eval_env"
+        if self.model.get_vec_normalize_env() is not None:
+            sync_envs_normalization(self.training_env, self.eval_env)
+        returns, lengths = evaluate_policy(
+            self.model,
+            self.eval_env,
+            n_eval_episodes=self.n_eval_episodes,
+            deterministic=self.deterministic,
+            return_episode_rewards=True,
+            warn=False,
+        )
+        assert isinstance(returns, list) and isinstance(lengths, list)
+        self.evaluations_timesteps.append(self.num_timesteps)
+        self.evaluations_results.append([float(r) for r in returns])
+        self.evaluations_length.append([int(n) for n in lengths])
+        self.evaluations_tasks.append(self.task_index)
+        self.last_mean_reward = float(np.mean(returns))
+        self.logger.record("eval/mean_reward", self.last_mean_reward)
+        self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
+        if self.log_path is not None:
+            self.save_evaluations(os.path.join(self.log_path, EVALUATIONS_FILE))
+        if self.verbose >= 1:
+            step, task = self.num_timesteps, self.task_index + 1
+            print(f"Eval at step {step}, task {task}: return {self.last_mean_reward:.2f}")
+        return returns, lengths
+
+    def save_evaluations(self, path: str | os.PathLike[str]) -> None:
+        """
+        Write the evaluations so far (atomically) in rl-zoo3's format plus ``tasks``/``task_weights``.
+
+        :param path: The ``.npz`` file.
+        """
+        tasks = np.asarray(self.evaluations_tasks, dtype=np.int64)
+        atomic_savez(
+            path,
+            timesteps=np.asarray(self.evaluations_timesteps, dtype=np.int64),
+            results=np.asarray(self.evaluations_results, dtype=np.float64),
+            ep_lengths=np.asarray(self.evaluations_length, dtype=np.int64),
+            tasks=tasks,
+            task_weights=self.tasks[tasks] if len(tasks) else np.zeros((0, self.tasks.shape[1])),
+        )

@@ -1,0 +1,107 @@
+"""Policy representations: encoders that turn a policy into a vector χπ (paper §4.4)."""
+
+from __future__ import annotations
+
+import torch as th
+from torch import nn
+from torch.nn import functional as F
+
+from sb3_cpesfa.common.ensemble import MLPEnsemble
+
+
+def linear_layers(module: nn.Module) -> list[nn.Linear]:
+    """
+    The linear layers of a network, in registration order (for SB3's SAC actor: the hidden layers of
+    ``latent_pi``, then ``mu``, then ``log_std``).
+
+    :param module: The network.
+    :return: Its ``nn.Linear`` submodules.
+    """
+    return [m for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+def split_dims(total: int, n_parts: int) -> list[int]:
+    """
+    Split ``total`` into ``n_parts`` near-equal positive sizes (the first parts get the remainder).
+
+    :param total: The total size.
+    :param n_parts: The number of parts.
+    :return: The sizes.
+    :raises ValueError: if ``total < n_parts``.
+    """
+    if total < n_parts:
+        raise ValueError(
+            f"A representation of size {total} cannot give each of {n_parts} actor layers a part."
+        )
+    base, extra = divmod(total, n_parts)
+    return [base + (1 if i < extra else 0) for i in range(n_parts)]
+
+
+class OPREncoder(nn.Module):
+    """
+    Origin Policy Representation (OPR; Tang et al. 2022, as used by CPeSFA, paper §4.4): for each
+    linear layer of the actor, every output neuron's row ``[weights, bias]`` goes through that layer's
+    own MLP; the outputs are mean-pooled over the layer's neurons; the layer embeddings are
+    concatenated into χπ.
+
+    The per-layer MLPs run as one :class:`~sb3_cpesfa.common.ensemble.MLPEnsemble`: rows are
+    zero-padded to a common width and count, padded inputs meet weights that never learn, and padded
+    rows and outputs are left out. This computes exactly the separate MLPs.
+
+    :param layer_shapes: ``(out_features, in_features)`` of each encoded actor layer, in order.
+    :param repr_dim: Size of χπ, split near-equally across the layers (see :func:`split_dims`).
+    :param net_arch: Hidden sizes of each layer's MLP (paper: [32, 32]).
+    :param activation_fn: Activation of the MLPs.
+    """
+
+    row_mask: th.Tensor
+    out_mask: th.Tensor
+
+    def __init__(
+        self,
+        layer_shapes: list[tuple[int, int]],
+        repr_dim: int,
+        net_arch: list[int],
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        super().__init__()
+        if not layer_shapes:
+            raise ValueError("OPREncoder needs at least one actor layer to encode.")
+        self.layer_shapes = [(int(out_f), int(in_f)) for out_f, in_f in layer_shapes]
+        self.repr_dim = repr_dim
+        self.layer_dims = split_dims(repr_dim, len(layer_shapes))
+        self._width = max(in_f for _, in_f in self.layer_shapes) + 1
+        self._rows = max(out_f for out_f, _ in self.layer_shapes)
+        self.mlps = MLPEnsemble(
+            len(self.layer_shapes),
+            self._width,
+            max(self.layer_dims),
+            net_arch,
+            activation_fn,
+            in_features=[in_f + 1 for _, in_f in self.layer_shapes],
+        )
+        row_mask = th.zeros(len(self.layer_shapes), self._rows, 1)
+        out_mask = th.zeros(len(self.layer_shapes), max(self.layer_dims), dtype=th.bool)
+        for i, ((out_f, _), dim) in enumerate(zip(self.layer_shapes, self.layer_dims, strict=True)):
+            row_mask[i, :out_f] = 1.0 / out_f
+            out_mask[i, :dim] = True
+        self.register_buffer("row_mask", row_mask)  # (n_layers, rows, 1): weights of each layer's mean
+        self.register_buffer("out_mask", out_mask)  # (n_layers, max_dim): each layer's own outputs
+
+    def forward(self, layers: list[nn.Linear], detach: bool = True) -> th.Tensor:
+        """
+        Encode a policy given its linear layers.
+
+        :param layers: The actor's linear layers, matching ``layer_shapes``.
+        :param detach: Stop gradients into the actor's parameters (they still reach the encoder).
+        :return: χπ, shape (repr_dim,).
+        """
+        padded = []
+        for layer in layers:
+            rows = th.cat([layer.weight, layer.bias.unsqueeze(1)], dim=1)  # (out_features, in_features + 1)
+            padded.append(F.pad(rows, (0, self._width - rows.shape[1], 0, self._rows - rows.shape[0])))
+        x = th.stack(padded)  # (n_layers, rows, width)
+        if detach:
+            x = x.detach()
+        pooled = (self.mlps(x) * self.row_mask).sum(dim=1)  # (n_layers, max_dim): mean over real rows
+        return pooled[self.out_mask]  # (repr_dim,), layer by layer

@@ -1,0 +1,117 @@
+"""Setting the task of an SB3 model: the model, its replay buffer and its training envs together."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_cpesfa.common.buffers import PhiReplayBuffer
+from sb3_cpesfa.tasks import validate_task
+
+
+def env_feature_dim(env: VecEnv) -> int:
+    """
+    The number of successor features d of a vectorised SF task env.
+
+    :param env: The env.
+    :return: Its ``feature_dim``.
+    :raises ValueError: if the env is not an SF task env or its sub-envs disagree.
+    """
+    try:
+        dims = set(env.get_attr("feature_dim"))
+    except AttributeError as err:
+        raise ValueError(
+            "The env has no `feature_dim`: successor-feature algorithms need an SF task env "
+            "(e.g. gym.make('cpesfa/Reacher-v0'), or an MO-Gymnasium env wrapped in MOTaskWrapper)."
+        ) from err
+    if len(dims) != 1:
+        raise ValueError(f"The sub-envs disagree on feature_dim: {sorted(dims)}.")
+    return int(dims.pop())
+
+
+def apply_task(model: BaseAlgorithm, w: object) -> np.ndarray:
+    """
+    Switch any SB3 model to task ``w``: ``model.set_task`` where the model has it (the package's
+    algorithms), else the training envs, and a :class:`PhiReplayBuffer` if the model has one (this is
+    how plain SB3 SAC becomes the ``sac-relabel`` baseline).
+
+    :param model: The model.
+    :param w: The task weights.
+    :return: The validated weights.
+    """
+    set_task = getattr(model, "set_task", None)
+    if callable(set_task):
+        set_task(w)
+        return np.asarray(model.task, dtype=np.float64)  # type: ignore[attr-defined]
+    env = model.get_env()
+    if env is None:
+        raise ValueError("The model has no env to set the task of; pass one with model.set_env(env).")
+    weights = validate_task(w, env_feature_dim(env))
+    _broadcast_task(weights, getattr(model, "replay_buffer", None), env)
+    return weights
+
+
+def _broadcast_task(weights: np.ndarray, buffer: object, env: VecEnv | None) -> None:
+    """Give validated task weights to a φ replay buffer (if that is what ``buffer`` is) and to the envs."""
+    if isinstance(buffer, PhiReplayBuffer):
+        buffer.set_task(weights)
+    if env is not None:
+        env.env_method("set_task", weights)
+
+
+class SFTaskModelMixin:
+    """
+    Task handling for the package's algorithms: ``model.task``, ``model.feature_dim`` and
+    :meth:`set_task`, which updates the model, its φ replay buffer and every training env.
+
+    The host class is an SB3 algorithm; it calls :meth:`_setup_task` from ``_setup_model``.
+    """
+
+    feature_dim: int
+    task: np.ndarray
+    env: VecEnv | None
+    replay_buffer: Any
+
+    def _setup_feature_dim(self) -> None:
+        """Work out ``feature_dim`` from the env, or keep the loaded one (checked against the env)."""
+        if self.env is not None:
+            dim = env_feature_dim(self.env)
+            if getattr(self, "feature_dim", dim) != dim:
+                raise ValueError(
+                    f"The env has {dim} successor features but the model was built for {self.feature_dim}."
+                )
+            self.feature_dim = dim
+        if not hasattr(self, "feature_dim"):
+            raise ValueError("The model needs an SF task env to work out feature_dim.")
+
+    def _setup_task(self, task: object | None) -> None:
+        """
+        Set the first task, after :meth:`_setup_feature_dim`.
+
+        :param task: Task weights given by the user; ``None`` keeps a loaded task or takes the env's.
+        """
+        if task is None:
+            task = getattr(self, "task", None)
+        if task is None and self.env is not None:
+            task = self.env.get_attr("task", indices=0)[0]
+        if task is None:
+            raise ValueError("No task given and the env has none: pass task=[...] to the model.")
+        self.set_task(task)
+
+    def set_task(self, w: object) -> None:
+        """
+        Switch to task ``w``: the model's value estimates, the replay buffer's rewards and every
+        training env's reward all use ``w`` from now on.
+
+        :param w: Task weights, shape (feature_dim,), finite.
+        :raises ValueError: for a wrong shape, a non-number or a non-finite value.
+        """
+        self.task = validate_task(w, self.feature_dim)
+        _broadcast_task(self.task, self.replay_buffer, self.env)
+        self._on_task_changed()
+
+    def _on_task_changed(self) -> None:
+        """Hook called after every :meth:`set_task` (e.g. to refresh cached tensors)."""

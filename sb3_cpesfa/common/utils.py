@@ -1,0 +1,24 @@
+"""Small numeric helpers."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch as th
+
+
+def polyak_update(params: Sequence[th.Tensor], target_params: Sequence[th.Tensor], tau: float) -> None:
+    """
+    Polyak averaging ``target <- tau * param + (1 - tau) * target``, as SB3's ``polyak_update`` but
+    over all tensors in one fused ``foreach`` operation (it runs every gradient step).
+
+    :param params: The online parameters.
+    :param target_params: The target parameters, same order and shapes.
+    :param tau: The soft update coefficient in [0, 1].
+    """
+    if len(params) != len(target_params):
+        raise ValueError(f"{len(params)} parameters but {len(target_params)} target parameters.")
+    if not params:
+        return
+    with th.no_grad():
+        th._foreach_lerp_(list(target_params), list(params), tau)

@@ -1,0 +1,180 @@
+"""Policies of CPeSFA-SAC: SB3's SAC actor and a successor-feature critic ψ(s, a, χπ)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BaseModel
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.sac.policies import Actor, SACPolicy
+from torch import nn
+
+from sb3_cpesfa.common.encoders import OPREncoder, linear_layers
+
+#: Paper Table 2: actor MLP([64, 64]), CPeSFA network MLP([256, 256]).
+DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [256, 256]}
+#: Paper Table 2: OPR encoder MLP([32, 32]).
+DEFAULT_ENCODER_ARCH: list[int] = [32, 32]
+
+
+class SFCritic(BaseModel):
+    """
+    Successor-feature critic (paper §4.2, eq. 7): ``n_critics`` heads, each an MLP over
+    ``[features(s), a, χπ]`` giving ψ ∈ R^(d+1). The last component carries the discounted entropy
+    bonus, so with w̄ = [w, 1] the soft Q-value is ``ψᵀw̄``. The policy encoder that computes χπ from
+    the actor's parameters is part of the critic: it is trained by the critic loss and its polyak
+    average lives in the target critic (paper eq. 9).
+
+    :param observation_space: Observation space.
+    :param action_space: Action space.
+    :param net_arch: Hidden sizes of each ψ head.
+    :param features_extractor: Network turning observations into features.
+    :param features_dim: Size of the extractor's output.
+    :param feature_dim: Number d of successor features (the task dimension).
+    :param encoder: The policy encoder, or ``None`` for no policy representation (SF-SAC).
+    :param activation_fn: Activation of the heads.
+    :param normalize_images: Whether to divide images by 255.
+    :param n_critics: Number of ψ heads (clipped double Q).
+    :param share_features_extractor: Whether the extractor is shared with the actor.
+    """
+
+    features_extractor: BaseFeaturesExtractor
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        net_arch: list[int],
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        feature_dim: int,
+        encoder: OPREncoder | None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        n_critics: int = 2,
+        share_features_extractor: bool = True,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor=features_extractor,
+            normalize_images=normalize_images,
+        )
+        self.feature_dim = feature_dim
+        self.encoder = encoder
+        self.n_critics = n_critics
+        self.share_features_extractor = share_features_extractor
+        chi_dim = 0 if encoder is None else encoder.repr_dim
+        in_dim = features_dim + get_action_dim(action_space) + chi_dim
+        self.psi_networks = nn.ModuleList(
+            nn.Sequential(*create_mlp(in_dim, feature_dim + 1, net_arch, activation_fn))
+            for _ in range(n_critics)
+        )
+
+    def represent(self, actor_layers: list[nn.Linear], detach_actor: bool = True) -> th.Tensor | None:
+        """
+        χπ of an actor through this critic's encoder.
+
+        :param actor_layers: The actor's linear layers (:func:`~sb3_cpesfa.common.encoders.linear_layers`).
+        :param detach_actor: Stop gradients into the actor's parameters.
+        :return: χπ, shape (repr_dim,), or ``None`` without a policy representation.
+        """
+        if self.encoder is None:
+            return None
+        return self.encoder(actor_layers, detach=detach_actor)
+
+    def forward(self, obs: PyTorchObs, actions: th.Tensor, chi: th.Tensor | None) -> th.Tensor:
+        """
+        Successor features of state-action pairs under the policy represented by ``chi``.
+
+        :param obs: Observations, batch first.
+        :param actions: Actions scaled to [-1, 1], shape (batch, action_dim).
+        :param chi: χπ from :meth:`represent` (``None`` without a policy representation).
+        :return: ψ, shape (batch, n_critics, feature_dim + 1).
+        """
+        # Learn the features extractor through the critic loss only, as SB3's ContinuousCritic.
+        with th.set_grad_enabled(not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
+        inputs = [features, actions]
+        if chi is not None:
+            inputs.append(chi.expand(features.shape[0], -1))
+        x = th.cat(inputs, dim=1)
+        return th.stack([psi(x) for psi in self.psi_networks], dim=1)
+
+
+class CPeSFAPolicy(SACPolicy):
+    """
+    CPeSFA-SAC policy (paper Figure 1): SB3's SAC :class:`~stable_baselines3.sac.policies.Actor`,
+    unchanged, and an :class:`SFCritic` whose OPR encoder reads that actor's parameters.
+
+    :param observation_space: Observation space.
+    :param action_space: Action space.
+    :param lr_schedule: Learning-rate schedule.
+    :param feature_dim: Number d of successor features.
+    :param net_arch: Actor and critic sizes, ``dict(pi=[...], qf=[...])`` or one list for both
+        (default: paper Table 2).
+    :param repr_dim: Size of χπ (paper Table 2: Reacher 16, Point Maze 32, Grid World 48);
+        0 removes the policy representation (the ``sf-sac`` ablation).
+    :param encoder_arch: Hidden sizes of each actor layer's OPR encoder (default: paper Table 2).
+    :param kwargs: Passed to :class:`~stable_baselines3.sac.policies.SACPolicy` (``n_critics``,
+        ``activation_fn``, ``share_features_extractor``, ...).
+    """
+
+    critic: SFCritic  # type: ignore[assignment]
+    critic_target: SFCritic  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        feature_dim: int,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        repr_dim: int = 16,
+        encoder_arch: list[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if not isinstance(repr_dim, int) or repr_dim < 0:
+            raise ValueError(f"repr_dim must be an int >= 0 (0: no policy representation), got {repr_dim!r}.")
+        self.feature_dim = feature_dim
+        self.repr_dim = repr_dim
+        self.encoder_arch = list(DEFAULT_ENCODER_ARCH if encoder_arch is None else encoder_arch)
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=DEFAULT_NET_ARCH if net_arch is None else net_arch,
+            **kwargs,
+        )
+
+    def make_encoder(self) -> OPREncoder | None:
+        """The OPR encoder for this policy's actor, or ``None`` when ``repr_dim == 0``."""
+        if self.repr_dim == 0:
+            return None
+        shapes = [(layer.out_features, layer.in_features) for layer in linear_layers(self.actor)]
+        return OPREncoder(shapes, self.repr_dim, self.encoder_arch, self.activation_fn)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> SFCritic:  # type: ignore[override]
+        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return SFCritic(**critic_kwargs, feature_dim=self.feature_dim, encoder=self.make_encoder()).to(
+            self.device
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            feature_dim=self.feature_dim,
+            repr_dim=self.repr_dim,
+            encoder_arch=self.encoder_arch,
+            share_features_extractor=self.share_features_extractor,
+        )
+        return data
+
+
+MlpPolicy = CPeSFAPolicy
+
+__all__ = ["Actor", "CPeSFAPolicy", "MlpPolicy", "SFCritic"]
