@@ -1,0 +1,92 @@
+"""PhiReplayBuffer: φ stored and aligned with each sample, rewards relabelled, several envs, save/load."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import DummyVecEnv
+from toy_envs import EchoPhiEnv
+
+from sb3_cpesfa import CPeSFASAC, PhiReplayBuffer
+
+
+def fill(buffer: PhiReplayBuffer, venv: DummyVecEnv, n_steps: int) -> None:
+    obs = venv.reset()
+    for _ in range(n_steps):
+        actions = np.stack([venv.action_space.sample() for _ in range(venv.num_envs)])
+        next_obs, rewards, dones, infos = venv.step(actions)
+        buffer.add(obs, next_obs, actions, rewards, dones, infos)
+        obs = next_obs
+
+
+@pytest.mark.parametrize("n_envs", [1, 2, 3])
+def test_phi_lines_up_with_each_sample_and_rewards_are_relabelled(n_envs: int) -> None:
+    venv = DummyVecEnv([lambda: EchoPhiEnv(3) for _ in range(n_envs)])
+    venv.seed(0)
+    buffer = PhiReplayBuffer(300, venv.observation_space, venv.action_space, feature_dim=3, n_envs=n_envs)
+    assert isinstance(buffer, ReplayBuffer)
+    fill(buffer, venv, 40)
+    w = np.array([0.5, -2.0, 1.0])
+    buffer.set_task(w)
+    np.random.seed(1)
+    samples = buffer.sample(64)
+    # EchoPhiEnv's next observation is exactly the step's φ (no episode ends, so no auto-reset).
+    np.testing.assert_allclose(samples.phis.numpy(), samples.next_observations.numpy(), atol=1e-6)
+    np.testing.assert_allclose(samples.rewards.numpy()[:, 0], samples.phis.numpy() @ w, rtol=1e-5, atol=1e-6)
+    # A new task relabels the same data.
+    buffer.set_task([0.0, 0.0, 1.0])
+    samples = buffer.sample(64)
+    np.testing.assert_allclose(samples.rewards.numpy()[:, 0], samples.phis.numpy()[:, 2], atol=1e-6)
+
+
+def test_sampling_draws_the_same_random_numbers_as_sb3() -> None:
+    # The φ lookup replays SB3's env-index draw; the global RNG must end where SB3 alone leaves it.
+    venv = DummyVecEnv([lambda: EchoPhiEnv(2) for _ in range(2)])
+    buffer = PhiReplayBuffer(100, venv.observation_space, venv.action_space, feature_dim=2, n_envs=2)
+    fill(buffer, venv, 20)
+    np.random.seed(5)
+    ReplayBuffer.sample(buffer, 16)
+    expected = np.random.random()
+    np.random.seed(5)
+    buffer.sample(16)
+    assert np.random.random() == expected
+
+
+def test_add_without_phi_is_a_clear_error() -> None:
+    venv = DummyVecEnv([lambda: EchoPhiEnv(2)])
+    buffer = PhiReplayBuffer(10, venv.observation_space, venv.action_space, feature_dim=2)
+    obs = venv.reset()
+    with pytest.raises(ValueError, match=r"info\['phi'\]"):
+        buffer.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        buffer.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{"phi": np.zeros(3)}])
+
+
+@pytest.mark.parametrize("bad", [[1.0], [1.0, np.nan], "ab"])
+def test_set_task_validates(bad: object) -> None:
+    venv = DummyVecEnv([lambda: EchoPhiEnv(2)])
+    buffer = PhiReplayBuffer(10, venv.observation_space, venv.action_space, feature_dim=2)
+    with pytest.raises(ValueError, match=r"\(2,\)"):
+        buffer.set_task(bad)
+
+
+def test_buffer_round_trips_with_phi(tmp_path) -> None:
+    model = CPeSFASAC(
+        "MlpPolicy", EchoPhiEnv(3), learning_starts=1000, policy_kwargs={"net_arch": [8]}, seed=0
+    )
+    model.learn(60)
+    path = tmp_path / "buffer.pkl"
+    model.save_replay_buffer(path)
+    stored = model.replay_buffer.phis[: model.replay_buffer.pos].copy()
+    assert np.abs(stored).sum() > 0
+
+    loaded = CPeSFASAC("MlpPolicy", EchoPhiEnv(3), policy_kwargs={"net_arch": [8]}, task=[1.0, 2.0, 3.0])
+    loaded.load_replay_buffer(path)
+    assert isinstance(loaded.replay_buffer, PhiReplayBuffer)
+    np.testing.assert_array_equal(loaded.replay_buffer.phis[: loaded.replay_buffer.pos], stored)
+    # The loaded buffer is relabelled for the loading model's task.
+    samples = loaded.replay_buffer.sample(32)
+    np.testing.assert_allclose(
+        samples.rewards.numpy()[:, 0], samples.phis.numpy() @ [1.0, 2.0, 3.0], rtol=1e-5
+    )

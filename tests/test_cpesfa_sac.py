@@ -1,0 +1,285 @@
+"""CPeSFASAC: smoke runs, exact identities, task switching, save/load and a small learning test."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.sac.policies import Actor, SACPolicy
+from toy_envs import LineEnv
+
+from sb3_cpesfa import CPeSFAPolicy, CPeSFASAC, PhiReplayBuffer, TaskScheduleCallback, apply_task
+
+TINY = {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
+
+
+def tiny_model(env: object = None, **kwargs: object) -> CPeSFASAC:
+    kwargs.setdefault("policy_kwargs", TINY)
+    kwargs.setdefault("learning_starts", 50)
+    kwargs.setdefault("seed", 0)
+    return CPeSFASAC("MlpPolicy", env if env is not None else LineEnv(), **kwargs)  # type: ignore[arg-type]
+
+
+def test_is_an_sb3_sac_with_sacs_actor() -> None:
+    model = tiny_model()
+    assert isinstance(model, SAC)
+    assert isinstance(model.policy, CPeSFAPolicy) and isinstance(model.policy, SACPolicy)
+    assert type(model.actor) is Actor
+    assert CPeSFASAC.policy_aliases["MlpPolicy"] is CPeSFAPolicy
+    assert model.feature_dim == 2
+    np.testing.assert_array_equal(model.task, [1.0, 0.0])
+
+
+def test_paper_table_2_defaults() -> None:
+    model = CPeSFASAC("MlpPolicy", gym.make("cpesfa/Reacher-v0"))
+    assert model.learning_rate == 1e-3 and model.batch_size == 128
+    assert model.policy.net_arch == {"pi": [64, 64], "qf": [256, 256]}
+    assert model.policy.repr_dim == 16 and model.policy.encoder_arch == [32, 32]
+    assert model.sf_loss == "vector" and not model.actor_chi_grad
+
+
+@pytest.mark.parametrize("sf_loss", ["vector", "scalar", "both"])
+@pytest.mark.parametrize("n_critics", [1, 2, 3])
+def test_smoke_losses_and_heads(sf_loss: str, n_critics: int) -> None:
+    model = tiny_model(sf_loss=sf_loss, policy_kwargs={**TINY, "n_critics": n_critics})
+    model.learn(150)
+    psi = model.successor_features(np.zeros((3, 1)), np.zeros((3, 1)))
+    assert psi.shape == (3, n_critics, 3) and np.all(np.isfinite(psi))
+
+
+@pytest.mark.parametrize("ent_coef", ["auto", "auto_0.5", 0.05])
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_smoke_entropy_modes_and_envs(ent_coef: object, n_envs: int) -> None:
+    env = make_vec_env(LineEnv, n_envs=n_envs, seed=0)
+    model = tiny_model(env, ent_coef=ent_coef, actor_chi_grad=n_envs == 2)
+    model.learn(200)
+    assert model.num_timesteps == 200
+    assert model.replay_buffer.pos * n_envs == 200
+
+
+def test_sf_sac_variant_has_no_policy_representation() -> None:
+    model = tiny_model(policy_kwargs={"net_arch": [16], "repr_dim": 0})
+    assert model.critic.encoder is None and model.critic.represent(model._actor_layers) is None
+    model.learn(120)
+
+
+def test_sac_relabel_is_plain_sac_on_the_phi_buffer() -> None:
+    env = make_vec_env(LineEnv, n_envs=1, seed=0)
+    model = SAC(
+        "MlpPolicy", env, replay_buffer_class=PhiReplayBuffer, replay_buffer_kwargs={"feature_dim": 2}
+    )
+    model.learn(60)
+    apply_task(model, [0.0, 1.0])
+    assert env.get_attr("task")[0].tolist() == [0.0, 1.0]
+    samples = model.replay_buffer.sample(16)
+    np.testing.assert_allclose(samples.rewards.numpy()[:, 0], samples.phis.numpy()[:, 1], atol=1e-6)
+
+
+def sampled_batch(model: CPeSFASAC):
+    model.learn(120)
+    return model.replay_buffer.sample(32)
+
+
+def test_vector_target_dotted_with_w_bar_is_sacs_soft_target() -> None:
+    model = tiny_model(policy_kwargs={**TINY, "n_critics": 2})
+    model.set_task([0.7, -0.3])
+    data = sampled_batch(model)
+    alpha = th.tensor(0.2)
+    w_bar = th.tensor([0.7, -0.3, 1.0])
+    th.manual_seed(3)
+    y = model.sf_target(data, alpha) @ w_bar
+    th.manual_seed(3)
+    with th.no_grad():
+        next_actions, next_log_prob = model.actor.action_log_prob(data.next_observations)
+        chi = model.critic_target.represent(model._actor_layers)
+        next_q = model.critic_target(data.next_observations, next_actions, chi) @ w_bar  # (batch, n_critics)
+        soft = next_q.min(dim=1, keepdim=True).values - alpha * next_log_prob.reshape(-1, 1)
+        expected = data.rewards + (1 - data.dones) * model.gamma * soft
+    th.testing.assert_close(y, expected[:, 0], rtol=1e-5, atol=1e-5)
+    # and the rewards in the sample are the relabelled phi @ w
+    th.testing.assert_close(data.rewards[:, 0], data.phis @ w_bar[:2])
+
+
+def test_q_is_affine_in_w_for_every_head() -> None:
+    model = tiny_model(policy_kwargs={**TINY, "n_critics": 3})
+    model.learn(100)
+    obs, act = np.random.uniform(-1, 1, (5, 1)), np.random.uniform(-1, 1, (5, 1))
+    w1, w2, lam = np.array([1.0, -2.0]), np.array([0.3, 0.5]), 0.3
+    q1, q2 = model.q_values(obs, act, w1), model.q_values(obs, act, w2)
+    q_mix = model.q_values(obs, act, lam * w1 + (1 - lam) * w2)
+    assert q_mix.shape == (5, 3)
+    np.testing.assert_allclose(q_mix, lam * q1 + (1 - lam) * q2, rtol=1e-5, atol=1e-5)
+    psi = model.successor_features(obs, act)
+    np.testing.assert_allclose(model.q_values(obs, act), psi @ np.append(model.task, 1.0), rtol=1e-6)
+
+
+def test_critic_step_trains_the_encoder_and_leaves_the_actor_alone() -> None:
+    model = tiny_model()
+    data = sampled_batch(model)
+    encoder_before = [p.detach().clone() for p in model.critic.encoder.parameters()]
+    actor_before = [p.detach().clone() for p in model.actor.parameters()]
+    model.actor.optimizer.zero_grad()
+    target = model.sf_target(data, th.tensor(0.1))
+    psi = model.critic(data.observations, data.actions, model.critic.represent(model._actor_layers))
+    loss = model.sf_critic_loss(psi, target)
+    model.critic.optimizer.zero_grad()
+    loss.backward()
+    model.critic.optimizer.step()
+    assert any(
+        not th.equal(a, b) for a, b in zip(encoder_before, model.critic.encoder.parameters(), strict=True)
+    )
+    assert all(th.equal(a, b) for a, b in zip(actor_before, model.actor.parameters(), strict=True))
+    assert all(p.grad is None or p.grad.abs().sum() == 0 for p in model.actor.parameters())
+
+
+def test_target_encoder_is_a_polyak_average() -> None:
+    model = tiny_model(tau=0.5)
+    model.learn(60)  # learning_starts=50: ten gradient steps
+    online = th.cat([p.flatten() for p in model.critic.encoder.parameters()])
+    target = th.cat([p.flatten() for p in model.critic_target.encoder.parameters()])
+    assert not th.equal(online, target)
+    # one more polyak step moves the target half way towards the online encoder
+    before = target.clone()
+    from sb3_cpesfa.common.utils import polyak_update
+
+    polyak_update(model._critic_params, model._critic_target_params, 0.5)
+    after = th.cat([p.flatten() for p in model.critic_target.encoder.parameters()])
+    th.testing.assert_close(after, 0.5 * before + 0.5 * online)
+
+
+class RecordSteps(BaseCallback):
+    """Records, per env step, the reward, φ and the tasks of the training and eval envs."""
+
+    def __init__(self, eval_env) -> None:
+        super().__init__()
+        self.eval_env = eval_env
+        self.rows: list[tuple[int, float, np.ndarray, np.ndarray]] = []
+
+    def _on_step(self) -> bool:
+        phi = self.locals["infos"][0]["phi"]
+        self.rows.append(
+            (
+                self.num_timesteps,
+                float(self.locals["rewards"][0]),
+                phi,
+                self.eval_env.get_wrapper_attr("task"),
+            )
+        )
+        return True
+
+
+def test_task_switch_inside_learn_at_the_exact_step(tmp_path) -> None:
+    eval_env = LineEnv()
+    tasks = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
+    schedule = TaskScheduleCallback(
+        tasks, 100, eval_env=eval_env, eval_freq=50, n_eval_episodes=1, log_path=tmp_path
+    )
+    recorder = RecordSteps(eval_env)
+    model = tiny_model()
+    model.learn(10_000, callback=CallbackList([recorder, schedule]))  # the schedule ends training
+    assert model.num_timesteps == 300
+    for step, reward, phi, _ in recorder.rows:
+        w = tasks[(step - 1) // 100]  # steps 1..100 run under task 1, 101..200 under task 2, ...
+        assert reward == pytest.approx(float(phi @ w), abs=1e-6)
+    # the eval env follows the schedule: evaluations at 100 and 200 come before the switch
+    eval_tasks = {step: task for step, _, _, task in recorder.rows}
+    assert eval_tasks[99].tolist() == [1.0, 0.0] and eval_tasks[101].tolist() == [0.0, 1.0]
+    data = np.load(tmp_path / "evaluations.npz")
+    assert data["timesteps"].tolist() == [50, 100, 150, 200, 250, 300]
+    assert data["tasks"].tolist() == [0, 0, 1, 1, 2, 2]
+    np.testing.assert_array_equal(data["task_weights"], tasks[data["tasks"]])
+    assert data["results"].shape == (6, 1) and data["ep_lengths"].tolist() == [[20]] * 6
+    np.testing.assert_array_equal(model.task, tasks[2])
+    assert model.task_schedule == {"tasks": tasks.tolist(), "steps_per_task": 100, "start": 0}
+
+
+@pytest.mark.parametrize("bad", [[1.0], [1.0, np.inf], ["a", 1.0], None])
+def test_set_task_rejects_bad_weights(bad: object) -> None:
+    model = tiny_model()
+    with pytest.raises(ValueError, match=r"\(2,\)"):
+        model.set_task(bad)
+    np.testing.assert_array_equal(model.task, [1.0, 0.0])
+
+
+def test_set_task_updates_every_training_env() -> None:
+    env = make_vec_env(LineEnv, n_envs=2)
+    model = tiny_model(env)
+    model.set_task([0.2, 0.8])
+    assert [t.tolist() for t in env.get_attr("task")] == [[0.2, 0.8]] * 2
+    assert model.replay_buffer.task.tolist() == pytest.approx([0.2, 0.8])
+
+
+def test_bad_configuration_errors() -> None:
+    with pytest.raises(ValueError, match="sf_loss"):
+        tiny_model(sf_loss="l1")
+    with pytest.raises(ValueError, match="n_steps"):
+        tiny_model(n_steps=3)
+    with pytest.raises(ValueError, match="feature_dim"):
+        CPeSFASAC("MlpPolicy", gym.make("Pendulum-v1"))
+    with pytest.raises(ValueError, match="repr_dim"):
+        tiny_model(policy_kwargs={"repr_dim": -1})
+    with pytest.raises(ValueError, match="expected shape"):
+        tiny_model().q_values(np.zeros((2, 1)), np.zeros((3, 1)))
+
+
+def test_save_load_round_trip(tmp_path) -> None:
+    model = tiny_model()
+    schedule = TaskScheduleCallback([[1.0, 0.0], [0.0, 1.0]], 100)
+    model.learn(150, callback=schedule)  # stops inside task 2
+    model.save(tmp_path / "model.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+
+    loaded = CPeSFASAC.load(tmp_path / "model.zip", env=LineEnv())
+    obs = np.random.uniform(-1, 1, (8, 1)).astype(np.float32)
+    act = np.random.uniform(-1, 1, (8, 1)).astype(np.float32)
+    np.testing.assert_array_equal(
+        loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0]
+    )
+    np.testing.assert_array_equal(loaded.q_values(obs, act), model.q_values(obs, act))
+    for name in ("critic", "critic_target"):
+        a, b = getattr(model, name).state_dict(), getattr(loaded, name).state_dict()
+        assert all(th.equal(a[k], b[k]) for k in a)  # encoder, ψ heads, target encoder
+    for opt in ("actor", "critic"):
+        a = getattr(model, opt).optimizer.state_dict()["state"]
+        b = getattr(loaded, opt).optimizer.state_dict()["state"]
+        assert all(th.equal(a[i]["exp_avg"], b[i]["exp_avg"]) for i in a)
+    assert th.equal(model.log_ent_coef, loaded.log_ent_coef)
+    np.testing.assert_array_equal(loaded.task, [0.0, 1.0])
+    assert loaded.get_env().get_attr("task")[0].tolist() == [0.0, 1.0]
+    assert loaded.task_schedule == model.task_schedule and loaded.num_timesteps == 150
+
+    loaded.load_replay_buffer(tmp_path / "buffer.pkl")
+    np.testing.assert_array_equal(loaded.replay_buffer.phis, model.replay_buffer.phis)
+    # the schedule continues where it stopped: 50 more steps finish task 2
+    resumed = TaskScheduleCallback([[1.0, 0.0], [0.0, 1.0]], 100)
+    loaded.learn(1_000, callback=resumed, reset_num_timesteps=False)
+    assert loaded.num_timesteps == 200 and resumed.task_index == 1
+
+
+def test_learns_a_tiny_sf_task_clearly_above_random() -> None:
+    task = [0.0, 1.0]  # go to the target at -0.8
+    model = CPeSFASAC(
+        "MlpPolicy",
+        LineEnv(task=task),
+        gamma=0.9,
+        learning_starts=100,
+        seed=1,
+        policy_kwargs={"net_arch": [32, 32], "repr_dim": 4},
+    )
+    model.learn(1_500)
+    learned, _ = evaluate_policy(model, Monitor(LineEnv(task=task)), n_eval_episodes=5, deterministic=True)
+    probe = LineEnv(task=task)
+    probe.action_space.seed(0)
+    random_returns = []
+    for seed in range(20):
+        probe.reset(seed=seed)
+        random_returns.append(sum(probe.step(probe.action_space.sample())[1] for _ in range(LineEnv.horizon)))
+    random_return = float(np.mean(random_returns))
+    # The optimum is about 19 (at -0.8 after 3 steps); random actions stay near the start (~0.2 * 20).
+    assert learned > random_return + 8.0, (learned, random_return)

@@ -1,0 +1,80 @@
+"""Tiny successor-feature task envs for fast tests (seconds to learn)."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sb3_cpesfa.envs.core import SFTaskMixin
+
+
+class LineEnv(gym.Env, SFTaskMixin):
+    """
+    A point on a line, x in [-1, 1], moved by a continuous action (dx = 0.25 a). Two features, one per
+    target at +0.8 and -0.8: ``phi_i = 1 - |x - target_i|`` after the step. 20 steps an episode.
+
+    :param task: Initial task (default [1, 0]: go right).
+    :param nan_phi_at: If set, ``info["phi"]`` is NaN at this global step (to test failure handling).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    feature_dim = 2
+    targets = np.array([0.8, -0.8])
+    horizon = 20
+
+    def __init__(self, task: object | None = None, nan_phi_at: int | None = None) -> None:
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self._init_task(task, np.array([1.0, 0.0]))
+        self.nan_phi_at = nan_phi_at
+        self.total_steps = 0
+        self._x = 0.0
+        self._t = 0
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self._x = float(self.np_random.uniform(-0.2, 0.2))
+        self._t = 0
+        return np.array([self._x], dtype=np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self._x = float(np.clip(self._x + 0.25 * float(np.clip(action[0], -1, 1)), -1.0, 1.0))
+        self._t += 1
+        self.total_steps += 1
+        phi = 1.0 - np.abs(self._x - self.targets)
+        if self.nan_phi_at is not None and self.total_steps == self.nan_phi_at:
+            phi = np.full(2, np.nan)
+        obs = np.array([self._x], dtype=np.float32)
+        return obs, self.sf_reward(phi), False, self._t >= self.horizon, {"phi": phi}
+
+
+class EchoPhiEnv(gym.Env, SFTaskMixin):
+    """
+    Observations are the features of the step that led to them (``obs' == phi``), drawn at random:
+    lets buffer tests check that sampled φ line up with sampled next observations.
+
+    :param feature_dim: Number of features.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+    def __init__(self, feature_dim: int = 3) -> None:
+        self.feature_dim = feature_dim
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(feature_dim,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self._init_task(None, np.ones(feature_dim))
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        return self.np_random.uniform(-1, 1, self.feature_dim).astype(np.float32), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        phi = self.np_random.uniform(-1, 1, self.feature_dim).astype(np.float32)
+        return phi.copy(), self.sf_reward(phi), False, False, {"phi": phi.astype(np.float64)}
