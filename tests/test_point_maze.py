@@ -226,3 +226,10 @@ def test_upper_bound_is_attained_for_task_4_within_the_time_limit():
             break
     assert terminated and length < 0.85 * POINT_MAZE_HORIZON, length
     assert total == env.unwrapped.upper_bound() == 22.0
+
+
+def test_registered_time_limit_is_the_envs_horizon() -> None:
+    # envs/__init__.py registers Point Maze without importing it (gymnasium-robotics is loaded lazily).
+    from sb3_cpesfa.envs import POINT_MAZE_HORIZON
+
+    assert gym.spec("cpesfa/PointMaze-v0").max_episode_steps == POINT_MAZE_HORIZON

@@ -2,28 +2,24 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Literal, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
-from sb3_cpesfa.common.encoders import linear_layers
-from sb3_cpesfa.common.task_models import SFTaskModelMixin
-from sb3_cpesfa.common.utils import polyak_update
+from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, soft_sf_target
+from sb3_cpesfa.common.sf_mixins import SoftSFMixin
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
-from sb3_cpesfa.tasks import validate_task
 
-SelfCPeSFASAC = TypeVar("SelfCPeSFASAC", bound="CPeSFASAC")
-SFLoss = Literal["vector", "scalar", "both"]
-SF_LOSSES: tuple[str, ...] = ("vector", "scalar", "both")
+__all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss"]
 
 
-class CPeSFASAC(SFTaskModelMixin, SAC):
+class CPeSFASAC(SoftSFMixin, SAC):
     """
     Continuous Policy-extended Successor Feature Approximator on SAC (Li et al., paper §4.4).
 
@@ -65,10 +61,7 @@ class CPeSFASAC(SFTaskModelMixin, SAC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        if sf_loss not in SF_LOSSES:
-            raise ValueError(f"sf_loss must be one of {', '.join(SF_LOSSES)}; got {sf_loss!r}.")
-        if kwargs.get("n_steps", 1) != 1:
-            raise ValueError("CPeSFASAC does not support n-step returns (n_steps must be 1).")
+        check_sf_loss(sf_loss)
         kwargs.setdefault("replay_buffer_class", PhiReplayBuffer)
         super().__init__(
             policy,
@@ -84,67 +77,7 @@ class CPeSFASAC(SFTaskModelMixin, SAC):
         if _init_setup_model:
             self._setup_model()
 
-    def _setup_model(self) -> None:
-        initial_task = getattr(self, "_initial_task", None)
-        self._setup_feature_dim()
-        buffer_class = self.replay_buffer_class
-        if buffer_class is None or not issubclass(buffer_class, PhiReplayBuffer):
-            raise ValueError(
-                f"{type(self).__name__} needs a PhiReplayBuffer as replay_buffer_class, got {buffer_class}."
-            )
-        self.policy_kwargs["feature_dim"] = self.feature_dim
-        self.replay_buffer_kwargs["feature_dim"] = self.feature_dim
-        super()._setup_model()
-        self._setup_task(initial_task)
-        self._initial_task = None
-
-    def _create_aliases(self) -> None:
-        super()._create_aliases()
-        # The layers χπ encodes, looked up once: the encoder reads their current parameters each call.
-        self._actor_layers = linear_layers(self.actor)
-        self._critic_params = list(self.critic.parameters())
-        self._critic_target_params = list(self.critic_target.parameters())
-
-    def _on_task_changed(self) -> None:
-        # w̄ = [w, 1]: the last ψ component is the discounted entropy bonus.
-        self._task_bar = th.as_tensor(np.append(self.task, 1.0), dtype=th.float32, device=self.device)
-
-    def _excluded_save_params(self) -> list[str]:
-        return [
-            *super()._excluded_save_params(),
-            "_task_bar",
-            "_initial_task",
-            "_actor_layers",
-            "_critic_params",
-            "_critic_target_params",
-        ]
-
-    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
-        """
-        Load a replay buffer (see SB3) and relabel it for the model's current task.
-
-        :param path: Path of the pickled buffer.
-        :param truncate_last_traj: See SB3's ``OffPolicyAlgorithm.load_replay_buffer``.
-        """
-        super().load_replay_buffer(path, truncate_last_traj)
-        if not isinstance(self.replay_buffer, PhiReplayBuffer):
-            raise ValueError(f"{path} holds a {type(self.replay_buffer).__name__}, not a PhiReplayBuffer.")
-        self.replay_buffer.set_task(self.task)
-
     # --- training -------------------------------------------------------------------------------
-
-    def _entropy_coef(self, log_prob: th.Tensor, ent_coef_losses: list[float]) -> th.Tensor:
-        """SAC's entropy coefficient for this gradient step, optimised first when it is learned."""
-        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
-            return self.ent_coef_tensor
-        ent_coef = th.exp(self.log_ent_coef.detach())
-        assert isinstance(self.target_entropy, float)
-        ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
-        ent_coef_losses.append(ent_coef_loss.item())
-        self.ent_coef_optimizer.zero_grad()
-        ent_coef_loss.backward()
-        self.ent_coef_optimizer.step()
-        return ent_coef
 
     def sf_target(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor:
         """
@@ -162,108 +95,41 @@ class CPeSFASAC(SFTaskModelMixin, SAC):
             next_psi = self.critic_target(
                 data.next_observations, next_actions, chi_target
             )  # (batch, n_critics, d+1)
-            head = th.argmin(next_psi @ self._task_bar, dim=1)  # (batch,)
-            next_psi = next_psi[th.arange(next_psi.shape[0], device=next_psi.device), head]  # (batch, d+1)
-            discount = self.gamma * (1.0 - data.dones)  # (batch, 1)
-            entropy_part = next_psi[:, -1:] - ent_coef * next_log_prob.reshape(-1, 1)
-            return th.cat([data.phis + discount * next_psi[:, :-1], discount * entropy_part], dim=1)
+            next_psi = min_head(next_psi, self._task_bar)  # (batch, d+1)
+            return soft_sf_target(data.phis, data.dones, self.gamma, next_psi, next_log_prob, ent_coef)
 
-    def sf_critic_loss(self, psi: th.Tensor, target: th.Tensor) -> th.Tensor:
-        """
-        The critic loss selected by ``sf_loss``, summed over heads (as SAC's critic loss).
+    def _gradient_step(
+        self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
+    ) -> tuple[float, float, float]:
+        if self.use_sde:
+            self.actor.reset_noise()
+        actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+        log_prob = log_prob.reshape(-1, 1)
+        ent_coef = self._entropy_coef(log_prob, ent_coef_losses)
 
-        :param psi: ψ of the sampled pairs, shape (batch, n_critics, d+1).
-        :param target: y, shape (batch, d+1).
-        :return: The scalar loss.
-        """
-        loss = th.zeros((), device=psi.device)
-        if self.sf_loss in ("vector", "both"):
-            # Mean over the batch, summed over heads and components: one TD problem per component.
-            loss = loss + 0.5 * (psi - target.unsqueeze(1)).pow(2).mean(dim=0).sum()
-        if self.sf_loss in ("scalar", "both"):
-            q, y = (
-                psi @ self._task_bar,
-                (target @ self._task_bar).unsqueeze(1),
-            )  # (batch, n_critics), (batch, 1)
-            loss = loss + 0.5 * (q - y).pow(2).mean(dim=0).sum()
-        return loss
+        # Critic and policy encoder (eq. 10): the encoder learns end to end through the critic loss.
+        target = self.sf_target(data, ent_coef)
+        chi = self.critic.represent(self._actor_layers)
+        psi = self.critic(data.observations, data.actions, chi)
+        critic_loss = self.sf_critic_loss(psi, target)
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
 
-    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        self.policy.set_training_mode(True)
-        optimizers = [self.actor.optimizer, self.critic.optimizer]
-        if self.ent_coef_optimizer is not None:
-            optimizers.append(self.ent_coef_optimizer)
-        self._update_learning_rate(optimizers)
-
-        ent_coef_losses: list[float] = []
-        ent_coefs: list[float] = []
-        actor_losses: list[float] = []
-        critic_losses: list[float] = []
-        for gradient_step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
-            assert isinstance(data, PhiReplayBufferSamples)
-            if self.use_sde:
-                self.actor.reset_noise()
-            actions_pi, log_prob = self.actor.action_log_prob(data.observations)
-            log_prob = log_prob.reshape(-1, 1)
-            ent_coef = self._entropy_coef(log_prob, ent_coef_losses)
-            ent_coefs.append(ent_coef.item())
-
-            # Critic and policy encoder (eq. 10): the encoder learns end to end through the critic loss.
-            target = self.sf_target(data, ent_coef)
-            chi = self.critic.represent(self._actor_layers)
-            psi = self.critic(data.observations, data.actions, chi)
-            critic_loss = self.sf_critic_loss(psi, target)
-            critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()
-            self.critic.optimizer.step()
-
-            # Actor (eq. 8) with the updated ψ heads. χπ is this step's representation as a constant
-            # (computed before the encoder's step), or, with actor_chi_grad, recomputed so that the
-            # actor's gradient also flows through its own representation.
-            if self.actor_chi_grad:
-                chi = self.critic.represent(self._actor_layers, detach_actor=False)
-            elif chi is not None:
-                chi = chi.detach()
-            q_pi = self.critic(data.observations, actions_pi, chi) @ self._task_bar  # (batch, n_critics)
-            min_q_pi, _ = th.min(q_pi, dim=1, keepdim=True)
-            actor_loss = (ent_coef * log_prob - min_q_pi).mean()
-            actor_losses.append(actor_loss.item())
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
-
-            if gradient_step % self.target_update_interval == 0:
-                # The target critic holds the target encoder, so this is also θp⁻ ← τθp + (1-τ)θp⁻.
-                polyak_update(self._critic_params, self._critic_target_params, self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
-
-        self._n_updates += gradient_steps
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/ent_coef", np.mean(ent_coefs))
-        self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
-        if ent_coef_losses:
-            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
-
-    def learn(
-        self: SelfCPeSFASAC,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        log_interval: int = 4,
-        tb_log_name: str = "CPeSFASAC",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-    ) -> SelfCPeSFASAC:
-        return super().learn(
-            total_timesteps=total_timesteps,
-            callback=callback,
-            log_interval=log_interval,
-            tb_log_name=tb_log_name,
-            reset_num_timesteps=reset_num_timesteps,
-            progress_bar=progress_bar,
-        )
+        # Actor (eq. 8) with the updated ψ heads. χπ is this step's representation as a constant
+        # (computed before the encoder's step), or, with actor_chi_grad, recomputed so that the
+        # actor's gradient also flows through its own representation.
+        if self.actor_chi_grad:
+            chi = self.critic.represent(self._actor_layers, detach_actor=False)
+        elif chi is not None:
+            chi = chi.detach()
+        q_pi = self.critic(data.observations, actions_pi, chi) @ self._task_bar  # (batch, n_critics)
+        min_q_pi, _ = th.min(q_pi, dim=1, keepdim=True)
+        actor_loss = (ent_coef * log_prob - min_q_pi).mean()
+        self.actor.optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor.optimizer.step()
+        return ent_coef.item(), critic_loss.item(), actor_loss.item()
 
     # --- diagnostics ----------------------------------------------------------------------------
 
@@ -299,5 +165,4 @@ class CPeSFASAC(SFTaskModelMixin, SAC):
         :param w: Task weights (default: the current task).
         :return: Q, shape (n, n_critics).
         """
-        weights = self.task if w is None else validate_task(w, self.feature_dim)
-        return self.successor_features(obs, actions) @ np.append(weights, 1.0)
+        return self.successor_features(obs, actions) @ self._q_weights(w)

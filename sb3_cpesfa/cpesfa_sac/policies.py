@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import torch as th
 from gymnasium import spaces
@@ -47,7 +47,7 @@ class SFCritic(BaseModel):
     def __init__(
         self,
         observation_space: spaces.Space,
-        action_space: spaces.Box,
+        action_space: spaces.Space,
         net_arch: list[int],
         features_extractor: BaseFeaturesExtractor,
         features_dim: int,
@@ -69,11 +69,14 @@ class SFCritic(BaseModel):
         self.n_critics = n_critics
         self.share_features_extractor = share_features_extractor
         chi_dim = 0 if encoder is None else encoder.repr_dim
-        in_dim = features_dim + get_action_dim(action_space) + chi_dim
+        in_dim, out_dim = self._head_sizes(features_dim, chi_dim)
         self.psi_networks = nn.ModuleList(
-            nn.Sequential(*create_mlp(in_dim, feature_dim + 1, net_arch, activation_fn))
-            for _ in range(n_critics)
+            nn.Sequential(*create_mlp(in_dim, out_dim, net_arch, activation_fn)) for _ in range(n_critics)
         )
+
+    def _head_sizes(self, features_dim: int, chi_dim: int) -> tuple[int, int]:
+        """Input and output sizes of each ψ head: ``[features(s), a, χ] -> d + 1``."""
+        return features_dim + get_action_dim(self.action_space) + chi_dim, self.feature_dim + 1
 
     def represent(self, actor_layers: list[nn.Linear], detach_actor: bool = True) -> th.Tensor | None:
         """
@@ -87,6 +90,21 @@ class SFCritic(BaseModel):
             return None
         return self.encoder(actor_layers, detach=detach_actor)
 
+    def _heads(self, obs: PyTorchObs, actions: th.Tensor | None, chi: th.Tensor | None) -> th.Tensor:
+        """
+        Every ψ head on ``[features(s), a, χ]`` (the parts that are given).
+
+        :return: The heads' outputs, shape (batch, n_critics, out_dim) (see :meth:`_head_sizes`).
+        """
+        # Learn the features extractor through the critic loss only, as SB3's ContinuousCritic.
+        with th.set_grad_enabled(not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
+        inputs = [features] if actions is None else [features, actions]
+        if chi is not None:
+            inputs.append(chi.expand(features.shape[0], -1))
+        x = th.cat(inputs, dim=1)
+        return th.stack([psi(x) for psi in self.psi_networks], dim=1)
+
     def forward(self, obs: PyTorchObs, actions: th.Tensor, chi: th.Tensor | None) -> th.Tensor:
         """
         Successor features of state-action pairs under the policy represented by ``chi``.
@@ -96,14 +114,7 @@ class SFCritic(BaseModel):
         :param chi: χπ from :meth:`represent` (``None`` without a policy representation).
         :return: ψ, shape (batch, n_critics, feature_dim + 1).
         """
-        # Learn the features extractor through the critic loss only, as SB3's ContinuousCritic.
-        with th.set_grad_enabled(not self.share_features_extractor):
-            features = self.extract_features(obs, self.features_extractor)
-        inputs = [features, actions]
-        if chi is not None:
-            inputs.append(chi.expand(features.shape[0], -1))
-        x = th.cat(inputs, dim=1)
-        return th.stack([psi(x) for psi in self.psi_networks], dim=1)
+        return self._heads(obs, actions, chi)
 
 
 class CPeSFAPolicy(SACPolicy):
@@ -126,6 +137,8 @@ class CPeSFAPolicy(SACPolicy):
 
     critic: SFCritic  # type: ignore[assignment]
     critic_target: SFCritic  # type: ignore[assignment]
+    #: The critic built by :meth:`make_critic`.
+    critic_class: ClassVar[type[SFCritic]] = SFCritic
 
     def __init__(
         self,
@@ -160,9 +173,8 @@ class CPeSFAPolicy(SACPolicy):
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> SFCritic:  # type: ignore[override]
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
-        return SFCritic(**critic_kwargs, feature_dim=self.feature_dim, encoder=self.make_encoder()).to(
-            self.device
-        )
+        critic = self.critic_class(**critic_kwargs, feature_dim=self.feature_dim, encoder=self.make_encoder())
+        return critic.to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

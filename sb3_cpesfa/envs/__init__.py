@@ -1,5 +1,8 @@
 """Successor-feature task environments, registered with Gymnasium under the ``cpesfa/`` namespace."""
 
+import importlib
+from typing import Any
+
 from gymnasium.envs.registration import register, registry
 
 from sb3_cpesfa.envs.core import SFTaskMixin
@@ -10,7 +13,6 @@ from sb3_cpesfa.envs.grid_world import (
     grid_world_upper_bound,
 )
 from sb3_cpesfa.envs.mo_adapter import MOTaskWrapper, make_mo_env
-from sb3_cpesfa.envs.point_maze import POINT_MAZE_HORIZON, SFPointMazeEnv, point_maze_upper_bound
 from sb3_cpesfa.envs.reacher import (
     SFReacherDiscreteEnv,
     SFReacherEnv,
@@ -30,8 +32,19 @@ _ENTRY_POINTS = {
     "cpesfa/Reacher-v0": ("sb3_cpesfa.envs.reacher:SFReacherEnv", 50),
     "cpesfa/ReacherDiscrete-v0": ("sb3_cpesfa.envs.reacher:SFReacherDiscreteEnv", 50),
     "cpesfa/GridWorld-v0": ("sb3_cpesfa.envs.grid_world:SFGridWorldEnv", GRID_WORLD_HORIZON),
-    "cpesfa/PointMaze-v0": ("sb3_cpesfa.envs.point_maze:SFPointMazeEnv", POINT_MAZE_HORIZON),
+    # point_maze.POINT_MAZE_HORIZON; the module is imported lazily (gymnasium-robotics prints a notice
+    # on stderr when imported), tests/test_point_maze.py checks the two agree.
+    "cpesfa/PointMaze-v0": ("sb3_cpesfa.envs.point_maze:SFPointMazeEnv", 800),
 }
+
+_LAZY = {"POINT_MAZE_HORIZON", "SFPointMazeEnv", "point_maze_upper_bound"}
+
+
+def __getattr__(name: str) -> Any:
+    # The Point Maze names load gymnasium-robotics only when first used.
+    if name in _LAZY:
+        return getattr(importlib.import_module("sb3_cpesfa.envs.point_maze"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def register_envs() -> None:
@@ -45,6 +58,7 @@ register_envs()
 
 __all__ = [
     "ENV_FAMILIES",
+    "POINT_MAZE_HORIZON",
     "MOTaskWrapper",
     "SFGridWorldEnv",
     "SFPointMazeEnv",

@@ -1,0 +1,327 @@
+"""``cpesfa``: train, evaluate, plot and list, rl-zoo style. Parses, calls :mod:`sb3_cpesfa.experiment`,
+prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+from typer.core import TyperCommand
+
+if TYPE_CHECKING:
+    # The context type of click's Command.parse_args (Typer vendors click; typer.Context subclasses it).
+    from typer._click import Context as ClickContext
+
+#: Exit status for bad input (as click's usage errors).
+EXIT_BAD_INPUT = 2
+#: Exit status after Ctrl-C (the model is saved first).
+EXIT_INTERRUPTED = 130
+#: Options that take several values, as rl-zoo3's ``-params a:1 b:2`` (argparse ``nargs="+"``).
+_MULTI_VALUE_OPTIONS = ("-params", "--hyperparams")
+
+app = typer.Typer(
+    name="cpesfa",
+    help="Successor-feature RL with CPeSFA-SAC and its baselines: train on task schedules, evaluate, plot.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+)
+
+
+def _expand_multi_value(args: Sequence[str]) -> list[str]:
+    """Rewrite ``-params a:1 b:2`` as ``-params a:1 -params b:2`` (click options take one value each)."""
+    out: list[str] = []
+    option: str | None = None  # the multi-value option being read, while no value has followed it
+    collecting = False
+    for arg in args:
+        if arg in _MULTI_VALUE_OPTIONS:
+            option, collecting = arg, True
+        elif collecting and not arg.startswith("-"):
+            out += [_MULTI_VALUE_OPTIONS[-1], arg]
+            option = None
+        else:
+            if option is not None:
+                out.append(option)  # no value: let click report the missing argument
+            option, collecting = None, False
+            out.append(arg)
+    if option is not None:
+        out.append(option)
+    return out
+
+
+class ZooCommand(TyperCommand):
+    """A command that accepts rl-zoo3's multi-value ``-params`` and records its own command line."""
+
+    def parse_args(self, ctx: ClickContext, args: list[str]) -> list[str]:
+        ctx.meta["cpesfa.argv"] = list(args)
+        return super().parse_args(ctx, _expand_multi_value(args))
+
+
+@contextmanager
+def _user_errors() -> Iterator[None]:
+    """Turn the library's :class:`ConfigError` into ``Error: ...`` on stderr and exit status 2."""
+    from sb3_cpesfa.experiment.errors import ConfigError
+
+    try:
+        yield
+    except ConfigError as err:
+        typer.echo(f"Error: {err}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+
+
+def _fmt(value: float | None, spec: str = ".2f") -> str:
+    return "—" if value is None else format(value, spec)
+
+
+@app.command(cls=ZooCommand)
+def train(
+    ctx: typer.Context,
+    algo: Annotated[str, typer.Option("--algo", help="Algorithm (see `cpesfa list`).")] = "cpesfa-sac",
+    env: Annotated[str, typer.Option("--env", help="Env alias or Gymnasium/MO-Gymnasium id.")] = "reacher",
+    tasks: Annotated[
+        str | None,
+        typer.Option("--tasks", help="Task ids of the env's table, e.g. 1-9 or 2,4-6.", show_default="all"),
+    ] = None,
+    w: Annotated[
+        str | None, typer.Option("--w", help="One literal task instead of --tasks, e.g. 1,0,0,0.")
+    ] = None,
+    steps_per_task: Annotated[
+        int | None,
+        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the config"),
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Seed.", show_default="random, saved in args.yml")
+    ] = None,
+    log_folder: Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")] = Path(
+        "logs"
+    ),
+    eval_freq: Annotated[
+        int | None, typer.Option("--eval-freq", help="Evaluate every N env steps; 0: only at task ends.")
+    ] = None,
+    eval_episodes: Annotated[
+        int | None, typer.Option("--eval-episodes", help="Episodes per evaluation.")
+    ] = None,
+    conf_file: Annotated[
+        Path | None,
+        typer.Option("-conf", "--conf-file", help="Config YAML to use instead of zoo_configs/<algo>.yml."),
+    ] = None,
+    hyperparams: Annotated[
+        list[str] | None,
+        typer.Option(
+            "-params", "--hyperparams", help="Overrides key:value ... (YAML values).", metavar="KEY:VALUE"
+        ),
+    ] = None,
+    tensorboard_log: Annotated[
+        str | None, typer.Option("-tb", "--tensorboard-log", help="TensorBoard log folder.")
+    ] = None,
+    device: Annotated[
+        str | None, typer.Option("--device", help="PyTorch device.", show_default="auto")
+    ] = None,
+    save_freq: Annotated[
+        int, typer.Option("--save-freq", help="Also save a checkpoint every N env steps (-1: off).")
+    ] = -1,
+    n_envs: Annotated[int | None, typer.Option("-n", "--n-envs", help="Number of training envs.")] = None,
+    progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Live progress display.")] = True,
+    verbose: Annotated[
+        int | None, typer.Option("--verbose", help="SB3 verbosity (1: SB3's log tables).")
+    ] = None,
+    num_threads: Annotated[
+        int | None,
+        typer.Option(
+            "--num-threads", help="PyTorch CPU threads (1 is often fastest here).", show_default="PyTorch's"
+        ),
+    ] = None,
+) -> None:
+    """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
+    from sb3_cpesfa.experiment.run import TrainOptions, prepare, run
+
+    options = TrainOptions(
+        algo=algo,
+        env=env,
+        tasks=tasks,
+        w=w,
+        steps_per_task=steps_per_task,
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+        n_envs=n_envs,
+        seed=seed,
+        log_folder=log_folder,
+        conf_file=conf_file,
+        hyperparams=hyperparams or [],
+        tensorboard_log=tensorboard_log,
+        device=device,
+        save_freq=save_freq,
+        verbose=verbose,
+        num_threads=num_threads,
+        command=["cpesfa", ctx.info_name or "train", *ctx.meta.get("cpesfa.argv", [])],
+    )
+    with _user_errors():
+        experiment = prepare(options)
+    console = Console()
+    if experiment.config.source is None:
+        typer.echo(f"No {algo} config for {experiment.env.env_id}: using the algorithm's defaults.", err=True)
+    result = run(experiment, console=Console(stderr=True), progress=progress)
+    table = Table(title=f"{algo} on {experiment.env.env_id}: final evaluation of each task")
+    for column in ("#", "task", "w", "return (mean ± std)", "upper bound", "score"):
+        table.add_column(column, justify="left" if column in ("task", "w") else "right")
+    for task in result.tasks:
+        table.add_row(
+            str(task.position + 1),
+            "—" if task.task_id is None else str(task.task_id),
+            "[" + ", ".join(f"{x:g}" for x in task.w) + "]",
+            "—" if task.mean is None else f"{task.mean:.2f} ± {_fmt(task.std)}",
+            _fmt(task.upper_bound),
+            _fmt(task.score, ".3f"),
+        )
+    console.print(table)
+    console.print(
+        f"{result.timesteps} steps in {result.wall_time_s:.1f} s ({result.steps_per_second:.1f} steps/s)",
+        highlight=False,
+    )
+    console.print(f"Run folder: {result.run_folder}", highlight=False, soft_wrap=True)
+    if result.interrupted:
+        typer.echo(f"Interrupted: the model is saved in {result.model_path}.", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED)
+
+
+@app.command("eval")
+def evaluate(
+    model: Annotated[
+        Path, typer.Argument(help="A model zip (e.g. logs/<algo>/<EnvName>_<N>/<EnvName>.zip).")
+    ],
+    env: Annotated[
+        str | None, typer.Option("--env", help="Env alias or id.", show_default="the run's")
+    ] = None,
+    tasks: Annotated[
+        str | None, typer.Option("--tasks", help="Task ids, e.g. 1-9.", show_default="the run's")
+    ] = None,
+    w: Annotated[
+        str | None, typer.Option("--w", help="One literal task instead of --tasks, e.g. 1,0,0,0.")
+    ] = None,
+    algo: Annotated[
+        str | None, typer.Option("--algo", help="Require the model to be from this algorithm.")
+    ] = None,
+    n_episodes: Annotated[int, typer.Option("-n", "--n-episodes", help="Episodes per task.")] = 5,
+    deterministic: Annotated[
+        bool, typer.Option("--deterministic/--stochastic", help="Deterministic or stochastic policy.")
+    ] = True,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of each task's first reset.")] = 0,
+    json_output: Annotated[bool, typer.Option("--json", help="Print the results as JSON only.")] = False,
+    video: Annotated[
+        Path | None, typer.Option("--video", help="Write one episode of the first task as .gif or .mp4.")
+    ] = None,
+    device: Annotated[str, typer.Option("--device", help="PyTorch device.")] = "auto",
+) -> None:
+    """
+    Evaluate a saved model on each task: return, normalised score, and its value estimate next to
+    the measured discounted return.
+    """
+    from sb3_cpesfa.experiment.evaluate import VALUE_ESTIMATE, evaluate_model
+
+    with _user_errors():
+        result = evaluate_model(
+            model,
+            env=env,
+            tasks=tasks,
+            w=w,
+            algo=algo,
+            n_episodes=n_episodes,
+            deterministic=deterministic,
+            seed=seed,
+            video=video,
+            device=device,
+        )
+    if json_output:
+        typer.echo(json.dumps(result.to_dict()))
+        return
+    mode = "deterministic" if deterministic else "stochastic"
+    table = Table(title=f"{result.algo} on {result.env_id}: {result.n_episodes} {mode} episodes per task")
+    columns = ("task", "w", "return (mean ± std)", "score", "disc. return", "Q(s0, a0)", "Q - disc.")
+    for column in columns:
+        table.add_column(column, justify="left" if column in ("task", "w") else "right")
+    for task in result.tasks:
+        table.add_row(
+            "—" if task.task_id is None else str(task.task_id),
+            "[" + ", ".join(f"{x:g}" for x in task.w) + "]",
+            f"{task.mean:.2f} ± {task.std:.2f}",
+            _fmt(task.score, ".3f"),
+            f"{task.discounted_mean:.2f}",
+            _fmt(task.value_mean),
+            _fmt(task.estimation_error),
+        )
+    console = Console()
+    console.print(table)
+    console.print(
+        f"Q(s0, a0): {VALUE_ESTIMATE}; disc. return: Σ γ^t r_t with γ = {result.gamma:g} (the model's).",
+        highlight=False,
+    )
+    if result.video is not None:
+        console.print(f"Video: {result.video}", highlight=False, soft_wrap=True)
+
+
+@app.command()
+def plot(
+    runs: Annotated[
+        list[Path], typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).")
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="The PNG to write.")] = Path("plot.png"),
+) -> None:
+    """Plot per-task evaluation curves and the cumulative average reward (runs of one algorithm averaged)."""
+    from sb3_cpesfa.experiment.plotting import plot_runs
+
+    with _user_errors():
+        path = plot_runs(runs, output)
+    Console().print(f"Plot: {path}", highlight=False, soft_wrap=True)
+
+
+def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:
+    table = Table(title=title)
+    for column in columns:
+        table.add_column(column)
+    for row in rows:
+        table.add_row(*("—" if cell is None else str(cell) for cell in row))
+    return table
+
+
+@app.command("list")
+def list_all() -> None:
+    """List the environments, algorithms and task tables."""
+    from sb3_cpesfa.experiment.algos import ALGOS
+    from sb3_cpesfa.experiment.envs import list_envs, mo_gymnasium_available
+    from sb3_cpesfa.tasks import TASK_TABLES, format_task
+
+    console = Console()
+    envs = [(e.env_id, e.alias, e.action_space, e.feature_dim, e.family) for e in list_envs()]
+    console.print(_table("Environments", ("id", "alias", "action space", "feature_dim", "task table"), envs))
+    if mo_gymnasium_available():
+        console.print(
+            "MO-Gymnasium ids (e.g. mo-reacher-v5) also work, with --w (they have no task table).\n"
+        )
+    algos = [
+        (
+            spec.name,
+            spec.algo_class.__name__,
+            spec.action_space_names(),
+            spec.summary,
+        )
+        for spec in ALGOS.values()
+    ]
+    console.print(_table("Algorithms", ("name", "class", "action spaces", "what"), algos))
+    for family, table in TASK_TABLES.items():
+        rows = [(k, format_task(w)) for k, w in enumerate(table, start=1)]
+        console.print(_table(f"Task table {family!r}", ("task", "w"), rows))
+
+
+def main() -> None:
+    """Run the ``cpesfa`` app (the console script)."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

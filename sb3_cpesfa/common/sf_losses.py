@@ -1,0 +1,79 @@
+"""Successor-feature TD targets and losses shared by the algorithms (DESIGN §4, "Targets" and "Loss")."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch as th
+
+SFLoss = Literal["vector", "scalar", "both"]
+SF_LOSSES: tuple[str, ...] = ("vector", "scalar", "both")
+
+
+def check_sf_loss(sf_loss: str) -> None:
+    """
+    :param sf_loss: The loss name to check.
+    :raises ValueError: if it is not one of :data:`SF_LOSSES`.
+    """
+    if sf_loss not in SF_LOSSES:
+        raise ValueError(f"sf_loss must be one of {', '.join(SF_LOSSES)}; got {sf_loss!r}.")
+
+
+def min_head(psi: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """
+    Clipped double Q for successor features: for every entry, the head (dim 1) whose ``ψᵀw`` is smallest.
+
+    :param psi: ψ of all heads, shape (batch, n_heads, ..., dim).
+    :param weights: The vector ψ is dotted with (w, or w̄ = [w, 1]), shape (dim,).
+    :return: The selected ψ, shape (batch, ..., dim).
+    """
+    head = th.argmin(psi @ weights, dim=1, keepdim=True)  # (batch, 1, ...)
+    index = head.unsqueeze(-1).expand(*head.shape, psi.shape[-1])  # (batch, 1, ..., dim)
+    return psi.gather(1, index).squeeze(1)
+
+
+def soft_sf_target(
+    phis: th.Tensor,
+    dones: th.Tensor,
+    gamma: float,
+    next_psi: th.Tensor,
+    next_log_prob: th.Tensor,
+    ent_coef: th.Tensor,
+) -> th.Tensor:
+    """
+    Soft TD target of ψ ∈ R^(d+1) (DESIGN §4):
+    ``y = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π(a'|s'))]``, so that ``yᵀ[w, 1]`` is
+    SAC's soft TD target. For discrete SAC pass the expectations over a' ~ π(·|s') of ψ' and log π.
+
+    :param phis: φ of the transitions, shape (batch, d).
+    :param dones: Episode-end flags, shape (batch, 1).
+    :param gamma: The discount factor.
+    :param next_psi: ψ' at the next states (already head-selected), shape (batch, d + 1).
+    :param next_log_prob: log π(a'|s'), shape (batch,) or (batch, 1).
+    :param ent_coef: The entropy coefficient α.
+    :return: y, shape (batch, d + 1).
+    """
+    discount = gamma * (1.0 - dones)  # (batch, 1)
+    entropy_part = next_psi[:, -1:] - ent_coef * next_log_prob.reshape(-1, 1)
+    return th.cat([phis + discount * next_psi[:, :-1], discount * entropy_part], dim=1)
+
+
+def sf_td_loss(psi: th.Tensor, target: th.Tensor, sf_loss: SFLoss, weights: th.Tensor) -> th.Tensor:
+    """
+    The TD loss of ψ selected by ``sf_loss``, summed over heads (as SAC's critic loss).
+
+    :param psi: ψ of the sampled pairs, shape (batch, n_heads, dim).
+    :param target: y, shape (batch, dim).
+    :param sf_loss: ``"vector"``: per-component loss (one TD problem per component, valid for every
+        w); ``"scalar"``: the paper's eq. 10, (ψᵀw - yᵀw)²; ``"both"``: their sum.
+    :param weights: The vector ψ is dotted with for the scalar loss (w, or w̄ = [w, 1]), shape (dim,).
+    :return: The scalar loss.
+    """
+    loss = th.zeros((), device=psi.device)
+    if sf_loss in ("vector", "both"):
+        # Mean over the batch, summed over heads and components: one TD problem per component.
+        loss = loss + 0.5 * (psi - target.unsqueeze(1)).pow(2).mean(dim=0).sum()
+    if sf_loss in ("scalar", "both"):
+        q, y = psi @ weights, (target @ weights).unsqueeze(1)  # (batch, n_heads), (batch, 1)
+        loss = loss + 0.5 * (q - y).pow(2).mean(dim=0).sum()
+    return loss

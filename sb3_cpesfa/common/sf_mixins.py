@@ -1,0 +1,287 @@
+"""Mixins shared by the package's SB3 algorithms: φ-buffer setup, the soft SF critic, discrete queries."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import MaybeCallback, PyTorchObs
+from stable_baselines3.common.vec_env import VecNormalize
+
+from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.encoders import linear_layers
+from sb3_cpesfa.common.sf_losses import SFLoss, sf_td_loss
+from sb3_cpesfa.common.task_models import SFTaskModelMixin
+from sb3_cpesfa.common.utils import polyak_update
+from sb3_cpesfa.tasks import validate_task
+
+if TYPE_CHECKING:
+    from sb3_cpesfa.cpesfa_sac.policies import SFCritic
+
+SelfSFModel = TypeVar("SelfSFModel", bound="SFOffPolicyMixin")
+
+
+class SFOffPolicyMixin(SFTaskModelMixin):
+    """
+    Set-up shared by the package's off-policy algorithms (put it before the SB3 algorithm in the
+    bases): ``feature_dim`` is read from the env and given to the policy and the
+    :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer`; the first task (``self._initial_task``,
+    set by ``__init__``) is applied once the policy exists; a loaded replay buffer is relabelled.
+    """
+
+    policy_kwargs: dict[str, Any]
+    replay_buffer_kwargs: dict[str, Any]
+    replay_buffer_class: type[ReplayBuffer] | None
+    _initial_task: object | None
+
+    def _setup_model(self) -> None:
+        if getattr(self, "n_steps", 1) != 1:
+            raise ValueError(f"{type(self).__name__} does not support n-step returns (n_steps must be 1).")
+        initial_task = getattr(self, "_initial_task", None)
+        self._setup_feature_dim()
+        buffer_class = self.replay_buffer_class
+        if buffer_class is None or not issubclass(buffer_class, PhiReplayBuffer):
+            raise ValueError(
+                f"{type(self).__name__} needs a PhiReplayBuffer as replay_buffer_class, got {buffer_class}."
+            )
+        self.policy_kwargs["feature_dim"] = self.feature_dim
+        self.replay_buffer_kwargs["feature_dim"] = self.feature_dim
+        super()._setup_model()  # type: ignore[misc]
+        self._setup_task(initial_task)
+        self._initial_task = None
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_initial_task"]  # type: ignore[misc]
+
+    def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """
+        Load a replay buffer (see SB3) and relabel it for the model's current task.
+
+        :param path: Path of the pickled buffer.
+        :param truncate_last_traj: See SB3's ``OffPolicyAlgorithm.load_replay_buffer``.
+        """
+        super().load_replay_buffer(path, truncate_last_traj)  # type: ignore[misc]
+        if not isinstance(self.replay_buffer, PhiReplayBuffer):
+            raise ValueError(f"{path} holds a {type(self.replay_buffer).__name__}, not a PhiReplayBuffer.")
+        self.replay_buffer.set_task(self.task)
+
+    def learn(
+        self: SelfSFModel,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str | None = None,
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfSFModel:
+        """
+        SB3's ``learn``; the TensorBoard run is named after the class unless ``tb_log_name`` is given.
+
+        :param total_timesteps: Env steps to train for.
+        :param callback: Callback(s) called at every step.
+        :param log_interval: Episodes between two logs.
+        :param tb_log_name: Name of the TensorBoard run (default: the class name).
+        :param reset_num_timesteps: Whether to reset the step counter.
+        :param progress_bar: Show a progress bar.
+        :return: The trained model.
+        """
+        return super().learn(  # type: ignore[misc]
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=type(self).__name__ if tb_log_name is None else tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _q_weights(self, w: object | None) -> np.ndarray:
+        """
+        The vector that ψ is dotted with to give Q under a task.
+
+        :param w: Task weights (default: the current task).
+        :return: w, shape (feature_dim,).
+        """
+        return self.task if w is None else validate_task(w, self.feature_dim)
+
+
+class SoftSFMixin(SFOffPolicyMixin):
+    """
+    The soft successor-feature critic shared by CPeSFA-SAC and CPeSFA-Discrete (paper §4.4, DESIGN §4):
+    ψ ∈ R^(d+1) whose last component is the discounted entropy bonus, so the soft Q-value is ψᵀw̄ with
+    w̄ = [w, 1] (cached as ``_task_bar``); SAC's entropy-coefficient step; the loss selected by
+    ``sf_loss``; the training loop around :meth:`_gradient_step`. The host is an SB3 ``SAC``.
+    """
+
+    sf_loss: SFLoss
+    device: th.device
+    tau: float
+    target_update_interval: int
+    actor: Any  # SB3's SAC actor, or a discrete actor
+    critic: SFCritic
+    critic_target: SFCritic
+    policy: Any
+    replay_buffer: PhiReplayBuffer
+    ent_coef_optimizer: th.optim.Adam | None
+    log_ent_coef: th.Tensor | None
+    ent_coef_tensor: th.Tensor
+    target_entropy: float | str
+    batch_norm_stats: list[th.Tensor]
+    batch_norm_stats_target: list[th.Tensor]
+    _vec_normalize_env: VecNormalize | None
+    _n_updates: int
+    logger: Any
+    _task_bar: th.Tensor
+
+    def _create_aliases(self) -> None:
+        super()._create_aliases()  # type: ignore[misc]
+        # The layers χπ encodes, looked up once: the encoder reads their current parameters each call.
+        self._actor_layers = linear_layers(self.actor)
+        self._critic_params = list(self.critic.parameters())
+        self._critic_target_params = list(self.critic_target.parameters())
+
+    def _on_task_changed(self) -> None:
+        # w̄ = [w, 1]: the last ψ component is the discounted entropy bonus.
+        self._task_bar = th.as_tensor(np.append(self.task, 1.0), dtype=th.float32, device=self.device)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [
+            *super()._excluded_save_params(),
+            "_task_bar",
+            "_actor_layers",
+            "_critic_params",
+            "_critic_target_params",
+        ]
+
+    def _q_weights(self, w: object | None) -> np.ndarray:
+        return np.append(super()._q_weights(w), 1.0)  # w̄ = [w, 1]
+
+    def _entropy_coef(self, log_prob: th.Tensor, ent_coef_losses: list[float]) -> th.Tensor:
+        """
+        SAC's entropy coefficient for this gradient step, optimised first when it is learned.
+
+        :param log_prob: log π(a|s) of the sampled states, shape (batch, 1) (discrete SAC: its
+            expectation under π, i.e. minus the entropy).
+        :param ent_coef_losses: Where the entropy-coefficient loss is logged.
+        :return: α.
+        """
+        if self.ent_coef_optimizer is None or self.log_ent_coef is None:
+            return self.ent_coef_tensor
+        ent_coef = th.exp(self.log_ent_coef.detach())
+        assert isinstance(self.target_entropy, float)
+        ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+        ent_coef_losses.append(ent_coef_loss.item())
+        self.ent_coef_optimizer.zero_grad()
+        ent_coef_loss.backward()
+        self.ent_coef_optimizer.step()
+        return ent_coef
+
+    def sf_critic_loss(self, psi: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """
+        The critic loss selected by ``sf_loss``, summed over heads (as SAC's critic loss).
+
+        :param psi: ψ of the sampled pairs, shape (batch, n_critics, d+1).
+        :param target: y, shape (batch, d+1).
+        :return: The scalar loss.
+        """
+        return sf_td_loss(psi, target, self.sf_loss, self._task_bar)
+
+    def _gradient_step(
+        self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
+    ) -> tuple[float, float, float]:
+        """
+        One update of the entropy coefficient, the critic (with its policy encoder) and the actor.
+
+        :param data: A replay sample.
+        :param ent_coef_losses: Where :meth:`_entropy_coef` logs its loss.
+        :return: α, the critic loss and the actor loss.
+        """
+        raise NotImplementedError
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)  # type: ignore[attr-defined]
+
+        ent_coef_losses: list[float] = []
+        ent_coefs: list[float] = []
+        actor_losses: list[float] = []
+        critic_losses: list[float] = []
+        for gradient_step in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            assert isinstance(data, PhiReplayBufferSamples)
+            ent_coef, critic_loss, actor_loss = self._gradient_step(data, ent_coef_losses)
+            ent_coefs.append(ent_coef)
+            critic_losses.append(critic_loss)
+            actor_losses.append(actor_loss)
+            if gradient_step % self.target_update_interval == 0:
+                # The target critic holds the target encoder, so this is also θp⁻ ← τθp + (1-τ)θp⁻.
+                polyak_update(self._critic_params, self._critic_target_params, self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+        if ent_coef_losses:
+            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
+
+
+class DiscreteSFMixin(SFOffPolicyMixin):
+    """
+    ``successor_features`` and ``q_values`` of a model with a ``Discrete`` action space, from
+    :meth:`_psi_all_actions` (ψ of every head and action). Every discrete model answers the same way:
+    Q of all actions per head, shape (n, n_heads, n_actions), or per head at given actions, (n, n_heads).
+    """
+
+    policy: BasePolicy
+    action_space: spaces.Space
+
+    def _psi_all_actions(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        :param obs: Observations as a tensor, batch first.
+        :return: ψ of every head and action, shape (n, n_heads, n_actions, dim).
+        """
+        raise NotImplementedError
+
+    def successor_features(self, obs: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        """
+        ψ of the model at the given states, for all actions or the given ones.
+
+        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param actions: Action indices, shape (n,) (or ``None`` for all actions).
+        :return: ψ, shape (n, n_heads, n_actions, dim), or (n, n_heads, dim) at ``actions``.
+        """
+        obs_tensor, _ = self.policy.obs_to_tensor(obs)
+        with th.no_grad():
+            psi = self._psi_all_actions(obs_tensor).cpu().numpy()
+        if actions is None:
+            return psi
+        assert isinstance(self.action_space, spaces.Discrete)
+        n_actions = int(self.action_space.n)
+        acts = np.asarray(actions)
+        if acts.size != len(psi) or not np.issubdtype(acts.dtype, np.integer):
+            raise ValueError(f"Expected {len(psi)} integer actions (shape ({len(psi)},)), got {acts!r}.")
+        acts = acts.reshape(-1)
+        if acts.min() < 0 or acts.max() >= n_actions:
+            raise ValueError(f"Actions must lie in 0..{n_actions - 1}, got {acts.tolist()}.")
+        return psi[np.arange(len(psi)), :, acts]
+
+    def q_values(
+        self, obs: np.ndarray, actions: np.ndarray | None = None, w: object | None = None
+    ) -> np.ndarray:
+        """
+        Q-values ψᵀw (soft Q ψᵀ[w, 1] for discrete SAC) of every head.
+
+        :param obs: Observations, shape (n, *obs_shape).
+        :param actions: Action indices, shape (n,), or ``None`` for all actions.
+        :param w: Task weights (default: the current task).
+        :return: Q, shape (n, n_heads, n_actions), or (n, n_heads) at ``actions``.
+        """
+        return self.successor_features(obs, actions) @ self._q_weights(w)

@@ -1,0 +1,237 @@
+"""Value-based successor-feature algorithms on SB3's DQN: the pieces SF-DQN and PeSFA share."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import DQN
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs, Schedule
+from stable_baselines3.dqn.policies import DQNPolicy
+from torch import nn
+
+from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin
+
+#: Paper Tables 3 and 4: the ψ network is MLP([256, 256]).
+DEFAULT_PSI_ARCH: list[int] = [256, 256]
+
+
+class TaskQNetwork(BasePolicy):
+    """
+    A successor-feature network in the place of DQN's Q-network: it gives ψ of every head and action
+    (:meth:`psi_all`) and holds the task w (a buffer, saved with the weights), so that its Q-values are
+    ``max_heads ψᵀw`` — generalised policy improvement (GPI; Barreto et al. 2017) over its heads, plain
+    greedy Q for one head. Subclasses build the ψ heads and implement :meth:`psi_all`.
+
+    :param observation_space: Observation space.
+    :param action_space: A ``Discrete`` action space.
+    :param features_extractor: Network turning observations into features.
+    :param features_dim: Size of the extractor's output.
+    :param feature_dim: Number d of successor features.
+    :param net_arch: Hidden sizes of the ψ network.
+    :param activation_fn: Activation of the hidden layers.
+    :param normalize_images: Whether to divide images by 255.
+    """
+
+    action_space: spaces.Discrete
+    task: th.Tensor
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        feature_dim: int,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor=features_extractor,
+            normalize_images=normalize_images,
+        )
+        self.features_dim = features_dim
+        self.feature_dim = feature_dim
+        self.net_arch = list(DEFAULT_PSI_ARCH if net_arch is None else net_arch)
+        self.activation_fn = activation_fn
+        self.n_actions = int(action_space.n)
+        self.register_buffer("task", th.zeros(feature_dim))  # (d,)
+
+    def set_task(self, w: np.ndarray) -> None:
+        """
+        :param w: The (validated) task weights, shape (feature_dim,).
+        """
+        self.task.copy_(th.as_tensor(w, dtype=th.float32))
+
+    def psi_all(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        :param obs: Observations, batch first.
+        :return: ψ of every head and action, shape (batch, n_heads, n_actions, feature_dim).
+        """
+        raise NotImplementedError
+
+    def forward(self, obs: PyTorchObs) -> th.Tensor:
+        """
+        :param obs: Observations, batch first.
+        :return: GPI Q-values ``max_heads ψᵀw``, shape (batch, n_actions).
+        """
+        return (self.psi_all(obs) @ self.task).max(dim=1).values
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self(observation).argmax(dim=1).reshape(-1)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            net_arch=self.net_arch,
+            features_dim=self.features_dim,
+            feature_dim=self.feature_dim,
+            activation_fn=self.activation_fn,
+            features_extractor=self.features_extractor,
+        )
+        return data
+
+
+class SFValuePolicy(DQNPolicy):
+    """
+    SB3's :class:`~stable_baselines3.dqn.policies.DQNPolicy` whose Q-network (and its target) is a
+    :class:`TaskQNetwork` of class :attr:`network_class`, built with :meth:`_network_kwargs`.
+
+    :param observation_space: Observation space.
+    :param action_space: A ``Discrete`` action space.
+    :param lr_schedule: Learning-rate schedule.
+    :param feature_dim: Number d of successor features.
+    :param net_arch: Hidden sizes of the ψ network (default: paper Tables 3-4, [256, 256]).
+    :param kwargs: Passed to :class:`~stable_baselines3.dqn.policies.DQNPolicy`.
+    """
+
+    network_class: ClassVar[type[TaskQNetwork]]
+    q_net: TaskQNetwork  # type: ignore[assignment]
+    q_net_target: TaskQNetwork  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        lr_schedule: Schedule,
+        feature_dim: int,
+        net_arch: list[int] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.feature_dim = feature_dim
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=list(DEFAULT_PSI_ARCH if net_arch is None else net_arch),
+            **kwargs,
+        )
+
+    def _network_kwargs(self) -> dict[str, Any]:
+        """Constructor arguments of the network beyond DQN's."""
+        return {"feature_dim": self.feature_dim}
+
+    def make_q_net(self) -> TaskQNetwork:  # type: ignore[override]
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return self.network_class(**net_args, **self._network_kwargs()).to(self.device)
+
+    def set_task(self, w: np.ndarray) -> None:
+        """
+        Give the task to the network and its target (for the greedy action).
+
+        :param w: The (validated) task weights, shape (feature_dim,).
+        """
+        self.q_net.set_task(w)
+        self.q_net_target.set_task(w)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(self._network_kwargs())
+        return data
+
+
+class SFValueAlgorithm(DiscreteSFMixin, DQN):
+    """
+    SB3's :class:`~stable_baselines3.DQN` (ε-greedy exploration, target network, replay) for a
+    successor-feature network: the :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` gives φ, the
+    task reaches the network, and :meth:`train` minimises :meth:`_loss`. Defaults that differ from
+    DQN's follow the paper's Tables 3-4 (learning rate, minibatch size).
+
+    :param policy: The policy class or alias.
+    :param env: An SF task env with a ``Discrete`` action space, or its id.
+    :param task: First task weights (default: the env's current task).
+    :param learning_rate: Learning rate (paper Tables 3-4).
+    :param batch_size: Minibatch size (paper Tables 3-4).
+    :param kwargs: Passed to :class:`stable_baselines3.DQN`.
+    """
+
+    policy: SFValuePolicy
+    q_net: TaskQNetwork  # type: ignore[assignment]
+    q_net_target: TaskQNetwork  # type: ignore[assignment]
+    replay_buffer: PhiReplayBuffer
+    action_space: spaces.Discrete
+
+    def __init__(
+        self,
+        policy: str | type[SFValuePolicy],
+        env: GymEnv | str | None,
+        task: object | None = None,
+        learning_rate: float = 1e-3,
+        batch_size: int = 128,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        kwargs.setdefault("replay_buffer_class", PhiReplayBuffer)
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]
+            learning_rate=learning_rate,
+            batch_size=batch_size,
+            _init_setup_model=False,
+            **kwargs,
+        )
+        self._initial_task = task
+        if _init_setup_model:
+            self._setup_model()
+
+    def _on_task_changed(self) -> None:
+        self.policy.set_task(self.task)
+
+    def _psi_all_actions(self, obs: PyTorchObs) -> th.Tensor:
+        return self.q_net.psi_all(obs)  # (n, n_heads, |A|, d)
+
+    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, float]]:
+        """
+        The training loss of one minibatch.
+
+        :param data: A replay sample.
+        :return: The loss and the values to log (``train/<key>``).
+        """
+        raise NotImplementedError
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        logs: dict[str, list[float]] = {}
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            assert isinstance(data, PhiReplayBufferSamples)
+            loss, values = self._loss(data)
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+            for key, value in values.items():
+                logs.setdefault(key, []).append(value)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values_of_key in logs.items():
+            self.logger.record(f"train/{key}", np.mean(values_of_key))

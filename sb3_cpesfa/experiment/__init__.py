@@ -1,0 +1,39 @@
+"""The experiment layer behind the ``cpesfa`` CLI: algorithms and envs by name, zoo configs, run folders,
+training with task schedules, evaluation of saved models and plots (:mod:`.plotting`, imported on use)."""
+
+from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, EnvFacts, get_algo, register_algo
+from sb3_cpesfa.experiment.config import ResolvedConfig, parse_hyperparams, resolve_config
+from sb3_cpesfa.experiment.envs import ENV_ALIASES, EnvSpec, env_name, list_envs, resolve_env
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.evaluate import Evaluation, TaskEvaluation, evaluate_model
+from sb3_cpesfa.experiment.run import Experiment, RunResult, TaskResult, TrainOptions, prepare, run, train
+from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
+
+__all__ = [
+    "ALGOS",
+    "ENV_ALIASES",
+    "AlgoSpec",
+    "ConfigError",
+    "EnvFacts",
+    "EnvSpec",
+    "Evaluation",
+    "Experiment",
+    "ResolvedConfig",
+    "RunResult",
+    "TaskEvaluation",
+    "TaskList",
+    "TaskResult",
+    "TrainOptions",
+    "env_name",
+    "evaluate_model",
+    "get_algo",
+    "list_envs",
+    "parse_hyperparams",
+    "prepare",
+    "register_algo",
+    "resolve_config",
+    "resolve_env",
+    "resolve_tasks",
+    "run",
+    "train",
+]

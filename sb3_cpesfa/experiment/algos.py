@@ -1,0 +1,236 @@
+"""The algorithms the CLI can train, by CLI name: a registry that one entry per algorithm extends."""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_cpesfa.common.buffers import PhiReplayBuffer
+from sb3_cpesfa.cpesfa_sac import CPeSFASAC
+from sb3_cpesfa.cpesfa_sac.policies import DEFAULT_NET_ARCH
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.saved_models import SavedModel
+
+
+@dataclass(frozen=True)
+class EnvFacts:
+    """
+    What an algorithm entry may derive constructor arguments from.
+
+    :param feature_dim: The env's number of successor features d.
+    :param observation_space: The env's observation space.
+    :param action_space: The env's action space.
+    """
+
+    feature_dim: int
+    observation_space: spaces.Space
+    action_space: spaces.Space
+
+
+def _frozen(mapping: Mapping[str, Any] | None = None) -> Mapping[str, Any]:
+    return MappingProxyType(dict(mapping or {}))
+
+
+@dataclass(frozen=True)
+class AlgoSpec:
+    """
+    One algorithm of the registry.
+
+    :param name: The CLI name (``--algo``) and the name of its ``zoo_configs/<name>.yml``.
+    :param algo_class: The SB3 algorithm class.
+    :param action_spaces: The action space types it supports.
+    :param summary: One line for ``cpesfa list``.
+    :param defaults: Config-level hyperparameters (YAML values) under the zoo_configs entry, used
+        in full for an env the file has no entry for.
+    :param fixed: Hyperparameters (YAML values) that make this algorithm what it is (e.g. ``sf-sac``
+        is CPeSFA-SAC with ``policy_kwargs.repr_dim: 0``); a config may repeat them but not change them.
+    :param derived: Constructor kwargs computed from the env (e.g. a φ replay buffer's
+        ``feature_dim``); like ``fixed``, not settable from a config.
+    :param saved_check: An extra test of a saved model, for algorithms that share a policy class.
+    :param policy: The policy alias to build.
+    """
+
+    name: str
+    algo_class: type[BaseAlgorithm]
+    action_spaces: tuple[type[spaces.Space], ...]
+    summary: str
+    defaults: Mapping[str, Any] = field(default_factory=_frozen)
+    fixed: Mapping[str, Any] = field(default_factory=_frozen)
+    derived: Callable[[EnvFacts], dict[str, Any]] | None = None
+    saved_check: Callable[[SavedModel], bool] | None = None
+    policy: str = "MlpPolicy"
+
+    @property
+    def policy_class(self) -> type[BasePolicy]:
+        """The policy class that :attr:`policy` names."""
+        return self.algo_class.policy_aliases[self.policy]
+
+    def supports(self, action_space: spaces.Space) -> bool:
+        """
+        :param action_space: An env's action space.
+        :return: Whether this algorithm can act in it.
+        """
+        return isinstance(action_space, self.action_spaces)
+
+    def matches(self, saved: SavedModel) -> bool:
+        """
+        Whether a saved model was trained by this algorithm.
+
+        :param saved: The facts read from the model's zip.
+        :return: True if the policy class matches and :attr:`saved_check` (if any) agrees.
+        """
+        policy = self.policy_class
+        if saved.policy_module != policy.__module__:
+            return False
+        if saved.policy_name is not None and saved.policy_name != policy.__name__:
+            return False
+        return self.saved_check is None or self.saved_check(saved)
+
+    def action_space_names(self) -> str:
+        """The supported action space types as text, e.g. ``"Box"``."""
+        return ", ".join(space.__name__ for space in self.action_spaces)
+
+
+#: The registry: CLI name -> algorithm. Add one with :func:`register_algo`.
+ALGOS: dict[str, AlgoSpec] = {}
+
+
+def register_algo(spec: AlgoSpec) -> AlgoSpec:
+    """
+    Add an algorithm to the registry.
+
+    :param spec: The entry.
+    :return: The same entry.
+    :raises ValueError: if its name is taken.
+    """
+    if spec.name in ALGOS:
+        raise ValueError(f"An algorithm named {spec.name!r} is already registered.")
+    ALGOS[spec.name] = spec
+    return spec
+
+
+def get_algo(name: str) -> AlgoSpec:
+    """
+    Look up an algorithm by CLI name.
+
+    :param name: E.g. ``"cpesfa-sac"``.
+    :return: Its entry.
+    :raises ConfigError: for an unknown name (with the closest names).
+    """
+    if name in ALGOS:
+        return ALGOS[name]
+    close = difflib.get_close_matches(name, list(ALGOS), n=3, cutoff=0.5)
+    hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    raise ConfigError(f"Unknown algorithm {name!r}.{hint} Available: {', '.join(ALGOS)}.")
+
+
+def check_action_space(spec: AlgoSpec, env_id: str, action_space: spaces.Space) -> None:
+    """
+    :param spec: The algorithm.
+    :param env_id: The env's id (for the message).
+    :param action_space: The env's action space.
+    :raises ConfigError: if the algorithm cannot act in it, naming the algorithms that can.
+    """
+    if spec.supports(action_space):
+        return
+    able = [name for name, other in ALGOS.items() if other.supports(action_space)]
+    kind = type(action_space).__name__
+    which = (
+        f"algorithms for {kind} actions: {', '.join(able)}"
+        if able
+        else f"no algorithm for {kind} actions yet"
+    )
+    raise ConfigError(
+        f"{spec.name} does not support the {kind} action space of {env_id} "
+        f"(it needs {spec.action_space_names()}); {which}."
+    )
+
+
+def algo_of_saved_model(saved: SavedModel) -> AlgoSpec:
+    """
+    The registered algorithm that trained a saved model.
+
+    :param saved: The facts read from its zip.
+    :return: The algorithm.
+    :raises ConfigError: if no registered algorithm matches.
+    """
+    for spec in ALGOS.values():
+        if spec.matches(saved):
+            return spec
+    policy = f"{saved.policy_module}.{saved.policy_name or '?'}"
+    raise ConfigError(
+        f"{saved.path} was not saved by a supported algorithm (its policy class is {policy}); "
+        f"supported: {', '.join(ALGOS)}."
+    )
+
+
+def _has_phi_buffer(saved: SavedModel) -> bool:
+    return saved.replay_buffer_module == PhiReplayBuffer.__module__
+
+
+def _repr_dim_is_zero(saved: SavedModel) -> bool:
+    return saved.policy_kwargs.get("repr_dim") == 0
+
+
+def _phi_buffer(env: EnvFacts) -> dict[str, Any]:
+    return {"replay_buffer_class": PhiReplayBuffer, "replay_buffer_kwargs": {"feature_dim": env.feature_dim}}
+
+
+#: Paper Table 2's optimiser and network sizes (CPeSFASAC's own defaults), given to the plain-SAC
+#: baselines too, so that an env without a zoo_configs entry still compares like with like.
+TABLE_2_SAC: Mapping[str, Any] = _frozen(
+    {
+        "learning_rate": 1e-3,
+        "batch_size": 128,
+        "policy_kwargs": {"net_arch": {key: list(sizes) for key, sizes in DEFAULT_NET_ARCH.items()}},
+    }
+)
+
+register_algo(
+    AlgoSpec(
+        name="cpesfa-sac",
+        algo_class=CPeSFASAC,
+        action_spaces=(spaces.Box,),
+        summary="CPeSFA-SAC: SF critic ψ(s, a, χπ) with the actor's own policy representation",
+        saved_check=lambda saved: not _repr_dim_is_zero(saved),
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="sf-sac",
+        algo_class=CPeSFASAC,
+        action_spaces=(spaces.Box,),
+        summary="CPeSFA-SAC without policy representation (repr_dim 0): what OPR adds",
+        fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
+        saved_check=_repr_dim_is_zero,
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="sac",
+        algo_class=SAC,
+        action_spaces=(spaces.Box,),
+        summary="SB3 SAC as is: its buffer keeps old rewards after a task switch (naive baseline)",
+        defaults=TABLE_2_SAC,
+        saved_check=lambda saved: not _has_phi_buffer(saved),
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="sac-relabel",
+        algo_class=SAC,
+        action_spaces=(spaces.Box,),
+        summary="SB3 SAC with the φ replay buffer: rewards relabelled for the current task",
+        defaults=TABLE_2_SAC,
+        derived=_phi_buffer,
+        saved_check=_has_phi_buffer,
+    )
+)

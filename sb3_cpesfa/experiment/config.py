@@ -1,0 +1,353 @@
+"""Hyperparameters: ``zoo_configs/<algo>.yml`` keyed by env id, merged with ``-params key:value`` overrides.
+
+Everything is data: YAML is read with a safe loader, values given on the command line are YAML scalars
+or flow mappings (``policy_kwargs:{net_arch:[16],repr_dim:4}``); nothing is ``eval``'d. Every key is
+checked against the algorithm's constructor (including the SB3 base classes it forwards ``**kwargs`` to)
+and ``policy_kwargs`` against its policy's.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import inspect
+import os
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from torch import nn
+
+from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts
+from sb3_cpesfa.experiment.errors import ConfigError
+
+#: Settings of the run (not of the model) that a config may hold, with their defaults and minimums.
+RUN_DEFAULTS: dict[str, int] = {"steps_per_task": 10_000, "eval_freq": 1_000, "eval_episodes": 5, "n_envs": 1}
+RUN_MINIMUMS: dict[str, int] = {"steps_per_task": 1, "eval_freq": 0, "eval_episodes": 1, "n_envs": 1}
+#: Constructor parameters the runner sets itself.
+RESERVED_KEYS: frozenset[str] = frozenset({"self", "env", "task", "_init_setup_model"})
+#: Policy parameters the algorithm sets itself.
+RESERVED_POLICY_KEYS: frozenset[str] = frozenset(
+    {"self", "observation_space", "action_space", "lr_schedule", "feature_dim"}
+)
+#: ``policy_kwargs.activation_fn`` by name (configs are data, so classes are named, not imported).
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "relu": nn.ReLU,
+    "tanh": nn.Tanh,
+    "elu": nn.ELU,
+    "leaky_relu": nn.LeakyReLU,
+    "gelu": nn.GELU,
+    "silu": nn.SiLU,
+}
+
+# YAML 1.1 reads "1e-3" as a string; accept the exponent forms of YAML 1.2 as floats.
+_FLOAT = re.compile(
+    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""",
+    re.X,
+)
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2 floats (``1e-3``)."""
+
+
+_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
+
+
+def load_yaml(text: str) -> Any:
+    """
+    Parse YAML safely (no Python objects), with ``1e-3`` read as a float.
+
+    :param text: The YAML text.
+    :return: The data.
+    :raises yaml.YAMLError: for invalid YAML.
+    """
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: safe
+
+
+def default_config_dir() -> Path | None:
+    """The repository's ``zoo_configs/`` folder (beside the package), or ``None`` if not there."""
+    folder = Path(__file__).resolve().parents[2] / "zoo_configs"
+    return folder if folder.is_dir() else None
+
+
+def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """
+    Read a zoo config file: a mapping from env id to a mapping of hyperparameters.
+
+    :param path: The YAML file.
+    :return: Its content.
+    :raises ConfigError: for a missing file, invalid YAML or the wrong structure.
+    """
+    file = Path(path)
+    if not file.is_file():
+        raise ConfigError(f"Config file not found: {file}")
+    try:
+        data = load_yaml(file.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{file} is not valid YAML: {err}") from err
+    if data is None:
+        return {}
+    if not isinstance(data, dict) or not all(isinstance(entry, dict) for entry in data.values()):
+        raise ConfigError(f"{file} must map env ids to mappings of hyperparameters.")
+    return data
+
+
+def zoo_entry(
+    algo: AlgoSpec, env_id: str, conf_file: str | os.PathLike[str] | None
+) -> tuple[dict[str, Any], Path | None]:
+    """
+    The hyperparameters of an env in a zoo config: ``conf_file`` if given (the env must be in it),
+    else ``zoo_configs/<algo>.yml`` (an env not in it gets the algorithm's defaults only).
+
+    :param algo: The algorithm.
+    :param env_id: The env id (the key in the file).
+    :param conf_file: A config file given by the user (``-conf``).
+    :return: The entry (``{}`` if none) and the file it came from (``None`` if none).
+    :raises ConfigError: for a bad file, or a ``conf_file`` without the env.
+    """
+    if conf_file is not None:
+        data = read_config_file(conf_file)
+        if env_id not in data:
+            raise ConfigError(
+                f"{conf_file} has no entry for {env_id}; its entries: {', '.join(map(str, data)) or 'none'}."
+            )
+        return copy.deepcopy(data[env_id]), Path(conf_file)
+    folder = default_config_dir()
+    file = None if folder is None else folder / f"{algo.name}.yml"
+    if file is None or not file.is_file():
+        return {}, None
+    data = read_config_file(file)
+    return (copy.deepcopy(data[env_id]), file) if env_id in data else ({}, None)
+
+
+def _space_flow_colons(text: str) -> str:
+    """Write ``{a:1}`` as ``{a: 1}`` (YAML needs the space) inside flow collections, outside quotes."""
+    out: list[str] = []
+    depth, quote = 0, ""
+    for i, char in enumerate(text):
+        out.append(char)
+        if quote:
+            quote = "" if char == quote else quote
+        elif char in "'\"":
+            quote = char
+        elif char in "{[":
+            depth += 1
+        elif char in "}]":
+            depth -= 1
+        elif char == ":" and depth > 0 and i + 1 < len(text) and text[i + 1] not in " \t":
+            out.append(" ")
+    return "".join(out)
+
+
+def parse_hyperparams(items: Iterable[str]) -> dict[str, Any]:
+    """
+    Parse ``key:value`` overrides (rl-zoo3's ``-params``); each value is a YAML scalar or flow
+    collection, e.g. ``learning_rate:1e-3``, ``policy_kwargs:{net_arch:[16],repr_dim:4}``.
+
+    :param items: The overrides.
+    :return: The hyperparameters.
+    :raises ConfigError: for an item without ``key:`` or a value that is not valid YAML.
+    """
+    result: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition(":")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError(f"Bad hyperparameter {item!r}: write key:value, e.g. learning_rate:0.001.")
+        try:
+            result[key] = load_yaml(_space_flow_colons(value.strip())) if value.strip() else None
+        except yaml.YAMLError as err:
+            raise ConfigError(f"Bad value for hyperparameter {key!r} ({value!r}): {err}") from err
+    return result
+
+
+def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    Merge two hyperparameter mappings: nested mappings merge key by key, other values are replaced.
+
+    :param base: The lower-priority mapping.
+    :param override: The higher-priority mapping.
+    :return: A new merged mapping (the inputs are not changed).
+    """
+    merged = copy.deepcopy(dict(base))
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = deep_merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def constructor_params(cls: type) -> set[str]:
+    """
+    The parameter names of ``cls.__init__`` and, while a constructor forwards ``**kwargs``, of its
+    base classes' constructors.
+
+    :param cls: A class.
+    :return: The names (without ``*args``/``**kwargs``).
+    """
+    names: set[str] = set()
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass) or klass is object:
+            continue
+        params = inspect.signature(vars(klass)["__init__"]).parameters.values()
+        names.update(p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD))
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            break
+    return names
+
+
+def valid_keys(algo: AlgoSpec) -> set[str]:
+    """
+    :param algo: The algorithm.
+    :return: The keys a config of it may hold: its constructor's parameters and the run settings.
+    """
+    return (constructor_params(algo.algo_class) - RESERVED_KEYS) | set(RUN_DEFAULTS)
+
+
+def _unknown_key(key: str, valid: Iterable[str], where: str) -> ConfigError:
+    valid = sorted(valid)
+    close = difflib.get_close_matches(key, valid, n=1)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    return ConfigError(f"Unknown hyperparameter {key!r} in {where}.{hint} Valid keys: {', '.join(valid)}.")
+
+
+def validate_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any], where: str) -> None:
+    """
+    Check the keys of a hyperparameter mapping (and of its ``policy_kwargs``) and the run settings.
+
+    :param algo: The algorithm.
+    :param hyperparams: YAML-level hyperparameters.
+    :param where: Where they come from, for messages (e.g. a file name or ``"-params"``).
+    :raises ConfigError: for an unknown key, a reserved key or a bad run setting.
+    """
+    valid = valid_keys(algo)
+    for key in hyperparams:
+        if key in RESERVED_KEYS:
+            raise ConfigError(
+                f"{key!r} in {where} is set by the runner (from --env and --tasks), not a config."
+            )
+        if key not in valid:
+            raise _unknown_key(key, valid, where)
+    policy_kwargs = hyperparams.get("policy_kwargs")
+    if policy_kwargs is not None:
+        if not isinstance(policy_kwargs, Mapping):
+            raise ConfigError(f"policy_kwargs in {where} must be a mapping, got {policy_kwargs!r}.")
+        valid_policy = constructor_params(algo.policy_class) - RESERVED_POLICY_KEYS
+        for key in policy_kwargs:
+            if key not in valid_policy:
+                raise _unknown_key(
+                    f"policy_kwargs.{key}", {f"policy_kwargs.{k}" for k in valid_policy}, where
+                )
+        activation = policy_kwargs.get("activation_fn")
+        if activation is not None and (
+            not isinstance(activation, str) or activation.lower() not in ACTIVATIONS
+        ):
+            raise ConfigError(
+                f"policy_kwargs.activation_fn in {where} must name one of {', '.join(ACTIVATIONS)}; "
+                f"got {activation!r}."
+            )
+    for key, minimum in RUN_MINIMUMS.items():
+        value = hyperparams.get(key, minimum)
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise ConfigError(f"{key} must be an integer >= {minimum}, got {value!r} (in {where}).")
+
+
+def _check_fixed(
+    algo: AlgoSpec, hyperparams: Mapping[str, Any], fixed: Mapping[str, Any], path: str = ""
+) -> None:
+    for key, value in fixed.items():
+        if key not in hyperparams:
+            continue
+        given = hyperparams[key]
+        if isinstance(value, Mapping) and isinstance(given, Mapping):
+            _check_fixed(algo, given, value, f"{path}{key}.")
+        elif given != value:
+            raise ConfigError(
+                f"{algo.name} fixes {path}{key} to {value!r} (that is what makes it {algo.name}); "
+                f"the config sets {given!r}."
+            )
+
+
+@dataclass(frozen=True)
+class ResolvedConfig:
+    """
+    The hyperparameters of a run after merging and checking.
+
+    :param hyperparams: YAML-level hyperparameters, run settings included (what ``config.yml`` holds).
+    :param source: The zoo config file the env's entry came from (``None``: algorithm defaults only).
+    """
+
+    hyperparams: dict[str, Any]
+    source: Path | None
+
+    def run_setting(self, key: str) -> int:
+        """
+        :param key: One of :data:`RUN_DEFAULTS`.
+        :return: Its value.
+        """
+        return int(self.hyperparams.get(key, RUN_DEFAULTS[key]))
+
+
+def resolve_config(
+    algo: AlgoSpec,
+    env_id: str,
+    conf_file: str | os.PathLike[str] | None = None,
+    overrides: Mapping[str, Any] | Sequence[str] = (),
+) -> ResolvedConfig:
+    """
+    Merge (lowest first) the run defaults, the algorithm's defaults, the zoo config entry of the env and
+    the overrides; check every key; apply the algorithm's fixed hyperparameters.
+
+    :param algo: The algorithm.
+    :param env_id: The env id.
+    :param conf_file: A config file to use instead of ``zoo_configs/<algo>.yml``.
+    :param overrides: ``key:value`` strings (``-params``) or a mapping.
+    :return: The resolved config.
+    :raises ConfigError: for any invalid input.
+    """
+    entry, source = zoo_entry(algo, env_id, conf_file)
+    validate_hyperparams(algo, entry, str(source))
+    extra = parse_hyperparams(overrides) if not isinstance(overrides, Mapping) else dict(overrides)
+    validate_hyperparams(algo, extra, "-params")
+    merged = deep_merge(deep_merge(deep_merge(RUN_DEFAULTS, algo.defaults), entry), extra)
+    _check_fixed(algo, merged, algo.fixed)
+    merged = deep_merge(merged, algo.fixed)
+    validate_hyperparams(algo, merged, "the merged config")
+    return ResolvedConfig(merged, source)
+
+
+def model_kwargs(algo: AlgoSpec, config: ResolvedConfig, env: EnvFacts) -> dict[str, Any]:
+    """
+    The constructor kwargs of the algorithm from a resolved config: run settings removed, named
+    activations turned into classes, ``train_freq`` lists into tuples, and the env-derived kwargs added.
+
+    :param algo: The algorithm.
+    :param config: The resolved config.
+    :param env: Facts of the env.
+    :return: Keyword arguments for ``algo.algo_class(policy, env, **kwargs)``.
+    :raises ConfigError: if a derived kwarg is also set by the config.
+    """
+    kwargs = {
+        key: copy.deepcopy(value) for key, value in config.hyperparams.items() if key not in RUN_DEFAULTS
+    }
+    kwargs.setdefault("policy", algo.policy)
+    policy_kwargs = kwargs.get("policy_kwargs")
+    if isinstance(policy_kwargs, dict) and isinstance(policy_kwargs.get("activation_fn"), str):
+        policy_kwargs["activation_fn"] = ACTIVATIONS[policy_kwargs["activation_fn"].lower()]
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    derived = algo.derived(env) if algo.derived is not None else {}
+    for key in derived:
+        if key in kwargs:
+            raise ConfigError(f"{algo.name} sets {key} itself (from the env); remove it from the config.")
+    kwargs.update(derived)
+    return kwargs

@@ -1,0 +1,240 @@
+"""Which environments the experiment layer can run: CLI aliases, SF task envs and MO-Gymnasium envs."""
+
+from __future__ import annotations
+
+import difflib
+import importlib.util
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.registration import registry
+
+from sb3_cpesfa.envs import ENV_FAMILIES, make_mo_env
+from sb3_cpesfa.experiment.errors import ConfigError
+
+#: Short CLI names of the package's environments.
+ENV_ALIASES: dict[str, str] = {
+    "reacher": "cpesfa/Reacher-v0",
+    "reacher-discrete": "cpesfa/ReacherDiscrete-v0",
+    "grid-world": "cpesfa/GridWorld-v0",
+    "point-maze": "cpesfa/PointMaze-v0",
+}
+
+
+def env_name(env_id: str) -> str:
+    """
+    The env id as a file name, as rl-zoo3 writes it (``"/"`` becomes ``"-"``).
+
+    :param env_id: A Gymnasium id, e.g. ``"cpesfa/Reacher-v0"``.
+    :return: E.g. ``"cpesfa-Reacher-v0"``.
+    """
+    return env_id.replace("/", "-")
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """
+    An environment the experiment layer can build.
+
+    :param env_id: The Gymnasium id.
+    :param family: The task family of its task table (:data:`sb3_cpesfa.tasks.TASK_TABLES`), or
+        ``None`` for an env without one (only literal task weights make sense there).
+    :param multi_objective: Build it with :func:`~sb3_cpesfa.envs.make_mo_env` (an MO-Gymnasium env
+        whose vector reward becomes φ).
+    """
+
+    env_id: str
+    family: str | None = None
+    multi_objective: bool = False
+
+    @property
+    def name(self) -> str:
+        """The id as used in file names (:func:`env_name`)."""
+        return env_name(self.env_id)
+
+    def make(self, render_mode: str | None = None) -> gym.Env:
+        """
+        Build one instance.
+
+        :param render_mode: Gymnasium render mode (``None``: no rendering).
+        :return: An SF task env.
+        """
+        kwargs: dict[str, Any] = {} if render_mode is None else {"render_mode": render_mode}
+        if self.multi_objective:
+            return make_mo_env(self.env_id, **kwargs)
+        return gym.make(self.env_id, **kwargs)
+
+
+def feature_dim(env: gym.Env) -> int:
+    """
+    The number d of successor features of an SF task env (through any wrappers).
+
+    :param env: The env.
+    :return: ``feature_dim``.
+    """
+    return int(env.get_wrapper_attr("feature_dim"))
+
+
+def set_env_task(env: gym.Env, w: np.ndarray) -> None:
+    """
+    Set the task of an SF task env (through any wrappers).
+
+    :param env: The env.
+    :param w: The task weights.
+    """
+    env.get_wrapper_attr("set_task")(w)
+
+
+def upper_bound(env: gym.Env, w: np.ndarray) -> float | None:
+    """
+    The env's bound on an episode's return under task ``w`` (``upper_bound(w)`` of the SF contract).
+
+    :param env: The env.
+    :param w: The task weights.
+    :return: The bound, or ``None`` if the env has none.
+    """
+    try:
+        bound = env.get_wrapper_attr("upper_bound")
+    except AttributeError:
+        return None
+    return float(bound(w))
+
+
+def normalised_score(mean_return: float, bound: float | None) -> float | None:
+    """
+    ``mean_return / bound``, or ``None`` where the bound is missing or not positive.
+
+    :param mean_return: A mean episode return.
+    :param bound: The env's upper bound for the same task.
+    :return: The normalised score.
+    """
+    if bound is None or bound <= 0:
+        return None
+    return mean_return / bound
+
+
+def describe_space(space: gym.Space) -> str:
+    """
+    A short text of a space, e.g. ``"Box(2,)"`` or ``"Discrete(9)"``.
+
+    :param space: The space.
+    :return: The text.
+    """
+    if isinstance(space, gym.spaces.Box):
+        return f"Box{space.shape}"
+    if isinstance(space, gym.spaces.Discrete):
+        return f"Discrete({space.n})"
+    return str(space)
+
+
+def _is_sf_env(env: gym.Env) -> bool:
+    try:
+        env.get_wrapper_attr("feature_dim")
+        env.get_wrapper_attr("set_task")
+    except AttributeError:
+        return False
+    return True
+
+
+def _mo_gymnasium_installed() -> bool:
+    if importlib.util.find_spec("mo_gymnasium") is None:
+        return False
+    import mo_gymnasium  # noqa: F401  (registers its envs with Gymnasium)
+
+    return True
+
+
+def _unknown_env(name: str) -> ConfigError:
+    candidates = [*ENV_ALIASES, *ENV_FAMILIES, *registry]
+    close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.6)
+    hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+    aliases = ", ".join(f"{alias} ({env_id})" for alias, env_id in ENV_ALIASES.items())
+    return ConfigError(
+        f"Unknown environment {name!r}.{hint} Known: {aliases}, or any registered Gymnasium id of an SF "
+        "task env, or an MO-Gymnasium id such as 'mo-reacher-v5' (see `cpesfa list`)."
+    )
+
+
+def resolve_env(name: str) -> EnvSpec:
+    """
+    Find the environment a CLI name means: an alias (``reacher``, ``point-maze``, ...), an id of the
+    package (``cpesfa/Reacher-v0``), an MO-Gymnasium id (``mo-reacher-v5``, with the ``mo`` extra), or
+    any registered Gymnasium id of an env that honours the SF task contract.
+
+    :param name: The name given by the user.
+    :return: The env spec.
+    :raises ConfigError: for an unknown env, or one that is not an SF task env.
+    """
+    env_id = ENV_ALIASES.get(name, name)
+    if env_id in ENV_FAMILIES:
+        return EnvSpec(env_id, ENV_FAMILIES[env_id])
+    if env_id not in registry and name.startswith("mo-") and not _mo_gymnasium_installed():
+        raise ConfigError(f"{name!r} looks like an MO-Gymnasium id: install the `mo` extra (mo-gymnasium).")
+    if env_id not in registry:
+        _mo_gymnasium_installed()  # MO-Gymnasium registers its ids on import
+    if env_id not in registry:
+        raise _unknown_env(name)
+    entry_point = registry[env_id].entry_point
+    if isinstance(entry_point, str) and entry_point.startswith("mo_gymnasium"):
+        return EnvSpec(env_id, None, multi_objective=True)
+    spec = EnvSpec(env_id)
+    try:
+        env = spec.make()
+    except Exception as err:  # a third-party env may fail in any way (missing extra, ...)
+        raise ConfigError(f"Could not create {env_id!r}: {err}") from err
+    try:
+        if not _is_sf_env(env):
+            raise ConfigError(
+                f"{env_id!r} is not a successor-feature task env (it has no `feature_dim` and `set_task`); "
+                "wrap a multi-objective env with sb3_cpesfa.envs.MOTaskWrapper, or see `cpesfa list`."
+            )
+    finally:
+        env.close()
+    return spec
+
+
+@dataclass(frozen=True)
+class EnvSummary:
+    """
+    One row of ``cpesfa list``.
+
+    :param env_id: The Gymnasium id.
+    :param alias: Its CLI alias (``None`` if it has none).
+    :param action_space: The action space, as text.
+    :param feature_dim: The number d of successor features.
+    :param family: Its task family.
+    """
+
+    env_id: str
+    alias: str | None
+    action_space: str
+    feature_dim: int
+    family: str | None
+
+
+def list_envs() -> list[EnvSummary]:
+    """
+    Describe the package's environments (each is built once to read its spaces).
+
+    :return: One summary per registered env of the package.
+    """
+    aliases = {env_id: alias for alias, env_id in ENV_ALIASES.items()}
+    rows = []
+    for env_id, family in ENV_FAMILIES.items():
+        env = EnvSpec(env_id, family).make()
+        try:
+            rows.append(
+                EnvSummary(
+                    env_id, aliases.get(env_id), describe_space(env.action_space), feature_dim(env), family
+                )
+            )
+        finally:
+            env.close()
+    return rows
+
+
+def mo_gymnasium_available() -> bool:
+    """Whether MO-Gymnasium (the ``mo`` extra) is installed, so ``mo-*`` ids can be used."""
+    return importlib.util.find_spec("mo_gymnasium") is not None

@@ -1,0 +1,212 @@
+"""Run folders in rl-zoo3's layout: ``<log_folder>/<algo>/<EnvName>_<N>/`` and the files in them.
+
+A run folder holds ``<EnvName>.zip`` (the final model), ``task_<k>_<EnvName>.zip`` (the model at the
+end of the k-th task of the schedule), ``evaluations.npz``, ``0.monitor.csv`` and
+``<EnvName>/config.yml``, ``<EnvName>/args.yml``, ``<EnvName>/command.txt``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.experiment.config import load_yaml
+from sb3_cpesfa.experiment.errors import ConfigError
+
+ARGS_FILE = "args.yml"
+CONFIG_FILE = "config.yml"
+COMMAND_FILE = "command.txt"
+#: ``Monitor`` file prefix: SB3 writes ``0.monitor.csv``.
+MONITOR_PREFIX = "0"
+
+
+def run_id(folder: Path, env_name: str) -> int | None:
+    """
+    :param folder: A folder.
+    :param env_name: The env name of the runs.
+    :return: ``N`` if the folder is named ``<env_name>_<N>``, else ``None``.
+    """
+    match = re.fullmatch(re.escape(env_name) + r"_(\d+)", folder.name)
+    return int(match.group(1)) if match else None
+
+
+def latest_run_id(algo_folder: Path, env_name: str) -> int:
+    """
+    :param algo_folder: ``<log_folder>/<algo>``.
+    :param env_name: The env name.
+    :return: The largest ``N`` of the runs there (0 if none), as rl-zoo3's ``get_latest_run_id``.
+    """
+    if not algo_folder.is_dir():
+        return 0
+    ids = [run_id(path, env_name) for path in algo_folder.iterdir() if path.is_dir()]
+    return max((i for i in ids if i is not None), default=0)
+
+
+def create_run_folder(log_folder: str | os.PathLike[str], algo: str, env_name: str) -> Path:
+    """
+    Create a new run folder ``<log_folder>/<algo>/<env_name>_<N>`` with the next free ``N``; never
+    reuses an existing folder, even when another run starts at the same time.
+
+    :param log_folder: The log folder.
+    :param algo: The algorithm's CLI name.
+    :param env_name: The env name (:func:`~sb3_cpesfa.experiment.envs.env_name`).
+    :return: The new, empty folder.
+    """
+    algo_folder = Path(log_folder) / algo
+    algo_folder.mkdir(parents=True, exist_ok=True)
+    n = latest_run_id(algo_folder, env_name) + 1
+    while True:
+        folder = algo_folder / f"{env_name}_{n}"
+        try:
+            os.makedirs(folder, exist_ok=False)
+        except FileExistsError:
+            n += 1
+            continue
+        return folder
+
+
+def write_yaml(path: Path, data: Mapping[str, Any]) -> None:
+    """
+    Write a mapping as plain YAML (safe types only), atomically.
+
+    :param path: The file.
+    :param data: The data.
+    """
+    text = yaml.safe_dump(dict(data), sort_keys=False, default_flow_style=None)
+    atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def write_text(path: Path, text: str) -> None:
+    """
+    Write a text file atomically.
+
+    :param path: The file.
+    :param text: Its content.
+    """
+    atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def read_yaml_mapping(path: Path) -> dict[str, Any]:
+    """
+    :param path: A YAML file holding a mapping.
+    :return: The mapping.
+    :raises ConfigError: for a missing or invalid file.
+    """
+    try:
+        data = load_yaml(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise ConfigError(f"File not found: {path}") from err
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path} is not valid YAML: {err}") from err
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must hold a mapping.")
+    return data
+
+
+def find_args_file(model_path: Path) -> Path | None:
+    """
+    The ``args.yml`` of the run a model belongs to: in the model's folder or its parent, directly or
+    in a sub-folder (``<EnvName>/args.yml``).
+
+    :param model_path: A model zip.
+    :return: The file, or ``None`` if there is none.
+    """
+    for folder in (model_path.parent, model_path.parent.parent):
+        direct = folder / ARGS_FILE
+        if direct.is_file():
+            return direct
+        nested = sorted(folder.glob(f"*/{ARGS_FILE}"))
+        if len(nested) == 1:
+            return nested[0]
+    return None
+
+
+def run_args_file(run_folder: Path) -> Path | None:
+    """
+    :param run_folder: A run folder.
+    :return: Its ``<EnvName>/args.yml`` (``None`` if the folder is not a run folder).
+    """
+    nested = sorted(run_folder.glob(f"*/{ARGS_FILE}"))
+    return nested[0] if len(nested) == 1 else None
+
+
+def find_run_folders(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """
+    Expand paths to run folders: a run folder stays itself; a folder holding run folders (a log folder
+    or ``<log_folder>/<algo>``) gives the runs in it.
+
+    :param paths: Run folders or folders holding them.
+    :return: The run folders, in the order given (sorted within an expanded folder).
+    :raises ConfigError: for a missing path or one without any run.
+    """
+    runs: list[Path] = []
+    for item in paths:
+        path = Path(item)
+        if not path.is_dir():
+            raise ConfigError(f"Run folder not found: {path}")
+        if run_args_file(path) is not None:
+            runs.append(path)
+            continue
+        found = sorted({args.parent.parent for args in path.glob(f"*/*/{ARGS_FILE}")})
+        found += sorted({args.parent.parent for args in path.glob(f"*/*/*/{ARGS_FILE}")})
+        if not found:
+            raise ConfigError(f"{path} is not a run folder (no <EnvName>/{ARGS_FILE}) and holds none.")
+        runs.extend(found)
+    return runs
+
+
+@dataclass(frozen=True)
+class RunArgs:
+    """
+    What ``args.yml`` records about a run: enough to rebuild its env, algorithm and task list.
+
+    :param path: The ``args.yml`` file.
+    :param algo: The algorithm's CLI name.
+    :param env_id: The env id.
+    :param task_ids: Task ids of the schedule (``None`` for a literal ``--w`` task).
+    :param task_weights: Task weights of the schedule, one row per task.
+    :param steps_per_task: Env steps per task.
+    :param seed: The run's seed.
+    """
+
+    path: Path
+    algo: str
+    env_id: str
+    task_ids: tuple[int | None, ...]
+    task_weights: tuple[tuple[float, ...], ...]
+    steps_per_task: int
+    seed: int | None
+
+    @property
+    def run_folder(self) -> Path:
+        """The run folder (``args.yml`` lies in its ``<EnvName>/`` sub-folder)."""
+        return self.path.parent.parent
+
+
+def read_run_args(path: Path) -> RunArgs:
+    """
+    :param path: An ``args.yml`` written by a training run.
+    :return: Its content.
+    :raises ConfigError: for a missing, invalid or incomplete file.
+    """
+    data = read_yaml_mapping(path)
+    missing = [key for key in ("algo", "env", "tasks", "task_weights", "steps_per_task") if key not in data]
+    if missing:
+        raise ConfigError(f"{path} is not an args.yml of a cpesfa run: it lacks {', '.join(missing)}.")
+    try:
+        weights = tuple(tuple(float(x) for x in row) for row in data["task_weights"])
+        ids = tuple(None if task_id is None else int(task_id) for task_id in data["tasks"])
+        steps = int(data["steps_per_task"])
+        seed = None if data.get("seed") is None else int(data["seed"])
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{path} is corrupt: {err}") from err
+    if len(ids) != len(weights) or not weights or len({len(row) for row in weights}) != 1:
+        raise ConfigError(f"{path} is corrupt: its tasks and task_weights do not match.")
+    return RunArgs(path, str(data["algo"]), str(data["env"]), ids, weights, steps, seed)

@@ -1,0 +1,216 @@
+"""Figures of runs (matplotlib, Agg): per-task evaluation curves (paper Figs 2-4) and the cumulative
+average reward over the whole training (paper Fig 5); runs of one algorithm are averaged, with a
+mean ± std band."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import warnings
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
+from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.folders import RunArgs, find_run_folders, read_run_args, run_args_file
+from sb3_cpesfa.tasks import format_task
+
+#: Points of the common step grid that cumulative-reward curves of several runs are averaged on.
+GRID_POINTS = 400
+
+
+@dataclass(frozen=True)
+class RunData:
+    """
+    What a plot needs from one run folder.
+
+    :param args: The run's ``args.yml``.
+    :param eval_steps: Env step of each evaluation.
+    :param eval_means: Mean return of each evaluation.
+    :param eval_tasks: Schedule position (0-based) of each evaluation.
+    :param episode_lengths: Length of each training episode, in the order they ended.
+    :param episode_rewards: Return of each training episode, in the same order.
+    """
+
+    args: RunArgs
+    eval_steps: np.ndarray
+    eval_means: np.ndarray
+    eval_tasks: np.ndarray
+    episode_lengths: np.ndarray
+    episode_rewards: np.ndarray
+
+    @property
+    def total_timesteps(self) -> int:
+        """Env steps of the whole schedule."""
+        return self.args.steps_per_task * len(self.args.task_weights)
+
+
+def read_monitor(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Read the episodes of every ``*.monitor.csv`` (SB3 ``Monitor``/``VecMonitor``) in a folder.
+
+    :param folder: The run folder.
+    :return: Episode lengths and returns, ordered by the time each episode ended.
+    :raises ConfigError: for a malformed file.
+    """
+    rows: list[tuple[float, int, float]] = []
+    for file in sorted(folder.glob("*monitor.csv")):
+        with open(file, encoding="utf-8", newline="") as handle:
+            header = handle.readline()
+            if not header.startswith("#") or not isinstance(json.loads(header[1:]), dict):
+                raise ConfigError(f"{file} is not an SB3 monitor file.")
+            try:
+                rows.extend((float(r["t"]), int(r["l"]), float(r["r"])) for r in csv.DictReader(handle))
+            except (KeyError, TypeError, ValueError) as err:
+                raise ConfigError(f"{file} is corrupt: {err}") from err
+    rows.sort()
+    lengths = np.array([length for _, length, _ in rows], dtype=np.int64)
+    return lengths, np.array([reward for _, _, reward in rows], dtype=np.float64)
+
+
+def load_run(folder: str | os.PathLike[str]) -> RunData:
+    """
+    Read a run folder's ``args.yml``, ``evaluations.npz`` and monitor files.
+
+    :param folder: The run folder.
+    :return: The run's data.
+    :raises ConfigError: for a folder that is not a run folder or holds corrupt files.
+    """
+    path = Path(folder)
+    args_file = run_args_file(path)
+    if args_file is None:
+        raise ConfigError(f"{path} is not a run folder (no <EnvName>/args.yml).")
+    args = read_run_args(args_file)
+    steps, means, tasks = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.int64)
+    evaluations = path / EVALUATIONS_FILE
+    if evaluations.is_file():
+        try:
+            with np.load(evaluations) as data:
+                steps, tasks = data["timesteps"], data["tasks"]
+                means = data["results"].mean(axis=1) if len(steps) else means
+        except (OSError, KeyError, ValueError) as err:
+            raise ConfigError(f"{evaluations} is corrupt: {err}") from err
+    lengths, rewards = read_monitor(path)
+    return RunData(args, steps, means, tasks, lengths, rewards)
+
+
+def _band(ax: Axes, x: np.ndarray, ys: list[np.ndarray], label: str, color: str, marker: str = "") -> None:
+    stacked = np.vstack(ys)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns before a run's first point
+        mean = np.nanmean(stacked, axis=0)
+        std = np.nanstd(stacked, axis=0)
+    ax.plot(x, mean, color=color, label=label, marker=marker, markersize=3)
+    if len(ys) > 1:
+        ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
+
+
+def _task_curves(ax: Axes, groups: dict[str, list[RunData]], position: int, colors: dict[str, str]) -> None:
+    for algo, runs in groups.items():
+        curves = []
+        for run in runs:
+            mask = run.eval_tasks == position
+            if mask.any():
+                x = run.eval_steps[mask] - position * run.args.steps_per_task
+                curves.append((x.astype(np.float64), run.eval_means[mask]))
+        if not curves:
+            continue
+        grid = max(curves, key=lambda c: len(c[0]))[0]
+        ys = [np.interp(grid, x, y, left=np.nan, right=np.nan) for x, y in curves]
+        _band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo], marker="o")
+
+
+def _cumulative_curves(
+    ax: Axes, groups: dict[str, list[RunData]], total: int, colors: dict[str, str]
+) -> None:
+    grid = np.linspace(0, total, GRID_POINTS)
+    for algo, runs in groups.items():
+        ys = []
+        for run in runs:
+            if len(run.episode_rewards) == 0:
+                continue
+            ends = np.cumsum(run.episode_lengths)
+            running_mean = np.cumsum(run.episode_rewards) / np.arange(1, len(run.episode_rewards) + 1)
+            ys.append(np.interp(grid, ends, running_mean, left=np.nan, right=running_mean[-1]))
+        if ys:
+            _band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo])
+
+
+def _check_comparable(runs: list[RunData]) -> None:
+    first = runs[0].args
+    for run in runs[1:]:
+        other = run.args
+        if other.env_id != first.env_id:
+            raise ConfigError(
+                f"Runs of different envs cannot share a plot: {first.run_folder} ({first.env_id}), "
+                f"{other.run_folder} ({other.env_id})."
+            )
+        if other.task_weights != first.task_weights or other.steps_per_task != first.steps_per_task:
+            raise ConfigError(
+                "Runs with different task schedules cannot share a plot: "
+                f"{first.run_folder} and {other.run_folder}."
+            )
+
+
+def plot_runs(
+    run_folders: Iterable[str | os.PathLike[str]], output: str | os.PathLike[str] = "plot.png"
+) -> Path:
+    """
+    Plot runs of one env and task schedule into one PNG: a subplot per task with the evaluation return
+    against the steps within that task (title: the task's w), and below them the cumulative average
+    training-episode reward against the steps of the whole run, task boundaries marked. Runs of one
+    algorithm are averaged (mean ± std band).
+
+    :param run_folders: Run folders, or folders holding them (``logs/``, ``logs/<algo>``).
+    :param output: The PNG file.
+    :return: The PNG's path.
+    :raises ConfigError: for missing or incomparable runs or a bad output path.
+    """
+    out = Path(output)
+    if out.suffix.lower() != ".png":
+        raise ConfigError(f"The plot is a PNG: -o must end in .png, got {out.name!r}.")
+    if out.is_dir():
+        raise ConfigError(f"-o {out} is a folder; give a file name ending in .png.")
+    runs = [load_run(folder) for folder in find_run_folders(run_folders)]
+    _check_comparable(runs)
+    groups: dict[str, list[RunData]] = {}
+    for run in runs:
+        groups.setdefault(run.args.algo, []).append(run)
+    colors = {algo: f"C{i % 10}" for i, algo in enumerate(groups)}
+    args = runs[0].args
+    n_tasks = len(args.task_weights)
+    n_cols = min(3, n_tasks)
+    n_rows = math.ceil(n_tasks / n_cols)
+    fig = Figure(figsize=(4.5 * n_cols, 3.2 * (n_rows + 1)), layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(n_rows + 1, n_cols)
+    for position in range(n_tasks):
+        ax = fig.add_subplot(grid[position // n_cols, position % n_cols])
+        _task_curves(ax, groups, position, colors)
+        task_id = args.task_ids[position]
+        label = "" if task_id is None else f"task {task_id}: "
+        ax.set_title(f"{label}w = {format_task(args.task_weights[position])}", fontsize=10)
+        ax.set_xlabel("steps in task")
+        ax.set_ylabel("mean eval return")
+        ax.set_xlim(0, args.steps_per_task)
+    ax = fig.add_subplot(grid[n_rows, :])
+    _cumulative_curves(ax, groups, runs[0].total_timesteps, colors)
+    for k in range(1, n_tasks):
+        ax.axvline(k * args.steps_per_task, color="0.6", linestyle="--", linewidth=0.8)
+    ax.set_xlim(0, runs[0].total_timesteps)
+    ax.set_title("cumulative average episode reward over training (dashed: task switches)", fontsize=10)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("average episode reward")
+    ax.legend(loc="best", fontsize=9)
+    fig.suptitle(f"{args.env_id}: {', '.join(f'{a} ({len(r)} runs)' for a, r in groups.items())}")
+    atomic_write(out, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    return out

@@ -1,0 +1,90 @@
+"""What a saved SB3 model is, read from its zip's ``data`` JSON without unpickling anything."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sb3_cpesfa.experiment.errors import ConfigError
+
+_METHOD = re.compile(r"<function (\w+)\.\w+ at ")
+
+
+@dataclass(frozen=True)
+class SavedModel:
+    """
+    The facts of a saved model that tell the algorithms apart.
+
+    :param path: The zip file.
+    :param policy_module: Module of the policy class (e.g. ``"stable_baselines3.sac.policies"``).
+    :param policy_name: Name of the policy class where the zip shows it, else ``None``.
+    :param policy_kwargs: The policy kwargs stored as JSON (values that are not JSON become text).
+    :param replay_buffer_module: Module of the replay buffer class, ``None`` if none is stored.
+    :param gamma: The discount factor, ``None`` if not stored.
+    """
+
+    path: Path
+    policy_module: str
+    policy_name: str | None
+    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+    replay_buffer_module: str | None = None
+    gamma: float | None = None
+
+
+def _class_facts(entry: object) -> tuple[str | None, str | None]:
+    """Module and (best-effort) name of a class that SB3 stored with cloudpickle plus its ``__dict__``."""
+    if not isinstance(entry, dict):
+        return None, None
+    module = entry.get("__module__")
+    name = None
+    for value in entry.values():
+        match = _METHOD.match(value) if isinstance(value, str) else None
+        if match:
+            name = match.group(1)
+            break
+    return (module if isinstance(module, str) else None), name
+
+
+def read_saved_model(path: str | os.PathLike[str]) -> SavedModel:
+    """
+    Read what kind of model a zip holds.
+
+    :param path: A zip written by an SB3 model's ``save``.
+    :return: The facts of the model.
+    :raises ConfigError: for a missing file, a non-zip, or a zip that is not an SB3 model.
+    """
+    file = Path(path)
+    if not file.is_file():
+        raise ConfigError(f"Model file not found: {file}")
+    try:
+        with zipfile.ZipFile(file) as archive:
+            raw = archive.read("data")
+    except zipfile.BadZipFile as err:
+        raise ConfigError(f"{file} is not a zip file (is it a model saved by SB3?).") from err
+    except KeyError as err:
+        raise ConfigError(f"{file} is a zip but not an SB3 model (it has no 'data' entry).") from err
+    try:
+        data = json.loads(raw)
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ConfigError(f"{file} is corrupt: its 'data' entry is not JSON ({err}).") from err
+    if not isinstance(data, dict):
+        raise ConfigError(f"{file} is corrupt: its 'data' entry is not a mapping.")
+    policy_module, policy_name = _class_facts(data.get("policy_class"))
+    if policy_module is None:
+        raise ConfigError(f"{file} is not an SB3 model: it records no policy class.")
+    buffer_module, _ = _class_facts(data.get("replay_buffer_class"))
+    policy_kwargs = data.get("policy_kwargs")
+    gamma = data.get("gamma")
+    return SavedModel(
+        path=file,
+        policy_module=policy_module,
+        policy_name=policy_name,
+        policy_kwargs=policy_kwargs if isinstance(policy_kwargs, dict) else {},
+        replay_buffer_module=buffer_module,
+        gamma=float(gamma) if isinstance(gamma, (int, float)) else None,
+    )

@@ -1,0 +1,248 @@
+"""The ``cpesfa`` CLI, through Typer's CliRunner and through the installed console script."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from sb3_cpesfa_cli.main import _expand_multi_value, app
+from typer.testing import CliRunner, Result
+
+from sb3_cpesfa.experiment import TrainOptions, prepare
+
+ENV = "cpesfa-Reacher-v0"
+#: Tiny but complete: 2 tasks, an evaluation halfway through each task and at its end.
+TINY_NETS = "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}"
+TINY_TRAIN = [
+    "--env", "reacher", "--tasks", "1-2", "--steps-per-task", "100", "--eval-freq", "50",
+    "--eval-episodes", "2", "--seed", "0", "--no-progress",
+    "-params", TINY_NETS, "learning_starts:50", "batch_size:32",
+]  # fmt: skip
+
+runner = CliRunner()
+
+
+def invoke(*args: str | os.PathLike[str]) -> Result:
+    return runner.invoke(app, [os.fspath(arg) for arg in args], env={"COLUMNS": "200"})  # no wrapped tables
+
+
+def console_script() -> str:
+    found = shutil.which("cpesfa") or str(Path(sys.executable).parent / "cpesfa")
+    assert Path(found).is_file(), "the cpesfa console script is not installed"
+    return found
+
+
+def assert_bad_input(result: Result, message: str) -> None:
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert message in result.stderr, result.stderr
+
+
+@pytest.fixture(scope="module")
+def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    logs = tmp_path_factory.mktemp("logs")
+    result = invoke("train", *TINY_TRAIN, "-f", logs)
+    assert result.exit_code == 0, result.output
+    folder = logs / "cpesfa-sac" / f"{ENV}_1"
+    assert f"Run folder: {folder}" in result.stdout
+    return folder
+
+
+def test_train_writes_an_rl_zoo_run_folder(run_folder: Path) -> None:
+    names = {path.relative_to(run_folder).as_posix() for path in run_folder.rglob("*") if path.is_file()}
+    assert names == {
+        f"{ENV}.zip",
+        f"task_1_{ENV}.zip",
+        f"task_2_{ENV}.zip",
+        "evaluations.npz",
+        "0.monitor.csv",
+        f"{ENV}/config.yml",
+        f"{ENV}/args.yml",
+        f"{ENV}/command.txt",
+    }
+    args = yaml.safe_load((run_folder / ENV / "args.yml").read_text())
+    assert args["algo"] == "cpesfa-sac" and args["env"] == "cpesfa/Reacher-v0"
+    assert args["tasks"] == [1, 2] and args["task_weights"] == [[1, 0, 0, 0], [0, 1, 0, 0]]
+    assert args["steps_per_task"] == 100 and args["seed"] == 0
+    config = yaml.safe_load((run_folder / ENV / "config.yml").read_text())
+    assert config["gamma"] == 0.95 and config["learning_starts"] == 50  # zoo config + -params
+    assert config["policy_kwargs"] == {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
+    command = (run_folder / ENV / "command.txt").read_text()
+    assert command.startswith("cpesfa train --env reacher") and "learning_starts:50" in command
+    with np.load(run_folder / "evaluations.npz") as data:
+        np.testing.assert_array_equal(data["timesteps"], [50, 100, 150, 200])
+        np.testing.assert_array_equal(data["tasks"], [0, 0, 1, 1])
+        assert data["results"].shape == (4, 2)
+    monitor = (run_folder / "0.monitor.csv").read_text().splitlines()
+    assert monitor[0].startswith("#") and monitor[1] == "r,l,t" and len(monitor) == 2 + 4  # 4 episodes of 50
+
+
+def test_a_second_run_gets_the_next_folder(run_folder: Path) -> None:
+    logs = run_folder.parent.parent
+    options = TrainOptions(tasks="1", steps_per_task=1, eval_freq=0, log_folder=logs)
+    from sb3_cpesfa.experiment import run
+
+    result = run(prepare(options), progress=False)
+    assert result.run_folder == run_folder.parent / f"{ENV}_2"
+    assert (run_folder / f"{ENV}.zip").is_file()  # the first run is untouched
+
+
+def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
+    result = invoke("eval", run_folder / f"{ENV}.zip", "-n", "2", "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["algo"] == "cpesfa-sac" and data["gamma"] == 0.95
+    assert [row["task_id"] for row in data["tasks"]] == [1, 2]
+    for row in data["tasks"]:
+        assert len(row["returns"]) == len(row["value_estimates"]) == 2
+        assert row["upper_bound"] == 50.0 and row["score"] == pytest.approx(row["mean"] / 50.0)
+        assert row["estimation_error"] == pytest.approx(row["value_mean"] - row["discounted_mean"])
+
+
+def test_eval_table_literal_task_and_video(run_folder: Path, tmp_path: Path) -> None:
+    video = tmp_path / "episode.gif"
+    result = invoke(
+        "eval", run_folder / f"task_1_{ENV}.zip", "--w", "0.25,0.25,0.25,0.25", "-n", "1", "--stochastic",
+        "--video", video,
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "Q(s0, a0)" in result.stdout and "disc. return" in result.stdout and "[0.25, 0.25" in result.stdout
+    import imageio.v3 as iio
+
+    assert iio.imread(video, index=None).shape[0] == 51  # the reset frame and 50 steps
+
+
+def test_plot_writes_a_png(run_folder: Path, tmp_path: Path) -> None:
+    out = tmp_path / "curves.png"
+    result = invoke("plot", run_folder, "-o", out)
+    assert result.exit_code == 0, result.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_params_takes_several_values_as_in_rl_zoo3() -> None:
+    assert _expand_multi_value(["-params", "a:1", "b:2", "--seed", "1"]) == [
+        "--hyperparams", "a:1", "--hyperparams", "b:2", "--seed", "1",
+    ]  # fmt: skip
+    assert _expand_multi_value(["--seed", "1", "-params"]) == ["--seed", "1", "-params"]  # click: no value
+    assert_bad_input(invoke("train", "--no-progress", "-params"), "requires an argument")
+
+
+def test_list_shows_envs_algorithms_and_task_tables() -> None:
+    result = invoke("list")
+    assert result.exit_code == 0, result.output
+    for text in ("cpesfa/Reacher-v0", "point-maze", "cpesfa-sac", "sf-sac", "sac-relabel", "[-0.25, 0.25"):
+        assert text in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--env", "reachr"], "Did you mean 'reacher'"),
+        (["--algo", "cpesfa-sak"], "Did you mean 'cpesfa-sac'"),
+        (["--tasks", "1-12"], "out of range"),
+        (["--tasks", "4-2"], "Reversed range"),
+        (["--tasks", "one"], "Malformed task spec"),
+        (["--w", "1,0,0"], "--w must be 4"),
+        (["--w", "1,x,0,0"], "--w must be 4"),
+        (["--tasks", "1", "--w", "1,0,0,0"], "not both"),
+        (["--steps-per-task", "0"], "--steps-per-task must be an integer >= 1"),
+        (["--steps-per-task", "-3"], "--steps-per-task must be an integer >= 1"),
+        (["--eval-episodes", "0"], "--eval-episodes must be"),
+        (["-params", "lerning_rate:0.1"], "Did you mean 'learning_rate'"),
+        (["-params", "policy_kwargs:{foo:1}"], "policy_kwargs.foo"),
+        (["-params", "gamma"], "write key:value"),
+        (["--algo", "sf-sac", "-params", "policy_kwargs:{repr_dim:8}"], "fixes policy_kwargs.repr_dim"),
+        (["--algo", "sac", "--env", "grid-world"], "does not support the Discrete action space"),
+        (["--env", "CartPole-v1"], "not a successor-feature task env"),
+        (["-conf", "missing.yml"], "Config file not found"),
+        (["-n", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
+        (["-params", "buffer_size:many"], "Cannot build cpesfa-sac"),
+    ],
+)
+def test_bad_train_input_exits_2_and_writes_nothing(args: list[str], message: str, tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    assert_bad_input(invoke("train", "-f", logs, "--no-progress", *args), message)
+    assert not logs.exists()
+
+
+def test_mo_env_with_tasks_is_a_clear_error(tmp_path: Path) -> None:
+    pytest.importorskip("mo_gymnasium")
+    logs = tmp_path / "logs"
+    result = invoke("train", "-f", logs, "--env", "mo-mountaincarcontinuous-v0", "--tasks", "1-2")
+    assert_bad_input(result, "has no task table")
+    assert not logs.exists()
+
+
+def _copy_run(run_folder: Path, tmp_path: Path) -> Path:
+    copy = tmp_path / "copy"
+    shutil.copytree(run_folder, copy)
+    return copy
+
+
+def test_bad_eval_input_exits_2(run_folder: Path, tmp_path: Path) -> None:
+    model = run_folder / f"{ENV}.zip"
+    assert_bad_input(invoke("eval", tmp_path / "missing.zip"), "Model file not found")
+    (tmp_path / "text.zip").write_text("no zip")
+    assert_bad_input(invoke("eval", tmp_path / "text.zip"), "not a zip file")
+    with zipfile.ZipFile(tmp_path / "other.zip", "w") as archive:
+        archive.writestr("data", json.dumps({"policy_class": {"__module__": "somewhere.else"}}))
+    assert_bad_input(invoke("eval", tmp_path / "other.zip", "--env", "reacher"), "not saved by a supported")
+    assert_bad_input(invoke("eval", model, "--algo", "sac"), "holds a cpesfa-sac model, not sac")
+    assert_bad_input(invoke("eval", model, "--tasks", "1", "--w", "1,0,0,0"), "not both")
+    assert_bad_input(invoke("eval", model, "--w", "1,0"), "--w must be 4")
+    assert_bad_input(invoke("eval", model, "-n", "0"), "--n-episodes must be")
+    assert_bad_input(invoke("eval", model, "--env", "point-maze"), "other spaces")
+    assert_bad_input(invoke("eval", model, "--video", tmp_path / "episode.avi"), ".gif or .mp4")
+    lone = tmp_path / "lone.zip"
+    shutil.copy(model, lone)
+    assert_bad_input(invoke("eval", lone), "give the env with --env")
+
+
+def test_eval_rejects_a_model_of_another_algorithm_than_args_yml(run_folder: Path, tmp_path: Path) -> None:
+    copy = _copy_run(run_folder, tmp_path)
+    sac = prepare(TrainOptions(algo="sac", tasks="1", log_folder=tmp_path, hyperparams=["buffer_size:100"]))
+    sac.model.save(copy / f"{ENV}.zip")
+    assert_bad_input(invoke("eval", copy / f"{ENV}.zip"), "holds a sac model, but")
+
+
+def test_bad_plot_input_exits_2(run_folder: Path, tmp_path: Path) -> None:
+    assert_bad_input(invoke("plot", tmp_path / "missing"), "Run folder not found")
+    assert_bad_input(invoke("plot", tmp_path), "not a run folder")
+    assert_bad_input(invoke("plot", run_folder, "-o", tmp_path / "plot.pdf"), "must end in .png")
+    assert not (tmp_path / "plot.pdf").exists()
+
+
+def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
+    script = console_script()
+    logs = tmp_path / "logs"
+    tiny = [arg for arg in TINY_TRAIN if arg != "--no-progress"]
+    tiny[tiny.index(TINY_NETS)] = "policy_kwargs:{net_arch:[16]}"  # plain SAC has no repr_dim
+    train = subprocess.run(
+        [script, "train", "--algo", "sac-relabel", *tiny, "--progress", "-f", str(logs)],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert train.returncode == 0, train.stderr
+    folder = logs / "sac-relabel" / f"{ENV}_1"
+    assert (folder / f"{ENV}.zip").is_file() and (folder / ENV / "args.yml").is_file()
+    evaluation = subprocess.run(
+        [script, "eval", str(folder / f"{ENV}.zip"), "-n", "1", "--json"],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert evaluation.returncode == 0, evaluation.stderr
+    data = json.loads(evaluation.stdout)
+    assert data["algo"] == "sac-relabel" and len(data["tasks"]) == 2
+    bad = subprocess.run(
+        [script, "train", "--env", "nope", "-f", str(tmp_path / "bad")],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "Error: Unknown environment 'nope'" in bad.stderr
+    assert "Traceback" not in bad.stderr + bad.stdout and not (tmp_path / "bad").exists()

@@ -1,0 +1,318 @@
+"""The experiment layer behind the CLI: registry, envs, configs, task lists, run folders, saved models."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+import yaml
+from gymnasium import spaces
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+
+from sb3_cpesfa import CPeSFASAC, PhiReplayBuffer
+from sb3_cpesfa.experiment import (
+    ALGOS,
+    ConfigError,
+    TrainOptions,
+    get_algo,
+    prepare,
+    resolve_config,
+    resolve_env,
+)
+from sb3_cpesfa.experiment.algos import algo_of_saved_model, check_action_space
+from sb3_cpesfa.experiment.config import (
+    deep_merge,
+    default_config_dir,
+    parse_hyperparams,
+    read_config_file,
+    valid_keys,
+)
+from sb3_cpesfa.experiment.envs import ENV_ALIASES, env_name, mo_gymnasium_available
+from sb3_cpesfa.experiment.evaluate import value_estimate
+from sb3_cpesfa.experiment.folders import create_run_folder, find_args_file, find_run_folders, read_run_args
+from sb3_cpesfa.experiment.saved_models import read_saved_model
+from sb3_cpesfa.experiment.schedule import parse_weights, resolve_tasks
+from sb3_cpesfa.tasks import task_table
+
+CONTINUOUS_ALGOS = ("cpesfa-sac", "sf-sac", "sac", "sac-relabel")
+TINY = ["policy_kwargs:{net_arch:[16]}", "buffer_size:1000"]
+
+# --- algorithms ---------------------------------------------------------------------------------
+
+
+def test_registry_names_classes_and_action_spaces() -> None:
+    assert set(CONTINUOUS_ALGOS) <= set(ALGOS)
+    assert get_algo("cpesfa-sac").algo_class is CPeSFASAC
+    assert get_algo("sf-sac").algo_class is CPeSFASAC
+    assert get_algo("sac").algo_class is SAC and get_algo("sac-relabel").algo_class is SAC
+    for name in CONTINUOUS_ALGOS:
+        assert get_algo(name).supports(spaces.Box(-1, 1, (2,)))
+        assert not get_algo(name).supports(spaces.Discrete(4))
+
+
+def test_unknown_algorithm_suggests_the_closest() -> None:
+    with pytest.raises(ConfigError, match="Did you mean 'cpesfa-sac'"):
+        get_algo("cpesfa-sak")
+
+
+def test_unsupported_action_space_names_the_algorithms_that_can() -> None:
+    with pytest.raises(ConfigError, match="does not support the Discrete action space") as info:
+        check_action_space(get_algo("sac"), "cpesfa/GridWorld-v0", spaces.Discrete(4))
+    discrete = [name for name, spec in ALGOS.items() if spec.supports(spaces.Discrete(4))]
+    for name in discrete:
+        assert name in str(info.value)
+
+
+@pytest.mark.parametrize("algo", CONTINUOUS_ALGOS)
+def test_prepare_builds_each_algorithm_and_writes_nothing(algo: str, tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    exp = prepare(TrainOptions(algo=algo, tasks="1-2", seed=0, log_folder=logs, hyperparams=TINY))
+    model = exp.model
+    assert isinstance(model, get_algo(algo).algo_class)
+    assert model.gamma == 0.95 and model.learning_rate == 0.001 and model.batch_size == 128  # Table 2
+    if algo in ("cpesfa-sac", "sf-sac"):
+        assert isinstance(model, CPeSFASAC)
+        assert model.policy.repr_dim == (0 if algo == "sf-sac" else 16)
+    elif algo == "sac-relabel":
+        assert isinstance(model.replay_buffer, PhiReplayBuffer) and model.replay_buffer.feature_dim == 4
+    else:
+        assert type(model.replay_buffer) is ReplayBuffer
+    assert not logs.exists()
+
+
+def test_saved_models_are_recognised(tmp_path: Path) -> None:
+    for algo in CONTINUOUS_ALGOS:
+        exp = prepare(TrainOptions(algo=algo, tasks="1", seed=0, log_folder=tmp_path, hyperparams=TINY))
+        path = tmp_path / f"{algo}.zip"
+        exp.model.save(path)
+        assert algo_of_saved_model(read_saved_model(path)).name == algo
+
+
+# --- envs and tasks -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("alias", "env_id"), list(ENV_ALIASES.items()))
+def test_aliases_resolve_to_the_package_envs(alias: str, env_id: str) -> None:
+    spec = resolve_env(alias)
+    assert spec.env_id == env_id and spec.family is not None
+    assert resolve_env(env_id) == spec
+
+
+def test_env_name_is_rl_zoo3s() -> None:
+    assert env_name("cpesfa/Reacher-v0") == "cpesfa-Reacher-v0"
+    assert resolve_env("reacher").name == "cpesfa-Reacher-v0"
+
+
+def test_unknown_or_non_sf_env_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="Did you mean 'reacher'"):
+        resolve_env("reachr")
+    with pytest.raises(ConfigError, match="not a successor-feature task env"):
+        resolve_env("CartPole-v1")
+
+
+@pytest.mark.skipif(not mo_gymnasium_available(), reason="needs the mo extra")
+def test_mo_env_takes_w_but_not_tasks() -> None:
+    spec = resolve_env("mo-reacher-v5")
+    assert spec.multi_objective and spec.family is None
+    tasks = resolve_tasks(spec, 4, w="0.25,0.25,0.25,0.25")
+    np.testing.assert_array_equal(tasks.weights, [[0.25] * 4])
+    with pytest.raises(ConfigError, match="has no task table"):
+        resolve_tasks(spec, 4, tasks="1-2")
+    with pytest.raises(ConfigError, match="has no task table"):
+        resolve_tasks(spec, 4)
+
+
+def test_task_lists() -> None:
+    reacher = resolve_env("reacher")
+    everything = resolve_tasks(reacher, 4)
+    assert everything.ids == tuple(range(1, 10))
+    np.testing.assert_array_equal(everything.weights, task_table("reacher"))
+    some = resolve_tasks(reacher, 4, tasks="2,4-5")
+    assert some.ids == (2, 4, 5) and some.describe(0) == "task 2 w=[0, 1, 0, 0]"
+    literal = resolve_tasks(reacher, 4, w="[1, 0, -0.5, 0]")
+    assert literal.ids == (None,) and literal.weights.tolist() == [[1, 0, -0.5, 0]]
+    for bad in ("1-12", "3-1", "x"):
+        with pytest.raises(ConfigError, match="Bad --tasks"):
+            resolve_tasks(reacher, 4, tasks=bad)
+    with pytest.raises(ConfigError, match="not both"):
+        resolve_tasks(reacher, 4, tasks="1", w="1,0,0,0")
+
+
+@pytest.mark.parametrize("bad", ["1,0,0", "a,b,c,d", "1,0,0,nan", ""])
+def test_bad_weights(bad: str) -> None:
+    with pytest.raises(ConfigError, match="--w must be 4"):
+        parse_weights(bad, 4)
+
+
+# --- configs ------------------------------------------------------------------------------------
+
+
+def test_hyperparams_are_yaml_values() -> None:
+    parsed = parse_hyperparams(
+        [
+            "learning_rate:1e-3",
+            "policy_kwargs:{net_arch:[16],repr_dim:4}",
+            "ent_coef:auto_0.1",
+            "train_freq:[1, episode]",
+        ]
+    )
+    assert parsed == {
+        "learning_rate": 0.001,
+        "policy_kwargs": {"net_arch": [16], "repr_dim": 4},
+        "ent_coef": "auto_0.1",
+        "train_freq": [1, "episode"],
+    }
+    nested = parse_hyperparams(["policy_kwargs:{net_arch: {pi: [8], qf: [8]}}"])["policy_kwargs"]
+    assert nested == {"net_arch": {"pi": [8], "qf": [8]}}
+    for bad in ("learning_rate", ":1", "a:{b"):
+        with pytest.raises(ConfigError):
+            parse_hyperparams([bad])
+
+
+def test_deep_merge_merges_mappings_and_replaces_the_rest() -> None:
+    base = {"a": 1, "policy_kwargs": {"net_arch": {"pi": [64], "qf": [256]}, "repr_dim": 16}}
+    merged = deep_merge(base, {"policy_kwargs": {"net_arch": [16]}})
+    assert merged == {"a": 1, "policy_kwargs": {"net_arch": [16], "repr_dim": 16}}
+    assert base["policy_kwargs"]["net_arch"] == {"pi": [64], "qf": [256]}
+
+
+def test_zoo_configs_hold_the_papers_table_2() -> None:
+    folder = default_config_dir()
+    assert folder is not None
+    expected = {"cpesfa/Reacher-v0": (0.95, 16), "cpesfa/PointMaze-v0": (0.99, 32)}
+    for algo in CONTINUOUS_ALGOS:
+        data = read_config_file(folder / f"{algo}.yml")
+        assert set(data) == set(expected)
+        for env_id, (gamma, repr_dim) in expected.items():
+            config = resolve_config(get_algo(algo), env_id).hyperparams
+            assert (
+                config["gamma"] == gamma and config["learning_rate"] == 0.001 and config["batch_size"] == 128
+            )
+            assert config["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "qf": [256, 256]}
+            assert {"steps_per_task", "eval_freq", "eval_episodes"} <= set(data[env_id])
+            if algo == "cpesfa-sac":
+                assert config["policy_kwargs"]["repr_dim"] == repr_dim
+                assert config["policy_kwargs"]["encoder_arch"] == [32, 32]
+            if algo == "sf-sac":
+                assert config["policy_kwargs"]["repr_dim"] == 0
+            env = resolve_env(env_id).make()
+            assert isinstance(env.action_space, spaces.Box)  # continuous algorithms, continuous envs
+            env.close()
+
+
+def test_overrides_beat_the_zoo_config() -> None:
+    config = resolve_config(
+        get_algo("cpesfa-sac"), "cpesfa/Reacher-v0", overrides=["gamma:0.5", "steps_per_task:7"]
+    )
+    assert config.hyperparams["gamma"] == 0.5 and config.run_setting("steps_per_task") == 7
+    assert config.hyperparams["policy_kwargs"]["repr_dim"] == 16
+
+
+def test_env_without_entry_gets_the_algorithm_defaults() -> None:
+    config = resolve_config(get_algo("sac"), "mo-hopper-v5")
+    assert config.source is None
+    assert config.hyperparams["learning_rate"] == 0.001 and config.run_setting("steps_per_task") == 10_000
+
+
+def test_unknown_and_reserved_keys(tmp_path: Path) -> None:
+    algo = get_algo("cpesfa-sac")
+    assert {"learning_rate", "sf_loss", "buffer_size", "steps_per_task"} <= valid_keys(algo)
+    with pytest.raises(ConfigError, match=r"'lerning_rate'.*Did you mean 'learning_rate'.*Valid keys"):
+        resolve_config(algo, "cpesfa/Reacher-v0", overrides=["lerning_rate:0.1"])
+    with pytest.raises(ConfigError, match=r"policy_kwargs\.foo"):
+        resolve_config(algo, "cpesfa/Reacher-v0", overrides=["policy_kwargs:{foo:1}"])
+    with pytest.raises(ConfigError, match="set by the runner"):
+        resolve_config(algo, "cpesfa/Reacher-v0", overrides=["task:[1,0,0,0]"])
+    with pytest.raises(ConfigError, match="sf_loss"):  # only CPeSFASAC has it
+        resolve_config(get_algo("sac"), "cpesfa/Reacher-v0", overrides=["sf_loss:vector"])
+    with pytest.raises(ConfigError, match=r"fixes policy_kwargs\.repr_dim"):
+        resolve_config(get_algo("sf-sac"), "cpesfa/Reacher-v0", overrides=["policy_kwargs:{repr_dim:8}"])
+    bad = tmp_path / "bad.yml"
+    bad.write_text("cpesfa/Reacher-v0:\n  gama: 0.9\n")
+    with pytest.raises(ConfigError, match=r"'gama'.*bad\.yml"):
+        resolve_config(algo, "cpesfa/Reacher-v0", conf_file=bad)
+    with pytest.raises(ConfigError, match="no entry for cpesfa/PointMaze-v0"):
+        resolve_config(algo, "cpesfa/PointMaze-v0", conf_file=bad)
+    with pytest.raises(ConfigError, match="steps_per_task must be an integer >= 1"):
+        resolve_config(algo, "cpesfa/Reacher-v0", overrides=["steps_per_task:0"])
+
+
+# --- run folders and saved models ---------------------------------------------------------------
+
+
+def test_run_folders_increment_and_are_never_reused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    first = create_run_folder(tmp_path, "sac", "cpesfa-Reacher-v0")
+    second = create_run_folder(tmp_path, "sac", "cpesfa-Reacher-v0")
+    assert (first.name, second.name) == ("cpesfa-Reacher-v0_1", "cpesfa-Reacher-v0_2")
+    # Another process may create the next folder between the scan and makedirs: the loop skips it.
+    monkeypatch.setattr("sb3_cpesfa.experiment.folders.latest_run_id", lambda *_: 0)
+    assert create_run_folder(tmp_path, "sac", "cpesfa-Reacher-v0").name == "cpesfa-Reacher-v0_3"
+
+
+def test_args_files(tmp_path: Path) -> None:
+    run = tmp_path / "sac" / "cpesfa-Reacher-v0_1"
+    (run / "cpesfa-Reacher-v0").mkdir(parents=True)
+    args = run / "cpesfa-Reacher-v0" / "args.yml"
+    record = {
+        "algo": "sac",
+        "env": "cpesfa/Reacher-v0",
+        "tasks": [1, None],
+        "task_weights": [[1, 0, 0, 0]] * 2,
+    }
+    args.write_text(yaml.safe_dump({**record, "steps_per_task": 100, "seed": 3}))
+    model = run / "cpesfa-Reacher-v0.zip"
+    assert find_args_file(model) == args
+    read = read_run_args(args)
+    assert read.task_ids == (1, None) and read.run_folder == run and read.seed == 3
+    assert (
+        find_run_folders([tmp_path])
+        == [run]
+        == find_run_folders([tmp_path / "sac"])
+        == find_run_folders([run])
+    )
+    args.write_text(yaml.safe_dump(record))
+    with pytest.raises(ConfigError, match="lacks steps_per_task"):
+        read_run_args(args)
+    with pytest.raises(ConfigError, match="not a run folder"):
+        find_run_folders([tmp_path / "sac" / "cpesfa-Reacher-v0_1" / "cpesfa-Reacher-v0"])
+
+
+def test_bad_model_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        read_saved_model(tmp_path / "missing.zip")
+    text = tmp_path / "text.zip"
+    text.write_text("not a zip")
+    with pytest.raises(ConfigError, match="not a zip file"):
+        read_saved_model(text)
+    import zipfile
+
+    with zipfile.ZipFile(tmp_path / "empty.zip", "w") as archive:
+        archive.writestr("other", "x")
+    with pytest.raises(ConfigError, match="no 'data' entry"):
+        read_saved_model(tmp_path / "empty.zip")
+    with zipfile.ZipFile(tmp_path / "corrupt.zip", "w") as archive:
+        archive.writestr("data", "{not json")
+    with pytest.raises(ConfigError, match="corrupt"):
+        read_saved_model(tmp_path / "corrupt.zip")
+
+
+# --- value estimates ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("algo", ["cpesfa-sac", "sac"])
+def test_value_estimate_is_the_min_over_critic_heads(algo: str, tmp_path: Path) -> None:
+    model = prepare(TrainOptions(algo=algo, tasks="1", seed=0, log_folder=tmp_path, hyperparams=TINY)).model
+    obs = model.observation_space.sample()
+    action = np.array([0.5, -0.25], dtype=np.float32)
+    w = np.array([0.0, 1.0, 0.0, 0.0])
+    if isinstance(model, CPeSFASAC):
+        expected = model.q_values(obs[None], action[None], w=w).min()
+    else:
+        obs_tensor, _ = model.policy.obs_to_tensor(obs)
+        with th.no_grad():
+            heads = model.critic(obs_tensor, th.as_tensor(action[None]))  # Reacher's actions are in [-1, 1]
+        expected = min(float(q) for q in heads)
+    assert value_estimate(model, obs, action, w) == pytest.approx(float(expected), rel=1e-5)

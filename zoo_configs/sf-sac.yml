@@ -1,0 +1,37 @@
+# SF-SAC (`cpesfa train --algo sf-sac`): CPeSFA-SAC without the policy representation (the algorithm
+# fixes policy_kwargs.repr_dim to 0), keyed by env id. Plain YAML: nothing is eval'd.
+#
+# The ablation keeps everything else equal to cpesfa-sac.yml, so the values are the paper's Table 2
+# (gamma, learning_rate, batch_size, actor MLP([64, 64]) as net_arch.pi, SF network MLP([256, 256]) as
+# net_arch.qf); Table 4 (the SF baseline: same critic size, learning rate, batch and gamma) agrees.
+# Everything else is SB3 SAC's default.
+#
+# steps_per_task, eval_freq and eval_episodes are NOT from the paper: the same starting values as
+# cpesfa-sac.yml (chosen for a 2-core CPU from the measured training speed, not tuned), so the runs
+# compare step for step. Replace them with values from measured learning curves.
+
+cpesfa/Reacher-v0:
+  gamma: 0.95
+  learning_rate: 0.001
+  batch_size: 128
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+  # Not from the paper, see above.
+  steps_per_task: 10000
+  eval_freq: 1000
+  eval_episodes: 5
+
+cpesfa/PointMaze-v0:
+  gamma: 0.99
+  learning_rate: 0.001
+  batch_size: 128
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+  # Not from the paper, see above.
+  steps_per_task: 20000
+  eval_freq: 2000
+  eval_episodes: 5
