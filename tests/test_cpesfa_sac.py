@@ -41,7 +41,7 @@ def test_paper_table_2_defaults() -> None:
     assert model.learning_rate == 1e-3 and model.batch_size == 128
     assert model.policy.net_arch == {"pi": [64, 64], "qf": [256, 256]}
     assert model.policy.repr_dim == 16 and model.policy.encoder_arch == [32, 32]
-    assert model.sf_loss == "vector" and not model.actor_chi_grad
+    assert model.sf_loss == "both" and not model.actor_chi_grad
 
 
 @pytest.mark.parametrize("sf_loss", ["vector", "scalar", "both"])

@@ -8,44 +8,17 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from torch import nn
+from toy_envs import Corridor, random_return
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import PhiReplayBuffer, TaskScheduleCallback, task_table
-from sb3_cpesfa.envs.core import SFTaskMixin
 from sb3_cpesfa.sfdqn import SFDQN, GPISFNetwork
 
 ENVS = [("cpesfa/ReacherDiscrete-v0", "reacher"), ("cpesfa/GridWorld-v0", "objects")]
 OBJECTS = task_table("objects")
-
-
-class Corridor(gym.Env, SFTaskMixin):
-    """Cells 0..4, start in the middle, LEFT/RIGHT (walls: stay); φ = [at the left end, at the right end]."""
-
-    feature_dim = 2
-
-    def __init__(self, task: object = (-1.0, 1.0), max_steps: int = 10) -> None:
-        self.observation_space = spaces.Box(0.0, 1.0, (5,), np.float32)
-        self.action_space = spaces.Discrete(2)
-        self.max_steps = max_steps
-        self._init_task(task, np.zeros(2))
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict]:
-        super().reset(seed=seed)
-        self.pos, self.t = 2, 0
-        return np.eye(5, dtype=np.float32)[self.pos], {}
-
-    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        self.pos = min(max(self.pos + (1 if int(action) == 1 else -1), 0), 4)
-        self.t += 1
-        phi = np.array([self.pos == 0, self.pos == 4], dtype=np.float64)
-        obs = np.eye(5, dtype=np.float32)[self.pos]
-        return obs, self.sf_reward(phi), False, self.t >= self.max_steps, {"phi": phi}
 
 
 def make_model(env: gym.Env | str, **kwargs: Any) -> SFDQN:
@@ -198,17 +171,6 @@ def test_save_load_round_trip(tmp_path: Any) -> None:
 def test_box_action_space_is_refused() -> None:
     with pytest.raises(AssertionError, match=r"only supports .*Discrete.* but Box"):
         SFDQN("MlpPolicy", "cpesfa/PointMaze-v0")
-
-
-def random_return(env: gym.Env, episodes: int = 50) -> float:
-    rng, total = np.random.default_rng(0), 0.0
-    for _ in range(episodes):
-        env.reset()
-        done = False
-        while not done:
-            _, reward, terminated, truncated, _ = env.step(int(rng.integers(2)))
-            total, done = total + float(reward), terminated or truncated
-    return total / episodes
 
 
 def test_learns_a_corridor_and_transfers_by_gpi() -> None:

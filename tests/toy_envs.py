@@ -78,3 +78,46 @@ class EchoPhiEnv(gym.Env, SFTaskMixin):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         phi = self.np_random.uniform(-1, 1, self.feature_dim).astype(np.float32)
         return phi.copy(), self.sf_reward(phi), False, False, {"phi": phi.astype(np.float64)}
+
+
+class Corridor(gym.Env, SFTaskMixin):
+    """Cells 0..4, start in the middle, LEFT/RIGHT (walls: stay); φ = [at the left end, at the right end].
+
+    :param task: Initial task (default [-1, 1]: go right, avoid the left end).
+    :param max_steps: Episode length.
+    """
+
+    feature_dim = 2
+
+    def __init__(self, task: object = (-1.0, 1.0), max_steps: int = 10) -> None:
+        self.observation_space = spaces.Box(0.0, 1.0, (5,), np.float32)
+        self.action_space = spaces.Discrete(2)
+        self.max_steps = max_steps
+        self._init_task(task, np.zeros(2))
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        self.pos, self.t = 2, 0
+        return np.eye(5, dtype=np.float32)[self.pos], {}
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        self.pos = min(max(self.pos + (1 if int(action) == 1 else -1), 0), 4)
+        self.t += 1
+        phi = np.array([self.pos == 0, self.pos == 4], dtype=np.float64)
+        obs = np.eye(5, dtype=np.float32)[self.pos]
+        return obs, self.sf_reward(phi), False, self.t >= self.max_steps, {"phi": phi}
+
+
+def random_return(env: gym.Env, episodes: int = 50) -> float:
+    """Mean return of uniformly random discrete actions over ``episodes`` episodes."""
+    rng, total = np.random.default_rng(0), 0.0
+    n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
+    for _ in range(episodes):
+        env.reset()
+        done = False
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(int(rng.integers(n_actions)))
+            total, done = total + float(reward), terminated or truncated
+    return total / episodes

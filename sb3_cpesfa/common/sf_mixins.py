@@ -48,8 +48,9 @@ class SFOffPolicyMixin(SFTaskModelMixin):
             raise ValueError(
                 f"{type(self).__name__} needs a PhiReplayBuffer as replay_buffer_class, got {buffer_class}."
             )
-        self.policy_kwargs["feature_dim"] = self.feature_dim
-        self.replay_buffer_kwargs["feature_dim"] = self.feature_dim
+        # Copies: SB3 keeps the caller's dicts by reference, and we must not write into them.
+        self.policy_kwargs = {**self.policy_kwargs, "feature_dim": self.feature_dim}
+        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "feature_dim": self.feature_dim}
         super()._setup_model()  # type: ignore[misc]
         self._setup_task(initial_task)
         self._initial_task = None

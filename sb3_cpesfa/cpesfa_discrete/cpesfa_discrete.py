@@ -69,7 +69,7 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
         policy: str | type[CPeSFADiscretePolicy],
         env: GymEnv | str | None,
         task: object | None = None,
-        sf_loss: SFLoss = "vector",
+        sf_loss: SFLoss = "both",
         actor_chi_grad: bool = False,
         target_entropy_ratio: float = 0.98,
         learning_rate: float = 1e-3,

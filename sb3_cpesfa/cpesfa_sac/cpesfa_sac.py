@@ -35,7 +35,8 @@ class CPeSFASAC(SoftSFMixin, SAC):
     :param env: An SF task env (``feature_dim``, ``task``, ``set_task``, ``info["phi"]``) or its id.
     :param task: First task weights (default: the env's current task).
     :param sf_loss: ``"vector"``: per-component TD loss on ψ (valid for every w, what transfer needs);
-        ``"scalar"``: the paper's eq. 10, (ψᵀw̄ - yᵀw̄)²; ``"both"``: their sum.
+        ``"scalar"``: the paper's eq. 10, (ψᵀw̄ - yᵀw̄)²; ``"both"``: their sum, the default — it
+        transferred best in ``benchmarks/transfer.py`` (docs/benchmarks.md).
     :param actor_chi_grad: Let the actor loss's gradient flow through χπ into the actor's parameters
         (off by default: the actor sees its own representation as a constant).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
@@ -54,7 +55,7 @@ class CPeSFASAC(SoftSFMixin, SAC):
         policy: str | type[CPeSFAPolicy],
         env: GymEnv | str | None,
         task: object | None = None,
-        sf_loss: SFLoss = "vector",
+        sf_loss: SFLoss = "both",
         actor_chi_grad: bool = False,
         learning_rate: float = 1e-3,
         batch_size: int = 128,

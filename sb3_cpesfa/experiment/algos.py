@@ -14,10 +14,13 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer
+from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFASAC
 from sb3_cpesfa.cpesfa_sac.policies import DEFAULT_NET_ARCH
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.saved_models import SavedModel
+from sb3_cpesfa.pesfa import PeSFA
+from sb3_cpesfa.sfdqn import SFDQN
 
 
 @dataclass(frozen=True)
@@ -232,5 +235,29 @@ register_algo(
         defaults=TABLE_2_SAC,
         derived=_phi_buffer,
         saved_check=_has_phi_buffer,
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="cpesfa-discrete",
+        algo_class=CPeSFADiscreteSAC,
+        action_spaces=(spaces.Discrete,),
+        summary="CPeSFA-Discrete: discrete SAC with the SF critic ψ(s, ·, χπ) and OPR",
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="sfdqn",
+        algo_class=SFDQN,
+        action_spaces=(spaces.Discrete,),
+        summary="SF-DQN: one ψ per task seen, acting by GPI (Barreto et al. 2017)",
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="pesfa",
+        algo_class=PeSFA,
+        action_spaces=(spaces.Discrete,),
+        summary="PeSFA: value-based ψ(s, a, χπ) with a surface policy representation",
     )
 )

@@ -39,9 +39,13 @@ from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import RunArgs, find_args_file, read_run_args
 from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
+from sb3_cpesfa.sfdqn import SFDQN
 
 #: What :attr:`TaskEvaluation.value_estimates` holds, for reports.
-VALUE_ESTIMATE = "min over critic heads of Q(s0, a0), a0 = the evaluated policy's first action"
+VALUE_ESTIMATE = (
+    "min over critic heads (SF-DQN: max over its stored policies, GPI) of Q(s0, a0), "
+    "a0 = the evaluated policy's first action"
+)
 #: Most frames a video keeps (longer episodes are subsampled).
 MAX_VIDEO_FRAMES = 300
 #: Step limit of an evaluation episode in an env without a time limit.
@@ -171,7 +175,10 @@ def value_estimate(model: BaseAlgorithm, obs: np.ndarray, action: np.ndarray, w:
     """
     q_values = getattr(model, "q_values", None)
     if callable(q_values):
-        return float(np.min(q_values(np.asarray(obs)[None], np.asarray(action)[None], w=w)))
+        heads = q_values(np.asarray(obs)[None], np.asarray(action)[None], w=w)
+        # SF-DQN's heads are the stored policies and it acts by GPI: its value is the max over them.
+        # Every other model's heads are an ensemble of critics of one policy: clipped double Q, the min.
+        return float(np.max(heads) if isinstance(model, SFDQN) else np.min(heads))
     if isinstance(model, SAC):
         obs_tensor, _ = model.policy.obs_to_tensor(obs)
         scaled = model.policy.scale_action(np.asarray(action, dtype=np.float32).reshape(1, -1))

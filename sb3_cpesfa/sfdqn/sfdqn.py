@@ -89,7 +89,8 @@ class SFDQN(SFValueAlgorithm):
 
     def _setup_model(self) -> None:
         # A loaded model rebuilds one head per stored task before its weights are loaded.
-        self.policy_kwargs["n_heads"] = 1 if self.sf_tasks is None else len(self.sf_tasks)
+        n_heads = 1 if self.sf_tasks is None else len(self.sf_tasks)
+        self.policy_kwargs = {**self.policy_kwargs, "n_heads": n_heads}
         super()._setup_model()
 
     def task_index(self, w: object) -> int | None:
