@@ -1,9 +1,12 @@
 """``cpesfa``: train, evaluate, plot and list, rl-zoo style. Parses, calls :mod:`sb3_cpesfa.experiment`,
-prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2."""
+prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2; ``train`` exits with 1 when
+training diverged (non-finite numbers), 130 after SIGINT and 143 after SIGTERM (docs/reliability.md)."""
 
 from __future__ import annotations
 
 import json
+import shlex
+import signal
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -20,8 +23,12 @@ if TYPE_CHECKING:
 
 #: Exit status for bad input (as click's usage errors).
 EXIT_BAD_INPUT = 2
-#: Exit status after Ctrl-C (the model is saved first).
+#: Exit status when training diverged (a non-finite loss, φ or reward; nothing more is saved).
+EXIT_DIVERGED = 1
+#: Exit status after Ctrl-C (SIGINT, 128 + 2; a checkpoint is saved first unless it came twice).
 EXIT_INTERRUPTED = 130
+#: Exit status after SIGTERM (128 + 15; a checkpoint is saved first).
+EXIT_TERMINATED = 143
 #: Options that take several values, as rl-zoo3's ``-params a:1 b:2`` (argparse ``nargs="+"``).
 _MULTI_VALUE_OPTIONS = ("-params", "--hyperparams")
 
@@ -79,6 +86,27 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
     return "—" if value is None else format(value, spec)
 
 
+#: The ``train`` options that ``--resume`` takes from the run's ``args.yml`` instead.
+_RUN_OPTIONS = (
+    "algo", "env", "tasks", "w", "steps_per_task", "seed", "log_folder", "eval_freq", "eval_episodes",
+    "conf_file", "hyperparams", "tensorboard_log", "save_freq", "keep_checkpoints", "n_envs",
+)  # fmt: skip
+
+
+def _check_resume_options(ctx: typer.Context) -> None:
+    """Refuse run options given with ``--resume`` (they come from the run folder)."""
+    from sb3_cpesfa.experiment.errors import ConfigError
+
+    given = [
+        name
+        for name in _RUN_OPTIONS
+        if (source := ctx.get_parameter_source(name)) and source.name == "COMMANDLINE"
+    ]
+    if given:
+        names = ", ".join("--" + name.replace("_", "-") for name in given)
+        raise ConfigError(f"--resume takes the run's options from its args.yml: drop {names}.")
+
+
 @app.command(cls=ZooCommand)
 def train(
     ctx: typer.Context,
@@ -124,23 +152,50 @@ def train(
         str | None, typer.Option("--device", help="PyTorch device.", show_default="auto")
     ] = None,
     save_freq: Annotated[
-        int, typer.Option("--save-freq", help="Also save a checkpoint every N env steps (-1: off).")
+        int,
+        typer.Option(
+            "--save-freq",
+            help="Save a checkpoint (model, replay buffer, schedule) every N env steps (-1: off).",
+        ),
     ] = -1,
+    keep_checkpoints: Annotated[
+        int, typer.Option("--keep-checkpoints", help="Keep only the latest K checkpoints.")
+    ] = 2,
+    resume: Annotated[
+        Path | None,
+        typer.Option(
+            "--resume",
+            help="Continue the run in RUN_DIR from its latest checkpoint (its args.yml gives the other "
+            "options; only --device, --num-threads, --verbose and --progress apply).",
+            metavar="RUN_DIR",
+        ),
+    ] = None,
     n_envs: Annotated[int | None, typer.Option("-n", "--n-envs", help="Number of training envs.")] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Live progress display.")] = True,
     verbose: Annotated[
         int | None, typer.Option("--verbose", help="SB3 verbosity (1: SB3's log tables).")
     ] = None,
     num_threads: Annotated[
-        int | None,
+        int,
         typer.Option(
-            "--num-threads", help="PyTorch CPU threads (1 is often fastest here).", show_default="PyTorch's"
+            "--num-threads",
+            help="PyTorch CPU threads. The networks are small: one thread is fastest on a small machine.",
         ),
-    ] = None,
+    ] = 1,
 ) -> None:
     """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
-    from sb3_cpesfa.experiment.run import TrainOptions, prepare, run
+    from sb3_cpesfa.experiment.errors import TrainingDiverged
+    from sb3_cpesfa.experiment.run import (
+        TrainOptions,
+        last_good_model,
+        prepare,
+        prepare_resume,
+        resume_options,
+        run,
+    )
+    from sb3_cpesfa.tasks import format_task
 
+    command = ["cpesfa", ctx.info_name or "train", *ctx.meta.get("cpesfa.argv", [])]
     options = TrainOptions(
         algo=algo,
         env=env,
@@ -157,16 +212,40 @@ def train(
         tensorboard_log=tensorboard_log,
         device=device,
         save_freq=save_freq,
+        keep_checkpoints=keep_checkpoints,
         verbose=verbose,
         num_threads=num_threads,
-        command=["cpesfa", ctx.info_name or "train", *ctx.meta.get("cpesfa.argv", [])],
+        command=command,
     )
     with _user_errors():
-        experiment = prepare(options)
+        if resume is None:
+            experiment = prepare(options)
+        else:
+            _check_resume_options(ctx)
+            options = resume_options(resume, command)
+            for key, value in (("device", device), ("num_threads", num_threads), ("verbose", verbose)):
+                if value is not None:
+                    setattr(options, key, value)
+            experiment = prepare_resume(options, resume)
     console = Console()
-    if experiment.config.source is None:
+    algo = experiment.algo.name
+    if experiment.resume_from is not None:
+        typer.echo(f"Resuming {resume} at step {experiment.resume_from.steps}.", err=True)
+    elif experiment.config.source is None:
         typer.echo(f"No {algo} config for {experiment.env.env_id}: using the algorithm's defaults.", err=True)
-    result = run(experiment, console=Console(stderr=True), progress=progress)
+    try:
+        result = run(experiment, console=Console(stderr=True), progress=progress)
+    except TrainingDiverged as err:
+        last = err.last_good if err.last_good is not None else "none (train with --save-freq N)"
+        typer.echo(f"Error: training diverged: {err}. Nothing was saved after it.", err=True)
+        typer.echo(f"Last good checkpoint: {last}", err=True)
+        raise typer.Exit(EXIT_DIVERGED) from None
+    except KeyboardInterrupt:
+        typer.echo("Stopped at once (second Ctrl-C): nothing more was saved.", err=True)
+        if experiment.run_folder is not None:
+            good = last_good_model(experiment.run_folder)
+            typer.echo(f"Last good checkpoint: {good if good is not None else 'none'}", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
     table = Table(title=f"{algo} on {experiment.env.env_id}: final evaluation of each task")
     for column in ("#", "task", "w", "return (mean ± std)", "upper bound", "score"):
         table.add_column(column, justify="left" if column in ("task", "w") else "right")
@@ -174,7 +253,7 @@ def train(
         table.add_row(
             str(task.position + 1),
             "—" if task.task_id is None else str(task.task_id),
-            "[" + ", ".join(f"{x:g}" for x in task.w) + "]",
+            format_task(task.w),
             "—" if task.mean is None else f"{task.mean:.2f} ± {_fmt(task.std)}",
             _fmt(task.upper_bound),
             _fmt(task.score, ".3f"),
@@ -186,8 +265,11 @@ def train(
     )
     console.print(f"Run folder: {result.run_folder}", highlight=False, soft_wrap=True)
     if result.interrupted:
-        typer.echo(f"Interrupted: the model is saved in {result.model_path}.", err=True)
-        raise typer.Exit(EXIT_INTERRUPTED)
+        typer.echo(f"Interrupted: checkpoint saved in {result.model_path}.", err=True)
+        typer.echo(
+            f"Resume with: {shlex.join(['cpesfa', 'train', '--resume', str(result.run_folder)])}", err=True
+        )
+        raise typer.Exit(EXIT_TERMINATED if result.signal == signal.SIGTERM else EXIT_INTERRUPTED)
 
 
 @app.command("eval")
@@ -223,6 +305,7 @@ def evaluate(
     the measured discounted return.
     """
     from sb3_cpesfa.experiment.evaluate import VALUE_ESTIMATE, evaluate_model
+    from sb3_cpesfa.tasks import format_task
 
     with _user_errors():
         result = evaluate_model(
@@ -248,7 +331,7 @@ def evaluate(
     for task in result.tasks:
         table.add_row(
             "—" if task.task_id is None else str(task.task_id),
-            "[" + ", ".join(f"{x:g}" for x in task.w) + "]",
+            format_task(task.w),
             f"{task.mean:.2f} ± {task.std:.2f}",
             _fmt(task.score, ".3f"),
             f"{task.discounted_mean:.2f}",

@@ -166,6 +166,8 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["-conf", "missing.yml"], "Config file not found"),
         (["-n", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
         (["-params", "buffer_size:many"], "Cannot build cpesfa-sac"),
+        (["--num-threads", "0"], "--num-threads must be"),
+        (["--device", "gpu0"], "Bad --device"),
     ],
 )
 def test_bad_train_input_exits_2_and_writes_nothing(args: list[str], message: str, tmp_path: Path) -> None:
@@ -227,7 +229,7 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
     tiny = [arg for arg in TINY_TRAIN if arg != "--no-progress"]
     tiny[tiny.index(TINY_NETS)] = "policy_kwargs:{net_arch:[16]}"  # plain SAC has no repr_dim
     train = subprocess.run(
-        [script, "train", "--algo", "sac-relabel", *tiny, "--progress", "-f", str(logs)],
+        [script, "train", "--algo", "sac-relabel", *tiny, "--progress", "--num-threads", "1", "-f", logs],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert train.returncode == 0, train.stderr

@@ -4,9 +4,18 @@ training with task schedules, evaluation of saved models and plots (:mod:`.plott
 from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, EnvFacts, get_algo, register_algo
 from sb3_cpesfa.experiment.config import ResolvedConfig, parse_hyperparams, resolve_config
 from sb3_cpesfa.experiment.envs import ENV_ALIASES, EnvSpec, env_name, list_envs, resolve_env
-from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.errors import ConfigError, TrainingDiverged
 from sb3_cpesfa.experiment.evaluate import Evaluation, TaskEvaluation, evaluate_model
-from sb3_cpesfa.experiment.run import Experiment, RunResult, TaskResult, TrainOptions, prepare, run, train
+from sb3_cpesfa.experiment.run import (
+    Experiment,
+    RunResult,
+    TaskResult,
+    TrainOptions,
+    prepare,
+    prepare_resume,
+    run,
+    train,
+)
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 
 __all__ = [
@@ -24,12 +33,14 @@ __all__ = [
     "TaskList",
     "TaskResult",
     "TrainOptions",
+    "TrainingDiverged",
     "env_name",
     "evaluate_model",
     "get_algo",
     "list_envs",
     "parse_hyperparams",
     "prepare",
+    "prepare_resume",
     "register_algo",
     "resolve_config",
     "resolve_env",

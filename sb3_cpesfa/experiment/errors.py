@@ -1,6 +1,9 @@
-"""The one exception type of the experiment layer: bad user input, reported without a traceback."""
+"""The exception types of the experiment layer: bad user input and diverged training, reported without
+a traceback."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 
 class ConfigError(ValueError):
@@ -9,3 +12,20 @@ class ConfigError(ValueError):
     hyperparameter, missing or corrupt file, ...). Raised before anything is written; the CLI prints
     the message and exits with status 2.
     """
+
+
+class TrainingDiverged(RuntimeError):
+    """
+    Training stopped at a non-finite number (a NaN or infinite loss, φ or reward). Nothing was saved
+    after it: the final model and the checkpoints are those from before. The CLI prints the message
+    and exits with status 1.
+
+    :param message: What was not finite, and at which step.
+    :param run_folder: The run folder.
+    :param last_good: The latest checkpoint or task-end model saved before (``None`` if none).
+    """
+
+    def __init__(self, message: str, run_folder: Path, last_good: Path | None) -> None:
+        self.run_folder = run_folder
+        self.last_good = last_good
+        super().__init__(message)

@@ -2,11 +2,17 @@
 
 :func:`prepare` checks every input and builds the envs and the model without writing anything, so bad
 input never leaves a run folder behind; :func:`run` creates the folder and trains; :func:`train` does
-both.
+both. :func:`prepare_resume` rebuilds a run from its folder and its latest checkpoint, for :func:`run`
+to continue it in the same folder.
+
+Every file is written atomically. Training stops at the first non-finite number
+(:class:`~sb3_cpesfa.common.safety.FiniteCheckCallback`; :class:`TrainingDiverged`, nothing saved) and
+cleanly at the first SIGINT/SIGTERM (a checkpoint is saved). See ``docs/reliability.md``.
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import os
 import shlex
@@ -18,16 +24,24 @@ from typing import Any
 
 import numpy as np
 import torch as th
+import yaml
 from rich.console import Console
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.monitor import Monitor, ResultsWriter
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 import sb3_cpesfa
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
-from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
 from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts, check_action_space, get_algo
+from sb3_cpesfa.experiment.checkpoints import (
+    Checkpoint,
+    CheckpointCallback,
+    latest_checkpoint,
+    save_checkpoint,
+    save_model,
+)
 from sb3_cpesfa.experiment.config import (
     RUN_MINIMUMS,
     ResolvedConfig,
@@ -37,16 +51,19 @@ from sb3_cpesfa.experiment.config import (
     resolve_config,
 )
 from sb3_cpesfa.experiment.envs import EnvSpec, feature_dim, normalised_score, resolve_env, upper_bound
-from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.errors import ConfigError, TrainingDiverged
 from sb3_cpesfa.experiment.folders import (
     ARGS_FILE,
     COMMAND_FILE,
     CONFIG_FILE,
     MONITOR_PREFIX,
     create_run_folder,
+    read_yaml_mapping,
+    run_args_file,
     write_text,
     write_yaml,
 )
+from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
 from sb3_cpesfa.experiment.progress import RichProgressCallback
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 
@@ -70,7 +87,9 @@ class TrainOptions:
     :param hyperparams: ``key:value`` overrides.
     :param tensorboard_log: TensorBoard log folder.
     :param device: PyTorch device.
-    :param save_freq: Save a checkpoint every this many env steps (<= 0: only at task ends).
+    :param save_freq: Save a checkpoint (model, replay buffer, schedule position) every this many env
+        steps (<= 0: none; the model alone is still saved at each task end).
+    :param keep_checkpoints: How many of the latest checkpoints to keep.
     :param verbose: SB3 verbosity (1 prints SB3's logger tables).
     :param num_threads: PyTorch CPU threads (``torch.set_num_threads``; ``None``: PyTorch's default).
         1 is often fastest for these small networks, and lets runs share the cores.
@@ -92,6 +111,7 @@ class TrainOptions:
     tensorboard_log: str | None = None
     device: str | None = None
     save_freq: int = -1
+    keep_checkpoints: int = 2
     verbose: int | None = None
     num_threads: int | None = None
     command: Sequence[str] = field(default_factory=list)
@@ -111,6 +131,8 @@ class Experiment:
     :param model: The model, on the training envs.
     :param train_env: The training envs (not yet monitored).
     :param eval_env: The evaluation env.
+    :param run_folder: The run folder (set by :func:`run` for a new run, by :func:`prepare_resume`).
+    :param resume_from: The checkpoint a resumed run continues from.
     """
 
     options: TrainOptions
@@ -122,6 +144,8 @@ class Experiment:
     model: BaseAlgorithm
     train_env: VecEnv
     eval_env: DummyVecEnv
+    run_folder: Path | None = None
+    resume_from: Checkpoint | None = None
 
     @property
     def steps_per_task(self) -> int:
@@ -165,9 +189,11 @@ class RunResult:
     :param run_folder: The run folder.
     :param model_path: The final model.
     :param tasks: The final evaluation of each task.
-    :param timesteps: Env steps trained.
+    :param timesteps: Env steps trained by this call (a resumed run counts from its checkpoint).
     :param wall_time_s: Seconds spent in ``learn``.
-    :param interrupted: Whether training was stopped by Ctrl-C (the model is saved anyway).
+    :param interrupted: Whether training was stopped by SIGINT/SIGTERM (``model_path`` is then the
+        checkpoint saved at that step).
+    :param signal: The signal that stopped it (``None`` if none).
     """
 
     run_folder: Path
@@ -176,6 +202,7 @@ class RunResult:
     timesteps: int
     wall_time_s: float
     interrupted: bool = False
+    signal: int | None = None
 
     @property
     def steps_per_second(self) -> float:
@@ -204,6 +231,8 @@ def _check_divisible(config: ResolvedConfig) -> None:
 
 
 def _check_options(options: TrainOptions) -> None:
+    if isinstance(options.keep_checkpoints, bool) or options.keep_checkpoints < 1:
+        raise ConfigError(f"--keep-checkpoints must be an integer >= 1, got {options.keep_checkpoints!r}.")
     if options.num_threads is not None and (isinstance(options.num_threads, bool) or options.num_threads < 1):
         raise ConfigError(f"--num-threads must be an integer >= 1, got {options.num_threads!r}.")
     if options.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
@@ -255,6 +284,18 @@ def _build_model(
         raise ConfigError(f"Cannot build {algo.name} with these hyperparameters: {err}") from err
 
 
+def _import_env_module(name: str) -> str:
+    """Gymnasium's ``module:EnvId``: import ``module`` (which registers the id); return ``EnvId``."""
+    if ":" not in name:
+        return name
+    module, env_id = name.split(":", 1)
+    try:
+        importlib.import_module(module)
+    except ImportError as err:
+        raise ConfigError(f"Cannot import {module!r} for the env {name!r}: {err}") from err
+    return env_id
+
+
 def prepare(options: TrainOptions) -> Experiment:
     """
     Check every input and build the envs and the model; write nothing.
@@ -264,7 +305,7 @@ def prepare(options: TrainOptions) -> Experiment:
     :raises ConfigError: for any invalid input.
     """
     algo = get_algo(options.algo)
-    env = resolve_env(options.env)
+    env = resolve_env(_import_env_module(options.env))
     if options.tasks is not None and options.w is not None:
         raise ConfigError("Give either --tasks or --w, not both.")
     _check_options(options)
@@ -288,37 +329,6 @@ def prepare(options: TrainOptions) -> Experiment:
     return Experiment(options, algo, env, tasks, config, seed, model, train_env, eval_env)
 
 
-def save_model(model: BaseAlgorithm, path: Path) -> None:
-    """
-    ``model.save(path)``, atomically.
-
-    :param model: The model.
-    :param path: The zip file.
-    """
-
-    def write(tmp: Path) -> None:
-        with open(tmp, "wb") as handle:
-            model.save(handle)
-
-    atomic_write(path, write)
-
-
-class _CheckpointCallback(BaseCallback):
-    """Save ``rl_model_<steps>_steps.zip`` every ``save_freq`` env steps (rl-zoo3's names), atomically."""
-
-    def __init__(self, save_freq: int, folder: Path) -> None:
-        super().__init__()
-        self.save_freq = save_freq
-        self.folder = folder
-        self._saved = 0
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps // self.save_freq > self._saved:
-            self._saved = self.num_timesteps // self.save_freq
-            save_model(self.model, self.folder / f"rl_model_{self.num_timesteps}_steps.zip")
-        return True
-
-
 def _args_record(exp: Experiment) -> dict[str, Any]:
     options = exp.options
     return {
@@ -337,11 +347,12 @@ def _args_record(exp: Experiment) -> dict[str, Any]:
         "total_timesteps": exp.total_timesteps,
         "seed": exp.seed,
         "log_folder": os.fspath(options.log_folder),
-        "conf_file": None if exp.config.source is None else str(exp.config.source),
+        "conf_file": None if exp.config.source is None else str(exp.config.source.absolute()),  # for --resume
         "hyperparams": list(options.hyperparams),
         "tensorboard_log": options.tensorboard_log,
         "device": options.device,
         "save_freq": options.save_freq,
+        "keep_checkpoints": options.keep_checkpoints,
         "verbose": options.verbose,
         "num_threads": options.num_threads,
         "sb3_cpesfa_version": sb3_cpesfa.__version__,
@@ -378,22 +389,64 @@ def _task_end_hook(
     return on_task_end
 
 
+def _monitor(exp: Experiment, folder: Path) -> VecMonitor:
+    filename = str(folder / MONITOR_PREFIX)
+    if exp.resume_from is None:
+        return VecMonitor(exp.train_env, filename=filename)
+    monitor = VecMonitor(exp.train_env)  # SB3's VecMonitor always truncates: append to the file ourselves
+    header: dict[str, float | str] = {"t_start": monitor.t_start, "env_id": exp.env.env_id}
+    monitor.results_writer = ResultsWriter(filename, header=header, override_existing=False)
+    return monitor
+
+
+def last_good_model(folder: Path) -> Path | None:
+    """
+    :param folder: A run folder.
+    :return: Its latest checkpoint's model, else its latest task-end model, else ``None``.
+    """
+    checkpoint = latest_checkpoint(folder)
+    if checkpoint is not None:
+        return checkpoint.model_path
+    task_models = sorted(folder.glob("task_*_*.zip"), key=lambda path: path.stat().st_mtime)
+    return task_models[-1] if task_models else None
+
+
+def _close(exp: Experiment) -> None:
+    env = exp.model.get_env()
+    if env is not None:
+        env.close()  # the VecMonitor: closes the monitor file and the training envs
+    exp.eval_env.close()
+
+
 def run(exp: Experiment, console: Console | None = None, progress: bool = True) -> RunResult:
     """
-    Create the run folder, record the config, and train the task schedule.
+    Create the run folder (or reuse a resumed run's), record the config, and train the task schedule.
 
-    :param exp: A prepared experiment.
+    The first SIGINT or SIGTERM stops training at the next env step and saves a checkpoint (model,
+    replay buffer, schedule position) at that step; a second one acts at once (SIGINT raises
+    ``KeyboardInterrupt`` and nothing more is saved). A non-finite number stops training without saving
+    anything more.
+
+    :param exp: A prepared experiment (:func:`prepare` or :func:`prepare_resume`).
     :param console: Where the live progress display draws (default: stderr).
     :param progress: Show the live progress display.
     :return: The run's result.
+    :raises TrainingDiverged: at a non-finite loss, φ or reward.
     """
-    folder = create_run_folder(exp.options.log_folder, exp.algo.name, exp.env.name)
-    config_folder = folder / exp.env.name
-    write_yaml(config_folder / CONFIG_FILE, exp.config.hyperparams)
-    write_yaml(config_folder / ARGS_FILE, _args_record(exp))
-    write_text(config_folder / COMMAND_FILE, shlex.join(exp.options.command or ["cpesfa", "train"]) + "\n")
+    if exp.resume_from is None:
+        folder = create_run_folder(exp.options.log_folder, exp.algo.name, exp.env.name)
+        exp.run_folder = folder
+        config_folder = folder / exp.env.name
+        write_yaml(config_folder / CONFIG_FILE, exp.config.hyperparams)
+        write_yaml(config_folder / ARGS_FILE, _args_record(exp))
+        write_text(
+            config_folder / COMMAND_FILE, shlex.join(exp.options.command or ["cpesfa", "train"]) + "\n"
+        )
+    else:
+        assert exp.run_folder is not None, "a resumed experiment knows its run folder"
+        folder = exp.run_folder
     model = exp.model
-    model.set_env(VecMonitor(exp.train_env, filename=str(folder / MONITOR_PREFIX)))
+    model.set_env(_monitor(exp, folder))
     schedule_ref: list[TaskScheduleCallback] = []
     schedule = TaskScheduleCallback(
         exp.tasks.weights,
@@ -405,31 +458,147 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
         on_task_end=_task_end_hook(exp, folder, schedule_ref),
     )
     schedule_ref.append(schedule)
-    callbacks: list[BaseCallback] = [schedule]
+    signals = StopSignals()
+    # The finite check first: a non-finite step must not reach a task-end save or a checkpoint.
+    callbacks: list[BaseCallback] = [FiniteCheckCallback(), schedule, StopOnSignalCallback(signals)]
+    checkpoints = None
     if exp.options.save_freq > 0:
-        callbacks.append(_CheckpointCallback(exp.options.save_freq, folder))
+        checkpoints = CheckpointCallback(exp.options.save_freq, folder, exp.options.keep_checkpoints)
+        callbacks.append(checkpoints)
     display = RichProgressCallback(schedule, exp.tasks, console) if progress else None
     if display is not None:
         callbacks.append(display)
-    interrupted = False
+    diverged: NonFiniteError | None = None
+    remaining = exp.total_timesteps - model.num_timesteps
     start = time.perf_counter()
     try:
-        model.learn(exp.total_timesteps, callback=CallbackList(callbacks), tb_log_name=exp.algo.name)
-    except KeyboardInterrupt:
-        interrupted = True
+        with signals:
+            model.learn(
+                remaining,
+                callback=CallbackList(callbacks),
+                tb_log_name=exp.algo.name,
+                reset_num_timesteps=exp.resume_from is None,
+            )
+    except NonFiniteError as err:
+        diverged = err
+    except BaseException:  # a second Ctrl-C: stop at once, save nothing more
+        _close(exp)
+        raise
     finally:
         wall_time = time.perf_counter() - start
         if display is not None:
             display.on_training_end()
-    model_path = folder / f"{exp.env.name}.zip"
-    save_model(model, model_path)
-    env = model.get_env()
-    if env is not None:
-        env.close()  # the VecMonitor: closes the monitor file and the training envs
-    exp.eval_env.close()
+    if diverged is not None:
+        _close(exp)
+        raise TrainingDiverged(str(diverged), folder, last_good_model(folder)) from diverged
+    if checkpoints is not None and not signals.requested:
+        checkpoints.flush()
+    if signals.requested:
+        model_path = save_checkpoint(model, folder, exp.options.keep_checkpoints).model_path
+    else:
+        model_path = folder / f"{exp.env.name}.zip"
+        save_model(model, model_path)
+    _close(exp)
+    trained = model.num_timesteps - (0 if exp.resume_from is None else exp.resume_from.steps)
     return RunResult(
-        folder, model_path, _final_results(exp, schedule), model.num_timesteps, wall_time, interrupted
+        folder,
+        model_path,
+        _final_results(exp, schedule),
+        trained,
+        wall_time,
+        signals.requested,
+        signals.signum,
     )
+
+
+def resume_options(run_folder: str | os.PathLike[str], command: Sequence[str] = ()) -> TrainOptions:
+    """
+    The options a run was started with, from its ``<EnvName>/args.yml``.
+
+    :param run_folder: The run folder.
+    :param command: The command line of the resuming process.
+    :return: The options.
+    :raises ConfigError: if the folder is not a run folder.
+    """
+    folder = Path(run_folder)
+    args_file = run_args_file(folder) if folder.is_dir() else None
+    if args_file is None:
+        raise ConfigError(f"{folder} is not a run folder (no <EnvName>/{ARGS_FILE}).")
+    data = read_yaml_mapping(args_file)
+    try:
+        return TrainOptions(
+            algo=str(data["algo"]),
+            env=str(data.get("env_arg") or data["env"]),
+            tasks=data.get("task_spec"),
+            w=data.get("w"),
+            steps_per_task=int(data["steps_per_task"]),
+            eval_freq=int(data["eval_freq"]),
+            eval_episodes=int(data["eval_episodes"]),
+            n_envs=int(data["n_envs"]),
+            seed=int(data["seed"]),
+            log_folder=str(data.get("log_folder", "logs")),
+            conf_file=data.get("conf_file"),
+            hyperparams=list(data.get("hyperparams") or []),
+            tensorboard_log=data.get("tensorboard_log"),
+            device=data.get("device"),
+            save_freq=int(data.get("save_freq", -1)),
+            keep_checkpoints=int(data.get("keep_checkpoints", 2)),
+            verbose=data.get("verbose"),
+            num_threads=data.get("num_threads"),
+            command=list(command),
+        )
+    except (KeyError, TypeError, ValueError) as err:
+        raise ConfigError(f"{args_file} is not a complete args.yml of a cpesfa run: {err!r}") from err
+
+
+def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) -> Experiment:
+    """
+    Rebuild a run from :func:`resume_options` and load its latest checkpoint (model with its optimizers
+    and schedule position, and replay buffer), for :func:`run` to continue in the same folder.
+
+    :param options: The run's options (:func:`resume_options`; ``device``, ``num_threads`` and
+        ``verbose`` may be changed).
+    :param run_folder: The run folder.
+    :return: The experiment.
+    :raises ConfigError: if the folder has no checkpoint, its config changed, or it is finished.
+    """
+    folder = Path(run_folder)
+    checkpoint = latest_checkpoint(folder)
+    if checkpoint is None:
+        raise ConfigError(
+            f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with --save-freq, "
+            "or interrupt with Ctrl-C)."
+        )
+    exp = prepare(options)
+    try:
+        saved_config = read_yaml_mapping(folder / exp.env.name / CONFIG_FILE)
+        now = yaml.safe_load(yaml.safe_dump(dict(exp.config.hyperparams), sort_keys=False))
+        if saved_config != now:
+            raise ConfigError(
+                f"The config of {folder} changed since it started ({CONFIG_FILE} differs from what "
+                f"{exp.config.source or 'the defaults'} and its -params give now)."
+            )
+        model = exp.algo.algo_class.load(
+            checkpoint.model_path, env=exp.train_env, device=options.device or "auto"
+        )
+    except BaseException:
+        exp.train_env.close()
+        exp.eval_env.close()
+        raise
+    if checkpoint.buffer_path is not None:
+        model.load_replay_buffer(checkpoint.buffer_path)  # type: ignore[attr-defined]
+    if model.num_timesteps >= exp.total_timesteps:
+        exp.train_env.close()
+        exp.eval_env.close()
+        raise ConfigError(f"{folder} is finished ({model.num_timesteps} steps): nothing to resume.")
+    if options.verbose is not None:
+        model.verbose = options.verbose
+    model._last_obs = None  # fresh envs: learn() resets them
+    model.set_random_seed(exp.seed + model.num_timesteps)  # new RNG streams, reproducible per resume step
+    exp.model = model
+    exp.run_folder = folder
+    exp.resume_from = checkpoint
+    return exp
 
 
 def train(options: TrainOptions, console: Console | None = None, progress: bool = True) -> RunResult:

@@ -1,0 +1,167 @@
+"""Checkpoints of a run: model, replay buffer and task-schedule position, saved atomically.
+
+A checkpoint at env step ``N`` is ``rl_model_<N>_steps.zip`` (the model; its ``task_schedule``
+attribute holds the schedule position) plus ``rl_model_replay_buffer_<N>_steps.pkl`` (rl-zoo3's and
+SB3's ``CheckpointCallback`` names). The buffer is written first, so a model zip marks a complete
+checkpoint; both are written through a temporary file and ``os.replace``, so an interrupted save never
+harms the previous checkpoint.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_cpesfa.common.io import atomic_write
+
+#: File-name prefix of the checkpoints (rl-zoo3's).
+CHECKPOINT_PREFIX = "rl_model"
+_MODEL = re.compile(re.escape(CHECKPOINT_PREFIX) + r"_(\d+)_steps\.zip")
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """
+    One checkpoint in a run folder.
+
+    :param steps: The env step it was taken at.
+    :param model_path: The model zip.
+    :param buffer_path: The replay buffer pickle (``None`` if the algorithm has none or it is missing).
+    """
+
+    steps: int
+    model_path: Path
+    buffer_path: Path | None
+
+
+def model_file(folder: Path, steps: int) -> Path:
+    """:return: The model zip of the checkpoint at ``steps`` in ``folder``."""
+    return folder / f"{CHECKPOINT_PREFIX}_{steps}_steps.zip"
+
+
+def buffer_file(folder: Path, steps: int) -> Path:
+    """:return: The replay-buffer pickle of the checkpoint at ``steps`` in ``folder``."""
+    return folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl"
+
+
+def save_model(model: BaseAlgorithm, path: Path) -> None:
+    """
+    ``model.save(path)``, atomically (through a temporary file beside ``path`` and ``os.replace``).
+
+    :param model: The model.
+    :param path: The zip file.
+    """
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as handle:
+            model.save(handle)
+
+    atomic_write(path, write)
+
+
+def save_replay_buffer(model: BaseAlgorithm, path: Path) -> bool:
+    """
+    ``model.save_replay_buffer(path)``, atomically.
+
+    :param model: The model.
+    :param path: The pickle file.
+    :return: Whether the model has a replay buffer (``False``: nothing was written).
+    """
+    if getattr(model, "replay_buffer", None) is None:
+        return False
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as handle:
+            model.save_replay_buffer(handle)  # type: ignore[attr-defined]
+
+    atomic_write(path, write)
+    return True
+
+
+def list_checkpoints(folder: Path) -> list[Checkpoint]:
+    """
+    :param folder: A run folder.
+    :return: Its complete checkpoints, oldest first.
+    """
+    found = []
+    for path in folder.glob(f"{CHECKPOINT_PREFIX}_*_steps.zip"):
+        match = _MODEL.fullmatch(path.name)
+        if match is None:
+            continue
+        steps = int(match.group(1))
+        buffer = buffer_file(folder, steps)
+        found.append(Checkpoint(steps, path, buffer if buffer.is_file() else None))
+    return sorted(found, key=lambda checkpoint: checkpoint.steps)
+
+
+def latest_checkpoint(folder: Path) -> Checkpoint | None:
+    """
+    :param folder: A run folder.
+    :return: Its latest checkpoint, ``None`` if it has none.
+    """
+    checkpoints = list_checkpoints(folder)
+    return checkpoints[-1] if checkpoints else None
+
+
+def save_checkpoint(model: BaseAlgorithm, folder: Path, keep: int) -> Checkpoint:
+    """
+    Save a checkpoint at ``model.num_timesteps`` and delete all but the latest ``keep`` checkpoints.
+
+    :param model: The model (its ``task_schedule`` attribute goes into the zip with it).
+    :param folder: The run folder.
+    :param keep: How many checkpoints to keep (at least this one).
+    :return: The new checkpoint.
+    """
+    steps = model.num_timesteps
+    buffer = buffer_file(folder, steps)
+    has_buffer = save_replay_buffer(model, buffer)  # first: a model zip marks a complete checkpoint
+    save_model(model, model_file(folder, steps))
+    for old in list_checkpoints(folder)[: -max(keep, 1)]:
+        old.model_path.unlink(missing_ok=True)  # the zip first: a leftover buffer alone is ignored
+        buffer_file(folder, old.steps).unlink(missing_ok=True)
+    return Checkpoint(steps, model_file(folder, steps), buffer if has_buffer else None)
+
+
+class CheckpointCallback(BaseCallback):
+    """
+    Save a checkpoint (model, replay buffer, schedule position) every ``save_freq`` env steps, keeping
+    the latest ``keep``. It is written at the end of the rollout (for SB3's default ``train_freq`` of
+    one step: right after the step, before its gradient steps), when the step's transition is in the
+    buffer; call :meth:`flush` after ``learn`` for one due at the step that ended training.
+
+    :param save_freq: Env steps between checkpoints.
+    :param folder: The run folder.
+    :param keep: How many checkpoints to keep.
+    """
+
+    def __init__(self, save_freq: int, folder: Path, keep: int = 2) -> None:
+        super().__init__()
+        self.save_freq = save_freq
+        self.folder = folder
+        self.keep = keep
+        self._saved = -1
+        self.pending = False
+
+    def _init_callback(self) -> None:
+        self._saved = self.model.num_timesteps // self.save_freq  # a resumed run does not redo its last one
+        self.pending = False
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps // self.save_freq > self._saved:
+            self._saved = self.num_timesteps // self.save_freq
+            self.pending = True  # saved at the rollout's end, once SB3 has stored this step's transition
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.pending:
+            self.flush()
+
+    def flush(self) -> None:
+        """Save the checkpoint that is due now (if any)."""
+        if self.pending:
+            save_checkpoint(self.model, self.folder, self.keep)
+            self.pending = False
