@@ -19,7 +19,7 @@ cpesfa/ReacherDiscrete-v0:
       qf: [256, 256]
     repr_dim: 16
     encoder_arch: [32, 32]
-  steps_per_task: 10000
+  steps_per_task: 5000  # measured learning curve, see docs/benchmarks.md
   eval_freq: 1000
   eval_episodes: 5
 

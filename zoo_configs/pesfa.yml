@@ -19,7 +19,7 @@ cpesfa/ReacherDiscrete-v0:
   target_update_interval: 500
   exploration_fraction: 0.03
   exploration_final_eps: 0.05
-  steps_per_task: 10000
+  steps_per_task: 5000  # measured learning curve, see docs/benchmarks.md
   eval_freq: 1000
   eval_episodes: 5
 
