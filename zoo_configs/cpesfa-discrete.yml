@@ -5,8 +5,8 @@
 # target_entropy_ratio is not in the paper: 0.98 (Christodoulou 2019) on Reacher; 0.3 on Grid World,
 # where the 0.98 default reached a return of 1 (of 14) in 30k steps of task 1 while 0.3 reached 12 by
 # 6k steps (one seed, measured while writing the algorithm).
-# steps_per_task / eval_freq / eval_episodes are not from the paper and not tuned: starting values for
-# a 2-core CPU (see docs/benchmarks.md for the measured learning curves).
+# steps_per_task / eval_freq / eval_episodes are not from the paper: steps_per_task is read off measured
+# learning curves of task 1 (docs/benchmarks.md).
 
 cpesfa/ReacherDiscrete-v0:
   gamma: 0.95

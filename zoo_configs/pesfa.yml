@@ -3,7 +3,8 @@
 # From the paper's Table 3 (PeSFA's hyperparameters): gamma, learning_rate, batch_size, the PeSFA network
 # MLP([256, 256]) (net_arch), the policy representation dim (repr_dim), the SPR encoder MLP([64, 64]) and
 # decoder MLP([128, 128]). DQN exploration/target settings as for sfdqn (not in the paper).
-# steps_per_task / eval_freq / eval_episodes are not from the paper and not tuned.
+# steps_per_task / eval_freq / eval_episodes are not from the paper: steps_per_task is read off measured
+# learning curves of task 1 (docs/benchmarks.md), the same budget as cpesfa-discrete per env.
 
 cpesfa/ReacherDiscrete-v0:
   gamma: 0.95

@@ -7,8 +7,8 @@
 # as net_arch.qf), so the comparison changes only the critic. Everything else is SB3 SAC's default.
 #
 # steps_per_task, eval_freq and eval_episodes are NOT from the paper: the same starting values as
-# cpesfa-sac.yml (sized for a 2-core CPU from the measured training speed, not tuned; see there), so
-# the runs compare step for step. Replace them with values read off measured learning curves.
+# cpesfa-sac.yml (Reacher: read off a measured learning curve; Point Maze: the least budget that
+# learned task 1 in a measured curve; see there and docs/benchmarks.md), so the runs compare step for step.
 
 cpesfa/Reacher-v0:
   gamma: 0.95

@@ -4,7 +4,8 @@
 # MLP([256, 256]) (net_arch). The DQN exploration/target settings are not in the paper: starting values
 # that learned task 1 in sanity runs (Grid World: 12 of 14 by 15k steps). exploration_fraction is a
 # fraction of the whole schedule (DQN's epsilon decays once per learn()): about a third of task 1.
-# steps_per_task / eval_freq / eval_episodes are not from the paper and not tuned.
+# steps_per_task / eval_freq / eval_episodes are not from the paper: steps_per_task is read off measured
+# learning curves of task 1 (docs/benchmarks.md), the same budget as cpesfa-discrete per env.
 
 cpesfa/ReacherDiscrete-v0:
   gamma: 0.95
