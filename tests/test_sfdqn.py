@@ -11,7 +11,7 @@ import torch as th
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from torch import nn
-from toy_envs import Corridor, random_return
+from toy_envs import Corridor, random_return, sample_obs
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import PhiReplayBuffer, TaskScheduleCallback, task_table
@@ -33,11 +33,6 @@ def make_model(env: gym.Env | str, **kwargs: Any) -> SFDQN:
         target_update_interval=50,
         **kwargs,
     )
-
-
-def sample_obs(model: SFDQN, n: int = 6) -> np.ndarray:
-    model.observation_space.seed(0)
-    return np.stack([model.observation_space.sample() for _ in range(n)]).astype(np.float32)
 
 
 def head_params(model: SFDQN, index: int) -> list[th.Tensor]:

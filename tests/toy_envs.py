@@ -121,3 +121,9 @@ def random_return(env: gym.Env, episodes: int = 50) -> float:
             _, reward, terminated, truncated, _ = env.step(int(rng.integers(n_actions)))
             total, done = total + float(reward), terminated or truncated
     return total / episodes
+
+
+def sample_obs(model: Any, n: int = 6) -> np.ndarray:
+    """``n`` observations drawn (seeded) from a model's observation space, as float32."""
+    model.observation_space.seed(0)
+    return np.stack([model.observation_space.sample() for _ in range(n)]).astype(np.float32)
