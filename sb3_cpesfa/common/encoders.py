@@ -55,7 +55,7 @@ class OPREncoder(nn.Module):
     """
 
     row_mask: th.Tensor
-    out_mask: th.Tensor
+    out_index: th.Tensor
 
     def __init__(
         self,
@@ -81,12 +81,14 @@ class OPREncoder(nn.Module):
             in_features=[in_f + 1 for _, in_f in self.layer_shapes],
         )
         row_mask = th.zeros(len(self.layer_shapes), self._rows, 1)
-        out_mask = th.zeros(len(self.layer_shapes), max(self.layer_dims), dtype=th.bool)
-        for i, ((out_f, _), dim) in enumerate(zip(self.layer_shapes, self.layer_dims, strict=True)):
+        for i, (out_f, _) in enumerate(self.layer_shapes):
             row_mask[i, :out_f] = 1.0 / out_f
-            out_mask[i, :dim] = True
         self.register_buffer("row_mask", row_mask)  # (n_layers, rows, 1): weights of each layer's mean
-        self.register_buffer("out_mask", out_mask)  # (n_layers, max_dim): each layer's own outputs
+        # Positions of each layer's own outputs in the flattened (n_layers, max_dim) result: an integer
+        # index, so that selecting them costs no nonzero() per encoding (a boolean mask would).
+        width = max(self.layer_dims)
+        out_index = th.cat([i * width + th.arange(dim) for i, dim in enumerate(self.layer_dims)])
+        self.register_buffer("out_index", out_index)
 
     def forward(self, layers: list[nn.Linear], detach: bool = True) -> th.Tensor:
         """
@@ -104,4 +106,4 @@ class OPREncoder(nn.Module):
         if detach:
             x = x.detach()
         pooled = (self.mlps(x) * self.row_mask).sum(dim=1)  # (n_layers, max_dim): mean over real rows
-        return pooled[self.out_mask]  # (repr_dim,), layer by layer
+        return pooled.reshape(-1).index_select(0, self.out_index)  # (repr_dim,), layer by layer
