@@ -54,7 +54,7 @@ class OPREncoder(nn.Module):
     :param activation_fn: Activation of the MLPs.
     """
 
-    row_mask: th.Tensor
+    row_mean: th.Tensor
     out_index: th.Tensor
 
     def __init__(
@@ -80,15 +80,39 @@ class OPREncoder(nn.Module):
             activation_fn,
             in_features=[in_f + 1 for _, in_f in self.layer_shapes],
         )
-        row_mask = th.zeros(len(self.layer_shapes), self._rows, 1)
+        row_mean = th.zeros(len(self.layer_shapes), 1, self._rows)
         for i, (out_f, _) in enumerate(self.layer_shapes):
-            row_mask[i, :out_f] = 1.0 / out_f
-        self.register_buffer("row_mask", row_mask)  # (n_layers, rows, 1): weights of each layer's mean
+            row_mean[i, 0, :out_f] = 1.0 / out_f
+        self.register_buffer("row_mean", row_mean)  # (n_layers, 1, rows): weights of each layer's mean
         # Positions of each layer's own outputs in the flattened (n_layers, max_dim) result: an integer
         # index, so that selecting them costs no nonzero() per encoding (a boolean mask would).
         width = max(self.layer_dims)
         out_index = th.cat([i * width + th.arange(dim) for i, dim in enumerate(self.layer_dims)])
         self.register_buffer("out_index", out_index)
+
+    def actor_rows(self, layers: list[nn.Linear]) -> th.Tensor:
+        """
+        The encoder's input: every neuron's row ``[weights, bias]`` of every layer, zero-padded.
+
+        :param layers: The actor's linear layers, matching ``layer_shapes``.
+        :return: The rows, shape (n_layers, max_out_features, max_in_features + 1); gradients flow
+            into the layers' parameters (detach them to stop that).
+        """
+        padded = []
+        for layer in layers:
+            rows = th.cat([layer.weight, layer.bias.unsqueeze(1)], dim=1)  # (out_features, in_features + 1)
+            padded.append(F.pad(rows, (0, self._width - rows.shape[1], 0, self._rows - rows.shape[0])))
+        return th.stack(padded)
+
+    def encode(self, rows: th.Tensor) -> th.Tensor:
+        """
+        χπ from the rows of :meth:`actor_rows` (an encoder and its target can share one set of rows).
+
+        :param rows: The actor's rows, shape (n_layers, max_out_features, max_in_features + 1).
+        :return: χπ, shape (repr_dim,).
+        """
+        pooled = th.bmm(self.row_mean, self.mlps(rows))  # (n_layers, 1, max_dim): mean over real rows
+        return pooled.reshape(-1).index_select(0, self.out_index)  # (repr_dim,), layer by layer
 
     def forward(self, layers: list[nn.Linear], detach: bool = True) -> th.Tensor:
         """
@@ -98,12 +122,5 @@ class OPREncoder(nn.Module):
         :param detach: Stop gradients into the actor's parameters (they still reach the encoder).
         :return: χπ, shape (repr_dim,).
         """
-        padded = []
-        for layer in layers:
-            rows = th.cat([layer.weight, layer.bias.unsqueeze(1)], dim=1)  # (out_features, in_features + 1)
-            padded.append(F.pad(rows, (0, self._width - rows.shape[1], 0, self._rows - rows.shape[0])))
-        x = th.stack(padded)  # (n_layers, rows, width)
-        if detach:
-            x = x.detach()
-        pooled = (self.mlps(x) * self.row_mask).sum(dim=1)  # (n_layers, max_dim): mean over real rows
-        return pooled.reshape(-1).index_select(0, self.out_index)  # (repr_dim,), layer by layer
+        rows = self.actor_rows(layers)
+        return self.encode(rows.detach() if detach else rows)

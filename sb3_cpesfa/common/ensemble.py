@@ -17,19 +17,17 @@ class MLPEnsemble(nn.Module):
     gradient step: as an ensemble that is a few tensor operations instead of one module call per layer
     and member.
 
-    A member may use only the first ``in_features[i]`` inputs (the rest being zero padding): its other
-    first-layer weights are masked out (no effect, no gradient). Every member is initialised as
-    ``nn.Linear`` with its true fan-in.
+    A member may use only the first ``in_features[i]`` inputs: the caller pads the rest of its input
+    with zeros, so that the other first-layer weights have no effect and get a zero gradient (their
+    gradient is input x error). Every member is initialised as ``nn.Linear`` with its true fan-in.
 
     :param n_members: Number of MLPs.
     :param in_dim: Input size (the largest member's when padded).
     :param out_dim: Output size.
     :param net_arch: Hidden layer sizes.
     :param activation_fn: Activation after every hidden layer.
-    :param in_features: Inputs each member really uses (default: all ``in_dim``).
+    :param in_features: Inputs each member really uses, the rest being zero (default: all ``in_dim``).
     """
-
-    in_mask: th.Tensor | None
 
     def __init__(
         self,
@@ -65,12 +63,6 @@ class MLPEnsemble(nn.Module):
             chunks += [weight.flatten(), bias.flatten()]
         self._sizes = [len(c) for c in chunks]
         self.flat_params = nn.Parameter(th.cat(chunks))
-        in_mask = None
-        if in_features is not None:
-            in_mask = th.zeros(n_members, in_dim, 1)
-            for i, n in enumerate(used):
-                in_mask[i, :n] = 1.0
-        self.register_buffer("in_mask", in_mask)  # None: no padding
 
     def layers(self) -> list[tuple[th.Tensor, th.Tensor]]:
         """
@@ -94,8 +86,6 @@ class MLPEnsemble(nn.Module):
         layers = self.layers()
         last = len(layers) - 1
         for k, (weight, bias) in enumerate(layers):
-            if k == 0 and self.in_mask is not None:
-                weight = weight * self.in_mask  # padded inputs: no effect and no gradient
             x = th.baddbmm(bias, x, weight)
             if k < last:
                 x = self.activation(x)

@@ -80,7 +80,9 @@ class CPeSFASAC(SoftSFMixin, SAC):
 
     # --- training -------------------------------------------------------------------------------
 
-    def sf_target(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor:
+    def sf_target(
+        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, actor_rows: th.Tensor | None = None
+    ) -> th.Tensor:
         """
         TD target of ψ (DESIGN §4): ``a' ~ π(s')``, per sample the target head with the smallest
         ψ'ᵀw̄ (clipped double Q), ``y = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π(a'|s'))]``,
@@ -88,11 +90,12 @@ class CPeSFASAC(SoftSFMixin, SAC):
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
+        :param actor_rows: The actor's encoder input (:meth:`SFCritic.actor_rows`), if already built.
         :return: y, shape (batch, feature_dim + 1).
         """
         with th.no_grad():
             next_actions, next_log_prob = self.actor.action_log_prob(data.next_observations)
-            chi_target = self.critic_target.represent(self._actor_layers)
+            chi_target = self.critic_target.represent(self._actor_layers, rows=actor_rows)
             next_psi = self.critic_target(
                 data.next_observations, next_actions, chi_target
             )  # (batch, n_critics, d+1)
@@ -109,8 +112,10 @@ class CPeSFASAC(SoftSFMixin, SAC):
         ent_coef = self._entropy_coef(log_prob, ent_coef_losses)
 
         # Critic and policy encoder (eq. 10): the encoder learns end to end through the critic loss.
-        target = self.sf_target(data, ent_coef)
-        chi = self.critic.represent(self._actor_layers)
+        # The actor's rows are encoded twice (target and online encoder): build them once.
+        rows = self.critic.actor_rows(self._actor_layers)
+        target = self.sf_target(data, ent_coef, rows)
+        chi = self.critic.represent(self._actor_layers, rows=rows)
         psi = self.critic(data.observations, data.actions, chi)
         critic_loss = self.sf_critic_loss(psi, target)
         self.critic.optimizer.zero_grad()

@@ -12,6 +12,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.sac.policies import Actor, SACPolicy
 from torch import nn
+from torch.nn import functional as F
 
 from sb3_cpesfa.common.encoders import OPREncoder, linear_layers
 
@@ -78,17 +79,34 @@ class SFCritic(BaseModel):
         """Input and output sizes of each ψ head: ``[features(s), a, χ] -> d + 1``."""
         return features_dim + get_action_dim(self.action_space) + chi_dim, self.feature_dim + 1
 
-    def represent(self, actor_layers: list[nn.Linear], detach_actor: bool = True) -> th.Tensor | None:
+    def represent(
+        self, actor_layers: list[nn.Linear], detach_actor: bool = True, rows: th.Tensor | None = None
+    ) -> th.Tensor | None:
         """
         χπ of an actor through this critic's encoder.
 
         :param actor_layers: The actor's linear layers (:func:`~sb3_cpesfa.common.encoders.linear_layers`).
         :param detach_actor: Stop gradients into the actor's parameters.
+        :param rows: The actor's rows from :meth:`actor_rows`, when already built (the critic and its
+            target encode the same actor in a gradient step); they are used as given.
         :return: χπ, shape (repr_dim,), or ``None`` without a policy representation.
         """
         if self.encoder is None:
             return None
+        if rows is not None:
+            return self.encoder.encode(rows)
         return self.encoder(actor_layers, detach=detach_actor)
+
+    def actor_rows(self, actor_layers: list[nn.Linear]) -> th.Tensor | None:
+        """
+        The encoder's input for an actor, detached (see :meth:`OPREncoder.actor_rows`), or ``None``
+        without a policy representation.
+
+        :param actor_layers: The actor's linear layers.
+        """
+        if self.encoder is None:
+            return None
+        return self.encoder.actor_rows(actor_layers).detach()
 
     def _heads(self, obs: PyTorchObs, actions: th.Tensor | None, chi: th.Tensor | None) -> th.Tensor:
         """
@@ -99,11 +117,21 @@ class SFCritic(BaseModel):
         # Learn the features extractor through the critic loss only, as SB3's ContinuousCritic.
         with th.set_grad_enabled(not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        inputs = [features] if actions is None else [features, actions]
-        if chi is not None:
-            inputs.append(chi.expand(features.shape[0], -1))
-        x = th.cat(inputs, dim=1)
-        return th.stack([psi(x) for psi in self.psi_networks], dim=1)
+        x = features if actions is None else th.cat([features, actions], dim=1)
+        outputs = []
+        for psi in self.psi_networks:
+            first, *rest = psi
+            if chi is None:
+                h = first(x)
+            else:
+                # χ is the same for every sample: W[x, χ] + b = W_x x + (W_χ χ + b), its part of the
+                # first layer computed once per batch as a bias instead of repeated over the batch.
+                n_x = x.shape[1]
+                h = F.linear(x, first.weight[:, :n_x], th.addmv(first.bias, first.weight[:, n_x:], chi))
+            for layer in rest:
+                h = layer(h)
+            outputs.append(h)
+        return th.stack(outputs, dim=1)
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor, chi: th.Tensor | None) -> th.Tensor:
         """
