@@ -120,14 +120,16 @@ class SFCritic(BaseModel):
         x = features if actions is None else th.cat([features, actions], dim=1)
         outputs = []
         for psi in self.psi_networks:
-            first, *rest = psi
+            first, *rest = psi.children()
             if chi is None:
                 h = first(x)
             else:
                 # χ is the same for every sample: W[x, χ] + b = W_x x + (W_χ χ + b), its part of the
                 # first layer computed once per batch as a bias instead of repeated over the batch.
                 n_x = x.shape[1]
-                h = F.linear(x, first.weight[:, :n_x], th.addmv(first.bias, first.weight[:, n_x:], chi))
+                assert isinstance(first, nn.Linear)  # create_mlp starts every head with one
+                weight, bias = first.weight, first.bias
+                h = F.linear(x, weight[:, :n_x], th.addmv(bias, weight[:, n_x:], chi))
             for layer in rest:
                 h = layer(h)
             outputs.append(h)
