@@ -88,8 +88,9 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
 
 #: The ``train`` options that ``--resume`` takes from the run's ``args.yml`` instead.
 _RUN_OPTIONS = (
-    "algo", "env", "tasks", "w", "steps_per_task", "seed", "log_folder", "eval_freq", "eval_episodes",
-    "conf_file", "hyperparams", "tensorboard_log", "save_freq", "keep_checkpoints", "n_envs",
+    "algo", "env", "tasks", "w", "steps_per_task", "seed", "log_folder", "run_folder", "eval_freq",
+    "eval_episodes", "conf_file", "hyperparams", "tensorboard_log", "save_freq", "keep_checkpoints",
+    "n_envs",
 )  # fmt: skip
 
 
@@ -129,6 +130,14 @@ def train(
     log_folder: Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")] = Path(
         "logs"
     ),
+    run_folder: Annotated[
+        Path | None,
+        typer.Option(
+            "--run-folder",
+            help="Write the run to this new (or empty) folder instead of the next free one.",
+            show_default="<log-folder>/<algo>/<EnvName>_<N>",
+        ),
+    ] = None,
     eval_freq: Annotated[
         int | None, typer.Option("--eval-freq", help="Evaluate every N env steps; 0: only at task ends.")
     ] = None,
@@ -207,6 +216,7 @@ def train(
         n_envs=n_envs,
         seed=seed,
         log_folder=log_folder,
+        run_folder=run_folder,
         conf_file=conf_file,
         hyperparams=hyperparams or [],
         tensorboard_log=tensorboard_log,
@@ -346,6 +356,115 @@ def evaluate(
     )
     if result.video is not None:
         console.print(f"Video: {result.video}", highlight=False, soft_wrap=True)
+
+
+@app.command(cls=ZooCommand)
+def benchmark(
+    ctx: typer.Context,
+    env: Annotated[str, typer.Option("--env", help="Env alias or id.")],
+    algos: Annotated[str, typer.Option("--algos", help="Comma-separated algorithms, e.g. cpesfa-sac,sac.")],
+    seeds: Annotated[int, typer.Option("--seeds", help="Seeds per algorithm (0 .. N-1).")] = 3,
+    tasks: Annotated[
+        str | None, typer.Option("--tasks", help="Task ids, e.g. 1-9.", show_default="all")
+    ] = None,
+    steps_per_task: Annotated[
+        int | None,
+        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the configs"),
+    ] = None,
+    log_folder: Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")] = Path(
+        "logs"
+    ),
+    eval_freq: Annotated[
+        int | None,
+        typer.Option("--eval-freq", help="Evaluate every N env steps.", show_default="a tenth of a task"),
+    ] = None,
+    eval_episodes: Annotated[
+        int | None,
+        typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default="from the configs"),
+    ] = None,
+    jobs: Annotated[
+        int | None, typer.Option("-j", "--jobs", help="Jobs at once on this machine.", show_default="cores")
+    ] = None,
+    num_threads: Annotated[int, typer.Option("--num-threads", help="PyTorch threads per job.")] = 1,
+    conf_file: Annotated[
+        Path | None, typer.Option("-conf", "--conf-file", help="Config YAML for every job.")
+    ] = None,
+    hyperparams: Annotated[
+        list[str] | None,
+        typer.Option("-params", "--hyperparams", help="Overrides for every job.", metavar="KEY:VALUE"),
+    ] = None,
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            "--ray-address",
+            help="Run the jobs on this Ray cluster ('local': start one here); needs sb3-cpesfa[ray] and a "
+            "log folder every node sees.",
+        ),
+    ] = None,
+) -> None:
+    """Train every (algorithm, seed) on one env and schedule, in parallel; finished runs are skipped."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sb3_cpesfa.experiment.benchmark import BenchmarkOptions, JobResult, plan_benchmark, run_benchmark
+
+    options = BenchmarkOptions(
+        env=env,
+        algos=[name.strip() for name in algos.split(",") if name.strip()],
+        seeds=seeds,
+        tasks=tasks,
+        steps_per_task=steps_per_task,
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+        log_folder=log_folder,
+        jobs=jobs,
+        num_threads=num_threads,
+        hyperparams=hyperparams or [],
+        conf_file=conf_file,
+        ray_address=ray_address,
+    )
+    command = ["cpesfa", ctx.info_name or "benchmark", *ctx.meta.get("cpesfa.argv", [])]
+    err_console = Console(stderr=True)
+    with _user_errors():
+        plan = plan_benchmark(options)
+    for old, new in plan.moved:
+        err_console.print(
+            f"Moved an incomplete run without checkpoint aside: {old} -> {new}", highlight=False
+        )
+    todo = sum(job.status != "finished" for job in plan.jobs)
+    err_console.print(
+        f"{plan.env_id}: {len(plan.jobs)} runs ({todo} to run, {len(plan.jobs) - todo} finished before), "
+        f"{plan.n_tasks} tasks x {plan.steps_per_task} steps each.",
+        highlight=False,
+    )
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=err_console) as progress:
+        bar = progress.add_task("runs", total=len(plan.jobs))
+
+        def report(result: JobResult) -> None:
+            wall = "" if result.wall_time_s is None else f" in {result.wall_time_s:.0f} s"
+            progress.console.print(
+                f"{result.algo} seed {result.seed}: {result.outcome}{wall}", highlight=False
+            )
+            progress.advance(bar)
+
+        with _user_errors():
+            results = run_benchmark(plan, report, command)
+    table = Table(title=f"Benchmark on {plan.env_id}")
+    for column in ("algo", "seed", "outcome", "wall time (s)", "run folder / log"):
+        table.add_column(column, overflow="fold")
+    for result in results:
+        where = result.run_folder if result.outcome in ("finished", "skipped") else result.log_file
+        wall = _fmt(result.wall_time_s, ".0f")
+        table.add_row(result.algo, str(result.seed), result.outcome, wall, str(where))
+    Console().print(table)
+    failed = [r for r in results if r.outcome == "failed"]
+    interrupted = [r for r in results if r.outcome == "interrupted"]
+    if failed:
+        typer.echo(f"{len(failed)} of {len(results)} runs failed; see their logs above.", err=True)
+        raise typer.Exit(1)
+    if interrupted:
+        typer.echo("Interrupted: rerun the same command to resume.", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED)
 
 
 @app.command()

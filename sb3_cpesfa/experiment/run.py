@@ -83,6 +83,8 @@ class TrainOptions:
     :param n_envs: Number of training envs.
     :param seed: Seed (``None``: a random one, recorded in ``args.yml``).
     :param log_folder: Root of the run folders.
+    :param run_folder: This exact run folder (new or empty) instead of the next free
+        ``<log_folder>/<algo>/<EnvName>_<N>`` (``cpesfa benchmark`` names its runs so).
     :param conf_file: Config file to use instead of ``zoo_configs/<algo>.yml``.
     :param hyperparams: ``key:value`` overrides.
     :param tensorboard_log: TensorBoard log folder.
@@ -106,6 +108,7 @@ class TrainOptions:
     n_envs: int | None = None
     seed: int | None = None
     log_folder: str | os.PathLike[str] = "logs"
+    run_folder: str | os.PathLike[str] | None = None
     conf_file: str | os.PathLike[str] | None = None
     hyperparams: Sequence[str] = ()
     tensorboard_log: str | None = None
@@ -248,6 +251,12 @@ def _check_options(options: TrainOptions) -> None:
     existing = next(p for p in (log_folder.absolute(), *log_folder.absolute().parents) if p.exists())
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ConfigError(f"Cannot write the run folder under {log_folder}: {existing} is not writable.")
+    if options.run_folder is not None:
+        run_folder = Path(options.run_folder)
+        if run_folder.exists() and (not run_folder.is_dir() or any(run_folder.iterdir())):
+            raise ConfigError(
+                f"--run-folder {run_folder} exists and is not an empty folder: choose a new one."
+            )
     if options.conf_file is not None and not Path(options.conf_file).is_file():
         raise ConfigError(f"Config file not found: {options.conf_file}")
 
@@ -347,6 +356,7 @@ def _args_record(exp: Experiment) -> dict[str, Any]:
         "total_timesteps": exp.total_timesteps,
         "seed": exp.seed,
         "log_folder": os.fspath(options.log_folder),
+        "run_folder": None if options.run_folder is None else os.fspath(options.run_folder),
         "conf_file": None if exp.config.source is None else str(exp.config.source.absolute()),  # for --resume
         "hyperparams": list(options.hyperparams),
         "tensorboard_log": options.tensorboard_log,
@@ -434,7 +444,11 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
     :raises TrainingDiverged: at a non-finite loss, φ or reward.
     """
     if exp.resume_from is None:
-        folder = create_run_folder(exp.options.log_folder, exp.algo.name, exp.env.name)
+        if exp.options.run_folder is None:
+            folder = create_run_folder(exp.options.log_folder, exp.algo.name, exp.env.name)
+        else:
+            folder = Path(exp.options.run_folder)
+            folder.mkdir(parents=True, exist_ok=True)  # new or empty: checked by prepare()
         exp.run_folder = folder
         config_folder = folder / exp.env.name
         write_yaml(config_folder / CONFIG_FILE, exp.config.hyperparams)

@@ -1,0 +1,413 @@
+"""``cpesfa benchmark``: every (algorithm, seed) of one env and task schedule as an ordinary run folder.
+
+Each job is one ``cpesfa train`` process (its own log file, one PyTorch thread by default), so that a
+crash of one run cannot take the others with it. Jobs run in parallel on this machine
+(:class:`concurrent.futures.ThreadPoolExecutor` driving the processes, one per core by default) or on a
+Ray cluster (``ray_address``; Ray is the optional extra ``sb3-cpesfa[ray]``, and the log folder must be
+on a file system that every node sees).
+
+The run folder of a job is ``<log_folder>/<algo>/<EnvName>_<seed + 1>``. On a rerun, a finished run
+(its final model ``<EnvName>.zip`` exists) is skipped, an interrupted one resumes from its latest
+checkpoint (jobs save one at every task end), and one that died without a checkpoint is moved aside to
+``<folder>.incomplete-<k>`` (nothing is deleted) and started again. A run folder that holds a run of a
+different setup stops the benchmark before anything starts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.folders import read_run_args, run_args_file, write_text
+from sb3_cpesfa.experiment.run import TrainOptions, prepare
+
+#: The summary of the latest ``cpesfa benchmark`` in a log folder.
+SUMMARY_FILE = "benchmark.json"
+#: Where the jobs' output goes, inside the log folder.
+JOB_LOG_FOLDER = "benchmark_logs"
+#: Share of a task that the default evaluation interval is (jumpstart: the first 10% of a task).
+EVALS_PER_TASK = 10
+
+JobStatus = Literal["new", "resume", "finished"]
+
+
+@dataclass
+class BenchmarkOptions:
+    """
+    The inputs of a benchmark.
+
+    :param env: Env alias or id.
+    :param algos: Algorithm names.
+    :param seeds: Number of seeds per algorithm (seeds ``0 .. seeds - 1``).
+    :param tasks: Task spec (default: the env's whole table).
+    :param steps_per_task: Env steps per task (default: each algorithm's config).
+    :param eval_freq: Evaluate every N steps (default: a tenth of a task when that divides it, else the
+        config's).
+    :param eval_episodes: Episodes per evaluation (default: the config's).
+    :param log_folder: Root of the run folders.
+    :param jobs: Jobs at once on this machine (default: the number of cores).
+    :param num_threads: PyTorch threads of each job.
+    :param hyperparams: ``key:value`` overrides for every job.
+    :param conf_file: Config file for every job instead of ``zoo_configs/<algo>.yml``.
+    :param ray_address: Run the jobs on this Ray cluster (``"local"``: start one on this machine).
+    """
+
+    env: str
+    algos: Sequence[str]
+    seeds: int = 3
+    tasks: str | None = None
+    steps_per_task: int | None = None
+    eval_freq: int | None = None
+    eval_episodes: int | None = None
+    log_folder: str | os.PathLike[str] = "logs"
+    jobs: int | None = None
+    num_threads: int = 1
+    hyperparams: Sequence[str] = ()
+    conf_file: str | os.PathLike[str] | None = None
+    ray_address: str | None = None
+
+
+@dataclass(frozen=True)
+class BenchmarkJob:
+    """
+    One (algorithm, seed) of a benchmark.
+
+    :param algo: Algorithm name.
+    :param seed: Seed.
+    :param run_folder: Its run folder.
+    :param status: ``"new"``, ``"resume"`` (from its latest checkpoint) or ``"finished"`` (skipped).
+    :param args: The ``cpesfa`` arguments that run it (``train ...``).
+    :param log_file: Where its output goes.
+    """
+
+    algo: str
+    seed: int
+    run_folder: Path
+    status: JobStatus
+    args: tuple[str, ...]
+    log_file: Path
+
+
+@dataclass
+class JobResult:
+    """
+    What became of a job.
+
+    :param algo: Algorithm name.
+    :param seed: Seed.
+    :param run_folder: Its run folder.
+    :param outcome: ``"finished"``, ``"skipped"`` (finished before), ``"failed"`` or ``"interrupted"``.
+    :param returncode: The process's exit status (``None`` if skipped).
+    :param wall_time_s: Seconds the process ran (for a skipped job: from the earlier summary, if any).
+    :param log_file: The job's output.
+    """
+
+    algo: str
+    seed: int
+    run_folder: Path
+    outcome: str
+    returncode: int | None
+    wall_time_s: float | None
+    log_file: Path
+
+
+@dataclass
+class BenchmarkPlan:
+    """
+    A validated benchmark: its jobs, and what the runs will be.
+
+    :param options: The inputs.
+    :param env_id: The env id.
+    :param env_name: Its name in run folders.
+    :param steps_per_task: Steps per task of every job.
+    :param n_tasks: Tasks in the schedule.
+    :param jobs: Every (algorithm, seed), in order.
+    :param moved: Incomplete run folders moved aside (old path, new path).
+    """
+
+    options: BenchmarkOptions
+    env_id: str
+    env_name: str
+    steps_per_task: int
+    n_tasks: int
+    jobs: list[BenchmarkJob]
+    moved: list[tuple[Path, Path]] = field(default_factory=list)
+
+
+def _check_options(options: BenchmarkOptions) -> None:
+    if not options.algos:
+        raise ConfigError("--algos names no algorithm: give a comma-separated list, e.g. cpesfa-sac,sac.")
+    if len(set(options.algos)) != len(options.algos):
+        raise ConfigError(f"--algos names an algorithm twice: {','.join(options.algos)}.")
+    for name, value in (
+        ("--seeds", options.seeds),
+        ("--jobs", options.jobs),
+        ("--num-threads", options.num_threads),
+    ):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}.")
+
+
+def _train_options(options: BenchmarkOptions, algo: str, seed: int, run_folder: Path | None) -> TrainOptions:
+    return TrainOptions(
+        algo=algo,
+        env=options.env,
+        tasks=options.tasks,
+        steps_per_task=options.steps_per_task,
+        eval_freq=options.eval_freq,
+        eval_episodes=options.eval_episodes,
+        seed=seed,
+        log_folder=options.log_folder,
+        run_folder=run_folder,
+        conf_file=options.conf_file,
+        hyperparams=list(options.hyperparams),
+        num_threads=options.num_threads,
+    )
+
+
+def _job_args(
+    options: BenchmarkOptions, algo: str, seed: int, folder: Path, steps: int, eval_freq: int
+) -> list[str]:
+    args = ["train", "--algo", algo, "--env", options.env, "--seed", str(seed)]
+    args += ["-f", os.fspath(options.log_folder), "--run-folder", os.fspath(folder)]
+    if options.tasks is not None:
+        args += ["--tasks", options.tasks]
+    args += ["--steps-per-task", str(steps), "--eval-freq", str(eval_freq)]
+    if options.eval_episodes is not None:
+        args += ["--eval-episodes", str(options.eval_episodes)]
+    if options.conf_file is not None:
+        args += ["-conf", os.fspath(options.conf_file)]
+    for item in options.hyperparams:
+        args += ["-params", item]
+    # A checkpoint at every task end: an interrupted or killed job resumes there on a rerun.
+    args += ["--save-freq", str(steps), "--keep-checkpoints", "1"]
+    args += ["--num-threads", str(options.num_threads), "--no-progress"]
+    return args
+
+
+def _existing_status(folder: Path, env_name: str, expected: dict[str, Any]) -> JobStatus | None:
+    """The status of a job whose folder exists (``None``: died without a checkpoint)."""
+    args_file = run_args_file(folder)
+    if args_file is None:
+        return None if any(folder.iterdir()) else "new"
+    args = read_run_args(args_file)
+    found = {
+        "algo": args.algo,
+        "env": args.env_id,
+        "seed": args.seed,
+        "tasks": [list(w) for w in args.task_weights],
+        "steps_per_task": args.steps_per_task,
+    }
+    if found != expected:
+        differs = ", ".join(k for k in expected if found[k] != expected[k])
+        raise ConfigError(
+            f"{folder} holds a run of another setup ({differs} differ): give the benchmark another "
+            "--log-folder, or move that run away."
+        )
+    if (folder / f"{env_name}.zip").is_file():
+        return "finished"
+    return "resume" if latest_checkpoint(folder) is not None else None
+
+
+def _move_aside(folder: Path) -> Path:
+    k = 1
+    while (target := folder.with_name(f"{folder.name}.incomplete-{k}")).exists():
+        k += 1
+    folder.rename(target)
+    return target
+
+
+def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
+    """
+    Validate a benchmark and plan its jobs. Every algorithm's run is fully prepared once (env, config,
+    model) so that bad input stops here, before any job starts; nothing is written except that run
+    folders of dead runs without a checkpoint are moved aside.
+
+    :param options: The inputs.
+    :return: The plan.
+    :raises ConfigError: for bad input, or a run folder holding a run of another setup.
+    """
+    _check_options(options)
+    log_folder = Path(options.log_folder).absolute()
+    options.log_folder = log_folder
+    settings: dict[str, tuple[int, int, list[list[float]]]] = {}
+    env_id = env_name = ""
+    for algo in options.algos:
+        exp = prepare(_train_options(options, algo, 0, None))
+        try:
+            steps = exp.steps_per_task
+            eval_freq = exp.config.run_setting("eval_freq")
+            if options.eval_freq is None and steps % EVALS_PER_TASK == 0:
+                eval_freq = steps // EVALS_PER_TASK
+            settings[algo] = (steps, eval_freq, exp.tasks.weights.tolist())
+            env_id, env_name = exp.env.env_id, exp.env.name
+        finally:
+            exp.train_env.close()
+            exp.eval_env.close()
+    steps_per_task = {steps for steps, _, _ in settings.values()}
+    if len(steps_per_task) > 1:
+        raise ConfigError(
+            "The algorithms' configs give different steps per task "
+            f"({', '.join(f'{a}: {s[0]}' for a, s in settings.items())}): set --steps-per-task."
+        )
+    jobs: list[BenchmarkJob] = []
+    plan_moves: list[Path] = []
+    for algo, (steps, eval_freq, weights) in settings.items():
+        for seed in range(options.seeds):
+            folder = log_folder / algo / f"{env_name}_{seed + 1}"
+            expected = {"algo": algo, "env": env_id, "seed": seed, "tasks": weights, "steps_per_task": steps}
+            status = _existing_status(folder, env_name, expected) if folder.exists() else "new"
+            if status is None:
+                plan_moves.append(folder)
+                status = "new"
+            args = _job_args(options, algo, seed, folder, steps, eval_freq)
+            if status == "resume":
+                args = ["train", "--resume", os.fspath(folder), "--num-threads", str(options.num_threads)]
+                args.append("--no-progress")
+            log_file = log_folder / JOB_LOG_FOLDER / f"{algo}_{env_name}_seed{seed}.log"
+            jobs.append(BenchmarkJob(algo, seed, folder, status, tuple(args), log_file))
+    moved = [(folder, _move_aside(folder)) for folder in plan_moves]
+    n_tasks = len(next(iter(settings.values()))[2])
+    return BenchmarkPlan(options, env_id, env_name, steps_per_task.pop(), n_tasks, jobs, moved)
+
+
+def run_job(args: Sequence[str], log_file: str) -> tuple[int, float]:
+    """
+    Run ``cpesfa ARGS`` in a new process with the Python running this function (on a Ray worker:
+    the worker's), its output going to ``log_file``.
+
+    :param args: The ``cpesfa`` arguments.
+    :param log_file: The log file (appended to).
+    :return: The exit status and the wall time in seconds.
+    """
+    Path(log_file).parent.mkdir(parents=True, exist_ok=True)
+    command = [sys.executable, "-m", "sb3_cpesfa_cli.main", *args]
+    start = time.perf_counter()
+    with open(log_file, "a", encoding="utf-8") as log:
+        log.write(f"$ cpesfa {' '.join(args)}\n")
+        log.flush()
+        process = subprocess.run(command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+    return process.returncode, time.perf_counter() - start
+
+
+def _outcome(returncode: int) -> str:
+    if returncode == 0:
+        return "finished"
+    return "interrupted" if returncode in (130, 143) else "failed"
+
+
+def _previous_wall_times(log_folder: Path) -> dict[str, float]:
+    try:
+        data = json.loads((log_folder / SUMMARY_FILE).read_text(encoding="utf-8"))
+        return {job["run_folder"]: float(job["wall_time_s"]) for job in data["jobs"] if job["wall_time_s"]}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+
+
+def _run_local(
+    jobs: list[BenchmarkJob], workers: int, report: Callable[[JobResult], None]
+) -> list[JobResult]:
+    results = []
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_job, job.args, os.fspath(job.log_file)): job for job in jobs}
+        for future in as_completed(futures):
+            job = futures[future]
+            returncode, wall = future.result()
+            result = JobResult(
+                job.algo, job.seed, job.run_folder, _outcome(returncode), returncode, wall, job.log_file
+            )
+            report(result)
+            results.append(result)
+    return results
+
+
+def _run_ray(jobs: list[BenchmarkJob], address: str, report: Callable[[JobResult], None]) -> list[JobResult]:
+    try:
+        import ray
+    except ImportError as err:
+        raise ConfigError("--ray-address needs Ray: pip install 'sb3-cpesfa[ray]'.") from err
+    ray.init(address=None if address == "local" else address, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(run_job)
+        pending = {remote.remote(list(job.args), os.fspath(job.log_file)): job for job in jobs}
+        results = []
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(done[0])
+            try:
+                returncode, wall = ray.get(done[0])
+            except ray.exceptions.RayError as err:  # the worker died: report the job as failed
+                with open(job.log_file, "a", encoding="utf-8") as log:
+                    log.write(f"Ray: {err}\n")
+                returncode, wall = -1, 0.0
+            result = JobResult(
+                job.algo, job.seed, job.run_folder, _outcome(returncode), returncode, wall, job.log_file
+            )
+            report(result)
+            results.append(result)
+        return results
+    finally:
+        ray.shutdown()
+
+
+def run_benchmark(
+    plan: BenchmarkPlan,
+    report: Callable[[JobResult], None] = lambda result: None,
+    command: Sequence[str] = (),
+) -> list[JobResult]:
+    """
+    Run a plan's jobs (the finished ones are skipped) and write ``<log_folder>/benchmark.json``: the
+    command, the setup, and each job's outcome and wall time. A failed job does not stop the others.
+
+    :param plan: The plan (:func:`plan_benchmark`).
+    :param report: Called with each job's result as it ends (skipped jobs first).
+    :param command: The command line, recorded in the summary.
+    :return: Every job's result, in the plan's order.
+    """
+    options = plan.options
+    log_folder = Path(options.log_folder)
+    previous = _previous_wall_times(log_folder)
+    results: dict[Path, JobResult] = {}
+    for job in plan.jobs:
+        if job.status == "finished":
+            wall = previous.get(os.fspath(job.run_folder))
+            results[job.run_folder] = JobResult(
+                job.algo, job.seed, job.run_folder, "skipped", None, wall, job.log_file
+            )
+            report(results[job.run_folder])
+    todo = [job for job in plan.jobs if job.status != "finished"]
+    start = time.perf_counter()
+    if todo:
+        if options.ray_address is not None:
+            ran = _run_ray(todo, options.ray_address, report)
+        else:
+            ran = _run_local(todo, options.jobs or os.cpu_count() or 1, report)
+        results.update({result.run_folder: result for result in ran})
+    ordered = [results[job.run_folder] for job in plan.jobs]
+    summary = {
+        "command": " ".join(command),
+        "env": plan.env_id,
+        "algos": list(options.algos),
+        "seeds": options.seeds,
+        "tasks": options.tasks,
+        "steps_per_task": plan.steps_per_task,
+        "jobs_at_once": None if options.ray_address else options.jobs or os.cpu_count(),
+        "ray_address": options.ray_address,
+        "wall_time_s": time.perf_counter() - start,
+        "jobs": [
+            {**asdict(r), "run_folder": os.fspath(r.run_folder), "log_file": os.fspath(r.log_file)}
+            for r in ordered
+        ],
+    }
+    write_text(log_folder / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n")
+    return ordered
