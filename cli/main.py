@@ -1,4 +1,4 @@
-"""``cpesfa``: train, evaluate, plot and list, rl-zoo style. Parses, calls :mod:`sb3_cpesfa.experiment`,
+"""``cpesfa``: train, evaluate, plot, benchmark, report and list, rl-zoo style. Parses, calls :mod:`sb3_cpesfa.experiment`,
 prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2; ``train`` exits with 1 when
 training diverged (non-finite numbers), 130 after SIGINT and 143 after SIGTERM (docs/reliability.md)."""
 
@@ -480,6 +480,44 @@ def plot(
     with _user_errors():
         path = plot_runs(runs, output)
     Console().print(f"Plot: {path}", highlight=False, soft_wrap=True)
+
+
+@app.command()
+def report(
+    runs: Annotated[
+        list[Path], typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).")
+    ],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Folder of report.md, summary.json and the figures.")
+    ] = Path("docs/results"),
+    throughput: Annotated[
+        Path | None,
+        typer.Option("--throughput", help="JSON of benchmarks/throughput.py: adds a throughput section."),
+    ] = None,
+) -> None:
+    """Benchmark report of finished runs: end score, jumpstart and cumulative average per algorithm."""
+    from rich.markup import escape
+
+    from sb3_cpesfa.experiment.report import CONFIDENCE, format_statistic, write_report
+
+    with _user_errors():
+        result = write_report(runs, output, throughput)
+    for skipped in result.skipped:
+        typer.echo(f"Warning: skipped {skipped}", err=True)
+    console = Console()
+    for group in result.groups:
+        table = Table(title=group.title)
+        for column in ("algorithm", "runs", "end score", "jumpstart", "cumulative avg"):
+            table.add_column(column, justify="left" if column == "algorithm" else "right")
+        for algo in group.algos:
+            stats = (algo.end_score, algo.jumpstart, algo.cumulative_average)
+            table.add_row(algo.algo, str(len(algo.runs)), *(escape(format_statistic(s)) for s in stats))
+        console.print(table)
+    console.print(
+        f"Normalised scores: mean [{CONFIDENCE:.0%} bootstrap CI] over runs; see report.md.", highlight=False
+    )
+    for path in result.files:
+        console.print(f"Wrote: {path}", highlight=False, soft_wrap=True)
 
 
 def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Table:

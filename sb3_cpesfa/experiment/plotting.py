@@ -8,19 +8,16 @@ import csv
 import json
 import math
 import os
-import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
-from sb3_cpesfa.common.io import atomic_write
 from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.figures import band, new_figure, save_png
 from sb3_cpesfa.experiment.folders import RunArgs, find_run_folders, read_run_args, run_args_file
 from sb3_cpesfa.tasks import format_task
 
@@ -103,17 +100,6 @@ def load_run(folder: str | os.PathLike[str]) -> RunData:
     return RunData(args, steps, means, tasks, lengths, rewards)
 
 
-def _band(ax: Axes, x: np.ndarray, ys: list[np.ndarray], label: str, color: str, marker: str = "") -> None:
-    stacked = np.vstack(ys)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns before a run's first point
-        mean = np.nanmean(stacked, axis=0)
-        std = np.nanstd(stacked, axis=0)
-    ax.plot(x, mean, color=color, label=label, marker=marker, markersize=3)
-    if len(ys) > 1:
-        ax.fill_between(x, mean - std, mean + std, color=color, alpha=0.2, linewidth=0)
-
-
 def _task_curves(ax: Axes, groups: dict[str, list[RunData]], position: int, colors: dict[str, str]) -> None:
     for algo, runs in groups.items():
         curves = []
@@ -126,7 +112,7 @@ def _task_curves(ax: Axes, groups: dict[str, list[RunData]], position: int, colo
             continue
         grid = max(curves, key=lambda c: len(c[0]))[0]
         ys = [np.interp(grid, x, y, left=np.nan, right=np.nan) for x, y in curves]
-        _band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo], marker="o")
+        band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo], marker="o")
 
 
 def _cumulative_curves(
@@ -142,7 +128,7 @@ def _cumulative_curves(
             running_mean = np.cumsum(run.episode_rewards) / np.arange(1, len(run.episode_rewards) + 1)
             ys.append(np.interp(grid, ends, running_mean, left=np.nan, right=running_mean[-1]))
         if ys:
-            _band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo])
+            band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo])
 
 
 def _check_comparable(runs: list[RunData]) -> None:
@@ -190,8 +176,7 @@ def plot_runs(
     n_tasks = len(args.task_weights)
     n_cols = min(3, n_tasks)
     n_rows = math.ceil(n_tasks / n_cols)
-    fig = Figure(figsize=(4.5 * n_cols, 3.2 * (n_rows + 1)), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = new_figure(4.5 * n_cols, 3.2 * (n_rows + 1))
     grid = fig.add_gridspec(n_rows + 1, n_cols)
     for position in range(n_tasks):
         ax = fig.add_subplot(grid[position // n_cols, position % n_cols])
@@ -212,5 +197,4 @@ def plot_runs(
     ax.set_ylabel("average episode reward")
     ax.legend(loc="best", fontsize=9)
     fig.suptitle(f"{args.env_id}: {', '.join(f'{a} ({len(r)} runs)' for a, r in groups.items())}")
-    atomic_write(out, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-    return out
+    return save_png(fig, out)

@@ -1,0 +1,138 @@
+"""``cpesfa benchmark``: planning, parallel jobs as real processes, skipping, resuming, failures."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import pytest
+from sb3_cpesfa_cli.main import app
+from typer.testing import CliRunner, Result
+
+from sb3_cpesfa.experiment.benchmark import (
+    JOB_LOG_FOLDER,
+    SUMMARY_FILE,
+    BenchmarkOptions,
+    plan_benchmark,
+    run_benchmark,
+)
+from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
+
+ENV = "cpesfa-Reacher-v0"
+TINY_NETS = "policy_kwargs:{net_arch:[16]}"
+#: Two algorithms x two seeds, 2 tasks of 60 steps: a few seconds per job.
+TINY = [
+    "--env", "reacher", "--algos", "cpesfa-sac,sac", "--seeds", "2", "--tasks", "1-2",
+    "--steps-per-task", "60", "--eval-episodes", "1", "-j", "2",
+    "-params", TINY_NETS, "learning_starts:20", "batch_size:16",
+]  # fmt: skip
+
+
+def invoke(*args: str | os.PathLike[str]) -> Result:
+    return CliRunner().invoke(app, [os.fspath(arg) for arg in args], env={"COLUMNS": "200"})
+
+
+def tiny_options(log_folder: Path, **changes: object) -> BenchmarkOptions:
+    options = BenchmarkOptions(
+        env="reacher",
+        algos=["cpesfa-sac"],
+        seeds=1,
+        tasks="1-2",
+        steps_per_task=60,
+        eval_episodes=1,
+        log_folder=log_folder,
+        hyperparams=[TINY_NETS, "learning_starts:20", "batch_size:16"],
+    )
+    return dataclasses.replace(options, **changes)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def benchmark_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    logs = tmp_path_factory.mktemp("bench")
+    result = invoke("benchmark", *TINY, "-f", logs)
+    assert result.exit_code == 0, result.output
+    return logs
+
+
+def test_every_algorithm_and_seed_is_an_ordinary_run_folder(benchmark_folder: Path) -> None:
+    for algo in ("cpesfa-sac", "sac"):
+        for seed in (0, 1):
+            folder = benchmark_folder / algo / f"{ENV}_{seed + 1}"
+            assert (folder / f"{ENV}.zip").is_file()
+            assert (folder / "evaluations.npz").is_file()
+            assert (folder / ENV / "args.yml").read_text().count(f"seed: {seed}\n") == 1
+            assert (benchmark_folder / JOB_LOG_FOLDER / f"{algo}_{ENV}_seed{seed}.log").is_file()
+    summary = json.loads((benchmark_folder / SUMMARY_FILE).read_text())
+    assert summary["command"].startswith("cpesfa benchmark --env reacher")
+    assert [job["outcome"] for job in summary["jobs"]] == ["finished"] * 4
+    assert all(job["wall_time_s"] > 0 for job in summary["jobs"])
+
+
+def test_a_rerun_skips_finished_runs(benchmark_folder: Path) -> None:
+    before = {p: p.stat().st_mtime_ns for p in benchmark_folder.glob(f"*/{ENV}_*/{ENV}.zip")}
+    result = invoke("benchmark", *TINY, "-f", benchmark_folder)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("skipped") == 4
+    assert {p: p.stat().st_mtime_ns for p in before} == before
+    summary = json.loads((benchmark_folder / SUMMARY_FILE).read_text())
+    assert all(job["wall_time_s"] > 0 for job in summary["jobs"])  # carried over from the first run
+
+
+def test_a_run_of_another_setup_in_the_folder_is_refused(benchmark_folder: Path) -> None:
+    result = invoke("benchmark", *[a if a != "1-2" else "1-3" for a in TINY], "-f", benchmark_folder)
+    assert result.exit_code == 2
+    assert "holds a run of another setup (tasks differ)" in result.stderr
+
+
+def test_a_failed_job_is_reported_and_the_others_finish(tmp_path: Path) -> None:
+    plan = plan_benchmark(tiny_options(tmp_path, seeds=2))
+    broken = dataclasses.replace(plan.jobs[0], args=("train", "--resume", os.fspath(tmp_path / "missing")))
+    plan.jobs[0] = broken
+    outcomes = {result.seed: result.outcome for result in run_benchmark(plan)}
+    assert outcomes == {0: "failed", 1: "finished"}
+    assert "is not a run folder" in broken.log_file.read_text()
+    assert (plan.jobs[1].run_folder / f"{ENV}.zip").is_file()
+
+
+def test_an_interrupted_run_resumes_and_a_dead_one_is_moved_aside(tmp_path: Path) -> None:
+    plan = plan_benchmark(tiny_options(tmp_path, seeds=2))
+    run_benchmark(plan)
+    resumable, dead = (job.run_folder for job in plan.jobs)
+    (resumable / f"{ENV}.zip").unlink()  # as if stopped after its first task's checkpoint
+    checkpoint = latest_checkpoint(resumable)
+    assert checkpoint is not None and checkpoint.steps == 120
+    for path in (dead / f"{ENV}.zip", *dead.glob("rl_model_*")):
+        path.unlink()  # died without any checkpoint
+    replan = plan_benchmark(tiny_options(tmp_path, seeds=2))
+    assert [job.status for job in replan.jobs] == ["resume", "new"]
+    assert replan.jobs[0].args[:2] == ("train", "--resume")
+    assert replan.moved == [(dead, dead.with_name(f"{dead.name}.incomplete-1"))]
+    assert (dead.with_name(f"{dead.name}.incomplete-1") / ENV / "args.yml").is_file()  # nothing deleted
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--algos", ""], "--algos names no algorithm"),
+        (["--algos", "sac,sac"], "names an algorithm twice"),
+        (["--algos", "nope"], "nope"),
+        (["--algos", "sfdqn"], "sfdqn"),
+        (["--algos", "sac", "--seeds", "0"], "--seeds must be an integer >= 1"),
+        (["--algos", "sac", "--ray-address", "local"], "pip install 'sb3-cpesfa[ray]'"),
+    ],
+)
+def test_bad_input_exits_2_before_any_job(args: list[str], message: str, tmp_path: Path) -> None:
+    if "--ray-address" in args:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            pass
+        else:
+            pytest.skip("Ray is installed: the missing-Ray message cannot show")
+    result = invoke("benchmark", "--env", "reacher", *args, "--steps-per-task", "60", "-f", tmp_path / "b")
+    assert result.exit_code == 2, result.output
+    assert message in result.stderr
+    assert "Traceback" not in result.output
+    assert not (tmp_path / "b" / SUMMARY_FILE).exists()

@@ -1,0 +1,247 @@
+"""``cpesfa report``: the metrics on hand-made numbers, and the command on tiny real runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sb3_cpesfa_cli.main import app
+from typer.testing import CliRunner, Result
+
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.folders import RunArgs
+from sb3_cpesfa.experiment.plotting import RunData
+from sb3_cpesfa.experiment.report import (
+    JUMPSTART_FALLBACK_NOTE,
+    METRICS_HEADER,
+    Statistic,
+    bootstrap_ci,
+    end_scores,
+    episode_tasks,
+    format_statistic,
+    group_runs,
+    interquartile_mean,
+    jumpstart_scores,
+    load_throughput,
+    normalised_episode_rewards,
+    score_run,
+    summarise,
+)
+
+ENV = "cpesfa-Reacher-v0"
+TINY = [
+    "--env", "reacher", "--tasks", "1-2", "--steps-per-task", "100", "--eval-episodes", "1", "--no-progress",
+    "--num-threads", "1", "-params", "learning_starts:50", "batch_size:32",
+]  # fmt: skip
+TINY_CPESFA = "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}"
+THROUGHPUT = {
+    "runs": {"sac": [300.0, 310.0, 305.0], "cpesfa-sac": [150.0, 155.0, 149.0]},
+    "median": {"sac": 305.0, "cpesfa-sac": 150.0},
+    "ratio": 150.0 / 305.0,
+    "threads": 1,
+    "steps": 2000,
+    "repeats": 3,
+    "fused_adam": True,
+    "command": "python benchmarks/throughput.py",
+}
+
+runner = CliRunner()
+
+
+def invoke(*args: str | os.PathLike[str]) -> Result:
+    return runner.invoke(app, [os.fspath(arg) for arg in args], env={"COLUMNS": "200"})
+
+
+def assert_bad_input(result: Result, message: str) -> None:
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    errors = [line for line in result.stderr.splitlines() if line.startswith("Error:")]
+    assert len(errors) == 1 and message in errors[0], result.stderr
+
+
+# ------------------------------------------------------------------------------------------ metrics
+
+
+def test_end_score_is_the_task_end_evaluation() -> None:
+    steps = np.array([50, 100, 150, 200])
+    tasks = np.array([0, 0, 1, 1])  # the evaluation at step 100 is task 0's end, made before the switch
+    np.testing.assert_array_equal(end_scores(steps, np.array([0.1, 0.2, 0.3, 0.4]), tasks, 2), [0.2, 0.4])
+    order = np.array([1, 0, 3, 2])  # by step, not by position in the file
+    np.testing.assert_array_equal(
+        end_scores(steps[order], np.array([0.2, 0.1, 0.4, 0.3]), tasks, 2), [0.2, 0.4]
+    )
+    with pytest.raises(ValueError, match="task 3 of the schedule has no evaluation"):
+        end_scores(steps, np.zeros(4), tasks, 3)
+
+
+def test_jumpstart_averages_the_first_tenth_of_each_later_task() -> None:
+    steps = np.arange(5, 301, 5)  # S = 100, an evaluation every 5 steps
+    tasks = np.minimum((steps - 1) // 100, 2)
+    scores = steps / 1000.0
+    values, fallback = jumpstart_scores(steps, scores, tasks, 100, 3)
+    np.testing.assert_allclose(values, [np.mean([0.105, 0.110]), np.mean([0.205, 0.210])])
+    assert not fallback
+
+
+def test_jumpstart_falls_back_to_the_first_evaluation_after_the_switch() -> None:
+    steps = np.array([50, 100, 150, 200])  # eval_freq 50 > 10% of S = 100
+    tasks = np.array([0, 0, 1, 1])
+    values, fallback = jumpstart_scores(steps, np.array([0.1, 0.2, 0.3, 0.4]), tasks, 100, 2)
+    np.testing.assert_array_equal(values, [0.3])
+    assert fallback
+    single, fallback = jumpstart_scores(steps[:2], np.array([0.1, 0.2]), tasks[:2], 100, 1)
+    assert single.shape == (0,) and not fallback
+
+
+def test_cumulative_average_normalises_each_episode_by_its_task_bound() -> None:
+    lengths = np.array([60, 60, 80, 50])  # ends at 60, 120, 200, 250 with S = 100 and 2 tasks
+    np.testing.assert_array_equal(episode_tasks(lengths, 100, 2), [0, 1, 1, 1])  # past the end: last task
+    scores = normalised_episode_rewards(lengths, np.array([10.0, 10.0, 5.0, 20.0]), [50.0, 25.0], 100)
+    np.testing.assert_allclose(scores, [0.2, 0.4, 0.2, 0.8])
+
+
+def _run(eval_means: list[float], rewards: list[float], seed: int, algo: str = "sac") -> RunData:
+    args = RunArgs(
+        Path(f"r{seed}/{ENV}/args.yml"), algo, "cpesfa/Reacher-v0", (1, 2), ((1.0,), (0.0,)), 100, seed
+    )
+    return RunData(
+        args,
+        eval_steps=np.array([10, 50, 100, 110, 150, 200]),
+        eval_means=np.array(eval_means),
+        eval_tasks=np.array([0, 0, 0, 1, 1, 1]),
+        episode_lengths=np.array([50, 50, 50, 50]),
+        episode_rewards=np.array(rewards),
+    )
+
+
+def test_score_run_combines_the_three_metrics() -> None:
+    run = score_run(_run([1, 2, 4, 5, 6, 8], [2, 4, 1, 3], seed=0), bounds=[10.0, 5.0])
+    np.testing.assert_allclose(run.end_scores, [0.4, 1.6])
+    np.testing.assert_allclose(run.jumpstart, [1.0])  # the evaluation at 110 = 100 + 10% of 100
+    assert not run.jumpstart_fallback
+    assert run.cumulative_average == pytest.approx(np.mean([0.2, 0.4, 0.2, 0.6]))
+
+
+def test_iqm_and_bootstrap_ci() -> None:
+    assert interquartile_mean(np.arange(8.0)) == pytest.approx(3.5)  # mean of 2, 3, 4, 5
+    assert interquartile_mean(np.array([[0.0, 100.0], [1.0, 2.0]])) == pytest.approx(1.5)  # outliers cut
+    matrix = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 5.0], [6.0, 7.0]])
+    stat = summarise(matrix)
+    assert stat.mean == pytest.approx(3.5) and stat.iqm == pytest.approx(3.5) and stat.runs == 4
+    assert stat.ci is not None and 0.5 <= stat.ci[0] < 3.5 < stat.ci[1] <= 6.5
+    assert summarise(matrix) == stat  # a fixed seed: the same interval every time
+    assert bootstrap_ci(np.array([0.7])) is None
+    single = summarise(np.array([[0.25, 0.75]]))
+    assert single.ci is None and format_statistic(single) == "0.500 [n/a]"
+    assert format_statistic(summarise(np.zeros((3, 0)))) == "—"  # no jumpstart of a single task
+    assert format_statistic(Statistic(0.5, (0.25, 0.75), 0.5, 2)) == "0.500 [0.250, 0.750]"
+    assert summarise(np.array([[1.0], [np.nan]])).runs == 1  # a run without episodes is left out
+
+
+def test_groups_by_schedule_get_their_own_names() -> None:
+    a = score_run(_run([1, 2, 4, 5, 6, 8], [2, 4, 1, 3], seed=0), [10.0, 5.0])
+    data = _run([1, 2, 4, 5, 6, 8], [2, 4, 1, 3], seed=1)
+    other = replace(data, args=replace(data.args, steps_per_task=200))
+    b = score_run(other, [10.0, 5.0])
+    groups = group_runs([a, b, a])
+    assert [g.name for g in groups] == [f"{ENV}_tasks-1-2_100-steps", f"{ENV}_tasks-1-2_200-steps"]
+    assert [len(g.algos[0].runs) for g in groups] == [2, 1]
+
+
+def test_throughput_file_is_checked(tmp_path: Path) -> None:
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(THROUGHPUT))
+    assert load_throughput(good).median == THROUGHPUT["median"]
+    bad = tmp_path / "bad.json"
+    bad.write_text(
+        json.dumps({key: value for key, value in THROUGHPUT.items() if key not in ("ratio", "steps")})
+    )
+    with pytest.raises(ConfigError, match="it lacks ratio, steps"):
+        load_throughput(bad)
+    bad.write_text(json.dumps({**THROUGHPUT, "threads": "one"}))
+    with pytest.raises(ConfigError, match="'threads' must be an integer"):
+        load_throughput(bad)
+    bad.write_text(json.dumps({**THROUGHPUT, "median": {"sac": 1.0}}))
+    with pytest.raises(ConfigError, match="'median' must give one number for each algorithm"):
+        load_throughput(bad)
+    bad.write_text("{")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        load_throughput(bad)
+    with pytest.raises(ConfigError, match="Throughput file not found"):
+        load_throughput(tmp_path / "missing.json")
+
+
+# ------------------------------------------------------------------------------------------ command
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("logs")
+    for algo, seed, eval_freq, nets in [
+        ("cpesfa-sac", "0", "10", TINY_CPESFA),
+        ("cpesfa-sac", "1", "50", TINY_CPESFA),  # no evaluation in the first 10%: the fallback
+        ("sac", "0", "10", "policy_kwargs:{net_arch:[16]}"),
+    ]:
+        result = invoke(
+            "train", "--algo", algo, "--seed", seed, "--eval-freq", eval_freq, *TINY, nets, "-f", folder
+        )
+        assert result.exit_code == 0, result.output
+    unfinished = folder / "sac" / f"{ENV}_2"
+    shutil.copytree(folder / "sac" / f"{ENV}_1", unfinished)
+    (unfinished / f"{ENV}.zip").unlink()
+    return folder
+
+
+def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    out.mkdir()
+    (out / "keep.txt").write_text("other file")
+    throughput = tmp_path / "throughput.json"
+    throughput.write_text(json.dumps(THROUGHPUT))
+    result = invoke("report", logs, "-o", out, "--throughput", throughput)
+    assert result.exit_code == 0, result.output
+    assert "cpesfa-sac" in result.stdout and "Wrote:" in result.stdout
+    assert f"Warning: skipped {logs / 'sac' / f'{ENV}_2'}: unfinished" in result.stderr
+    text = (out / "report.md").read_text()
+    assert "| " + " | ".join(METRICS_HEADER) + " |" in text
+    assert "| cpesfa-sac | 2 |" in text and "| sac | 1 |" in text and "[n/a]" in text
+    assert "| algorithm | task 1 | task 2 |" in text and JUMPSTART_FALLBACK_NOTE in text
+    assert "## Throughput" in text and "python benchmarks/throughput.py" in text
+    assert "## Skipped runs" in text and f"{ENV}_2" in text
+    for name in (f"{ENV}_scores.png", f"{ENV}_cumulative.png", "throughput.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"({name})" in text
+    assert (out / "keep.txt").read_text() == "other file"
+    summary = json.loads((out / "summary.json").read_text())
+    (group,) = summary["groups"]
+    assert group["env_id"] == "cpesfa/Reacher-v0" and group["upper_bounds"] == [50.0, 50.0]
+    cpesfa = group["algorithms"]["cpesfa-sac"]
+    assert (
+        cpesfa["runs"] == 2 and cpesfa["seeds"] == [0, 1] and cpesfa["jumpstart"]["first_evaluation_fallback"]
+    )
+    low, high = cpesfa["end_score"]["ci"]
+    assert low <= cpesfa["end_score"]["mean"] <= high
+    assert group["algorithms"]["sac"]["end_score"]["ci"] is None
+    assert summary["throughput"]["ratio"] == pytest.approx(THROUGHPUT["ratio"])
+    assert [run["reason"] for run in summary["skipped"]] == [f"unfinished (no final model {ENV}.zip)"]
+
+
+def test_bad_report_input_exits_2(logs: Path, tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    assert_bad_input(invoke("report", tmp_path / "missing", "-o", out), "Run folder not found")
+    (tmp_path / "empty").mkdir()
+    assert_bad_input(invoke("report", tmp_path / "empty", "-o", out), "not a run folder")
+    assert_bad_input(invoke("report", logs / "sac" / f"{ENV}_2", "-o", out), "No finished run to report")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"runs": {}}))
+    assert_bad_input(invoke("report", logs, "-o", out, "--throughput", bad), "it lacks median, ratio")
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(logs / "sac" / f"{ENV}_1", corrupt)
+    (corrupt / "evaluations.npz").write_text("not an npz")
+    assert_bad_input(invoke("report", corrupt, "-o", out), "evaluations.npz is corrupt")
+    assert not out.exists()
