@@ -6,13 +6,19 @@ training env, one gradient step per env step, the same torch thread count. Runs 
 (learning_starts plus a few hundred training steps, untimed), then times ``--steps`` env steps of
 ``learn``. Prints the median steps/s of each and the ratio CPeSFA / SAC.
 
-    python benchmarks/throughput.py --steps 2000 --repeats 5
+    python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
+
+``--json`` writes the measurement for ``cpesfa report --throughput`` (its figure and table).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import platform
+import shlex
 import statistics
+import sys
 import time
 from typing import Any
 
@@ -53,6 +59,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5, help="runs of each algorithm (alternating)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for both")
     parser.add_argument("--fused-adam", action="store_true", help="use Adam(fused=True) for both")
+    parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     optimizer_kwargs = {"fused": True} if args.fused_adam else {}
@@ -69,6 +76,21 @@ def main() -> None:
     print(f"  SB3 SAC     {sac:7.1f} steps/s")
     print(f"  CPeSFASAC   {cpesfa:7.1f} steps/s")
     print(f"  ratio       {cpesfa / sac:7.3f}")
+    if args.json:
+        record = {
+            "runs": results,
+            "median": {"sac": sac, "cpesfa-sac": cpesfa},
+            "ratio": cpesfa / sac,
+            "threads": args.threads,
+            "steps": args.steps,
+            "repeats": args.repeats,
+            "fused_adam": args.fused_adam,
+            "command": shlex.join(["python", "benchmarks/throughput.py", *sys.argv[1:]]),
+            "machine": f"{platform.processor() or platform.machine()}, torch {th.__version__}",
+        }
+        with open(args.json, "w", encoding="utf-8") as handle:
+            json.dump(record, handle, indent=2)
+            handle.write("\n")
 
 
 if __name__ == "__main__":
