@@ -119,15 +119,21 @@ def test_q_is_affine_in_w_for_every_head() -> None:
     np.testing.assert_allclose(model.q_values(obs, act), psi @ np.append(model.task, 1.0), rtol=1e-6)
 
 
-def test_chi_as_a_bias_equals_each_head_on_the_concatenated_input() -> None:
+def test_chi_as_a_bias_equals_one_first_layer_on_the_concatenated_input() -> None:
     model = tiny_model(policy_kwargs={**TINY, "n_critics": 2})
     data = sampled_batch(model)
     chi = model.critic.represent(model._actor_layers)
     psi = model.critic(data.observations, data.actions, chi)
     x = th.cat([data.observations, data.actions, chi.expand(len(data.actions), -1)], dim=1)
-    expected = th.stack([head(x) for head in model.critic.psi_networks], dim=1)
+    expected = []
+    for head, chi_layer in zip(model.critic.psi_networks, model.critic.chi_layers, strict=True):
+        first = th.nn.Linear(x.shape[1], head[0].out_features)  # one layer over [obs, action, χ]
+        with th.no_grad():
+            first.weight.copy_(th.cat([head[0].weight, chi_layer.weight], dim=1))
+            first.bias.copy_(head[0].bias)
+        expected.append(head[1:](first(x)))
     assert psi.shape == (len(x), 2, model.feature_dim + 1)
-    assert th.allclose(psi, expected, atol=1e-6)
+    assert th.allclose(psi, th.stack(expected, dim=1), atol=1e-6)
     # The encoder in the target step and the online step may share the actor's rows.
     rows = model.critic.actor_rows(model._actor_layers)
     assert th.equal(model.critic.represent(model._actor_layers, rows=rows), chi)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import torch as th
 from torch import nn
-from torch.nn import functional as F
 
 from sb3_cpesfa.common.ensemble import MLPEnsemble
 
@@ -56,6 +55,7 @@ class OPREncoder(nn.Module):
 
     row_mean: th.Tensor
     out_index: th.Tensor
+    row_index: th.Tensor
 
     def __init__(
         self,
@@ -89,6 +89,23 @@ class OPREncoder(nn.Module):
         width = max(self.layer_dims)
         out_index = th.cat([i * width + th.arange(dim) for i, dim in enumerate(self.layer_dims)])
         self.register_buffer("out_index", out_index)
+        self.register_buffer("row_index", self._row_index())
+
+    def _row_index(self) -> th.Tensor:
+        """
+        Where each entry of the padded rows comes from in the actor's parameters laid end to end
+        (``[W_1, b_1, W_2, b_2, ..., 0]``; padding reads the final zero), so that building the rows
+        is one gather instead of a concatenation and a pad per layer.
+        """
+        index = th.full((len(self.layer_shapes), self._rows, self._width), -1, dtype=th.long)
+        offset = 0
+        for i, (out_f, in_f) in enumerate(self.layer_shapes):
+            index[i, :out_f, :in_f] = offset + th.arange(out_f * in_f).view(out_f, in_f)
+            offset += out_f * in_f
+            index[i, :out_f, in_f] = offset + th.arange(out_f)
+            offset += out_f
+        index[index < 0] = offset  # the zero appended after the parameters
+        return index.flatten()
 
     def actor_rows(self, layers: list[nn.Linear]) -> th.Tensor:
         """
@@ -98,11 +115,9 @@ class OPREncoder(nn.Module):
         :return: The rows, shape (n_layers, max_out_features, max_in_features + 1); gradients flow
             into the layers' parameters (detach them to stop that).
         """
-        padded = []
-        for layer in layers:
-            rows = th.cat([layer.weight, layer.bias.unsqueeze(1)], dim=1)  # (out_features, in_features + 1)
-            padded.append(F.pad(rows, (0, self._width - rows.shape[1], 0, self._rows - rows.shape[0])))
-        return th.stack(padded)
+        params = [t.reshape(-1) for layer in layers for t in (layer.weight, layer.bias)]
+        flat = th.cat([*params, self.row_mean.new_zeros(1)])
+        return flat.index_select(0, self.row_index).view(len(self.layer_shapes), self._rows, self._width)
 
     def encode(self, rows: th.Tensor) -> th.Tensor:
         """

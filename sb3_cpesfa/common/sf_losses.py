@@ -69,11 +69,12 @@ def sf_td_loss(psi: th.Tensor, target: th.Tensor, sf_loss: SFLoss, weights: th.T
     :param weights: The vector ψ is dotted with for the scalar loss (w, or w̄ = [w, 1]), shape (dim,).
     :return: The scalar loss.
     """
-    loss = th.zeros((), device=psi.device)
+    error = psi - target.unsqueeze(1)  # (batch, n_heads, dim)
+    terms = []
     if sf_loss in ("vector", "both"):
         # Mean over the batch, summed over heads and components: one TD problem per component.
-        loss = loss + 0.5 * (psi - target.unsqueeze(1)).pow(2).mean(dim=0).sum()
+        terms.append(error.pow(2).mean(dim=0).sum())
     if sf_loss in ("scalar", "both"):
-        q, y = psi @ weights, (target @ weights).unsqueeze(1)  # (batch, n_heads), (batch, 1)
-        loss = loss + 0.5 * (q - y).pow(2).mean(dim=0).sum()
-    return loss
+        # ψᵀw - yᵀw = (ψ - y)ᵀw: the TD error of Q, per head.
+        terms.append((error @ weights).pow(2).mean(dim=0).sum())
+    return 0.5 * (terms[0] if len(terms) == 1 else terms[0] + terms[1])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import torch as th
@@ -71,9 +72,26 @@ class SFCritic(BaseModel):
         self.share_features_extractor = share_features_extractor
         chi_dim = 0 if encoder is None else encoder.repr_dim
         in_dim, out_dim = self._head_sizes(features_dim, chi_dim)
+        # Each head's first layer is split in two, W[x, χ] + b = W_x x + (W_χ χ + b): χ is the same for
+        # every sample of a batch, so its part is one matrix-vector product per head that joins the
+        # bias, instead of χ being repeated over the batch. Initialised as one nn.Linear(in_dim, ·).
         self.psi_networks = nn.ModuleList(
-            nn.Sequential(*create_mlp(in_dim, out_dim, net_arch, activation_fn)) for _ in range(n_critics)
+            nn.Sequential(*create_mlp(in_dim - chi_dim, out_dim, net_arch, activation_fn))
+            for _ in range(n_critics)
         )
+        width = net_arch[0] if net_arch else out_dim
+        self.chi_layers = nn.ModuleList(
+            nn.Linear(chi_dim, width, bias=False) for _ in range(n_critics if chi_dim else 0)
+        )
+        bound = 1.0 / math.sqrt(in_dim)  # nn.Linear's initialisation, with the whole fan-in
+        with th.no_grad():
+            for param in self._first_layer_parameters():
+                param.uniform_(-bound, bound)
+
+    def _first_layer_parameters(self) -> list[nn.Parameter]:
+        """The parameters of every head's first layer, χ's part included."""
+        firsts = [next(iter(psi.children())) for psi in self.psi_networks]
+        return [p for layer in [*firsts, *self.chi_layers] for p in layer.parameters()]
 
     def _head_sizes(self, features_dim: int, chi_dim: int) -> tuple[int, int]:
         """Input and output sizes of each ψ head: ``[features(s), a, χ] -> d + 1``."""
@@ -119,17 +137,16 @@ class SFCritic(BaseModel):
             features = self.extract_features(obs, self.features_extractor)
         x = features if actions is None else th.cat([features, actions], dim=1)
         outputs = []
-        for psi in self.psi_networks:
+        for k, psi in enumerate(self.psi_networks):
             first, *rest = psi.children()
+            assert isinstance(first, nn.Linear)  # create_mlp starts every head with one
             if chi is None:
                 h = first(x)
             else:
-                # χ is the same for every sample: W[x, χ] + b = W_x x + (W_χ χ + b), its part of the
-                # first layer computed once per batch as a bias instead of repeated over the batch.
-                n_x = x.shape[1]
-                assert isinstance(first, nn.Linear)  # create_mlp starts every head with one
-                weight, bias = first.weight, first.bias
-                h = F.linear(x, weight[:, :n_x], th.addmv(bias, weight[:, n_x:], chi))
+                chi_layer = self.chi_layers[k]
+                assert isinstance(chi_layer, nn.Linear)
+                bias = th.addmv(first.bias, chi_layer.weight, chi)  # W_χ χ + b
+                h = F.linear(x, first.weight, bias)
             for layer in rest:
                 h = layer(h)
             outputs.append(h)
