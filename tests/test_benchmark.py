@@ -77,7 +77,17 @@ def test_a_rerun_skips_finished_runs(benchmark_folder: Path) -> None:
     assert result.stdout.count("skipped") == 4
     assert {p: p.stat().st_mtime_ns for p in before} == before
     summary = json.loads((benchmark_folder / SUMMARY_FILE).read_text())
-    assert all(job["wall_time_s"] > 0 for job in summary["jobs"])  # carried over from the first run
+    assert [job["outcome"] for job in summary["jobs"]] == ["finished"] * 4  # the command that ran them
+
+
+def test_the_report_names_the_benchmark_command_and_its_wall_time(
+    benchmark_folder: Path, tmp_path: Path
+) -> None:
+    result = invoke("report", benchmark_folder, "-o", tmp_path)
+    assert result.exit_code == 0, result.output
+    text = (tmp_path / "report.md").read_text()
+    assert "- Made by: `cpesfa benchmark --env reacher --algos cpesfa-sac,sac" in text
+    assert "- Wall time: " in text and "(2 jobs at once)" in text
 
 
 def test_a_run_of_another_setup_in_the_folder_is_refused(benchmark_folder: Path) -> None:
@@ -136,3 +146,11 @@ def test_bad_input_exits_2_before_any_job(args: list[str], message: str, tmp_pat
     assert message in result.stderr
     assert "Traceback" not in result.output
     assert not (tmp_path / "b" / SUMMARY_FILE).exists()
+
+
+def test_jobs_run_on_a_local_ray_cluster(tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason="Ray is the optional extra sb3-cpesfa[ray]")
+    plan = plan_benchmark(tiny_options(tmp_path, ray_address="local"))
+    (result,) = run_benchmark(plan)
+    assert result.outcome == "finished", result.log_file.read_text()
+    assert (plan.jobs[0].run_folder / f"{ENV}.zip").is_file()

@@ -367,7 +367,8 @@ def run_benchmark(
 ) -> list[JobResult]:
     """
     Run a plan's jobs (the finished ones are skipped) and write ``<log_folder>/benchmark.json``: the
-    command, the setup, and each job's outcome and wall time. A failed job does not stop the others.
+    command, the setup, and each job's outcome and wall time (unless every job was finished before).
+    A failed job does not stop the others.
 
     :param plan: The plan (:func:`plan_benchmark`).
     :param report: Called with each job's result as it ends (skipped jobs first).
@@ -394,6 +395,8 @@ def run_benchmark(
             ran = _run_local(todo, options.jobs or os.cpu_count() or 1, report)
         results.update({result.run_folder: result for result in ran})
     ordered = [results[job.run_folder] for job in plan.jobs]
+    if not todo:
+        return ordered  # nothing ran: the summary of the command that ran them stays as it is
     summary = {
         "command": " ".join(command),
         "env": plan.env_id,

@@ -33,6 +33,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from scipy import stats
 
+from sb3_cpesfa.experiment.benchmark import SUMMARY_FILE as BENCHMARK_FILE
 from sb3_cpesfa.experiment.envs import env_name, normalised_score, resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import band, new_figure, save_png
@@ -461,6 +462,61 @@ def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
     )
 
 
+@dataclass(frozen=True)
+class BenchmarkRecord:
+    """
+    What a ``cpesfa benchmark`` recorded in its log folder (``benchmark.json``).
+
+    :param path: The file.
+    :param command: The command line.
+    :param env_id: The env id.
+    :param steps_per_task: Env steps per task.
+    :param wall_time_s: Wall time of the (latest) command.
+    :param jobs_at_once: Parallel jobs (``None`` on Ray).
+    :param run_wall_times_s: Wall time of each run, by run folder.
+    """
+
+    path: Path
+    command: str
+    env_id: str
+    steps_per_task: int
+    wall_time_s: float
+    jobs_at_once: int | None
+    run_wall_times_s: dict[str, float]
+
+
+def load_benchmark_records(paths: Iterable[str | os.PathLike[str]]) -> list[BenchmarkRecord]:
+    """
+    The ``benchmark.json`` files directly in the given folders.
+
+    :param paths: Folders given to the report.
+    :return: Their records.
+    :raises ConfigError: for a corrupt file.
+    """
+    records = []
+    for item in paths:
+        path = Path(item) / BENCHMARK_FILE
+        if not path.is_file():
+            continue
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            times = {str(j["run_folder"]): float(j["wall_time_s"]) for j in data["jobs"] if j["wall_time_s"]}
+            records.append(
+                BenchmarkRecord(
+                    path,
+                    str(data["command"]),
+                    str(data["env"]),
+                    int(data["steps_per_task"]),
+                    float(data["wall_time_s"]),
+                    None if data["jobs_at_once"] is None else int(data["jobs_at_once"]),
+                    times,
+                )
+            )
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
+    return records
+
+
 @dataclass
 class GroupResult:
     """
@@ -474,6 +530,7 @@ class GroupResult:
     :param algos: Metrics per algorithm.
     :param name: File-name stem of its figures.
     :param figures: The figures written, by kind (``scores``, ``cumulative``).
+    :param benchmarks: The ``benchmark.json`` of the ``cpesfa benchmark`` runs that made these runs.
     """
 
     env_id: str
@@ -484,6 +541,7 @@ class GroupResult:
     algos: list[AlgoResult]
     name: str
     figures: dict[str, Path] = field(default_factory=dict)
+    benchmarks: list[BenchmarkRecord] = field(default_factory=list)
 
     @property
     def task_labels(self) -> list[str]:
@@ -492,6 +550,11 @@ class GroupResult:
             f"task {task_id}" if task_id is not None else f"#{k + 1} w = {format_task(w)}"
             for k, (task_id, w) in enumerate(zip(self.task_ids, self.task_weights, strict=True))
         ]
+
+    @property
+    def run_folders(self) -> set[str]:
+        """The resolved run folders of every run."""
+        return {str(run.data.args.run_folder.resolve()) for algo in self.algos for run in algo.runs}
 
     @property
     def title(self) -> str:
@@ -782,7 +845,18 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
         for label, w, b in zip(group.task_labels, group.task_weights, group.bounds, strict=True)
     )
     lines = [f"## {group.title}", ""]
-    lines += [f"- Tasks: {tasks}", f"- Steps per task: {group.steps_per_task}", f"- Seeds: {seeds}", ""]
+    lines += [f"- Tasks: {tasks}", f"- Steps per task: {group.steps_per_task}", f"- Seeds: {seeds}"]
+    for record in group.benchmarks:
+        folders = group.run_folders
+        runs = [t for folder, t in record.run_wall_times_s.items() if str(Path(folder).resolve()) in folders]
+        at_once = "on Ray" if record.jobs_at_once is None else f"{record.jobs_at_once} jobs at once"
+        lines.append(f"- Made by: `{record.command}` ({at_once})")
+        if runs:
+            lines.append(
+                f"- Wall time: {record.wall_time_s / 60:.1f} min for the command; per run "
+                f"{min(runs):.0f}-{max(runs):.0f} s, {sum(runs) / 60:.1f} min in all"
+            )
+    lines += [""]
     rows = []
     for algo in group.algos:
         mark = "*" if algo.jumpstart_fallback else ""
@@ -931,11 +1005,16 @@ def write_report(
     :return: What was written.
     :raises ConfigError: for missing or corrupt inputs, no finished run, or a bad output folder.
     """
+    paths = list(paths)  # read twice: for the runs and for the benchmark records
     out = Path(output)
     _check_output(out)
     measured = None if throughput is None else load_throughput(throughput)
     runs, skipped = load_finished_runs(paths)
     groups = group_runs(runs)
+    for record in load_benchmark_records(paths):
+        for group in groups:
+            if group.env_id == record.env_id and group.steps_per_task == record.steps_per_task:
+                group.benchmarks.append(record)
     files = [out / REPORT_FILE, out / SUMMARY_FILE]
     for group in groups:
         group.figures["scores"] = scores_figure(group, out / f"{group.name}_scores.png")
