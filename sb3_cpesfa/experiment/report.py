@@ -100,6 +100,26 @@ def end_scores(
     return out
 
 
+def curve_means(scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int) -> np.ndarray:
+    """
+    The mean score of each task's evaluations: the normalised area under its learning curve (with
+    evaluations at even intervals), higher when a task is learned sooner.
+
+    :param scores: Normalised score of each evaluation.
+    :param eval_tasks: Schedule position (0-based) of each evaluation.
+    :param n_tasks: Number of tasks of the schedule.
+    :return: One mean per schedule position.
+    :raises ValueError: if a task has no evaluation.
+    """
+    out = np.empty(n_tasks)
+    for position in range(n_tasks):
+        mask = eval_tasks == position
+        if not mask.any():
+            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
+        out[position] = scores[mask].mean()
+    return out
+
+
 def jumpstart_scores(
     eval_steps: np.ndarray,
     scores: np.ndarray,
@@ -262,6 +282,7 @@ class RunScores:
     :param bounds: The upper bound of each task of its schedule.
     :param eval_scores: Normalised score of each evaluation.
     :param end_scores: End score of each task.
+    :param curve_means: Mean evaluation score of each task (:func:`curve_means`).
     :param jumpstart: Jumpstart of each task after the first.
     :param jumpstart_fallback: Whether a jumpstart is a first evaluation after the window.
     :param episode_scores: Normalised return of each training episode.
@@ -271,6 +292,7 @@ class RunScores:
     bounds: tuple[float, ...]
     eval_scores: np.ndarray
     end_scores: np.ndarray
+    curve_means: np.ndarray
     jumpstart: np.ndarray
     jumpstart_fallback: bool
     episode_scores: np.ndarray
@@ -298,6 +320,7 @@ def score_run(data: RunData, bounds: Sequence[float]) -> RunScores:
     eval_scores = data.eval_means / eval_bounds
     try:
         end = end_scores(data.eval_steps, eval_scores, data.eval_tasks, n_tasks)
+        curve = curve_means(eval_scores, data.eval_tasks, n_tasks)
         jump, fallback = jumpstart_scores(
             data.eval_steps, eval_scores, data.eval_tasks, args.steps_per_task, n_tasks
         )
@@ -306,7 +329,7 @@ def score_run(data: RunData, bounds: Sequence[float]) -> RunScores:
     episodes = normalised_episode_rewards(
         data.episode_lengths, data.episode_rewards, bounds, args.steps_per_task
     )
-    return RunScores(data, tuple(bounds), eval_scores, end, jump, fallback, episodes)
+    return RunScores(data, tuple(bounds), eval_scores, end, curve, jump, fallback, episodes)
 
 
 @dataclass(frozen=True)
@@ -428,6 +451,8 @@ class AlgoResult:
     :param jumpstart: Jumpstart over runs (undefined for a single task).
     :param cumulative_average: Cumulative average over runs.
     :param task_end_scores: Mean end score of each task over the runs.
+    :param curve_mean: Mean evaluation score over runs (mean over tasks per run).
+    :param task_curve_means: Mean evaluation score of each task over the runs.
     """
 
     algo: str
@@ -436,6 +461,8 @@ class AlgoResult:
     jumpstart: Statistic
     cumulative_average: Statistic
     task_end_scores: np.ndarray
+    curve_mean: Statistic
+    task_curve_means: np.ndarray
 
     @property
     def jumpstart_fallback(self) -> bool:
@@ -457,8 +484,16 @@ def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
     end = np.vstack([run.end_scores for run in runs])
     jump = np.vstack([run.jumpstart for run in runs])
     cumulative = np.array([[run.cumulative_average] for run in runs])
+    curve = np.vstack([run.curve_means for run in runs])
     return AlgoResult(
-        algo, tuple(runs), summarise(end), summarise(jump), summarise(cumulative), end.mean(axis=0)
+        algo,
+        tuple(runs),
+        summarise(end),
+        summarise(jump),
+        summarise(cumulative),
+        end.mean(axis=0),
+        summarise(curve),
+        curve.mean(axis=0),
     )
 
 
@@ -814,6 +849,8 @@ def _definitions() -> str:
     return (
         "Scores are normalised: a mean return divided by the env's upper bound of the task. "
         "*End score*: the score of a task's last evaluation (at its end, before the switch). "
+        "*Curve mean*: the mean score of a task's evaluations (the normalised area under its learning "
+        "curve: higher when the task is learned sooner). "
         f"*Jumpstart*: the mean score of a task's evaluations in its first {JUMPSTART_FRACTION:.0%} "
         "(tasks after the first; — for a single task). "
         "*Cumulative avg*: the mean normalised return of all training episodes, each normalised by the "
@@ -833,7 +870,7 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]
 #: Header of the metrics table of report.md.
 METRICS_HEADER = (
     "algorithm", "runs",
-    *(f"{metric} {kind}" for metric in ("end score", "jumpstart", "cumulative avg")
+    *(f"{metric} {kind}" for metric in ("end score", "curve mean", "jumpstart", "cumulative avg")
       for kind in (f"mean [{CONFIDENCE:.0%} CI]", "IQM")),
 )  # fmt: skip
 
@@ -863,6 +900,7 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
         rows.append([
             algo.algo, str(len(algo.runs)),
             format_statistic(algo.end_score), _num(algo.end_score.iqm),
+            format_statistic(algo.curve_mean), _num(algo.curve_mean.iqm),
             format_statistic(algo.jumpstart) + mark, _num(algo.jumpstart.iqm) + mark,
             format_statistic(algo.cumulative_average), _num(algo.cumulative_average.iqm),
         ])  # fmt: skip
@@ -871,6 +909,9 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
         lines += ["", f"\\* jumpstart: {JUMPSTART_FALLBACK_NOTE}."]
     lines += ["", "End score of each task (mean over runs):", ""]
     per_task = [[a.algo, *(_num(float(s)) for s in a.task_end_scores)] for a in group.algos]
+    lines += _md_table(["algorithm", *group.task_labels], per_task)
+    lines += ["", "Curve mean of each task (mean evaluation score over the task, mean over runs):", ""]
+    per_task = [[a.algo, *(_num(float(s)) for s in a.task_curve_means)] for a in group.algos]
     lines += _md_table(["algorithm", *group.task_labels], per_task)
     lines += [""]
     for kind, path in group.figures.items():
@@ -952,6 +993,8 @@ def _algo_summary(algo: AlgoResult) -> dict[str, Any]:
         "jumpstart": {**algo.jumpstart.to_dict(), "first_evaluation_fallback": algo.jumpstart_fallback},
         "cumulative_average": algo.cumulative_average.to_dict(),
         "end_score_per_task": [_finite(s) for s in algo.task_end_scores],
+        "curve_mean": algo.curve_mean.to_dict(),
+        "curve_mean_per_task": [_finite(s) for s in algo.task_curve_means],
     }
 
 
