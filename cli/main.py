@@ -1,6 +1,7 @@
-"""``cpesfa``: train, evaluate, plot, benchmark, report and list, rl-zoo style. Parses, calls :mod:`sb3_cpesfa.experiment`,
-prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2; ``train`` exits with 1 when
-training diverged (non-finite numbers), 130 after SIGINT and 143 after SIGTERM (docs/reliability.md)."""
+"""``cpesfa``: train, evaluate, plot, benchmark, report and list, rl-zoo style. Parses, calls
+:mod:`sb3_cpesfa.experiment`, prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2;
+``train`` exits with 1 when training diverged (non-finite numbers), 130 after SIGINT and 143 after SIGTERM
+(docs/reliability.md); ``benchmark`` exits with 1 when a run failed."""
 
 from __future__ import annotations
 

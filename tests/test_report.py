@@ -20,8 +20,8 @@ from sb3_cpesfa.experiment.report import (
     JUMPSTART_FALLBACK_NOTE,
     METRICS_HEADER,
     Statistic,
+    auc_scores,
     bootstrap_ci,
-    curve_means,
     end_scores,
     episode_tasks,
     format_statistic,
@@ -80,11 +80,11 @@ def test_end_score_is_the_task_end_evaluation() -> None:
         end_scores(steps, np.zeros(4), tasks, 3)
 
 
-def test_curve_mean_is_each_tasks_mean_evaluation_score() -> None:
+def test_auc_is_each_tasks_mean_evaluation_score() -> None:
     tasks = np.array([0, 0, 0, 1, 1])
-    np.testing.assert_allclose(curve_means(np.array([0.0, 0.3, 0.6, 0.5, 1.0]), tasks, 2), [0.3, 0.75])
+    np.testing.assert_allclose(auc_scores(np.array([0.0, 0.3, 0.6, 0.5, 1.0]), tasks, 2), [0.3, 0.75])
     with pytest.raises(ValueError, match="task 3 of the schedule has no evaluation"):
-        curve_means(np.zeros(5), tasks, 3)
+        auc_scores(np.zeros(5), tasks, 3)
 
 
 def test_jumpstart_averages_the_first_tenth_of_each_later_task() -> None:

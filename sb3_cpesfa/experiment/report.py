@@ -100,7 +100,7 @@ def end_scores(
     return out
 
 
-def curve_means(scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int) -> np.ndarray:
+def auc_scores(scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int) -> np.ndarray:
     """
     The mean score of each task's evaluations: the normalised area under its learning curve (with
     evaluations at even intervals), higher when a task is learned sooner.
@@ -282,7 +282,7 @@ class RunScores:
     :param bounds: The upper bound of each task of its schedule.
     :param eval_scores: Normalised score of each evaluation.
     :param end_scores: End score of each task.
-    :param curve_means: Mean evaluation score of each task (:func:`curve_means`).
+    :param auc_scores: Mean evaluation score of each task (:func:`auc_scores`).
     :param jumpstart: Jumpstart of each task after the first.
     :param jumpstart_fallback: Whether a jumpstart is a first evaluation after the window.
     :param episode_scores: Normalised return of each training episode.
@@ -292,7 +292,7 @@ class RunScores:
     bounds: tuple[float, ...]
     eval_scores: np.ndarray
     end_scores: np.ndarray
-    curve_means: np.ndarray
+    auc_scores: np.ndarray
     jumpstart: np.ndarray
     jumpstart_fallback: bool
     episode_scores: np.ndarray
@@ -320,7 +320,7 @@ def score_run(data: RunData, bounds: Sequence[float]) -> RunScores:
     eval_scores = data.eval_means / eval_bounds
     try:
         end = end_scores(data.eval_steps, eval_scores, data.eval_tasks, n_tasks)
-        curve = curve_means(eval_scores, data.eval_tasks, n_tasks)
+        curve = auc_scores(eval_scores, data.eval_tasks, n_tasks)
         jump, fallback = jumpstart_scores(
             data.eval_steps, eval_scores, data.eval_tasks, args.steps_per_task, n_tasks
         )
@@ -451,8 +451,8 @@ class AlgoResult:
     :param jumpstart: Jumpstart over runs (undefined for a single task).
     :param cumulative_average: Cumulative average over runs.
     :param task_end_scores: Mean end score of each task over the runs.
-    :param curve_mean: Mean evaluation score over runs (mean over tasks per run).
-    :param task_curve_means: Mean evaluation score of each task over the runs.
+    :param auc: Mean evaluation score over runs (mean over tasks per run).
+    :param task_aucs: Mean evaluation score of each task over the runs.
     """
 
     algo: str
@@ -461,8 +461,8 @@ class AlgoResult:
     jumpstart: Statistic
     cumulative_average: Statistic
     task_end_scores: np.ndarray
-    curve_mean: Statistic
-    task_curve_means: np.ndarray
+    auc: Statistic
+    task_aucs: np.ndarray
 
     @property
     def jumpstart_fallback(self) -> bool:
@@ -484,7 +484,7 @@ def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
     end = np.vstack([run.end_scores for run in runs])
     jump = np.vstack([run.jumpstart for run in runs])
     cumulative = np.array([[run.cumulative_average] for run in runs])
-    curve = np.vstack([run.curve_means for run in runs])
+    curve = np.vstack([run.auc_scores for run in runs])
     return AlgoResult(
         algo,
         tuple(runs),
@@ -849,7 +849,7 @@ def _definitions() -> str:
     return (
         "Scores are normalised: a mean return divided by the env's upper bound of the task. "
         "*End score*: the score of a task's last evaluation (at its end, before the switch). "
-        "*Curve mean*: the mean score of a task's evaluations (the normalised area under its learning "
+        "*AUC*: the mean score of a task's evaluations (the normalised area under its learning "
         "curve: higher when the task is learned sooner). "
         f"*Jumpstart*: the mean score of a task's evaluations in its first {JUMPSTART_FRACTION:.0%} "
         "(tasks after the first; — for a single task). "
@@ -870,7 +870,7 @@ def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]
 #: Header of the metrics table of report.md.
 METRICS_HEADER = (
     "algorithm", "runs",
-    *(f"{metric} {kind}" for metric in ("end score", "curve mean", "jumpstart", "cumulative avg")
+    *(f"{metric} {kind}" for metric in ("end score", "AUC", "jumpstart", "cumulative avg")
       for kind in (f"mean [{CONFIDENCE:.0%} CI]", "IQM")),
 )  # fmt: skip
 
@@ -900,7 +900,7 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
         rows.append([
             algo.algo, str(len(algo.runs)),
             format_statistic(algo.end_score), _num(algo.end_score.iqm),
-            format_statistic(algo.curve_mean), _num(algo.curve_mean.iqm),
+            format_statistic(algo.auc), _num(algo.auc.iqm),
             format_statistic(algo.jumpstart) + mark, _num(algo.jumpstart.iqm) + mark,
             format_statistic(algo.cumulative_average), _num(algo.cumulative_average.iqm),
         ])  # fmt: skip
@@ -910,8 +910,8 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
     lines += ["", "End score of each task (mean over runs):", ""]
     per_task = [[a.algo, *(_num(float(s)) for s in a.task_end_scores)] for a in group.algos]
     lines += _md_table(["algorithm", *group.task_labels], per_task)
-    lines += ["", "Curve mean of each task (mean evaluation score over the task, mean over runs):", ""]
-    per_task = [[a.algo, *(_num(float(s)) for s in a.task_curve_means)] for a in group.algos]
+    lines += ["", "AUC of each task (its mean evaluation score, mean over runs):", ""]
+    per_task = [[a.algo, *(_num(float(s)) for s in a.task_aucs)] for a in group.algos]
     lines += _md_table(["algorithm", *group.task_labels], per_task)
     lines += [""]
     for kind, path in group.figures.items():
@@ -993,8 +993,8 @@ def _algo_summary(algo: AlgoResult) -> dict[str, Any]:
         "jumpstart": {**algo.jumpstart.to_dict(), "first_evaluation_fallback": algo.jumpstart_fallback},
         "cumulative_average": algo.cumulative_average.to_dict(),
         "end_score_per_task": [_finite(s) for s in algo.task_end_scores],
-        "curve_mean": algo.curve_mean.to_dict(),
-        "curve_mean_per_task": [_finite(s) for s in algo.task_curve_means],
+        "auc": algo.auc.to_dict(),
+        "auc_per_task": [_finite(s) for s in algo.task_aucs],
     }
 
 
