@@ -62,7 +62,9 @@ def test_every_algorithm_and_seed_is_an_ordinary_run_folder(benchmark_folder: Pa
             folder = benchmark_folder / algo / f"{ENV}_{seed + 1}"
             assert (folder / f"{ENV}.zip").is_file()
             assert (folder / "evaluations.npz").is_file()
-            assert (folder / ENV / "args.yml").read_text().count(f"seed: {seed}\n") == 1
+            args = (folder / ENV / "args.yml").read_text()
+            assert args.count(f"seed: {seed}\n") == 1
+            assert "eval_freq: 6\n" in args  # a tenth of a task: the jumpstart window has an evaluation
             assert (benchmark_folder / JOB_LOG_FOLDER / f"{algo}_{ENV}_seed{seed}.log").is_file()
     summary = json.loads((benchmark_folder / SUMMARY_FILE).read_text())
     assert summary["command"].startswith("cpesfa benchmark --env reacher")
