@@ -499,7 +499,8 @@ def report(
     """Benchmark report of finished runs: end score, jumpstart and cumulative average per algorithm."""
     from rich.markup import escape
 
-    from sb3_cpesfa.experiment.report import CONFIDENCE, format_statistic, write_report
+    from sb3_cpesfa.experiment.report import format_statistic, write_report
+    from sb3_cpesfa.experiment.scores import CONFIDENCE
 
     with _user_errors():
         result = write_report(runs, output, throughput)

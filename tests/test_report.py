@@ -1,4 +1,4 @@
-"""``cpesfa report``: the metrics on hand-made numbers, and the command on tiny real runs."""
+"""``cpesfa report`` and its scores: the metrics on hand-made numbers, the command on tiny real runs."""
 
 from __future__ import annotations
 
@@ -19,20 +19,22 @@ from sb3_cpesfa.experiment.plotting import RunData
 from sb3_cpesfa.experiment.report import (
     JUMPSTART_FALLBACK_NOTE,
     METRICS_HEADER,
+    format_statistic,
+    group_runs,
+    score_run,
+)
+from sb3_cpesfa.experiment.scores import (
     Statistic,
     auc_scores,
     bootstrap_ci,
     end_scores,
     episode_tasks,
-    format_statistic,
-    group_runs,
     interquartile_mean,
     jumpstart_scores,
-    load_throughput,
     normalised_episode_rewards,
-    score_run,
     summarise,
 )
+from sb3_cpesfa.experiment.throughput import load_throughput
 
 ENV = "cpesfa-Reacher-v0"
 TINY = [

@@ -31,7 +31,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from matplotlib.axes import Axes
-from scipy import stats
 
 from sb3_cpesfa.experiment.benchmark import SUMMARY_FILE as BENCHMARK_FILE
 from sb3_cpesfa.experiment.envs import env_name, normalised_score, resolve_env, upper_bound
@@ -39,6 +38,20 @@ from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import band, new_figure, save_png
 from sb3_cpesfa.experiment.folders import find_run_folders, read_yaml_mapping, write_text
 from sb3_cpesfa.experiment.plotting import GRID_POINTS, RunData, load_run
+from sb3_cpesfa.experiment.scores import (
+    BOOTSTRAP_RESAMPLES,
+    CONFIDENCE,
+    DECIMALS,
+    JUMPSTART_FRACTION,
+    Statistic,
+    auc_scores,
+    end_scores,
+    jumpstart_scores,
+    normalised_episode_rewards,
+    running_average,
+    summarise,
+)
+from sb3_cpesfa.experiment.throughput import Throughput, load_throughput, throughput_figure
 from sb3_cpesfa.tasks import format_task
 
 #: Where ``cpesfa report`` writes by default.
@@ -46,229 +59,11 @@ DEFAULT_OUTPUT = Path("docs/results")
 REPORT_FILE = "report.md"
 SUMMARY_FILE = "summary.json"
 THROUGHPUT_FIGURE = "throughput.png"
-#: Share of a task whose evaluations make its jumpstart.
-JUMPSTART_FRACTION = 0.1
-#: Confidence level of the bootstrap intervals.
-CONFIDENCE = 0.95
-#: Bootstrap resamples (scipy's default).
-BOOTSTRAP_RESAMPLES = 9999
-#: Seed of the bootstrap, so that a report is reproducible.
-BOOTSTRAP_SEED = 0
-#: Share of the scores cut from each end for the interquartile mean.
-IQM_TRIM = 0.25
-#: Decimals of the numbers in the report.
-DECIMALS = 3
 #: How a jumpstart is marked when a task had no evaluation in its first :data:`JUMPSTART_FRACTION`.
 JUMPSTART_FALLBACK_NOTE = (
     f"first evaluation after the switch (eval_freq > {JUMPSTART_FRACTION:.0%} of a task)"
 )
 #: The keys of a throughput file of ``benchmarks/throughput.py``, with their types.
-THROUGHPUT_KEYS: dict[str, type | tuple[type, ...]] = {
-    "runs": dict,
-    "median": dict,
-    "ratio": (int, float),
-    "threads": int,
-    "steps": int,
-    "repeats": int,
-    "fused_adam": bool,
-    "command": str,
-}
-
-
-# ----------------------------------------------------------------------------------------- metrics
-
-
-def end_scores(
-    eval_steps: np.ndarray, scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int
-) -> np.ndarray:
-    """
-    The score of each task's last evaluation (its task-end evaluation).
-
-    :param eval_steps: Env step of each evaluation.
-    :param scores: Normalised score of each evaluation.
-    :param eval_tasks: Schedule position (0-based) of each evaluation.
-    :param n_tasks: Number of tasks of the schedule.
-    :return: One score per schedule position.
-    :raises ValueError: if a task has no evaluation.
-    """
-    out = np.empty(n_tasks)
-    for position in range(n_tasks):
-        index = np.flatnonzero(eval_tasks == position)
-        if len(index) == 0:
-            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
-        out[position] = scores[index[np.argmax(eval_steps[index])]]
-    return out
-
-
-def auc_scores(scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int) -> np.ndarray:
-    """
-    The mean score of each task's evaluations: the normalised area under its learning curve (with
-    evaluations at even intervals), higher when a task is learned sooner.
-
-    :param scores: Normalised score of each evaluation.
-    :param eval_tasks: Schedule position (0-based) of each evaluation.
-    :param n_tasks: Number of tasks of the schedule.
-    :return: One mean per schedule position.
-    :raises ValueError: if a task has no evaluation.
-    """
-    out = np.empty(n_tasks)
-    for position in range(n_tasks):
-        mask = eval_tasks == position
-        if not mask.any():
-            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
-        out[position] = scores[mask].mean()
-    return out
-
-
-def jumpstart_scores(
-    eval_steps: np.ndarray,
-    scores: np.ndarray,
-    eval_tasks: np.ndarray,
-    steps_per_task: int,
-    n_tasks: int,
-    fraction: float = JUMPSTART_FRACTION,
-) -> tuple[np.ndarray, bool]:
-    """
-    The jumpstart of each task after a switch: the mean score of its evaluations at steps up to
-    ``p * S + fraction * S``, or its first evaluation where there is none in that window.
-
-    :param eval_steps: Env step of each evaluation.
-    :param scores: Normalised score of each evaluation.
-    :param eval_tasks: Schedule position (0-based) of each evaluation.
-    :param steps_per_task: Env steps per task ``S``.
-    :param n_tasks: Number of tasks of the schedule.
-    :param fraction: Share of a task that counts as its start.
-    :return: One jumpstart per position ``1 .. n_tasks - 1`` (empty for a single task), and whether a
-        task had to fall back to its first evaluation.
-    :raises ValueError: if a task after the first has no evaluation.
-    """
-    values = []
-    fallback = False
-    for position in range(1, n_tasks):
-        mine = eval_tasks == position
-        window = mine & (eval_steps <= position * steps_per_task + fraction * steps_per_task)
-        if window.any():
-            values.append(float(scores[window].mean()))
-            continue
-        index = np.flatnonzero(mine)
-        if len(index) == 0:
-            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
-        values.append(float(scores[index[np.argmin(eval_steps[index])]]))
-        fallback = True
-    return np.array(values, dtype=np.float64), fallback
-
-
-def episode_tasks(episode_lengths: np.ndarray, steps_per_task: int, n_tasks: int) -> np.ndarray:
-    """
-    The schedule position of the task each training episode ended in.
-
-    :param episode_lengths: Length of each episode, in the order they ended.
-    :param steps_per_task: Env steps per task.
-    :param n_tasks: Number of tasks of the schedule.
-    :return: ``min((cumsum(lengths) - 1) // steps_per_task, n_tasks - 1)``.
-    """
-    ends = np.cumsum(np.asarray(episode_lengths, dtype=np.int64))
-    return np.minimum((ends - 1) // steps_per_task, n_tasks - 1)
-
-
-def normalised_episode_rewards(
-    episode_lengths: np.ndarray, episode_rewards: np.ndarray, bounds: Sequence[float], steps_per_task: int
-) -> np.ndarray:
-    """
-    :param episode_lengths: Length of each training episode, in the order they ended.
-    :param episode_rewards: Return of each episode.
-    :param bounds: The upper bound of each task of the schedule.
-    :param steps_per_task: Env steps per task.
-    :return: Each episode's return divided by the bound of the task it ended in.
-    """
-    tasks = episode_tasks(episode_lengths, steps_per_task, len(bounds))
-    return np.asarray(episode_rewards, dtype=np.float64) / np.asarray(bounds, dtype=np.float64)[tasks]
-
-
-def running_average(episode_lengths: np.ndarray, episode_scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """
-    :param episode_lengths: Length of each training episode, in the order they ended.
-    :param episode_scores: Normalised return of each episode.
-    :return: The env step at which each episode ended, and the mean score of the episodes up to it.
-    """
-    ends = np.cumsum(np.asarray(episode_lengths, dtype=np.int64))
-    means = np.cumsum(episode_scores) / np.arange(1, len(episode_scores) + 1)
-    return ends, means
-
-
-def interquartile_mean(scores: np.ndarray) -> float:
-    """
-    rliable's IQM: the mean of the middle 50% of all scores (runs x tasks, flattened).
-
-    :param scores: The scores.
-    :return: ``scipy.stats.trim_mean(scores, 0.25)``.
-    """
-    return float(stats.trim_mean(np.asarray(scores, dtype=np.float64).ravel(), IQM_TRIM))
-
-
-def bootstrap_ci(
-    values: np.ndarray,
-    confidence: float = CONFIDENCE,
-    n_resamples: int = BOOTSTRAP_RESAMPLES,
-    seed: int = BOOTSTRAP_SEED,
-) -> tuple[float, float] | None:
-    """
-    Percentile-bootstrap confidence interval of the mean.
-
-    :param values: One value per run.
-    :param confidence: The confidence level.
-    :param n_resamples: Bootstrap resamples.
-    :param seed: Seed of the resampling (the same values always give the same interval).
-    :return: ``(low, high)``, or ``None`` for fewer than two values.
-    """
-    data = np.asarray(values, dtype=np.float64)
-    if len(data) < 2:
-        return None
-    result = stats.bootstrap(
-        (data,),
-        np.mean,
-        n_resamples=n_resamples,
-        confidence_level=confidence,
-        method="percentile",
-        vectorized=True,
-        random_state=np.random.default_rng(seed),
-    )
-    return float(result.confidence_interval.low), float(result.confidence_interval.high)
-
-
-@dataclass(frozen=True)
-class Statistic:
-    """
-    One metric over the runs of an algorithm.
-
-    :param mean: Mean over runs of each run's mean over tasks (``None`` if undefined).
-    :param ci: Its bootstrap confidence interval (``None`` for a single run).
-    :param iqm: Interquartile mean of the runs x tasks scores.
-    :param runs: Number of runs it is over.
-    """
-
-    mean: float | None
-    ci: tuple[float, float] | None
-    iqm: float | None
-    runs: int
-
-    def to_dict(self) -> dict[str, Any]:
-        """:return: The statistic as JSON-ready data."""
-        return {"mean": self.mean, "ci": None if self.ci is None else list(self.ci), "iqm": self.iqm}
-
-
-def summarise(scores: np.ndarray) -> Statistic:
-    """
-    :param scores: A runs x tasks matrix of scores; rows with a non-finite score are left out.
-    :return: Mean, confidence interval and IQM over the runs.
-    """
-    matrix = np.asarray(scores, dtype=np.float64)
-    matrix = matrix[np.isfinite(matrix).all(axis=1)]
-    if matrix.size == 0:
-        return Statistic(None, None, None, 0)
-    per_run = matrix.mean(axis=1)
-    return Statistic(float(per_run.mean()), bootstrap_ci(per_run), interquartile_mean(matrix), len(per_run))
-
 
 # -------------------------------------------------------------------------------------------- runs
 
@@ -696,134 +491,6 @@ def cumulative_figure(group: GroupResult, path: Path) -> Path:
     ax.set_ylabel("cumulative average normalised reward")
     ax.set_title(f"{group.title}\nmean over seeds, band: min-max", fontsize=10)
     ax.legend(loc="best", fontsize=9)
-    return save_png(fig, path)
-
-
-# -------------------------------------------------------------------------------------- throughput
-
-
-@dataclass(frozen=True)
-class Throughput:
-    """
-    A throughput measurement of ``benchmarks/throughput.py``.
-
-    :param path: The JSON file.
-    :param runs: Steps/s of each repeat, per algorithm.
-    :param median: Median steps/s per algorithm.
-    :param ratio: The ratio the script reports (CPeSFA-SAC / SAC).
-    :param threads: PyTorch threads.
-    :param steps: Env steps per repeat.
-    :param repeats: Repeats per algorithm.
-    :param fused_adam: Whether the fused Adam was used.
-    :param command: The command that measured it.
-    """
-
-    path: Path
-    runs: dict[str, list[float]]
-    median: dict[str, float]
-    ratio: float
-    threads: int
-    steps: int
-    repeats: int
-    fused_adam: bool
-    command: str
-
-    def to_dict(self) -> dict[str, Any]:
-        """:return: The measurement as JSON-ready data."""
-        return {
-            "file": str(self.path),
-            "runs": self.runs,
-            "median": self.median,
-            "ratio": self.ratio,
-            "threads": self.threads,
-            "steps": self.steps,
-            "repeats": self.repeats,
-            "fused_adam": self.fused_adam,
-            "command": self.command,
-        }
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _check_throughput_types(path: Path, data: dict[str, Any]) -> None:
-    for key, kind in THROUGHPUT_KEYS.items():
-        value = data[key]
-        bad = not isinstance(value, kind) or (kind is not bool and isinstance(value, bool))
-        if bad or (kind == (int, float) and not _is_number(value)):
-            raise ConfigError(f"{path} is corrupt: {key!r} must be {_type_name(kind)}, got {value!r}.")
-    runs, median = data["runs"], data["median"]
-    if not runs or not all(isinstance(v, list) and v and all(map(_is_number, v)) for v in runs.values()):
-        raise ConfigError(f"{path} is corrupt: 'runs' must map each algorithm to a list of steps/s.")
-    if set(median) != set(runs) or not all(map(_is_number, median.values())):
-        raise ConfigError(f"{path} is corrupt: 'median' must give one number for each algorithm of 'runs'.")
-
-
-def _type_name(kind: type | tuple[type, ...]) -> str:
-    names = {dict: "a mapping", int: "an integer", bool: "true or false", str: "a string"}
-    return "a number" if isinstance(kind, tuple) else names[kind]
-
-
-def load_throughput(path: str | os.PathLike[str]) -> Throughput:
-    """
-    Read and check a throughput file of ``benchmarks/throughput.py``.
-
-    :param path: The JSON file.
-    :return: Its content.
-    :raises ConfigError: for a missing, invalid or incomplete file.
-    """
-    file = Path(path)
-    try:
-        data = json.loads(file.read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise ConfigError(f"Throughput file not found: {file}") from err
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ConfigError(f"{file} is not valid JSON: {err}") from err
-    if not isinstance(data, dict):
-        raise ConfigError(f"{file} must hold a JSON object (of benchmarks/throughput.py).")
-    missing = [key for key in THROUGHPUT_KEYS if key not in data]
-    if missing:
-        raise ConfigError(
-            f"{file} is not a throughput file of benchmarks/throughput.py: it lacks {', '.join(missing)}."
-        )
-    _check_throughput_types(file, data)
-    return Throughput(
-        file,
-        {str(algo): [float(x) for x in values] for algo, values in data["runs"].items()},
-        {str(algo): float(value) for algo, value in data["median"].items()},
-        float(data["ratio"]),
-        data["threads"],
-        data["steps"],
-        data["repeats"],
-        data["fused_adam"],
-        data["command"],
-    )
-
-
-def throughput_figure(throughput: Throughput, path: Path) -> Path:
-    """
-    A bar per algorithm (the median steps/s) with the repeats as dots.
-
-    :param throughput: The measurement.
-    :param path: The PNG.
-    :return: The PNG's path.
-    """
-    fig = new_figure(5, 4)
-    ax = fig.add_subplot()
-    algos = list(throughput.runs)
-    x = np.arange(len(algos))
-    ax.bar(x, [throughput.median[a] for a in algos], color=[f"C{k % 10}" for k in x], alpha=0.6)
-    for k, algo in enumerate(algos):
-        values = throughput.runs[algo]
-        ax.plot(np.full(len(values), k), values, "o", color="k", markersize=4)
-    ax.set_xticks(x, algos)
-    ax.set_ylabel("env steps / s")
-    ax.set_title(
-        f"throughput (median of {throughput.repeats}, {throughput.threads} thread(s)): "
-        f"ratio {throughput.ratio:.{DECIMALS}f}",
-        fontsize=10,
-    )
     return save_png(fig, path)
 
 
