@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import os
 from pathlib import Path
@@ -136,13 +137,8 @@ def test_an_interrupted_run_resumes_and_a_dead_one_is_moved_aside(tmp_path: Path
     ],
 )
 def test_bad_input_exits_2_before_any_job(args: list[str], message: str, tmp_path: Path) -> None:
-    if "--ray-address" in args:
-        try:
-            import ray  # noqa: F401
-        except ImportError:
-            pass
-        else:
-            pytest.skip("Ray is installed: the missing-Ray message cannot show")
+    if "--ray-address" in args and importlib.util.find_spec("ray") is not None:
+        pytest.skip("Ray is installed: the missing-Ray message cannot show")
     result = invoke("benchmark", "--env", "reacher", *args, "--steps-per-task", "60", "-f", tmp_path / "b")
     assert result.exit_code == 2, result.output
     assert message in result.stderr

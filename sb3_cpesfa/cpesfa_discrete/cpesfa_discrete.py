@@ -117,7 +117,9 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
 
     # --- training -------------------------------------------------------------------------------
 
-    def sf_target(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor:
+    def sf_target(
+        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, actor_rows: th.Tensor | None = None
+    ) -> th.Tensor:
         """
         TD target of ψ with exact expectations over the next action: per next action the target head
         with the smallest ψ'ᵀw̄, then the π(·|s')-weighted sums of ψ' and log π (Christodoulou 2019),
@@ -125,11 +127,12 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
+        :param actor_rows: The actor's encoder input (``SFCritic.actor_rows``), if already built.
         :return: y, shape (batch, feature_dim + 1).
         """
         with th.no_grad():
             next_probs, next_log_probs = self.actor.action_probs(data.next_observations)  # (batch, |A|)
-            chi_target = self.critic_target.represent(self._actor_layers)
+            chi_target = self.critic_target.represent(self._actor_layers, rows=actor_rows)
             next_psi = self.critic_target.all_actions(data.next_observations, chi_target)
             next_psi = min_head(next_psi, self._task_bar)  # (batch, |A|, d+1)
             expected_psi = (next_probs.unsqueeze(-1) * next_psi).sum(dim=1)  # (batch, d+1)
@@ -147,8 +150,10 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
         ent_coef = self._entropy_coef(expected_log_prob, ent_coef_losses)
 
         # Critic and policy encoder: the encoder learns end to end through the critic loss.
-        target = self.sf_target(data, ent_coef)
-        chi = self.critic.represent(self._actor_layers)
+        # The actor's rows are encoded twice (target and online encoder): build them once.
+        rows = self.critic.actor_rows(self._actor_layers)
+        target = self.sf_target(data, ent_coef, rows)
+        chi = self.critic.represent(self._actor_layers, rows=rows)
         psi = self.critic(data.observations, data.actions, chi)  # (batch, n_critics, d+1)
         critic_loss = self.sf_critic_loss(psi, target)
         self.critic.optimizer.zero_grad()

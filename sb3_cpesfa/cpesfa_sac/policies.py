@@ -117,14 +117,15 @@ class SFCritic(BaseModel):
 
     def actor_rows(self, actor_layers: list[nn.Linear]) -> th.Tensor | None:
         """
-        The encoder's input for an actor, detached (see :meth:`OPREncoder.actor_rows`), or ``None``
-        without a policy representation.
+        The encoder's input for an actor, without gradient into it (see :meth:`OPREncoder.actor_rows`),
+        or ``None`` without a policy representation.
 
         :param actor_layers: The actor's linear layers.
         """
         if self.encoder is None:
             return None
-        return self.encoder.actor_rows(actor_layers).detach()
+        with th.no_grad():  # built as a constant: no autograd graph to record
+            return self.encoder.actor_rows(actor_layers)
 
     def _heads(self, obs: PyTorchObs, actions: th.Tensor | None, chi: th.Tensor | None) -> th.Tensor:
         """

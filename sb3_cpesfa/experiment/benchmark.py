@@ -306,12 +306,68 @@ def _outcome(returncode: int) -> str:
     return "interrupted" if returncode in (130, 143) else "failed"
 
 
+@dataclass(frozen=True)
+class BenchmarkRecord:
+    """
+    What a ``cpesfa benchmark`` recorded in its log folder (``benchmark.json``).
+
+    :param path: The file.
+    :param command: The command line.
+    :param env_id: The env id.
+    :param steps_per_task: Env steps per task.
+    :param wall_time_s: Wall time of the (latest) command.
+    :param jobs_at_once: Parallel jobs (``None`` on Ray).
+    :param run_wall_times_s: Wall time of each run, by run folder.
+    """
+
+    path: Path
+    command: str
+    env_id: str
+    steps_per_task: int
+    wall_time_s: float
+    jobs_at_once: int | None
+    run_wall_times_s: dict[str, float]
+
+
+def read_summary(log_folder: Path) -> BenchmarkRecord | None:
+    """
+    The summary that ``cpesfa benchmark`` wrote in a log folder.
+
+    :param log_folder: The log folder.
+    :return: Its record, ``None`` if it has no ``benchmark.json``.
+    :raises ConfigError: for a corrupt file.
+    """
+    path = log_folder / SUMMARY_FILE
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        times = {str(j["run_folder"]): float(j["wall_time_s"]) for j in data["jobs"] if j["wall_time_s"]}
+        return BenchmarkRecord(
+            path,
+            str(data["command"]),
+            str(data["env"]),
+            int(data["steps_per_task"]),
+            float(data["wall_time_s"]),
+            None if data["jobs_at_once"] is None else int(data["jobs_at_once"]),
+            times,
+        )
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
+
+
 def _previous_wall_times(log_folder: Path) -> dict[str, float]:
     try:
-        data = json.loads((log_folder / SUMMARY_FILE).read_text(encoding="utf-8"))
-        return {job["run_folder"]: float(job["wall_time_s"]) for job in data["jobs"] if job["wall_time_s"]}
-    except (OSError, ValueError, KeyError, TypeError):
+        record = read_summary(log_folder)
+    except ConfigError:  # an unreadable old summary only loses the carried-over wall times
         return {}
+    return {} if record is None else record.run_wall_times_s
+
+
+def _result(job: BenchmarkJob, returncode: int, wall_time_s: float) -> JobResult:
+    return JobResult(
+        job.algo, job.seed, job.run_folder, _outcome(returncode), returncode, wall_time_s, job.log_file
+    )
 
 
 def _run_local(
@@ -322,10 +378,7 @@ def _run_local(
         futures = {pool.submit(run_job, job.args, os.fspath(job.log_file)): job for job in jobs}
         for future in as_completed(futures):
             job = futures[future]
-            returncode, wall = future.result()
-            result = JobResult(
-                job.algo, job.seed, job.run_folder, _outcome(returncode), returncode, wall, job.log_file
-            )
+            result = _result(job, *future.result())
             report(result)
             results.append(result)
     return results
@@ -350,9 +403,7 @@ def _run_ray(jobs: list[BenchmarkJob], address: str, report: Callable[[JobResult
                 with open(job.log_file, "a", encoding="utf-8") as log:
                     log.write(f"Ray: {err}\n")
                 returncode, wall = -1, 0.0
-            result = JobResult(
-                job.algo, job.seed, job.run_folder, _outcome(returncode), returncode, wall, job.log_file
-            )
+            result = _result(job, returncode, wall)
             report(result)
             results.append(result)
         return results

@@ -19,6 +19,7 @@ from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import band, new_figure, save_png
 from sb3_cpesfa.experiment.folders import RunArgs, find_run_folders, read_run_args, run_args_file
+from sb3_cpesfa.experiment.scores import running_average
 from sb3_cpesfa.tasks import format_task
 
 #: Points of the common step grid that cumulative-reward curves of several runs are averaged on.
@@ -124,8 +125,7 @@ def _cumulative_curves(
         for run in runs:
             if len(run.episode_rewards) == 0:
                 continue
-            ends = np.cumsum(run.episode_lengths)
-            running_mean = np.cumsum(run.episode_rewards) / np.arange(1, len(run.episode_rewards) + 1)
+            ends, running_mean = running_average(run.episode_lengths, run.episode_rewards)
             ys.append(np.interp(grid, ends, running_mean, left=np.nan, right=running_mean[-1]))
         if ys:
             band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo])

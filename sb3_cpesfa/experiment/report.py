@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from matplotlib.axes import Axes
 
-from sb3_cpesfa.experiment.benchmark import SUMMARY_FILE as BENCHMARK_FILE
+from sb3_cpesfa.experiment.benchmark import BenchmarkRecord, read_summary
 from sb3_cpesfa.experiment.envs import env_name, normalised_score, resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import band, new_figure, save_png
@@ -292,29 +292,6 @@ def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
     )
 
 
-@dataclass(frozen=True)
-class BenchmarkRecord:
-    """
-    What a ``cpesfa benchmark`` recorded in its log folder (``benchmark.json``).
-
-    :param path: The file.
-    :param command: The command line.
-    :param env_id: The env id.
-    :param steps_per_task: Env steps per task.
-    :param wall_time_s: Wall time of the (latest) command.
-    :param jobs_at_once: Parallel jobs (``None`` on Ray).
-    :param run_wall_times_s: Wall time of each run, by run folder.
-    """
-
-    path: Path
-    command: str
-    env_id: str
-    steps_per_task: int
-    wall_time_s: float
-    jobs_at_once: int | None
-    run_wall_times_s: dict[str, float]
-
-
 def load_benchmark_records(paths: Iterable[str | os.PathLike[str]]) -> list[BenchmarkRecord]:
     """
     The ``benchmark.json`` files directly in the given folders.
@@ -323,28 +300,7 @@ def load_benchmark_records(paths: Iterable[str | os.PathLike[str]]) -> list[Benc
     :return: Their records.
     :raises ConfigError: for a corrupt file.
     """
-    records = []
-    for item in paths:
-        path = Path(item) / BENCHMARK_FILE
-        if not path.is_file():
-            continue
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-            times = {str(j["run_folder"]): float(j["wall_time_s"]) for j in data["jobs"] if j["wall_time_s"]}
-            records.append(
-                BenchmarkRecord(
-                    path,
-                    str(data["command"]),
-                    str(data["env"]),
-                    int(data["steps_per_task"]),
-                    float(data["wall_time_s"]),
-                    None if data["jobs_at_once"] is None else int(data["jobs_at_once"]),
-                    times,
-                )
-            )
-        except (OSError, ValueError, KeyError, TypeError) as err:
-            raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
-    return records
+    return [record for item in paths if (record := read_summary(Path(item))) is not None]
 
 
 @dataclass
