@@ -1,10 +1,12 @@
 """Throughput: SB3 SAC against CPeSFASAC with identical sizes on cpesfa/Reacher-v0.
 
 Both use the paper's Table 2 sizes (actor [64, 64], critic [256, 256], batch 128, lr 1e-3), one
-training env, one gradient step per env step, the same torch thread count. Runs alternate
-(SAC, CPeSFA, SAC, CPeSFA, ...) so that drifts of the machine hit both; each run first warms up
-(learning_starts plus a few hundred training steps, untimed), then times ``--steps`` env steps of
-``learn``. Prints the median steps/s of each and the ratio CPeSFA / SAC.
+training env, one gradient step per env step, the same torch thread count. Each repeat builds both
+models (seed = the repeat's index), warms both up (learning_starts plus a few hundred training steps,
+untimed), then times ``--steps`` env steps of ``learn`` for each, alternating between the two every
+``--block`` steps (SAC first in even blocks, CPeSFA first in odd ones): a machine whose speed drifts
+over seconds then slows both alike. Prints each repeat's steps/s and ratio, the median steps/s of each
+algorithm and the median of the repeats' ratios CPeSFA / SAC.
 
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
@@ -30,6 +32,7 @@ import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import CPeSFASAC
 
 SIZES = {"net_arch": {"pi": [64, 64], "qf": [256, 256]}}
+ALGOS = ("sac", "cpesfa-sac")
 COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.95, "learning_starts": 200}
 
 
@@ -42,13 +45,24 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any]) -> SAC:
     return CPeSFASAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
 
 
-def steps_per_second(algo: str, steps: int, seed: int, optimizer_kwargs: dict[str, Any]) -> float:
-    """Time ``steps`` env steps (each with one gradient step) after an untimed warm-up."""
-    model = make(algo, seed, optimizer_kwargs)
-    model.learn(500)
-    start = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
-    return steps / (time.perf_counter() - start)
+def steps_per_second(steps: int, block: int, seed: int, optimizer_kwargs: dict[str, Any]) -> dict[str, float]:
+    """
+    One repeat: both models warmed up untimed, then ``steps`` env steps (each with one gradient step)
+    of each, timed in alternating blocks.
+
+    :return: Steps/s per algorithm.
+    """
+    models = {algo: make(algo, seed, optimizer_kwargs) for algo in ALGOS}
+    for model in models.values():
+        model.learn(500)
+    elapsed = dict.fromkeys(models, 0.0)
+    for k, done in enumerate(range(0, steps, block)):
+        n = min(block, steps - done)
+        for algo in ALGOS if k % 2 == 0 else ALGOS[::-1]:
+            start = time.perf_counter()
+            models[algo].learn(n, reset_num_timesteps=False)
+            elapsed[algo] += time.perf_counter() - start
+    return {algo: steps / seconds for algo, seconds in elapsed.items()}
 
 
 def main() -> None:
@@ -56,31 +70,45 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--steps", type=int, default=2000, help="timed env steps per run")
-    parser.add_argument("--repeats", type=int, default=5, help="runs of each algorithm (alternating)")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats (each: both algorithms, new models)")
+    parser.add_argument("--block", type=int, default=250, help="env steps of one algorithm before switching")
     parser.add_argument("--threads", type=int, default=1, help="torch threads for both")
     parser.add_argument("--fused-adam", action="store_true", help="use Adam(fused=True) for both")
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
     args = parser.parse_args()
+    if args.steps < 1 or args.repeats < 1 or args.block < 1:
+        parser.error("--steps, --repeats and --block must be positive")
     th.set_num_threads(args.threads)
     optimizer_kwargs = {"fused": True} if args.fused_adam else {}
-    results: dict[str, list[float]] = {"sac": [], "cpesfa-sac": []}
+    results: dict[str, list[float]] = {algo: [] for algo in ALGOS}
+    ratios = []
     for repeat in range(args.repeats):
-        for algo in results:
-            results[algo].append(
-                steps_per_second(algo, args.steps, seed=repeat, optimizer_kwargs=optimizer_kwargs)
-            )
-            print(f"run {repeat + 1}/{args.repeats} {algo:10s} {results[algo][-1]:7.1f} steps/s", flush=True)
-    sac, cpesfa = (statistics.median(results[a]) for a in ("sac", "cpesfa-sac"))
+        run = steps_per_second(args.steps, args.block, seed=repeat, optimizer_kwargs=optimizer_kwargs)
+        for algo in ALGOS:
+            results[algo].append(run[algo])
+        ratios.append(run["cpesfa-sac"] / run["sac"])
+        print(
+            f"run {repeat + 1}/{args.repeats}  SAC {run['sac']:6.1f}  CPeSFA-SAC {run['cpesfa-sac']:6.1f}"
+            f" steps/s  ratio {ratios[-1]:.3f}",
+            flush=True,
+        )
+    sac, cpesfa = (statistics.median(results[a]) for a in ALGOS)
+    ratio = statistics.median(ratios)
     adam = "Adam(fused=True)" if args.fused_adam else "Adam (torch default)"
-    print(f"\nmedian over {args.repeats} runs of {args.steps} steps, {args.threads} torch thread(s), {adam}:")
+    print(
+        f"\nmedian over {args.repeats} runs of {args.steps} steps in blocks of {args.block}, "
+        f"{args.threads} torch thread(s), {adam}:"
+    )
     print(f"  SB3 SAC     {sac:7.1f} steps/s")
     print(f"  CPeSFASAC   {cpesfa:7.1f} steps/s")
-    print(f"  ratio       {cpesfa / sac:7.3f}")
+    print(f"  ratio       {ratio:7.3f}  (median of the runs' ratios)")
     if args.json:
         record = {
             "runs": results,
             "median": {"sac": sac, "cpesfa-sac": cpesfa},
-            "ratio": cpesfa / sac,
+            "ratio": ratio,
+            "ratios": ratios,
+            "block": args.block,
             "threads": args.threads,
             "steps": args.steps,
             "repeats": args.repeats,

@@ -15,6 +15,8 @@ from stable_baselines3.sac.policies import Actor, SACPolicy
 from toy_envs import LineEnv
 
 from sb3_cpesfa import CPeSFAPolicy, CPeSFASAC, PhiReplayBuffer, TaskScheduleCallback, apply_task
+from sb3_cpesfa.common.sf_losses import sf_loss_metric, sf_td_loss
+from sb3_cpesfa.common.utils import frozen
 
 TINY = {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
 
@@ -156,6 +158,26 @@ def test_critic_step_trains_the_encoder_and_leaves_the_actor_alone() -> None:
     )
     assert all(th.equal(a, b) for a, b in zip(actor_before, model.actor.parameters(), strict=True))
     assert all(p.grad is None or p.grad.abs().sum() == 0 for p in model.actor.parameters())
+
+
+def test_sf_losses_are_their_definitions() -> None:
+    psi, target, w = th.randn(16, 3, 4), th.randn(16, 4), th.tensor([0.5, -1.0, 2.0, 1.0])
+    error = psi - target.unsqueeze(1)  # (batch, heads, dim)
+    vector = 0.5 * error.pow(2).sum(dim=(1, 2)).mean()  # per component, summed over heads
+    scalar = 0.5 * (error @ w).pow(2).sum(dim=1).mean()  # the paper's eq. 10: (ψᵀw - yᵀw)²
+    expected = {"vector": vector, "scalar": scalar, "both": vector + scalar}
+    for name, value in expected.items():
+        th.testing.assert_close(sf_td_loss(psi, target, sf_loss_metric(name, w)), value)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="sf_loss"):
+        sf_loss_metric("huber", w)  # type: ignore[arg-type]
+    model = tiny_model(sf_loss="scalar")  # the model's loss follows its sf_loss and task
+    model.set_task([0.5, -1.0])
+    psi, target = psi[:, :, :3], target[:, :3]
+    w_bar = th.tensor([0.5, -1.0, 1.0])
+    scalar_loss = sf_td_loss(psi, target, th.outer(w_bar, w_bar))
+    th.testing.assert_close(model.sf_critic_loss(psi, target), scalar_loss)
+    model.sf_loss = "vector"
+    th.testing.assert_close(model.sf_critic_loss(psi, target), sf_td_loss(psi, target, th.eye(3)))
 
 
 def test_target_encoder_is_a_polyak_average() -> None:
@@ -303,3 +325,46 @@ def test_learns_a_tiny_sf_task_clearly_above_random() -> None:
     random_return = float(np.mean(random_returns))
     # The optimum is about 19 (at -0.8 after 3 steps); random actions stay near the start (~0.2 * 20).
     assert learned > random_return + 8.0, (learned, random_return)
+
+
+def test_one_actor_pass_draws_what_two_passes_draw() -> None:
+    model = tiny_model()
+    data = sampled_batch(model)  # 32 one-dimensional actions: torch draws normals 16 at a time
+    th.manual_seed(5)
+    actions, log_prob, next_pi = model._policy_samples(data)
+    th.manual_seed(5)
+    expected_actions, expected_log_prob = model.actor.action_log_prob(data.observations)
+    expected_next = model.actor.action_log_prob(data.next_observations)
+    assert next_pi is not None and not next_pi[0].requires_grad and actions.requires_grad
+    th.testing.assert_close(actions, expected_actions)
+    th.testing.assert_close(log_prob, expected_log_prob.reshape(-1, 1))
+    th.testing.assert_close(next_pi[0], expected_next[0])
+    th.testing.assert_close(next_pi[1], expected_next[1])
+
+
+def test_frozen_parameters_pass_gradients_on_and_get_none() -> None:
+    net = th.nn.Sequential(th.nn.Linear(3, 4), th.nn.ReLU(), th.nn.Linear(4, 1))
+    x = th.randn(5, 3, requires_grad=True)
+    net(x).sum().backward()
+    expected = x.grad.clone()
+    x.grad, params = None, list(net.parameters())
+    for p in params:
+        p.grad = None
+    with frozen(params):
+        assert not any(p.requires_grad for p in params)
+        net(x).sum().backward()
+    th.testing.assert_close(x.grad, expected)  # the gradient through the frozen network is the same
+    assert all(p.grad is None for p in params) and all(p.requires_grad for p in params)
+    with pytest.raises(RuntimeError), frozen(params):
+        raise RuntimeError("restored on errors too")
+    assert all(p.requires_grad for p in params)
+
+
+@pytest.mark.parametrize("actor_chi_grad", [False, True])
+def test_gradient_step_leaves_the_critics_parameters_trainable(actor_chi_grad: bool) -> None:
+    model = tiny_model(actor_chi_grad=actor_chi_grad)
+    model.learn(120)
+    # The actor update froze what the critic's optimizer trains; it is trainable again afterwards.
+    assert model._critic_trained_params == list(model.critic.optimizer.param_groups[0]["params"])
+    assert all(p.requires_grad for p in model.critic.parameters())
+    assert all(p.grad is not None for p in model.actor.parameters())

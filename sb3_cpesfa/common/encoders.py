@@ -87,6 +87,7 @@ class OPREncoder(nn.Module):
         # Positions of each layer's own outputs in the flattened (n_layers, max_dim) result: an integer
         # index, so that selecting them costs no nonzero() per encoding (a boolean mask would).
         width = max(self.layer_dims)
+        self._equal_dims = min(self.layer_dims) == width
         out_index = th.cat([i * width + th.arange(dim) for i, dim in enumerate(self.layer_dims)])
         self.register_buffer("out_index", out_index)
         self.register_buffer("row_index", self._row_index())
@@ -127,7 +128,9 @@ class OPREncoder(nn.Module):
         :return: χπ, shape (repr_dim,).
         """
         pooled = th.bmm(self.row_mean, self.mlps(rows))  # (n_layers, 1, max_dim): mean over real rows
-        return pooled.reshape(-1).index_select(0, self.out_index)  # (repr_dim,), layer by layer
+        if self._equal_dims:  # no padded outputs to leave out
+            return pooled.view(-1)
+        return pooled.view(-1).index_select(0, self.out_index)  # (repr_dim,), layer by layer
 
     def forward(self, layers: list[nn.Linear], detach: bool = True) -> th.Tensor:
         """

@@ -58,23 +58,34 @@ def soft_sf_target(
     return th.cat([phis + discount * next_psi[:, :-1], discount * entropy_part], dim=1)
 
 
-def sf_td_loss(psi: th.Tensor, target: th.Tensor, sf_loss: SFLoss, weights: th.Tensor) -> th.Tensor:
+def sf_loss_metric(sf_loss: SFLoss, weights: th.Tensor) -> th.Tensor:
     """
-    The TD loss of ψ selected by ``sf_loss``, summed over heads (as SAC's critic loss).
+    The matrix M of the TD loss selected by ``sf_loss``, which is ``0.5 eᵀ M e`` of the TD error
+    e = ψ - y: ``"vector"``: M = I (one TD problem per component, valid for every w); ``"scalar"``:
+    M = w wᵀ, i.e. (ψᵀw - yᵀw)², the paper's eq. 10; ``"both"``: their sum, I + w wᵀ.
+
+    :param sf_loss: The loss name.
+    :param weights: The vector ψ is dotted with for the scalar loss (w, or w̄ = [w, 1]), shape (dim,).
+    :return: M, shape (dim, dim).
+    :raises ValueError: for an unknown ``sf_loss``.
+    """
+    check_sf_loss(sf_loss)
+    with th.no_grad():
+        identity = th.eye(len(weights), dtype=weights.dtype, device=weights.device)
+        outer = th.outer(weights, weights)
+        return {"vector": identity, "scalar": outer, "both": identity + outer}[sf_loss]
+
+
+def sf_td_loss(psi: th.Tensor, target: th.Tensor, metric: th.Tensor) -> th.Tensor:
+    """
+    The successor-feature TD loss ``0.5 eᵀ M e`` of the error e = ψ - y, averaged over the batch and
+    summed over heads (as SAC's critic loss). One quadratic form serves every loss of
+    :func:`sf_loss_metric`, in a handful of tensor operations (it runs every gradient step).
 
     :param psi: ψ of the sampled pairs, shape (batch, n_heads, dim).
     :param target: y, shape (batch, dim).
-    :param sf_loss: ``"vector"``: per-component loss (one TD problem per component, valid for every
-        w); ``"scalar"``: the paper's eq. 10, (ψᵀw - yᵀw)²; ``"both"``: their sum.
-    :param weights: The vector ψ is dotted with for the scalar loss (w, or w̄ = [w, 1]), shape (dim,).
+    :param metric: M from :func:`sf_loss_metric`, shape (dim, dim).
     :return: The scalar loss.
     """
     error = psi - target.unsqueeze(1)  # (batch, n_heads, dim)
-    terms = []
-    if sf_loss in ("vector", "both"):
-        # Mean over the batch, summed over heads and components: one TD problem per component.
-        terms.append(error.pow(2).mean(dim=0).sum())
-    if sf_loss in ("scalar", "both"):
-        # ψᵀw - yᵀw = (ψ - y)ᵀw: the TD error of Q, per head.
-        terms.append((error @ weights).pow(2).mean(dim=0).sum())
-    return 0.5 * (terms[0] if len(terms) == 1 else terms[0] + terms[1])
+    return ((error @ metric) * error).sum() * (0.5 / len(error))

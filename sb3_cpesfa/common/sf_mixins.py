@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.encoders import linear_layers
-from sb3_cpesfa.common.sf_losses import SFLoss, sf_td_loss
+from sb3_cpesfa.common.sf_losses import SFLoss, sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
 from sb3_cpesfa.tasks import validate_task
@@ -136,6 +136,8 @@ class SoftSFMixin(SFOffPolicyMixin):
     _n_updates: int
     logger: Any
     _task_bar: th.Tensor
+    _loss_metrics: dict[str, th.Tensor]
+    _critic_trained_params: list[th.Tensor]
 
     def _create_aliases(self) -> None:
         super()._create_aliases()  # type: ignore[misc]
@@ -143,18 +145,24 @@ class SoftSFMixin(SFOffPolicyMixin):
         self._actor_layers = linear_layers(self.actor)
         self._critic_params = list(self.critic.parameters())
         self._critic_target_params = list(self.critic_target.parameters())
+        # What the critic's optimizer trains (not a features extractor shared with the actor).
+        groups = self.critic.optimizer.param_groups
+        self._critic_trained_params = [p for group in groups for p in group["params"]]
 
     def _on_task_changed(self) -> None:
         # w̄ = [w, 1]: the last ψ component is the discounted entropy bonus.
         self._task_bar = th.as_tensor(np.append(self.task, 1.0), dtype=th.float32, device=self.device)
+        self._loss_metrics = {}  # M of each sf_loss for this task, built when first used
 
     def _excluded_save_params(self) -> list[str]:
         return [
             *super()._excluded_save_params(),
             "_task_bar",
+            "_loss_metrics",
             "_actor_layers",
             "_critic_params",
             "_critic_target_params",
+            "_critic_trained_params",
         ]
 
     def _q_weights(self, w: object | None) -> np.ndarray:
@@ -188,7 +196,10 @@ class SoftSFMixin(SFOffPolicyMixin):
         :param target: y, shape (batch, d+1).
         :return: The scalar loss.
         """
-        return sf_td_loss(psi, target, self.sf_loss, self._task_bar)
+        metric = self._loss_metrics.get(self.sf_loss)
+        if metric is None:
+            metric = self._loss_metrics[self.sf_loss] = sf_loss_metric(self.sf_loss, self._task_bar)
+        return sf_td_loss(psi, target, metric)
 
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]

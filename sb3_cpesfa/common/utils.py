@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import torch as th
 
@@ -22,3 +23,23 @@ def polyak_update(params: Sequence[th.Tensor], target_params: Sequence[th.Tensor
         return
     with th.no_grad():
         th._foreach_lerp_(list(target_params), list(params), tau)
+
+
+@contextmanager
+def frozen(params: Sequence[th.Tensor]) -> Iterator[None]:
+    """
+    Within the block, ``params`` record no gradient (``requires_grad`` off, restored on exit):
+    gradients still flow *through* them to other tensors, but none is computed *for* them. The actor
+    update uses it for the critic, whose parameter gradients SB3's SAC computes there and discards
+    (Spinning Up's SAC freezes its Q-networks the same way).
+
+    :param params: The tensors to freeze.
+    """
+    states = [p.requires_grad for p in params]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, state in zip(params, states, strict=True):
+            p.requires_grad_(state)

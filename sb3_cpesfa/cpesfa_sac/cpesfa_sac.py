@@ -14,6 +14,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, soft_sf_target
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
+from sb3_cpesfa.common.utils import frozen
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss"]
@@ -81,7 +82,11 @@ class CPeSFASAC(SoftSFMixin, SAC):
     # --- training -------------------------------------------------------------------------------
 
     def sf_target(
-        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, actor_rows: th.Tensor | None = None
+        self,
+        data: PhiReplayBufferSamples,
+        ent_coef: th.Tensor,
+        actor_rows: th.Tensor | None = None,
+        next_pi: tuple[th.Tensor, th.Tensor] | None = None,
     ) -> th.Tensor:
         """
         TD target of ψ (DESIGN §4): ``a' ~ π(s')``, per sample the target head with the smallest
@@ -91,10 +96,14 @@ class CPeSFASAC(SoftSFMixin, SAC):
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
         :param actor_rows: The actor's encoder input (:meth:`SFCritic.actor_rows`), if already built.
+        :param next_pi: ``(a', log π(a'|s'))`` for the sample's next observations, if already drawn
+            (default: drawn here).
         :return: y, shape (batch, feature_dim + 1).
         """
         with th.no_grad():
-            next_actions, next_log_prob = self.actor.action_log_prob(data.next_observations)
+            if next_pi is None:
+                next_pi = self.actor.action_log_prob(data.next_observations)
+            next_actions, next_log_prob = next_pi
             chi_target = self.critic_target.represent(self._actor_layers, rows=actor_rows)
             next_psi = self.critic_target(
                 data.next_observations, next_actions, chi_target
@@ -102,19 +111,37 @@ class CPeSFASAC(SoftSFMixin, SAC):
             next_psi = min_head(next_psi, self._task_bar)  # (batch, d+1)
             return soft_sf_target(data.phis, data.dones, self.gamma, next_psi, next_log_prob, ent_coef)
 
+    def _policy_samples(
+        self, data: PhiReplayBufferSamples
+    ) -> tuple[th.Tensor, th.Tensor, tuple[th.Tensor, th.Tensor] | None]:
+        """
+        ``a ~ π(s)`` with ``log π(a|s)`` for the actor and entropy losses, and, where the observations
+        are one tensor, ``a' ~ π(s')`` for the TD target drawn in the same pass of the actor (one call
+        on ``[s, s']``: the same draws as SAC's two calls, in its order, at the cost of one).
+
+        :param data: A replay sample.
+        :return: a, log π(a|s) of shape (batch, 1), and ``(a', log π(a'|s'))`` (``None``: not drawn).
+        """
+        if not isinstance(data.observations, th.Tensor):  # e.g. dict observations: two passes
+            actions, log_prob = self.actor.action_log_prob(data.observations)
+            return actions, log_prob.reshape(-1, 1), None
+        batch = len(data.observations)
+        actions, log_prob = self.actor.action_log_prob(th.cat([data.observations, data.next_observations]))
+        next_pi = actions[batch:].detach(), log_prob[batch:].detach()
+        return actions[:batch], log_prob[:batch].reshape(-1, 1), next_pi
+
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
     ) -> tuple[float, float, float]:
         if self.use_sde:
             self.actor.reset_noise()
-        actions_pi, log_prob = self.actor.action_log_prob(data.observations)
-        log_prob = log_prob.reshape(-1, 1)
+        actions_pi, log_prob, next_pi = self._policy_samples(data)
         ent_coef = self._entropy_coef(log_prob, ent_coef_losses)
 
         # Critic and policy encoder (eq. 10): the encoder learns end to end through the critic loss.
         # The actor's rows are encoded twice (target and online encoder): build them once.
         rows = self.critic.actor_rows(self._actor_layers)
-        target = self.sf_target(data, ent_coef, rows)
+        target = self.sf_target(data, ent_coef, rows, next_pi)
         chi = self.critic.represent(self._actor_layers, rows=rows)
         psi = self.critic(data.observations, data.actions, chi)
         critic_loss = self.sf_critic_loss(psi, target)
@@ -129,7 +156,8 @@ class CPeSFASAC(SoftSFMixin, SAC):
             chi = self.critic.represent(self._actor_layers, detach_actor=False)
         elif chi is not None:
             chi = chi.detach()
-        q_pi = self.critic(data.observations, actions_pi, chi) @ self._task_bar  # (batch, n_critics)
+        with frozen(self._critic_trained_params):  # the actor's gradient only, none for the critic
+            q_pi = self.critic(data.observations, actions_pi, chi) @ self._task_bar  # (batch, n_critics)
         min_q_pi, _ = th.min(q_pi, dim=1, keepdim=True)
         actor_loss = (ent_coef * log_prob - min_q_pi).mean()
         self.actor.optimizer.zero_grad()
