@@ -37,11 +37,13 @@ COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.9
 
 
 def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any]) -> SAC:
-    """Build one of the two models with identical sizes."""
+    """Build a model (``sac``, ``cpesfa-sac`` or ``sf-sac``) with the identical sizes."""
     env = gym.make("cpesfa/Reacher-v0")
     policy_kwargs = {**SIZES, "optimizer_kwargs": optimizer_kwargs}
     if algo == "sac":
         return SAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
+    if algo == "sf-sac":  # the ablation without a policy representation
+        policy_kwargs["repr_dim"] = 0
     return CPeSFASAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
 
 
