@@ -2,8 +2,8 @@
 
 The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0), each filled with
 ``learning_starts`` plus 400 env steps, then ``model.train(--block)`` on each in turn, ``--blocks``
-times, timed with ``time.perf_counter``: the env is left out, and interleaving the models every few
-gradient steps lets a machine whose speed drifts slow them alike. Prints ms per gradient step and the
+times (``throughput.interleaved_seconds``): the env is left out, and interleaving the models every
+few gradient steps lets a machine whose speed drifts slow them alike. Prints ms per gradient step and the
 ratio of each to SAC.
 
     python benchmarks/gradient_step.py --blocks 400 --block 5
@@ -12,10 +12,9 @@ ratio of each to SAC.
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch as th
-from throughput import make
+from throughput import interleaved_seconds, make
 
 ALGOS = ("sac", "cpesfa-sac", "sf-sac")
 
@@ -34,13 +33,10 @@ def main() -> None:
     models = {algo: make(algo, seed=0, optimizer_kwargs={}) for algo in ALGOS}
     for model in models.values():
         model.learn(600)  # learning_starts=200: fills the buffer and trains 400 steps
-    elapsed = dict.fromkeys(models, 0.0)
-    for _ in range(args.blocks):
-        for algo, model in models.items():
-            start = time.perf_counter()
-            model.train(args.block, batch_size=model.batch_size)
-            elapsed[algo] += time.perf_counter() - start
     steps = args.blocks * args.block
+    elapsed = interleaved_seconds(
+        models, lambda model, n: model.train(n, batch_size=model.batch_size), steps, args.block
+    )
     print(f"{steps} gradient steps each, interleaved every {args.block}, {args.threads} torch thread(s):")
     for algo in ALGOS:
         ms, ratio = elapsed[algo] / steps * 1e3, elapsed[algo] / elapsed["sac"]

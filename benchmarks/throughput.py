@@ -22,6 +22,7 @@ import shlex
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -47,6 +48,27 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any]) -> SAC:
     return CPeSFASAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
 
 
+def interleaved_seconds(
+    models: dict[str, SAC], run: Callable[[SAC, int], object], total: int, block: int
+) -> dict[str, float]:
+    """
+    Time ``run(model, n)`` for ``total`` units (env steps, gradient steps) of every model, taken in
+    turns of ``block`` units with the order reversed every other turn: a machine whose speed drifts
+    over seconds then slows all models alike.
+
+    :return: Seconds per model.
+    """
+    elapsed = dict.fromkeys(models, 0.0)
+    names = list(models)
+    for k, done in enumerate(range(0, total, block)):
+        n = min(block, total - done)
+        for name in names if k % 2 == 0 else names[::-1]:
+            start = time.perf_counter()
+            run(models[name], n)
+            elapsed[name] += time.perf_counter() - start
+    return elapsed
+
+
 def steps_per_second(steps: int, block: int, seed: int, optimizer_kwargs: dict[str, Any]) -> dict[str, float]:
     """
     One repeat: both models warmed up untimed, then ``steps`` env steps (each with one gradient step)
@@ -57,13 +79,9 @@ def steps_per_second(steps: int, block: int, seed: int, optimizer_kwargs: dict[s
     models = {algo: make(algo, seed, optimizer_kwargs) for algo in ALGOS}
     for model in models.values():
         model.learn(500)
-    elapsed = dict.fromkeys(models, 0.0)
-    for k, done in enumerate(range(0, steps, block)):
-        n = min(block, steps - done)
-        for algo in ALGOS if k % 2 == 0 else ALGOS[::-1]:
-            start = time.perf_counter()
-            models[algo].learn(n, reset_num_timesteps=False)
-            elapsed[algo] += time.perf_counter() - start
+    elapsed = interleaved_seconds(
+        models, lambda model, n: model.learn(n, reset_num_timesteps=False), steps, block
+    )
     return {algo: steps / seconds for algo, seconds in elapsed.items()}
 
 

@@ -76,7 +76,7 @@ def sf_loss_metric(sf_loss: SFLoss, weights: th.Tensor) -> th.Tensor:
         return {"vector": identity, "scalar": outer, "both": identity + outer}[sf_loss]
 
 
-def sf_td_loss(psi: th.Tensor, target: th.Tensor, metric: th.Tensor) -> th.Tensor:
+def sf_td_loss(psi: th.Tensor, target: th.Tensor, metric: th.Tensor | None = None) -> th.Tensor:
     """
     The successor-feature TD loss ``0.5 eᵀ M e`` of the error e = ψ - y, averaged over the batch and
     summed over heads (as SAC's critic loss). One quadratic form serves every loss of
@@ -84,8 +84,10 @@ def sf_td_loss(psi: th.Tensor, target: th.Tensor, metric: th.Tensor) -> th.Tenso
 
     :param psi: ψ of the sampled pairs, shape (batch, n_heads, dim).
     :param target: y, shape (batch, dim).
-    :param metric: M from :func:`sf_loss_metric`, shape (dim, dim).
+    :param metric: M from :func:`sf_loss_metric`, shape (dim, dim) (default: the identity, i.e. the
+        ``"vector"`` loss, without building it).
     :return: The scalar loss.
     """
     error = psi - target.unsqueeze(1)  # (batch, n_heads, dim)
-    return ((error @ metric) * error).sum() * (0.5 / len(error))
+    weighted = error if metric is None else error @ metric
+    return (weighted * error).sum() * (0.5 / len(error))

@@ -113,18 +113,15 @@ class CPeSFASAC(SoftSFMixin, SAC):
 
     def _policy_samples(
         self, data: PhiReplayBufferSamples
-    ) -> tuple[th.Tensor, th.Tensor, tuple[th.Tensor, th.Tensor] | None]:
+    ) -> tuple[th.Tensor, th.Tensor, tuple[th.Tensor, th.Tensor]]:
         """
-        ``a ~ π(s)`` with ``log π(a|s)`` for the actor and entropy losses, and, where the observations
-        are one tensor, ``a' ~ π(s')`` for the TD target drawn in the same pass of the actor (one call
-        on ``[s, s']``: the same draws as SAC's two calls, in its order, at the cost of one).
+        ``a ~ π(s)`` with ``log π(a|s)`` for the actor and entropy losses, and ``a' ~ π(s')`` for the
+        TD target, drawn in one pass of the actor on ``[s, s']``: the same draws as SAC's two calls, in
+        its order, at the cost of one.
 
         :param data: A replay sample.
-        :return: a, log π(a|s) of shape (batch, 1), and ``(a', log π(a'|s'))`` (``None``: not drawn).
+        :return: a, log π(a|s) of shape (batch, 1), and ``(a', log π(a'|s'))`` without gradient.
         """
-        if not isinstance(data.observations, th.Tensor):  # e.g. dict observations: two passes
-            actions, log_prob = self.actor.action_log_prob(data.observations)
-            return actions, log_prob.reshape(-1, 1), None
         batch = len(data.observations)
         actions, log_prob = self.actor.action_log_prob(th.cat([data.observations, data.next_observations]))
         next_pi = actions[batch:].detach(), log_prob[batch:].detach()

@@ -10,7 +10,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 from torch.nn import functional as F
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
-from sb3_cpesfa.common.sf_losses import sf_loss_metric, sf_td_loss
+from sb3_cpesfa.common.sf_losses import sf_td_loss
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
 from sb3_cpesfa.pesfa.policies import PeSFANetwork, PeSFAPolicy
 
@@ -93,7 +93,7 @@ class PeSFA(SFValueAlgorithm):
             next_psi = next_psi[rows, (next_psi @ w).argmax(dim=1)]  # (batch, d)
             target = data.phis + self.gamma * (1.0 - data.dones) * next_psi
         psi = self.q_net.psi(data.observations, chi)[rows, data.actions.long().reshape(-1)]  # (batch, d)
-        sf_loss = sf_td_loss(psi.unsqueeze(1), target, sf_loss_metric("vector", w))
+        sf_loss = sf_td_loss(psi.unsqueeze(1), target)  # the vector loss
         aux_loss = F.cross_entropy(self.q_net.decode(states[k:], chi), greedy[k:])
         self.q_net.set_chi(chi)
         loss = sf_loss + self.aux_coef * aux_loss

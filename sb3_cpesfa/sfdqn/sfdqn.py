@@ -10,7 +10,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
-from sb3_cpesfa.common.sf_losses import sf_loss_metric, sf_td_loss
+from sb3_cpesfa.common.sf_losses import sf_td_loss
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
 from sb3_cpesfa.sfdqn.policies import GPISFNetwork, SFDQNPolicy
 
@@ -135,5 +135,5 @@ class SFDQN(SFValueAlgorithm):
             target = data.phis + self.gamma * (1.0 - data.dones) * next_psi
         psi = self.q_net.psi_head(data.observations, self.head)  # (batch, |A|, d)
         psi = psi[rows, data.actions.long().reshape(-1)]  # (batch, d)
-        loss = sf_td_loss(psi.unsqueeze(1), target, sf_loss_metric("vector", w))
+        loss = sf_td_loss(psi.unsqueeze(1), target)  # the vector loss
         return loss, {"loss": loss.item()}
