@@ -310,12 +310,15 @@ def evaluate(
         Path | None, typer.Option("--video", help="Write one episode of the first task as .gif or .mp4.")
     ] = None,
     device: Annotated[str, typer.Option("--device", help="PyTorch device.")] = "auto",
+    gpi: Annotated[
+        bool, typer.Option("--gpi", help="Act by GPI over the model's policy library instead of its actor.")
+    ] = False,
 ) -> None:
     """
     Evaluate a saved model on each task: return, normalised score, and its value estimate next to
     the measured discounted return.
     """
-    from sb3_cpesfa.experiment.evaluate import VALUE_ESTIMATE, evaluate_model
+    from sb3_cpesfa.experiment.evaluate import GPI_VALUE_ESTIMATE, VALUE_ESTIMATE, evaluate_model
     from sb3_cpesfa.tasks import format_task
 
     with _user_errors():
@@ -330,12 +333,16 @@ def evaluate(
             seed=seed,
             video=video,
             device=device,
+            gpi=gpi,
         )
     if json_output:
         typer.echo(json.dumps(result.to_dict()))
         return
     mode = "deterministic" if deterministic else "stochastic"
-    table = Table(title=f"{result.algo} on {result.env_id}: {result.n_episodes} {mode} episodes per task")
+    acting = ", acting by GPI over its policy library" if result.gpi else ""
+    table = Table(
+        title=f"{result.algo} on {result.env_id}: {result.n_episodes} {mode} episodes per task{acting}"
+    )
     columns = ("task", "w", "return (mean ± std)", "score", "disc. return", "Q(s0, a0)", "Q - disc.")
     for column in columns:
         table.add_column(column, justify="left" if column in ("task", "w") else "right")
@@ -352,7 +359,8 @@ def evaluate(
     console = Console()
     console.print(table)
     console.print(
-        f"Q(s0, a0): {VALUE_ESTIMATE}; disc. return: Σ γ^t r_t with γ = {result.gamma:g} (the model's).",
+        f"Q(s0, a0): {GPI_VALUE_ESTIMATE if result.gpi else VALUE_ESTIMATE}; "
+        f"disc. return: Σ γ^t r_t with γ = {result.gamma:g} (the model's).",
         highlight=False,
     )
     if result.video is not None:

@@ -13,20 +13,24 @@ from sb3_cpesfa import envs as envs  # registers the environments
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.encoders import OPREncoder
+from sb3_cpesfa.common.library import LibraryPolicy
 from sb3_cpesfa.common.task_models import apply_task
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFAPolicy, CPeSFASAC
 from sb3_cpesfa.pesfa import PeSFA
 from sb3_cpesfa.sfdqn import SFDQN
+from sb3_cpesfa.sfgpi_sac import SFGPISAC
 from sb3_cpesfa.tasks import parse_task_spec, task_table, tasks_from_spec, validate_task
 
 __version__ = "0.1.0"
 
 __all__ = [
     "SFDQN",
+    "SFGPISAC",
     "CPeSFADiscreteSAC",
     "CPeSFAPolicy",
     "CPeSFASAC",
+    "LibraryPolicy",
     "OPREncoder",
     "PeSFA",
     "PhiReplayBuffer",

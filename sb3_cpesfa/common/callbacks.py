@@ -32,6 +32,9 @@ class TaskScheduleCallback(BaseCallback):
     ``log_path/evaluations.npz`` in rl-zoo3's format (``timesteps``, ``results``, ``ep_lengths``)
     plus ``tasks`` (the schedule position of each evaluation, 0-based) and ``task_weights``.
 
+    At the end of each task a model with a policy library (``snapshot_policy``) stores its actor there,
+    before ``on_task_end`` runs.
+
     The schedule position is stored on the model (``model.task_schedule``), so a saved model that is
     loaded and given the same schedule continues where it stopped.
 
@@ -171,6 +174,9 @@ class TaskScheduleCallback(BaseCallback):
         self.logger.record("task/index", self.task_index)
         if elapsed % self.steps_per_task != 0:
             return True
+        snapshot = getattr(self.model, "snapshot_policy", None)
+        if callable(snapshot):  # the actor trained for this task joins the model's policy library
+            snapshot()
         if self.on_task_end is not None:
             self.on_task_end(self.task_index)
         if self.task_index + 1 >= self.n_tasks:

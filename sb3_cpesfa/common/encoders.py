@@ -116,8 +116,17 @@ class OPREncoder(nn.Module):
         :return: The rows, shape (n_layers, max_out_features, max_in_features + 1); gradients flow
             into the layers' parameters (detach them to stop that).
         """
-        params = [t.reshape(-1) for layer in layers for t in (layer.weight, layer.bias)]
-        flat = th.cat([*params, self.row_mean.new_zeros(1)])
+        return self.rows_from_parameters([t for layer in layers for t in (layer.weight, layer.bias)])
+
+    def rows_from_parameters(self, tensors: list[th.Tensor]) -> th.Tensor:
+        """
+        The encoder's input from an actor's parameters given as tensors, ``[W_1, b_1, W_2, b_2, ...]``
+        in the order of ``layer_shapes`` (a stored snapshot of an actor encodes as the live one).
+
+        :param tensors: Each layer's weight and bias.
+        :return: The rows, shape (n_layers, max_out_features, max_in_features + 1).
+        """
+        flat = th.cat([*(t.reshape(-1) for t in tensors), self.row_mean.new_zeros(1)])
         return flat.index_select(0, self.row_index).view(len(self.layer_shapes), self._rows, self._width)
 
     def encode(self, rows: th.Tensor) -> th.Tensor:
@@ -131,6 +140,21 @@ class OPREncoder(nn.Module):
         if self._equal_dims:  # no padded outputs to leave out
             return pooled.view(-1)
         return pooled.view(-1).index_select(0, self.out_index)  # (repr_dim,), layer by layer
+
+    def encode_many(self, rows: th.Tensor) -> th.Tensor:
+        """
+        χ of several policies at once (one batched pass of the per-layer MLPs over all their rows).
+
+        :param rows: The policies' rows, shape (n_policies, n_layers, max_out_features, max_in_features + 1).
+        :return: χ of each policy, shape (n_policies, repr_dim); row ``i`` equals ``encode(rows[i])``
+            up to float rounding.
+        """
+        n_policies, n_layers = rows.shape[:2]
+        stacked = rows.transpose(0, 1).reshape(n_layers, n_policies * self._rows, self._width)
+        out = self.mlps(stacked).view(n_layers, n_policies, self._rows, -1)
+        pooled = th.einsum("lr,lpro->plo", self.row_mean[:, 0], out)  # mean over each layer's real rows
+        flat = pooled.reshape(n_policies, -1)
+        return flat if self._equal_dims else flat.index_select(1, self.out_index)
 
     def forward(self, layers: list[nn.Linear], detach: bool = True) -> th.Tensor:
         """

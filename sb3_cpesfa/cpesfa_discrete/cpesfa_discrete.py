@@ -13,12 +13,13 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
-from sb3_cpesfa.common.sf_losses import SFLoss, check_sf_loss, min_head, soft_sf_target
+from sb3_cpesfa.common.library import ChiLibraryMixin
+from sb3_cpesfa.common.sf_losses import SFLoss, check_sf_loss, min_head, sf_td_loss, soft_sf_target
 from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin, SoftSFMixin
 from sb3_cpesfa.cpesfa_discrete.policies import CPeSFADiscretePolicy, DiscreteActor, DiscreteSFCritic
 
 
-class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
+class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
     """
     CPeSFA on discrete-action SAC (paper §5, "CPeSFA-Discrete"; discrete SAC after Christodoulou 2019,
     "Soft Actor-Critic for Discrete Action Settings").
@@ -47,6 +48,11 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
     :param target_entropy_ratio: With ``target_entropy="auto"``, the target entropy as a fraction of
         the maximum entropy log|A| (Christodoulou 2019: 0.98). Lower it where the reward comes with the
         end of an episode (Grid World's goal): a large entropy bonus for staying alive outweighs it.
+    :param library_size: Most actor snapshots the policy library keeps (as :class:`CPeSFASAC`).
+    :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: task ends only).
+    :param library_training: Also fit ψ(s, ·, χ_i) of library policies every gradient step.
+    :param library_batch: Library policies fitted per gradient step.
+    :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI.
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param ent_coef: Entropy coefficient α, or ``"auto"`` / ``"auto_<init>"`` to learn it (as SAC).
@@ -72,6 +78,11 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
         sf_loss: SFLoss = "both",
         actor_chi_grad: bool = False,
         target_entropy_ratio: float = 0.98,
+        library_size: int = 16,
+        library_snapshot_freq: int = 0,
+        library_training: bool = False,
+        library_batch: int = 1,
+        gpi_collect_steps: int = 0,
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         ent_coef: str | float = "auto",
@@ -105,6 +116,9 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
         self.sf_loss = sf_loss
         self.actor_chi_grad = actor_chi_grad
         self.target_entropy_ratio = float(target_entropy_ratio)
+        self._init_library(
+            library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
+        )
         self._initial_task = task
         if _init_setup_model:
             self._setup_model()
@@ -156,6 +170,9 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
         chi = self.critic.represent(self._actor_layers, rows=rows)
         psi = self.critic(data.observations, data.actions, chi)  # (batch, n_critics, d+1)
         critic_loss = self.sf_critic_loss(psi, target)
+        index = self._sample_library()
+        if index is not None:
+            critic_loss = critic_loss + self.library_loss(data, ent_coef, index)
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
         self.critic.optimizer.step()
@@ -174,6 +191,56 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
         actor_loss.backward()
         self.actor.optimizer.step()
         return ent_coef.item(), critic_loss.item(), actor_loss.item()
+
+    def library_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor) -> th.Tensor:
+        """
+        The vector SF loss of library policies, with exact expectations over each policy's own next
+        action distribution π_i(·|s') (as :meth:`sf_target`, with π_i and the head chosen by ψ'ᵀw̄_i).
+
+        :param data: A replay sample.
+        :param ent_coef: The entropy coefficient α.
+        :param index: The library positions to fit (k of them).
+        :return: The mean over the k policies of their vector loss.
+        """
+        with th.no_grad():
+            next_psi = self._selected_target(
+                self.critic_target.all_actions(
+                    data.next_observations, self._policy_chis(self.critic_target, index)
+                ),
+                index,
+            )  # (k, batch, |A|, d+1)
+            targets = []
+            for j, i in enumerate(index.tolist()):
+                probs, log_probs = self._library_actor_call(i, "action_probs", data.next_observations)
+                expected_psi = (probs.unsqueeze(-1) * next_psi[j]).sum(dim=1)
+                expected_log_prob = (probs * log_probs).sum(dim=1)
+                targets.append(
+                    soft_sf_target(
+                        data.phis, data.dones, self.gamma, expected_psi, expected_log_prob, ent_coef
+                    )
+                )
+        psi_all = self.critic.all_actions(data.observations, self._policy_chis(self.critic, index))
+        actions = data.actions.long().reshape(1, -1, 1, 1, 1)
+        psi = psi_all.gather(
+            3, actions.expand(len(index), -1, psi_all.shape[2], 1, psi_all.shape[4])
+        ).squeeze(3)
+        return sum(
+            (sf_td_loss(psi[j], y) for j, y in enumerate(targets)), th.zeros((), device=self.device)
+        ) / len(targets)
+
+    def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
+        return self.critic.all_actions(obs, self._policy_chis(self.critic, current=current))
+
+    def _gpi_actions(self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool) -> th.Tensor:
+        if deterministic:  # every action is a candidate: argmax_a max_j Q_j(s, a)
+            q = self._policies_psi(obs, None, current=True) @ w_bar  # (J, n, heads, |A|)
+            return q.min(dim=2).values.max(dim=0).values.argmax(dim=1)
+        candidates = [
+            self._library_actor_call(i, "forward", obs, deterministic=False)
+            for i in range(len(self._library_records))
+        ]
+        candidates.append(self.actor(obs, deterministic=False))
+        return self._gpi_choose(obs, th.stack(candidates), w_bar)
 
     # --- diagnostics ----------------------------------------------------------------------------
 

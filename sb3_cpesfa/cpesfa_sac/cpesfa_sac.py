@@ -9,10 +9,11 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
-from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, soft_sf_target
+from sb3_cpesfa.common.library import ChiLibraryMixin
+from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, sf_td_loss, soft_sf_target
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
 from sb3_cpesfa.common.utils import frozen
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
@@ -20,7 +21,7 @@ from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss"]
 
 
-class CPeSFASAC(SoftSFMixin, SAC):
+class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
     """
     Continuous Policy-extended Successor Feature Approximator on SAC (Li et al., paper §4.4).
 
@@ -40,6 +41,15 @@ class CPeSFASAC(SoftSFMixin, SAC):
         transferred best in ``benchmarks/transfer.py`` (docs/benchmarks.md).
     :param actor_chi_grad: Let the actor loss's gradient flow through χπ into the actor's parameters
         (off by default: the actor sees its own representation as a constant).
+    :param library_size: Most actor snapshots the policy library keeps (0: none); see
+        :class:`~sb3_cpesfa.common.library.PolicyLibraryMixin` for snapshots, eviction and GPI.
+    :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: only at the
+        end of each task of a :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback` schedule).
+    :param library_training: Every gradient step also fits ψ(s, a, χ_i) of library policies, with
+        targets from their own next actions (keeps ψ right for past policies' χ).
+    :param library_batch: Library policies fitted per gradient step with ``library_training``.
+    :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI over the
+        library and the current actor (0: always the current actor).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param kwargs: Passed to :class:`stable_baselines3.SAC`.
@@ -58,6 +68,11 @@ class CPeSFASAC(SoftSFMixin, SAC):
         task: object | None = None,
         sf_loss: SFLoss = "both",
         actor_chi_grad: bool = False,
+        library_size: int = 16,
+        library_snapshot_freq: int = 0,
+        library_training: bool = False,
+        library_batch: int = 1,
+        gpi_collect_steps: int = 0,
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         _init_setup_model: bool = True,
@@ -75,6 +90,9 @@ class CPeSFASAC(SoftSFMixin, SAC):
         )
         self.sf_loss = sf_loss
         self.actor_chi_grad = actor_chi_grad
+        self._init_library(
+            library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
+        )
         self._initial_task = task
         if _init_setup_model:
             self._setup_model()
@@ -142,6 +160,9 @@ class CPeSFASAC(SoftSFMixin, SAC):
         chi = self.critic.represent(self._actor_layers, rows=rows)
         psi = self.critic(data.observations, data.actions, chi)
         critic_loss = self.sf_critic_loss(psi, target)
+        index = self._sample_library()
+        if index is not None:
+            critic_loss = critic_loss + self.library_loss(data, ent_coef, index)
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
         self.critic.optimizer.step()
@@ -161,6 +182,46 @@ class CPeSFASAC(SoftSFMixin, SAC):
         actor_loss.backward()
         self.actor.optimizer.step()
         return ent_coef.item(), critic_loss.item(), actor_loss.item()
+
+    def library_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor) -> th.Tensor:
+        """
+        The vector SF loss of library policies: ψ(s, a, χ_i) against
+        ``y_i = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π_i(a'_i|s'))]`` with
+        ``a'_i ~ π_i(s')`` (policy i's own next action) and the target head chosen by ψ'ᵀw̄_i.
+
+        :param data: A replay sample.
+        :param ent_coef: The entropy coefficient α.
+        :param index: The library positions to fit (k of them).
+        :return: The mean over the k policies of their vector loss.
+        """
+        with th.no_grad():
+            drawn = [
+                self._library_actor_call(i, "action_log_prob", data.next_observations) for i in index.tolist()
+            ]
+            next_actions = th.stack([actions for actions, _ in drawn])  # (k, batch, action_dim)
+            chi_target = self._policy_chis(self.critic_target, index)
+            next_psi = self._selected_target(
+                self.critic_target(data.next_observations, next_actions, chi_target), index
+            )  # (k, batch, d+1)
+            targets = [
+                soft_sf_target(data.phis, data.dones, self.gamma, next_psi[j], log_prob, ent_coef)
+                for j, (_, log_prob) in enumerate(drawn)
+            ]
+        psi = self.critic(data.observations, data.actions, self._policy_chis(self.critic, index))
+        return sum(
+            (sf_td_loss(psi[j], y) for j, y in enumerate(targets)), th.zeros((), device=self.device)
+        ) / len(targets)
+
+    def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
+        return self.critic(obs, actions, self._policy_chis(self.critic, current=current))
+
+    def _gpi_actions(self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool) -> th.Tensor:
+        candidates = [
+            self._library_actor_call(i, "forward", obs, deterministic=deterministic)
+            for i in range(len(self._library_records))
+        ]
+        candidates.append(self.actor(obs, deterministic=deterministic))
+        return self._gpi_choose(obs, th.stack(candidates), w_bar)
 
     # --- diagnostics ----------------------------------------------------------------------------
 

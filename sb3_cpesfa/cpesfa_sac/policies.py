@@ -136,7 +136,9 @@ class SFCritic(BaseModel):
         # Learn the features extractor through the critic loss only, as SB3's ContinuousCritic.
         with th.set_grad_enabled(not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
-        x = features if actions is None else th.cat([features, actions], dim=1)
+        if actions is not None and actions.dim() == 3:  # one action batch per policy: (P, batch, ·)
+            features = features.expand(len(actions), *features.shape)
+        x = features if actions is None else th.cat([features, actions], dim=-1)
         outputs = []
         for k, psi in enumerate(self.psi_networks):
             first, *rest = psi.children()
@@ -146,12 +148,17 @@ class SFCritic(BaseModel):
             else:
                 chi_layer = self.chi_layers[k]
                 assert isinstance(chi_layer, nn.Linear)
-                bias = th.addmv(first.bias, chi_layer.weight, chi)  # W_χ χ + b
-                h = F.linear(x, first.weight, bias)
+                if chi.dim() == 1:
+                    bias = th.addmv(first.bias, chi_layer.weight, chi)  # W_χ χ + b
+                    h = F.linear(x, first.weight, bias)
+                else:  # several policies: (P, width) biases over the shared or per-policy batch
+                    bias = th.addmm(first.bias, chi, chi_layer.weight.t())
+                    h = F.linear(x, first.weight)
+                    h = (h if h.dim() == 3 else h.unsqueeze(0)) + bias.unsqueeze(1)
             for layer in rest:
                 h = layer(h)
             outputs.append(h)
-        return th.stack(outputs, dim=1)
+        return th.stack(outputs, dim=-2)
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor, chi: th.Tensor | None) -> th.Tensor:
         """
@@ -159,8 +166,10 @@ class SFCritic(BaseModel):
 
         :param obs: Observations, batch first.
         :param actions: Actions scaled to [-1, 1], shape (batch, action_dim).
-        :param chi: χπ from :meth:`represent` (``None`` without a policy representation).
-        :return: ψ, shape (batch, n_critics, feature_dim + 1).
+        :param chi: χπ from :meth:`represent` (``None`` without a policy representation), or the χ of
+            P policies, shape (P, repr_dim), to evaluate all of them at once.
+        :return: ψ, shape (batch, n_critics, feature_dim + 1); with P policies (P, batch, n_critics,
+            feature_dim + 1). ``actions`` may then also be one batch per policy, shape (P, batch, action_dim).
         """
         return self._heads(obs, actions, chi)
 

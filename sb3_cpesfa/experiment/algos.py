@@ -21,6 +21,7 @@ from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.saved_models import SavedModel
 from sb3_cpesfa.pesfa import PeSFA
 from sb3_cpesfa.sfdqn import SFDQN
+from sb3_cpesfa.sfgpi_sac import SFGPISAC
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,12 @@ class AlgoSpec:
         :return: True if the policy class matches and :attr:`saved_check` (if any) agrees.
         """
         policy = self.policy_class
+        algo = self.algo_class
+        if (
+            saved.algorithm_class is not None
+            and saved.algorithm_class != f"{algo.__module__}.{algo.__name__}"
+        ):
+            return False
         if saved.policy_module != policy.__module__:
             return False
         if saved.policy_name is not None and saved.policy_name != policy.__name__:
@@ -214,6 +221,15 @@ register_algo(
         summary="CPeSFA-SAC without policy representation (repr_dim 0): what OPR adds",
         fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
         saved_check=_repr_dim_is_zero,
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="sf-sac-gpi",
+        algo_class=SFGPISAC,
+        action_spaces=(spaces.Box,),
+        summary="SF-SAC keeping one actor and one ψ network per task, acting by GPI over them",
+        fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
     )
 )
 register_algo(

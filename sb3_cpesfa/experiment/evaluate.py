@@ -26,7 +26,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_cpesfa.common.io import atomic_write
-from sb3_cpesfa.experiment.algos import AlgoSpec, algo_of_saved_model, get_algo
+from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, algo_of_saved_model, get_algo
 from sb3_cpesfa.experiment.envs import (
     EnvSpec,
     feature_dim,
@@ -45,6 +45,11 @@ from sb3_cpesfa.sfdqn import SFDQN
 VALUE_ESTIMATE = (
     "min over critic heads (SF-DQN: max over its stored policies, GPI) of Q(s0, a0), "
     "a0 = the evaluated policy's first action"
+)
+#: What :attr:`TaskEvaluation.value_estimates` holds when GPI acted.
+GPI_VALUE_ESTIMATE = (
+    "max over the policy library and the current policy of min over critic heads of Q_j(s0, a0), "
+    "a0 = GPI's first action"
 )
 #: Most frames a video keeps (longer episodes are subsampled).
 MAX_VIDEO_FRAMES = 300
@@ -134,6 +139,7 @@ class Evaluation:
     :param seed: Seed of each task's first reset (``None``: unseeded).
     :param tasks: One evaluation per task.
     :param video: The video written, if any.
+    :param gpi: Whether GPI over the model's policy library acted (``gpi_predict``) instead of its actor.
     """
 
     model_path: Path
@@ -145,6 +151,7 @@ class Evaluation:
     seed: int | None
     tasks: list[TaskEvaluation]
     video: Path | None = None
+    gpi: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         """The evaluation as JSON-ready data."""
@@ -156,7 +163,8 @@ class Evaluation:
             "deterministic": self.deterministic,
             "n_episodes": self.n_episodes,
             "seed": self.seed,
-            "value_estimate": VALUE_ESTIMATE,
+            "acting": "gpi" if self.gpi else "policy",
+            "value_estimate": GPI_VALUE_ESTIMATE if self.gpi else VALUE_ESTIMATE,
             "video": None if self.video is None else str(self.video),
             "tasks": [task.to_dict() for task in self.tasks],
         }
@@ -188,8 +196,28 @@ def value_estimate(model: BaseAlgorithm, obs: np.ndarray, action: np.ndarray, w:
     return None
 
 
+def gpi_value_estimate(model: BaseAlgorithm, obs: np.ndarray, action: np.ndarray, w: np.ndarray) -> float:
+    """
+    The GPI value of taking ``action`` in ``obs``: ``max_j Q_j(s, a)`` over the model's library and
+    current policy (each the min over critic heads), what GPI acts on.
+
+    :param model: A model with a policy library.
+    :param obs: One observation.
+    :param action: One action, in the env's units.
+    :param w: The task weights.
+    :return: The value.
+    """
+    return float(model.gpi_q_values(np.asarray(obs)[None], np.asarray(action)[None], w=w)[0])  # type: ignore[attr-defined]
+
+
 def _episode(
-    model: BaseAlgorithm, env: gym.Env, w: np.ndarray, gamma: float, deterministic: bool, seed: int | None
+    model: BaseAlgorithm,
+    env: gym.Env,
+    w: np.ndarray,
+    gamma: float,
+    deterministic: bool,
+    seed: int | None,
+    gpi: bool = False,
 ) -> tuple[float, float, float | None]:
     obs, _ = env.reset(seed=seed)
     total, discounted, discount = 0.0, 0.0, 1.0
@@ -199,10 +227,13 @@ def _episode(
         if env.spec is not None and env.spec.max_episode_steps
         else MAX_EPISODE_STEPS
     )
+    act = model.gpi_predict if gpi else model.predict  # type: ignore[attr-defined]
     for step in range(limit):
-        action, _ = model.predict(obs, deterministic=deterministic)
+        action, _ = act(obs, deterministic=deterministic)
         if step == 0:
-            value = value_estimate(model, obs, action, w)
+            value = (
+                gpi_value_estimate(model, obs, action, w) if gpi else value_estimate(model, obs, action, w)
+            )
         obs, reward, terminated, truncated, _ = env.step(action)
         total += float(reward)
         discounted += discount * float(reward)
@@ -320,6 +351,7 @@ def evaluate_model(
     seed: int | None = 0,
     video: str | os.PathLike[str] | None = None,
     device: str = "auto",
+    gpi: bool = False,
 ) -> Evaluation:
     """
     Evaluate a saved model on each task of a task list.
@@ -337,8 +369,9 @@ def evaluate_model(
     :param seed: Seed of each task's first reset, so every task starts from the same states.
     :param video: Write one episode of the first task to this ``.gif``/``.mp4``.
     :param device: PyTorch device.
+    :param gpi: Act by GPI over the model's policy library (``gpi_predict``) instead of its actor.
     :return: The evaluation.
-    :raises ConfigError: for invalid input.
+    :raises ConfigError: for invalid input (``gpi`` for a model without a policy library included).
     """
     path = Path(model_path)
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
@@ -348,6 +381,13 @@ def evaluate_model(
     args_file = find_args_file(path) if path.is_file() else None
     run_args = read_run_args(args_file) if args_file is not None else None
     spec = _resolve_algo(path, algo, run_args)
+    if gpi and not callable(getattr(spec.algo_class, "gpi_predict", None)):
+        able = ", ".join(
+            name for name, other in ALGOS.items() if callable(getattr(other.algo_class, "gpi_predict", None))
+        )
+        raise ConfigError(
+            f"--gpi needs a model with a policy library ({able}); {path} holds a {spec.name} model."
+        )
     if env is None and run_args is None:
         raise ConfigError(f"No args.yml found next to {path}: give the env with --env.")
     env_spec = resolve_env(env if env is not None else run_args.env_id)  # type: ignore[union-attr]
@@ -364,6 +404,8 @@ def evaluate_model(
                 f"(model: {model.observation_space}, {model.action_space}; "
                 f"env: {eval_env.observation_space}, {eval_env.action_space})."
             )
+        if gpi:
+            _check_library(model, spec, path)
         d = feature_dim(eval_env)
         if tasks is None and w is None and run_args is not None and env_spec.env_id == run_args.env_id:
             task_list = TaskList(run_args.task_ids, np.array(run_args.task_weights))
@@ -375,7 +417,7 @@ def evaluate_model(
             set_env_task(eval_env, weights)
             _set_model_task(model, weights)
             episodes = [
-                _episode(model, eval_env, weights, gamma, deterministic, seed if i == 0 else None)
+                _episode(model, eval_env, weights, gamma, deterministic, seed if i == 0 else None, gpi)
                 for i in range(n_episodes)
             ]
             values = [value for _, _, value in episodes]
@@ -395,5 +437,19 @@ def evaluate_model(
     finally:
         eval_env.close()
     return Evaluation(
-        path, spec.name, env_spec.env_id, gamma, deterministic, n_episodes, seed, results, video_path
+        path, spec.name, env_spec.env_id, gamma, deterministic, n_episodes, seed, results, video_path, gpi
     )
+
+
+def _check_library(model: BaseAlgorithm, spec: AlgoSpec, path: Path) -> None:
+    """:raises ConfigError: if the loaded model cannot act by GPI (no representation, empty library)."""
+    if not getattr(model, "keeps_library", False):
+        raise ConfigError(
+            f"--gpi needs a policy representation to tell policies apart; {path} is a {spec.name} model "
+            "without one (repr_dim 0). Evaluate it without --gpi, or train cpesfa-sac or sf-sac-gpi."
+        )
+    if not model.policy_library:  # type: ignore[attr-defined]
+        raise ConfigError(
+            f"{path} has an empty policy library (saved before any task of a schedule ended, or by a "
+            "version without libraries), so GPI has nothing to choose from: evaluate it without --gpi."
+        )

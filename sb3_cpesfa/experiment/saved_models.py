@@ -26,6 +26,8 @@ class SavedModel:
     :param policy_kwargs: The policy kwargs stored as JSON (values that are not JSON become text).
     :param replay_buffer_module: Module of the replay buffer class, ``None`` if none is stored.
     :param gamma: The discount factor, ``None`` if not stored.
+    :param algorithm_class: ``module.Name`` of the algorithm class, as the package's algorithms
+        record it (``None`` for SB3's own algorithms and for zips saved before it was recorded).
     """
 
     path: Path
@@ -34,6 +36,7 @@ class SavedModel:
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
     replay_buffer_module: str | None = None
     gamma: float | None = None
+    algorithm_class: str | None = None
 
 
 def _class_facts(entry: object) -> tuple[str | None, str | None]:
@@ -80,6 +83,7 @@ def read_saved_model(path: str | os.PathLike[str]) -> SavedModel:
     buffer_module, _ = _class_facts(data.get("replay_buffer_class"))
     policy_kwargs = data.get("policy_kwargs")
     gamma = data.get("gamma")
+    algorithm_class = data.get("algorithm_class")
     return SavedModel(
         path=file,
         policy_module=policy_module,
@@ -87,4 +91,5 @@ def read_saved_model(path: str | os.PathLike[str]) -> SavedModel:
         policy_kwargs=policy_kwargs if isinstance(policy_kwargs, dict) else {},
         replay_buffer_module=buffer_module,
         gamma=float(gamma) if isinstance(gamma, (int, float)) else None,
+        algorithm_class=algorithm_class if isinstance(algorithm_class, str) else None,
     )

@@ -1,0 +1,3 @@
+from sb3_cpesfa.sfgpi_sac.sfgpi_sac import SFGPISAC
+
+__all__ = ["SFGPISAC"]

@@ -1,0 +1,388 @@
+"""The policy library, its values through χ, GPI, library training and the per-policy-critic peer."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from sb3_cpesfa_cli.main import app
+from toy_envs import LineEnv
+from typer.testing import CliRunner
+
+from sb3_cpesfa import SFGPISAC, CPeSFADiscreteSAC, CPeSFASAC, TaskScheduleCallback
+from sb3_cpesfa.common.encoders import linear_layers
+
+TINY = {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
+TASKS = [[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]]
+REACHER_TASKS = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]
+
+
+def tiny(cls: type = CPeSFASAC, env: Any = None, **kwargs: Any) -> Any:
+    kwargs.setdefault("policy_kwargs", {"net_arch": [16]} if cls is SFGPISAC else TINY)
+    kwargs.setdefault("learning_starts", 20)
+    kwargs.setdefault("batch_size", 16)
+    kwargs.setdefault("seed", 0)
+    return cls("MlpPolicy", env if env is not None else LineEnv(), **kwargs)
+
+
+def trained(cls: type = CPeSFASAC, n_tasks: int = 2, steps: int = 40, **kwargs: Any) -> Any:
+    model = tiny(cls, **kwargs)
+    tasks = TASKS if model.feature_dim == 2 else REACHER_TASKS
+    schedule = TaskScheduleCallback(tasks[:n_tasks], steps_per_task=steps)
+    model.learn(schedule.total_timesteps, callback=schedule)
+    return model
+
+
+def sample_obs(model: Any, n: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    low, high = model.observation_space.low, model.observation_space.high
+    return rng.uniform(np.maximum(low, -1), np.minimum(high, 1), size=(n, *low.shape)).astype(np.float32)
+
+
+def sample_actions(model: Any, n: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    space = model.action_space
+    return rng.uniform(space.low, space.high, size=(n, *space.shape)).astype(np.float32)
+
+
+# --- the library -------------------------------------------------------------------------------------
+
+
+def test_schedule_snapshots_each_task_end_with_its_weights() -> None:
+    model = trained(n_tasks=3)
+    library = model.policy_library
+    assert [p.timestep for p in library] == [40, 80, 120]
+    np.testing.assert_array_equal(np.stack([p.task for p in library]), TASKS)
+    # Actor parameters only: exactly the actor's state_dict, no optimizer state.
+    assert set(library[-1].actor) == set(model.actor.state_dict())
+    for name, value in model.actor.state_dict().items():
+        np.testing.assert_array_equal(library[-1].actor[name], value.numpy())
+    assert library[0].critic is None
+
+
+def test_library_is_read_only() -> None:
+    model = trained()
+    entry = model.policy_library[0]
+    with pytest.raises(ValueError, match="read-only"):
+        entry.task[0] = 3.0
+    with pytest.raises(ValueError, match="read-only"):
+        next(iter(entry.actor.values()))[...] = 0.0
+    with pytest.raises(AttributeError):
+        model.policy_library = ()  # type: ignore[misc]
+
+
+def test_periodic_snapshots_and_eviction_rule() -> None:
+    model = trained(n_tasks=3, library_size=3, library_snapshot_freq=20)
+    # Snapshots at 20, 40 (both task 1), 60, 80 (task 2), 100, 120 (task 3): with room for 3, older
+    # snapshots of a task that has a newer one go first, so each task keeps its last snapshot.
+    assert [p.timestep for p in model.policy_library] == [40, 80, 120]
+    model.set_task([1.0, 1.0])
+    model.snapshot_policy()  # every task has one snapshot now: the oldest goes
+    assert [p.timestep for p in model.policy_library] == [80, 120, 120]
+    assert not model.snapshot_policy()  # the same step and task again: skipped
+
+
+def test_library_size_zero_keeps_nothing() -> None:
+    assert trained(library_size=0).policy_library == ()
+
+
+@pytest.mark.parametrize(
+    ("option", "value"),
+    [
+        ("library_size", -1),
+        ("library_size", 2.5),
+        ("library_snapshot_freq", -3),
+        ("library_batch", 0),
+        ("gpi_collect_steps", "10"),
+        ("library_training", "yes"),
+    ],
+)
+def test_bad_library_options(option: str, value: object) -> None:
+    with pytest.raises(ValueError, match=option):
+        tiny(**{option: value})
+
+
+def test_save_load_round_trip(tmp_path: Path) -> None:
+    model = trained()
+    obs, acts = sample_obs(model), sample_actions(model)
+    model.save(tmp_path / "m.zip")
+    loaded = CPeSFASAC.load(tmp_path / "m.zip")
+    assert len(loaded.policy_library) == 2
+    for a, b in zip(model.policy_library, loaded.policy_library, strict=True):
+        np.testing.assert_array_equal(a.task, b.task)
+        assert a.timestep == b.timestep
+        for name in a.actor:
+            np.testing.assert_array_equal(a.actor[name], b.actor[name])
+    np.testing.assert_array_equal(loaded.library_q_values(obs, acts), model.library_q_values(obs, acts))
+    np.testing.assert_array_equal(loaded.gpi_predict(obs)[0], model.gpi_predict(obs)[0])
+
+
+def test_zip_without_library_still_loads(tmp_path: Path) -> None:
+    model = trained()
+    model.save(tmp_path / "m.zip")
+    # Rewrite the zip as a version without libraries wrote it: no library attributes in its data.
+    with zipfile.ZipFile(tmp_path / "m.zip") as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    data = json.loads(entries["data"])
+    for key in [k for k in data if "library" in k or k in ("gpi_collect_steps", "algorithm_class")]:
+        del data[key]
+    entries["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(tmp_path / "old.zip", "w") as archive:
+        for name, raw in entries.items():
+            archive.writestr(name, raw)
+    old = CPeSFASAC.load(tmp_path / "old.zip")
+    assert old.policy_library == () and old.library_size == 16 and not old.library_training
+    assert old.library_q_values(sample_obs(old), sample_actions(old)).shape == (5, 0)
+
+
+# --- values through χ ------------------------------------------------------------------------------
+
+
+def test_library_q_values_equal_psi_of_the_snapshots_chi_by_hand() -> None:
+    model = trained(task=[1.0, 0.0])
+    obs, acts = sample_obs(model), sample_actions(model)
+    w = np.array([0.3, -0.7])
+    values = model.library_q_values(obs, acts, w=w)
+    assert values.shape == (5, 2)
+    for i, entry in enumerate(model.policy_library):
+        actor = copy.deepcopy(model.actor)
+        actor.load_state_dict({k: th.tensor(v) for k, v in entry.actor.items()})
+        with th.no_grad():
+            chi = model.critic.encoder(linear_layers(actor))  # χ_i exactly as for a live actor
+            scaled = th.as_tensor(model.policy.scale_action(acts))
+            psi = model.critic(th.as_tensor(obs), scaled, chi)  # (n, heads, d+1)
+        expected = (psi.numpy() @ np.append(w, 1.0)).min(axis=1)
+        np.testing.assert_allclose(values[:, i], expected, rtol=1e-5, atol=1e-6)
+
+
+def test_current_actor_in_the_library_values_as_q_values() -> None:
+    model = trained()
+    model.snapshot_policy()  # no-op: the schedule's last task end already holds this actor
+    obs, acts = sample_obs(model), sample_actions(model)
+    np.testing.assert_allclose(
+        model.library_q_values(obs, acts)[:, -1], model.q_values(obs, acts).min(axis=1), rtol=1e-5, atol=1e-6
+    )
+
+
+def test_batched_chi_equals_one_policy_at_a_time() -> None:
+    model = trained()
+    rows = model._library_rows()
+    chis = model.critic.encoder.encode_many(rows)
+    for i in range(len(rows)):
+        th.testing.assert_close(chis[i], model.critic.encoder.encode(rows[i]), rtol=1e-5, atol=1e-6)
+    obs, acts = th.as_tensor(sample_obs(model)), th.as_tensor(sample_actions(model))
+    with th.no_grad():
+        together = model.critic(obs, acts, chis)
+        for i in range(len(chis)):
+            th.testing.assert_close(together[i], model.critic(obs, acts, chis[i]), rtol=1e-5, atol=1e-6)
+
+
+def test_sf_sac_has_no_library() -> None:
+    model = trained(policy_kwargs={**TINY, "repr_dim": 0})
+    assert model.policy_library == () and not model.keeps_library
+    with pytest.raises(ValueError, match="cannot tell policies apart"):
+        model.gpi_predict(sample_obs(model))
+
+
+# --- GPI ---------------------------------------------------------------------------------------------
+
+
+def _values_peaking_at(model: Any, target: th.Tensor) -> Any:
+    """A stand-in for ψ whose value for every policy is -(a - target)², largest at ``target``."""
+
+    def psi_at(obs: th.Tensor, actions: th.Tensor, current: bool) -> th.Tensor:
+        n_policies = len(model.policy_library) + int(current)
+        value = -((actions - target) ** 2).sum(dim=-1)  # (batch,)
+        psi = th.zeros(n_policies, len(actions), 2, model.feature_dim + 1)
+        psi[..., -1] = value[:, None]  # w̄'s last entry is 1: Q = value for every policy and head
+        return psi
+
+    return psi_at
+
+
+@pytest.mark.parametrize("winner", ["library", "current"])
+def test_gpi_acts_with_the_best_valued_candidate(winner: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    model = trained()
+    obs = sample_obs(model, 1)
+    library_action = model.library_predict(obs, 0)[0]
+    current_action = model.predict(obs, deterministic=True)[0]
+    assert not np.allclose(library_action, current_action)
+    best = library_action if winner == "library" else current_action
+    target = th.as_tensor(model.policy.scale_action(best), dtype=th.float32)
+    monkeypatch.setattr(model, "_psi_at", _values_peaking_at(model, target))
+    np.testing.assert_allclose(model.gpi_predict(obs)[0], best, rtol=1e-6)
+
+
+def test_gpi_takes_the_max_over_policies_of_each_action() -> None:
+    model = trained(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0"), policy_kwargs=TINY)
+    n_policies = len(model.policy_library) + 1
+    q = th.zeros(n_policies, 1, 2, 9, model.feature_dim + 1)
+    q[0, :, :, 3, -1] = 5.0  # policy 0 values action 3 at 5
+    q[1, :, :, 7, -1] = 9.0  # policy 1 values action 7 at 9: the GPI action
+    q[1, :, 1, 7, -1] = 8.0  # min over heads: 8
+    q[-1, :, :, 2, -1] = 7.0
+    model._policies_psi = lambda obs, actions, current: q  # type: ignore[method-assign]
+    obs = sample_obs(model, 1)
+    assert model.gpi_predict(obs, w=[0.0, 0.0, 0.0, 0.0])[0].tolist() == [7]
+    assert model.gpi_q_values(obs, np.array([3]), w=[0.0, 0.0, 0.0, 0.0]).tolist() == [5.0]
+
+
+def test_gpi_predict_batch_and_single_observation() -> None:
+    model = trained()
+    obs = sample_obs(model, 4)
+    batch, state = model.gpi_predict(obs)
+    assert state is None and batch.shape == (4, 1)
+    single, _ = model.gpi_predict(obs[0])
+    np.testing.assert_allclose(single, batch[0], rtol=1e-5, atol=1e-6)
+    assert np.all(np.abs(batch) <= 1.0)  # in the env's units, inside its bounds
+
+
+def test_gpi_collection_acts_by_gpi_for_the_first_steps_of_a_task(monkeypatch: pytest.MonkeyPatch) -> None:
+    model = tiny(gpi_collect_steps=15)
+    calls: list[int] = []
+    original = model.gpi_predict
+
+    def counting(obs: Any, w: object = None, deterministic: bool = True) -> Any:
+        calls.append(model.num_timesteps)
+        assert not deterministic  # collection explores
+        return original(obs, w=w, deterministic=deterministic)
+
+    monkeypatch.setattr(model, "gpi_predict", counting)
+    schedule = TaskScheduleCallback(TASKS[:2], steps_per_task=40)
+    model.learn(schedule.total_timesteps, callback=schedule)
+    # Task 1 has an empty library (no GPI); task 2 starts at step 40: steps 40..54 act by GPI.
+    assert calls == list(range(40, 55))
+
+
+# --- library training ------------------------------------------------------------------------------
+
+
+def test_library_training_fits_library_chi_through_the_encoder() -> None:
+    model = trained(library_training=True, library_batch=2)
+    data = model.replay_buffer.sample(16)
+    index = model._sample_library()
+    assert index is not None and sorted(index.tolist()) == [0, 1]
+    model.critic.optimizer.zero_grad()
+    model.actor.optimizer.zero_grad()
+    loss = model.library_loss(data, th.tensor(0.1), index)
+    loss.backward()
+    assert th.isfinite(loss) and loss > 0
+    encoder_grads = [p.grad for p in model.critic.encoder.parameters() if p.grad is not None]
+    assert encoder_grads and any(g.abs().sum() > 0 for g in encoder_grads)
+    assert all(p.grad is None for p in model.actor.parameters())  # targets and χ_i need no actor gradient
+
+
+def test_library_training_changes_the_update_only_when_on() -> None:
+    off = trained()
+    on = trained(library_training=True)
+    assert off._sample_library() is None and on._sample_library() is not None
+    same = [th.equal(a, b) for a, b in zip(off.critic.parameters(), on.critic.parameters(), strict=True)]
+    assert not all(same)  # task 2's updates also fitted the task-1 snapshot
+
+
+def test_discrete_library_training_runs() -> None:
+    model = trained(
+        CPeSFADiscreteSAC,
+        env=gym.make("cpesfa/ReacherDiscrete-v0"),
+        policy_kwargs=TINY,
+        library_training=True,
+    )
+    data = model.replay_buffer.sample(16)
+    loss = model.library_loss(data, th.tensor(0.1), th.tensor([0, 1]))
+    assert th.isfinite(loss) and loss > 0
+
+
+# --- the per-policy-critic peer --------------------------------------------------------------------
+
+
+def test_sfgpisac_values_each_policy_with_its_own_critic() -> None:
+    model = trained(SFGPISAC)
+    assert model.policy.repr_dim == 0
+    obs, acts = sample_obs(model), sample_actions(model)
+    values = model.library_q_values(obs, acts)
+    for i, entry in enumerate(model.policy_library):
+        assert entry.critic is not None
+        critic = copy.deepcopy(model.critic)
+        critic.load_state_dict({k: th.tensor(v) for k, v in entry.critic.items()})
+        with th.no_grad():
+            psi = critic(th.as_tensor(obs), th.as_tensor(model.policy.scale_action(acts)), None)
+        expected = (psi.numpy() @ np.append(model.task, 1.0)).min(axis=1)
+        np.testing.assert_allclose(values[:, i], expected, rtol=1e-5, atol=1e-6)
+    assert model.gpi_predict(obs)[0].shape == (5, 1)
+
+
+def test_sfgpisac_options() -> None:
+    with pytest.raises(ValueError, match="repr_dim must be 0"):
+        tiny(SFGPISAC, policy_kwargs={"repr_dim": 4})
+    with pytest.raises(ValueError, match="library_training"):
+        tiny(SFGPISAC, library_training=True)
+
+
+# --- cpesfa eval --gpi -----------------------------------------------------------------------------
+
+runner = CliRunner()
+TRAIN = [
+    "train", "--env", "reacher", "--tasks", "1-2", "--steps-per-task", "60", "--eval-freq", "60",
+    "--eval-episodes", "1", "--seed", "0", "--no-progress",
+    "-params", "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}", "learning_starts:30", "batch_size:16",
+]  # fmt: skip
+
+
+def invoke(*args: str | os.PathLike[str]) -> Any:
+    return runner.invoke(app, [os.fspath(arg) for arg in args], env={"COLUMNS": "200"})
+
+
+def _train(logs: Path, algo: str, *extra: str) -> Path:
+    args = [a.replace("repr_dim:4", "repr_dim:0") if algo in ("sf-sac", "sf-sac-gpi") else a for a in TRAIN]
+    if algo == "sac":
+        args = [a for a in args if not a.startswith("policy_kwargs")]
+    result = invoke(*args, "--algo", algo, "-f", logs, *extra)
+    assert result.exit_code == 0, result.output
+    return logs / algo / "cpesfa-Reacher-v0_1" / "cpesfa-Reacher-v0.zip"
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("logs")
+
+
+@pytest.mark.parametrize("algo", ["cpesfa-sac", "sf-sac-gpi"])
+def test_eval_gpi_through_the_cli(logs: Path, algo: str) -> None:
+    model = _train(logs, algo)
+    result = invoke("eval", model, "--gpi", "-n", "1", "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["acting"] == "gpi" and data["algo"] == algo and "GPI" in data["value_estimate"]
+    assert [task["task_id"] for task in data["tasks"]] == [1, 2]
+    plain = json.loads(invoke("eval", model, "-n", "1", "--json").stdout)
+    assert plain["acting"] == "policy" and set(plain) == set(data)
+    table = invoke("eval", model, "--gpi", "-n", "1")
+    assert table.exit_code == 0 and "acting by GPI" in table.stdout
+
+
+@pytest.mark.parametrize(
+    ("algo", "message"), [("sf-sac", "without one (repr_dim 0)"), ("sac", "--gpi needs a model")]
+)
+def test_eval_gpi_refuses_models_without_a_library(logs: Path, algo: str, message: str) -> None:
+    result = invoke("eval", _train(logs, algo), "--gpi")
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output and message in result.stderr
+
+
+def test_eval_gpi_refuses_an_empty_library(logs: Path, tmp_path: Path) -> None:
+    source = _train(logs, "cpesfa-sac") if not (logs / "cpesfa-sac").exists() else None
+    path = source or logs / "cpesfa-sac" / "cpesfa-Reacher-v0_1" / "cpesfa-Reacher-v0.zip"
+    model = CPeSFASAC.load(path)
+    model._library_records = []
+    target = path.parent / "empty-library.zip"
+    model.save(target)
+    result = invoke("eval", target, "--gpi")
+    assert result.exit_code == 2 and "empty policy library" in result.stderr
