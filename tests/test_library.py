@@ -332,7 +332,8 @@ runner = CliRunner()
 TRAIN = [
     "train", "--env", "reacher", "--tasks", "1-2", "--steps-per-task", "60", "--eval-freq", "60",
     "--eval-episodes", "1", "--seed", "0", "--no-progress",
-    "-params", "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}", "learning_starts:30", "batch_size:16",
+    "-params", "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}",
+    "learning_starts:30", "batch_size:16",
 ]  # fmt: skip
 
 
