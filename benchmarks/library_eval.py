@@ -1,0 +1,149 @@
+"""What the policy library buys: forgetting, policy-level generalisation and the jumpstart, per run folder.
+
+For every run folder given (``cpesfa benchmark`` or ``cpesfa train`` output of an algorithm with a
+policy library: cpesfa-sac, cpesfa-discrete, sf-sac-gpi), from the final model and the task-end models
+``task_<k>_<EnvName>.zip``:
+
+* **forgetting**: the final model's score on every task of the schedule, acting with its current actor
+  and acting by GPI over its library (``cpesfa eval`` and ``cpesfa eval --gpi``);
+* **policy-level generalisation**: for each library policy i (trained for w_i), the final critic's
+  ``ψ(s0, a0, χ_i)ᵀ[w_i, 1]`` against the discounted return that policy i measures on w_i, and, beside
+  it, the same error of each task-end model's own critic for its own actor (what the critic knew when
+  the actor was current);
+* **jumpstart**: the score on task k+1 of the model at the end of task k, before any training on k+1,
+  with its actor and by GPI (zero-shot transfer).
+
+Scores are return / the env's upper bound. Every episode is deterministic, the first of each task
+seeded (``--seed``), as in ``cpesfa eval``. Prints a table (mean over runs, 95% bootstrap CI) and
+writes everything as JSON::
+
+    python benchmarks/library_eval.py bench/library/cpesfa-sac/* --json docs/results/library/cpesfa-sac.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+
+import sb3_cpesfa  # noqa: F401  (registers the environments)
+from sb3_cpesfa.experiment.algos import algo_of_saved_model
+from sb3_cpesfa.experiment.envs import resolve_env, set_env_task, upper_bound
+from sb3_cpesfa.experiment.evaluate import evaluate_model
+from sb3_cpesfa.experiment.folders import find_args_file, read_run_args
+from sb3_cpesfa.experiment.saved_models import read_saved_model
+from sb3_cpesfa.experiment.scores import summarise
+
+
+def _scores(path: Path, n_episodes: int, seed: int, gpi: bool, w: list[float] | None = None) -> list[float]:
+    result = evaluate_model(path, w=w, n_episodes=n_episodes, seed=seed, gpi=gpi)
+    return [float(task.score) for task in result.tasks if task.score is not None]
+
+
+def _own_critic_error(path: Path, w: list[float], n_episodes: int, seed: int) -> float:
+    """|Q(s0, a0) - discounted return| of a task-end model's own critic for its own actor on w."""
+    task = evaluate_model(path, w=w, n_episodes=n_episodes, seed=seed).tasks[0]
+    assert task.estimation_error is not None
+    return abs(float(task.estimation_error))
+
+
+def _library_errors(path: Path, env_id: str, n_episodes: int, seed: int) -> list[dict[str, float]]:
+    """Per library policy: the final critic's estimate at (s0, a0) and that policy's measured return."""
+    spec = algo_of_saved_model(read_saved_model(path))
+    model: Any = spec.algo_class.load(path, device="cpu")
+    env = resolve_env(env_id).make()
+    gamma = float(model.gamma)
+    out = []
+    try:
+        for i, entry in enumerate(model.policy_library):
+            w = np.asarray(entry.task, dtype=np.float64)
+            set_env_task(env, w)
+            estimates, returns = [], []
+            for episode in range(n_episodes):
+                obs, _ = env.reset(seed=seed if episode == 0 else None)
+                discounted, discount, done, step = 0.0, 1.0, False, 0
+                while not done:
+                    action, _ = model.library_predict(obs, i)
+                    if step == 0:
+                        estimates.append(float(model.library_q_values(obs[None], action[None], w=w)[0, i]))
+                    obs, reward, terminated, truncated, _ = env.step(action)
+                    discounted += discount * float(reward)
+                    discount *= gamma
+                    done, step = terminated or truncated, step + 1
+                returns.append(discounted)
+            estimate, measured = float(np.mean(estimates)), float(np.mean(returns))
+            out.append({"estimate": estimate, "discounted_return": measured, "error": abs(estimate - measured)})
+    finally:
+        env.close()
+    return out
+
+
+def evaluate_run(folder: Path, n_episodes: int, seed: int) -> dict[str, Any]:
+    """All measurements of one run folder (see the module docstring)."""
+    args_file = find_args_file(next(folder.glob("*.zip")))
+    assert args_file is not None, f"no args.yml in {folder}"
+    run = read_run_args(args_file)
+    env_name = run.env_id.replace("/", "-")
+    final = folder / f"{env_name}.zip"
+    weights = [list(w) for w in run.task_weights]
+    n_tasks = len(weights)
+    task_models = [folder / f"task_{k + 1}_{env_name}.zip" for k in range(n_tasks)]
+    env = resolve_env(run.env_id).make()
+    bounds = [upper_bound(env, np.asarray(w)) for w in weights]
+    env.close()
+    jump_actor, jump_gpi = [], []
+    for k in range(n_tasks - 1):
+        jump_actor.append(_scores(task_models[k], n_episodes, seed, gpi=False, w=weights[k + 1])[0])
+        jump_gpi.append(_scores(task_models[k], n_episodes, seed, gpi=True, w=weights[k + 1])[0])
+    return {
+        "folder": str(folder),
+        "algo": run.algo,
+        "env": run.env_id,
+        "tasks": list(run.task_ids),
+        "upper_bounds": bounds,
+        "final_actor": _scores(final, n_episodes, seed, gpi=False),
+        "final_gpi": _scores(final, n_episodes, seed, gpi=True),
+        "library": _library_errors(final, run.env_id, n_episodes, seed),
+        "own_critic_error": [
+            _own_critic_error(task_models[k], weights[k], n_episodes, seed) for k in range(n_tasks)
+        ],
+        "jumpstart_actor": jump_actor,
+        "jumpstart_gpi": jump_gpi,
+    }
+
+
+def _line(name: str, matrix: list[list[float]]) -> str:
+    stat = summarise(np.asarray(matrix))
+    ci = "" if stat.ci is None else f" [{stat.ci[0]:.3f}, {stat.ci[1]:.3f}]"
+    lowest = float(np.min(np.asarray(matrix).mean(axis=0)))
+    return f"  {name:<34} {stat.mean:7.3f}{ci}  (min over tasks {lowest:.3f}, {stat.runs} runs)"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="+", type=Path, help="Run folders.")
+    parser.add_argument("-n", "--n-episodes", type=int, default=5, help="Episodes per evaluation.")
+    parser.add_argument("--seed", type=int, default=0, help="Seed of each evaluation's first reset.")
+    parser.add_argument("--json", type=Path, help="Write the measurements here.")
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    runs = [evaluate_run(folder, args.n_episodes, args.seed) for folder in args.folders]
+    errors = [[entry["error"] for entry in run["library"]] for run in runs]
+    print(f"{runs[0]['algo']} on {runs[0]['env']}, tasks {runs[0]['tasks']}:")
+    print(_line("final model, current actor", [run["final_actor"] for run in runs]))
+    print(_line("final model, GPI", [run["final_gpi"] for run in runs]))
+    print(_line("jumpstart, actor of task k on k+1", [run["jumpstart_actor"] for run in runs]))
+    print(_line("jumpstart, GPI after task k on k+1", [run["jumpstart_gpi"] for run in runs]))
+    print(_line("|psi(s0,a0,chi_i)^T w_i - G_i| final", errors))
+    print(_line("|Q(s0,a0) - G| own critic at task end", [run["own_critic_error"] for run in runs]))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"n_episodes": args.n_episodes, "seed": args.seed, "runs": runs}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
