@@ -76,7 +76,9 @@ def _library_errors(path: Path, env_id: str, n_episodes: int, seed: int) -> list
                     done, step = terminated or truncated, step + 1
                 returns.append(discounted)
             estimate, measured = float(np.mean(estimates)), float(np.mean(returns))
-            out.append({"estimate": estimate, "discounted_return": measured, "error": abs(estimate - measured)})
+            out.append(
+                {"estimate": estimate, "discounted_return": measured, "error": abs(estimate - measured)}
+            )
     finally:
         env.close()
     return out
@@ -142,7 +144,9 @@ def main() -> None:
     print(_line("|Q(s0,a0) - G| own critic at task end", [run["own_critic_error"] for run in runs]))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"n_episodes": args.n_episodes, "seed": args.seed, "runs": runs}, indent=1))
+        args.json.write_text(
+            json.dumps({"n_episodes": args.n_episodes, "seed": args.seed, "runs": runs}, indent=1)
+        )
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
-__all__ = ["ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "check_library_options"]
+__all__ = ["ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "module_arrays"]
 
 
 @dataclass(frozen=True)
@@ -52,28 +52,6 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 def module_arrays(module: nn.Module) -> dict[str, np.ndarray]:
     """A module's state_dict as NumPy copies (what a library snapshot stores)."""
     return {name: t.detach().cpu().numpy().copy() for name, t in module.state_dict().items()}
-
-
-def check_library_options(
-    library_size: int,
-    library_snapshot_freq: int,
-    library_training: bool,
-    library_batch: int,
-    gpi_collect_steps: int,
-) -> None:
-    """
-    :raises ValueError: for an option of the wrong type or out of range, naming it.
-    """
-    for name, value, minimum in (
-        ("library_size", library_size, 0),
-        ("library_snapshot_freq", library_snapshot_freq, 0),
-        ("library_batch", library_batch, 1),
-        ("gpi_collect_steps", gpi_collect_steps, 0),
-    ):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-    if not isinstance(library_training, (bool, np.bool_)):
-        raise ValueError(f"library_training must be True or False, got {library_training!r}.")
 
 
 class _Method(nn.Module):
@@ -145,10 +123,21 @@ class PolicyLibraryMixin:
         library_batch: int,
         gpi_collect_steps: int,
     ) -> None:
-        """Validate and set the library options (called by the host's ``__init__``)."""
-        check_library_options(
-            library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
-        )
+        """
+        Validate and set the library options (called by the host's ``__init__``).
+
+        :raises ValueError: for an option of the wrong type or out of range, naming it.
+        """
+        for name, value, minimum in (
+            ("library_size", library_size, 0),
+            ("library_snapshot_freq", library_snapshot_freq, 0),
+            ("library_batch", library_batch, 1),
+            ("gpi_collect_steps", gpi_collect_steps, 0),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+                raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
+        if not isinstance(library_training, (bool, np.bool_)):
+            raise ValueError(f"library_training must be True or False, got {library_training!r}.")
         self.library_size = int(library_size)
         self.library_snapshot_freq = int(library_snapshot_freq)
         self.library_training = bool(library_training)
