@@ -1,4 +1,4 @@
-"""Cost of one gradient step: SB3 SAC, CPeSFASAC and its ``sf-sac`` ablation (no χπ), side by side.
+"""Cost of one gradient step: SB3 SAC, CPeSFASAC and its ``sf_sac`` ablation (no χπ), side by side.
 
 The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0), each filled with
 ``learning_starts`` plus 400 env steps, then ``model.train(--block)`` on each in turn, ``--blocks``
@@ -16,7 +16,7 @@ import argparse
 import torch as th
 from throughput import interleaved_seconds, make
 
-ALGOS = ("sac", "cpesfa-sac", "sf-sac")
+ALGOS = ("sac", "cpesfa_sac", "sf_sac")
 
 
 def main() -> None:

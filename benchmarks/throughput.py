@@ -33,17 +33,17 @@ import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import CPeSFASAC
 
 SIZES = {"net_arch": {"pi": [64, 64], "qf": [256, 256]}}
-ALGOS = ("sac", "cpesfa-sac")
+ALGOS = ("sac", "cpesfa_sac")
 COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.95, "learning_starts": 200}
 
 
 def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any]) -> SAC:
-    """Build a model (``sac``, ``cpesfa-sac`` or ``sf-sac``) with the identical sizes."""
+    """Build a model (``sac``, ``cpesfa_sac`` or ``sf_sac``) with the identical sizes."""
     env = gym.make("cpesfa/Reacher-v0")
     policy_kwargs = {**SIZES, "optimizer_kwargs": optimizer_kwargs}
     if algo == "sac":
         return SAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
-    if algo == "sf-sac":  # the ablation without a policy representation
+    if algo == "sf_sac":  # the ablation without a policy representation
         policy_kwargs["repr_dim"] = 0
     return CPeSFASAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
 
@@ -106,9 +106,9 @@ def main() -> None:
         run = steps_per_second(args.steps, args.block, seed=repeat, optimizer_kwargs=optimizer_kwargs)
         for algo in ALGOS:
             results[algo].append(run[algo])
-        ratios.append(run["cpesfa-sac"] / run["sac"])
+        ratios.append(run["cpesfa_sac"] / run["sac"])
         print(
-            f"run {repeat + 1}/{args.repeats}  SAC {run['sac']:6.1f}  CPeSFA-SAC {run['cpesfa-sac']:6.1f}"
+            f"run {repeat + 1}/{args.repeats}  SAC {run['sac']:6.1f}  CPeSFA-SAC {run['cpesfa_sac']:6.1f}"
             f" steps/s  ratio {ratios[-1]:.3f}",
             flush=True,
         )
@@ -125,7 +125,7 @@ def main() -> None:
     if args.json:
         record = {
             "runs": results,
-            "median": {"sac": sac, "cpesfa-sac": cpesfa},
+            "median": {"sac": sac, "cpesfa_sac": cpesfa},
             "ratio": ratio,
             "ratios": ratios,
             "block": args.block,

@@ -1,7 +1,7 @@
 """Short transfer benchmark: Reacher tasks 1 -> 2 -> 5 -> 4, variants of CPeSFA-SAC, several seeds.
 
-Variants: ``sf_loss`` vector / scalar / both with the OPR policy representation (cpesfa-sac), and
-``sf-sac`` (no policy representation, vector loss). For each (variant, seed) one ordinary
+Variants: ``sf_loss`` vector / scalar / both with the OPR policy representation (cpesfa_sac), and
+``sf_sac`` (no policy representation, vector loss). For each (variant, seed) one ordinary
 TaskScheduleCallback run; prints, per task, the mean over seeds of the final evaluation return and
 of the first evaluation after the switch to that task (the jumpstart), and writes the raw numbers
 as JSON. Runs go in parallel, one per worker process.
@@ -27,10 +27,10 @@ import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import CPeSFASAC, TaskScheduleCallback, tasks_from_spec
 
 VARIANTS: dict[str, dict[str, Any]] = {
-    "cpesfa-sac/vector": {"sf_loss": "vector"},
-    "cpesfa-sac/scalar": {"sf_loss": "scalar"},
-    "cpesfa-sac/both": {"sf_loss": "both"},
-    "sf-sac/vector": {"sf_loss": "vector", "policy_kwargs": {"repr_dim": 0}},
+    "cpesfa_sac/vector": {"sf_loss": "vector"},
+    "cpesfa_sac/scalar": {"sf_loss": "scalar"},
+    "cpesfa_sac/both": {"sf_loss": "both"},
+    "sf_sac/vector": {"sf_loss": "vector", "policy_kwargs": {"repr_dim": 0}},
 }
 
 

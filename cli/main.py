@@ -112,7 +112,7 @@ def _check_resume_options(ctx: typer.Context) -> None:
 @app.command(cls=ZooCommand)
 def train(
     ctx: typer.Context,
-    algo: Annotated[str, typer.Option("--algo", help="Algorithm (see `cpesfa list`).")] = "cpesfa-sac",
+    algo: Annotated[str, typer.Option("--algo", help="Algorithm (see `cpesfa list`).")] = "cpesfa_sac",
     env: Annotated[str, typer.Option("--env", help="Env alias or Gymnasium/MO-Gymnasium id.")] = "reacher",
     tasks: Annotated[
         str | None,
@@ -363,7 +363,7 @@ def evaluate(
 def benchmark(
     ctx: typer.Context,
     env: Annotated[str, typer.Option("--env", help="Env alias or id.")],
-    algos: Annotated[str, typer.Option("--algos", help="Comma-separated algorithms, e.g. cpesfa-sac,sac.")],
+    algos: Annotated[str, typer.Option("--algos", help="Comma-separated algorithms, e.g. cpesfa_sac,sac.")],
     seeds: Annotated[int, typer.Option("--seeds", help="Seeds per algorithm (0 .. N-1).")] = 3,
     tasks: Annotated[
         str | None, typer.Option("--tasks", help="Task ids, e.g. 1-9.", show_default="all")

@@ -25,7 +25,7 @@ ENV = "cpesfa-Reacher-v0"
 TINY_NETS = "policy_kwargs:{net_arch:[16]}"
 #: Two algorithms x two seeds, 2 tasks of 60 steps: a few seconds per job.
 TINY = [
-    "--env", "reacher", "--algos", "cpesfa-sac,sac", "--seeds", "2", "--tasks", "1-2",
+    "--env", "reacher", "--algos", "cpesfa_sac,sac", "--seeds", "2", "--tasks", "1-2",
     "--steps-per-task", "60", "--eval-episodes", "1", "-j", "2",
     "-params", TINY_NETS, "learning_starts:20", "batch_size:16",
 ]  # fmt: skip
@@ -38,7 +38,7 @@ def invoke(*args: str | os.PathLike[str]) -> Result:
 def tiny_options(log_folder: Path, **changes: object) -> BenchmarkOptions:
     options = BenchmarkOptions(
         env="reacher",
-        algos=["cpesfa-sac"],
+        algos=["cpesfa_sac"],
         seeds=1,
         tasks="1-2",
         steps_per_task=60,
@@ -58,7 +58,7 @@ def benchmark_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_every_algorithm_and_seed_is_an_ordinary_run_folder(benchmark_folder: Path) -> None:
-    for algo in ("cpesfa-sac", "sac"):
+    for algo in ("cpesfa_sac", "sac"):
         for seed in (0, 1):
             folder = benchmark_folder / algo / f"{ENV}_{seed + 1}"
             assert (folder / f"{ENV}.zip").is_file()
@@ -89,7 +89,7 @@ def test_the_report_names_the_benchmark_command_and_its_wall_time(
     result = invoke("report", benchmark_folder, "-o", tmp_path)
     assert result.exit_code == 0, result.output
     text = (tmp_path / "report.md").read_text()
-    assert "- Made by: `cpesfa benchmark --env reacher --algos cpesfa-sac,sac" in text
+    assert "- Made by: `cpesfa benchmark --env reacher --algos cpesfa_sac,sac" in text
     assert "- Wall time: " in text and "(2 jobs at once)" in text
 
 

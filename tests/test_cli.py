@@ -52,7 +52,7 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     logs = tmp_path_factory.mktemp("logs")
     result = invoke("train", *TINY_TRAIN, "-f", logs)
     assert result.exit_code == 0, result.output
-    folder = logs / "cpesfa-sac" / f"{ENV}_1"
+    folder = logs / "cpesfa_sac" / f"{ENV}_1"
     assert f"Run folder: {folder}" in result.stdout
     return folder
 
@@ -70,7 +70,7 @@ def test_train_writes_an_rl_zoo_run_folder(run_folder: Path) -> None:
         f"{ENV}/command.txt",
     }
     args = yaml.safe_load((run_folder / ENV / "args.yml").read_text())
-    assert args["algo"] == "cpesfa-sac" and args["env"] == "cpesfa/Reacher-v0"
+    assert args["algo"] == "cpesfa_sac" and args["env"] == "cpesfa/Reacher-v0"
     assert args["tasks"] == [1, 2] and args["task_weights"] == [[1, 0, 0, 0], [0, 1, 0, 0]]
     assert args["steps_per_task"] == 100 and args["seed"] == 0
     config = yaml.safe_load((run_folder / ENV / "config.yml").read_text())
@@ -100,7 +100,7 @@ def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
     result = invoke("eval", run_folder / f"{ENV}.zip", "-n", "2", "--json")
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
-    assert data["algo"] == "cpesfa-sac" and data["gamma"] == 0.95
+    assert data["algo"] == "cpesfa_sac" and data["gamma"] == 0.95
     assert [row["task_id"] for row in data["tasks"]] == [1, 2]
     for row in data["tasks"]:
         assert len(row["returns"]) == len(row["value_estimates"]) == 2
@@ -139,7 +139,7 @@ def test_params_takes_several_values_as_in_rl_zoo3() -> None:
 def test_list_shows_envs_algorithms_and_task_tables() -> None:
     result = invoke("list")
     assert result.exit_code == 0, result.output
-    for text in ("cpesfa/Reacher-v0", "point-maze", "cpesfa-sac", "sf-sac", "sac-relabel", "[-0.25, 0.25"):
+    for text in ("cpesfa/Reacher-v0", "point-maze", "cpesfa_sac", "sf_sac", "sac_relabel", "[-0.25, 0.25"):
         assert text in result.stdout
 
 
@@ -147,7 +147,7 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
     ("args", "message"),
     [
         (["--env", "reachr"], "Did you mean 'reacher'"),
-        (["--algo", "cpesfa-sak"], "Did you mean 'cpesfa-sac'"),
+        (["--algo", "cpesfa-sak"], "Did you mean 'cpesfa_sac'"),
         (["--tasks", "1-12"], "out of range"),
         (["--tasks", "4-2"], "Reversed range"),
         (["--tasks", "one"], "Malformed task spec"),
@@ -160,12 +160,12 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["-params", "lerning_rate:0.1"], "Did you mean 'learning_rate'"),
         (["-params", "policy_kwargs:{foo:1}"], "policy_kwargs.foo"),
         (["-params", "gamma"], "write key:value"),
-        (["--algo", "sf-sac", "-params", "policy_kwargs:{repr_dim:8}"], "fixes policy_kwargs.repr_dim"),
+        (["--algo", "sf_sac", "-params", "policy_kwargs:{repr_dim:8}"], "fixes policy_kwargs.repr_dim"),
         (["--algo", "sac", "--env", "grid-world"], "does not support the Discrete action space"),
         (["--env", "CartPole-v1"], "not a successor-feature task env"),
         (["-conf", "missing.yml"], "Config file not found"),
         (["-n", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
-        (["-params", "buffer_size:many"], "Cannot build cpesfa-sac"),
+        (["-params", "buffer_size:many"], "Cannot build cpesfa_sac"),
         (["--num-threads", "0"], "--num-threads must be"),
         (["--device", "gpu0"], "Bad --device"),
     ],
@@ -198,7 +198,7 @@ def test_bad_eval_input_exits_2(run_folder: Path, tmp_path: Path) -> None:
     with zipfile.ZipFile(tmp_path / "other.zip", "w") as archive:
         archive.writestr("data", json.dumps({"policy_class": {"__module__": "somewhere.else"}}))
     assert_bad_input(invoke("eval", tmp_path / "other.zip", "--env", "reacher"), "not saved by a supported")
-    assert_bad_input(invoke("eval", model, "--algo", "sac"), "holds a cpesfa-sac model, not sac")
+    assert_bad_input(invoke("eval", model, "--algo", "sac"), "holds a cpesfa_sac model, not sac")
     assert_bad_input(invoke("eval", model, "--tasks", "1", "--w", "1,0,0,0"), "not both")
     assert_bad_input(invoke("eval", model, "--w", "1,0"), "--w must be 4")
     assert_bad_input(invoke("eval", model, "-n", "0"), "--n-episodes must be")
@@ -229,11 +229,11 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
     tiny = [arg for arg in TINY_TRAIN if arg != "--no-progress"]
     tiny[tiny.index(TINY_NETS)] = "policy_kwargs:{net_arch:[16]}"  # plain SAC has no repr_dim
     train = subprocess.run(
-        [script, "train", "--algo", "sac-relabel", *tiny, "--progress", "--num-threads", "1", "-f", logs],
+        [script, "train", "--algo", "sac_relabel", *tiny, "--progress", "--num-threads", "1", "-f", logs],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert train.returncode == 0, train.stderr
-    folder = logs / "sac-relabel" / f"{ENV}_1"
+    folder = logs / "sac_relabel" / f"{ENV}_1"
     assert (folder / f"{ENV}.zip").is_file() and (folder / ENV / "args.yml").is_file()
     evaluation = subprocess.run(
         [script, "eval", str(folder / f"{ENV}.zip"), "-n", "1", "--json"],
@@ -241,7 +241,7 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
     )  # fmt: skip
     assert evaluation.returncode == 0, evaluation.stderr
     data = json.loads(evaluation.stdout)
-    assert data["algo"] == "sac-relabel" and len(data["tasks"]) == 2
+    assert data["algo"] == "sac_relabel" and len(data["tasks"]) == 2
     bad = subprocess.run(
         [script, "train", "--env", "nope", "-f", str(tmp_path / "bad")],
         capture_output=True, text=True, timeout=300, check=False,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,7 @@ from sb3_cpesfa.experiment.config import (
     default_config_dir,
     parse_hyperparams,
     read_config_file,
+    run_settings,
     valid_keys,
 )
 from sb3_cpesfa.experiment.envs import ENV_ALIASES, env_name, mo_gymnasium_available
@@ -37,7 +39,7 @@ from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.schedule import parse_weights, resolve_tasks
 from sb3_cpesfa.tasks import task_table
 
-CONTINUOUS_ALGOS = ("cpesfa-sac", "sf-sac", "sac", "sac-relabel")
+CONTINUOUS_ALGOS = ("cpesfa_sac", "sf_sac", "sac", "sac_relabel")
 TINY = ["policy_kwargs:{net_arch:[16]}", "buffer_size:1000"]
 
 # --- algorithms ---------------------------------------------------------------------------------
@@ -45,16 +47,16 @@ TINY = ["policy_kwargs:{net_arch:[16]}", "buffer_size:1000"]
 
 def test_registry_names_classes_and_action_spaces() -> None:
     assert set(CONTINUOUS_ALGOS) <= set(ALGOS)
-    assert get_algo("cpesfa-sac").algo_class is CPeSFASAC
-    assert get_algo("sf-sac").algo_class is CPeSFASAC
-    assert get_algo("sac").algo_class is SAC and get_algo("sac-relabel").algo_class is SAC
+    assert get_algo("cpesfa_sac").algo_class is CPeSFASAC
+    assert get_algo("sf_sac").algo_class is CPeSFASAC
+    assert get_algo("sac").algo_class is SAC and get_algo("sac_relabel").algo_class is SAC
     for name in CONTINUOUS_ALGOS:
         assert get_algo(name).supports(spaces.Box(-1, 1, (2,)))
         assert not get_algo(name).supports(spaces.Discrete(4))
 
 
 def test_unknown_algorithm_suggests_the_closest() -> None:
-    with pytest.raises(ConfigError, match="Did you mean 'cpesfa-sac'"):
+    with pytest.raises(ConfigError, match="Did you mean 'cpesfa_sac'"):
         get_algo("cpesfa-sak")
 
 
@@ -73,10 +75,10 @@ def test_prepare_builds_each_algorithm_and_writes_nothing(algo: str, tmp_path: P
     model = exp.model
     assert isinstance(model, get_algo(algo).algo_class)
     assert model.gamma == 0.95 and model.learning_rate == 0.001 and model.batch_size == 128  # Table 2
-    if algo in ("cpesfa-sac", "sf-sac"):
+    if algo in ("cpesfa_sac", "sf_sac"):
         assert isinstance(model, CPeSFASAC)
-        assert model.policy.repr_dim == (0 if algo == "sf-sac" else 16)
-    elif algo == "sac-relabel":
+        assert model.policy.repr_dim == (0 if algo == "sf_sac" else 16)
+    elif algo == "sac_relabel":
         assert isinstance(model.replay_buffer, PhiReplayBuffer) and model.replay_buffer.feature_dim == 4
     else:
         assert type(model.replay_buffer) is ReplayBuffer
@@ -192,11 +194,15 @@ def test_zoo_configs_hold_the_papers_table_2() -> None:
                 config["gamma"] == gamma and config["learning_rate"] == 0.001 and config["batch_size"] == 128
             )
             assert config["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "qf": [256, 256]}
-            assert {"steps_per_task", "eval_freq", "eval_episodes"} <= set(data[env_id])
-            if algo == "cpesfa-sac":
+            # rl-zoo3's format: n_timesteps and policy, no run settings (rl_zoo3 would pass them on)
+            assert not {"steps_per_task", "eval_freq", "eval_episodes"} & set(data[env_id])
+            assert data[env_id]["policy"] == "MlpPolicy"
+            assert config["steps_per_task"] == run_settings(env_id)["steps_per_task"]
+            assert "n_timesteps" not in config and "callback" not in config
+            if algo == "cpesfa_sac":
                 assert config["policy_kwargs"]["repr_dim"] == repr_dim
                 assert config["policy_kwargs"]["encoder_arch"] == [32, 32]
-            if algo == "sf-sac":
+            if algo == "sf_sac":
                 assert config["policy_kwargs"]["repr_dim"] == 0
             env = resolve_env(env_id).make()
             assert isinstance(env.action_space, spaces.Box)  # continuous algorithms, continuous envs
@@ -205,7 +211,7 @@ def test_zoo_configs_hold_the_papers_table_2() -> None:
 
 def test_overrides_beat_the_zoo_config() -> None:
     config = resolve_config(
-        get_algo("cpesfa-sac"), "cpesfa/Reacher-v0", overrides=["gamma:0.5", "steps_per_task:7"]
+        get_algo("cpesfa_sac"), "cpesfa/Reacher-v0", overrides=["gamma:0.5", "steps_per_task:7"]
     )
     assert config.hyperparams["gamma"] == 0.5 and config.run_setting("steps_per_task") == 7
     assert config.hyperparams["policy_kwargs"]["repr_dim"] == 16
@@ -218,7 +224,7 @@ def test_env_without_entry_gets_the_algorithm_defaults() -> None:
 
 
 def test_unknown_and_reserved_keys(tmp_path: Path) -> None:
-    algo = get_algo("cpesfa-sac")
+    algo = get_algo("cpesfa_sac")
     assert {"learning_rate", "sf_loss", "buffer_size", "steps_per_task"} <= valid_keys(algo)
     with pytest.raises(ConfigError, match=r"'lerning_rate'.*Did you mean 'learning_rate'.*Valid keys"):
         resolve_config(algo, "cpesfa/Reacher-v0", overrides=["lerning_rate:0.1"])
@@ -229,7 +235,7 @@ def test_unknown_and_reserved_keys(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="sf_loss"):  # only CPeSFASAC has it
         resolve_config(get_algo("sac"), "cpesfa/Reacher-v0", overrides=["sf_loss:vector"])
     with pytest.raises(ConfigError, match=r"fixes policy_kwargs\.repr_dim"):
-        resolve_config(get_algo("sf-sac"), "cpesfa/Reacher-v0", overrides=["policy_kwargs:{repr_dim:8}"])
+        resolve_config(get_algo("sf_sac"), "cpesfa/Reacher-v0", overrides=["policy_kwargs:{repr_dim:8}"])
     bad = tmp_path / "bad.yml"
     bad.write_text("cpesfa/Reacher-v0:\n  gama: 0.9\n")
     with pytest.raises(ConfigError, match=r"'gama'.*bad\.yml"):
@@ -302,7 +308,7 @@ def test_bad_model_files(tmp_path: Path) -> None:
 # --- value estimates ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("algo", ["cpesfa-sac", "sac"])
+@pytest.mark.parametrize("algo", ["cpesfa_sac", "sac"])
 def test_value_estimate_is_the_min_over_critic_heads(algo: str, tmp_path: Path) -> None:
     model = prepare(TrainOptions(algo=algo, tasks="1", seed=0, log_folder=tmp_path, hyperparams=TINY)).model
     obs = model.observation_space.sample()
@@ -316,3 +322,23 @@ def test_value_estimate_is_the_min_over_critic_heads(algo: str, tmp_path: Path) 
             heads = model.critic(obs_tensor, th.as_tensor(action[None]))  # Reacher's actions are in [-1, 1]
         expected = min(float(q) for q in heads)
     assert value_estimate(model, obs, action, w) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_a_known_env_without_packaged_hyperparameters_is_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """No silent fallback to the algorithm's defaults for the package's own envs."""
+    import sb3_cpesfa.experiment.config as config_module
+    from sb3_cpesfa.experiment.run import TrainOptions, prepare
+
+    folder = tmp_path / "zoo_configs"
+    folder.mkdir()
+    shutil.copy(default_config_dir() / "run_settings.yml", folder)
+    monkeypatch.setattr(config_module, "default_config_dir", lambda: folder)
+    options = TrainOptions(env="reacher", tasks="1", steps_per_task=10, log_folder=tmp_path / "logs")
+    with pytest.raises(ConfigError, match=r"cpesfa_sac\.yml is missing: the installation .* is incomplete"):
+        prepare(options)
+    (folder / "cpesfa_sac.yml").write_text("cpesfa/PointMaze-v0:\n  gamma: 0.9\n")
+    with pytest.raises(ConfigError, match=r"No cpesfa_sac hyperparameters for cpesfa/Reacher-v0"):
+        prepare(options)
+    assert not (tmp_path / "logs").exists()

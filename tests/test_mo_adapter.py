@@ -1,4 +1,4 @@
-"""The MO-Gymnasium adapter: a vector-reward env as an SF task env (DESIGN §2)."""
+"""The MO-Gymnasium adapter: a vector-reward env as an SF task env (the SF task contract, docs/tasks.md)."""
 
 import gymnasium as gym
 import numpy as np
@@ -136,3 +136,34 @@ class _MatrixRewardEnv(gym.Env):
 def test_rejects_non_vector_reward_space():
     with pytest.raises(TypeError, match="1-D"):
         MOTaskWrapper(_MatrixRewardEnv())
+
+
+def test_make_vec_env_with_the_wrapper_class():
+    """SB3 puts Monitor around the env before wrapper_class: the Monitor must see the scalar reward."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.monitor import Monitor
+
+    vec_env = make_vec_env(MO_ID, n_envs=2, seed=0, wrapper_class=MOTaskWrapper)
+    vec_env.env_method("set_task", W)
+    vec_env.reset()
+    for _ in range(60):  # past the end of the first episodes (50 steps)
+        _, rewards, _, infos = vec_env.step(np.array([vec_env.action_space.sample() for _ in range(2)]))
+        for i in range(2):
+            assert rewards[i] == pytest.approx(float(infos[i]["phi"] @ W), abs=1e-5)
+    monitor = vec_env.envs[0].env
+    assert isinstance(monitor, Monitor)
+    assert monitor.get_episode_rewards() and all(isinstance(r, float) for r in monitor.get_episode_rewards())
+    np.testing.assert_array_equal(vec_env.get_attr("task")[0], W)
+    np.testing.assert_array_equal(vec_env.envs[0].get_wrapper_attr("task"), W)
+    vec_env.close()
+
+
+def test_wrapper_inside_monitor_as_before():
+    """Monitor outside the wrapper (the package's own order) still works."""
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(MOTaskWrapper(mo_gymnasium.make(MO_ID), task=W))
+    env.reset(seed=0)
+    _, reward, *_, info = env.step(env.action_space.sample())
+    assert reward == float(info["phi"] @ W)
+    env.close()

@@ -1,4 +1,4 @@
-"""The Reacher SF task envs ``cpesfa/Reacher-v0`` and ``cpesfa/ReacherDiscrete-v0`` (DESIGN §2-3)."""
+"""The Reacher SF task envs ``cpesfa/Reacher-v0`` and ``cpesfa/ReacherDiscrete-v0`` (docs/tasks.md)."""
 
 import warnings
 
@@ -21,7 +21,7 @@ DISCRETE = "cpesfa/ReacherDiscrete-v0"
 ENV_IDS = [CONTINUOUS, DISCRETE]
 HORIZON = 50
 TASKS = task_table("reacher")
-# The four fixed targets of DESIGN §3, written out here independently of the package's constant.
+# The four fixed targets of docs/tasks.md, written out here independently of the package's constant.
 TARGETS = np.array([[0.0, 0.14], [0.14, 0.0], [-0.14, 0.0], [0.0, -0.14]])
 # Link lengths of Gymnasium's reacher.xml: shoulder -> elbow, elbow -> fingertip.
 L1, L2 = 0.1, 0.11

@@ -25,7 +25,7 @@ LINE = "reliability_envs:ReliableLine-v0"
 NAN_LINE = "reliability_envs:NaNLine-v0"  # φ is NaN at step 120
 #: 600 steps of one task; evaluations every 200 steps.
 TINY = [
-    "--algo", "cpesfa-sac", "--w", "1,0", "--steps-per-task", "600", "--eval-freq", "200",
+    "--algo", "cpesfa_sac", "--w", "1,0", "--steps-per-task", "600", "--eval-freq", "200",
     "--eval-episodes", "2", "--seed", "0", "--no-progress", "--num-threads", "1",
     "-params", "policy_kwargs:{net_arch:[16],repr_dim:4}", "learning_starts:50", "batch_size:32",
 ]  # fmt: skip
@@ -120,7 +120,7 @@ def test_save_freq_keeps_the_last_k_checkpoints(tmp_path: Path) -> None:
         "train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3", cwd=tmp_path
     )
     assert result.returncode == 0, result.stderr
-    folder = tmp_path / "logs" / "cpesfa-sac" / "ReliableLine-v0_1"
+    folder = tmp_path / "logs" / "cpesfa_sac" / "ReliableLine-v0_1"
     assert [c.steps for c in list_checkpoints(folder)] == [400, 500, 600]
     assert sorted(p.name for p in folder.glob("rl_model_replay_buffer_*")) == [
         f"rl_model_replay_buffer_{n}_steps.pkl" for n in (400, 500, 600)
@@ -136,9 +136,9 @@ def test_a_nan_phi_stops_training_with_exit_1_and_saves_nothing_after(tmp_path: 
     assert result.returncode == 1, result.stderr
     assert "Traceback" not in result.stderr
     assert "Non-finite" in result.stderr and "at step 120" in result.stderr
-    folder = tmp_path / "logs" / "cpesfa-sac" / "NaNLine-v0_1"
+    folder = tmp_path / "logs" / "cpesfa_sac" / "NaNLine-v0_1"
     assert (
-        f"Last good checkpoint: {Path('logs/cpesfa-sac/NaNLine-v0_1/rl_model_100_steps.zip')}"
+        f"Last good checkpoint: {Path('logs/cpesfa_sac/NaNLine-v0_1/rl_model_100_steps.zip')}"
         in result.stderr
     )
     assert [c.steps for c in list_checkpoints(folder)] == [50, 100]  # none at or after the NaN
@@ -169,7 +169,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     for proc in procs:
         _, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
-    return cwd / "logs" / "cpesfa-sac"
+    return cwd / "logs" / "cpesfa_sac"
 
 
 def test_same_seed_gives_identical_evaluations(reference: Path) -> None:
@@ -180,12 +180,12 @@ def test_same_seed_gives_identical_evaluations(reference: Path) -> None:
 
 
 def test_sigint_saves_a_checkpoint_and_resume_finishes_the_run(tmp_path: Path, reference: Path) -> None:
-    folder = tmp_path / "logs" / "cpesfa-sac" / "ReliableLine-v0_1"
+    folder = tmp_path / "logs" / "cpesfa_sac" / "ReliableLine-v0_1"
     proc = start("train", "--env", LINE, *TINY, cwd=tmp_path)
     interrupt_after_rows(proc, folder, 4, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert f"Resume with: cpesfa train --resume {Path('logs/cpesfa-sac/ReliableLine-v0_1')}" in err
+    assert f"Resume with: cpesfa train --resume {Path('logs/cpesfa_sac/ReliableLine-v0_1')}" in err
     checkpoint = latest_checkpoint(folder)
     assert checkpoint is not None and 80 <= checkpoint.steps < 600 and checkpoint.buffer_path is not None
     assert not (folder / "ReliableLine-v0.zip").exists()
@@ -207,7 +207,7 @@ def test_sigint_saves_a_checkpoint_and_resume_finishes_the_run(tmp_path: Path, r
 
 
 def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
-    folder = tmp_path / "logs" / "cpesfa-sac" / "ReliableLine-v0_1"
+    folder = tmp_path / "logs" / "cpesfa_sac" / "ReliableLine-v0_1"
     proc = start("train", "--env", LINE, *TINY, cwd=tmp_path)
     interrupt_after_rows(proc, folder, 3, signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
@@ -218,7 +218,7 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
 
 
 def test_a_second_sigint_stops_at_once_and_leaves_valid_checkpoints(tmp_path: Path) -> None:
-    folder = tmp_path / "logs" / "cpesfa-sac" / "ReliableLine-v0_1"
+    folder = tmp_path / "logs" / "cpesfa_sac" / "ReliableLine-v0_1"
     proc = start("train", "--env", LINE, *TINY, "--save-freq", "20", cwd=tmp_path)
     interrupt_after_rows(proc, folder, 3, signal.SIGINT)
     time.sleep(0.01)
@@ -244,7 +244,7 @@ def test_resume_continues_at_the_step_and_task_of_the_checkpoint(tmp_path: Path)
     from sb3_cpesfa.experiment.run import TrainOptions, prepare_resume, resume_options, run, train
 
     options = TrainOptions(
-        algo="cpesfa-sac",
+        algo="cpesfa_sac",
         env="reacher",
         tasks="1-2",
         steps_per_task=100,

@@ -43,8 +43,8 @@ TINY = [
 ]  # fmt: skip
 TINY_CPESFA = "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}"
 THROUGHPUT = {
-    "runs": {"sac": [300.0, 310.0, 305.0], "cpesfa-sac": [150.0, 155.0, 149.0]},
-    "median": {"sac": 305.0, "cpesfa-sac": 150.0},
+    "runs": {"sac": [300.0, 310.0, 305.0], "cpesfa_sac": [150.0, 155.0, 149.0]},
+    "median": {"sac": 305.0, "cpesfa_sac": 150.0},
     "ratio": 150.0 / 305.0,
     "threads": 1,
     "steps": 2000,
@@ -193,8 +193,8 @@ def test_throughput_file_is_checked(tmp_path: Path) -> None:
 def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("logs")
     for algo, seed, eval_freq, nets in [
-        ("cpesfa-sac", "0", "10", TINY_CPESFA),
-        ("cpesfa-sac", "1", "50", TINY_CPESFA),  # no evaluation in the first 10%: the fallback
+        ("cpesfa_sac", "0", "10", TINY_CPESFA),
+        ("cpesfa_sac", "1", "50", TINY_CPESFA),  # no evaluation in the first 10%: the fallback
         ("sac", "0", "10", "policy_kwargs:{net_arch:[16]}"),
     ]:
         result = invoke(
@@ -215,11 +215,11 @@ def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> 
     throughput.write_text(json.dumps(THROUGHPUT))
     result = invoke("report", logs, "-o", out, "--throughput", throughput)
     assert result.exit_code == 0, result.output
-    assert "cpesfa-sac" in result.stdout and "Wrote:" in result.stdout
+    assert "cpesfa_sac" in result.stdout and "Wrote:" in result.stdout
     assert f"Warning: skipped {logs / 'sac' / f'{ENV}_2'}: unfinished" in result.stderr
     text = (out / "report.md").read_text()
     assert "| " + " | ".join(METRICS_HEADER) + " |" in text
-    assert "| cpesfa-sac | 2 |" in text and "| sac | 1 |" in text and "[n/a]" in text
+    assert "| cpesfa_sac | 2 |" in text and "| sac | 1 |" in text and "[n/a]" in text
     assert "| algorithm | task 1 | task 2 |" in text and JUMPSTART_FALLBACK_NOTE in text
     assert "## Throughput" in text and "python benchmarks/throughput.py" in text
     assert "## Skipped runs" in text and f"{ENV}_2" in text
@@ -230,7 +230,7 @@ def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> 
     summary = json.loads((out / "summary.json").read_text())
     (group,) = summary["groups"]
     assert group["env_id"] == "cpesfa/Reacher-v0" and group["upper_bounds"] == [50.0, 50.0]
-    cpesfa = group["algorithms"]["cpesfa-sac"]
+    cpesfa = group["algorithms"]["cpesfa_sac"]
     assert (
         cpesfa["runs"] == 2 and cpesfa["seeds"] == [0, 1] and cpesfa["jumpstart"]["first_evaluation_fallback"]
     )

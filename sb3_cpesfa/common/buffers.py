@@ -29,7 +29,7 @@ class PhiReplayBuffer(ReplayBuffer):
     """
     SB3's :class:`~stable_baselines3.common.buffers.ReplayBuffer` that also stores ``info["phi"]`` of
     every transition and, at sampling time, recomputes the rewards as ``phi @ w`` for its *current*
-    task ``w``: after a task switch all old data serves the new task (DESIGN §4, "Replay").
+    task ``w``: after a task switch all old data serves the new task (docs/algorithm.md).
 
     Rewards are not normalised by a ``VecNormalize`` env (they are recomputed from φ).
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
@@ -31,6 +31,13 @@ class TaskScheduleCallback(BaseCallback):
     :func:`~stable_baselines3.common.evaluation.evaluate_policy`. Evaluations are written to
     ``log_path/evaluations.npz`` in rl-zoo3's format (``timesteps``, ``results``, ``ep_lengths``)
     plus ``tasks`` (the schedule position of each evaluation, 0-based) and ``task_weights``.
+
+    Any other callback of the same ``learn()`` that holds an ``eval_env`` of SF task envs (SB3's
+    :class:`~stable_baselines3.common.callbacks.EvalCallback`, rl-zoo3's, ...) follows the schedule too:
+    its eval env is switched with the task, and its ``best_mean_reward`` starts again at ``-inf``, so
+    its scores and its ``best_model.zip`` are for the task being trained (the best model of the latest
+    task). Such a callback evaluates a task's end before the switch whichever side of this callback it
+    is in the callback list: one placed after it is switched only once the step's callbacks have run.
 
     The schedule position is stored on the model (``model.task_schedule``), so a saved model that is
     loaded and given the same schedule continues where it stopped.
@@ -93,6 +100,9 @@ class TaskScheduleCallback(BaseCallback):
         self.evaluations_results: list[list[float]] = []
         self.evaluations_length: list[list[int]] = []
         self.evaluations_tasks: list[int] = []
+        #: Other callbacks holding an eval env that follow the schedule: (callback, runs before this one).
+        self.followers: list[tuple[BaseCallback, bool]] = []
+        self._pending_followers: np.ndarray | None = None
 
     @property
     def n_tasks(self) -> int:
@@ -156,15 +166,49 @@ class TaskScheduleCallback(BaseCallback):
             self.evaluations_length = data["ep_lengths"][keep].tolist()
             self.evaluations_tasks = data["tasks"][keep].tolist()
 
+    def _on_training_start(self) -> None:
+        # learn()'s locals hold the callback list this callback is part of: find the eval envs in it.
+        self.followers = []
+        before = True
+        for callback in _walk_callbacks(self.locals.get("callback")):
+            if callback is self:
+                before = False
+            elif _follows_tasks(callback):
+                self.followers.append((callback, before))
+        self._set_followers(self.current_task, [callback for callback, _ in self.followers], reset_best=False)
+
+    @staticmethod
+    def _set_followers(
+        weights: np.ndarray, callbacks: Sequence[BaseCallback], reset_best: bool = True
+    ) -> None:
+        for callback in callbacks:
+            callback.eval_env.env_method("set_task", weights)  # type: ignore[attr-defined]
+            if reset_best and hasattr(callback, "best_mean_reward"):
+                callback.best_mean_reward = -np.inf
+
+    def _apply_pending_followers(self) -> None:
+        if self._pending_followers is not None:
+            after = [callback for callback, before in self.followers if not before]
+            self._set_followers(self._pending_followers, after)
+            self._pending_followers = None
+
     def _switch_to(self, index: int) -> None:
         self.task_index = index
         weights = apply_task(self.model, self.tasks[index])
         if self.eval_env is not None:
             self.eval_env.env_method("set_task", weights)
+        # Callbacks before this one have run for this step; those after it still evaluate the task that
+        # ends here, and switch when the step's callbacks are done.
+        self._set_followers(weights, [callback for callback, before in self.followers if before])
+        self._pending_followers = weights if any(not before for _, before in self.followers) else None
         if self.verbose >= 1:
             print(f"Task {index + 1}/{self.n_tasks}: w = {format_task(weights)} at step {self.num_timesteps}")
 
+    def _on_rollout_end(self) -> None:
+        self._apply_pending_followers()
+
     def _on_step(self) -> bool:
+        self._apply_pending_followers()
         elapsed = self.num_timesteps - self.start_timestep
         if self.eval_freq > 0 and self.eval_env is not None and elapsed % self.eval_freq == 0:
             self.evaluate()
@@ -225,3 +269,27 @@ class TaskScheduleCallback(BaseCallback):
             tasks=tasks,
             task_weights=self.tasks[tasks] if len(tasks) else np.zeros((0, self.tasks.shape[1])),
         )
+
+
+def _walk_callbacks(callback: object) -> Iterator[BaseCallback]:
+    """A callback and the callbacks inside it (list members, event callbacks' children), in call order."""
+    if not isinstance(callback, BaseCallback):
+        return
+    yield callback
+    if isinstance(callback, CallbackList):
+        for child in callback.callbacks:
+            yield from _walk_callbacks(child)
+    for name in ("callback", "callback_on_new_best"):
+        yield from _walk_callbacks(getattr(callback, name, None))
+
+
+def _follows_tasks(callback: BaseCallback) -> bool:
+    """Whether a callback holds an eval env of SF task envs (it has ``set_task``)."""
+    env = getattr(callback, "eval_env", None)
+    if not isinstance(env, VecEnv):
+        return False
+    try:
+        env.get_attr("set_task")
+    except AttributeError:
+        return False
+    return True

@@ -1,4 +1,4 @@
-"""Successor-feature TD targets and losses shared by the algorithms (DESIGN §4, "Targets" and "Loss")."""
+"""Successor-feature TD targets and losses shared by the algorithms (docs/algorithm.md)."""
 
 from __future__ import annotations
 
@@ -41,7 +41,7 @@ def soft_sf_target(
     ent_coef: th.Tensor,
 ) -> th.Tensor:
     """
-    Soft TD target of ψ ∈ R^(d+1) (DESIGN §4):
+    Soft TD target of ψ ∈ R^(d+1) (docs/algorithm.md):
     ``y = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π(a'|s'))]``, so that ``yᵀ[w, 1]`` is
     SAC's soft TD target. For discrete SAC pass the expectations over a' ~ π(·|s') of ψ' and log π.
 

@@ -111,7 +111,7 @@ class SFOffPolicyMixin(SFTaskModelMixin):
 
 class SoftSFMixin(SFOffPolicyMixin):
     """
-    The soft successor-feature critic shared by CPeSFA-SAC and CPeSFA-Discrete (paper §4.4, DESIGN §4):
+    The soft successor-feature critic shared by CPeSFA-SAC and CPeSFA-Discrete (docs/algorithm.md):
     ψ ∈ R^(d+1) whose last component is the discounted entropy bonus, so the soft Q-value is ψᵀw̄ with
     w̄ = [w, 1] (cached as ``_task_bar``); SAC's entropy-coefficient step; the loss selected by
     ``sf_loss``; the training loop around :meth:`_gradient_step`. The host is an SB3 ``SAC``.

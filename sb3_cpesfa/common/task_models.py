@@ -36,7 +36,7 @@ def apply_task(model: BaseAlgorithm, w: object) -> np.ndarray:
     """
     Switch any SB3 model to task ``w``: ``model.set_task`` where the model has it (the package's
     algorithms), else the training envs, and a :class:`PhiReplayBuffer` if the model has one (this is
-    how plain SB3 SAC becomes the ``sac-relabel`` baseline).
+    how plain SB3 SAC becomes the ``sac_relabel`` baseline).
 
     :param model: The model.
     :param w: The task weights.

@@ -89,7 +89,7 @@ class CPeSFASAC(SoftSFMixin, SAC):
         next_pi: tuple[th.Tensor, th.Tensor] | None = None,
     ) -> th.Tensor:
         """
-        TD target of ψ (DESIGN §4): ``a' ~ π(s')``, per sample the target head with the smallest
+        TD target of ψ (docs/algorithm.md): ``a' ~ π(s')``, per sample the target head with the smallest
         ψ'ᵀw̄ (clipped double Q), ``y = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π(a'|s'))]``,
         so that ``yᵀw̄`` is SAC's soft TD target.
 

@@ -177,7 +177,7 @@ class CPeSFAPolicy(SACPolicy):
     :param net_arch: Actor and critic sizes, ``dict(pi=[...], qf=[...])`` or one list for both
         (default: paper Table 2).
     :param repr_dim: Size of χπ (paper Table 2: Reacher 16, Point Maze 32, Grid World 48);
-        0 removes the policy representation (the ``sf-sac`` ablation).
+        0 removes the policy representation (the ``sf_sac`` ablation).
     :param encoder_arch: Hidden sizes of each actor layer's OPR encoder (default: paper Table 2).
     :param kwargs: Passed to :class:`~stable_baselines3.sac.policies.SACPolicy` (``n_critics``,
         ``activation_fn``, ``share_features_extractor``, ...).

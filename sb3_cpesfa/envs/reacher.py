@@ -81,7 +81,7 @@ def reacher_step_bound(w: np.ndarray) -> float:
 def reacher_upper_bound(w: np.ndarray, horizon: int = REACHER_HORIZON) -> float:
     """
     Upper bound on the return of one Reacher episode under task ``w``: ``horizon`` times the per-step
-    optimum of ``phi @ w`` over the reachable disc (DESIGN §3). It ignores the time needed to reach the
+    optimum of ``phi @ w`` over the reachable disc (docs/tasks.md). It ignores the time needed to reach the
     best point, so it is a bound, not always attainable; for task 1 it is exactly ``1.0 * horizon``.
 
     :param w: Task weights, shape (4,).

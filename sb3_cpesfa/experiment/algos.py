@@ -47,13 +47,15 @@ class AlgoSpec:
     """
     One algorithm of the registry.
 
-    :param name: The CLI name (``--algo``) and the name of its ``zoo_configs/<name>.yml``.
+    :param name: The name (``--algo``), as rl-zoo3 names algorithms (``cpesfa_sac``): the name of its
+        ``zoo_configs/<name>.yml``, of its run folders ``<log_folder>/<name>/`` and of its rl_zoo3
+        ``ALGOS`` entry (:mod:`sb3_cpesfa.zoo`).
     :param algo_class: The SB3 algorithm class.
     :param action_spaces: The action space types it supports.
     :param summary: One line for ``cpesfa list``.
     :param defaults: Config-level hyperparameters (YAML values) under the zoo_configs entry, used
         in full for an env the file has no entry for.
-    :param fixed: Hyperparameters (YAML values) that make this algorithm what it is (e.g. ``sf-sac``
+    :param fixed: Hyperparameters (YAML values) that make this algorithm what it is (e.g. ``sf_sac``
         is CPeSFA-SAC with ``policy_kwargs.repr_dim: 0``); a config may repeat them but not change them.
     :param derived: Constructor kwargs computed from the env (e.g. a φ replay buffer's
         ``feature_dim``); like ``fixed``, not settable from a config.
@@ -124,7 +126,7 @@ def get_algo(name: str) -> AlgoSpec:
     """
     Look up an algorithm by CLI name.
 
-    :param name: E.g. ``"cpesfa-sac"``.
+    :param name: E.g. ``"cpesfa_sac"``.
     :return: Its entry.
     :raises ConfigError: for an unknown name (with the closest names).
     """
@@ -199,7 +201,7 @@ TABLE_2_SAC: Mapping[str, Any] = _frozen(
 
 register_algo(
     AlgoSpec(
-        name="cpesfa-sac",
+        name="cpesfa_sac",
         algo_class=CPeSFASAC,
         action_spaces=(spaces.Box,),
         summary="CPeSFA-SAC: SF critic ψ(s, a, χπ) with the actor's own policy representation",
@@ -208,7 +210,7 @@ register_algo(
 )
 register_algo(
     AlgoSpec(
-        name="sf-sac",
+        name="sf_sac",
         algo_class=CPeSFASAC,
         action_spaces=(spaces.Box,),
         summary="CPeSFA-SAC without policy representation (repr_dim 0): what OPR adds",
@@ -228,7 +230,7 @@ register_algo(
 )
 register_algo(
     AlgoSpec(
-        name="sac-relabel",
+        name="sac_relabel",
         algo_class=SAC,
         action_spaces=(spaces.Box,),
         summary="SB3 SAC with the φ replay buffer: rewards relabelled for the current task",
@@ -239,7 +241,7 @@ register_algo(
 )
 register_algo(
     AlgoSpec(
-        name="cpesfa-discrete",
+        name="cpesfa_discrete",
         algo_class=CPeSFADiscreteSAC,
         action_spaces=(spaces.Discrete,),
         summary="CPeSFA-Discrete: discrete SAC with the SF critic ψ(s, ·, χπ) and OPR",

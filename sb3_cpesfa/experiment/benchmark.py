@@ -146,7 +146,7 @@ class BenchmarkPlan:
 
 def _check_options(options: BenchmarkOptions) -> None:
     if not options.algos:
-        raise ConfigError("--algos names no algorithm: give a comma-separated list, e.g. cpesfa-sac,sac.")
+        raise ConfigError("--algos names no algorithm: give a comma-separated list, e.g. cpesfa_sac,sac.")
     if len(set(options.algos)) != len(options.algos):
         raise ConfigError(f"--algos names an algorithm twice: {','.join(options.algos)}.")
     for name, value in (

@@ -1,4 +1,10 @@
-"""Hyperparameters: ``zoo_configs/<algo>.yml`` keyed by env id, merged with ``-params key:value`` overrides.
+"""Hyperparameters: the package's ``zoo_configs/<algo>.yml`` keyed by env id, merged with ``-params``.
+
+The hyperparameter files are package data (``sb3_cpesfa/zoo_configs/``; the checkout's top-level
+``zoo_configs/`` links to the same folder), in rl-baselines3-zoo's format: rl_zoo3 reads them as they are
+(``n_timesteps``, ``policy``, ``callback`` and constructor arguments). The run settings of ``cpesfa train``
+(``steps_per_task``, ``eval_freq``, ``eval_episodes``) are kept apart, in ``zoo_configs/run_settings.yml``,
+so that nothing rl_zoo3 passes to a constructor is a run setting.
 
 Everything is data: YAML is read with a safe loader, values given on the command line are YAML scalars
 or flow mappings (``policy_kwargs:{net_arch:[16],repr_dim:4}``); nothing is ``eval``'d. Every key is
@@ -27,6 +33,25 @@ from sb3_cpesfa.experiment.errors import ConfigError
 #: Settings of the run (not of the model) that a config may hold, with their defaults and minimums.
 RUN_DEFAULTS: dict[str, int] = {"steps_per_task": 10_000, "eval_freq": 1_000, "eval_episodes": 5, "n_envs": 1}
 RUN_MINIMUMS: dict[str, int] = {"steps_per_task": 1, "eval_freq": 0, "eval_episodes": 1, "n_envs": 1}
+#: The file of the run settings per env id, beside the hyperparameter files.
+RUN_SETTINGS_FILE = "run_settings.yml"
+#: rl-zoo3 keys of a hyperparameter file that are not constructor arguments and that ``cpesfa train``
+#: accepts: ``n_timesteps`` and ``callback`` are rl_zoo3's (``cpesfa train`` runs its own schedule, of
+#: ``steps_per_task`` per task), ``n_envs`` is a run setting.
+ZOO_ONLY_KEYS: frozenset[str] = frozenset({"n_timesteps", "callback"})
+#: rl-zoo3 keys that ``cpesfa train`` does not support (``python -m sb3_cpesfa.zoo train`` does).
+UNSUPPORTED_ZOO_KEYS: frozenset[str] = frozenset(
+    {
+        "normalize",
+        "env_wrapper",
+        "vec_env_wrapper",
+        "frame_stack",
+        "monitor_kwargs",
+        "env_kwargs",
+        "noise_type",
+        "noise_std",
+    }
+)
 #: Constructor parameters the runner sets itself.
 RESERVED_KEYS: frozenset[str] = frozenset({"self", "env", "task", "_init_setup_model"})
 #: Policy parameters the algorithm sets itself.
@@ -72,10 +97,46 @@ def load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: safe
 
 
-def default_config_dir() -> Path | None:
-    """The repository's ``zoo_configs/`` folder (beside the package), or ``None`` if not there."""
-    folder = Path(__file__).resolve().parents[2] / "zoo_configs"
-    return folder if folder.is_dir() else None
+def default_config_dir() -> Path:
+    """The package's ``zoo_configs/`` folder (package data: installed with the package)."""
+    return Path(__file__).resolve().parents[1] / "zoo_configs"
+
+
+def default_config_file(algo: AlgoSpec) -> Path:
+    """
+    :param algo: The algorithm.
+    :return: Its hyperparameter file in the package, ``zoo_configs/<algo.name>.yml``.
+    :raises ConfigError: if the package lacks it (an incomplete installation).
+    """
+    file = default_config_dir() / f"{algo.name}.yml"
+    if not file.is_file():
+        raise ConfigError(
+            f"The package's hyperparameter file {file} is missing: the installation of sb3-cpesfa is "
+            "incomplete (reinstall it)."
+        )
+    return file
+
+
+def run_settings(env_id: str) -> dict[str, Any]:
+    """
+    The run settings of an env from the package's ``zoo_configs/run_settings.yml``.
+
+    :param env_id: The env id.
+    :return: Its ``steps_per_task``, ``eval_freq``, ``eval_episodes`` (``{}`` for an env not in it).
+    :raises ConfigError: if the package lacks the file or it is invalid.
+    """
+    file = default_config_dir() / RUN_SETTINGS_FILE
+    if not file.is_file():
+        raise ConfigError(
+            f"The package's run settings {file} are missing: the installation of sb3-cpesfa is incomplete."
+        )
+    entry = read_config_file(file).get(env_id, {})
+    unknown = set(entry) - set(RUN_DEFAULTS)
+    if unknown:
+        raise ConfigError(
+            f"{file} may hold only run settings ({', '.join(RUN_DEFAULTS)}), not {sorted(unknown)}."
+        )
+    return copy.deepcopy(entry)
 
 
 def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -105,13 +166,14 @@ def zoo_entry(
 ) -> tuple[dict[str, Any], Path | None]:
     """
     The hyperparameters of an env in a zoo config: ``conf_file`` if given (the env must be in it),
-    else ``zoo_configs/<algo>.yml`` (an env not in it gets the algorithm's defaults only).
+    else the package's ``zoo_configs/<algo>.yml`` (an env not in it gets the algorithm's defaults only;
+    :func:`~sb3_cpesfa.experiment.run.prepare` refuses that for the package's own envs).
 
     :param algo: The algorithm.
     :param env_id: The env id (the key in the file).
     :param conf_file: A config file given by the user (``-conf``).
     :return: The entry (``{}`` if none) and the file it came from (``None`` if none).
-    :raises ConfigError: for a bad file, or a ``conf_file`` without the env.
+    :raises ConfigError: for a bad or missing file, or a ``conf_file`` without the env.
     """
     if conf_file is not None:
         data = read_config_file(conf_file)
@@ -120,10 +182,7 @@ def zoo_entry(
                 f"{conf_file} has no entry for {env_id}; its entries: {', '.join(map(str, data)) or 'none'}."
             )
         return copy.deepcopy(data[env_id]), Path(conf_file)
-    folder = default_config_dir()
-    file = None if folder is None else folder / f"{algo.name}.yml"
-    if file is None or not file.is_file():
-        return {}, None
+    file = default_config_file(algo)
     data = read_config_file(file)
     return (copy.deepcopy(data[env_id]), file) if env_id in data else ({}, None)
 
@@ -208,9 +267,10 @@ def constructor_params(cls: type) -> set[str]:
 def valid_keys(algo: AlgoSpec) -> set[str]:
     """
     :param algo: The algorithm.
-    :return: The keys a config of it may hold: its constructor's parameters and the run settings.
+    :return: The keys a config of it may hold: its constructor's parameters, the run settings and the
+        rl-zoo3 keys :data:`ZOO_ONLY_KEYS`.
     """
-    return (constructor_params(algo.algo_class) - RESERVED_KEYS) | set(RUN_DEFAULTS)
+    return (constructor_params(algo.algo_class) - RESERVED_KEYS) | set(RUN_DEFAULTS) | ZOO_ONLY_KEYS
 
 
 def _unknown_key(key: str, valid: Iterable[str], where: str) -> ConfigError:
@@ -234,6 +294,11 @@ def validate_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any], where: 
         if key in RESERVED_KEYS:
             raise ConfigError(
                 f"{key!r} in {where} is set by the runner (from --env and --tasks), not a config."
+            )
+        if key in UNSUPPORTED_ZOO_KEYS:
+            raise ConfigError(
+                f"{key!r} in {where} is an rl-zoo3 setting that `cpesfa train` does not support; train with "
+                "rl_zoo3 instead (python -m sb3_cpesfa.zoo train, see the README)."
             )
         if key not in valid:
             raise _unknown_key(key, valid, where)
@@ -304,8 +369,10 @@ def resolve_config(
     overrides: Mapping[str, Any] | Sequence[str] = (),
 ) -> ResolvedConfig:
     """
-    Merge (lowest first) the run defaults, the algorithm's defaults, the zoo config entry of the env and
-    the overrides; check every key; apply the algorithm's fixed hyperparameters.
+    Merge (lowest first) the run defaults, the env's run settings (``run_settings.yml``), the algorithm's
+    defaults, the zoo config entry of the env and the overrides; check every key; apply the algorithm's
+    fixed hyperparameters. rl_zoo3's ``n_timesteps`` and ``callback`` are dropped: ``cpesfa train``
+    runs ``steps_per_task`` steps per task with its own schedule.
 
     :param algo: The algorithm.
     :param env_id: The env id.
@@ -318,7 +385,10 @@ def resolve_config(
     validate_hyperparams(algo, entry, str(source))
     extra = parse_hyperparams(overrides) if not isinstance(overrides, Mapping) else dict(overrides)
     validate_hyperparams(algo, extra, "-params")
-    merged = deep_merge(deep_merge(deep_merge(RUN_DEFAULTS, algo.defaults), entry), extra)
+    base = deep_merge(RUN_DEFAULTS, run_settings(env_id))
+    merged = deep_merge(deep_merge(deep_merge(base, algo.defaults), entry), extra)
+    for key in ZOO_ONLY_KEYS:
+        merged.pop(key, None)
     _check_fixed(algo, merged, algo.fixed)
     merged = deep_merge(merged, algo.fixed)
     validate_hyperparams(algo, merged, "the merged config")

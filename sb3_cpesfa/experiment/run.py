@@ -34,6 +34,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 import sb3_cpesfa
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
+from sb3_cpesfa.envs import ENV_FAMILIES
 from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts, check_action_space, get_algo
 from sb3_cpesfa.experiment.checkpoints import (
     Checkpoint,
@@ -46,6 +47,7 @@ from sb3_cpesfa.experiment.config import (
     RUN_MINIMUMS,
     ResolvedConfig,
     deep_merge,
+    default_config_file,
     model_kwargs,
     parse_hyperparams,
     resolve_config,
@@ -85,7 +87,7 @@ class TrainOptions:
     :param log_folder: Root of the run folders.
     :param run_folder: This exact run folder (new or empty) instead of the next free
         ``<log_folder>/<algo>/<EnvName>_<N>`` (``cpesfa benchmark`` names its runs so).
-    :param conf_file: Config file to use instead of ``zoo_configs/<algo>.yml``.
+    :param conf_file: Config file to use instead of the package's ``zoo_configs/<algo>.yml``.
     :param hyperparams: ``key:value`` overrides.
     :param tensorboard_log: TensorBoard log folder.
     :param device: PyTorch device.
@@ -98,7 +100,7 @@ class TrainOptions:
     :param command: The command line, recorded in ``command.txt``.
     """
 
-    algo: str = "cpesfa-sac"
+    algo: str = "cpesfa_sac"
     env: str = "reacher"
     tasks: str | None = None
     w: str | None = None
@@ -261,6 +263,16 @@ def _check_options(options: TrainOptions) -> None:
         raise ConfigError(f"Config file not found: {options.conf_file}")
 
 
+def _check_config_found(algo: AlgoSpec, env: EnvSpec, config: ResolvedConfig) -> None:
+    """The package's own envs have hyperparameters in the package: running without them is an error."""
+    if config.source is None and env.env_id in ENV_FAMILIES:
+        raise ConfigError(
+            f"No {algo.name} hyperparameters for {env.env_id} in {default_config_file(algo)}: the package "
+            "ships an entry for each of its envs an algorithm supports, so the installation is incomplete "
+            "or the file was edited; give a config with -conf."
+        )
+
+
 def _seed(options: TrainOptions, config: ResolvedConfig) -> int:
     seed = options.seed if options.seed is not None else config.hyperparams.get("seed")
     if seed is None:
@@ -328,6 +340,7 @@ def prepare(options: TrainOptions) -> Experiment:
     try:
         facts = EnvFacts(feature_dim(train_env.envs[0]), train_env.observation_space, train_env.action_space)
         check_action_space(algo, env.env_id, facts.action_space)
+        _check_config_found(algo, env, config)
         tasks = resolve_tasks(env, facts.feature_dim, options.tasks, options.w)
         model = _build_model(algo, config, train_env, facts, options, seed, env.name)
     except BaseException:

@@ -4,10 +4,14 @@
 # MLP([256, 256]) (net_arch). The DQN exploration/target settings are not in the paper: starting values
 # that learned task 1 in sanity runs (Grid World: 12 of 14 by 15k steps). exploration_fraction is a
 # fraction of the whole schedule (DQN's epsilon decays once per learn()): about a third of task 1.
-# steps_per_task / eval_freq / eval_episodes are not from the paper: steps_per_task is read off measured
-# learning curves of task 1 (docs/benchmarks.md), the same budget as cpesfa-discrete per env.
+# rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sfdqn`):
+# n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
+# The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
 
 cpesfa/ReacherDiscrete-v0:
+  n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95
   learning_rate: 0.001
   batch_size: 128
@@ -18,11 +22,11 @@ cpesfa/ReacherDiscrete-v0:
   target_update_interval: 500
   exploration_fraction: 0.03
   exploration_final_eps: 0.05
-  steps_per_task: 5000  # measured learning curve, see docs/benchmarks.md
-  eval_freq: 1000
-  eval_episodes: 5
 
 cpesfa/GridWorld-v0:
+  n_timesteps: 270000  # tasks 1-9 x steps_per_task 30000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.9
   learning_rate: 0.001
   batch_size: 128
@@ -33,6 +37,3 @@ cpesfa/GridWorld-v0:
   target_update_interval: 500
   exploration_fraction: 0.03
   exploration_final_eps: 0.05
-  steps_per_task: 30000
-  eval_freq: 3000
-  eval_episodes: 1

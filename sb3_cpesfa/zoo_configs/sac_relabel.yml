@@ -1,4 +1,4 @@
-# SAC with relabelling (`cpesfa train --algo sac-relabel`): SB3 SAC with the φ replay buffer
+# SAC with relabelling (`cpesfa train --algo sac_relabel`): SB3 SAC with the φ replay buffer
 # (PhiReplayBuffer, set by the algorithm), whose rewards are recomputed for the current task: the strong
 # baseline. Keyed by env id. Plain YAML: nothing is eval'd.
 #
@@ -6,11 +6,14 @@
 # (Table 2: gamma, learning_rate, batch_size, actor MLP([64, 64]) as net_arch.pi, critic MLP([256, 256])
 # as net_arch.qf), so the comparison changes only the critic. Everything else is SB3 SAC's default.
 #
-# steps_per_task, eval_freq and eval_episodes are NOT from the paper: the same starting values as
-# cpesfa-sac.yml (Reacher: read off a measured learning curve; Point Maze: the least budget that
-# learned task 1 in a measured curve; see there and docs/benchmarks.md), so the runs compare step for step.
+# rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sac_relabel`):
+# n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
+# The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
 
 cpesfa/Reacher-v0:
+  n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95
   learning_rate: 0.001
   batch_size: 128
@@ -18,12 +21,11 @@ cpesfa/Reacher-v0:
     net_arch:
       pi: [64, 64]
       qf: [256, 256]
-  # Not from the paper, see above.
-  steps_per_task: 5000  # measured learning curve, see docs/benchmarks.md
-  eval_freq: 1000
-  eval_episodes: 5
 
 cpesfa/PointMaze-v0:
+  n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.99
   learning_rate: 0.001
   batch_size: 128
@@ -31,7 +33,3 @@ cpesfa/PointMaze-v0:
     net_arch:
       pi: [64, 64]
       qf: [256, 256]
-  # Not from the paper, see above.
-  steps_per_task: 20000
-  eval_freq: 2000
-  eval_episodes: 5

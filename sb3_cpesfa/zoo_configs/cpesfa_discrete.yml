@@ -1,14 +1,18 @@
-# CPeSFA-Discrete (`cpesfa train --algo cpesfa-discrete`), keyed by env id. Plain YAML: nothing is eval'd.
+# CPeSFA-Discrete (`cpesfa train --algo cpesfa_discrete`), keyed by env id. Plain YAML: nothing is eval'd.
 #
 # From the paper's Table 2: gamma, learning_rate, batch_size, the actor MLP([64, 64]) (net_arch.pi), the
 # CPeSFA network MLP([256, 256]) (net_arch.qf), repr_dim and the OPR encoder MLP([32, 32]).
 # target_entropy_ratio is not in the paper: 0.98 (Christodoulou 2019) on Reacher; 0.3 on Grid World,
 # where the 0.98 default reached a return of 1 (of 14) in 30k steps of task 1 while 0.3 reached 12 by
 # 6k steps (one seed, measured while writing the algorithm).
-# steps_per_task / eval_freq / eval_episodes are not from the paper: steps_per_task is read off measured
-# learning curves of task 1 (docs/benchmarks.md).
+# rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo cpesfa_discrete`):
+# n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
+# The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
 
 cpesfa/ReacherDiscrete-v0:
+  n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95
   learning_rate: 0.001
   batch_size: 128
@@ -19,11 +23,11 @@ cpesfa/ReacherDiscrete-v0:
       qf: [256, 256]
     repr_dim: 16
     encoder_arch: [32, 32]
-  steps_per_task: 5000  # measured learning curve, see docs/benchmarks.md
-  eval_freq: 1000
-  eval_episodes: 5
 
 cpesfa/GridWorld-v0:
+  n_timesteps: 270000  # tasks 1-9 x steps_per_task 30000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.9
   learning_rate: 0.001
   batch_size: 128
@@ -34,6 +38,3 @@ cpesfa/GridWorld-v0:
       qf: [256, 256]
     repr_dim: 48
     encoder_arch: [32, 32]
-  steps_per_task: 30000
-  eval_freq: 3000
-  eval_episodes: 1  # the env and the deterministic policy are deterministic: one episode says it all

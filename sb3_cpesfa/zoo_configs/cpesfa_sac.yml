@@ -1,0 +1,38 @@
+# CPeSFA-SAC (`cpesfa train --algo cpesfa_sac`), keyed by env id. Plain YAML: nothing is eval'd.
+#
+# From the paper's Table 2 (CPeSFA's hyperparameters per environment): gamma, learning_rate,
+# batch_size (minibatch), the actor MLP([64, 64]) as net_arch.pi, the CPeSFA network MLP([256, 256])
+# as net_arch.qf, the policy representation dim (repr_dim) and the OPR encoder MLP([32, 32]).
+# Everything else is SB3 SAC's default (buffer_size, tau, learning_starts, train_freq, ent_coef, ...).
+#
+# rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo cpesfa_sac`):
+# n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
+# The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
+
+cpesfa/Reacher-v0:
+  n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
+  gamma: 0.95
+  learning_rate: 0.001
+  batch_size: 128
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 16
+    encoder_arch: [32, 32]
+
+cpesfa/PointMaze-v0:
+  n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
+  gamma: 0.99
+  learning_rate: 0.001
+  batch_size: 128
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 32
+    encoder_arch: [32, 32]

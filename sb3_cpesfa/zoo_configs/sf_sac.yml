@@ -1,0 +1,37 @@
+# SF-SAC (`cpesfa train --algo sf_sac`): CPeSFA-SAC without the policy representation (the algorithm
+# fixes policy_kwargs.repr_dim to 0), keyed by env id. Plain YAML: nothing is eval'd.
+#
+# The ablation keeps everything else equal to cpesfa_sac.yml, so the values are the paper's Table 2
+# (gamma, learning_rate, batch_size, actor MLP([64, 64]) as net_arch.pi, SF network MLP([256, 256]) as
+# net_arch.qf); Table 4 (the SF baseline: same critic size, learning rate, batch and gamma) agrees.
+# Everything else is SB3 SAC's default.
+#
+# rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sf_sac`):
+# n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
+# The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
+
+cpesfa/Reacher-v0:
+  n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
+  gamma: 0.95
+  learning_rate: 0.001
+  batch_size: 128
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 0  # fixed by sf_sac: no policy representation
+
+cpesfa/PointMaze-v0:
+  n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (run_settings.yml)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
+  gamma: 0.99
+  learning_rate: 0.001
+  batch_size: 128
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 0  # fixed by sf_sac: no policy representation

@@ -1,0 +1,48 @@
+"""The repository stands on its own files: no reference to a design file or folder it does not contain."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# Built from pieces so that this file does not match itself.
+OUTSIDE = re.compile("|".join([r"\bDESIGN\b", "shared" + "/", "/" + "work" + "/"]))
+TEXT_SUFFIXES = {".py", ".md", ".yml", ".yaml", ".toml", ".txt", ".json", ".cfg", ".ini", ""}
+
+
+def _tracked_files() -> list[Path]:
+    try:
+        out = subprocess.run(
+            ["git", "ls-files", "-z"], cwd=ROOT, check=True, capture_output=True, text=True, timeout=60
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    return [ROOT / name for name in out.split("\0") if name]
+
+
+def test_no_reference_to_files_outside_the_repository() -> None:
+    found = []
+    for path in _tracked_files():
+        if path.suffix not in TEXT_SUFFIXES or not path.is_file() or path.is_symlink():
+            continue
+        for number, line in enumerate(path.read_text(encoding="utf-8", errors="replace").splitlines(), 1):
+            if OUTSIDE.search(line):
+                found.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()}")
+    assert not found, "references to files outside the repository:\n" + "\n".join(found)
+
+
+def test_docs_links_point_at_files_in_the_repository() -> None:
+    """Every relative link of the README and docs/ names a file that exists."""
+    link = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
+    broken = []
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        for target in link.findall(doc.read_text(encoding="utf-8")):
+            if "://" in target:
+                continue
+            if not (doc.parent / target).exists():
+                broken.append(f"{doc.relative_to(ROOT)}: {target}")
+    assert not broken, "broken links:\n" + "\n".join(broken)
