@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import shlex
 import signal
+import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.console import Console
 from rich.table import Table
-from typer.core import TyperCommand
+from typer.core import TyperCommand, TyperGroup
 
 if TYPE_CHECKING:
     # The context type of click's Command.parse_args (Typer vendors click; typer.Context subclasses it).
@@ -33,8 +34,40 @@ EXIT_TERMINATED = 143
 #: Options that take several values, as rl-zoo3's ``-params a:1 b:2`` (argparse ``nargs="+"``).
 _MULTI_VALUE_OPTIONS = ("-params", "--hyperparams")
 
+
+class ZooGroup(TyperGroup):
+    """The app's group: a usage error (unknown option, missing value, ...) is one ``Error: ...`` line on
+    stderr and exit status 2, like every other bad input, instead of click's usage text."""
+
+    def main(  # type: ignore[override]
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **kwargs: Any,
+    ) -> Any:
+        from typer._click.exceptions import ClickException, NoArgsIsHelpError
+
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **kwargs)
+        try:
+            code = super().main(args, prog_name, complete_var, standalone_mode=False, **kwargs)
+        except NoArgsIsHelpError as err:
+            err.show()  # the help text, as asked for
+            sys.exit(err.exit_code)
+        except ClickException as err:
+            typer.echo(f"Error: {err.format_message()}", err=True)
+            sys.exit(err.exit_code)
+        except typer.Abort:
+            typer.echo("Aborted.", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
     name="cpesfa",
+    cls=ZooGroup,
     help="Successor-feature RL with CPeSFA-SAC and its baselines: train on task schedules, evaluate, plot.",
     no_args_is_help=True,
     add_completion=False,
@@ -91,7 +124,7 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
 _RUN_OPTIONS = (
     "algo", "env", "tasks", "w", "steps_per_task", "seed", "log_folder", "run_folder", "eval_freq",
     "eval_episodes", "conf_file", "hyperparams", "tensorboard_log", "save_freq", "keep_checkpoints",
-    "n_envs",
+    "n_envs", "n_timesteps",
 )  # fmt: skip
 
 
@@ -119,11 +152,22 @@ def train(
         typer.Option("--tasks", help="Task ids of the env's table, e.g. 1-9 or 2,4-6.", show_default="all"),
     ] = None,
     w: Annotated[
-        str | None, typer.Option("--w", help="One literal task instead of --tasks, e.g. 1,0,0,0.")
+        list[str] | None,
+        typer.Option(
+            "--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for a task sequence."
+        ),
     ] = None,
     steps_per_task: Annotated[
         int | None,
-        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the config"),
+        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from run_settings.yml"),
+    ] = None,
+    n_timesteps: Annotated[
+        int | None,
+        typer.Option(
+            "-n",
+            "--n-timesteps",
+            help="Env steps of the whole schedule (rl-zoo3's), split evenly over the tasks.",
+        ),
     ] = None,
     seed: Annotated[
         int | None, typer.Option("--seed", help="Seed.", show_default="random, saved in args.yml")
@@ -147,7 +191,9 @@ def train(
     ] = None,
     conf_file: Annotated[
         Path | None,
-        typer.Option("-conf", "--conf-file", help="Config YAML to use instead of zoo_configs/<algo>.yml."),
+        typer.Option(
+            "-conf", "--conf-file", help="Config YAML instead of the package's zoo_configs/<algo>.yml."
+        ),
     ] = None,
     hyperparams: Annotated[
         list[str] | None,
@@ -180,7 +226,7 @@ def train(
             metavar="RUN_DIR",
         ),
     ] = None,
-    n_envs: Annotated[int | None, typer.Option("-n", "--n-envs", help="Number of training envs.")] = None,
+    n_envs: Annotated[int | None, typer.Option("--n-envs", help="Number of training envs.")] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Live progress display.")] = True,
     verbose: Annotated[
         int | None, typer.Option("--verbose", help="SB3 verbosity (1: SB3's log tables).")
@@ -210,8 +256,9 @@ def train(
         algo=algo,
         env=env,
         tasks=tasks,
-        w=w,
+        w=w or None,
         steps_per_task=steps_per_task,
+        n_timesteps=n_timesteps,
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,
         n_envs=n_envs,
@@ -295,12 +342,13 @@ def evaluate(
         str | None, typer.Option("--tasks", help="Task ids, e.g. 1-9.", show_default="the run's")
     ] = None,
     w: Annotated[
-        str | None, typer.Option("--w", help="One literal task instead of --tasks, e.g. 1,0,0,0.")
+        list[str] | None,
+        typer.Option("--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for several."),
     ] = None,
     algo: Annotated[
         str | None, typer.Option("--algo", help="Require the model to be from this algorithm.")
     ] = None,
-    n_episodes: Annotated[int, typer.Option("-n", "--n-episodes", help="Episodes per task.")] = 5,
+    n_episodes: Annotated[int, typer.Option("--n-episodes", help="Episodes per task.")] = 5,
     deterministic: Annotated[
         bool, typer.Option("--deterministic/--stochastic", help="Deterministic or stochastic policy.")
     ] = True,
@@ -323,7 +371,7 @@ def evaluate(
             model,
             env=env,
             tasks=tasks,
-            w=w,
+            w=w or None,
             algo=algo,
             n_episodes=n_episodes,
             deterministic=deterministic,

@@ -97,7 +97,7 @@ def test_a_second_run_gets_the_next_folder(run_folder: Path) -> None:
 
 
 def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
-    result = invoke("eval", run_folder / f"{ENV}.zip", "-n", "2", "--json")
+    result = invoke("eval", run_folder / f"{ENV}.zip", "--n-episodes", "2", "--json")
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
     assert data["algo"] == "cpesfa_sac" and data["gamma"] == 0.95
@@ -111,7 +111,7 @@ def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
 def test_eval_table_literal_task_and_video(run_folder: Path, tmp_path: Path) -> None:
     video = tmp_path / "episode.gif"
     result = invoke(
-        "eval", run_folder / f"task_1_{ENV}.zip", "--w", "0.25,0.25,0.25,0.25", "-n", "1", "--stochastic",
+        "eval", run_folder / f"task_1_{ENV}.zip", "--w", "0.25,0.25,0.25,0.25", "--n-episodes", "1", "--stochastic",
         "--video", video,
     )  # fmt: skip
     assert result.exit_code == 0, result.output
@@ -164,7 +164,7 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["--algo", "sac", "--env", "grid-world"], "does not support the Discrete action space"),
         (["--env", "CartPole-v1"], "not a successor-feature task env"),
         (["-conf", "missing.yml"], "Config file not found"),
-        (["-n", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
+        (["--n-envs", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
         (["-params", "buffer_size:many"], "Cannot build cpesfa_sac"),
         (["--num-threads", "0"], "--num-threads must be"),
         (["--device", "gpu0"], "Bad --device"),
@@ -201,7 +201,7 @@ def test_bad_eval_input_exits_2(run_folder: Path, tmp_path: Path) -> None:
     assert_bad_input(invoke("eval", model, "--algo", "sac"), "holds a cpesfa_sac model, not sac")
     assert_bad_input(invoke("eval", model, "--tasks", "1", "--w", "1,0,0,0"), "not both")
     assert_bad_input(invoke("eval", model, "--w", "1,0"), "--w must be 4")
-    assert_bad_input(invoke("eval", model, "-n", "0"), "--n-episodes must be")
+    assert_bad_input(invoke("eval", model, "--n-episodes", "0"), "--n-episodes must be")
     assert_bad_input(invoke("eval", model, "--env", "point-maze"), "other spaces")
     assert_bad_input(invoke("eval", model, "--video", tmp_path / "episode.avi"), ".gif or .mp4")
     lone = tmp_path / "lone.zip"
@@ -236,7 +236,7 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
     folder = logs / "sac_relabel" / f"{ENV}_1"
     assert (folder / f"{ENV}.zip").is_file() and (folder / ENV / "args.yml").is_file()
     evaluation = subprocess.run(
-        [script, "eval", str(folder / f"{ENV}.zip"), "-n", "1", "--json"],
+        [script, "eval", str(folder / f"{ENV}.zip"), "--n-episodes", "1", "--json"],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert evaluation.returncode == 0, evaluation.stderr

@@ -67,24 +67,10 @@ class TaskScheduleCallback(BaseCallback):
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        weights = (
-            np.asarray(tasks, dtype=np.float64)
-            if not isinstance(tasks, np.ndarray)
-            else tasks.astype(np.float64)
-        )
-        if weights.ndim != 2 or len(weights) == 0:
-            raise ValueError(
-                f"tasks must have shape (n_tasks, feature_dim) with n_tasks >= 1, got {weights.shape}."
-            )
-        self.tasks = np.stack([validate_task(w, weights.shape[1]) for w in weights])
-        for name, value, minimum in (
-            ("steps_per_task", steps_per_task, 1),
-            ("eval_freq", eval_freq, 0),
-            ("n_eval_episodes", n_eval_episodes, 1),
-        ):
+        for name, value, minimum in (("eval_freq", eval_freq, 0), ("n_eval_episodes", n_eval_episodes, 1)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
                 raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}.")
-        self.steps_per_task = int(steps_per_task)
+        self._set_schedule(tasks, steps_per_task)
         self.eval_freq = int(eval_freq)
         self.n_eval_episodes = int(n_eval_episodes)
         self.eval_env: VecEnv | None = None
@@ -103,6 +89,26 @@ class TaskScheduleCallback(BaseCallback):
         #: Other callbacks holding an eval env that follow the schedule: (callback, runs before this one).
         self.followers: list[tuple[BaseCallback, bool]] = []
         self._pending_followers: np.ndarray | None = None
+
+    def _set_schedule(self, tasks: Sequence[Sequence[float]] | np.ndarray, steps_per_task: int) -> None:
+        """Validate and set the task weights and the steps per task."""
+        weights = (
+            np.asarray(tasks, dtype=np.float64)
+            if not isinstance(tasks, np.ndarray)
+            else tasks.astype(np.float64)
+        )
+        if weights.ndim != 2 or len(weights) == 0:
+            raise ValueError(
+                f"tasks must have shape (n_tasks, feature_dim) with n_tasks >= 1, got {weights.shape}."
+            )
+        if (
+            isinstance(steps_per_task, bool)
+            or not isinstance(steps_per_task, (int, np.integer))
+            or steps_per_task < 1
+        ):
+            raise ValueError(f"steps_per_task must be an int >= 1, got {steps_per_task!r}.")
+        self.tasks = np.stack([validate_task(w, weights.shape[1]) for w in weights])
+        self.steps_per_task = int(steps_per_task)
 
     @property
     def n_tasks(self) -> int:

@@ -85,10 +85,35 @@ class _Loader(yaml.SafeLoader):
 
 _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
 
+#: The tag of the ``OrderedDict`` that rl-zoo3 writes its ``args.yml`` and ``config.yml`` as.
+ORDERED_DICT_TAG = "tag:yaml.org,2002:python/object/apply:collections.OrderedDict"
+
+
+def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict[Any, Any]:
+    """rl-zoo3's ``!!python/object/apply:collections.OrderedDict`` as a plain dict (its list of pairs)."""
+    if isinstance(node, yaml.SequenceNode):
+        args = loader.construct_sequence(node, deep=True)
+    elif isinstance(node, yaml.MappingNode):
+        args = loader.construct_mapping(node, deep=True).get("args", [])
+    else:
+        raise yaml.constructor.ConstructorError(None, None, "an OrderedDict needs its pairs", node.start_mark)
+    pairs = args[0] if args else []
+    try:
+        return {key: value for key, value in pairs}
+    except (TypeError, ValueError) as err:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"bad OrderedDict pairs: {err}", node.start_mark
+        ) from err
+
+
+# Only this one tag (data: a list of pairs), nothing that would construct arbitrary Python objects.
+_Loader.add_constructor(ORDERED_DICT_TAG, _ordered_dict)
+
 
 def load_yaml(text: str) -> Any:
     """
-    Parse YAML safely (no Python objects), with ``1e-3`` read as a float.
+    Parse YAML safely (no Python objects), with ``1e-3`` read as a float and rl-zoo3's
+    ``OrderedDict`` tag read as a plain mapping.
 
     :param text: The YAML text.
     :return: The data.

@@ -313,7 +313,7 @@ def evaluate_model(
     model_path: str | os.PathLike[str],
     env: str | None = None,
     tasks: str | Sequence[int] | None = None,
-    w: str | Sequence[float] | None = None,
+    w: str | Sequence[str] | Sequence[float] | None = None,
     algo: str | None = None,
     n_episodes: int = 5,
     deterministic: bool = True,
@@ -330,7 +330,7 @@ def evaluate_model(
     :param model_path: The model zip.
     :param env: Env alias or id (default: the run's).
     :param tasks: Task spec of the env's table (default: the run's schedule).
-    :param w: One literal task instead of ``tasks``.
+    :param w: Literal tasks instead of ``tasks``: one, or a sequence of them.
     :param algo: The algorithm the model must be from (default: whatever the zip holds).
     :param n_episodes: Episodes per task.
     :param deterministic: Evaluate the deterministic policy.

@@ -5,6 +5,10 @@ end of the k-th task of the schedule), ``evaluations.npz``, ``0.monitor.csv`` an
 ``<EnvName>/config.yml``, ``<EnvName>/args.yml``, ``<EnvName>/command.txt``; with ``--save-freq`` or
 after an interrupt also checkpoints ``rl_model_<N>_steps.zip`` and ``rl_model_replay_buffer_<N>_steps.pkl``
 (:mod:`~sb3_cpesfa.experiment.checkpoints`). Every file but the monitor log is written atomically.
+
+Run folders that rl-zoo3 wrote (``python -m sb3_cpesfa.zoo train``) read the same: their ``args.yml`` and
+``config.yml`` are rl-zoo3's, and the task schedule is that of their ``sb3_cpesfa.zoo.TaskSchedule``
+callback (:func:`read_run_args`).
 """
 
 from __future__ import annotations
@@ -19,8 +23,10 @@ from typing import Any
 import yaml
 
 from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.envs import ENV_FAMILIES
 from sb3_cpesfa.experiment.config import load_yaml
 from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.tasks import task_table, tasks_from_spec
 
 ARGS_FILE = "args.yml"
 CONFIG_FILE = "config.yml"
@@ -192,13 +198,63 @@ class RunArgs:
         return self.path.parent.parent
 
 
+#: The callback of the package's hyperparameter files that trains a task schedule under rl-zoo3.
+ZOO_SCHEDULE_CALLBACK = "sb3_cpesfa.zoo.TaskSchedule"
+
+
+def _zoo_schedule(callback: object) -> dict[str, Any] | None:
+    """The keyword arguments of the TaskSchedule entry of an rl-zoo3 ``callback`` hyperparameter."""
+    for entry in callback if isinstance(callback, list) else [callback]:
+        if entry == ZOO_SCHEDULE_CALLBACK:
+            return {}
+        if isinstance(entry, dict) and ZOO_SCHEDULE_CALLBACK in entry:
+            return dict(entry[ZOO_SCHEDULE_CALLBACK] or {})
+    return None
+
+
+def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
+    """An rl-zoo3 run's ``args.yml`` and ``config.yml`` as :class:`RunArgs`."""
+    config_file = path.parent / CONFIG_FILE
+    config = read_yaml_mapping(config_file) if config_file.is_file() else {}
+    env_id = str(data["env"])
+    schedule = _zoo_schedule(config.get("callback"))
+    if schedule is None:
+        raise ConfigError(
+            f"{path} is an rl-zoo3 run without the {ZOO_SCHEDULE_CALLBACK} callback, so its tasks are not "
+            "recorded: give the env and tasks (--env, --tasks or --w)."
+        )
+    try:
+        total = int(data.get("n_timesteps") or -1)
+        if total <= 0:
+            total = int(config["n_timesteps"])
+        if schedule.get("w") is not None:
+            weights = tuple(tuple(float(x) for x in row) for row in schedule["w"])
+            ids: tuple[int | None, ...] = (None,) * len(weights)
+        else:
+            family = ENV_FAMILIES.get(env_id)
+            if family is None:
+                raise ConfigError(f"{path}: {env_id} has no task table and the schedule gives no w.")
+            spec = schedule.get("tasks") or f"1-{len(task_table(family))}"
+            task_ids, table = tasks_from_spec(family, str(spec))
+            ids, weights = tuple(task_ids), tuple(tuple(float(x) for x in row) for row in table)
+        steps = int(schedule.get("steps_per_task") or total // len(ids))
+        seed = None if data.get("seed") is None else int(data["seed"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise ConfigError(
+            f"{path} is not a complete rl-zoo3 args.yml/config.yml of a schedule: {err!r}"
+        ) from err
+    return RunArgs(path, str(data["algo"]).replace("-", "_"), env_id, ids, weights, steps, seed)
+
+
 def read_run_args(path: Path) -> RunArgs:
     """
-    :param path: An ``args.yml`` written by a training run.
+    :param path: An ``args.yml`` written by a training run of ``cpesfa train`` or of rl-zoo3.
     :return: Its content.
     :raises ConfigError: for a missing, invalid or incomplete file.
     """
     data = read_yaml_mapping(path)
+    if "task_weights" not in data and {"algo", "env", "n_timesteps"} <= set(data):
+        return _zoo_run_args(path, data)
     missing = [key for key in ("algo", "env", "tasks", "task_weights", "steps_per_task") if key not in data]
     if missing:
         raise ConfigError(f"{path} is not an args.yml of a cpesfa run: it lacks {', '.join(missing)}.")
@@ -211,4 +267,5 @@ def read_run_args(path: Path) -> RunArgs:
         raise ConfigError(f"{path} is corrupt: {err}") from err
     if len(ids) != len(weights) or not weights or len({len(row) for row in weights}) != 1:
         raise ConfigError(f"{path} is corrupt: its tasks and task_weights do not match.")
-    return RunArgs(path, str(data["algo"]), str(data["env"]), ids, weights, steps, seed)
+    # "cpesfa-sac" in the runs of earlier versions is "cpesfa_sac"
+    return RunArgs(path, str(data["algo"]).replace("-", "_"), str(data["env"]), ids, weights, steps, seed)

@@ -93,12 +93,20 @@ def load_run(folder: str | os.PathLike[str]) -> RunData:
     if evaluations.is_file():
         try:
             with np.load(evaluations) as data:
-                steps, tasks = data["timesteps"], data["tasks"]
+                steps = data["timesteps"]
+                # rl-zoo3's EvalCallback writes no tasks: an evaluation at a task's last step is of that task
+                tasks = data["tasks"] if "tasks" in data else _tasks_of_steps(steps, args)
                 means = data["results"].mean(axis=1) if len(steps) else means
         except (OSError, KeyError, ValueError) as err:
             raise ConfigError(f"{evaluations} is corrupt: {err}") from err
     lengths, rewards = read_monitor(path)
     return RunData(args, steps, means, tasks, lengths, rewards)
+
+
+def _tasks_of_steps(steps: np.ndarray, args: RunArgs) -> np.ndarray:
+    """The schedule position of evaluations at these env steps."""
+    positions = (np.asarray(steps, dtype=np.int64) - 1) // args.steps_per_task
+    return np.clip(positions, 0, len(args.task_weights) - 1)
 
 
 def _task_curves(ax: Axes, groups: dict[str, list[RunData]], position: int, colors: dict[str, str]) -> None:

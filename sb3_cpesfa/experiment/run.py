@@ -78,8 +78,10 @@ class TrainOptions:
     :param algo: Algorithm name (``cpesfa list``).
     :param env: Env alias or id.
     :param tasks: Task spec of the env's table, e.g. ``"1-9"`` (default: all tasks).
-    :param w: One literal task instead of ``tasks``, e.g. ``"1,0,0,0"``.
+    :param w: Literal tasks instead of ``tasks``: one (``"1,0,0,0"``) or a sequence of them.
     :param steps_per_task: Env steps per task.
+    :param n_timesteps: Env steps of the whole schedule instead of ``steps_per_task`` (rl-zoo3's
+        ``-n``): split evenly over the tasks.
     :param eval_freq: Evaluate every this many env steps (0: only at the end of each task).
     :param eval_episodes: Episodes per evaluation.
     :param n_envs: Number of training envs.
@@ -103,8 +105,9 @@ class TrainOptions:
     algo: str = "cpesfa_sac"
     env: str = "reacher"
     tasks: str | None = None
-    w: str | None = None
+    w: str | Sequence[str] | None = None
     steps_per_task: int | None = None
+    n_timesteps: int | None = None
     eval_freq: int | None = None
     eval_episodes: int | None = None
     n_envs: int | None = None
@@ -263,6 +266,24 @@ def _check_options(options: TrainOptions) -> None:
         raise ConfigError(f"Config file not found: {options.conf_file}")
 
 
+def _split_timesteps(options: TrainOptions, config: ResolvedConfig, n_tasks: int) -> ResolvedConfig:
+    """``--n-timesteps``: the schedule's length, as ``steps_per_task`` = n_timesteps / n_tasks."""
+    if options.n_timesteps is None:
+        return config
+    total = options.n_timesteps
+    if options.steps_per_task is not None:
+        raise ConfigError("Give either --n-timesteps or --steps-per-task, not both.")
+    if isinstance(total, bool) or not isinstance(total, (int, np.integer)) or total < n_tasks:
+        raise ConfigError(
+            f"--n-timesteps must be an integer >= the number of tasks ({n_tasks}), got {total!r}."
+        )
+    if total % n_tasks:
+        raise ConfigError(f"--n-timesteps {total} must be a multiple of the number of tasks ({n_tasks}).")
+    config = ResolvedConfig({**config.hyperparams, "steps_per_task": int(total) // n_tasks}, config.source)
+    _check_divisible(config)
+    return config
+
+
 def _check_config_found(algo: AlgoSpec, env: EnvSpec, config: ResolvedConfig) -> None:
     """The package's own envs have hyperparameters in the package: running without them is an error."""
     if config.source is None and env.env_id in ENV_FAMILIES:
@@ -342,6 +363,7 @@ def prepare(options: TrainOptions) -> Experiment:
         check_action_space(algo, env.env_id, facts.action_space)
         _check_config_found(algo, env, config)
         tasks = resolve_tasks(env, facts.feature_dim, options.tasks, options.w)
+        config = _split_timesteps(options, config, len(tasks))
         model = _build_model(algo, config, train_env, facts, options, seed, env.name)
     except BaseException:
         train_env.close()
@@ -361,7 +383,7 @@ def _args_record(exp: Experiment) -> dict[str, Any]:
         "tasks": list(exp.tasks.ids),
         "task_weights": exp.tasks.weights.tolist(),
         "task_spec": options.tasks,
-        "w": options.w,
+        "w": options.w if options.w is None or isinstance(options.w, str) else list(options.w),
         "steps_per_task": exp.steps_per_task,
         "eval_freq": exp.config.run_setting("eval_freq"),
         "eval_episodes": exp.config.run_setting("eval_episodes"),
@@ -378,6 +400,8 @@ def _args_record(exp: Experiment) -> dict[str, Any]:
         "keep_checkpoints": options.keep_checkpoints,
         "verbose": options.verbose,
         "num_threads": options.num_threads,
+        "n_timesteps": exp.total_timesteps,
+        "env_kwargs": None,  # rl-zoo3's enjoy reads it
         "sb3_cpesfa_version": sb3_cpesfa.__version__,
     }
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -80,20 +81,37 @@ def _example(feature_dim: int) -> str:
     return ",".join(["1"] + ["0"] * (feature_dim - 1))
 
 
+def literal_tasks(w: str | Sequence[str] | Sequence[float]) -> list[str | Sequence[float]]:
+    """
+    The literal tasks of ``--w``: one task (a string such as ``"1,0,0,0"`` or a sequence of numbers) or
+    several (a sequence of such strings, ``--w`` repeated).
+
+    :param w: The literal task(s).
+    :return: One entry per task.
+    """
+    if isinstance(w, str):
+        return [w]
+    items: list[Any] = list(w)
+    if items and all(isinstance(item, str) for item in items):
+        return items
+    return [items]  # numbers: one task
+
+
 def resolve_tasks(
     env: EnvSpec,
     feature_dim: int,
     tasks: str | Sequence[int] | None = None,
-    w: str | Sequence[float] | None = None,
+    w: str | Sequence[str] | Sequence[float] | None = None,
 ) -> TaskList:
     """
-    The task list named by ``--tasks`` (ids of the env family's table) or ``--w`` (one literal task);
-    with neither, every task of the family's table in order (paper Algorithm 1).
+    The task list named by ``--tasks`` (ids of the env family's table) or ``--w`` (literal tasks, in
+    order: one, or several with ``--w`` repeated); with neither, every task of the family's table in
+    order (paper Algorithm 1).
 
     :param env: The env.
     :param feature_dim: Its number of successor features d.
     :param tasks: A task spec (``"1-9"``, ``"2,4-6"``) or a list of task ids.
-    :param w: Literal task weights (``"1,0,0,0"``).
+    :param w: Literal task weights: ``"1,0,0,0"``, a sequence of numbers, or a sequence of such strings.
     :return: The task list.
     :raises ConfigError: for both or a bad one of ``tasks`` and ``w``, or ``tasks`` on an env without
         a task table.
@@ -101,7 +119,10 @@ def resolve_tasks(
     if tasks is not None and w is not None:
         raise ConfigError("Give either --tasks or --w, not both.")
     if w is not None:
-        return TaskList((None,), parse_weights(w, feature_dim)[None, :])
+        rows = [parse_weights(task, feature_dim) for task in literal_tasks(w)]
+        if not rows:
+            raise ConfigError("--w needs at least one task.")
+        return TaskList((None,) * len(rows), np.stack(rows))
     if env.family is None:
         raise ConfigError(
             f"{env.env_id} has no task table, so --tasks cannot name its tasks: give one task with --w "

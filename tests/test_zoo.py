@@ -1,0 +1,137 @@
+"""rl-baselines3-zoo: the hyperparameter files are rl-zoo3's, ``python -m sb3_cpesfa.zoo`` trains with them,
+rl-zoo3's enjoy and plot scripts read cpesfa runs, and ``cpesfa eval``/``plot`` read rl-zoo3 runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sb3_cpesfa_cli.main import app
+from typer.testing import CliRunner
+
+from sb3_cpesfa import CPeSFASAC
+from sb3_cpesfa.experiment.config import RUN_DEFAULTS, default_config_dir, read_config_file, run_settings
+from sb3_cpesfa.experiment.folders import read_run_args
+from sb3_cpesfa.tasks import task_table
+
+pytest.importorskip("rl_zoo3", reason="needs the `zoo` extra: pip install 'sb3-cpesfa[zoo]'")
+
+from sb3_cpesfa.zoo import ZOO_ALGOS, register, zoo_arguments  # noqa: E402
+
+ENV_ID = "cpesfa/Reacher-v0"
+ENV = "cpesfa-Reacher-v0"
+#: rl-zoo3's -params are Python expressions.
+ZOO_TINY = [
+    "learning_starts:50",
+    "batch_size:32",
+    "policy_kwargs:dict(net_arch=[16], repr_dim=4, encoder_arch=[8])",
+]
+CPESFA_TINY = [
+    "learning_starts:50",
+    "batch_size:32",
+    "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}",
+]
+
+
+def zoo(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    command = [sys.executable, "-m", "sb3_cpesfa.zoo", *args]
+    result = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result
+
+
+def test_hyperparameter_files_are_rl_zoo_files_without_run_settings() -> None:
+    files = sorted(p for p in default_config_dir().glob("*.yml") if p.name != "run_settings.yml")
+    assert {p.stem for p in files} >= set(ZOO_ALGOS)
+    for file in files:
+        for env_id, entry in read_config_file(file).items():
+            assert not set(entry) & set(RUN_DEFAULTS) - {"n_envs"}, (file, env_id)
+            assert entry["policy"] == "MlpPolicy"
+            assert entry["callback"] == "sb3_cpesfa.zoo.TaskSchedule"
+            # rl_zoo3's length: the env's whole task table at cpesfa train's steps per task
+            family_size = len(task_table("reacher" if "Reacher" in env_id else "objects"))
+            assert entry["n_timesteps"] == family_size * run_settings(env_id)["steps_per_task"], (
+                file,
+                env_id,
+            )
+
+
+def test_register_and_conf_file() -> None:
+    from rl_zoo3.utils import ALGOS
+
+    register()
+    assert ALGOS["cpesfa_sac"] is CPeSFASAC and ALGOS["ppo"].__name__ == "PPO"
+    args = zoo_arguments(["--algo", "cpesfa_sac", "--env", ENV_ID])
+    assert args[-2:] == ["-conf", str(default_config_dir() / "cpesfa_sac.yml")]
+    assert zoo_arguments(["--algo", "sac", "--env", ENV_ID])[-1].endswith("sac.yml")  # the package's env
+    assert zoo_arguments(["--algo", "ppo", "--env", "CartPole-v1"]) == [
+        "--algo",
+        "ppo",
+        "--env",
+        "CartPole-v1",
+    ]
+    assert "-conf" not in zoo_arguments(["--algo", "cpesfa_sac", "-conf", "mine.yml"])[3:]
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An rl-zoo3 run (``<logs>/cpesfa_sac/<ENV>_1``) and a cpesfa run (``_2``) in one log folder."""
+    work = tmp_path_factory.mktemp("zoo")
+    zoo(
+        work, "train", "--algo", "cpesfa_sac", "--env", ENV_ID, "-n", "180", "--eval-freq", "40",
+        "--eval-episodes", "2", "--seed", "0", "--verbose", "0", "-f", "logs", "-params", *ZOO_TINY,
+    )  # fmt: skip
+    result = CliRunner().invoke(
+        app,
+        ["train", "--env", "reacher", "--tasks", "1-2", "-n", "200", "--eval-freq", "50", "--eval-episodes",
+         "2", "--seed", "0", "--no-progress", "-f", str(work / "logs"), "-params", *CPESFA_TINY],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    return work / "logs"
+
+
+def test_zoo_train_trains_the_task_schedule(logs: Path) -> None:
+    folder = logs / "cpesfa_sac" / f"{ENV}_1"
+    with np.load(folder / "evaluations.npz") as data:
+        assert data["timesteps"].tolist() == [40, 80, 120, 160]
+    model = CPeSFASAC.load(folder / f"{ENV}.zip")
+    assert model.num_timesteps == 180
+    np.testing.assert_array_equal(model.task, task_table("reacher")[8])  # 9 tasks of 20 steps: ends on task 9
+    args = read_run_args(folder / ENV / "args.yml")  # rl-zoo3's OrderedDict YAML
+    assert (args.algo, args.env_id, args.steps_per_task, args.task_ids) == (
+        "cpesfa_sac",
+        ENV_ID,
+        20,
+        tuple(range(1, 10)),
+    )
+
+
+def test_cpesfa_eval_and_plot_read_the_zoo_run(logs: Path, tmp_path: Path) -> None:
+    folder = logs / "cpesfa_sac" / f"{ENV}_1"
+    result = CliRunner().invoke(app, ["eval", str(folder / f"{ENV}.zip"), "--n-episodes", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    tasks = json.loads(result.stdout)["tasks"]
+    assert [task["task_id"] for task in tasks] == list(range(1, 10))
+    result = CliRunner().invoke(app, ["plot", str(folder), "-o", str(tmp_path / "zoo.png")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "zoo.png").stat().st_size > 0
+
+
+def test_rl_zoo_enjoy_and_plots_read_both_runs(logs: Path) -> None:
+    for exp_id in ("1", "2"):  # rl-zoo3's run, cpesfa's run
+        result = zoo(
+            logs.parent, "enjoy", "--algo", "cpesfa_sac", "--env", ENV_ID, "-f", "logs", "--exp-id", exp_id,
+            "--no-render", "-n", "60", "--deterministic",
+        )  # fmt: skip
+        assert f"{ENV}_{exp_id}" in result.stdout and "Mean reward" in result.stdout
+    zoo(logs.parent, "plot_train", "-a", "cpesfa_sac", "-e", ENV_ID, "-f", "logs")
+    result = zoo(
+        logs.parent, "all_plots", "-a", "cpesfa_sac", "-e", ENV, "-f", "logs", "--no-display", "-o", "all"
+    )
+    assert f"|{ENV}|" in result.stdout and (logs.parent / "all.pkl").is_file()  # both runs, one row
