@@ -17,6 +17,7 @@ from sb3_cpesfa_cli.main import _expand_multi_value, app
 from typer.testing import CliRunner, Result
 
 from sb3_cpesfa.experiment import TrainOptions, prepare
+from sb3_cpesfa.experiment.errors import ConfigError
 
 ENV = "cpesfa-Reacher-v0"
 #: Tiny but complete: 2 tasks, an evaluation halfway through each task and at its end.
@@ -111,8 +112,8 @@ def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
 def test_eval_table_literal_task_and_video(run_folder: Path, tmp_path: Path) -> None:
     video = tmp_path / "episode.gif"
     result = invoke(
-        "eval", run_folder / f"task_1_{ENV}.zip", "--w", "0.25,0.25,0.25,0.25", "--n-episodes", "1", "--stochastic",
-        "--video", video,
+        "eval", run_folder / f"task_1_{ENV}.zip", "--w", "0.25,0.25,0.25,0.25", "--n-episodes", "1",
+        "--stochastic", "--video", video,
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     assert "Q(s0, a0)" in result.stdout and "disc. return" in result.stdout and "[0.25, 0.25" in result.stdout
@@ -184,6 +185,54 @@ def test_mo_env_with_tasks_is_a_clear_error(tmp_path: Path) -> None:
     assert not logs.exists()
 
 
+def test_mo_env_trains_a_task_sequence_of_repeated_w(tmp_path: Path) -> None:
+    pytest.importorskip("mo_gymnasium")
+    logs = tmp_path / "logs"
+    result = invoke(
+        "train", "-f", logs, "--env", "mo-mountaincarcontinuous-v0", "--w", "1,0", "--w", "0.5,0.5",
+        "--steps-per-task", "60", "--eval-freq", "0", "--eval-episodes", "1", "--seed", "0", "--no-progress",
+        "-params", "policy_kwargs:{net_arch:[8],repr_dim:3,encoder_arch:[4]}", "learning_starts:30",
+        "batch_size:16",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    args = yaml.safe_load(
+        (
+            logs / "cpesfa_sac" / "mo-mountaincarcontinuous-v0_1" / "mo-mountaincarcontinuous-v0" / "args.yml"
+        ).read_text()
+    )
+    assert args["task_weights"] == [[1.0, 0.0], [0.5, 0.5]] and args["tasks"] == [None, None]
+    assert args["total_timesteps"] == 120
+    assert_bad_input(
+        invoke("train", "-f", logs, "--env", "mo-mountaincarcontinuous-v0", "--w", "1,0", "--w", "1,0,0"),
+        "--w must be 2",
+    )
+
+
+def test_n_timesteps_splits_the_schedule(tmp_path: Path) -> None:
+    options = TrainOptions(env="reacher", tasks="1-3", n_timesteps=300, log_folder=tmp_path)
+    assert prepare(options).steps_per_task == 100
+    for bad, message in ((301, "multiple of the number of tasks"), (2, ">= the number of tasks")):
+        with pytest.raises(ConfigError, match=message):
+            prepare(TrainOptions(env="reacher", tasks="1-3", n_timesteps=bad, log_folder=tmp_path))
+    with pytest.raises(ConfigError, match="either --n-timesteps or --steps-per-task"):
+        prepare(
+            TrainOptions(env="reacher", tasks="1-3", n_timesteps=300, steps_per_task=5, log_folder=tmp_path)
+        )
+
+
+def test_usage_errors_are_one_error_line() -> None:
+    for args, line in (
+        (["train", "--bogus"], "Error: No such option: --bogus"),
+        (["eval"], "Error: Missing argument 'model'."),
+        (["nope"], "Error: No such command 'nope'."),
+    ):
+        result = invoke(*args)
+        assert result.exit_code == 2, result.output
+        (only,) = result.stderr.strip().splitlines()  # one line (click may add a suggestion to it)
+        assert only.startswith(line), result.stderr
+        assert result.stdout == ""
+
+
 def _copy_run(run_folder: Path, tmp_path: Path) -> Path:
     copy = tmp_path / "copy"
     shutil.copytree(run_folder, copy)
@@ -233,6 +282,12 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert train.returncode == 0, train.stderr
+    # No terminal: plain progress lines (at the start, every 5% and at the task switch), not nothing.
+    lines = [line for line in train.stderr.splitlines() if line.startswith("step ")]
+    assert lines[0].startswith("step 0/200 (0%) | task 1/2 task 1") and lines[-1].startswith(
+        "step 200/200 (100%)"
+    )
+    assert any("task 2/2 task 2" in line for line in lines) and 10 <= len(lines) <= 25
     folder = logs / "sac_relabel" / f"{ENV}_1"
     assert (folder / f"{ENV}.zip").is_file() and (folder / ENV / "args.yml").is_file()
     evaluation = subprocess.run(
@@ -247,4 +302,9 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert bad.returncode == 2 and "Error: Unknown environment 'nope'" in bad.stderr
+    unknown = subprocess.run(
+        [script, "train", "--bogus"], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert unknown.returncode == 2 and len(unknown.stderr.splitlines()) == 1
+    assert unknown.stderr.startswith("Error: No such option: --bogus")
     assert "Traceback" not in bad.stderr + bad.stdout and not (tmp_path / "bad").exists()

@@ -27,6 +27,16 @@ def test_pyproject_lists_every_subpackage() -> None:
     assert (ROOT / "sb3_cpesfa" / "py.typed").exists()
 
 
+def test_license_is_an_spdx_expression_and_the_configs_are_package_data() -> None:
+    """setuptools deprecates ``license = {text = ...}`` (unsupported from February 2027)."""
+    tomllib = pytest.importorskip("tomllib")
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert config["project"]["license"] == "MIT"
+    assert "zoo_configs/*.yml" in config["tool"]["setuptools"]["package-data"]["sb3_cpesfa"]
+    # the checkout's top-level zoo_configs/ is the package's folder, not a copy that could drift
+    assert (ROOT / "zoo_configs").resolve() == (ROOT / "sb3_cpesfa" / "zoo_configs").resolve()
+
+
 def test_import_registers_the_environments() -> None:
     import sb3_cpesfa  # noqa: F401
 

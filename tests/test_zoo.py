@@ -21,7 +21,7 @@ from sb3_cpesfa.tasks import task_table
 
 pytest.importorskip("rl_zoo3", reason="needs the `zoo` extra: pip install 'sb3-cpesfa[zoo]'")
 
-from sb3_cpesfa.zoo import ZOO_ALGOS, register, zoo_arguments  # noqa: E402
+from sb3_cpesfa.zoo import ZOO_ALGOS, register, zoo_arguments
 
 ENV_ID = "cpesfa/Reacher-v0"
 ENV = "cpesfa-Reacher-v0"

@@ -8,14 +8,16 @@ import csv
 import json
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
 from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
+from sb3_cpesfa.experiment.envs import resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import band, new_figure, save_png
 from sb3_cpesfa.experiment.folders import RunArgs, find_run_folders, read_run_args, run_args_file
@@ -109,19 +111,47 @@ def _tasks_of_steps(steps: np.ndarray, args: RunArgs) -> np.ndarray:
     return np.clip(positions, 0, len(args.task_weights) - 1)
 
 
-def _task_curves(ax: Axes, groups: dict[str, list[RunData]], position: int, colors: dict[str, str]) -> None:
+def _task_curves(
+    ax: Axes, groups: dict[str, list[RunData]], position: int, colors: dict[str, str], scale: float
+) -> list[float]:
+    """Plot each algorithm's evaluations of one task, divided by ``scale``; return the plotted values."""
+    values: list[float] = []
     for algo, runs in groups.items():
         curves = []
         for run in runs:
             mask = run.eval_tasks == position
             if mask.any():
                 x = run.eval_steps[mask] - position * run.args.steps_per_task
-                curves.append((x.astype(np.float64), run.eval_means[mask]))
+                curves.append((x.astype(np.float64), run.eval_means[mask] / scale))
         if not curves:
             continue
         grid = max(curves, key=lambda c: len(c[0]))[0]
         ys = [np.interp(grid, x, y, left=np.nan, right=np.nan) for x, y in curves]
         band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo], marker="o")
+        values += [float(v) for y in ys for v in y if np.isfinite(v)]
+    return values
+
+
+def task_bounds(env_id: str, weights: Sequence[Sequence[float]]) -> list[float] | None:
+    """
+    The env's upper bound of each task, or ``None`` if it has none for some task (then the plot shows
+    raw returns).
+
+    :param env_id: The env id.
+    :param weights: The tasks.
+    :return: The bounds.
+    """
+    try:
+        env = resolve_env(env_id).make()
+    except ConfigError:
+        return None
+    try:
+        bounds = [upper_bound(env, np.asarray(w, dtype=np.float64)) for w in weights]
+    finally:
+        env.close()
+    if any(bound is None or bound <= 0 for bound in bounds):
+        return None
+    return [float(bound) for bound in bounds if bound is not None]
 
 
 def _cumulative_curves(
@@ -159,10 +189,7 @@ def plot_runs(
     run_folders: Iterable[str | os.PathLike[str]], output: str | os.PathLike[str] = "plot.png"
 ) -> Path:
     """
-    Plot runs of one env and task schedule into one PNG: a subplot per task with the evaluation return
-    against the steps within that task (title: the task's w), and below them the cumulative average
-    training-episode reward against the steps of the whole run, task boundaries marked. Runs of one
-    algorithm are averaged (mean ± std band).
+    Plot runs of one env and task schedule into one PNG (:func:`plot_figure`).
 
     :param run_folders: Run folders, or folders holding them (``logs/``, ``logs/<algo>``).
     :param output: The PNG file.
@@ -175,6 +202,24 @@ def plot_runs(
     if out.is_dir():
         raise ConfigError(f"-o {out} is a folder; give a file name ending in .png.")
     runs = [load_run(folder) for folder in find_run_folders(run_folders)]
+    return save_png(plot_figure(runs), out)
+
+
+def plot_figure(runs: Sequence[RunData]) -> Figure:
+    """
+    A subplot per task with the evaluation score (mean return / the env's upper bound of the task, on one
+    y-axis shared by all tasks, the bound drawn at 1; raw returns for an env without bounds) against the
+    steps within that task (title: the task's w), and below them the cumulative average training-episode
+    reward against the steps of the whole run, task boundaries marked. Runs of one algorithm are
+    averaged (mean ± std band).
+
+    :param runs: Runs of one env and task schedule.
+    :return: The figure.
+    :raises ConfigError: for no runs or incomparable ones.
+    """
+    runs = list(runs)
+    if not runs:
+        raise ConfigError("No runs to plot.")
     _check_comparable(runs)
     groups: dict[str, list[RunData]] = {}
     for run in runs:
@@ -184,25 +229,34 @@ def plot_runs(
     n_tasks = len(args.task_weights)
     n_cols = min(3, n_tasks)
     n_rows = math.ceil(n_tasks / n_cols)
-    fig = new_figure(4.5 * n_cols, 3.2 * (n_rows + 1))
+    fig = new_figure(max(4.5 * n_cols, 8.0), 3.2 * (n_rows + 1))
     grid = fig.add_gridspec(n_rows + 1, n_cols)
+    bounds = task_bounds(args.env_id, args.task_weights)
+    first: Axes | None = None
+    values: list[float] = []
     for position in range(n_tasks):
-        ax = fig.add_subplot(grid[position // n_cols, position % n_cols])
-        _task_curves(ax, groups, position, colors)
+        ax = fig.add_subplot(grid[position // n_cols, position % n_cols], sharey=first)
+        first = first or ax
+        values += _task_curves(ax, groups, position, colors, 1.0 if bounds is None else bounds[position])
         task_id = args.task_ids[position]
         label = "" if task_id is None else f"task {task_id}: "
         ax.set_title(f"{label}w = {format_task(args.task_weights[position])}", fontsize=10)
         ax.set_xlabel("steps in task")
-        ax.set_ylabel("mean eval return")
+        ax.set_ylabel("mean eval return" if bounds is None else "score (return / bound)")
         ax.set_xlim(0, args.steps_per_task)
+        if bounds is not None:
+            ax.axhline(1.0, color="0.4", linestyle=":", linewidth=1.0, label="upper bound")
+    if first is not None and bounds is not None:
+        # One scale for every task: from 0 (or below, for negative scores) to just above the bound.
+        first.set_ylim(min([0.0, *values]) - 0.05, max([1.0, *values]) + 0.05)
     ax = fig.add_subplot(grid[n_rows, :])
     _cumulative_curves(ax, groups, runs[0].total_timesteps, colors)
     for k in range(1, n_tasks):
         ax.axvline(k * args.steps_per_task, color="0.6", linestyle="--", linewidth=0.8)
     ax.set_xlim(0, runs[0].total_timesteps)
-    ax.set_title("cumulative average episode reward over training (dashed: task switches)", fontsize=10)
+    ax.set_title("cumulative average episode reward\n(dashed: task switches)", fontsize=10)
     ax.set_xlabel("env steps")
     ax.set_ylabel("average episode reward")
     ax.legend(loc="best", fontsize=9)
     fig.suptitle(f"{args.env_id}: {', '.join(f'{a} ({len(r)} runs)' for a, r in groups.items())}")
-    return save_png(fig, out)
+    return fig

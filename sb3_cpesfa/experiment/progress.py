@@ -1,6 +1,13 @@
-"""A live rich progress display of a task schedule: task k/n and its w, steps, speed, ETA, last evaluation."""
+"""A live rich progress display of a task schedule: task k/n and its w, steps, speed, ETA, last evaluation.
+
+Without a terminal (output to a log file or a pipe) it prints plain progress lines instead: one every
+:data:`LINE_FRACTION` of the run and one at each task switch.
+"""
 
 from __future__ import annotations
+
+import datetime
+import time
 
 from rich.console import Console
 from rich.progress import (
@@ -19,6 +26,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.experiment.schedule import TaskList
 
+#: Without a terminal, a progress line every this fraction of the run's steps.
+LINE_FRACTION = 0.05
+
+
+def _duration(seconds: float) -> str:
+    return str(datetime.timedelta(seconds=round(seconds)))
+
 
 class _SpeedColumn(ProgressColumn):
     """Env steps per second."""
@@ -31,7 +45,9 @@ class _SpeedColumn(ProgressColumn):
 class RichProgressCallback(BaseCallback):
     """
     Show the progress of a :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback` run as a rich
-    progress bar. Put it after the schedule callback in the callback list.
+    progress bar, or, where the console is not a terminal, as plain lines (every
+    :data:`LINE_FRACTION` of the run and at each task switch). Put it after the schedule callback in the
+    callback list.
 
     :param schedule: The schedule being trained.
     :param tasks: The task list (for the task labels).
@@ -53,6 +69,13 @@ class RichProgressCallback(BaseCallback):
         self.refresh_every = max(1, refresh_every)
         self._progress: Progress | None = None
         self._bar: TaskID | None = None
+        self._plain = False
+        self._next_line = 0
+        self._line_step = 1
+        self._line_task = -1
+        self._printed_done = -1
+        self._start_time = 0.0
+        self._start_done = 0
 
     def _description(self) -> str:
         k = self.schedule.task_index
@@ -62,7 +85,36 @@ class RichProgressCallback(BaseCallback):
         value = self.schedule.last_mean_reward
         return "eval: --" if value is None else f"eval: {value:.2f}"
 
+    def _done(self) -> int:
+        return self.model.num_timesteps - self.schedule.start_timestep
+
+    def _print_line(self) -> None:
+        done, total = self._done(), self.schedule.total_timesteps
+        elapsed = time.perf_counter() - self._start_time
+        speed = (done - self._start_done) / elapsed if elapsed > 0 else float("nan")
+        eta = (total - done) / speed if speed > 0 else float("nan")
+        parts = [
+            f"step {done}/{total} ({done / max(total, 1):.0%})",
+            f"task {self._description()}",
+            f"{speed:,.0f} steps/s" if speed == speed else "-- steps/s",
+            f"elapsed {_duration(elapsed)}",
+            f"ETA {_duration(eta)}" if eta == eta else "ETA --",
+            self._last_eval(),
+        ]
+        self.console.print(" | ".join(parts), highlight=False, markup=False, soft_wrap=True)
+        self._line_task = self.schedule.task_index
+        self._printed_done = done
+
     def _on_training_start(self) -> None:
+        self._start_time = time.perf_counter()
+        self._start_done = self._done()
+        if not self.console.is_terminal:
+            self._plain = True
+            step = max(1, round(self.schedule.total_timesteps * LINE_FRACTION))
+            self._line_step = step
+            self._next_line = (self._start_done // step + 1) * step
+            self._print_line()
+            return
         self._progress = Progress(
             TextColumn("[bold]{task.description}"),
             BarColumn(),
@@ -94,11 +146,21 @@ class RichProgressCallback(BaseCallback):
         )
 
     def _on_step(self) -> bool:
-        if self.n_calls % self.refresh_every == 0:
+        if self._plain:
+            done = self._done()
+            if done >= self._next_line or self.schedule.task_index != self._line_task:
+                self._print_line()
+                while self._next_line <= done:
+                    self._next_line += self._line_step
+        elif self.n_calls % self.refresh_every == 0:
             self._update()
         return True
 
     def _on_training_end(self) -> None:
+        if self._plain:
+            if self._done() != self._printed_done:
+                self._print_line()  # the last step (once, however often training end is signalled)
+            return
         self._update()
         if self._progress is not None:
             self._progress.stop()
