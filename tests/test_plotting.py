@@ -5,9 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from matplotlib.artist import Artist
 from matplotlib.figure import Figure
-import pytest
 
 from sb3_cpesfa.experiment.envs import resolve_env, upper_bound
 from sb3_cpesfa.experiment.folders import RunArgs
