@@ -591,7 +591,8 @@ def list_all() -> None:
     console.print(_table("Environments", ("id", "alias", "action space", "feature_dim", "task table"), envs))
     if mo_gymnasium_available():
         console.print(
-            "MO-Gymnasium ids (e.g. mo-reacher-v5) also work, with --w (they have no task table).\n"
+            "MO-Gymnasium ids (e.g. mo-reacher-v5) also work, with --w (repeat it for a task sequence; they "
+            "have no task table).\n"
         )
     algos = [
         (

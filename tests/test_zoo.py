@@ -135,3 +135,20 @@ def test_rl_zoo_enjoy_and_plots_read_both_runs(logs: Path) -> None:
         logs.parent, "all_plots", "-a", "cpesfa_sac", "-e", ENV, "-f", "logs", "--no-display", "-o", "all"
     )
     assert f"|{ENV}|" in result.stdout and (logs.parent / "all.pkl").is_file()  # both runs, one row
+
+
+def test_mo_env_as_rl_zoo_env_wrapper() -> None:
+    """rl-zoo3's ``env_wrapper: sb3_cpesfa.envs.MOTaskWrapper`` (Monitor inside the wrapper)."""
+    pytest.importorskip("mo_gymnasium")
+    from rl_zoo3.utils import create_test_env
+
+    register()  # imports mo_gymnasium: its ids
+    hyperparams = {"env_wrapper": "sb3_cpesfa.envs.MOTaskWrapper"}
+    env = create_test_env("mo-reacher-v5", n_envs=1, seed=0, hyperparams=hyperparams, should_render=False)
+    w = np.array([0.5, -0.25, 0.25, 1.0])
+    env.env_method("set_task", w)
+    env.reset()
+    for _ in range(55):  # past the end of the first episode
+        _, reward, _, infos = env.step(np.array([env.action_space.sample()]))
+        assert reward[0] == pytest.approx(float(infos[0]["phi"] @ w), abs=1e-5)
+    env.close()
