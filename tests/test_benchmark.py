@@ -152,3 +152,18 @@ def test_jobs_run_on_a_local_ray_cluster(tmp_path: Path) -> None:
     (result,) = run_benchmark(plan)
     assert result.outcome == "finished", result.log_file.read_text()
     assert (plan.jobs[0].run_folder / f"{ENV}.zip").is_file()
+
+
+def test_hyphenated_algorithm_names_are_the_rl_zoo_names(tmp_path: Path) -> None:
+    """``cpesfa-sac`` (earlier versions) and ``cpesfa_sac`` are one algorithm, in one folder."""
+    from sb3_cpesfa.experiment.benchmark import BenchmarkOptions, plan_benchmark
+    from sb3_cpesfa.experiment.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="names an algorithm twice"):
+        plan_benchmark(
+            BenchmarkOptions(env="reacher", algos=["cpesfa-sac", "cpesfa_sac"], log_folder=tmp_path)
+        )
+    plan = plan_benchmark(
+        BenchmarkOptions(env="reacher", algos=["sac-relabel"], seeds=1, tasks="1", log_folder=tmp_path)
+    )
+    assert [job.run_folder.parent.name for job in plan.jobs] == ["sac_relabel"]

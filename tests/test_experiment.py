@@ -342,3 +342,21 @@ def test_a_known_env_without_packaged_hyperparameters_is_an_error(
     with pytest.raises(ConfigError, match=r"No cpesfa_sac hyperparameters for cpesfa/Reacher-v0"):
         prepare(options)
     assert not (tmp_path / "logs").exists()
+
+
+def test_rl_zoo_files_work_with_cpesfa_train(tmp_path: Path) -> None:
+    """rl-zoo3's n_timesteps/policy/callback are accepted (and not passed on); its preprocessing keys
+    are a clear error; hyphenated names are the rl-zoo names."""
+    algo = get_algo("cpesfa-sac")
+    assert algo is get_algo("cpesfa_sac")
+    conf = tmp_path / "zoo.yml"
+    conf.write_text(
+        "cpesfa/Reacher-v0:\n  n_timesteps: 900\n  policy: MlpPolicy\n"
+        "  callback: sb3_cpesfa.zoo.TaskSchedule\n  gamma: 0.9\n"
+    )
+    config = resolve_config(algo, "cpesfa/Reacher-v0", conf_file=conf)
+    assert config.hyperparams["gamma"] == 0.9 and config.run_setting("steps_per_task") == 5000
+    assert not {"n_timesteps", "callback"} & set(config.hyperparams)
+    conf.write_text("cpesfa/Reacher-v0:\n  normalize: true\n")
+    with pytest.raises(ConfigError, match=r"'normalize'.*rl-zoo3 setting.*sb3_cpesfa\.zoo"):
+        resolve_config(algo, "cpesfa/Reacher-v0", conf_file=conf)

@@ -124,14 +124,16 @@ def register_algo(spec: AlgoSpec) -> AlgoSpec:
 
 def get_algo(name: str) -> AlgoSpec:
     """
-    Look up an algorithm by CLI name.
+    Look up an algorithm by name; ``-`` may stand for ``_`` (``cpesfa-sac``, the spelling of earlier
+    versions, is ``cpesfa_sac``).
 
     :param name: E.g. ``"cpesfa_sac"``.
     :return: Its entry.
     :raises ConfigError: for an unknown name (with the closest names).
     """
-    if name in ALGOS:
-        return ALGOS[name]
+    key = name.replace("-", "_")
+    if key in ALGOS:
+        return ALGOS[key]
     close = difflib.get_close_matches(name, list(ALGOS), n=3, cutoff=0.5)
     hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
     raise ConfigError(f"Unknown algorithm {name!r}.{hint} Available: {', '.join(ALGOS)}.")

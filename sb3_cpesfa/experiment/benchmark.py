@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import read_run_args, run_args_file, write_text
@@ -147,6 +148,7 @@ class BenchmarkPlan:
 def _check_options(options: BenchmarkOptions) -> None:
     if not options.algos:
         raise ConfigError("--algos names no algorithm: give a comma-separated list, e.g. cpesfa_sac,sac.")
+    options.algos = [get_algo(name).name for name in options.algos]  # cpesfa-sac is cpesfa_sac
     if len(set(options.algos)) != len(options.algos):
         raise ConfigError(f"--algos names an algorithm twice: {','.join(options.algos)}.")
     for name, value in (
