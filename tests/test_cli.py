@@ -17,6 +17,7 @@ from sb3_cpesfa_cli.main import _expand_multi_value, app
 from typer.testing import CliRunner, Result
 
 from sb3_cpesfa.experiment import TrainOptions, prepare
+from sb3_cpesfa.experiment.errors import ConfigError
 
 ENV = "cpesfa-Reacher-v0"
 #: Tiny but complete: 2 tasks, an evaluation halfway through each task and at its end.
@@ -52,7 +53,7 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     logs = tmp_path_factory.mktemp("logs")
     result = invoke("train", *TINY_TRAIN, "-f", logs)
     assert result.exit_code == 0, result.output
-    folder = logs / "cpesfa-sac" / f"{ENV}_1"
+    folder = logs / "cpesfa_sac" / f"{ENV}_1"
     assert f"Run folder: {folder}" in result.stdout
     return folder
 
@@ -70,7 +71,7 @@ def test_train_writes_an_rl_zoo_run_folder(run_folder: Path) -> None:
         f"{ENV}/command.txt",
     }
     args = yaml.safe_load((run_folder / ENV / "args.yml").read_text())
-    assert args["algo"] == "cpesfa-sac" and args["env"] == "cpesfa/Reacher-v0"
+    assert args["algo"] == "cpesfa_sac" and args["env"] == "cpesfa/Reacher-v0"
     assert args["tasks"] == [1, 2] and args["task_weights"] == [[1, 0, 0, 0], [0, 1, 0, 0]]
     assert args["steps_per_task"] == 100 and args["seed"] == 0
     config = yaml.safe_load((run_folder / ENV / "config.yml").read_text())
@@ -97,10 +98,10 @@ def test_a_second_run_gets_the_next_folder(run_folder: Path) -> None:
 
 
 def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
-    result = invoke("eval", run_folder / f"{ENV}.zip", "-n", "2", "--json")
+    result = invoke("eval", run_folder / f"{ENV}.zip", "--n-episodes", "2", "--json")
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
-    assert data["algo"] == "cpesfa-sac" and data["gamma"] == 0.95
+    assert data["algo"] == "cpesfa_sac" and data["gamma"] == 0.95
     assert [row["task_id"] for row in data["tasks"]] == [1, 2]
     for row in data["tasks"]:
         assert len(row["returns"]) == len(row["value_estimates"]) == 2
@@ -111,8 +112,8 @@ def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
 def test_eval_table_literal_task_and_video(run_folder: Path, tmp_path: Path) -> None:
     video = tmp_path / "episode.gif"
     result = invoke(
-        "eval", run_folder / f"task_1_{ENV}.zip", "--w", "0.25,0.25,0.25,0.25", "-n", "1", "--stochastic",
-        "--video", video,
+        "eval", run_folder / f"task_1_{ENV}.zip", "--w", "0.25,0.25,0.25,0.25", "--n-episodes", "1",
+        "--stochastic", "--video", video,
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     assert "Q(s0, a0)" in result.stdout and "disc. return" in result.stdout and "[0.25, 0.25" in result.stdout
@@ -139,7 +140,7 @@ def test_params_takes_several_values_as_in_rl_zoo3() -> None:
 def test_list_shows_envs_algorithms_and_task_tables() -> None:
     result = invoke("list")
     assert result.exit_code == 0, result.output
-    for text in ("cpesfa/Reacher-v0", "point-maze", "cpesfa-sac", "sf-sac", "sac-relabel", "[-0.25, 0.25"):
+    for text in ("cpesfa/Reacher-v0", "point-maze", "cpesfa_sac", "sf_sac", "sac_relabel", "[-0.25, 0.25"):
         assert text in result.stdout
 
 
@@ -147,7 +148,7 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
     ("args", "message"),
     [
         (["--env", "reachr"], "Did you mean 'reacher'"),
-        (["--algo", "cpesfa-sak"], "Did you mean 'cpesfa-sac'"),
+        (["--algo", "cpesfa-sak"], "Did you mean 'cpesfa_sac'"),
         (["--tasks", "1-12"], "out of range"),
         (["--tasks", "4-2"], "Reversed range"),
         (["--tasks", "one"], "Malformed task spec"),
@@ -160,12 +161,12 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["-params", "lerning_rate:0.1"], "Did you mean 'learning_rate'"),
         (["-params", "policy_kwargs:{foo:1}"], "policy_kwargs.foo"),
         (["-params", "gamma"], "write key:value"),
-        (["--algo", "sf-sac", "-params", "policy_kwargs:{repr_dim:8}"], "fixes policy_kwargs.repr_dim"),
+        (["--algo", "sf_sac", "-params", "policy_kwargs:{repr_dim:8}"], "fixes policy_kwargs.repr_dim"),
         (["--algo", "sac", "--env", "grid-world"], "does not support the Discrete action space"),
         (["--env", "CartPole-v1"], "not a successor-feature task env"),
         (["-conf", "missing.yml"], "Config file not found"),
-        (["-n", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
-        (["-params", "buffer_size:many"], "Cannot build cpesfa-sac"),
+        (["--n-envs", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
+        (["-params", "buffer_size:many"], "Cannot build cpesfa_sac"),
         (["--num-threads", "0"], "--num-threads must be"),
         (["--device", "gpu0"], "Bad --device"),
     ],
@@ -184,6 +185,54 @@ def test_mo_env_with_tasks_is_a_clear_error(tmp_path: Path) -> None:
     assert not logs.exists()
 
 
+def test_mo_env_trains_a_task_sequence_of_repeated_w(tmp_path: Path) -> None:
+    pytest.importorskip("mo_gymnasium")
+    logs = tmp_path / "logs"
+    result = invoke(
+        "train", "-f", logs, "--env", "mo-mountaincarcontinuous-v0", "--w", "1,0", "--w", "0.5,0.5",
+        "--steps-per-task", "60", "--eval-freq", "0", "--eval-episodes", "1", "--seed", "0", "--no-progress",
+        "-params", "policy_kwargs:{net_arch:[8],repr_dim:3,encoder_arch:[4]}", "learning_starts:30",
+        "batch_size:16",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    args = yaml.safe_load(
+        (
+            logs / "cpesfa_sac" / "mo-mountaincarcontinuous-v0_1" / "mo-mountaincarcontinuous-v0" / "args.yml"
+        ).read_text()
+    )
+    assert args["task_weights"] == [[1.0, 0.0], [0.5, 0.5]] and args["tasks"] == [None, None]
+    assert args["total_timesteps"] == 120
+    assert_bad_input(
+        invoke("train", "-f", logs, "--env", "mo-mountaincarcontinuous-v0", "--w", "1,0", "--w", "1,0,0"),
+        "--w must be 2",
+    )
+
+
+def test_n_timesteps_splits_the_schedule(tmp_path: Path) -> None:
+    options = TrainOptions(env="reacher", tasks="1-3", n_timesteps=300, log_folder=tmp_path)
+    assert prepare(options).steps_per_task == 100
+    for bad, message in ((301, "multiple of the number of tasks"), (2, ">= the number of tasks")):
+        with pytest.raises(ConfigError, match=message):
+            prepare(TrainOptions(env="reacher", tasks="1-3", n_timesteps=bad, log_folder=tmp_path))
+    with pytest.raises(ConfigError, match="either --n-timesteps or --steps-per-task"):
+        prepare(
+            TrainOptions(env="reacher", tasks="1-3", n_timesteps=300, steps_per_task=5, log_folder=tmp_path)
+        )
+
+
+def test_usage_errors_are_one_error_line() -> None:
+    for args, line in (
+        (["train", "--bogus"], "Error: No such option: --bogus"),
+        (["eval"], "Error: Missing argument 'model'."),
+        (["nope"], "Error: No such command 'nope'."),
+    ):
+        result = invoke(*args)
+        assert result.exit_code == 2, result.output
+        (only,) = result.stderr.strip().splitlines()  # one line (click may add a suggestion to it)
+        assert only.startswith(line), result.stderr
+        assert result.stdout == ""
+
+
 def _copy_run(run_folder: Path, tmp_path: Path) -> Path:
     copy = tmp_path / "copy"
     shutil.copytree(run_folder, copy)
@@ -198,10 +247,10 @@ def test_bad_eval_input_exits_2(run_folder: Path, tmp_path: Path) -> None:
     with zipfile.ZipFile(tmp_path / "other.zip", "w") as archive:
         archive.writestr("data", json.dumps({"policy_class": {"__module__": "somewhere.else"}}))
     assert_bad_input(invoke("eval", tmp_path / "other.zip", "--env", "reacher"), "not saved by a supported")
-    assert_bad_input(invoke("eval", model, "--algo", "sac"), "holds a cpesfa-sac model, not sac")
+    assert_bad_input(invoke("eval", model, "--algo", "sac"), "holds a cpesfa_sac model, not sac")
     assert_bad_input(invoke("eval", model, "--tasks", "1", "--w", "1,0,0,0"), "not both")
     assert_bad_input(invoke("eval", model, "--w", "1,0"), "--w must be 4")
-    assert_bad_input(invoke("eval", model, "-n", "0"), "--n-episodes must be")
+    assert_bad_input(invoke("eval", model, "--n-episodes", "0"), "--n-episodes must be")
     assert_bad_input(invoke("eval", model, "--env", "point-maze"), "other spaces")
     assert_bad_input(invoke("eval", model, "--video", tmp_path / "episode.avi"), ".gif or .mp4")
     lone = tmp_path / "lone.zip"
@@ -229,22 +278,33 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
     tiny = [arg for arg in TINY_TRAIN if arg != "--no-progress"]
     tiny[tiny.index(TINY_NETS)] = "policy_kwargs:{net_arch:[16]}"  # plain SAC has no repr_dim
     train = subprocess.run(
-        [script, "train", "--algo", "sac-relabel", *tiny, "--progress", "--num-threads", "1", "-f", logs],
+        [script, "train", "--algo", "sac_relabel", *tiny, "--progress", "--num-threads", "1", "-f", logs],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert train.returncode == 0, train.stderr
-    folder = logs / "sac-relabel" / f"{ENV}_1"
+    # No terminal: plain progress lines (at the start, every 5% and at the task switch), not nothing.
+    lines = [line for line in train.stderr.splitlines() if line.startswith("step ")]
+    assert lines[0].startswith("step 0/200 (0%) | task 1/2 task 1") and lines[-1].startswith(
+        "step 200/200 (100%)"
+    )
+    assert any("task 2/2 task 2" in line for line in lines) and 10 <= len(lines) <= 25
+    folder = logs / "sac_relabel" / f"{ENV}_1"
     assert (folder / f"{ENV}.zip").is_file() and (folder / ENV / "args.yml").is_file()
     evaluation = subprocess.run(
-        [script, "eval", str(folder / f"{ENV}.zip"), "-n", "1", "--json"],
+        [script, "eval", str(folder / f"{ENV}.zip"), "--n-episodes", "1", "--json"],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert evaluation.returncode == 0, evaluation.stderr
     data = json.loads(evaluation.stdout)
-    assert data["algo"] == "sac-relabel" and len(data["tasks"]) == 2
+    assert data["algo"] == "sac_relabel" and len(data["tasks"]) == 2
     bad = subprocess.run(
         [script, "train", "--env", "nope", "-f", str(tmp_path / "bad")],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert bad.returncode == 2 and "Error: Unknown environment 'nope'" in bad.stderr
+    unknown = subprocess.run(
+        [script, "train", "--bogus"], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert unknown.returncode == 2 and len(unknown.stderr.splitlines()) == 1
+    assert unknown.stderr.startswith("Error: No such option: --bogus")
     assert "Traceback" not in bad.stderr + bad.stdout and not (tmp_path / "bad").exists()

@@ -342,7 +342,7 @@ def invoke(*args: str | os.PathLike[str]) -> Any:
 
 
 def _train(logs: Path, algo: str, *extra: str) -> Path:
-    args = [a.replace("repr_dim:4", "repr_dim:0") if algo in ("sf-sac", "sf-sac-gpi") else a for a in TRAIN]
+    args = [a.replace("repr_dim:4", "repr_dim:0") if algo in ("sf_sac", "sf_sac_gpi") else a for a in TRAIN]
     if algo == "sac":
         args = [a for a in args if not a.startswith("policy_kwargs")]
     result = invoke(*args, "--algo", algo, "-f", logs, *extra)
@@ -355,22 +355,22 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("logs")
 
 
-@pytest.mark.parametrize("algo", ["cpesfa-sac", "sf-sac-gpi"])
+@pytest.mark.parametrize("algo", ["cpesfa_sac", "sf_sac_gpi"])
 def test_eval_gpi_through_the_cli(logs: Path, algo: str) -> None:
     model = _train(logs, algo)
-    result = invoke("eval", model, "--gpi", "-n", "1", "--json")
+    result = invoke("eval", model, "--gpi", "--n-episodes", "1", "--json")
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
     assert data["acting"] == "gpi" and data["algo"] == algo and "GPI" in data["value_estimate"]
     assert [task["task_id"] for task in data["tasks"]] == [1, 2]
-    plain = json.loads(invoke("eval", model, "-n", "1", "--json").stdout)
+    plain = json.loads(invoke("eval", model, "--n-episodes", "1", "--json").stdout)
     assert plain["acting"] == "policy" and set(plain) == set(data)
-    table = invoke("eval", model, "--gpi", "-n", "1")
+    table = invoke("eval", model, "--gpi", "--n-episodes", "1")
     assert table.exit_code == 0 and "acting by GPI" in table.stdout
 
 
 @pytest.mark.parametrize(
-    ("algo", "message"), [("sf-sac", "without one (repr_dim 0)"), ("sac", "--gpi needs a model")]
+    ("algo", "message"), [("sf_sac", "without one (repr_dim 0)"), ("sac", "--gpi needs a model")]
 )
 def test_eval_gpi_refuses_models_without_a_library(logs: Path, algo: str, message: str) -> None:
     result = invoke("eval", _train(logs, algo), "--gpi")
@@ -379,8 +379,8 @@ def test_eval_gpi_refuses_models_without_a_library(logs: Path, algo: str, messag
 
 
 def test_eval_gpi_refuses_an_empty_library(logs: Path, tmp_path: Path) -> None:
-    source = _train(logs, "cpesfa-sac") if not (logs / "cpesfa-sac").exists() else None
-    path = source or logs / "cpesfa-sac" / "cpesfa-Reacher-v0_1" / "cpesfa-Reacher-v0.zip"
+    source = _train(logs, "cpesfa_sac") if not (logs / "cpesfa_sac").exists() else None
+    path = source or logs / "cpesfa_sac" / "cpesfa-Reacher-v0_1" / "cpesfa-Reacher-v0.zip"
     model = CPeSFASAC.load(path)
     model._library_records = []
     target = path.parent / "empty-library.zip"

@@ -262,7 +262,7 @@ class PolicyLibraryMixin:
         if not self.keeps_library:
             raise ValueError(
                 f"{type(self).__name__} without a policy representation (repr_dim 0) cannot tell policies "
-                f"apart, so it has no {what}; use cpesfa-sac (repr_dim > 0) or SFGPISAC (a critic each)."
+                f"apart, so it has no {what}; use cpesfa_sac (repr_dim > 0) or SFGPISAC (a critic each)."
             )
 
     # --- values and actions ------------------------------------------------------------------------
