@@ -4,10 +4,10 @@ The measurement puts a published successor-feature/GPI method beside CPeSFA-SAC 
 morl-baselines is an optional benchmark extra and never a dependency of the package; install it in
 its own virtual environment together with this checkout::
 
-    python3 -m venv /work/peer-venv
-    /work/peer-venv/bin/pip install torch morl-baselines
-    /work/peer-venv/bin/pip install -e .
-    /work/peer-venv/bin/python benchmarks/gpi_pd_peer.py --seeds 0,1,2 --tasks 1-9 \\
+    python3 -m venv ../peer-venv
+    ../peer-venv/bin/pip install torch morl-baselines
+    ../peer-venv/bin/pip install -e .
+    ../peer-venv/bin/python benchmarks/gpi_pd_peer.py --seeds 0,1,2 --tasks 1-9 \\
         --steps-per-task 5000 --json docs/results/gpi_pd_peer.json
 
 Protocol (see ``PROTOCOL`` below, also written into the JSON):
