@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -102,7 +103,7 @@ def evaluate_run(folder: Path, n_episodes: int, seed: int) -> dict[str, Any]:
         jump_actor.append(_scores(task_models[k], n_episodes, seed, gpi=False, w=weights[k + 1])[0])
         jump_gpi.append(_scores(task_models[k], n_episodes, seed, gpi=True, w=weights[k + 1])[0])
     return {
-        "folder": str(folder),
+        "folder": os.path.relpath(folder),
         "algo": run.algo,
         "env": run.env_id,
         "tasks": list(run.task_ids),
