@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.encoders import linear_layers
+from sb3_cpesfa.common.safety import NonFiniteError
 from sb3_cpesfa.common.sf_losses import SFLoss, sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
@@ -111,10 +112,14 @@ class SFOffPolicyMixin(SFTaskModelMixin):
 
 class SoftSFMixin(SFOffPolicyMixin):
     """
-    The soft successor-feature critic shared by CPeSFA-SAC and CPeSFA-Discrete (paper §4.4, DESIGN §4):
+    The soft successor-feature critic shared by CPeSFA-SAC and CPeSFA-Discrete (paper §4.4):
     ψ ∈ R^(d+1) whose last component is the discounted entropy bonus, so the soft Q-value is ψᵀw̄ with
     w̄ = [w, 1] (cached as ``_task_bar``); SAC's entropy-coefficient step; the loss selected by
     ``sf_loss``; the training loop around :meth:`_gradient_step`. The host is an SB3 ``SAC``.
+
+    Every loss is checked before its backward pass (:meth:`_check_finite`): a NaN or infinity raises
+    :class:`~sb3_cpesfa.common.safety.NonFiniteError` naming it and the env step, before it reaches
+    the parameters (and so before the next sampling from the actor could fail on them).
     """
 
     sf_loss: SFLoss
@@ -168,6 +173,18 @@ class SoftSFMixin(SFOffPolicyMixin):
     def _q_weights(self, w: object | None) -> np.ndarray:
         return np.append(super()._q_weights(w), 1.0)  # w̄ = [w, 1]
 
+    def _check_finite(self, quantity: str, value: th.Tensor) -> None:
+        """
+        Raise :class:`~sb3_cpesfa.common.safety.NonFiniteError` unless every element of ``value`` is
+        finite.
+
+        :param quantity: Its name for the message, e.g. ``"critic loss"``.
+        :param value: A loss or another tensor of the gradient step.
+        """
+        if not bool(th.isfinite(value.detach()).all()):
+            shown = value.detach().reshape(-1)[:4].tolist()
+            raise NonFiniteError(quantity, int(getattr(self, "num_timesteps", 0)), f"value {shown}")
+
     def _entropy_coef(self, log_prob: th.Tensor, ent_coef_losses: list[float]) -> th.Tensor:
         """
         SAC's entropy coefficient for this gradient step, optimised first when it is learned.
@@ -182,6 +199,7 @@ class SoftSFMixin(SFOffPolicyMixin):
         ent_coef = th.exp(self.log_ent_coef.detach())
         assert isinstance(self.target_entropy, float)
         ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+        self._check_finite("entropy coefficient loss", ent_coef_loss)
         ent_coef_losses.append(ent_coef_loss.item())
         self.ent_coef_optimizer.zero_grad()
         ent_coef_loss.backward()

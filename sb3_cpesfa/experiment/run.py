@@ -474,7 +474,8 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
     schedule_ref.append(schedule)
     signals = StopSignals()
     # The finite check first: a non-finite step must not reach a task-end save or a checkpoint.
-    callbacks: list[BaseCallback] = [FiniteCheckCallback(), schedule, StopOnSignalCallback(signals)]
+    finite_check = FiniteCheckCallback()
+    callbacks: list[BaseCallback] = [finite_check, schedule, StopOnSignalCallback(signals)]
     checkpoints = None
     if exp.options.save_freq > 0:
         checkpoints = CheckpointCallback(exp.options.save_freq, folder, exp.options.keep_checkpoints)
@@ -500,6 +501,7 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
         raise
     finally:
         wall_time = time.perf_counter() - start
+        finite_check.on_training_end()  # unhooks the optimizers, also when learn raised
         if display is not None:
             display.on_training_end()
     if diverged is not None:
