@@ -22,6 +22,8 @@ if TYPE_CHECKING:
     # The context type of click's Command.parse_args (Typer vendors click; typer.Context subclasses it).
     from typer._click import Context as ClickContext
 
+    from sb3_cpesfa.experiment.run import Experiment, RunResult
+
 #: Exit status for bad input (as click's usage errors).
 EXIT_BAD_INPUT = 2
 #: Exit status when training diverged (a non-finite loss, φ or reward; nothing more is saved).
@@ -73,13 +75,22 @@ class ZooCommand(TyperCommand):
 
 @contextmanager
 def _user_errors() -> Iterator[None]:
-    """Turn the library's :class:`ConfigError` into ``Error: ...`` on stderr and exit status 2."""
+    """
+    Turn the library's :class:`ConfigError` into ``Error: ...`` on stderr and exit status 2; so too an
+    ``OSError`` (an output that cannot be written, a full disk, a file that cannot be read).
+    """
     from sb3_cpesfa.experiment.errors import ConfigError
 
     try:
         yield
     except ConfigError as err:
         typer.echo(f"Error: {err}", err=True)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+    except OSError as err:
+        where = f"{err.filename}: " if err.filename else ""
+        typer.echo(
+            f"Error: {where}{err.strerror or err}. Check the path, its permissions and free space.", err=True
+        )
         raise typer.Exit(EXIT_BAD_INPUT) from None
 
 
@@ -107,6 +118,39 @@ def _check_resume_options(ctx: typer.Context) -> None:
     if given:
         names = ", ".join("--" + name.replace("_", "-") for name in given)
         raise ConfigError(f"--resume takes the run's options from its args.yml: drop {names}.")
+
+
+def _run_training(experiment: Experiment, progress: bool) -> RunResult:
+    """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
+    from sb3_cpesfa.experiment.errors import TrainingDiverged, WriteFailed
+    from sb3_cpesfa.experiment.run import last_good_model, run
+
+    try:
+        with _user_errors():
+            return run(experiment, console=Console(stderr=True), progress=progress)
+    except TrainingDiverged as err:
+        last = err.last_good if err.last_good is not None else "none (train with --save-freq N)"
+        typer.echo(f"Error: training diverged: {err}. Nothing was saved after it.", err=True)
+        typer.echo(f"Last good checkpoint: {last}", err=True)
+        raise typer.Exit(EXIT_DIVERGED) from None
+    except WriteFailed as err:
+        last = err.last_good if err.last_good is not None else "none"
+        if err.last_good is not None and err.last_good.name.startswith("rl_model_"):
+            then = "resume with: " + shlex.join(["cpesfa", "train", "--resume", str(err.run_folder)])
+        else:
+            then = "train again (with --save-freq N a run can resume)"
+        typer.echo(
+            f"Error: training stopped: {err}. Free some space (or fix the folder's permissions), then {then}",
+            err=True,
+        )
+        typer.echo(f"Last good checkpoint: {last}", err=True)
+        raise typer.Exit(EXIT_DIVERGED) from None
+    except KeyboardInterrupt:
+        typer.echo("Stopped at once (second Ctrl-C): nothing more was saved.", err=True)
+        if experiment.run_folder is not None:
+            good = last_good_model(experiment.run_folder)
+            typer.echo(f"Last good checkpoint: {good if good is not None else 'none'}", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
 
 
 @app.command(cls=ZooCommand)
@@ -194,15 +238,7 @@ def train(
     ] = 1,
 ) -> None:
     """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
-    from sb3_cpesfa.experiment.errors import TrainingDiverged
-    from sb3_cpesfa.experiment.run import (
-        TrainOptions,
-        last_good_model,
-        prepare,
-        prepare_resume,
-        resume_options,
-        run,
-    )
+    from sb3_cpesfa.experiment.run import TrainOptions, prepare, prepare_resume, resume_options
     from sb3_cpesfa.tasks import format_task
 
     command = ["cpesfa", ctx.info_name or "train", *ctx.meta.get("cpesfa.argv", [])]
@@ -240,23 +276,16 @@ def train(
             experiment = prepare_resume(options, resume)
     console = Console()
     algo = experiment.algo.name
+    for note in experiment.notes:
+        typer.echo(f"Note: {note}", err=True)
     if experiment.resume_from is not None:
         typer.echo(f"Resuming {resume} at step {experiment.resume_from.steps}.", err=True)
     elif experiment.config.source is None:
         typer.echo(f"No {algo} config for {experiment.env.env_id}: using the algorithm's defaults.", err=True)
-    try:
-        result = run(experiment, console=Console(stderr=True), progress=progress)
-    except TrainingDiverged as err:
-        last = err.last_good if err.last_good is not None else "none (train with --save-freq N)"
-        typer.echo(f"Error: training diverged: {err}. Nothing was saved after it.", err=True)
-        typer.echo(f"Last good checkpoint: {last}", err=True)
-        raise typer.Exit(EXIT_DIVERGED) from None
-    except KeyboardInterrupt:
-        typer.echo("Stopped at once (second Ctrl-C): nothing more was saved.", err=True)
-        if experiment.run_folder is not None:
-            good = last_good_model(experiment.run_folder)
-            typer.echo(f"Last good checkpoint: {good if good is not None else 'none'}", err=True)
-        raise typer.Exit(EXIT_INTERRUPTED) from None
+    shown = len(experiment.notes)
+    result = _run_training(experiment, progress)
+    for note in experiment.notes[shown:]:
+        typer.echo(f"Note: {note}", err=True)
     table = Table(title=f"{algo} on {experiment.env.env_id}: final evaluation of each task")
     for column in ("#", "task", "w", "return (mean ± std)", "upper bound", "score"):
         table.add_column(column, justify="left" if column in ("task", "w") else "right")
@@ -275,12 +304,19 @@ def train(
         highlight=False,
     )
     console.print(f"Run folder: {result.run_folder}", highlight=False, soft_wrap=True)
+    if result.signal is None:
+        return
     if result.interrupted:
         typer.echo(f"Interrupted: checkpoint saved in {result.model_path}.", err=True)
         typer.echo(
             f"Resume with: {shlex.join(['cpesfa', 'train', '--resume', str(result.run_folder)])}", err=True
         )
-        raise typer.Exit(EXIT_TERMINATED if result.signal == signal.SIGTERM else EXIT_INTERRUPTED)
+    else:
+        typer.echo(
+            f"Interrupted after the last step: the run is complete, final model {result.model_path}.",
+            err=True,
+        )
+    raise typer.Exit(EXIT_TERMINATED if result.signal == signal.SIGTERM else EXIT_INTERRUPTED)
 
 
 @app.command("eval")

@@ -92,7 +92,7 @@ def test_observation_layout():
     env = SFPointMazeEnv()
     obs, info = env.reset(seed=0)
     assert info == {}
-    assert obs.shape == (17,) and obs.dtype == np.float64
+    assert obs.shape == (17,) and obs.dtype == np.float32
     np.testing.assert_allclose(obs[:2], env.start_xy, atol=START_NOISE)
     np.testing.assert_array_equal(obs[2:], np.zeros(15))  # at rest, nothing picked, t = 0
     obs, *_ = env.step(np.array([1.0, 0.0]))

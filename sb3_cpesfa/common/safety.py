@@ -119,14 +119,18 @@ class FiniteGuard:
     def _pre_hook(self, name: str) -> Any:
         def check(optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
             if not all_finite(p.grad for p in self._params(optimizer)):
-                raise NonFiniteError(f"gradient of {name}", self.model.num_timesteps, "before its optimizer step")
+                raise NonFiniteError(
+                    f"gradient of {name}", self.model.num_timesteps, "before its optimizer step"
+                )
 
         return check
 
     def _post_hook(self, name: str) -> Any:
         def check(optimizer: th.optim.Optimizer, args: Any, kwargs: Any) -> None:
             if not all_finite(self._params(optimizer)):
-                raise NonFiniteError(f"{name} parameters", self.model.num_timesteps, "after an optimizer step")
+                raise NonFiniteError(
+                    f"{name} parameters", self.model.num_timesteps, "after an optimizer step"
+                )
 
         return check
 

@@ -135,7 +135,7 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
     ``Box(-1, 1, (2,), float32)``: the force on the ball along x and y (gear 100, as PointMaze).
 
     ## Observation Space
-    ``Box(-inf, inf, (17,), float64)``: the ball's x, y (m, maze centred on the origin), vx, vy (m/s),
+    ``Box(-inf, inf, (17,), float32)``: the ball's x, y (m, maze centred on the origin), vx, vy (m/s),
     the picked flags of the 12 objects (in map reading order) and, last, the fraction of the time limit
     elapsed, ``step / max_steps`` (so the state is Markov under the time limit). Flags and time lie in
     [0, 1].
@@ -204,7 +204,7 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
         n_obs = 4 + len(self.object_xy) + 1
         low = np.concatenate([np.full(4, -np.inf), np.zeros(n_obs - 4)])
         high = np.concatenate([np.full(4, np.inf), np.ones(n_obs - 4)])
-        self.observation_space = spaces.Box(low=low, high=high, dtype=np.float64)
+        self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self._init_task(task, task_table("objects")[0])
 
     def _robotics_map(self) -> list[list[int | str]]:
@@ -291,7 +291,8 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
         return self._get_obs(point_obs), self.sf_reward(phi), terminated, truncated, {"phi": phi}
 
     def _get_obs(self, point_obs: np.ndarray) -> np.ndarray:
-        return np.concatenate([point_obs, self._picked, [self._step_count / self.max_steps]])
+        obs = np.concatenate([point_obs, self._picked, [self._step_count / self.max_steps]])
+        return obs.astype(np.float32)
 
     def render(self) -> np.ndarray | None:
         return self.point_env.render()

@@ -131,7 +131,7 @@ class SFReacherEnv(ReacherEnv, SFTaskMixin):
         self._target_geom_ids: list[int] = []
         ReacherEnv.__init__(self, reward_control_weight=0.0, **kwargs)
         EzPickle.__init__(self, task=task, **kwargs)
-        self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(6,), dtype=np.float64)
+        self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(6,), dtype=np.float32)
         self._init_task(task, task_table("reacher")[0])
 
     def _initialize_simulation(self) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -188,7 +188,8 @@ class SFReacherEnv(ReacherEnv, SFTaskMixin):
 
     def _get_obs(self) -> np.ndarray:
         theta = self.data.qpos[:2]
-        return np.concatenate([np.cos(theta), np.sin(theta), VELOCITY_SCALE * self.data.qvel[:2]])
+        obs = np.concatenate([np.cos(theta), np.sin(theta), VELOCITY_SCALE * self.data.qvel[:2]])
+        return obs.astype(np.float32)
 
     def upper_bound(self, w: object | None = None) -> float:
         """

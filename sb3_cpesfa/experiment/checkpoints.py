@@ -4,7 +4,9 @@ A checkpoint at env step ``N`` is ``rl_model_<N>_steps.zip`` (the model; its ``t
 attribute holds the schedule position) plus ``rl_model_replay_buffer_<N>_steps.pkl`` (rl-zoo3's and
 SB3's ``CheckpointCallback`` names). The buffer is written first, so a model zip marks a complete
 checkpoint; both are written through a temporary file and ``os.replace``, so an interrupted save never
-harms the previous checkpoint.
+harms the previous checkpoint. The buffer file holds only the filled part of the buffer
+(:mod:`~sb3_cpesfa.common.buffer_files`). The model records the size of the run's monitor log at
+the checkpoint (``monitor_bytes``), so that a resume can drop the rows written after it.
 """
 
 from __future__ import annotations
@@ -16,8 +18,11 @@ from pathlib import Path
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_cpesfa.common.buffer_files import save_compact_buffer
 from sb3_cpesfa.common.io import atomic_write
 
+#: The monitor log of a run folder (SB3's ``Monitor`` with prefix ``0``).
+MONITOR_FILE = "0.monitor.csv"
 #: File-name prefix of the checkpoints (rl-zoo3's).
 CHECKPOINT_PREFIX = "rl_model"
 _MODEL = re.compile(re.escape(CHECKPOINT_PREFIX) + r"_(\d+)_steps\.zip")
@@ -65,7 +70,8 @@ def save_model(model: BaseAlgorithm, path: Path) -> None:
 
 def save_replay_buffer(model: BaseAlgorithm, path: Path) -> bool:
     """
-    ``model.save_replay_buffer(path)``, atomically.
+    Save the model's replay buffer (its filled part only), atomically; SB3's ``load_replay_buffer``
+    reads it.
 
     :param model: The model.
     :param path: The pickle file.
@@ -76,7 +82,7 @@ def save_replay_buffer(model: BaseAlgorithm, path: Path) -> bool:
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as handle:
-            model.save_replay_buffer(handle)  # type: ignore[attr-defined]
+            save_compact_buffer(model.replay_buffer, handle)  # type: ignore[attr-defined]
 
     atomic_write(path, write)
     return True
@@ -117,6 +123,8 @@ def save_checkpoint(model: BaseAlgorithm, folder: Path, keep: int) -> Checkpoint
     :return: The new checkpoint.
     """
     steps = model.num_timesteps
+    monitor = folder / MONITOR_FILE
+    model.monitor_bytes = monitor.stat().st_size if monitor.is_file() else None  # type: ignore[attr-defined]
     buffer = buffer_file(folder, steps)
     has_buffer = save_replay_buffer(model, buffer)  # first: a model zip marks a complete checkpoint
     save_model(model, model_file(folder, steps))

@@ -5,17 +5,21 @@ input never leaves a run folder behind; :func:`run` creates the folder and train
 both. :func:`prepare_resume` rebuilds a run from its folder and its latest checkpoint, for :func:`run`
 to continue it in the same folder.
 
-Every file is written atomically. Training stops at the first non-finite number
-(:class:`~sb3_cpesfa.common.safety.FiniteCheckCallback`; :class:`TrainingDiverged`, nothing saved) and
-cleanly at the first SIGINT/SIGTERM (a checkpoint is saved). See ``docs/reliability.md``.
+Every file is written atomically, and one process at a time writes a run folder
+(:class:`~sb3_cpesfa.experiment.locks.RunLock`). Training stops at the first non-finite number
+(:class:`~sb3_cpesfa.common.safety.FiniteCheckCallback`; :class:`TrainingDiverged`, nothing saved), at
+a failed write (:class:`WriteFailed`, e.g. a full disk) and cleanly at the first SIGINT/SIGTERM (a
+checkpoint is saved). See ``docs/reliability.md``.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+import inspect
 import os
 import shlex
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -29,6 +33,7 @@ from rich.console import Console
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor, ResultsWriter
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 import sb3_cpesfa
@@ -36,9 +41,11 @@ from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
 from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts, check_action_space, get_algo
 from sb3_cpesfa.experiment.checkpoints import (
+    MONITOR_FILE,
     Checkpoint,
     CheckpointCallback,
     latest_checkpoint,
+    list_checkpoints,
     save_checkpoint,
     save_model,
 )
@@ -51,7 +58,7 @@ from sb3_cpesfa.experiment.config import (
     resolve_config,
 )
 from sb3_cpesfa.experiment.envs import EnvSpec, feature_dim, normalised_score, resolve_env, upper_bound
-from sb3_cpesfa.experiment.errors import ConfigError, TrainingDiverged
+from sb3_cpesfa.experiment.errors import ConfigError, TrainingDiverged, WriteFailed
 from sb3_cpesfa.experiment.folders import (
     ARGS_FILE,
     COMMAND_FILE,
@@ -64,6 +71,7 @@ from sb3_cpesfa.experiment.folders import (
     write_yaml,
 )
 from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
+from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock, is_locked, read_holder
 from sb3_cpesfa.experiment.progress import RichProgressCallback
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 
@@ -136,6 +144,8 @@ class Experiment:
     :param eval_env: The evaluation env.
     :param run_folder: The run folder (set by :func:`run` for a new run, by :func:`prepare_resume`).
     :param resume_from: The checkpoint a resumed run continues from.
+    :param lock: The run folder's lock while this process holds it.
+    :param notes: Things the user should know (a stale lock taken over, a checkpoint skipped, ...).
     """
 
     options: TrainOptions
@@ -149,6 +159,8 @@ class Experiment:
     eval_env: DummyVecEnv
     run_folder: Path | None = None
     resume_from: Checkpoint | None = None
+    lock: RunLock | None = None
+    notes: list[str] = field(default_factory=list)
 
     @property
     def steps_per_task(self) -> int:
@@ -194,9 +206,10 @@ class RunResult:
     :param tasks: The final evaluation of each task.
     :param timesteps: Env steps trained by this call (a resumed run counts from its checkpoint).
     :param wall_time_s: Seconds spent in ``learn``.
-    :param interrupted: Whether training was stopped by SIGINT/SIGTERM (``model_path`` is then the
-        checkpoint saved at that step).
-    :param signal: The signal that stopped it (``None`` if none).
+    :param interrupted: Whether training was stopped by SIGINT/SIGTERM before the end of the schedule
+        (``model_path`` is then the checkpoint saved at that step).
+    :param signal: The signal that came during training (``None`` if none); with ``interrupted`` false
+        it came after the last step (during the final evaluation): the run is complete.
     """
 
     run_folder: Path
@@ -253,12 +266,28 @@ def _check_options(options: TrainOptions) -> None:
         raise ConfigError(f"Cannot write the run folder under {log_folder}: {existing} is not writable.")
     if options.run_folder is not None:
         run_folder = Path(options.run_folder)
-        if run_folder.exists() and (not run_folder.is_dir() or any(run_folder.iterdir())):
+        if run_folder.is_dir() and is_locked(run_folder):
+            raise ConfigError(
+                f"--run-folder {run_folder} is in use by {_holder(run_folder)}: choose another folder."
+            )
+        if run_folder.exists() and (not run_folder.is_dir() or _contents(run_folder)):
             raise ConfigError(
                 f"--run-folder {run_folder} exists and is not an empty folder: choose a new one."
             )
     if options.conf_file is not None and not Path(options.conf_file).is_file():
         raise ConfigError(f"Config file not found: {options.conf_file}")
+
+
+def _holder(folder: Path) -> str:
+    record = read_holder(folder) or {}
+    return (
+        f"process {record.get('pid', '?')} on host {record.get('host', '?')} (lock file {folder / LOCK_FILE})"
+    )
+
+
+def _contents(folder: Path) -> list[Path]:
+    """The entries of a folder, but a lock file that no live process holds."""
+    return [p for p in folder.iterdir() if p.name != LOCK_FILE]
 
 
 def _seed(options: TrainOptions, config: ResolvedConfig) -> int:
@@ -270,6 +299,22 @@ def _seed(options: TrainOptions, config: ResolvedConfig) -> int:
     return int(seed)
 
 
+def constructor_default(cls: type, name: str) -> Any:
+    """
+    :param cls: A class.
+    :param name: A constructor parameter.
+    :return: Its default in the first constructor of the MRO that has it (``None`` if none does).
+    """
+    for klass in cls.__mro__:
+        init = vars(klass).get("__init__")
+        if init is None or klass is object:
+            continue
+        param = inspect.signature(init).parameters.get(name)
+        if param is not None and param.default is not inspect.Parameter.empty:
+            return param.default
+    return None
+
+
 def _build_model(
     algo: AlgoSpec,
     config: ResolvedConfig,
@@ -278,9 +323,13 @@ def _build_model(
     options: TrainOptions,
     seed: int,
     name: str,
+    total_timesteps: int,
 ) -> BaseAlgorithm:
     kwargs = model_kwargs(algo, config, facts)
     policy = kwargs.pop("policy")
+    buffer_size = kwargs.get("buffer_size", constructor_default(algo.algo_class, "buffer_size"))
+    if isinstance(buffer_size, int) and not isinstance(buffer_size, bool) and buffer_size > total_timesteps:
+        kwargs["buffer_size"] = total_timesteps  # a larger buffer is never filled, but preallocated
     kwargs["seed"] = seed
     for key in ("device", "verbose"):
         if getattr(options, key) is not None:
@@ -289,7 +338,7 @@ def _build_model(
         kwargs["tensorboard_log"] = os.path.join(options.tensorboard_log, name)  # as rl-zoo3
     try:
         return algo.algo_class(policy, env, **kwargs)
-    except (TypeError, ValueError, KeyError, AssertionError, AttributeError) as err:
+    except (TypeError, ValueError, KeyError, AssertionError, AttributeError, RuntimeError) as err:
         raise ConfigError(f"Cannot build {algo.name} with these hyperparameters: {err}") from err
 
 
@@ -329,7 +378,8 @@ def prepare(options: TrainOptions) -> Experiment:
         facts = EnvFacts(feature_dim(train_env.envs[0]), train_env.observation_space, train_env.action_space)
         check_action_space(algo, env.env_id, facts.action_space)
         tasks = resolve_tasks(env, facts.feature_dim, options.tasks, options.w)
-        model = _build_model(algo, config, train_env, facts, options, seed, env.name)
+        total = config.run_setting("steps_per_task") * len(tasks)
+        model = _build_model(algo, config, train_env, facts, options, seed, env.name, total)
     except BaseException:
         train_env.close()
         raise
@@ -428,40 +478,124 @@ def _close(exp: Experiment) -> None:
     exp.eval_env.close()
 
 
+def _release(exp: Experiment) -> None:
+    if exp.lock is not None:
+        exp.lock.release()
+        exp.lock = None
+
+
+def remove_temporary_files(folder: Path) -> list[Path]:
+    """
+    Delete the temporary files of interrupted atomic writes (``.<name>.<random>.tmp``, left by a
+    ``kill -9`` during a save) in a run folder and its config sub-folder. Call it holding the lock.
+
+    :param folder: A run folder.
+    :return: The files deleted.
+    """
+    removed = []
+    for path in [*folder.glob(".*.tmp"), *folder.glob("*/.*.tmp")]:
+        if path.is_file():
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def _truncate_monitor(exp: Experiment, folder: Path) -> None:
+    """Drop the monitor rows written after the checkpoint a run resumes from."""
+    size = getattr(exp.model, "monitor_bytes", None)
+    monitor = folder / MONITOR_FILE
+    if isinstance(size, int) and monitor.is_file() and monitor.stat().st_size > size:
+        os.truncate(monitor, size)
+        exp.notes.append(f"Dropped the rows of {monitor} written after the checkpoint.")
+
+
+def _create_folder(exp: Experiment) -> Path:
+    """Create (or take the empty ``--run-folder``), lock it and write the run's config files."""
+    options = exp.options
+    created = True
+    if options.run_folder is None:
+        folder = create_run_folder(options.log_folder, exp.algo.name, exp.env.name)
+    else:
+        folder = Path(options.run_folder)
+        created = not folder.exists()
+        folder.mkdir(parents=True, exist_ok=True)  # new or empty: checked by prepare()
+    lock = RunLock(folder).acquire()  # another process that got there first keeps its folder
+    if lock.note is not None:
+        exp.notes.append(lock.note)
+    if _contents(folder):
+        lock.release()
+        raise ConfigError(
+            f"--run-folder {folder} is not empty any more (another run wrote there): choose a new one."
+        )
+    exp.lock, exp.run_folder = lock, folder
+    config_folder = folder / exp.env.name
+    try:
+        write_yaml(config_folder / CONFIG_FILE, exp.config.hyperparams)
+        write_yaml(config_folder / ARGS_FILE, _args_record(exp))
+        write_text(config_folder / COMMAND_FILE, shlex.join(options.command or ["cpesfa", "train"]) + "\n")
+    except OSError as err:
+        shutil.rmtree(folder if created else config_folder, ignore_errors=True)
+        _release(exp)
+        if not created:
+            (folder / LOCK_FILE).unlink(missing_ok=True)
+        exp.run_folder = None
+        raise ConfigError(
+            f"Cannot write the run folder {folder}: {err.strerror or err}. Nothing was kept; free some "
+            "space or choose another --log-folder."
+        ) from err
+    return folder
+
+
 def run(exp: Experiment, console: Console | None = None, progress: bool = True) -> RunResult:
     """
-    Create the run folder (or reuse a resumed run's), record the config, and train the task schedule.
+    Create and lock the run folder (or take a resumed run's, locked by :func:`prepare_resume`), record
+    the config, and train the task schedule.
 
     The first SIGINT or SIGTERM stops training at the next env step and saves a checkpoint (model,
     replay buffer, schedule position) at that step; a second one acts at once (SIGINT raises
-    ``KeyboardInterrupt`` and nothing more is saved). A non-finite number stops training without saving
-    anything more.
+    ``KeyboardInterrupt`` and nothing more is saved). A signal that comes after the last step (during
+    the final evaluation) lets the run finish: the final model is written. A non-finite number stops
+    training without saving anything more; so does a failed write.
 
     :param exp: A prepared experiment (:func:`prepare` or :func:`prepare_resume`).
     :param console: Where the live progress display draws (default: stderr).
     :param progress: Show the live progress display.
     :return: The run's result.
-    :raises TrainingDiverged: at a non-finite loss, φ or reward.
+    :raises ConfigError: if the run folder cannot be created or another process holds it (nothing kept).
+    :raises TrainingDiverged: at a non-finite loss, φ, reward, gradient or parameter.
+    :raises WriteFailed: when a file of the run cannot be written (e.g. a full disk).
     """
-    if exp.resume_from is None:
-        if exp.options.run_folder is None:
-            folder = create_run_folder(exp.options.log_folder, exp.algo.name, exp.env.name)
+    try:
+        if exp.resume_from is None:
+            folder = _create_folder(exp)
         else:
-            folder = Path(exp.options.run_folder)
-            folder.mkdir(parents=True, exist_ok=True)  # new or empty: checked by prepare()
-        exp.run_folder = folder
-        config_folder = folder / exp.env.name
-        write_yaml(config_folder / CONFIG_FILE, exp.config.hyperparams)
-        write_yaml(config_folder / ARGS_FILE, _args_record(exp))
-        write_text(
-            config_folder / COMMAND_FILE, shlex.join(exp.options.command or ["cpesfa", "train"]) + "\n"
-        )
-    else:
-        assert exp.run_folder is not None, "a resumed experiment knows its run folder"
-        folder = exp.run_folder
+            assert exp.run_folder is not None, "a resumed experiment knows its run folder"
+            folder = exp.run_folder
+            _truncate_monitor(exp, folder)
+    except BaseException:
+        _release(exp)
+        _close_envs(exp)
+        raise
+    try:
+        return _train_in(exp, folder, console, progress)
+    finally:
+        _release(exp)
+
+
+def _close_envs(exp: Experiment) -> None:
+    exp.train_env.close()
+    exp.eval_env.close()
+
+
+def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: bool) -> RunResult:
     model = exp.model
-    model.set_env(_monitor(exp, folder))
+    try:
+        model.set_env(_monitor(exp, folder))
+    except OSError as err:
+        _close_envs(exp)
+        raise WriteFailed(err, folder, last_good_model(folder)) from err
     schedule_ref: list[TaskScheduleCallback] = []
+    on_task_end = _task_end_hook(exp, folder, schedule_ref)
     schedule = TaskScheduleCallback(
         exp.tasks.weights,
         exp.steps_per_task,
@@ -469,7 +603,7 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
         eval_freq=exp.config.run_setting("eval_freq"),
         n_eval_episodes=exp.config.run_setting("eval_episodes"),
         log_path=folder,
-        on_task_end=_task_end_hook(exp, folder, schedule_ref),
+        on_task_end=on_task_end,
     )
     schedule_ref.append(schedule)
     signals = StopSignals()
@@ -483,37 +617,42 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
     display = RichProgressCallback(schedule, exp.tasks, console) if progress else None
     if display is not None:
         callbacks.append(display)
-    diverged: NonFiniteError | None = None
     remaining = exp.total_timesteps - model.num_timesteps
     start = time.perf_counter()
+    wall_time = 0.0
     try:
-        with signals:
-            model.learn(
-                remaining,
-                callback=CallbackList(callbacks),
-                tb_log_name=exp.algo.name,
-                reset_num_timesteps=exp.resume_from is None,
-            )
+        try:
+            with signals:
+                model.learn(
+                    remaining,
+                    callback=CallbackList(callbacks),
+                    tb_log_name=exp.algo.name,
+                    reset_num_timesteps=exp.resume_from is None,
+                )
+        finally:
+            wall_time = time.perf_counter() - start
+            finite_check.on_training_end()  # unhooks the optimizers, also when learn raised
+            if display is not None:
+                display.on_training_end()
+        complete = model.num_timesteps >= exp.total_timesteps
+        if complete:
+            if remaining <= 0:  # resumed at the last step: only the final evaluation and saves were left
+                on_task_end(len(exp.tasks) - 1)
+            if checkpoints is not None:
+                checkpoints.flush()
+            model_path = folder / f"{exp.env.name}.zip"
+            save_model(model, model_path)
+        else:  # stopped by a signal before the end
+            model_path = save_checkpoint(model, folder, exp.options.keep_checkpoints).model_path
     except NonFiniteError as err:
-        diverged = err
+        _close(exp)
+        raise TrainingDiverged(str(err), folder, last_good_model(folder)) from err
+    except OSError as err:
+        _close(exp)
+        raise WriteFailed(err, folder, last_good_model(folder)) from err
     except BaseException:  # a second Ctrl-C: stop at once, save nothing more
         _close(exp)
         raise
-    finally:
-        wall_time = time.perf_counter() - start
-        finite_check.on_training_end()  # unhooks the optimizers, also when learn raised
-        if display is not None:
-            display.on_training_end()
-    if diverged is not None:
-        _close(exp)
-        raise TrainingDiverged(str(diverged), folder, last_good_model(folder)) from diverged
-    if checkpoints is not None and not signals.requested:
-        checkpoints.flush()
-    if signals.requested:
-        model_path = save_checkpoint(model, folder, exp.options.keep_checkpoints).model_path
-    else:
-        model_path = folder / f"{exp.env.name}.zip"
-        save_model(model, model_path)
     _close(exp)
     trained = model.num_timesteps - (0 if exp.resume_from is None else exp.resume_from.steps)
     return RunResult(
@@ -522,7 +661,7 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
         _final_results(exp, schedule),
         trained,
         wall_time,
-        signals.requested,
+        not complete,
         signals.signum,
     )
 
@@ -567,20 +706,70 @@ def resume_options(run_folder: str | os.PathLike[str], command: Sequence[str] = 
         raise ConfigError(f"{args_file} is not a complete args.yml of a cpesfa run: {err!r}") from err
 
 
+def _load_checkpoint(exp: Experiment, checkpoint: Checkpoint, device: str) -> BaseAlgorithm:
+    """Load a checkpoint's model and replay buffer; raise ``ValueError`` naming what is wrong."""
+    needs_buffer = issubclass(exp.algo.algo_class, OffPolicyAlgorithm)
+    if needs_buffer and checkpoint.buffer_path is None:
+        missing = checkpoint.model_path.with_name(f"rl_model_replay_buffer_{checkpoint.steps}_steps.pkl")
+        raise ValueError(f"its replay buffer {missing.name} is missing")
+    try:
+        model = exp.algo.algo_class.load(checkpoint.model_path, env=exp.train_env, device=device)
+    except (
+        Exception
+    ) as err:  # a truncated zip, a corrupt pickle, a wrong file: not loadable, whatever the type
+        raise ValueError(
+            f"{checkpoint.model_path.name} cannot be loaded ({type(err).__name__}: {err})"
+        ) from err
+    if checkpoint.buffer_path is not None:
+        try:
+            model.load_replay_buffer(checkpoint.buffer_path)  # type: ignore[attr-defined]
+        except Exception as err:
+            name = checkpoint.buffer_path.name
+            raise ValueError(f"{name} cannot be loaded ({type(err).__name__}: {err})") from err
+    return model
+
+
+def _set_aside(checkpoint: Checkpoint) -> list[Path]:
+    """Rename an unusable checkpoint's files to ``<name>.unusable`` (kept, but no longer a checkpoint)."""
+    moved = []
+    for path in (checkpoint.model_path, checkpoint.buffer_path):
+        if path is not None and path.exists():
+            target = path.with_name(path.name + ".unusable")
+            os.replace(path, target)
+            moved.append(target)
+    return moved
+
+
 def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) -> Experiment:
     """
-    Rebuild a run from :func:`resume_options` and load its latest checkpoint (model with its optimizers
-    and schedule position, and replay buffer), for :func:`run` to continue in the same folder.
+    Lock a run folder, rebuild the run from :func:`resume_options` and load its latest usable
+    checkpoint (model with its optimizers and schedule position, and replay buffer), for :func:`run` to
+    continue in the same folder (:func:`run` releases the lock).
+
+    A checkpoint that cannot be loaded (truncated, corrupt) or lacks its replay buffer is skipped for
+    the one before it, with a note, and its files are renamed to ``<name>.unusable``; temporary files of
+    interrupted saves are deleted.
 
     :param options: The run's options (:func:`resume_options`; ``device``, ``num_threads`` and
         ``verbose`` may be changed).
     :param run_folder: The run folder.
     :return: The experiment.
-    :raises ConfigError: if the folder has no checkpoint, its config changed, or it is finished.
+    :raises ConfigError: if another process holds the folder, it has no usable checkpoint, its config
+        changed, or it is finished.
     """
     folder = Path(run_folder)
-    checkpoint = latest_checkpoint(folder)
-    if checkpoint is None:
+    lock = RunLock(folder).acquire()
+    try:
+        return _prepare_resume_locked(options, folder, lock)
+    except BaseException:
+        lock.release()
+        raise
+
+
+def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -> Experiment:
+    notes = [] if lock.note is None else [lock.note]
+    checkpoints = list_checkpoints(folder)
+    if not checkpoints:
         raise ConfigError(
             f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with --save-freq, "
             "or interrupt with Ctrl-C)."
@@ -594,19 +783,31 @@ def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) ->
                 f"The config of {folder} changed since it started ({CONFIG_FILE} differs from what "
                 f"{exp.config.source or 'the defaults'} and its -params give now)."
             )
-        model = exp.algo.algo_class.load(
-            checkpoint.model_path, env=exp.train_env, device=options.device or "auto"
-        )
+        problems: list[tuple[Checkpoint, str]] = []
+        for checkpoint in reversed(checkpoints):
+            try:
+                model = _load_checkpoint(exp, checkpoint, options.device or "auto")
+                break
+            except ValueError as err:
+                problems.append((checkpoint, str(err)))
+        else:
+            found = "; ".join(f"step {c.steps}: {why}" for c, why in problems)
+            raise ConfigError(
+                f"{folder} has no usable checkpoint ({found}). Restore the missing files, or start a new run."
+            )
+        if model.num_timesteps >= exp.total_timesteps and (folder / f"{exp.env.name}.zip").is_file():
+            raise ConfigError(f"{folder} is finished ({model.num_timesteps} steps): nothing to resume.")
     except BaseException:
-        exp.train_env.close()
-        exp.eval_env.close()
+        _close_envs(exp)
         raise
-    if checkpoint.buffer_path is not None:
-        model.load_replay_buffer(checkpoint.buffer_path)  # type: ignore[attr-defined]
-    if model.num_timesteps >= exp.total_timesteps:
-        exp.train_env.close()
-        exp.eval_env.close()
-        raise ConfigError(f"{folder} is finished ({model.num_timesteps} steps): nothing to resume.")
+    for bad, why in problems:
+        moved = ", ".join(p.name for p in _set_aside(bad))
+        notes.append(f"Skipped the checkpoint at step {bad.steps}: {why} (kept as {moved}).")
+    if problems:
+        notes.append(f"Resuming from the checkpoint at step {checkpoint.steps} instead.")
+    removed = remove_temporary_files(folder)
+    if removed:
+        notes.append(f"Deleted {len(removed)} temporary file(s) of interrupted saves.")
     if options.verbose is not None:
         model.verbose = options.verbose
     model._last_obs = None  # fresh envs: learn() resets them
@@ -614,6 +815,8 @@ def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) ->
     exp.model = model
     exp.run_folder = folder
     exp.resume_from = checkpoint
+    exp.lock = lock
+    exp.notes = notes
     return exp
 
 
