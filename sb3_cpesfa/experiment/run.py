@@ -74,6 +74,7 @@ from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
 from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock, is_locked, read_holder
 from sb3_cpesfa.experiment.progress import RichProgressCallback
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
+from sb3_cpesfa.experiment.values import check_values
 
 
 @dataclass
@@ -327,6 +328,7 @@ def _build_model(
 ) -> BaseAlgorithm:
     kwargs = model_kwargs(algo, config, facts)
     policy = kwargs.pop("policy")
+    check_values(algo.algo_class, algo.policy_class, kwargs)
     buffer_size = kwargs.get("buffer_size", constructor_default(algo.algo_class, "buffer_size"))
     if isinstance(buffer_size, int) and not isinstance(buffer_size, bool) and buffer_size > total_timesteps:
         kwargs["buffer_size"] = total_timesteps  # a larger buffer is never filled, but preallocated
@@ -338,7 +340,15 @@ def _build_model(
         kwargs["tensorboard_log"] = os.path.join(options.tensorboard_log, name)  # as rl-zoo3
     try:
         return algo.algo_class(policy, env, **kwargs)
-    except (TypeError, ValueError, KeyError, AssertionError, AttributeError, RuntimeError) as err:
+    except (
+        TypeError,
+        ValueError,
+        KeyError,
+        AssertionError,
+        AttributeError,
+        RuntimeError,
+        ArithmeticError,
+    ) as err:
         raise ConfigError(f"Cannot build {algo.name} with these hyperparameters: {err}") from err
 
 

@@ -1,0 +1,219 @@
+"""Check hyperparameter values before anything is built or written.
+
+Two checks, for every key of every algorithm: the value's type against the constructor's annotation
+(the algorithm's, through the SB3 base classes its ``**kwargs`` reach; ``policy_kwargs`` against the
+policy's), and the ranges an annotation cannot state (:data:`RANGES`, :data:`POLICY_RANGES`: a
+``batch_size`` of at least 1, a ``gamma`` in [0, 1], layer widths of at least 1, ...). Values that pass
+both and still make SB3 or PyTorch refuse are caught where the model is built.
+"""
+
+from __future__ import annotations
+
+import inspect
+import numbers
+import types
+import typing
+from collections.abc import Callable, Mapping
+from functools import cache
+from typing import Any
+
+import stable_baselines3.common.vec_env as sb3_vec_env
+
+from sb3_cpesfa.experiment.errors import ConfigError
+
+_Range = tuple[Callable[[Any], bool], str]
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _at_least(minimum: float) -> _Range:
+    return (lambda v: not _number(v) or v >= minimum), f">= {minimum}"
+
+
+def _within(low: float, high: float) -> _Range:
+    return (lambda v: not _number(v) or low <= v <= high), f"in [{low}, {high}]"
+
+
+def _positive() -> _Range:
+    return (lambda v: not _number(v) or v > 0), "> 0"
+
+
+def _widths(value: Any) -> bool:
+    """Every integer in a (nested) layer list or dict is at least 1."""
+    if isinstance(value, Mapping):
+        return all(_widths(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_widths(v) for v in value)
+    return not _number(value) or value >= 1
+
+
+def _train_freq(value: Any) -> bool:
+    first = value[0] if isinstance(value, (list, tuple)) and value else value
+    return not _number(first) or first >= 1
+
+
+#: Ranges of algorithm hyperparameters: key -> (test, what the value must be).
+RANGES: dict[str, _Range] = {
+    "batch_size": _at_least(1),
+    "buffer_size": _at_least(1),
+    "learning_starts": _at_least(0),
+    "gamma": _within(0, 1),
+    "tau": _within(0, 1),
+    "learning_rate": _positive(),
+    "gradient_steps": ((lambda v: not _number(v) or v >= 1 or v == -1), ">= 1, or -1 (as many as env steps)"),
+    "target_update_interval": _at_least(1),
+    "train_freq": (_train_freq, ">= 1 (or [n >= 1, 'step' | 'episode'])"),
+    "ent_coef": _positive(),
+    "exploration_fraction": _within(0, 1),
+    "exploration_initial_eps": _within(0, 1),
+    "exploration_final_eps": _within(0, 1),
+    "max_grad_norm": _positive(),
+    "target_entropy_ratio": ((lambda v: not _number(v) or 0 < v <= 1), "in (0, 1]"),
+    "sde_sample_freq": ((lambda v: not _number(v) or v >= 1 or v == -1), ">= 1, or -1"),
+}
+#: Ranges of ``policy_kwargs`` entries; every key ending in ``arch`` holds layer widths >= 1.
+POLICY_RANGES: dict[str, _Range] = {
+    "n_critics": _at_least(1),
+    "repr_dim": _at_least(0),
+}
+_ARCH: _Range = (_widths, "a list of layer widths >= 1")
+
+
+def _resolved_hints(klass: type) -> dict[str, Any]:
+    init = vars(klass)["__init__"]
+    try:
+        return typing.get_type_hints(init)
+    except NameError:  # an annotation naming a type imported for type checking only
+        try:
+            return typing.get_type_hints(init, localns=dict(vars(sb3_vec_env)))
+        except NameError:
+            return {}
+
+
+@cache
+def constructor_annotations(cls: type) -> dict[str, Any]:
+    """
+    :param cls: A class.
+    :return: The annotation of each constructor parameter, from the first class of the MRO that
+        declares it, following ``**kwargs`` through the base classes (unresolvable ones left out).
+    """
+    found: dict[str, Any] = {}
+    for klass in cls.__mro__:
+        if "__init__" not in vars(klass) or klass is object:
+            continue
+        hints = _resolved_hints(klass)
+        params = inspect.signature(vars(klass)["__init__"]).parameters.values()
+        for param in params:
+            if param.kind not in (param.VAR_POSITIONAL, param.VAR_KEYWORD) and param.name in hints:
+                found.setdefault(param.name, hints[param.name])
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            break
+    return found
+
+
+def matches(value: Any, annotation: Any) -> bool:
+    """
+    Whether a config value fits a type annotation (YAML values: numbers, strings, booleans, null,
+    lists and mappings; classes where the runner put them, e.g. a named activation).
+
+    :param value: The value.
+    :param annotation: The annotation (``Any``, classes, unions, ``Literal``, ``list``, ``tuple``,
+        ``dict``, ``type[...]``; other forms are accepted as they are).
+    :return: Whether it fits.
+    """
+    if annotation is Any or isinstance(annotation, (typing.TypeVar, typing.ForwardRef, str)):
+        return True
+    if annotation is None or annotation is type(None):
+        return value is None
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Union or origin is types.UnionType:
+        return any(matches(value, arg) for arg in args)
+    if origin is typing.Literal:
+        return value in args
+    if origin in (list, typing.List):  # noqa: UP006
+        return isinstance(value, list) and (not args or all(matches(v, args[0]) for v in value))
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            return False
+        if not args or (len(args) == 2 and args[1] is Ellipsis):
+            return not args or all(matches(v, args[0]) for v in value)
+        return len(value) == len(args) and all(matches(v, a) for v, a in zip(value, args, strict=True))
+    if origin in (dict, Mapping):
+        return isinstance(value, Mapping) and (
+            len(args) != 2 or all(matches(k, args[0]) and matches(v, args[1]) for k, v in value.items())
+        )
+    if origin is type:
+        return isinstance(value, type) and (
+            not args or not isinstance(args[0], type) or issubclass(value, args[0])
+        )
+    if origin is not None:  # Callable and other generics: no YAML value is one
+        return callable(value) if origin is Callable or str(origin).endswith("Callable") else True
+    if annotation is float:
+        return _number(value)
+    if annotation is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if isinstance(annotation, type):
+        return isinstance(value, annotation)
+    return True
+
+
+def describe(annotation: Any) -> str:
+    """
+    :param annotation: A type annotation.
+    :return: It in words, e.g. ``"an integer or null"``.
+    """
+    if annotation is None or annotation is type(None):
+        return "null"
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Union or origin is types.UnionType:
+        parts = [describe(a) for a in args]
+        return " or ".join(dict.fromkeys(p for p in parts if p))
+    if origin is typing.Literal:
+        return "one of " + ", ".join(repr(a) for a in args)
+    if origin in (list, tuple):
+        plural = {int: "integers", float: "numbers", str: "strings", bool: "booleans"}
+        return f"a list of {plural[args[0]]}" if args and args[0] in plural else "a list"
+    if origin in (dict, Mapping):
+        return "a mapping"
+    if origin is type:
+        return "a class"
+    if origin is not None:
+        return ""  # a callable or schedule: not something a config can give
+    names = {int: "an integer", float: "a number", bool: "true or false", str: "a string"}
+    if annotation in names:
+        return names[annotation]
+    return getattr(annotation, "__name__", str(annotation))
+
+
+def _check(key: str, value: Any, annotation: Any | None, limit: _Range | None) -> None:
+    if annotation is not None and not matches(value, annotation):
+        raise ConfigError(
+            f"Bad value for hyperparameter {key}: expected {describe(annotation)}, got {value!r}."
+        )
+    if limit is not None and not limit[0](value):
+        raise ConfigError(f"Bad value for hyperparameter {key}: it must be {limit[1]}, got {value!r}.")
+
+
+def check_values(algo_class: type, policy_class: type, kwargs: Mapping[str, Any]) -> None:
+    """
+    Check the constructor kwargs of an algorithm (and their ``policy_kwargs``) by type and range.
+
+    :param algo_class: The algorithm class.
+    :param policy_class: Its policy class.
+    :param kwargs: The kwargs (as the runner passes them: classes for named activations, tuples for
+        ``train_freq``).
+    :raises ConfigError: naming the first bad value and what it must be.
+    """
+    hints = constructor_annotations(algo_class)
+    for key, value in kwargs.items():
+        if key == "policy":
+            continue
+        _check(key, value, hints.get(key), RANGES.get(key))
+    policy_kwargs = kwargs.get("policy_kwargs")
+    if isinstance(policy_kwargs, Mapping):
+        policy_hints = constructor_annotations(policy_class)
+        for key, value in policy_kwargs.items():
+            limit = _ARCH if key.endswith("arch") else POLICY_RANGES.get(key)
+            _check(f"policy_kwargs.{key}", value, policy_hints.get(key), limit)
