@@ -8,8 +8,16 @@ import gymnasium as gym
 NAN_LINE = "NaNLine-v0"
 #: LineEnv without failures.
 LINE = "ReliableLine-v0"
+#: LineEnv whose steps 101-120 of each instance take 0.1 s: for a 600-step run with evaluations of
+#: 2 episodes every 200 steps, the eval env's steps 101-120 are in the final evaluation.
+SLOW_END_LINE = "SlowEndLine-v0"
 
-for _id, _kwargs in ((NAN_LINE, {"nan_phi_at": 120}), (LINE, {})):
+_LINES: tuple[tuple[str, dict[str, object]], ...] = (
+    (NAN_LINE, {"nan_phi_at": 120}),
+    (LINE, {}),
+    (SLOW_END_LINE, {"slow_steps": (101, 120, 0.1)}),
+)
+for _id, _kwargs in _LINES:
     if _id not in gym.registry:
         gym.register(_id, entry_point="toy_envs:LineEnv", kwargs=_kwargs)
 

@@ -165,7 +165,7 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["--env", "CartPole-v1"], "not a successor-feature task env"),
         (["-conf", "missing.yml"], "Config file not found"),
         (["-n", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
-        (["-params", "buffer_size:many"], "Cannot build cpesfa-sac"),
+        (["-params", "buffer_size:many"], "Bad value for hyperparameter buffer_size"),
         (["--num-threads", "0"], "--num-threads must be"),
         (["--device", "gpu0"], "Bad --device"),
     ],

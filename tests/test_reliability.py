@@ -3,7 +3,11 @@ determinism. Runs the installed console script in subprocesses, with real signal
 
 from __future__ import annotations
 
+import errno
 import os
+import pickle
+import shlex
+import shutil
 import signal
 import stat
 import subprocess
@@ -14,8 +18,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sb3_cpesfa_cli.main import app
+from typer.testing import CliRunner, Result
 
 from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint, list_checkpoints
 from sb3_cpesfa.experiment.interrupt import StopSignals
 
@@ -266,12 +273,12 @@ def test_resume_continues_at_the_step_and_task_of_the_checkpoint(tmp_path: Path)
 
     exp = prepare_resume(resume_options(first.run_folder), first.run_folder)
     assert exp.resume_from is not None and exp.resume_from.steps == 150
-    assert exp.model.task_schedule == {  # type: ignore[attr-defined]
+    assert exp.model.task_schedule == {
         "tasks": [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]],
         "steps_per_task": 100,
         "start": 0,
     }
-    assert exp.model.replay_buffer.size() == 150  # type: ignore[attr-defined]
+    assert exp.model.replay_buffer.size() == 150
     result = run(exp, progress=False)
     assert result.timesteps == 50 and result.run_folder == first.run_folder
     assert (result.run_folder / "task_2_cpesfa-Reacher-v0.zip").is_file()
@@ -279,3 +286,320 @@ def test_resume_continues_at_the_step_and_task_of_the_checkpoint(tmp_path: Path)
         assert data["timesteps"].tolist() == [50, 100, 150, 200] and data["tasks"].tolist() == [0, 0, 1, 1]
         np.testing.assert_array_equal(data["task_weights"][-1], [0, 1, 0, 0])
     assert result.tasks[1].mean is not None
+
+
+# 6. Hardening (issue 14): bad values, corrupt checkpoints, outputs, full disk, final evaluation,
+#    divergence in the SAC family, the lock, leftovers, compact buffers.
+
+SLOW_END = "reliability_envs:SlowEndLine-v0"
+CORRIDOR = "reliability_envs:ReliableCorridor-v0"
+FOLDER = Path("logs") / "cpesfa-sac" / "ReliableLine-v0_1"
+
+
+def error_lines(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if line.startswith("Error:")]
+
+
+def assert_one_error(result: subprocess.CompletedProcess[str], status: int, *texts: str) -> str:
+    assert result.returncode == status, result.stderr
+    assert "Traceback" not in result.stderr, result.stderr
+    errors = error_lines(result.stderr)
+    assert len(errors) == 1, result.stderr
+    for text in texts:
+        assert text in errors[0], errors[0]
+    return errors[0]
+
+
+@pytest.fixture(scope="module")
+def checkpointed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished TINY run with checkpoints at steps 400, 500 and 600."""
+    cwd = tmp_path_factory.mktemp("checkpointed")
+    result = cpesfa("train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3", cwd=cwd)
+    assert result.returncode == 0, result.stderr
+    return cwd / FOLDER
+
+
+def copy_run(folder: Path, tmp_path: Path) -> Path:
+    target = tmp_path / FOLDER
+    shutil.copytree(folder, target)
+    return target
+
+
+@pytest.mark.parametrize(
+    ("algo", "env", "item", "key"),
+    [
+        ("cpesfa-sac", LINE, "batch_size:0", "batch_size"),
+        ("cpesfa-sac", LINE, "gamma:abc", "gamma"),
+        ("cpesfa-sac", LINE, "gamma:1.5", "gamma"),
+        ("cpesfa-sac", LINE, "policy_kwargs:{net_arch:[-4]}", "policy_kwargs.net_arch"),
+        ("cpesfa-sac", LINE, "policy_kwargs:{n_critics:0}", "policy_kwargs.n_critics"),
+        ("cpesfa-sac", LINE, "target_update_interval:0", "target_update_interval"),
+        ("cpesfa-sac", LINE, "batch_size:1.5", "batch_size"),
+        ("sac", LINE, "gradient_steps:0", "gradient_steps"),
+        ("cpesfa-discrete", CORRIDOR, "tau:abc", "tau"),
+        ("sfdqn", CORRIDOR, "exploration_final_eps:5", "exploration_final_eps"),
+    ],
+)
+def test_bad_hyperparameter_values_are_one_error_and_write_nothing(
+    algo: str, env: str, item: str, key: str, tmp_path: Path
+) -> None:
+    args = [
+        "train",
+        "--algo",
+        algo,
+        "--env",
+        env,
+        "--w",
+        "1,0",
+        "--no-progress",
+        "-f",
+        str(tmp_path / "logs"),
+    ]
+    result = CliRunner().invoke(app, [*args, "-params", item])
+    assert result.exit_code == 2, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert result.stderr.startswith(f"Error: Bad value for hyperparameter {key}:"), result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "logs").exists()
+
+
+def test_bad_values_in_a_config_file_are_one_error(tmp_path: Path) -> None:
+    conf = tmp_path / "conf.yml"
+    conf.write_text("ReliableLine-v0:\n  learning_starts: -1\n")
+    result = CliRunner().invoke(
+        app, ["train", "--env", LINE, "--w", "1,0", "-conf", str(conf), "-f", str(tmp_path)]
+    )
+    assert result.exit_code == 2 and "Bad value for hyperparameter learning_starts" in result.stderr
+    assert not (tmp_path / "cpesfa-sac").exists()
+
+
+def test_checkpoint_buffers_hold_the_filled_part_in_float32(checkpointed: Path) -> None:
+    buffer_path = checkpointed / "rl_model_replay_buffer_600_steps.pkl"
+    assert buffer_path.stat().st_size < 1_000_000  # 600 transitions (was 132 MB: the whole buffer)
+    with open(buffer_path, "rb") as handle:
+        buffer = pickle.load(handle)
+    assert buffer.buffer_size == 600  # the default buffer_size: the run's 600 steps, not 10**6
+    assert buffer.observations.dtype == np.float32 and buffer.observations.shape == (600, 1, 1)
+    # The step that ends learn is not stored (SB3 stops the rollout before): 599 transitions.
+    assert (
+        buffer.pos == 599 and np.all(buffer.observations[599] == 0) and np.any(buffer.observations[598] != 0)
+    )
+
+
+def test_resume_skips_corrupt_and_incomplete_checkpoints(checkpointed: Path, tmp_path: Path) -> None:
+    folder = copy_run(checkpointed, tmp_path)
+    (folder / "ReliableLine-v0.zip").unlink()
+    model_600 = folder / "rl_model_600_steps.zip"
+    model_600.write_bytes(model_600.read_bytes()[:1000])  # truncated by a crash of the disk
+    (folder / "rl_model_replay_buffer_500_steps.pkl").unlink()
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "Skipped the checkpoint at step 600: rl_model_600_steps.zip cannot be loaded" in result.stderr
+    assert "Skipped the checkpoint at step 500: its replay buffer" in result.stderr
+    assert f"Resuming {folder} at step 400" in result.stderr and "200 steps in" in result.stdout
+    assert (folder / "rl_model_600_steps.zip.unusable").is_file()  # kept, out of the way
+    assert (folder / "ReliableLine-v0.zip").is_file()
+    assert_clean(folder)
+
+
+def test_resume_without_a_usable_checkpoint_is_one_error(checkpointed: Path, tmp_path: Path) -> None:
+    folder = copy_run(checkpointed, tmp_path)
+    (folder / "ReliableLine-v0.zip").unlink()
+    for checkpoint in list_checkpoints(folder):
+        assert checkpoint.buffer_path is not None
+        checkpoint.buffer_path.write_bytes(b"\x80\x05garbage")
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    assert_one_error(result, 2, "has no usable checkpoint", "step 600:", "step 400:")
+    assert [c.steps for c in list_checkpoints(folder)] == [400, 500, 600]  # nothing renamed or lost
+
+
+def test_resume_of_a_run_stopped_after_its_last_step_finishes_it(checkpointed: Path, tmp_path: Path) -> None:
+    folder = copy_run(checkpointed, tmp_path)  # as an earlier version left it: checkpoint 600, no final model
+    (folder / "ReliableLine-v0.zip").unlink()
+    (folder / "task_1_ReliableLine-v0.zip").unlink()
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "0 steps in" in result.stdout
+    assert (folder / "ReliableLine-v0.zip").is_file() and (folder / "task_1_ReliableLine-v0.zip").is_file()
+    result = cpesfa("train", "--resume", folder, cwd=tmp_path)
+    assert_one_error(result, 2, "is finished")
+
+
+def test_ctrl_c_in_the_final_evaluation_writes_the_final_model(tmp_path: Path) -> None:
+    folder = tmp_path / "logs" / "cpesfa-sac" / "SlowEndLine-v0_1"
+    proc = start("train", "--env", SLOW_END, *TINY, cwd=tmp_path)
+    interrupt_after_rows(proc, folder, 30, signal.SIGINT)  # row 30 ends step 600: the final evaluation runs
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Interrupted after the last step: the run is complete" in err and "Resume with" not in err
+    assert (folder / "SlowEndLine-v0.zip").is_file()
+    with np.load(folder / "evaluations.npz") as data:
+        assert data["timesteps"].tolist() == [200, 400, 600]
+    result = cpesfa("train", "--resume", folder, cwd=tmp_path)
+    assert_one_error(result, 2, "is finished")  # and so `cpesfa benchmark` skips it
+
+
+@pytest.mark.parametrize(
+    ("algo", "env"),
+    [("cpesfa-sac", LINE), ("cpesfa-discrete", CORRIDOR), ("sac", LINE), ("sac-relabel", LINE)],
+)
+def test_a_diverging_learning_rate_stops_the_sac_family_with_one_message(
+    algo: str, env: str, tmp_path: Path
+) -> None:
+    args = [
+        "--algo", algo, "--env", env, "--w", "1,0", "--steps-per-task", "400", "--eval-freq", "0",
+        "--eval-episodes", "1", "--seed", "0", "--no-progress", "--save-freq", "100",
+        "-params", "policy_kwargs:{net_arch:[16]}", "learning_starts:150", "batch_size:16",
+        "learning_rate:1e6",
+    ]  # fmt: skip
+    result = cpesfa("train", *args, cwd=tmp_path)
+    line = assert_one_error(result, 1, "training diverged: Non-finite", "at step 15")
+    assert "loss" in line or "gradient" in line or "parameters" in line
+    assert "Last good checkpoint:" in result.stderr and "rl_model_100_steps.zip" in result.stderr
+    folder = next((tmp_path / "logs" / algo).iterdir())
+    assert [c.steps for c in list_checkpoints(folder)] == [100]
+    assert not list(folder.glob("*-v0.zip"))  # no final model
+    model = get_algo(algo).algo_class.load(folder / "rl_model_100_steps.zip", device="cpu")
+    assert all(bool(p.isfinite().all()) for p in model.policy.parameters())  # the last good one, intact
+
+
+def _wait_for(path: Path, proc: subprocess.Popen[str]) -> None:
+    deadline = time.monotonic() + 60
+    while not path.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            raise AssertionError(proc.communicate())
+        time.sleep(0.02)
+
+
+def test_a_second_writer_is_refused_naming_the_holder(tmp_path: Path) -> None:
+    folder = tmp_path / "run"
+    proc = start("train", "--env", SLOW_END, *TINY, "--run-folder", folder, cwd=tmp_path)
+    try:
+        _wait_for(folder / "cpesfa.lock", proc)
+        second = cpesfa("train", "--env", LINE, *TINY, "--run-folder", folder, cwd=tmp_path)
+        assert_one_error(second, 2, "is in use by process", str(proc.pid))
+        resumed = cpesfa("train", "--resume", folder, cwd=tmp_path)
+        assert_one_error(resumed, 2, "is in use by process", str(proc.pid))
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    assert proc.returncode in (0, 130), err
+    assert not (folder / "cpesfa.lock").exists()  # released at the end
+
+
+def test_after_kill_9_resume_takes_over_the_lock_and_cleans_up(tmp_path: Path) -> None:
+    folder = tmp_path / FOLDER
+    proc = start("train", "--env", LINE, *TINY, "--save-freq", "200", cwd=tmp_path)
+    interrupt_after_rows(proc, folder, 16, signal.SIGKILL)  # step >= 320: checkpoint 200, rows after it
+    proc.communicate(timeout=60)
+    assert latest_checkpoint(folder) is not None and latest_checkpoint(folder).steps == 200  # type: ignore[union-attr]
+    (folder / ".rl_model_400_steps.zip.k9x2.tmp").write_bytes(b"half a save")  # as kill -9 during a save
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert f"Took over the stale lock of process {proc.pid}" in result.stderr
+    assert "Deleted 1 temporary file(s)" in result.stderr and "Dropped the rows" in result.stderr
+    assert_clean(folder)
+    rows = (folder / "0.monitor.csv").read_text().splitlines()[2:]  # after the JSON and the CSV header
+    assert sum(int(row.split(",")[1]) for row in rows) <= 600  # no rows of episodes the resume went back on
+
+
+def _train_in_process(tmp_path: Path, fail_after: int) -> tuple[Result, Path]:
+    """The CLI in this process, with the disk full after ``fail_after`` atomic writes."""
+    calls = {"n": 0}
+    real = atomic_write
+
+    def full_disk(path: str | os.PathLike[str], write: object) -> None:
+        calls["n"] += 1
+        if calls["n"] > fail_after:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(path))
+        real(path, write)  # type: ignore[arg-type]
+
+    mp = pytest.MonkeyPatch()
+    for module in (
+        "sb3_cpesfa.experiment.checkpoints",
+        "sb3_cpesfa.experiment.folders",
+        "sb3_cpesfa.common.io",
+    ):
+        mp.setattr(f"{module}.atomic_write", full_disk)
+    try:
+        sys.path.insert(0, str(TESTS))
+        args = ["train", "--env", LINE, *TINY, "--save-freq", "100", "-f", str(tmp_path / "logs")]
+        return CliRunner().invoke(app, args), tmp_path / FOLDER
+    finally:
+        mp.undo()
+        sys.path.remove(str(TESTS))
+
+
+def test_a_full_disk_during_training_is_one_error_and_keeps_the_checkpoints(tmp_path: Path) -> None:
+    result, folder = _train_in_process(tmp_path, fail_after=5)  # 3 config files, then a checkpoint
+    assert result.exit_code == 1, result.output
+    errors = error_lines(result.stderr)
+    assert len(errors) == 1 and "No space left on device" in errors[0], result.stderr
+    assert "resume with: cpesfa train --resume" in errors[0]
+    assert [c.steps for c in list_checkpoints(folder)] == [100]
+    assert_clean(folder)
+
+
+def test_a_full_disk_at_the_start_leaves_no_run_folder(tmp_path: Path) -> None:
+    result, folder = _train_in_process(tmp_path, fail_after=1)
+    assert result.exit_code == 2, result.output
+    assert "Error: Cannot write the run folder" in result.stderr
+    assert not folder.exists()
+
+
+def test_a_full_tmpfs_is_one_error(tmp_path: Path) -> None:
+    """A real full disk: a 256 kB tmpfs in a private mount namespace (skipped where one cannot mount)."""
+
+    if shutil.which("unshare") is None:
+        pytest.skip("no unshare")
+    disk, out = tmp_path / "disk", tmp_path / "out"
+    disk.mkdir()
+    train = shlex.join([CLI, "train", "--env", LINE, *TINY, "--save-freq", "100", "-f", str(disk / "logs")])
+    script = (
+        f"mount -t tmpfs -o size=256k tmpfs {disk} || exit 99; "
+        f"{train} > {tmp_path}/stdout 2> {tmp_path}/stderr; echo $? > {tmp_path}/status; "
+        f"cp -r {disk}/logs {out}"
+    )
+    done = subprocess.run(
+        ["unshare", "-rm", "sh", "-c", script], env=_env(), capture_output=True, timeout=120
+    )
+    if done.returncode == 99 or not (tmp_path / "status").exists():
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr!r}")
+    stderr = (tmp_path / "stderr").read_text()
+    assert (tmp_path / "status").read_text().strip() == "1", stderr
+    assert "Traceback" not in stderr and len(error_lines(stderr)) == 1
+    assert "No space left on device" in error_lines(stderr)[0]
+    folder = out / "cpesfa-sac" / "ReliableLine-v0_1"
+    assert_clean(folder)
+
+
+def test_unwritable_outputs_are_one_error(checkpointed: Path, tmp_path: Path) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    runner = CliRunner()
+    for args in (
+        ["eval", str(checkpointed / "ReliableLine-v0.zip"), "-n", "1", "--video", str(blocker / "v.gif")],
+        ["plot", str(checkpointed), "-o", str(blocker / "plot.png")],
+        ["report", str(checkpointed), "-o", str(blocker / "report")],
+    ):
+        sys.path.insert(0, str(TESTS))
+        try:
+            result = runner.invoke(app, args)
+        finally:
+            sys.path.remove(str(TESTS))
+        assert result.exit_code == 2, (args, result.output)
+        assert result.exception is None or isinstance(result.exception, SystemExit)
+        assert result.stderr.startswith("Error: Cannot write") and "is a file, not a folder" in result.stderr
+
+
+def test_a_write_error_of_plot_is_one_error(
+    checkpointed: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def full(*args: object, **kwargs: object) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp_path / "plot.png"))
+
+    monkeypatch.setattr("sb3_cpesfa.experiment.figures.atomic_write", full)
+    result = CliRunner().invoke(app, ["plot", str(checkpointed), "-o", str(tmp_path / "plot.png")])
+    assert result.exit_code == 2 and result.stderr.startswith("Error: ") and "No space left" in result.stderr

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -18,6 +19,8 @@ class LineEnv(gym.Env, SFTaskMixin):
 
     :param task: Initial task (default [1, 0]: go right).
     :param nan_phi_at: If set, ``info["phi"]`` is NaN at this global step (to test failure handling).
+    :param slow_steps: ``(first, last, seconds)``: sleep this long in each of this instance's steps
+        ``first..last`` (to interrupt a run at a known moment, e.g. in its final evaluation).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -25,11 +28,17 @@ class LineEnv(gym.Env, SFTaskMixin):
     targets = np.array([0.8, -0.8])
     horizon = 20
 
-    def __init__(self, task: object | None = None, nan_phi_at: int | None = None) -> None:
+    def __init__(
+        self,
+        task: object | None = None,
+        nan_phi_at: int | None = None,
+        slow_steps: tuple[int, int, float] | None = None,
+    ) -> None:
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._init_task(task, np.array([1.0, 0.0]))
         self.nan_phi_at = nan_phi_at
+        self.slow_steps = slow_steps
         self.total_steps = 0
         self._x = 0.0
         self._t = 0
@@ -46,6 +55,8 @@ class LineEnv(gym.Env, SFTaskMixin):
         self._x = float(np.clip(self._x + 0.25 * float(np.clip(action[0], -1, 1)), -1.0, 1.0))
         self._t += 1
         self.total_steps += 1
+        if self.slow_steps is not None and self.slow_steps[0] <= self.total_steps <= self.slow_steps[1]:
+            time.sleep(self.slow_steps[2])
         phi = 1.0 - np.abs(self._x - self.targets)
         if self.nan_phi_at is not None and self.total_steps == self.nan_phi_at:
             phi = np.full(2, np.nan)

@@ -36,7 +36,7 @@ from sb3_cpesfa.experiment.envs import (
     upper_bound,
 )
 from sb3_cpesfa.experiment.errors import ConfigError
-from sb3_cpesfa.experiment.folders import RunArgs, find_args_file, read_run_args
+from sb3_cpesfa.experiment.folders import RunArgs, check_output, find_args_file, read_run_args
 from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 from sb3_cpesfa.sfdqn import SFDQN
@@ -234,8 +234,7 @@ def _check_video_path(video: str | os.PathLike[str] | None, env: EnvSpec) -> Pat
         raise ConfigError("Writing MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or write a .gif.")
     if importlib.util.find_spec("imageio") is None:
         raise ConfigError("Writing a video needs imageio (pip install imageio).")
-    if path.parent.exists() and not path.parent.is_dir():
-        raise ConfigError(f"Cannot write {path}: {path.parent} is not a folder.")
+    check_output(path, "--video")
     probe = env.make()
     try:
         modes = probe.metadata.get("render_modes", [])

@@ -74,6 +74,31 @@ def create_run_folder(log_folder: str | os.PathLike[str], algo: str, env_name: s
         return folder
 
 
+def check_output(path: str | os.PathLike[str], option: str, folder: bool = False) -> Path:
+    """
+    Check, before any work, that an output file (or folder) can be written: it is not of the other
+    kind, and its nearest existing ancestor is a folder this process may write in.
+
+    :param path: The output.
+    :param option: The option that named it, for messages (e.g. ``"-o"``).
+    :param folder: Whether the output is a folder (created if missing) rather than a file.
+    :return: The path.
+    :raises ConfigError: if it cannot be written.
+    """
+    out = Path(path)
+    if folder and out.exists() and not out.is_dir():
+        raise ConfigError(f"{option} {out} is a file; give a folder.")
+    if not folder and out.is_dir():
+        raise ConfigError(f"{option} {out} is a folder; give a file name.")
+    start = out if folder else out.parent
+    existing = next(p for p in (start.absolute(), *start.absolute().parents) if p.exists())
+    if not existing.is_dir():
+        raise ConfigError(f"Cannot write {option} {out}: {existing} is a file, not a folder.")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"Cannot write {option} {out}: {existing} is not writable; choose another path.")
+    return out
+
+
 def write_yaml(path: Path, data: Mapping[str, Any]) -> None:
     """
     Write a mapping as plain YAML (safe types only), atomically.

@@ -18,7 +18,13 @@ from matplotlib.axes import Axes
 from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import band, new_figure, save_png
-from sb3_cpesfa.experiment.folders import RunArgs, find_run_folders, read_run_args, run_args_file
+from sb3_cpesfa.experiment.folders import (
+    RunArgs,
+    check_output,
+    find_run_folders,
+    read_run_args,
+    run_args_file,
+)
 from sb3_cpesfa.experiment.scores import running_average
 from sb3_cpesfa.tasks import format_task
 
@@ -166,6 +172,7 @@ def plot_runs(
         raise ConfigError(f"The plot is a PNG: -o must end in .png, got {out.name!r}.")
     if out.is_dir():
         raise ConfigError(f"-o {out} is a folder; give a file name ending in .png.")
+    check_output(out, "-o")
     runs = [load_run(folder) for folder in find_run_folders(run_folders)]
     _check_comparable(runs)
     groups: dict[str, list[RunData]] = {}

@@ -36,7 +36,7 @@ from sb3_cpesfa.experiment.benchmark import BenchmarkRecord, read_summary
 from sb3_cpesfa.experiment.envs import env_name, normalised_score, resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import band, new_figure, save_png
-from sb3_cpesfa.experiment.folders import find_run_folders, read_yaml_mapping, write_text
+from sb3_cpesfa.experiment.folders import check_output, find_run_folders, read_yaml_mapping, write_text
 from sb3_cpesfa.experiment.plotting import GRID_POINTS, RunData, load_run
 from sb3_cpesfa.experiment.scores import (
     BOOTSTRAP_RESAMPLES,
@@ -650,8 +650,7 @@ def report_summary(report: Report) -> dict[str, Any]:
 
 
 def _check_output(output: Path) -> None:
-    if output.exists() and not output.is_dir():
-        raise ConfigError(f"-o {output} is a file; give a folder.")
+    check_output(output, "-o", folder=True)
 
 
 def write_report(

@@ -786,6 +786,9 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
         )
     exp = prepare(options)
     try:
+        final = folder / f"{exp.env.name}.zip"
+        if final.is_file():
+            raise ConfigError(f"{folder} is finished (its final model {final.name} exists): nothing to resume.")
         saved_config = read_yaml_mapping(folder / exp.env.name / CONFIG_FILE)
         now = yaml.safe_load(yaml.safe_dump(dict(exp.config.hyperparams), sort_keys=False))
         if saved_config != now:
@@ -805,8 +808,6 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
             raise ConfigError(
                 f"{folder} has no usable checkpoint ({found}). Restore the missing files, or start a new run."
             )
-        if model.num_timesteps >= exp.total_timesteps and (folder / f"{exp.env.name}.zip").is_file():
-            raise ConfigError(f"{folder} is finished ({model.num_timesteps} steps): nothing to resume.")
     except BaseException:
         _close_envs(exp)
         raise
