@@ -96,7 +96,7 @@ def test_observation_layout():
     np.testing.assert_allclose(obs[:2], env.start_xy, atol=START_NOISE)
     np.testing.assert_array_equal(obs[2:], np.zeros(15))  # at rest, nothing picked, t = 0
     obs, *_ = env.step(np.array([1.0, 0.0]))
-    np.testing.assert_array_equal(obs[:4], np.concatenate([env.data.qpos, env.data.qvel]))
+    np.testing.assert_array_equal(obs[:4], np.concatenate([env.data.qpos, env.data.qvel]).astype(np.float32))
     assert obs[2] > 0 and obs[-1] == pytest.approx(1 / POINT_MAZE_HORIZON)
 
 

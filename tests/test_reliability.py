@@ -240,6 +240,11 @@ def test_a_second_sigint_stops_at_once_and_leaves_valid_checkpoints(tmp_path: Pa
 
 def test_resume_needs_a_checkpoint(tmp_path: Path, reference: Path) -> None:
     result = cpesfa("train", "--resume", reference / "ReliableLine-v0_1", cwd=tmp_path)
+    assert result.returncode == 2 and "is finished" in result.stderr
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(reference / "ReliableLine-v0_1", unfinished)
+    (unfinished / "ReliableLine-v0.zip").unlink()
+    result = cpesfa("train", "--resume", unfinished, cwd=tmp_path)
     assert result.returncode == 2 and "no checkpoint to resume from" in result.stderr
     result = cpesfa("train", "--resume", tmp_path, cwd=tmp_path)
     assert result.returncode == 2 and "is not a run folder" in result.stderr

@@ -778,17 +778,19 @@ def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) ->
 
 def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -> Experiment:
     notes = [] if lock.note is None else [lock.note]
-    checkpoints = list_checkpoints(folder)
-    if not checkpoints:
-        raise ConfigError(
-            f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with --save-freq, "
-            "or interrupt with Ctrl-C)."
-        )
     exp = prepare(options)
     try:
         final = folder / f"{exp.env.name}.zip"
         if final.is_file():
-            raise ConfigError(f"{folder} is finished (its final model {final.name} exists): nothing to resume.")
+            raise ConfigError(
+                f"{folder} is finished (its final model {final.name} exists): nothing to resume."
+            )
+        checkpoints = list_checkpoints(folder)
+        if not checkpoints:
+            raise ConfigError(
+                f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with "
+                "--save-freq, or interrupt with Ctrl-C)."
+            )
         saved_config = read_yaml_mapping(folder / exp.env.name / CONFIG_FILE)
         now = yaml.safe_load(yaml.safe_dump(dict(exp.config.hyperparams), sort_keys=False))
         if saved_config != now:
