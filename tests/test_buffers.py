@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import pickle
+from pathlib import Path
+
 import numpy as np
 import pytest
 from stable_baselines3.common.buffers import ReplayBuffer
@@ -9,6 +12,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from toy_envs import EchoPhiEnv
 
 from sb3_cpesfa import CPeSFASAC, PhiReplayBuffer
+from sb3_cpesfa.common.buffer_files import filled_size, save_compact_buffer
 
 
 def fill(buffer: PhiReplayBuffer, venv: DummyVecEnv, n_steps: int) -> None:
@@ -90,3 +94,55 @@ def test_buffer_round_trips_with_phi(tmp_path) -> None:
     np.testing.assert_allclose(
         samples.rewards.numpy()[:, 0], samples.phis.numpy() @ [1.0, 2.0, 3.0], rtol=1e-5
     )
+
+
+def _arrays(buffer: ReplayBuffer) -> dict[str, np.ndarray]:
+    return {k: v for k, v in vars(buffer).items() if isinstance(v, np.ndarray)}
+
+
+@pytest.mark.parametrize(
+    ("n_envs", "n_steps", "optimize_memory_usage"),
+    [(1, 37, False), (2, 37, False), (2, 130, False), (1, 37, True)],
+)
+def test_compact_buffer_files_hold_the_filled_part_and_load_back_exactly(
+    n_envs: int, n_steps: int, optimize_memory_usage: bool, tmp_path: Path
+) -> None:
+    venv = DummyVecEnv([lambda: EchoPhiEnv(3) for _ in range(n_envs)])
+    venv.seed(0)
+    kwargs = {
+        "optimize_memory_usage": optimize_memory_usage,
+        "handle_timeout_termination": not optimize_memory_usage,
+    }
+    buffer = PhiReplayBuffer(
+        200, venv.observation_space, venv.action_space, feature_dim=3, n_envs=n_envs, **kwargs
+    )
+    fill(buffer, venv, n_steps)
+    path = tmp_path / "buffer.pkl"
+    with open(path, "wb") as handle:
+        save_compact_buffer(buffer, handle)
+    with open(tmp_path / "full.pkl", "wb") as handle:
+        pickle.dump(buffer, handle, protocol=pickle.HIGHEST_PROTOCOL)
+    rows = filled_size(buffer)
+    assert rows == (buffer.buffer_size if buffer.full else buffer.pos + optimize_memory_usage)
+    row_bytes = sum(a.nbytes for a in _arrays(buffer).values()) / buffer.buffer_size
+    saved = (tmp_path / "full.pkl").stat().st_size - path.stat().st_size
+    assert saved >= 0.95 * row_bytes * (buffer.buffer_size - rows) - 200  # the empty rows are not written
+    model = CPeSFASAC("MlpPolicy", EchoPhiEnv(3), buffer_size=200, learning_starts=10)
+    model.load_replay_buffer(path)  # SB3's loader reads it
+    loaded = model.replay_buffer
+    assert type(loaded) is PhiReplayBuffer and loaded.observations.dtype == np.float32
+    assert (loaded.pos, loaded.full, loaded.buffer_size) == (buffer.pos, buffer.full, buffer.buffer_size)
+    original, restored = _arrays(buffer), _arrays(loaded)
+    assert original.keys() == restored.keys() and "phis" in restored
+    for key, array in original.items():
+        if key == "task":
+            continue  # relabelled for the loading model's task
+        assert restored[key].dtype == array.dtype and restored[key].shape == array.shape, key
+        np.testing.assert_array_equal(restored[key], array, err_msg=key)
+
+
+def test_a_full_buffer_is_stored_whole() -> None:
+    venv = DummyVecEnv([lambda: EchoPhiEnv(3)])
+    buffer = PhiReplayBuffer(50, venv.observation_space, venv.action_space, feature_dim=3)
+    fill(buffer, venv, 73)
+    assert buffer.full and filled_size(buffer) == 50

@@ -18,13 +18,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 from sb3_cpesfa_cli.main import app
+from stable_baselines3 import SAC
 from typer.testing import CliRunner, Result
 
 from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.common.safety import FiniteGuard, NonFiniteError
 from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint, list_checkpoints
+from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.interrupt import StopSignals
+from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock, is_locked
 
 TESTS = Path(__file__).parent
 CLI = str(Path(sys.executable).parent / "cpesfa")
@@ -608,3 +613,32 @@ def test_a_write_error_of_plot_is_one_error(
     monkeypatch.setattr("sb3_cpesfa.experiment.figures.atomic_write", full)
     result = CliRunner().invoke(app, ["plot", str(checkpointed), "-o", str(tmp_path / "plot.png")])
     assert result.exit_code == 2 and result.stderr.startswith("Error: ") and "No space left" in result.stderr
+
+
+def test_the_finite_guard_stops_an_optimizer_step_before_it_spoils_the_parameters() -> None:
+    model = SAC("MlpPolicy", "Pendulum-v1", buffer_size=100, policy_kwargs={"net_arch": [8]})
+    before = [p.detach().clone() for p in model.actor.parameters()]
+    with FiniteGuard(model):
+        for p in model.actor.parameters():
+            p.grad = th.full_like(p, float("nan"))
+        with pytest.raises(NonFiniteError, match="Non-finite gradient of actor at step 0"):
+            model.actor.optimizer.step()
+    for old, new in zip(before, model.actor.parameters(), strict=True):
+        assert th.equal(old, new)  # the step did not happen
+    model.actor.optimizer.step()  # unhooked after the with block
+
+
+def test_a_stale_lock_file_is_taken_over_with_a_note(tmp_path: Path) -> None:
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
+    (tmp_path / LOCK_FILE).write_text(f'{{"pid": {dead.stdout.strip()}, "host": "here"}}\n')
+    assert not is_locked(tmp_path)
+    with RunLock(tmp_path) as lock:
+        assert (
+            lock.note is not None and f"stale lock of process {dead.stdout.strip()} on host here" in lock.note
+        )
+        assert is_locked(tmp_path)
+        with pytest.raises(ConfigError, match=f"in use by process {os.getpid()}"):
+            RunLock(tmp_path).acquire()
+    assert not (tmp_path / LOCK_FILE).exists()
