@@ -4,7 +4,8 @@ A run folder holds ``<EnvName>.zip`` (the final model), ``task_<k>_<EnvName>.zip
 end of the k-th task of the schedule), ``evaluations.npz``, ``0.monitor.csv`` and
 ``<EnvName>/config.yml``, ``<EnvName>/args.yml``, ``<EnvName>/command.txt``; with ``--save-freq`` or
 after an interrupt also checkpoints ``rl_model_<N>_steps.zip`` and ``rl_model_replay_buffer_<N>_steps.pkl``
-(:mod:`~sb3_cpesfa.experiment.checkpoints`). Every file but the monitor log is written atomically.
+(:mod:`~sb3_cpesfa.experiment.checkpoints`), and while a process writes it, its lock ``cpesfa.lock``
+(:mod:`~sb3_cpesfa.experiment.locks`). Every file but the monitor log is written atomically.
 """
 
 from __future__ import annotations
