@@ -146,7 +146,7 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
         typer.echo(f"Last good checkpoint: {last}", err=True)
         raise typer.Exit(EXIT_DIVERGED) from None
     except KeyboardInterrupt:
-        typer.echo("Stopped at once (second Ctrl-C): nothing more was saved.", err=True)
+        typer.echo("Stopped at once (second Ctrl-C): nothing more is saved.", err=True)
         if experiment.run_folder is not None:
             good = last_good_model(experiment.run_folder)
             typer.echo(f"Last good checkpoint: {good if good is not None else 'none'}", err=True)

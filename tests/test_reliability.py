@@ -642,3 +642,14 @@ def test_a_stale_lock_file_is_taken_over_with_a_note(tmp_path: Path) -> None:
         with pytest.raises(ConfigError, match=f"in use by process {os.getpid()}"):
             RunLock(tmp_path).acquire()
     assert not (tmp_path / LOCK_FILE).exists()
+
+
+def test_a_signal_during_an_atomic_write_waits_until_the_file_is_complete(tmp_path: Path) -> None:
+    def write(tmp: Path) -> None:
+        os.kill(os.getpid(), signal.SIGINT)  # a second Ctrl-C in the middle of a save
+        time.sleep(0.01)
+        tmp.write_text("whole")
+
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write(tmp_path / "model.zip", write)
+    assert (tmp_path / "model.zip").read_text() == "whole" and len(list(tmp_path.iterdir())) == 1

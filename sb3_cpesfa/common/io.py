@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -18,9 +21,31 @@ def _umask() -> int:
     return mask
 
 
+#: The signals held back while a file is written (see :func:`signals_deferred`).
+DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def signals_deferred() -> Iterator[None]:
+    """
+    Hold SIGINT and SIGTERM back (in the main thread, where Python handles them) until the block is
+    done; one that came meanwhile is delivered then. A Ctrl-C in the middle of ``torch.save`` would
+    otherwise surface as a ``RuntimeError`` of PyTorch's zip writer instead of ``KeyboardInterrupt``.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, DEFERRED_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> None:
     """
-    Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it onto ``path``.
+    Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it onto ``path``; SIGINT
+    and SIGTERM wait until that is done (:func:`signals_deferred`).
 
     :param path: The final file.
     :param write: Writes the content to the path it is given (it may not add a suffix).
@@ -31,9 +56,10 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> 
     os.close(fd)
     tmp = Path(tmp_name)
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; a plain open() honours the umask
-        write(tmp)
-        os.replace(tmp, target)
+        with signals_deferred():
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; a plain open() honours the umask
+            write(tmp)
+            os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
 

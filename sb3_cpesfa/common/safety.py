@@ -59,10 +59,14 @@ def check_finite(value: float, quantity: str, step: int) -> None:
 def all_finite(tensors: Iterable[th.Tensor | None]) -> bool:
     """
     :param tensors: Tensors (``None`` entries are skipped).
-    :return: Whether every element of every tensor is finite (one fused check).
+    :return: Whether every element of every tensor is finite. Fast path: the sum of the tensors' sums
+        is finite (a NaN or infinity makes it non-finite); only then is each tensor checked exactly
+        (a sum can also overflow).
     """
-    flat = [t.detach().reshape(-1) for t in tensors if t is not None]
-    return not flat or bool(th.isfinite(th.cat(flat)).all())
+    kept = [t.detach() for t in tensors if t is not None]
+    if not kept or bool(th.isfinite(th.stack([t.sum() for t in kept]).sum())):
+        return True
+    return all(bool(th.isfinite(t).all()) for t in kept)
 
 
 def model_optimizers(model: BaseAlgorithm) -> dict[str, th.optim.Optimizer]:

@@ -10,6 +10,7 @@ both and still make SB3 or PyTorch refuse are caught where the model is built.
 from __future__ import annotations
 
 import inspect
+import math
 import numbers
 import types
 import typing
@@ -28,6 +29,10 @@ def _number(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
+def _finite_number(value: Any) -> bool:
+    return _number(value) and math.isfinite(value)
+
+
 def _at_least(minimum: float) -> _Range:
     return (lambda v: not _number(v) or v >= minimum), f">= {minimum}"
 
@@ -37,7 +42,7 @@ def _within(low: float, high: float) -> _Range:
 
 
 def _positive() -> _Range:
-    return (lambda v: not _number(v) or v > 0), "> 0"
+    return (lambda v: not _number(v) or (_finite_number(v) and v > 0)), "> 0 and finite"
 
 
 def _widths(value: Any) -> bool:
