@@ -9,6 +9,7 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -28,18 +29,30 @@ DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 @contextmanager
 def signals_deferred() -> Iterator[None]:
     """
-    Hold SIGINT and SIGTERM back (in the main thread, where Python handles them) until the block is
-    done; one that came meanwhile is delivered then. A Ctrl-C in the middle of ``torch.save`` would
-    otherwise surface as a ``RuntimeError`` of PyTorch's zip writer instead of ``KeyboardInterrupt``.
+    Hold SIGINT and SIGTERM back until the block is done: their Python handlers are swapped for one
+    that only records them, and a signal that came meanwhile is raised again, to the handler from
+    before, at the end. A Ctrl-C in the middle of ``torch.save`` would otherwise surface as a
+    ``RuntimeError`` of PyTorch's zip writer instead of ``KeyboardInterrupt``. Outside the main thread
+    (where handlers cannot be set) it does nothing.
     """
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, DEFERRED_SIGNALS)
+    caught: list[int] = []
+    previous = {signum: signal.getsignal(signum) for signum in DEFERRED_SIGNALS}
+
+    def hold(signum: int, frame: FrameType | None) -> None:
+        caught.append(signum)
+
+    for signum in DEFERRED_SIGNALS:
+        signal.signal(signum, hold)
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+        for number in dict.fromkeys(caught):
+            signal.raise_signal(number)
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> None:
