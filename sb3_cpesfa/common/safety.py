@@ -10,9 +10,9 @@ Two layers, both for any SB3 algorithm:
   training losses logged (``train/*``), and installs a :class:`FiniteGuard` for the duration of
   ``learn``.
 
-The package's SAC-family algorithms also check their losses inside each gradient step
-(:meth:`~sb3_cpesfa.common.sf_mixins.SoftSFMixin._check_finite`), so the message names the loss
-rather than the gradient it leads to.
+The package's SAC-family algorithms also check their losses in each gradient step
+(:class:`~sb3_cpesfa.common.sf_mixins.SoftSFMixin`), so the message names the loss rather than the
+gradient it leads to.
 """
 
 from __future__ import annotations

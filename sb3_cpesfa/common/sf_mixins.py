@@ -14,7 +14,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.encoders import linear_layers
-from sb3_cpesfa.common.safety import NonFiniteError
+from sb3_cpesfa.common.safety import NonFiniteError, check_finite
 from sb3_cpesfa.common.sf_losses import SFLoss, sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
@@ -117,9 +117,10 @@ class SoftSFMixin(SFOffPolicyMixin):
     w̄ = [w, 1] (cached as ``_task_bar``); SAC's entropy-coefficient step; the loss selected by
     ``sf_loss``; the training loop around :meth:`_gradient_step`. The host is an SB3 ``SAC``.
 
-    Every loss is checked before its backward pass (:meth:`_check_finite`): a NaN or infinity raises
-    :class:`~sb3_cpesfa.common.safety.NonFiniteError` naming it and the env step, before it reaches
-    the parameters (and so before the next sampling from the actor could fail on them).
+    The critic and entropy-coefficient losses are checked before their backward pass, the actor loss
+    right after its gradient step (:meth:`_check_finite`): a NaN or infinity raises
+    :class:`~sb3_cpesfa.common.safety.NonFiniteError` naming it and the env step, before the next
+    sampling from the actor could fail on it.
     """
 
     sf_loss: SFLoss
@@ -213,11 +214,14 @@ class SoftSFMixin(SFOffPolicyMixin):
         :param psi: ψ of the sampled pairs, shape (batch, n_critics, d+1).
         :param target: y, shape (batch, d+1).
         :return: The scalar loss.
+        :raises NonFiniteError: if it is not finite.
         """
         metric = self._loss_metrics.get(self.sf_loss)
         if metric is None:
             metric = self._loss_metrics[self.sf_loss] = sf_loss_metric(self.sf_loss, self._task_bar)
-        return sf_td_loss(psi, target, metric)
+        loss = sf_td_loss(psi, target, metric)
+        self._check_finite("critic loss", loss)
+        return loss
 
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
@@ -246,6 +250,7 @@ class SoftSFMixin(SFOffPolicyMixin):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             assert isinstance(data, PhiReplayBufferSamples)
             ent_coef, critic_loss, actor_loss = self._gradient_step(data, ent_coef_losses)
+            check_finite(actor_loss, "actor loss", int(getattr(self, "num_timesteps", 0)))
             ent_coefs.append(ent_coef)
             critic_losses.append(critic_loss)
             actor_losses.append(actor_loss)

@@ -156,7 +156,6 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
         chi = self.critic.represent(self._actor_layers, rows=rows)
         psi = self.critic(data.observations, data.actions, chi)  # (batch, n_critics, d+1)
         critic_loss = self.sf_critic_loss(psi, target)
-        self._check_finite("critic loss", critic_loss)
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
         self.critic.optimizer.step()
@@ -171,7 +170,6 @@ class CPeSFADiscreteSAC(DiscreteSFMixin, SoftSFMixin, SAC):
                 q = self.critic.all_actions(data.observations, chi) @ self._task_bar
         min_q = q.min(dim=1).values  # (batch, |A|): clipped double Q per action
         actor_loss = (probs * (ent_coef * log_probs - min_q)).sum(dim=1).mean()
-        self._check_finite("actor loss", actor_loss)
         self.actor.optimizer.zero_grad()
         actor_loss.backward()
         self.actor.optimizer.step()
