@@ -309,23 +309,25 @@ def interruption_cases(work: Path, rng: random.Random, repeats: int) -> Iterator
     yield Case(
         "signals at random moments, then --resume", "SIGINT in the final evaluation", not problem, problem
     )
-    folder = work / "double"
-    proc = subprocess.Popen(
-        [CLI, "train", "--env", LINE, *TINY, "--save-freq", "20", "--run-folder", str(folder)],
-        cwd=work, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    while len(_monitor_rows(folder)) < 5 and proc.poll() is None:
-        time.sleep(0.01)
-    os.kill(proc.pid, signal.SIGINT)
-    time.sleep(0.005)
-    if proc.poll() is None:
+    for k in range(repeats):
+        folder = work / f"double_{k}"
+        rows, gap = rng.randint(1, 25), rng.uniform(0, 0.05)
+        proc = subprocess.Popen(
+            [CLI, "train", "--env", LINE, *TINY, "--save-freq", "20", "--run-folder", str(folder)],
+            cwd=work, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        while len(_monitor_rows(folder)) < rows and proc.poll() is None:
+            time.sleep(0.01)
         os.kill(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    problem = (
-        f"status {proc.returncode}: {err[-200:]}" if proc.returncode != 130 or "Traceback" in err else ""
-    )
-    problem = problem or _resume_until_done(folder, work)
-    yield Case("signals at random moments, then --resume", "two quick SIGINTs", not problem, problem)
+        time.sleep(gap)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        bad = proc.returncode not in (0, 130) or "Traceback" in err
+        problem = f"status {proc.returncode}: {err[-200:]}" if bad else ""
+        problem = problem or (_complete(folder) if proc.returncode == 0 else _resume_until_done(folder, work))
+        name = f"two SIGINTs {gap * 1000:.0f} ms apart after {rows} episodes (--save-freq 20)"
+        yield Case("signals at random moments, then --resume", name, not problem, problem)
 
 
 def checkpoint_cases(work: Path) -> Iterator[Case]:
