@@ -117,6 +117,9 @@ def test_compact_buffer_files_hold_the_filled_part_and_load_back_exactly(
         200, venv.observation_space, venv.action_space, feature_dim=3, n_envs=n_envs, **kwargs
     )
     fill(buffer, venv, n_steps)
+    if not optimize_memory_usage:  # as at episode ends: next observations other than the next row's
+        buffer.next_observations[[3, 10, 11]] += 1.0
+        buffer.next_observations[5, 0, 0] = -0.0
     path = tmp_path / "buffer.pkl"
     with open(path, "wb") as handle:
         save_compact_buffer(buffer, handle)

@@ -11,7 +11,9 @@ the checkpoint (``monitor_bytes``), so that a resume can drop the rows written a
 
 from __future__ import annotations
 
+import io
 import re
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,15 +57,20 @@ def buffer_file(folder: Path, steps: int) -> Path:
 
 def save_model(model: BaseAlgorithm, path: Path) -> None:
     """
-    ``model.save(path)``, atomically (through a temporary file beside ``path`` and ``os.replace``).
+    ``model.save(path)``, atomically (through a temporary file beside ``path`` and ``os.replace``), its
+    zip entries compressed (SB3 stores them uncompressed; a quarter smaller, SB3's ``load`` reads both).
 
     :param model: The model.
     :param path: The zip file.
     """
 
     def write(tmp: Path) -> None:
-        with open(tmp, "wb") as handle:
-            model.save(handle)
+        raw = io.BytesIO()
+        model.save(raw)
+        raw.seek(0)
+        with zipfile.ZipFile(raw) as source, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as target:
+            for info in source.infolist():
+                target.writestr(info.filename, source.read(info))
 
     atomic_write(path, write)
 
