@@ -386,6 +386,8 @@ def test_bad_values_in_a_config_file_are_one_error(tmp_path: Path) -> None:
 def test_checkpoint_buffers_hold_the_filled_part_in_float32(checkpointed: Path) -> None:
     buffer_path = checkpointed / "rl_model_replay_buffer_600_steps.pkl"
     assert buffer_path.stat().st_size < 1_000_000  # 600 transitions (was 132 MB: the whole buffer)
+    # The final model is the last task's model (nothing trained between them): one file, two names.
+    assert os.path.samefile(checkpointed / "ReliableLine-v0.zip", checkpointed / "task_1_ReliableLine-v0.zip")
     with open(buffer_path, "rb") as handle:
         buffer = pickle.load(handle)
     assert buffer.buffer_size == 600  # the default buffer_size: the run's 600 steps, not 10**6

@@ -12,6 +12,7 @@ the checkpoint (``monitor_bytes``), so that a resume can drop the rows written a
 from __future__ import annotations
 
 import io
+import os
 import re
 import zipfile
 from dataclasses import dataclass
@@ -73,6 +74,27 @@ def save_model(model: BaseAlgorithm, path: Path) -> None:
                 target.writestr(info.filename, source.read(info))
 
     atomic_write(path, write)
+
+
+def save_model_as(model: BaseAlgorithm, path: Path, same_as: Path | None) -> None:
+    """
+    Save a model that ``same_as`` already holds (saved at the same step, nothing changed since) as a
+    second name of that file (an atomic hard link), else as :func:`save_model` does.
+
+    :param model: The model.
+    :param path: The zip file.
+    :param same_as: A zip of the same model state, or ``None``.
+    """
+    if same_as is not None and same_as.is_file():
+        tmp = path.with_name(f".{path.name}.link.tmp")
+        try:
+            tmp.unlink(missing_ok=True)
+            os.link(same_as, tmp)
+            os.replace(tmp, path)
+            return
+        except OSError:  # no hard links on this file system: write a copy
+            tmp.unlink(missing_ok=True)
+    save_model(model, path)
 
 
 def save_replay_buffer(model: BaseAlgorithm, path: Path) -> bool:

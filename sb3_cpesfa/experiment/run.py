@@ -48,6 +48,7 @@ from sb3_cpesfa.experiment.checkpoints import (
     list_checkpoints,
     save_checkpoint,
     save_model,
+    save_model_as,
 )
 from sb3_cpesfa.experiment.config import (
     RUN_MINIMUMS,
@@ -447,14 +448,16 @@ def _final_results(exp: Experiment, schedule: TaskScheduleCallback) -> list[Task
 
 
 def _task_end_hook(
-    exp: Experiment, folder: Path, schedule_ref: list[TaskScheduleCallback]
+    exp: Experiment, folder: Path, schedule_ref: list[TaskScheduleCallback], saved_at: dict[Path, int]
 ) -> Callable[[int], None]:
     def on_task_end(position: int) -> None:
         schedule = schedule_ref[0]
         done = schedule.evaluations_timesteps and schedule.evaluations_timesteps[-1] == schedule.num_timesteps
         if not done:
             schedule.evaluate()  # every task gets a final evaluation, whatever eval_freq is
-        save_model(exp.model, folder / f"task_{position + 1}_{exp.env.name}.zip")
+        path = folder / f"task_{position + 1}_{exp.env.name}.zip"
+        save_model(exp.model, path)
+        saved_at[path] = exp.model.num_timesteps
 
     return on_task_end
 
@@ -605,7 +608,8 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
         _close_envs(exp)
         raise WriteFailed(err, folder, last_good_model(folder)) from err
     schedule_ref: list[TaskScheduleCallback] = []
-    on_task_end = _task_end_hook(exp, folder, schedule_ref)
+    saved_at: dict[Path, int] = {}  # task-end models written by this process, and their step
+    on_task_end = _task_end_hook(exp, folder, schedule_ref, saved_at)
     schedule = TaskScheduleCallback(
         exp.tasks.weights,
         exp.steps_per_task,
@@ -651,7 +655,9 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
             if checkpoints is not None:
                 checkpoints.flush()
             model_path = folder / f"{exp.env.name}.zip"
-            save_model(model, model_path)
+            last_task = folder / f"task_{len(exp.tasks)}_{exp.env.name}.zip"
+            same = saved_at.get(last_task) == model.num_timesteps  # nothing trained since: the same model
+            save_model_as(model, model_path, last_task if same else None)
         else:  # stopped by a signal before the end
             model_path = save_checkpoint(model, folder, exp.options.keep_checkpoints).model_path
     except NonFiniteError as err:
