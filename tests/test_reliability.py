@@ -652,6 +652,10 @@ def test_a_signal_during_an_atomic_write_waits_until_the_file_is_complete(tmp_pa
         time.sleep(0.01)
         tmp.write_text("whole")
 
-    with pytest.raises(KeyboardInterrupt):
-        atomic_write(tmp_path / "model.zip", write)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # whatever earlier tests set
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            atomic_write(tmp_path / "model.zip", write)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert (tmp_path / "model.zip").read_text() == "whole" and len(list(tmp_path.iterdir())) == 1

@@ -202,8 +202,8 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
         self._step_count = 0
         self.action_space = self.point_env.action_space
         n_obs = 4 + len(self.object_xy) + 1
-        low = np.concatenate([np.full(4, -np.inf), np.zeros(n_obs - 4)])
-        high = np.concatenate([np.full(4, np.inf), np.ones(n_obs - 4)])
+        low = np.concatenate([np.full(4, -np.inf), np.zeros(n_obs - 4)]).astype(np.float32)
+        high = np.concatenate([np.full(4, np.inf), np.ones(n_obs - 4)]).astype(np.float32)
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self._init_task(task, task_table("objects")[0])
 
