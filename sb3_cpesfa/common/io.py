@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -18,9 +22,43 @@ def _umask() -> int:
     return mask
 
 
+#: The signals held back while a file is written (see :func:`signals_deferred`).
+DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextmanager
+def signals_deferred() -> Iterator[None]:
+    """
+    Hold SIGINT and SIGTERM back until the block is done: their Python handlers are swapped for one
+    that only records them, and a signal that came meanwhile is raised again, to the handler from
+    before, at the end. A Ctrl-C in the middle of ``torch.save`` would otherwise surface as a
+    ``RuntimeError`` of PyTorch's zip writer instead of ``KeyboardInterrupt``. Outside the main thread
+    (where handlers cannot be set) it does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {signum: signal.getsignal(signum) for signum in DEFERRED_SIGNALS}
+
+    def hold(signum: int, frame: FrameType | None) -> None:
+        caught.append(signum)
+
+    for signum in DEFERRED_SIGNALS:
+        signal.signal(signum, hold)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+        for number in dict.fromkeys(caught):
+            signal.raise_signal(number)
+
+
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> None:
     """
-    Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it onto ``path``.
+    Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it onto ``path``; SIGINT
+    and SIGTERM wait until that is done (:func:`signals_deferred`).
 
     :param path: The final file.
     :param write: Writes the content to the path it is given (it may not add a suffix).
@@ -31,9 +69,10 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> 
     os.close(fd)
     tmp = Path(tmp_name)
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; a plain open() honours the umask
-        write(tmp)
-        os.replace(tmp, target)
+        with signals_deferred():
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; a plain open() honours the umask
+            write(tmp)
+            os.replace(tmp, target)
     finally:
         tmp.unlink(missing_ok=True)
 
