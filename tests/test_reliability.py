@@ -303,7 +303,7 @@ def test_resume_continues_at_the_step_and_task_of_the_checkpoint(tmp_path: Path)
 
 SLOW_END = "reliability_envs:SlowEndLine-v0"
 CORRIDOR = "reliability_envs:ReliableCorridor-v0"
-FOLDER = Path("logs") / "cpesfa-sac" / "ReliableLine-v0_1"
+FOLDER = Path("logs") / "cpesfa_sac" / "ReliableLine-v0_1"
 
 
 def error_lines(stderr: str) -> list[str]:
@@ -380,7 +380,7 @@ def test_bad_values_in_a_config_file_are_one_error(tmp_path: Path) -> None:
         app, ["train", "--env", LINE, "--w", "1,0", "-conf", str(conf), "-f", str(tmp_path)]
     )
     assert result.exit_code == 2 and "Bad value for hyperparameter learning_starts" in result.stderr
-    assert not (tmp_path / "cpesfa-sac").exists()
+    assert not (tmp_path / "cpesfa_sac").exists()
 
 
 def test_checkpoint_buffers_hold_the_filled_part_in_float32(checkpointed: Path) -> None:
@@ -438,7 +438,7 @@ def test_resume_of_a_run_stopped_after_its_last_step_finishes_it(checkpointed: P
 
 
 def test_ctrl_c_in_the_final_evaluation_writes_the_final_model(tmp_path: Path) -> None:
-    folder = tmp_path / "logs" / "cpesfa-sac" / "SlowEndLine-v0_1"
+    folder = tmp_path / "logs" / "cpesfa_sac" / "SlowEndLine-v0_1"
     proc = start("train", "--env", SLOW_END, *TINY, cwd=tmp_path)
     interrupt_after_rows(proc, folder, 30, signal.SIGINT)  # row 30 ends step 600: the final evaluation runs
     _, err = proc.communicate(timeout=60)
@@ -468,7 +468,7 @@ def test_a_diverging_learning_rate_stops_the_sac_family_with_one_message(
     line = assert_one_error(result, 1, "training diverged: Non-finite", "at step 15")
     assert "loss" in line or "gradient" in line or "parameters" in line
     assert "Last good checkpoint:" in result.stderr and "rl_model_100_steps.zip" in result.stderr
-    folder = next((tmp_path / "logs" / algo).iterdir())
+    folder = next((tmp_path / "logs" / algo.replace("-", "_")).iterdir())
     assert [c.steps for c in list_checkpoints(folder)] == [100]
     assert not list(folder.glob("*-v0.zip"))  # no final model
     model = get_algo(algo).algo_class.load(folder / "rl_model_100_steps.zip", device="cpu")
@@ -583,7 +583,7 @@ def test_a_full_tmpfs_is_one_error(tmp_path: Path) -> None:
     assert (tmp_path / "status").read_text().strip() == "1", stderr
     assert "Traceback" not in stderr and len(error_lines(stderr)) == 1
     assert "No space left on device" in error_lines(stderr)[0]
-    folder = out / "cpesfa-sac" / "ReliableLine-v0_1"
+    folder = out / "cpesfa_sac" / "ReliableLine-v0_1"
     assert_clean(folder)
 
 
@@ -592,7 +592,7 @@ def test_unwritable_outputs_are_one_error(checkpointed: Path, tmp_path: Path) ->
     blocker.write_text("not a folder")
     runner = CliRunner()
     for args in (
-        ["eval", str(checkpointed / "ReliableLine-v0.zip"), "-n", "1", "--video", str(blocker / "v.gif")],
+        ["eval", str(checkpointed / "ReliableLine-v0.zip"), "--n-episodes", "1", "--video", str(blocker / "v.gif")],
         ["plot", str(checkpointed), "-o", str(blocker / "plot.png")],
         ["report", str(checkpointed), "-o", str(blocker / "report")],
     ):
