@@ -139,7 +139,7 @@ def test_zip_without_library_still_loads(tmp_path: Path) -> None:
         for name, raw in entries.items():
             archive.writestr(name, raw)
     old = CPeSFASAC.load(tmp_path / "old.zip")
-    assert old.policy_library == () and old.library_size == 16 and not old.library_training
+    assert old.policy_library == () and old.library_size == 16 and old.library_training
     assert old.library_q_values(sample_obs(old), sample_actions(old)).shape == (5, 0)
 
 
@@ -281,8 +281,12 @@ def test_library_training_fits_library_chi_through_the_encoder() -> None:
 
 
 def test_library_training_changes_the_update_only_when_on() -> None:
-    off = trained()
-    on = trained(library_training=True)
+    off = trained(library_training=False)
+    on = trained()
+    assert (
+        on.library_training
+        and not tiny(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0")).library_training
+    )
     assert off._sample_library() is None and on._sample_library() is not None
     same = [th.equal(a, b) for a, b in zip(off.critic.parameters(), on.critic.parameters(), strict=True)]
     assert not all(same)  # task 2's updates also fitted the task-1 snapshot
@@ -387,3 +391,15 @@ def test_eval_gpi_refuses_an_empty_library(logs: Path, tmp_path: Path) -> None:
     model.save(target)
     result = invoke("eval", target, "--gpi")
     assert result.exit_code == 2 and "empty policy library" in result.stderr
+
+
+def test_models_of_float64_observation_envs_evaluate_on_float32_envs() -> None:
+    from gymnasium import spaces
+
+    from sb3_cpesfa.experiment.evaluate import same_space
+
+    old = spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float64)
+    assert same_space(old, spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32))
+    assert not same_space(old, spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32))
+    assert not same_space(old, spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32))
+    assert not same_space(spaces.Discrete(3), spaces.Discrete(4))

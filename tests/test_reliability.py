@@ -592,7 +592,7 @@ def test_unwritable_outputs_are_one_error(checkpointed: Path, tmp_path: Path) ->
     blocker.write_text("not a folder")
     runner = CliRunner()
     for args in (
-        ["eval", str(checkpointed / "ReliableLine-v0.zip"), "--n-episodes", "1", "--video", str(blocker / "v.gif")],
+        ["eval", str(checkpointed / "ReliableLine-v0.zip"), "--n-episodes=1", f"--video={blocker}/a.gif"],
         ["plot", str(checkpointed), "-o", str(blocker / "plot.png")],
         ["report", str(checkpointed), "-o", str(blocker / "report")],
     ):

@@ -86,9 +86,9 @@ class PolicyLibraryMixin:
     collects the first N env steps of every new task with GPI (stochastic candidates) instead of the
     current actor.
 
-    **Library training.** With ``library_training``, every gradient step also fits ψ(s, a, χ_i) of
-    ``library_batch`` library policies drawn at random, with TD targets from their own next actions
-    a' ~ π_i(s') and the per-component (vector) loss, which is a valid TD problem for every w.
+    **Library training.** With ``library_training`` (CPeSFA-SAC's default), every gradient step also
+    fits ψ(s, a, χ_i) of ``library_batch`` library policies drawn at random, with TD targets from their
+    own next actions a' ~ π_i(s') and the per-component (vector) loss, a valid TD problem for every w.
 
     The library is saved in the model zip; a zip saved before libraries existed loads with an empty one.
     """

@@ -46,7 +46,9 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: only at the
         end of each task of a :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback` schedule).
     :param library_training: Every gradient step also fits ψ(s, a, χ_i) of library policies, with
-        targets from their own next actions (keeps ψ right for past policies' χ).
+        targets from their own next actions (keeps ψ right for past policies' χ). On by default: on
+        Reacher tasks 1-9 it cut ψ's error for past policies from 5.1 to 0.33 and raised GPI's
+        final mean score from 0.79 to 0.87 (docs/results/library.md).
     :param library_batch: Library policies fitted per gradient step with ``library_training``.
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI over the
         library and the current actor (0: always the current actor).
@@ -70,7 +72,7 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         actor_chi_grad: bool = False,
         library_size: int = 16,
         library_snapshot_freq: int = 0,
-        library_training: bool = False,
+        library_training: bool = True,
         library_batch: int = 1,
         gpi_collect_steps: int = 0,
         learning_rate: float = 1e-3,

@@ -43,6 +43,7 @@ class SFGPISAC(CPeSFASAC):
                 "SFGPISAC keeps a frozen critic per stored policy: library_training is not available "
                 "(it is CPeSFA-SAC's way of keeping one χ-conditioned critic right for past policies)."
             )
+        kwargs["library_training"] = False
         policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
         if policy_kwargs.get("repr_dim", 0) != 0:
             raise ValueError(
