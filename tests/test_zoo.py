@@ -152,3 +152,27 @@ def test_mo_env_as_rl_zoo_env_wrapper() -> None:
         _, reward, _, infos = env.step(np.array([env.action_space.sample()]))
         assert reward[0] == pytest.approx(float(infos[0]["phi"] @ w), abs=1e-5)
     env.close()
+
+
+def test_zoo_trains_sac_relabel_with_the_phi_buffer(tmp_path: Path) -> None:
+    from stable_baselines3 import SAC
+
+    from sb3_cpesfa.common.buffers import PhiReplayBuffer
+    from sb3_cpesfa.zoo import SACRelabel
+
+    zoo(
+        tmp_path, "train", "--algo", "sac_relabel", "--env", ENV_ID, "-n", "90", "--eval-freq", "0",
+        "--seed", "0", "--verbose", "0", "-f", "logs", "-params", "learning_starts:50", "batch_size:32",
+        "policy_kwargs:dict(net_arch=[16])", "--save-replay-buffer",
+    )  # fmt: skip
+    folder = tmp_path / "logs" / "sac_relabel" / f"{ENV}_1"
+    model = SACRelabel.load(folder / f"{ENV}.zip")
+    assert isinstance(model, SAC) and model.replay_buffer_class is PhiReplayBuffer
+    model.load_replay_buffer(folder / "replay_buffer.pkl")
+    buffer = model.replay_buffer
+    assert isinstance(buffer, PhiReplayBuffer) and buffer.feature_dim == 4
+    # 9 tasks of 10 steps: sampled rewards are phi . w of the last task, whatever task they were seen in
+    np.testing.assert_allclose(buffer.task, task_table("reacher")[8])
+    sample = buffer.sample(16)
+    expected = sample.phis.numpy() @ task_table("reacher")[8].astype(np.float32)
+    np.testing.assert_allclose(sample.rewards.numpy()[:, 0], expected, rtol=1e-5, atol=1e-6)
