@@ -255,8 +255,14 @@ class PolicyLibraryMixin:
 
     def _library_actor_call(self, index: int, method: str, *args: Any, **kwargs: Any) -> Any:
         """Run ``actor.<method>(*args)`` with library actor ``index``'s parameters."""
-        params = {f"module.{k}": v for k, v in self._library_tensors("actor")[index].items()}
-        return th.func.functional_call(_Method(self.actor, method), params, args, kwargs)
+        wrapper = self._library_cache.get(f"call:{method}")
+        if wrapper is None:  # built once per method (library training calls this every gradient step)
+            wrapper = self._library_cache[f"call:{method}"] = _Method(self.actor, method)
+        prefixed = self._library_cache.get(f"prefixed@{self.device}")
+        if prefixed is None:
+            prefixed = [{f"module.{k}": v for k, v in p.items()} for p in self._library_tensors("actor")]
+            self._library_cache[f"prefixed@{self.device}"] = prefixed
+        return th.func.functional_call(wrapper, prefixed[index], args, kwargs)
 
     def _require_library(self, what: str) -> None:
         if not self.keeps_library:
@@ -270,7 +276,12 @@ class PolicyLibraryMixin:
     def _weights_bar(self, w: object | None) -> th.Tensor:
         return th.as_tensor(self._q_weights(w), dtype=th.float32, device=self.device)  # type: ignore[attr-defined]
 
-    def _prepare_actions(self, actions: np.ndarray | None, n_obs: int) -> th.Tensor | None:
+    def _prepare_actions(self, actions: np.ndarray, n_obs: int) -> th.Tensor:
+        """
+        User actions as the critic takes them: scaled to [-1, 1] (Box) or indices (Discrete).
+
+        :raises ValueError: for a wrong number, type or range of actions.
+        """
         if isinstance(self.action_space, spaces.Box):
             action_dim = int(np.prod(self.action_space.shape))
             acts = np.asarray(actions, dtype=np.float32)
@@ -311,7 +322,6 @@ class PolicyLibraryMixin:
         self._require_library("library values")
         obs_tensor, _ = self.policy.obs_to_tensor(obs)
         acts = self._prepare_actions(actions, len(obs_tensor))
-        assert acts is not None
         if not self._library_records:
             return np.zeros((len(obs_tensor), 0), dtype=np.float32)
         with th.no_grad():
@@ -331,7 +341,6 @@ class PolicyLibraryMixin:
         self._require_library("GPI values")
         obs_tensor, _ = self.policy.obs_to_tensor(obs)
         acts = self._prepare_actions(actions, len(obs_tensor))
-        assert acts is not None
         with th.no_grad():
             psi = self._psi_at(obs_tensor, acts, current=True)
             q = (psi @ self._weights_bar(w)).min(dim=2).values.max(dim=0).values
@@ -359,14 +368,16 @@ class PolicyLibraryMixin:
             raise TypeError("GPI supports array observations, not dict observations.")
         with th.no_grad():
             chosen = self._gpi_actions(obs_tensor, self._weights_bar(w), deterministic)
-        actions = chosen.cpu().numpy()
+        return self._env_actions(chosen, vectorized), None
+
+    def _env_actions(self, actions: th.Tensor, vectorized: bool) -> np.ndarray:
+        """Actions of the networks in the env's units (as SB3's ``predict`` returns them)."""
+        out = actions.cpu().numpy()
         if isinstance(self.action_space, spaces.Box):
-            actions = self.policy.unscale_action(actions.reshape(-1, *self.action_space.shape))
+            out = self.policy.unscale_action(out.reshape(-1, *self.action_space.shape))
         else:
-            actions = actions.reshape(-1)
-        if not vectorized:
-            actions = actions[0]
-        return actions, None
+            out = out.reshape(-1)
+        return out if vectorized else out[0]
 
     def _gpi_choose(self, obs: th.Tensor, candidates: th.Tensor, w_bar: th.Tensor) -> th.Tensor:
         """
@@ -406,12 +417,7 @@ class PolicyLibraryMixin:
             actions = self._library_actor_call(
                 int(index) % n, "forward", obs_tensor, deterministic=deterministic
             )
-        out = actions.cpu().numpy()
-        if isinstance(self.action_space, spaces.Box):
-            out = self.policy.unscale_action(out.reshape(-1, *self.action_space.shape))
-        else:
-            out = out.reshape(-1)
-        return (out if vectorized else out[0]), None
+        return self._env_actions(actions, vectorized), None
 
     # --- hooks into SB3's training loop ----------------------------------------------------------
 

@@ -6,7 +6,6 @@ from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
@@ -236,18 +235,10 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         :return: ψ, shape (n, n_critics, feature_dim + 1); the last component is the entropy part.
         """
         obs_tensor, _ = self.policy.obs_to_tensor(obs)
-        assert isinstance(self.action_space, spaces.Box)
-        action_dim = int(np.prod(self.action_space.shape))
-        acts = np.asarray(actions, dtype=np.float32)
-        n_obs = len(obs_tensor)
-        if acts.size != n_obs * action_dim:
-            raise ValueError(
-                f"Got {acts.size} action values for {n_obs} observations; expected shape (n, {action_dim})."
-            )
-        scaled = self.policy.scale_action(acts.reshape(-1, action_dim))
+        scaled = self._prepare_actions(actions, len(obs_tensor))
         with th.no_grad():
             chi = self.critic.represent(self._actor_layers)
-            psi = self.critic(obs_tensor, th.as_tensor(scaled, device=self.device), chi)
+            psi = self.critic(obs_tensor, scaled, chi)
         return psi.cpu().numpy()
 
     def q_values(self, obs: np.ndarray, actions: np.ndarray, w: object | None = None) -> np.ndarray:
