@@ -259,7 +259,11 @@ def train(
         ),
     ] = -1,
     keep_checkpoints: Annotated[
-        int, typer.Option("--keep-checkpoints", help="Keep only the latest K checkpoints.")
+        int,
+        typer.Option(
+            "--keep-checkpoints",
+            help="Keep only the latest K checkpoints while training (a finished run keeps its last).",
+        ),
     ] = 2,
     resume: Annotated[
         Path | None,

@@ -4,6 +4,7 @@ determinism. Runs the installed console script in subprocesses, with real signal
 from __future__ import annotations
 
 import errno
+import importlib
 import os
 import pickle
 import shlex
@@ -127,15 +128,24 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path: Path) -> N
     assert target.read_text() == "good" and [p.name for p in tmp_path.iterdir()] == ["model.zip"]
 
 
-def test_save_freq_keeps_the_last_k_checkpoints(tmp_path: Path) -> None:
+def test_save_freq_keeps_the_last_k_checkpoints_and_a_finished_run_its_last(
+    checkpointed: Path, tmp_path: Path
+) -> None:
+    # While training: the latest K (the fixture's run, whose pruning at the end is off).
+    assert [c.steps for c in list_checkpoints(checkpointed)] == [400, 500, 600]
+    assert sorted(p.name for p in checkpointed.glob("rl_model_replay_buffer_*")) == [
+        f"rl_model_replay_buffer_{n}_steps.pkl" for n in (400, 500, 600)
+    ]
+    assert_clean(checkpointed)
+    # Once finished: the last one only (the others were fallbacks for an interrupted run).
     result = cpesfa(
         "train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3", cwd=tmp_path
     )
     assert result.returncode == 0, result.stderr
-    folder = tmp_path / "logs" / "cpesfa_sac" / "ReliableLine-v0_1"
-    assert [c.steps for c in list_checkpoints(folder)] == [400, 500, 600]
-    assert sorted(p.name for p in folder.glob("rl_model_replay_buffer_*")) == [
-        f"rl_model_replay_buffer_{n}_steps.pkl" for n in (400, 500, 600)
+    folder = tmp_path / FOLDER
+    assert sorted(p.name for p in folder.glob("rl_model_*")) == [
+        "rl_model_600_steps.zip",
+        "rl_model_replay_buffer_600_steps.pkl",
     ]
     assert_clean(folder)
 
@@ -322,10 +332,19 @@ def assert_one_error(result: subprocess.CompletedProcess[str], status: int, *tex
 
 @pytest.fixture(scope="module")
 def checkpointed(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A finished TINY run with checkpoints at steps 400, 500 and 600."""
+    """
+    A finished TINY run with checkpoints at steps 400, 500 and 600: the pruning a finished run does
+    (down to its last checkpoint) is turned off, so that the tests can take the final model away and
+    resume it as an interrupted run with several checkpoints.
+    """
     cwd = tmp_path_factory.mktemp("checkpointed")
-    result = cpesfa("train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3", cwd=cwd)
-    assert result.returncode == 0, result.stderr
+    args = ["train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3", "--no-progress"]
+    with pytest.MonkeyPatch.context() as patch:
+        run_module = importlib.import_module("sb3_cpesfa.experiment.run")  # the package exports a run()
+        patch.setattr(run_module, "prune_checkpoints", lambda folder, keep: None)
+        patch.chdir(cwd)
+        result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
     return cwd / FOLDER
 
 

@@ -157,16 +157,27 @@ def save_checkpoint(model: BaseAlgorithm, folder: Path, keep: int) -> Checkpoint
     buffer = buffer_file(folder, steps)
     has_buffer = save_replay_buffer(model, buffer)  # first: a model zip marks a complete checkpoint
     save_model(model, model_file(folder, steps))
+    prune_checkpoints(folder, keep)
+    return Checkpoint(steps, model_file(folder, steps), buffer if has_buffer else None)
+
+
+def prune_checkpoints(folder: Path, keep: int) -> None:
+    """
+    Delete all but the latest ``keep`` checkpoints of a run folder (a finished run keeps one: the
+    earlier ones are only fallbacks for resuming an interrupted run).
+
+    :param folder: The run folder.
+    :param keep: How many checkpoints to keep (at least one).
+    """
     for old in list_checkpoints(folder)[: -max(keep, 1)]:
         old.model_path.unlink(missing_ok=True)  # the zip first: a leftover buffer alone is ignored
         buffer_file(folder, old.steps).unlink(missing_ok=True)
-    return Checkpoint(steps, model_file(folder, steps), buffer if has_buffer else None)
 
 
 class CheckpointCallback(BaseCallback):
     """
     Save a checkpoint (model, replay buffer, schedule position) every ``save_freq`` env steps, keeping
-    the latest ``keep``. It is written at the end of the rollout (for SB3's default ``train_freq`` of
+    the latest ``keep`` while the run goes on (the run keeps only the last once it is finished). It is written at the end of the rollout (for SB3's default ``train_freq`` of
     one step: right after the step, before its gradient steps), when the step's transition is in the
     buffer; call :meth:`flush` after ``learn`` for one due at the step that ended training.
 

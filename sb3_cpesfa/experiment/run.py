@@ -47,6 +47,7 @@ from sb3_cpesfa.experiment.checkpoints import (
     CheckpointCallback,
     latest_checkpoint,
     list_checkpoints,
+    prune_checkpoints,
     save_checkpoint,
     save_model,
     save_model_as,
@@ -105,7 +106,8 @@ class TrainOptions:
     :param device: PyTorch device.
     :param save_freq: Save a checkpoint (model, replay buffer, schedule position) every this many env
         steps (<= 0: none; the model alone is still saved at each task end).
-    :param keep_checkpoints: How many of the latest checkpoints to keep.
+    :param keep_checkpoints: How many of the latest checkpoints to keep while the run goes on (a
+        finished run keeps its last one).
     :param verbose: SB3 verbosity (1 prints SB3's logger tables).
     :param num_threads: PyTorch CPU threads (``torch.set_num_threads``; ``None``: PyTorch's default).
         1 is often fastest for these small networks, and lets runs share the cores.
@@ -695,6 +697,8 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
             last_task = folder / f"task_{len(exp.tasks)}_{exp.env.name}.zip"
             same = saved_at.get(last_task) == model.num_timesteps  # nothing trained since: the same model
             save_model_as(model, model_path, last_task if same else None)
+            # Finished: earlier checkpoints were fallbacks for an interrupted run; the last one stays.
+            prune_checkpoints(folder, 1)
         else:  # stopped by a signal before the end
             model_path = save_checkpoint(model, folder, exp.options.keep_checkpoints).model_path
     except NonFiniteError as err:
