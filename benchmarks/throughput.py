@@ -1,12 +1,17 @@
-"""Throughput: SB3 SAC against CPeSFASAC with identical sizes on cpesfa/Reacher-v0.
+"""Throughput: SB3 SAC, CPeSFASAC and (when ``sbx-rl`` is installed) SBX's SAC on cpesfa/Reacher-v0.
 
-Both use the paper's Table 2 sizes (actor [64, 64], critic [256, 256], batch 128, lr 1e-3), one
-training env, one gradient step per env step, the same torch thread count. Each repeat builds both
-models (seed = the repeat's index), warms both up (learning_starts plus a few hundred training steps,
-untimed), then times ``--steps`` env steps of ``learn`` for each, alternating between the two every
-``--block`` steps (SAC first in even blocks, CPeSFA first in odd ones): a machine whose speed drifts
-over seconds then slows both alike. Prints each repeat's steps/s and ratio, the median steps/s of each
-algorithm and the median of the repeats' ratios CPeSFA / SAC.
+All use the paper's Table 2 sizes (actor [64, 64], critic [256, 256], batch 128, lr 1e-3, gamma
+0.95), one training env, one gradient step per env step, the same thread count (``--threads``: torch's
+threads, and JAX's when SBX runs: XLA's CPU thread pool is cut to one thread when it is 1). Each
+repeat builds the models (seed = the repeat's index), warms them up (learning_starts plus a few
+hundred training steps, untimed; for SBX also its JIT compilation), then times ``--steps`` env steps of
+``learn`` for each, taking turns every ``--block`` steps with the order reversed every other turn: a
+machine whose speed drifts over seconds then slows all alike. Prints each repeat's steps/s and
+ratios, the median steps/s of each algorithm and the median of the repeats' ratios to SB3 SAC.
+
+Every algorithm runs at its package's defaults: CPeSFASAC with the fused Adam it builds by default,
+SB3 SAC with PyTorch's default Adam (its per-tensor loop on the CPU). ``--fused-adam`` gives SB3 SAC
+the fused Adam too, which measures what is left once that is equal.
 
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
@@ -16,7 +21,9 @@ algorithm and the median of the repeats' ratios CPeSFA / SAC.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import os
 import platform
 import shlex
 import statistics
@@ -33,14 +40,29 @@ import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import CPeSFASAC
 
 SIZES = {"net_arch": {"pi": [64, 64], "qf": [256, 256]}}
-ALGOS = ("sac", "cpesfa_sac")
 COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.95, "learning_starts": 200}
+#: SBX's SAC, measured when ``sbx-rl`` is installed (``pip install -e ".[sbx]"``).
+SBX = "sbx_sac"
 
 
-def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any]) -> SAC:
-    """Build a model (``sac``, ``cpesfa_sac`` or ``sf_sac``) with the identical sizes."""
+def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -> Any:
+    """
+    Build a model with the identical sizes.
+
+    :param algo: ``sac``, ``cpesfa_sac``, ``sf_sac`` (CPeSFASAC without a policy representation) or
+        ``sbx_sac``.
+    :param seed: The seed.
+    :param optimizer_kwargs: The torch optimizer's arguments (default: each package's own).
+    :return: The model.
+    """
     env = gym.make("cpesfa/Reacher-v0")
-    policy_kwargs = {**SIZES, "optimizer_kwargs": optimizer_kwargs}
+    policy_kwargs: dict[str, Any] = dict(SIZES)
+    if optimizer_kwargs is not None:
+        policy_kwargs["optimizer_kwargs"] = optimizer_kwargs
+    if algo == SBX:
+        from sbx import SAC as SBXSAC
+
+        return SBXSAC("MlpPolicy", env, policy_kwargs=SIZES, seed=seed, **COMMON)
     if algo == "sac":
         return SAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
     if algo == "sf_sac":  # the ablation without a policy representation
@@ -49,7 +71,7 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any]) -> SAC:
 
 
 def interleaved_seconds(
-    models: dict[str, SAC], run: Callable[[SAC, int], object], total: int, block: int
+    models: dict[str, Any], run: Callable[[Any, int], object], total: int, block: int
 ) -> dict[str, float]:
     """
     Time ``run(model, n)`` for ``total`` units (env steps, gradient steps) of every model, taken in
@@ -69,14 +91,21 @@ def interleaved_seconds(
     return elapsed
 
 
-def steps_per_second(steps: int, block: int, seed: int, optimizer_kwargs: dict[str, Any]) -> dict[str, float]:
+def steps_per_second(
+    algos: list[str], steps: int, block: int, seed: int, sac_optimizer_kwargs: dict[str, Any] | None
+) -> dict[str, float]:
     """
-    One repeat: both models warmed up untimed, then ``steps`` env steps (each with one gradient step)
+    One repeat: the models warmed up untimed, then ``steps`` env steps (each with one gradient step)
     of each, timed in alternating blocks.
 
+    :param algos: The algorithms.
+    :param steps: Timed env steps per model.
+    :param block: Env steps per turn.
+    :param seed: The models' seed.
+    :param sac_optimizer_kwargs: SB3 SAC's optimizer arguments (default: PyTorch's Adam defaults).
     :return: Steps/s per algorithm.
     """
-    models = {algo: make(algo, seed, optimizer_kwargs) for algo in ALGOS}
+    models = {algo: make(algo, seed, sac_optimizer_kwargs if algo == "sac" else None) for algo in algos}
     for model in models.values():
         model.learn(500)
     elapsed = interleaved_seconds(
@@ -90,44 +119,53 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--steps", type=int, default=2000, help="timed env steps per run")
-    parser.add_argument("--repeats", type=int, default=5, help="repeats (each: both algorithms, new models)")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats (each: every algorithm, new models)")
     parser.add_argument("--block", type=int, default=250, help="env steps of one algorithm before switching")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads for both")
-    parser.add_argument("--fused-adam", action="store_true", help="use Adam(fused=True) for both")
+    parser.add_argument("--threads", type=int, default=1, help="torch (and JAX) threads for all")
+    parser.add_argument("--fused-adam", action="store_true", help="give SB3 SAC Adam(fused=True) too")
+    parser.add_argument("--no-sbx", action="store_true", help="leave SBX out even when it is installed")
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
     args = parser.parse_args()
-    if args.steps < 1 or args.repeats < 1 or args.block < 1:
-        parser.error("--steps, --repeats and --block must be positive")
+    if args.steps < 1 or args.repeats < 1 or args.block < 1 or args.threads < 1:
+        parser.error("--steps, --repeats, --block and --threads must be positive")
     th.set_num_threads(args.threads)
-    optimizer_kwargs = {"fused": True} if args.fused_adam else {}
-    results: dict[str, list[float]] = {algo: [] for algo in ALGOS}
-    ratios = []
+    algos = ["sac", "cpesfa_sac"]
+    if not args.no_sbx and importlib.util.find_spec("sbx") is not None:
+        if args.threads == 1:  # before JAX starts: its CPU backend otherwise uses every core
+            os.environ["XLA_FLAGS"] = (
+                os.environ.get("XLA_FLAGS", "")
+                + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+            ).strip()
+        algos.append(SBX)
+    sac_kwargs = {"fused": True} if args.fused_adam else None
+    results: dict[str, list[float]] = {algo: [] for algo in algos}
+    ratios: dict[str, list[float]] = {algo: [] for algo in algos if algo != "sac"}
     for repeat in range(args.repeats):
-        run = steps_per_second(args.steps, args.block, seed=repeat, optimizer_kwargs=optimizer_kwargs)
-        for algo in ALGOS:
+        run = steps_per_second(algos, args.steps, args.block, repeat, sac_kwargs)
+        for algo in algos:
             results[algo].append(run[algo])
-        ratios.append(run["cpesfa_sac"] / run["sac"])
-        print(
-            f"run {repeat + 1}/{args.repeats}  SAC {run['sac']:6.1f}  CPeSFA-SAC {run['cpesfa_sac']:6.1f}"
-            f" steps/s  ratio {ratios[-1]:.3f}",
-            flush=True,
-        )
-    sac, cpesfa = (statistics.median(results[a]) for a in ALGOS)
-    ratio = statistics.median(ratios)
+        for algo in ratios:
+            ratios[algo].append(run[algo] / run["sac"])
+        shown = "  ".join(f"{algo} {run[algo]:6.1f}" for algo in algos)
+        shown_ratios = "  ".join(f"{algo}/sac {values[-1]:.3f}" for algo, values in ratios.items())
+        print(f"run {repeat + 1}/{args.repeats}  {shown} steps/s  {shown_ratios}", flush=True)
+    median = {algo: statistics.median(values) for algo, values in results.items()}
+    median_ratios = {algo: statistics.median(values) for algo, values in ratios.items()}
     adam = "Adam(fused=True)" if args.fused_adam else "Adam (torch default)"
     print(
         f"\nmedian over {args.repeats} runs of {args.steps} steps in blocks of {args.block}, "
-        f"{args.threads} torch thread(s), {adam}:"
+        f"{args.threads} thread(s), SB3 SAC with {adam}:"
     )
-    print(f"  SB3 SAC     {sac:7.1f} steps/s")
-    print(f"  CPeSFASAC   {cpesfa:7.1f} steps/s")
-    print(f"  ratio       {ratio:7.3f}  (median of the runs' ratios)")
+    for algo in algos:
+        ratio = f"  ratio to SB3 SAC {median_ratios[algo]:.3f}" if algo in median_ratios else ""
+        print(f"  {algo:12s} {median[algo]:7.1f} steps/s{ratio}")
     if args.json:
         record = {
             "runs": results,
-            "median": {"sac": sac, "cpesfa_sac": cpesfa},
-            "ratio": ratio,
-            "ratios": ratios,
+            "median": median,
+            "ratio": median_ratios["cpesfa_sac"],
+            "ratios": ratios["cpesfa_sac"],
+            "ratios_to_sac": median_ratios,
             "block": args.block,
             "threads": args.threads,
             "steps": args.steps,

@@ -16,6 +16,7 @@ from torch import nn
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin
+from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
 
 #: Paper Tables 3 and 4: the ψ network is MLP([256, 256]).
 DEFAULT_PSI_ARCH: list[int] = [256, 256]
@@ -110,7 +111,9 @@ class SFValuePolicy(DQNPolicy):
     :param lr_schedule: Learning-rate schedule.
     :param feature_dim: Number d of successor features.
     :param net_arch: Hidden sizes of the ψ network (default: paper Tables 3-4, [256, 256]).
-    :param kwargs: Passed to :class:`~stable_baselines3.dqn.policies.DQNPolicy`.
+    :param kwargs: Passed to :class:`~stable_baselines3.dqn.policies.DQNPolicy`; ``optimizer_kwargs``
+        gets ``fused=True`` unless it chooses an implementation (see
+        :func:`~sb3_cpesfa.common.speed.fast_optimizer_kwargs`).
     """
 
     network_class: ClassVar[type[TaskQNetwork]]
@@ -127,6 +130,8 @@ class SFValuePolicy(DQNPolicy):
         **kwargs: Any,
     ) -> None:
         self.feature_dim = feature_dim
+        optimizer_class = kwargs.get("optimizer_class", th.optim.Adam)
+        kwargs["optimizer_kwargs"] = fast_optimizer_kwargs(optimizer_class, kwargs.get("optimizer_kwargs"))
         super().__init__(
             observation_space,
             action_space,
@@ -134,6 +139,16 @@ class SFValuePolicy(DQNPolicy):
             net_arch=list(DEFAULT_PSI_ARCH if net_arch is None else net_arch),
             **kwargs,
         )
+
+    def set_training_mode(self, mode: bool) -> None:
+        """
+        DQN's switch of the Q-network (not the target) to training or evaluation mode, through the
+        exact shortcut :func:`~sb3_cpesfa.common.speed.set_train_mode`.
+
+        :param mode: ``True`` for training mode, ``False`` for evaluation mode.
+        """
+        set_train_mode(self.q_net, mode)
+        self.training = mode
 
     def _network_kwargs(self) -> dict[str, Any]:
         """Constructor arguments of the network beyond DQN's."""

@@ -16,6 +16,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_cpesfa.common.encoders import OPREncoder, linear_layers
+from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
 
 #: Paper Table 2: actor MLP([64, 64]), CPeSFA network MLP([256, 256]).
 DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [256, 256]}
@@ -189,7 +190,9 @@ class CPeSFAPolicy(SACPolicy):
         0 removes the policy representation (the ``sf_sac`` ablation).
     :param encoder_arch: Hidden sizes of each actor layer's OPR encoder (default: paper Table 2).
     :param kwargs: Passed to :class:`~stable_baselines3.sac.policies.SACPolicy` (``n_critics``,
-        ``activation_fn``, ``share_features_extractor``, ...).
+        ``activation_fn``, ``share_features_extractor``, ...). ``optimizer_kwargs`` gets
+        ``fused=True`` unless it chooses an implementation (see
+        :func:`~sb3_cpesfa.common.speed.fast_optimizer_kwargs`).
     """
 
     critic: SFCritic  # type: ignore[assignment]
@@ -213,6 +216,8 @@ class CPeSFAPolicy(SACPolicy):
         self.feature_dim = feature_dim
         self.repr_dim = repr_dim
         self.encoder_arch = list(DEFAULT_ENCODER_ARCH if encoder_arch is None else encoder_arch)
+        optimizer_class = kwargs.get("optimizer_class", th.optim.Adam)
+        kwargs["optimizer_kwargs"] = fast_optimizer_kwargs(optimizer_class, kwargs.get("optimizer_kwargs"))
         super().__init__(
             observation_space,
             action_space,
@@ -220,6 +225,17 @@ class CPeSFAPolicy(SACPolicy):
             net_arch=DEFAULT_NET_ARCH if net_arch is None else net_arch,
             **kwargs,
         )
+
+    def set_training_mode(self, mode: bool) -> None:
+        """
+        SAC's switch of the actor and the critic (not the target) to training or evaluation mode,
+        through the exact shortcut :func:`~sb3_cpesfa.common.speed.set_train_mode`.
+
+        :param mode: ``True`` for training mode, ``False`` for evaluation mode.
+        """
+        set_train_mode(self.actor, mode)
+        set_train_mode(self.critic, mode)
+        self.training = mode
 
     def make_encoder(self) -> OPREncoder | None:
         """The OPR encoder for this policy's actor, or ``None`` when ``repr_dim == 0``."""

@@ -177,9 +177,10 @@ def prune_checkpoints(folder: Path, keep: int) -> None:
 class CheckpointCallback(BaseCallback):
     """
     Save a checkpoint (model, replay buffer, schedule position) every ``save_freq`` env steps, keeping
-    the latest ``keep`` while the run goes on (the run keeps only the last once it is finished). It is written at the end of the rollout (for SB3's default ``train_freq`` of
-    one step: right after the step, before its gradient steps), when the step's transition is in the
-    buffer; call :meth:`flush` after ``learn`` for one due at the step that ended training.
+    the latest ``keep`` while the run goes on (a finished run keeps only its last). It is written at
+    the end of the rollout (for SB3's default ``train_freq`` of one step: right after the step, before
+    its gradient steps), when the step's transition is in the buffer; call :meth:`flush` after
+    ``learn`` for one due at the step that ended training.
 
     :param save_freq: Env steps between checkpoints.
     :param folder: The run folder.
