@@ -22,6 +22,8 @@ from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
+from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+
 __all__ = ["ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "module_arrays"]
 
 
@@ -532,6 +534,21 @@ class ChiLibraryMixin(PolicyLibraryMixin):
         if current:
             parts.append(critic.represent(self._actor_layers).unsqueeze(0))
         return th.cat(parts)
+
+    def library_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor) -> th.Tensor:
+        """
+        The vector SF loss of the library policies at ``index`` (each algorithm defines its own targets).
+
+        :param data: A replay sample.
+        :param ent_coef: The entropy coefficient α.
+        :param index: The library positions to fit.
+        """
+        raise NotImplementedError
+
+    def _library_critic_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor | None:
+        """The ``library_loss`` of ``library_batch`` random library policies, with ``library_training``."""
+        index = self._sample_library()
+        return None if index is None else self.library_loss(data, ent_coef, index)
 
     def _sample_library(self) -> th.Tensor | None:
         """``library_batch`` distinct library positions drawn at random, or ``None`` (no library training)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
@@ -38,6 +39,29 @@ class SFOffPolicyMixin(SFTaskModelMixin):
     replay_buffer_kwargs: dict[str, Any]
     replay_buffer_class: type[ReplayBuffer] | None
     _initial_task: object | None
+
+    @staticmethod
+    def _sb3_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+        """
+        The SB3 constructor's arguments of a package algorithm: the caller's, with a
+        :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` unless another buffer class is given
+        (then :meth:`_setup_model` checks that it is one). The model is set up by
+        :meth:`_finish_init` once the subclass's attributes exist (pass SB3 ``_init_setup_model=False``).
+
+        :param kwargs: The caller's keyword arguments for the SB3 algorithm.
+        """
+        return {"replay_buffer_class": PhiReplayBuffer, **kwargs}
+
+    def _finish_init(self, task: object | None, init_setup_model: bool) -> None:
+        """
+        The end of a package algorithm's constructor: remember the first task and set up the model.
+
+        :param task: First task weights (default: the env's current task).
+        :param init_setup_model: Whether to build the networks now (SB3's ``_init_setup_model``).
+        """
+        self._initial_task = task
+        if init_setup_model:
+            self._setup_model()
 
     def _setup_model(self) -> None:
         if getattr(self, "n_steps", 1) != 1:
@@ -224,6 +248,45 @@ class SoftSFMixin(SFOffPolicyMixin):
         loss = sf_td_loss(psi, target, metric)
         self._check_finite("critic loss", loss)
         return loss
+
+    def _library_critic_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor | None:
+        """
+        The loss that keeps ψ right for the policy library's χ, added to the critic loss (``None``:
+        none this step). A model with a policy library overrides it.
+
+        :param data: A replay sample.
+        :param ent_coef: The entropy coefficient α.
+        """
+        return None
+
+    def _critic_step(
+        self,
+        data: PhiReplayBufferSamples,
+        ent_coef: th.Tensor,
+        target_of: Callable[[th.Tensor | None], th.Tensor],
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """
+        One update of the critic and its policy encoder (paper eq. 10: the encoder learns end to end
+        through the critic loss), with the library's loss when there is one.
+
+        :param data: A replay sample.
+        :param ent_coef: The entropy coefficient α.
+        :param target_of: The TD target y given the actor's encoder input (built once here: the
+            target and the online encoder read the same actor).
+        :return: The critic loss and this step's χπ (before the encoder's update; ``None`` without a
+            policy representation).
+        """
+        rows = self.critic.actor_rows(self._actor_layers)
+        target = target_of(rows)
+        chi = self.critic.represent(self._actor_layers, rows=rows)
+        critic_loss = self.sf_critic_loss(self.critic(data.observations, data.actions, chi), target)
+        library_loss = self._library_critic_loss(data, ent_coef)
+        if library_loss is not None:
+            critic_loss = critic_loss + library_loss
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()
+        self.critic.optimizer.step()
+        return critic_loss, chi
 
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]

@@ -204,18 +204,15 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        kwargs.setdefault("replay_buffer_class", PhiReplayBuffer)
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
             learning_rate=learning_rate,
             batch_size=batch_size,
             _init_setup_model=False,
-            **kwargs,
+            **self._sb3_kwargs(kwargs),
         )
-        self._initial_task = task
-        if _init_setup_model:
-            self._setup_model()
+        self._finish_init(task, _init_setup_model)
 
     def _on_task_changed(self) -> None:
         self.policy.set_task(self.task)

@@ -94,9 +94,10 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         check_sf_loss(sf_loss)
         if not 0.0 < float(target_entropy_ratio) <= 1.0:
             raise ValueError(f"target_entropy_ratio must be in (0, 1], got {target_entropy_ratio!r}.")
-        kwargs.setdefault("replay_buffer_class", PhiReplayBuffer)
-        # SAC.__init__ only adds the attributes below on top of OffPolicyAlgorithm's, but it fixes the
-        # action space to Box: call the base directly and set SAC's attributes here.
+        # Not SAC.__init__: it passes supported_action_spaces=(spaces.Box,) to OffPolicyAlgorithm,
+        # which then refuses a Discrete action space (SB3 2.9), and it only adds the five attributes
+        # set below on top of OffPolicyAlgorithm's. So the base is called directly, and SAC's
+        # attributes are set here; everything after (_setup_model, train's helpers, saving) is SAC's.
         OffPolicyAlgorithm.__init__(
             self,
             policy,
@@ -106,7 +107,7 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
             sde_support=False,
             supported_action_spaces=(spaces.Discrete,),
             support_multi_env=True,
-            **kwargs,
+            **self._sb3_kwargs(kwargs),
         )
         self.target_entropy = target_entropy
         self.log_ent_coef = None
@@ -119,9 +120,7 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         self._init_library(
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
         )
-        self._initial_task = task
-        if _init_setup_model:
-            self._setup_model()
+        self._finish_init(task, _init_setup_model)
 
     def _setup_model(self) -> None:
         if self.target_entropy == "auto":
@@ -163,19 +162,9 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         expected_log_prob = (probs * log_probs).sum(dim=1, keepdim=True)  # (batch, 1)
         ent_coef = self._entropy_coef(expected_log_prob, ent_coef_losses)
 
-        # Critic and policy encoder: the encoder learns end to end through the critic loss.
-        # The actor's rows are encoded twice (target and online encoder): build them once.
-        rows = self.critic.actor_rows(self._actor_layers)
-        target = self.sf_target(data, ent_coef, rows)
-        chi = self.critic.represent(self._actor_layers, rows=rows)
-        psi = self.critic(data.observations, data.actions, chi)  # (batch, n_critics, d+1)
-        critic_loss = self.sf_critic_loss(psi, target)
-        index = self._sample_library()
-        if index is not None:
-            critic_loss = critic_loss + self.library_loss(data, ent_coef, index)
-        self.critic.optimizer.zero_grad()
-        critic_loss.backward()
-        self.critic.optimizer.step()
+        critic_loss, chi = self._critic_step(
+            data, ent_coef, lambda rows: self.sf_target(data, ent_coef, rows)
+        )
 
         # Actor with the updated ψ heads: the expectation over actions needs no gradient through Q,
         # except through χπ with actor_chi_grad.

@@ -80,23 +80,20 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         **kwargs: Any,
     ) -> None:
         check_sf_loss(sf_loss)
-        kwargs.setdefault("replay_buffer_class", PhiReplayBuffer)
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
             learning_rate=learning_rate,
             batch_size=batch_size,
             _init_setup_model=False,
-            **kwargs,
+            **self._sb3_kwargs(kwargs),
         )
         self.sf_loss = sf_loss
         self.actor_chi_grad = actor_chi_grad
         self._init_library(
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
         )
-        self._initial_task = task
-        if _init_setup_model:
-            self._setup_model()
+        self._finish_init(task, _init_setup_model)
 
     # --- training -------------------------------------------------------------------------------
 
@@ -154,19 +151,9 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         actions_pi, log_prob, next_pi = self._policy_samples(data)
         ent_coef = self._entropy_coef(log_prob, ent_coef_losses)
 
-        # Critic and policy encoder (eq. 10): the encoder learns end to end through the critic loss.
-        # The actor's rows are encoded twice (target and online encoder): build them once.
-        rows = self.critic.actor_rows(self._actor_layers)
-        target = self.sf_target(data, ent_coef, rows, next_pi)
-        chi = self.critic.represent(self._actor_layers, rows=rows)
-        psi = self.critic(data.observations, data.actions, chi)
-        critic_loss = self.sf_critic_loss(psi, target)
-        index = self._sample_library()
-        if index is not None:
-            critic_loss = critic_loss + self.library_loss(data, ent_coef, index)
-        self.critic.optimizer.zero_grad()
-        critic_loss.backward()
-        self.critic.optimizer.step()
+        critic_loss, chi = self._critic_step(
+            data, ent_coef, lambda rows: self.sf_target(data, ent_coef, rows, next_pi)
+        )
 
         # Actor (eq. 8) with the updated ψ heads. χπ is this step's representation as a constant
         # (computed before the encoder's step), or, with actor_chi_grad, recomputed so that the
