@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from torch import nn
@@ -15,6 +16,7 @@ from toy_envs import Corridor, random_return, sample_obs
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import PhiReplayBuffer, TaskScheduleCallback, task_table
+from sb3_cpesfa.pesfa import PeSFA
 from sb3_cpesfa.sfdqn import SFDQN, GPISFNetwork
 
 ENVS = [("cpesfa/ReacherDiscrete-v0", "reacher"), ("cpesfa/GridWorld-v0", "objects")]
@@ -178,3 +180,47 @@ def test_learns_a_corridor_and_transfers_by_gpi() -> None:
     model.set_task([1.0, 0.0])
     returns, _ = evaluate_policy(model, Monitor(Corridor(task=[1.0, 0.0])), return_episode_rewards=True)
     assert np.mean(returns) >= 8.0
+
+
+class EpsilonLog(BaseCallback):
+    """ε after every env step (SB3's DQN updates it in ``_on_step``, before the callbacks)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.eps: list[float] = []
+
+    def _on_step(self) -> bool:
+        self.eps.append(float(self.model.exploration_rate))  # type: ignore[attr-defined]
+        return True
+
+
+@pytest.mark.parametrize("algo", [SFDQN, PeSFA])
+@pytest.mark.parametrize("restart", [True, False])
+def test_epsilon_restarts_at_every_task_switch(algo: type, restart: bool) -> None:
+    model = algo(
+        "MlpPolicy",
+        "cpesfa/GridWorld-v0",
+        policy_kwargs={"net_arch": [16]},
+        learning_starts=1000,  # no training: only the schedule matters here
+        exploration_fraction=0.1,  # a decay over 30 of the 300 steps
+        exploration_restart=restart,
+        seed=0,
+    )
+    assert model.exploration_restart is restart
+    schedule = TaskScheduleCallback(OBJECTS[[0, 1, 2]], steps_per_task=100)
+    log = EpsilonLog()
+    model.learn(schedule.total_timesteps, callback=[schedule, log])
+    eps = np.array(log.eps)  # eps[k]: ε after env step k (the callbacks run before DQN's _on_step)
+    assert eps[1] > 0.95 and eps[31:100].max() == pytest.approx(0.05)  # task 1: 1 -> 0.05 by step 30
+    if restart:  # each switch starts the decay again from 1, counted from the task's first step
+        assert model.task_start_timestep == 200
+        for start in (100, 200):
+            assert eps[start] == pytest.approx(1.0)  # the switch's step: 0 steps into the new task
+            np.testing.assert_allclose(eps[start + 1 : start + 100], eps[1:100], atol=1e-6)
+    else:  # SB3's DQN: one decay over the whole learn()
+        assert eps[31:].max() == pytest.approx(0.05)
+
+
+def test_exploration_restart_must_be_a_bool() -> None:
+    with pytest.raises(ValueError, match="exploration_restart must be True or False"):
+        SFDQN("MlpPolicy", "cpesfa/GridWorld-v0", exploration_restart="yes")  # type: ignore[arg-type]

@@ -113,8 +113,7 @@ class PolicyLibraryMixin:
     gpi_collect_steps: int
     _library_records: list[dict[str, Any]]
     _library_cache: dict[str, Any]
-    _task_start_timestep: int
-    _gpi_task: np.ndarray | None
+    task_start_timestep: int
     _acting_by_gpi: bool
 
     def _init_library(
@@ -147,8 +146,6 @@ class PolicyLibraryMixin:
         self.gpi_collect_steps = int(gpi_collect_steps)
         self._library_records = []
         self._library_cache = {}
-        self._task_start_timestep = 0
-        self._gpi_task = None
         self._acting_by_gpi = False
 
     # --- what the host algorithm provides -------------------------------------------------------
@@ -423,13 +420,6 @@ class PolicyLibraryMixin:
 
     # --- hooks into SB3's training loop ----------------------------------------------------------
 
-    def _on_task_changed(self) -> None:
-        super()._on_task_changed()  # type: ignore[misc]
-        previous = getattr(self, "_gpi_task", None)
-        if previous is None or not np.array_equal(previous, self.task):
-            self._task_start_timestep = int(self.num_timesteps)
-            self._gpi_task = np.asarray(self.task).copy()
-
     def _on_step(self) -> None:
         super()._on_step()  # type: ignore[misc]
         freq = getattr(self, "library_snapshot_freq", 0)
@@ -442,7 +432,7 @@ class PolicyLibraryMixin:
             and self.keeps_library
             and bool(self._library_records)
             and self.num_timesteps >= self.learning_starts
-            and self.num_timesteps - self._task_start_timestep < self.gpi_collect_steps
+            and self.num_timesteps - self.task_start_timestep < self.gpi_collect_steps
         )
 
     def _sample_action(

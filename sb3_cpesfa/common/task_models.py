@@ -66,12 +66,16 @@ class SFTaskModelMixin:
     """
     Task handling for the package's algorithms: ``model.task``, ``model.feature_dim`` and
     :meth:`set_task`, which updates the model, its φ replay buffer and every training env.
+    ``model.task_start_timestep`` is the env step at which the current task began (set when
+    :meth:`set_task` gives a task other than the current one; saved with the model, so a reload or a
+    resumed run keeps it): per-task schedules (ε restarts, GPI collection) count from it.
 
     The host class is an SB3 algorithm; it calls :meth:`_setup_task` from ``_setup_model``.
     """
 
     feature_dim: int
     task: np.ndarray
+    task_start_timestep: int
     env: VecEnv | None
     replay_buffer: Any
 
@@ -111,6 +115,10 @@ class SFTaskModelMixin:
         """
         self.task = validate_task(w, self.feature_dim)
         _broadcast_task(self.task, self.replay_buffer, self.env)
+        started = getattr(self, "_started_task", None)
+        if started is None or not np.array_equal(started, self.task):  # a new task, not a reload
+            self.task_start_timestep = int(getattr(self, "num_timesteps", 0))
+            self._started_task = self.task.copy()
         self._on_task_changed()
 
     def _on_task_changed(self) -> None:

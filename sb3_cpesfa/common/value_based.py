@@ -183,6 +183,13 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
     :param policy: The policy class or alias.
     :param env: An SF task env with a ``Discrete`` action space, or its id.
     :param task: First task weights (default: the env's current task).
+    :param exploration_restart: ε restarts at every task switch: it follows DQN's linear schedule
+        (``exploration_initial_eps`` to ``exploration_final_eps`` over ``exploration_fraction`` of
+        ``learn``'s steps) counted from the task's first step (``task_start_timestep``), so every task
+        of a sequence explores as the first one did. The default, as the paper's protocol learns each
+        task of the sequence anew (its SF baseline, Barreto et al.'s SFQL, explores ε-greedily in
+        every task). ``False``: SB3's DQN, one decay over the whole ``learn`` call, so that after the
+        first switches ε stays at its final value.
     :param learning_rate: Learning rate (paper Tables 3-4).
     :param batch_size: Minibatch size (paper Tables 3-4).
     :param kwargs: Passed to :class:`stable_baselines3.DQN`.
@@ -199,11 +206,15 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
         policy: str | type[SFValuePolicy],
         env: GymEnv | str | None,
         task: object | None = None,
+        exploration_restart: bool = True,
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        if not isinstance(exploration_restart, (bool, np.bool_)):
+            raise ValueError(f"exploration_restart must be True or False, got {exploration_restart!r}.")
+        self.exploration_restart = bool(exploration_restart)
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -216,6 +227,13 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
 
     def _on_task_changed(self) -> None:
         self.policy.set_task(self.task)
+
+    def _on_step(self) -> None:
+        super()._on_step()  # DQN's target update and its ε, from the progress of the whole learn()
+        if self.exploration_restart:
+            elapsed = self.num_timesteps - self.task_start_timestep
+            self.exploration_rate = self.exploration_schedule(max(0.0, 1.0 - elapsed / self._total_timesteps))
+            self.logger.record("rollout/exploration_rate", self.exploration_rate)
 
     def _psi_all_actions(self, obs: PyTorchObs) -> th.Tensor:
         return self.q_net.psi_all(obs)  # (n, n_heads, |A|, d)

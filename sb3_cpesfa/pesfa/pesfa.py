@@ -41,7 +41,9 @@ class PeSFA(SFValueAlgorithm):
     :param aux_coef: Weight of the SPR auxiliary loss.
     :param learning_rate: Learning rate (paper Table 3).
     :param batch_size: Minibatch size (paper Table 3).
-    :param kwargs: Passed to :class:`stable_baselines3.DQN` (``gamma``, ``exploration_*``,
+    :param kwargs: Passed to :class:`~sb3_cpesfa.common.value_based.SFValueAlgorithm`
+        (``exploration_restart``: ε restarts at every task switch, the default) and
+        :class:`stable_baselines3.DQN` (``gamma``, ``exploration_*``,
         ``target_update_interval``, ``policy_kwargs`` with ``repr_dim``, ``net_arch``, ...).
     """
 

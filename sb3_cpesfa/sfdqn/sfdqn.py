@@ -46,7 +46,9 @@ class SFDQN(SFValueAlgorithm):
     :param target_action: ``"gpi"`` or ``"greedy"``, see above.
     :param learning_rate: Learning rate (paper Table 4).
     :param batch_size: Minibatch size (paper Table 4).
-    :param kwargs: Passed to :class:`stable_baselines3.DQN` (``gamma``, ``exploration_*``,
+    :param kwargs: Passed to :class:`~sb3_cpesfa.common.value_based.SFValueAlgorithm`
+        (``exploration_restart``: ε restarts at every task switch, the default) and
+        :class:`stable_baselines3.DQN` (``gamma``, ``exploration_*``,
         ``target_update_interval``, ``policy_kwargs`` with ``net_arch`` (default [256, 256]), ...).
     """
 

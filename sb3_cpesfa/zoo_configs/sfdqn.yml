@@ -3,7 +3,8 @@
 # From the paper's Table 4 (SF's hyperparameters): gamma, learning_rate, batch_size and the critic
 # MLP([256, 256]) (net_arch). The DQN exploration/target settings are not in the paper: starting values
 # that learned task 1 in sanity runs (Grid World: 12 of 14 by 15k steps). exploration_fraction is a
-# fraction of the whole schedule (DQN's epsilon decays once per learn()): about a third of task 1.
+# fraction of the whole schedule's steps; with exploration_restart (the default) epsilon decays over
+# that many steps again from every task's first step (docs/algorithm.md).
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sfdqn`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
 # The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
