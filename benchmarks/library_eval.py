@@ -33,7 +33,7 @@ import torch as th
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa.experiment.algos import algo_of_saved_model
-from sb3_cpesfa.experiment.envs import resolve_env, set_env_task, upper_bound
+from sb3_cpesfa.experiment.env_specs import resolve_env, set_env_task, upper_bound
 from sb3_cpesfa.experiment.evaluate import evaluate_model
 from sb3_cpesfa.experiment.folders import find_args_file, read_run_args
 from sb3_cpesfa.experiment.saved_models import read_saved_model

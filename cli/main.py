@@ -1,16 +1,19 @@
 """``cpesfa``: train, evaluate, plot, benchmark, report and list, rl-zoo style. Parses, calls
-:mod:`sb3_cpesfa.experiment`, prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2;
-``train`` exits with 1 when training diverged (non-finite numbers), 130 after SIGINT and 143 after SIGTERM
-(docs/reliability.md); ``benchmark`` exits with 1 when a run failed."""
+:mod:`sb3_cpesfa.experiment`, prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2
+(the library's messages name its parameters, `keep_checkpoints`; they are printed as the options,
+``--keep-checkpoints``); ``train`` exits with 1 when training diverged (non-finite numbers), 130 after
+SIGINT and 143 after SIGTERM (docs/reliability.md; :mod:`sb3_cpesfa.experiment.errors`); ``benchmark``
+exits with 1 when a run failed."""
 
 from __future__ import annotations
 
 import json
+import re
 import shlex
-import signal
 import sys
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -23,16 +26,9 @@ if TYPE_CHECKING:
     # The context type of click's Command.parse_args (Typer vendors click; typer.Context subclasses it).
     from typer._click import Context as ClickContext
 
+    from sb3_cpesfa.experiment.options import TrainOptions
     from sb3_cpesfa.experiment.run import Experiment, RunResult
 
-#: Exit status for bad input (as click's usage errors).
-EXIT_BAD_INPUT = 2
-#: Exit status when training diverged (a non-finite loss, φ or reward; nothing more is saved).
-EXIT_DIVERGED = 1
-#: Exit status after Ctrl-C (SIGINT, 128 + 2; a checkpoint is saved first unless it came twice).
-EXIT_INTERRUPTED = 130
-#: Exit status after SIGTERM (128 + 15; a checkpoint is saved first).
-EXIT_TERMINATED = 143
 #: Options that take several values, as rl-zoo3's ``-params a:1 b:2`` (argparse ``nargs="+"``).
 _MULTI_VALUE_OPTIONS = ("-params", "--hyperparams")
 
@@ -106,18 +102,41 @@ class ZooCommand(TyperCommand):
         return super().parse_args(ctx, _expand_multi_value(args))
 
 
+#: How the CLI's messages spell the options that are not ``--name-with-dashes`` (rl-zoo3's forms).
+_FLAG_SPELLING = {"output": "-o", "conf_file": "-conf", "hyperparams": "-params"}
+#: A parameter name in a library message (:mod:`sb3_cpesfa.experiment.errors`).
+_PARAMETER = re.compile(r"`(\w+)`")
+
+
+@cache
+def _flags() -> dict[str, str]:
+    """The option of each parameter of the app's commands, by parameter name."""
+    group = typer.main.get_command(app)
+    commands = getattr(group, "commands", {}).values()
+    names = {param.name for command in commands for param in command.params if param.name}
+    return {name: _FLAG_SPELLING.get(name, "--" + name.replace("_", "-")) for name in names}
+
+
+def cli_message(message: str) -> str:
+    """
+    :param message: A message of the library, naming parameters in backquotes (`keep_checkpoints`).
+    :return: The message with each name of a parameter of the CLI as its option (``--keep-checkpoints``).
+    """
+    return _PARAMETER.sub(lambda match: _flags().get(match[1], match[0]), message)
+
+
 @contextmanager
 def _user_errors() -> Iterator[None]:
     """
     Turn the library's :class:`ConfigError` into ``Error: ...`` on stderr and exit status 2; so too an
     ``OSError`` (an output that cannot be written, a full disk, a file that cannot be read).
     """
-    from sb3_cpesfa.experiment.errors import ConfigError
+    from sb3_cpesfa.experiment.errors import EXIT_BAD_INPUT, ConfigError
 
     try:
         yield
     except ConfigError as err:
-        typer.echo(f"Error: {err}", err=True)
+        typer.echo(f"Error: {cli_message(str(err))}", err=True)
         raise typer.Exit(EXIT_BAD_INPUT) from None
     except OSError as err:
         where = f"{err.filename}: " if err.filename else ""
@@ -131,31 +150,40 @@ def _fmt(value: float | None, spec: str = ".2f") -> str:
     return "—" if value is None else format(value, spec)
 
 
-#: The ``train`` options that ``--resume`` takes from the run's ``args.yml`` instead.
-_RUN_OPTIONS = (
-    "algo", "env", "tasks", "w", "steps_per_task", "seed", "log_folder", "run_folder", "eval_freq",
-    "eval_episodes", "conf_file", "hyperparams", "tensorboard_log", "save_freq", "keep_checkpoints",
-    "n_envs", "n_timesteps",
-)  # fmt: skip
+def _train_options(ctx: typer.Context, command: list[str]) -> TrainOptions:
+    """
+    The :class:`~sb3_cpesfa.experiment.options.TrainOptions` of ``train``'s parameters (one per field,
+    by name; an option not given, ``None`` or an empty list, is the field's default).
+    """
+    from sb3_cpesfa.experiment.options import TrainOptions, option_names
+
+    given = {name: ctx.params[name] for name in option_names() if name != "command"}
+    return TrainOptions(
+        **{name: value for name, value in given.items() if value not in (None, [], ())}, command=command
+    )
 
 
 def _check_resume_options(ctx: typer.Context) -> None:
-    """Refuse run options given with ``--resume`` (they come from the run folder)."""
+    """Refuse run options given with ``--resume`` (they come from the run folder's ``args.yml``)."""
     from sb3_cpesfa.experiment.errors import ConfigError
+    from sb3_cpesfa.experiment.options import RESUME_OPTIONS, option_names
 
     given = [
         name
-        for name in _RUN_OPTIONS
-        if (source := ctx.get_parameter_source(name)) and source.name == "COMMANDLINE"
+        for name in option_names()
+        if name not in RESUME_OPTIONS
+        and name in ctx.params
+        and (source := ctx.get_parameter_source(name))
+        and source.name == "COMMANDLINE"
     ]
     if given:
-        names = ", ".join("--" + name.replace("_", "-") for name in given)
-        raise ConfigError(f"--resume takes the run's options from its args.yml: drop {names}.")
+        names = ", ".join(f"`{name}`" for name in given)
+        raise ConfigError(f"`resume` takes the run's options from its args.yml: drop {names}.")
 
 
 def _run_training(experiment: Experiment, progress: bool) -> RunResult:
     """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
-    from sb3_cpesfa.experiment.errors import TrainingDiverged, WriteFailed
+    from sb3_cpesfa.experiment.errors import EXIT_DIVERGED, EXIT_INTERRUPTED, TrainingDiverged, WriteFailed
     from sb3_cpesfa.experiment.run import last_good_model, run
 
     try:
@@ -288,43 +316,20 @@ def train(
     ] = 1,
 ) -> None:
     """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
-    from sb3_cpesfa.experiment.run import TrainOptions, prepare, prepare_resume, resume_options
+    # The options but --resume and --progress are the fields of TrainOptions, with its defaults
+    # (tests/test_cli.py checks it): they are read by name from ctx.params.
+    from sb3_cpesfa.experiment.options import RESUME_OPTIONS
+    from sb3_cpesfa.experiment.run import prepare, prepare_resume, resume_options
     from sb3_cpesfa.tasks import format_task
 
     command = ["cpesfa", ctx.info_name or "train", *ctx.meta.get("cpesfa.argv", [])]
-    options = TrainOptions(
-        algo=algo,
-        env=env,
-        tasks=tasks,
-        w=w or None,
-        steps_per_task=steps_per_task,
-        n_timesteps=n_timesteps,
-        eval_freq=eval_freq,
-        eval_episodes=eval_episodes,
-        n_envs=n_envs,
-        seed=seed,
-        log_folder=log_folder,
-        run_folder=run_folder,
-        conf_file=conf_file,
-        hyperparams=hyperparams or [],
-        tensorboard_log=tensorboard_log,
-        device=device,
-        save_freq=save_freq,
-        keep_checkpoints=keep_checkpoints,
-        verbose=verbose,
-        num_threads=num_threads,
-        command=command,
-    )
     with _user_errors():
         if resume is None:
-            experiment = prepare(options)
+            experiment = prepare(_train_options(ctx, command))
         else:
             _check_resume_options(ctx)
-            options = resume_options(resume, command)
-            for key, value in (("device", device), ("num_threads", num_threads), ("verbose", verbose)):
-                if value is not None:
-                    setattr(options, key, value)
-            experiment = prepare_resume(options, resume)
+            changes = {name: ctx.params[name] for name in RESUME_OPTIONS if ctx.params[name] is not None}
+            experiment = prepare_resume(resume_options(resume, command, changes), resume)
     console = Console()
     algo = experiment.algo.name
     for note in experiment.notes:
@@ -367,7 +372,7 @@ def train(
             f"Interrupted after the last step: the run is complete, final model {result.model_path}.",
             err=True,
         )
-    raise typer.Exit(EXIT_TERMINATED if result.signal == signal.SIGTERM else EXIT_INTERRUPTED)
+    raise typer.Exit(result.exit_status)
 
 
 @app.command("eval")
@@ -503,6 +508,7 @@ def benchmark(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from sb3_cpesfa.experiment.benchmark import BenchmarkOptions, JobResult, plan_benchmark, run_benchmark
+    from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED
 
     options = BenchmarkOptions(
         env=env,
@@ -572,7 +578,7 @@ def plot(
     output: Annotated[Path, typer.Option("-o", "--output", help="The PNG to write.")] = Path("plot.png"),
 ) -> None:
     """Plot per-task evaluation curves and the cumulative average reward (runs of one algorithm averaged)."""
-    from sb3_cpesfa.experiment.plotting import plot_runs
+    from sb3_cpesfa.experiment.figures import plot_runs
 
     with _user_errors():
         path = plot_runs(runs, output)
@@ -631,7 +637,7 @@ def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) ->
 def list_all() -> None:
     """List the environments, algorithms and task tables."""
     from sb3_cpesfa.experiment.algos import ALGOS
-    from sb3_cpesfa.experiment.envs import list_envs, mo_gymnasium_available
+    from sb3_cpesfa.experiment.env_specs import list_envs, mo_gymnasium_available
     from sb3_cpesfa.tasks import TASK_TABLES, format_task
 
     console = Console()

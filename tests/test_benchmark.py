@@ -101,7 +101,8 @@ def test_a_run_of_another_setup_in_the_folder_is_refused(benchmark_folder: Path)
 
 def test_a_failed_job_is_reported_and_the_others_finish(tmp_path: Path) -> None:
     plan = plan_benchmark(tiny_options(tmp_path, seeds=2))
-    broken = dataclasses.replace(plan.jobs[0], args=("train", "--resume", os.fspath(tmp_path / "missing")))
+    missing = dataclasses.replace(plan.jobs[0].train, resume=tmp_path / "missing")
+    broken = dataclasses.replace(plan.jobs[0], train=missing)
     plan.jobs[0] = broken
     outcomes = {result.seed: result.outcome for result in run_benchmark(plan)}
     assert outcomes == {0: "failed", 1: "finished"}
@@ -120,7 +121,7 @@ def test_an_interrupted_run_resumes_and_a_dead_one_is_moved_aside(tmp_path: Path
         path.unlink()  # died without any checkpoint
     replan = plan_benchmark(tiny_options(tmp_path, seeds=2))
     assert [job.status for job in replan.jobs] == ["resume", "new"]
-    assert replan.jobs[0].args[:2] == ("train", "--resume")
+    assert replan.jobs[0].train.resume == resumable
     assert replan.moved == [(dead, dead.with_name(f"{dead.name}.incomplete-1"))]
     assert (dead.with_name(f"{dead.name}.incomplete-1") / ENV / "args.yml").is_file()  # nothing deleted
 

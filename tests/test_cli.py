@@ -214,7 +214,7 @@ def test_n_timesteps_splits_the_schedule(tmp_path: Path) -> None:
     for bad, message in ((301, "multiple of the number of tasks"), (2, ">= the number of tasks")):
         with pytest.raises(ConfigError, match=message):
             prepare(TrainOptions(env="reacher", tasks="1-3", n_timesteps=bad, log_folder=tmp_path))
-    with pytest.raises(ConfigError, match="either --n-timesteps or --steps-per-task"):
+    with pytest.raises(ConfigError, match="either `n_timesteps` or `steps_per_task`"):
         prepare(
             TrainOptions(env="reacher", tasks="1-3", n_timesteps=300, steps_per_task=5, log_folder=tmp_path)
         )

@@ -32,7 +32,7 @@ from sb3_cpesfa.experiment.config import (
     run_settings,
     valid_keys,
 )
-from sb3_cpesfa.experiment.envs import ENV_ALIASES, env_name, mo_gymnasium_available
+from sb3_cpesfa.experiment.env_specs import ENV_ALIASES, env_name, mo_gymnasium_available
 from sb3_cpesfa.experiment.evaluate import value_estimate
 from sb3_cpesfa.experiment.folders import create_run_folder, find_args_file, find_run_folders, read_run_args
 from sb3_cpesfa.experiment.saved_models import read_saved_model
@@ -137,7 +137,7 @@ def test_task_lists() -> None:
     literal = resolve_tasks(reacher, 4, w="[1, 0, -0.5, 0]")
     assert literal.ids == (None,) and literal.weights.tolist() == [[1, 0, -0.5, 0]]
     for bad in ("1-12", "3-1", "x"):
-        with pytest.raises(ConfigError, match="Bad --tasks"):
+        with pytest.raises(ConfigError, match="Bad `tasks`"):
             resolve_tasks(reacher, 4, tasks=bad)
     with pytest.raises(ConfigError, match="not both"):
         resolve_tasks(reacher, 4, tasks="1", w="1,0,0,0")
@@ -145,7 +145,7 @@ def test_task_lists() -> None:
 
 @pytest.mark.parametrize("bad", ["1,0,0", "a,b,c,d", "1,0,0,nan", ""])
 def test_bad_weights(bad: str) -> None:
-    with pytest.raises(ConfigError, match="--w must be 4"):
+    with pytest.raises(ConfigError, match="`w` must be 4"):
         parse_weights(bad, 4)
 
 

@@ -9,9 +9,10 @@ import pytest
 from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 
-from sb3_cpesfa.experiment.envs import resolve_env, upper_bound
+from sb3_cpesfa.experiment.env_specs import resolve_env, upper_bound
+from sb3_cpesfa.experiment.figures import plot_figure
 from sb3_cpesfa.experiment.folders import RunArgs
-from sb3_cpesfa.experiment.plotting import RunData, plot_figure
+from sb3_cpesfa.experiment.run_data import RunData
 from sb3_cpesfa.tasks import task_table
 
 

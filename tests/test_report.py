@@ -15,14 +15,9 @@ from typer.testing import CliRunner, Result
 
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import RunArgs
-from sb3_cpesfa.experiment.plotting import RunData
-from sb3_cpesfa.experiment.report import (
-    JUMPSTART_FALLBACK_NOTE,
-    METRICS_HEADER,
-    format_statistic,
-    group_runs,
-    score_run,
-)
+from sb3_cpesfa.experiment.report import JUMPSTART_FALLBACK_NOTE, METRICS_HEADER, format_statistic
+from sb3_cpesfa.experiment.run_data import RunData
+from sb3_cpesfa.experiment.run_scores import group_runs, score_run
 from sb3_cpesfa.experiment.scores import (
     Statistic,
     auc_scores,

@@ -1,10 +1,10 @@
 """``cpesfa benchmark``: every (algorithm, seed) of one env and task schedule as an ordinary run folder.
 
-Each job is one ``cpesfa train`` process (its own log file, one PyTorch thread by default), so that a
-crash of one run cannot take the others with it. Jobs run in parallel on this machine
-(:class:`concurrent.futures.ThreadPoolExecutor` driving the processes, one per core by default) or on a
-Ray cluster (``ray_address``; Ray is the optional extra ``sb3-cpesfa[ray]``, and the log folder must be
-on a file system that every node sees).
+Each job is one training run in a process of its own (:mod:`~sb3_cpesfa.experiment.job`, its own log
+file, one PyTorch thread by default), so that a crash of one run cannot take the others with it. Jobs
+run in parallel on this machine (:class:`concurrent.futures.ThreadPoolExecutor` driving the processes,
+one per core by default) or on a Ray cluster (``ray_address``; Ray is the optional extra
+``sb3-cpesfa[ray]``, and the log folder must be on a file system that every node sees).
 
 The run folder of a job is ``<log_folder>/<algo>/<EnvName>_<seed + 1>``. On a rerun, a finished run
 (its final model ``<EnvName>.zip`` exists) is skipped, an interrupted one resumes from its latest
@@ -15,8 +15,10 @@ different setup stops the benchmark before anything starts.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -28,12 +30,13 @@ from typing import Any, Literal
 
 from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
-from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ConfigError
 from sb3_cpesfa.experiment.folders import read_run_args, run_args_file, write_text
-from sb3_cpesfa.experiment.run import TrainOptions, prepare
+from sb3_cpesfa.experiment.job import TrainJob
+from sb3_cpesfa.experiment.options import TrainOptions, option_names
+from sb3_cpesfa.experiment.run import prepare
+from sb3_cpesfa.experiment.run_data import SUMMARY_FILE, read_summary
 
-#: The summary of the latest ``cpesfa benchmark`` in a log folder.
-SUMMARY_FILE = "benchmark.json"
 #: Where the jobs' output goes, inside the log folder.
 JOB_LOG_FOLDER = "benchmark_logs"
 #: Share of a task that the default evaluation interval is (jumpstart: the first 10% of a task).
@@ -70,7 +73,7 @@ class BenchmarkOptions:
     steps_per_task: int | None = None
     eval_freq: int | None = None
     eval_episodes: int | None = None
-    log_folder: str | os.PathLike[str] = "logs"
+    log_folder: str | os.PathLike[str] = Path("logs")
     jobs: int | None = None
     num_threads: int = 1
     hyperparams: Sequence[str] = ()
@@ -87,7 +90,7 @@ class BenchmarkJob:
     :param seed: Seed.
     :param run_folder: Its run folder.
     :param status: ``"new"``, ``"resume"`` (from its latest checkpoint) or ``"finished"`` (skipped).
-    :param args: The ``cpesfa`` arguments that run it (``train ...``).
+    :param train: The training run that does it.
     :param log_file: Where its output goes.
     """
 
@@ -95,7 +98,7 @@ class BenchmarkJob:
     seed: int
     run_folder: Path
     status: JobStatus
-    args: tuple[str, ...]
+    train: TrainJob
     log_file: Path
 
 
@@ -147,54 +150,25 @@ class BenchmarkPlan:
 
 def _check_options(options: BenchmarkOptions) -> None:
     if not options.algos:
-        raise ConfigError("--algos names no algorithm: give a comma-separated list, e.g. cpesfa_sac,sac.")
+        raise ConfigError("`algos` names no algorithm: give a comma-separated list, e.g. cpesfa_sac,sac.")
     options.algos = [get_algo(name).name for name in options.algos]  # cpesfa-sac is cpesfa_sac
     if len(set(options.algos)) != len(options.algos):
-        raise ConfigError(f"--algos names an algorithm twice: {','.join(options.algos)}.")
-    for name, value in (
-        ("--seeds", options.seeds),
-        ("--jobs", options.jobs),
-        ("--num-threads", options.num_threads),
-    ):
+        raise ConfigError(f"`algos` names an algorithm twice: {','.join(options.algos)}.")
+    for name in ("seeds", "jobs", "num_threads"):
+        value = getattr(options, name)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ConfigError(f"{name} must be an integer >= 1, got {value!r}.")
+            raise ConfigError(f"`{name}` must be an integer >= 1, got {value!r}.")
+
+
+#: The fields of :class:`BenchmarkOptions` that every job's :class:`TrainOptions` takes as they are.
+SHARED_OPTIONS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(BenchmarkOptions) if f.name in option_names()
+)
 
 
 def _train_options(options: BenchmarkOptions, algo: str, seed: int, run_folder: Path | None) -> TrainOptions:
-    return TrainOptions(
-        algo=algo,
-        env=options.env,
-        tasks=options.tasks,
-        steps_per_task=options.steps_per_task,
-        eval_freq=options.eval_freq,
-        eval_episodes=options.eval_episodes,
-        seed=seed,
-        log_folder=options.log_folder,
-        run_folder=run_folder,
-        conf_file=options.conf_file,
-        hyperparams=list(options.hyperparams),
-        num_threads=options.num_threads,
-    )
-
-
-def _job_args(
-    options: BenchmarkOptions, algo: str, seed: int, folder: Path, steps: int, eval_freq: int
-) -> list[str]:
-    args = ["train", "--algo", algo, "--env", options.env, "--seed", str(seed)]
-    args += ["-f", os.fspath(options.log_folder), "--run-folder", os.fspath(folder)]
-    if options.tasks is not None:
-        args += ["--tasks", options.tasks]
-    args += ["--steps-per-task", str(steps), "--eval-freq", str(eval_freq)]
-    if options.eval_episodes is not None:
-        args += ["--eval-episodes", str(options.eval_episodes)]
-    if options.conf_file is not None:
-        args += ["-conf", os.fspath(options.conf_file)]
-    for item in options.hyperparams:
-        args += ["-params", item]
-    # A checkpoint at every task end: an interrupted or killed job resumes there on a rerun.
-    args += ["--save-freq", str(steps), "--keep-checkpoints", "1"]
-    args += ["--num-threads", str(options.num_threads), "--no-progress"]
-    return args
+    shared = {name: getattr(options, name) for name in SHARED_OPTIONS}
+    return TrainOptions(**shared, algo=algo, seed=seed, run_folder=run_folder)
 
 
 def _existing_status(folder: Path, env_name: str, expected: dict[str, Any]) -> JobStatus | None:
@@ -214,7 +188,7 @@ def _existing_status(folder: Path, env_name: str, expected: dict[str, Any]) -> J
         differs = ", ".join(k for k in expected if found[k] != expected[k])
         raise ConfigError(
             f"{folder} holds a run of another setup ({differs} differ): give the benchmark another "
-            "--log-folder, or move that run away."
+            "`log_folder`, or move that run away."
         )
     if (folder / f"{env_name}.zip").is_file():
         return "finished"
@@ -260,7 +234,7 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
     if len(steps_per_task) > 1:
         raise ConfigError(
             "The algorithms' configs give different steps per task "
-            f"({', '.join(f'{a}: {s[0]}' for a, s in settings.items())}): set --steps-per-task."
+            f"({', '.join(f'{a}: {s[0]}' for a, s in settings.items())}): set `steps_per_task`."
         )
     jobs: list[BenchmarkJob] = []
     plan_moves: list[Path] = []
@@ -272,31 +246,36 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
             if status is None:
                 plan_moves.append(folder)
                 status = "new"
-            args = _job_args(options, algo, seed, folder, steps, eval_freq)
-            if status == "resume":
-                args = ["train", "--resume", os.fspath(folder), "--num-threads", str(options.num_threads)]
-                args.append("--no-progress")
+            train_options = dataclasses.replace(
+                _train_options(options, algo, seed, folder),
+                steps_per_task=steps,
+                eval_freq=eval_freq,
+                # A checkpoint at every task end: an interrupted or killed job resumes there on a rerun.
+                save_freq=steps,
+                keep_checkpoints=1,
+            )
+            train = TrainJob(train_options, folder if status == "resume" else None)
             log_file = log_folder / JOB_LOG_FOLDER / f"{algo}_{env_name}_seed{seed}.log"
-            jobs.append(BenchmarkJob(algo, seed, folder, status, tuple(args), log_file))
+            jobs.append(BenchmarkJob(algo, seed, folder, status, train, log_file))
     moved = [(folder, _move_aside(folder)) for folder in plan_moves]
     n_tasks = len(next(iter(settings.values()))[2])
     return BenchmarkPlan(options, env_id, env_name, steps_per_task.pop(), n_tasks, jobs, moved)
 
 
-def run_job(args: Sequence[str], log_file: str) -> tuple[int, float]:
+def run_job(job: TrainJob, log_file: str) -> tuple[int, float]:
     """
-    Run ``cpesfa ARGS`` in a new process with the Python running this function (on a Ray worker:
-    the worker's), its output going to ``log_file``.
+    Run a job in a new process (``python -m sb3_cpesfa.experiment.job``) with the Python running this
+    function (on a Ray worker: the worker's), its output going to ``log_file``.
 
-    :param args: The ``cpesfa`` arguments.
+    :param job: The job.
     :param log_file: The log file (appended to).
     :return: The exit status and the wall time in seconds.
     """
     Path(log_file).parent.mkdir(parents=True, exist_ok=True)
-    command = [sys.executable, "-m", "sb3_cpesfa_cli.main", *args]
+    command = job.command(sys.executable)
     start = time.perf_counter()
     with open(log_file, "a", encoding="utf-8") as log:
-        log.write(f"$ cpesfa {' '.join(args)}\n")
+        log.write(f"$ {shlex.join(job.command())}\n")
         log.flush()
         process = subprocess.run(command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
     return process.returncode, time.perf_counter() - start
@@ -305,57 +284,7 @@ def run_job(args: Sequence[str], log_file: str) -> tuple[int, float]:
 def _outcome(returncode: int) -> str:
     if returncode == 0:
         return "finished"
-    return "interrupted" if returncode in (130, 143) else "failed"
-
-
-@dataclass(frozen=True)
-class BenchmarkRecord:
-    """
-    What a ``cpesfa benchmark`` recorded in its log folder (``benchmark.json``).
-
-    :param path: The file.
-    :param command: The command line.
-    :param env_id: The env id.
-    :param steps_per_task: Env steps per task.
-    :param wall_time_s: Wall time of the (latest) command.
-    :param jobs_at_once: Parallel jobs (``None`` on Ray).
-    :param run_wall_times_s: Wall time of each run, by run folder.
-    """
-
-    path: Path
-    command: str
-    env_id: str
-    steps_per_task: int
-    wall_time_s: float
-    jobs_at_once: int | None
-    run_wall_times_s: dict[str, float]
-
-
-def read_summary(log_folder: Path) -> BenchmarkRecord | None:
-    """
-    The summary that ``cpesfa benchmark`` wrote in a log folder.
-
-    :param log_folder: The log folder.
-    :return: Its record, ``None`` if it has no ``benchmark.json``.
-    :raises ConfigError: for a corrupt file.
-    """
-    path = log_folder / SUMMARY_FILE
-    if not path.is_file():
-        return None
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-        times = {str(j["run_folder"]): float(j["wall_time_s"]) for j in data["jobs"] if j["wall_time_s"]}
-        return BenchmarkRecord(
-            path,
-            str(data["command"]),
-            str(data["env"]),
-            int(data["steps_per_task"]),
-            float(data["wall_time_s"]),
-            None if data["jobs_at_once"] is None else int(data["jobs_at_once"]),
-            times,
-        )
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
+    return "interrupted" if returncode in (EXIT_INTERRUPTED, EXIT_TERMINATED) else "failed"
 
 
 def _previous_wall_times(log_folder: Path) -> dict[str, float]:
@@ -377,7 +306,7 @@ def _run_local(
 ) -> list[JobResult]:
     results = []
     with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_job, job.args, os.fspath(job.log_file)): job for job in jobs}
+        futures = {pool.submit(run_job, job.train, os.fspath(job.log_file)): job for job in jobs}
         for future in as_completed(futures):
             job = futures[future]
             result = _result(job, *future.result())
@@ -390,11 +319,11 @@ def _run_ray(jobs: list[BenchmarkJob], address: str, report: Callable[[JobResult
     try:
         import ray
     except ImportError as err:
-        raise ConfigError("--ray-address needs Ray: pip install 'sb3-cpesfa[ray]'.") from err
+        raise ConfigError("`ray_address` needs Ray: pip install 'sb3-cpesfa[ray]'.") from err
     ray.init(address=None if address == "local" else address, log_to_driver=False)
     try:
         remote = ray.remote(num_cpus=1)(run_job)
-        pending = {remote.remote(list(job.args), os.fspath(job.log_file)): job for job in jobs}
+        pending = {remote.remote(job.train, os.fspath(job.log_file)): job for job in jobs}
         results = []
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)

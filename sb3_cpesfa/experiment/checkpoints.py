@@ -174,19 +174,22 @@ def prune_checkpoints(folder: Path, keep: int) -> None:
         buffer_file(folder, old.steps).unlink(missing_ok=True)
 
 
-class CheckpointCallback(BaseCallback):
+class RunCheckpointCallback(BaseCallback):
     """
-    Save a checkpoint (model, replay buffer, schedule position) every ``save_freq`` env steps, keeping
-    the latest ``keep`` while the run goes on (the run keeps only the last once it is finished). It is written at the end of the rollout (for SB3's default ``train_freq`` of
-    one step: right after the step, before its gradient steps), when the step's transition is in the
-    buffer; call :meth:`flush` after ``learn`` for one due at the step that ended training.
+    Save a checkpoint of a run (model, replay buffer, schedule position; :func:`save_checkpoint`) every
+    ``save_freq`` env steps, keeping the latest ``keep`` while the run goes on (the run keeps only the
+    last once it is finished). Unlike SB3's ``CheckpointCallback`` it saves atomically, with the
+    schedule position and the compact buffer. It is written at the end of the rollout (for SB3's
+    default ``train_freq`` of one step: right after the step, before its gradient steps), when the
+    step's transition is in the buffer; call :meth:`flush` after ``learn`` for one due at the step
+    that ended training.
 
     :param save_freq: Env steps between checkpoints.
     :param folder: The run folder.
     :param keep: How many checkpoints to keep.
     """
 
-    def __init__(self, save_freq: int, folder: Path, keep: int = 2) -> None:
+    def __init__(self, save_freq: int, folder: Path, keep: int) -> None:
         super().__init__()
         self.save_freq = save_freq
         self.folder = folder

@@ -22,13 +22,15 @@ import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 from torch import nn
 
-from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts
 from sb3_cpesfa.experiment.errors import ConfigError
+
+if TYPE_CHECKING:  # the registry imports every algorithm; the file readers need none of them
+    from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts
 
 #: Settings of the run (not of the model) that a config may hold, with their defaults and minimums.
 RUN_DEFAULTS: dict[str, int] = {"steps_per_task": 10_000, "eval_freq": 1_000, "eval_episodes": 5, "n_envs": 1}
@@ -311,14 +313,14 @@ def validate_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any], where: 
 
     :param algo: The algorithm.
     :param hyperparams: YAML-level hyperparameters.
-    :param where: Where they come from, for messages (e.g. a file name or ``"-params"``).
+    :param where: Where they come from, for messages (e.g. a file name or ``"`hyperparams`"``).
     :raises ConfigError: for an unknown key, a reserved key or a bad run setting.
     """
     valid = valid_keys(algo)
     for key in hyperparams:
         if key in RESERVED_KEYS:
             raise ConfigError(
-                f"{key!r} in {where} is set by the runner (from --env and --tasks), not a config."
+                f"{key!r} in {where} is set by the runner (from `env` and `tasks`), not a config."
             )
         if key in UNSUPPORTED_ZOO_KEYS:
             raise ConfigError(
@@ -409,7 +411,7 @@ def resolve_config(
     entry, source = zoo_entry(algo, env_id, conf_file)
     validate_hyperparams(algo, entry, str(source))
     extra = parse_hyperparams(overrides) if not isinstance(overrides, Mapping) else dict(overrides)
-    validate_hyperparams(algo, extra, "-params")
+    validate_hyperparams(algo, extra, "`hyperparams`")
     base = deep_merge(RUN_DEFAULTS, run_settings(env_id))
     merged = deep_merge(deep_merge(deep_merge(base, algo.defaults), entry), extra)
     for key in ZOO_ONLY_KEYS:

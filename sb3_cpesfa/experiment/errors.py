@@ -1,16 +1,30 @@
-"""The exception types of the experiment layer: bad user input and diverged training, reported without
-a traceback."""
+"""The exception types of the experiment layer (bad user input, diverged training, a failed write),
+reported without a traceback, and the exit status of a process that meets them.
+
+A message names the parameters of the library's functions in single backquotes, as in
+"`keep_checkpoints` must be an integer >= 1"; the ``cpesfa`` CLI prints each such name as its option
+("--keep-checkpoints must be an integer >= 1").
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+
+#: Exit status for bad input (:class:`ConfigError`, as click's usage errors).
+EXIT_BAD_INPUT = 2
+#: Exit status when training diverged or a write failed (nothing more is saved).
+EXIT_DIVERGED = 1
+#: Exit status after SIGINT (128 + 2; a checkpoint is saved first unless it came twice).
+EXIT_INTERRUPTED = 130
+#: Exit status after SIGTERM (128 + 15; a checkpoint is saved first).
+EXIT_TERMINATED = 143
 
 
 class ConfigError(ValueError):
     """
     Invalid user input to an experiment (unknown env or algorithm, bad task spec or weights, unknown
     hyperparameter, missing or corrupt file, ...). Raised before anything is written; the CLI prints
-    the message and exits with status 2.
+    the message (its backquoted parameter names as options) and exits with status 2.
     """
 
 

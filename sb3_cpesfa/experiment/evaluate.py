@@ -27,7 +27,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_cpesfa.common.io import atomic_write
 from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, algo_of_saved_model, get_algo
-from sb3_cpesfa.experiment.envs import (
+from sb3_cpesfa.experiment.env_specs import (
     EnvSpec,
     feature_dim,
     normalised_score,
@@ -260,12 +260,12 @@ def _check_video_path(video: str | os.PathLike[str] | None, env: EnvSpec) -> Pat
     path = Path(video)
     suffix = path.suffix.lower()
     if suffix not in (".gif", ".mp4"):
-        raise ConfigError(f"--video must end in .gif or .mp4, got {path.name!r}.")
+        raise ConfigError(f"`video` must end in .gif or .mp4, got {path.name!r}.")
     if suffix == ".mp4" and not any(importlib.util.find_spec(m) for m in ("imageio_ffmpeg", "av")):
         raise ConfigError("Writing MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); or write a .gif.")
     if importlib.util.find_spec("imageio") is None:
         raise ConfigError("Writing a video needs imageio (pip install imageio).")
-    check_output(path, "--video")
+    check_output(path, "video")
     probe = env.make()
     try:
         modes = probe.metadata.get("render_modes", [])
@@ -374,9 +374,9 @@ def evaluate_model(
     """
     path = Path(model_path)
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
-        raise ConfigError(f"--n-episodes must be an integer >= 1, got {n_episodes!r}.")
+        raise ConfigError(f"`n_episodes` must be an integer >= 1, got {n_episodes!r}.")
     if tasks is not None and w is not None:
-        raise ConfigError("Give either --tasks or --w, not both.")
+        raise ConfigError("Give either `tasks` or `w`, not both.")
     args_file = find_args_file(path) if path.is_file() else None
     run_args = read_run_args(args_file) if args_file is not None else None
     spec = _resolve_algo(path, algo, run_args)
@@ -385,10 +385,10 @@ def evaluate_model(
             name for name, other in ALGOS.items() if callable(getattr(other.algo_class, "gpi_predict", None))
         )
         raise ConfigError(
-            f"--gpi needs a model with a policy library ({able}); {path} holds a {spec.name} model."
+            f"`gpi` needs a model with a policy library ({able}); {path} holds a {spec.name} model."
         )
     if env is None and run_args is None:
-        raise ConfigError(f"No args.yml found next to {path}: give the env with --env.")
+        raise ConfigError(f"No args.yml found next to {path}: give the env with `env`.")
     env_spec = resolve_env(env if env is not None else run_args.env_id)  # type: ignore[union-attr]
     video_path = _check_video_path(video, env_spec)
     eval_env = env_spec.make()
@@ -464,11 +464,11 @@ def _check_library(model: BaseAlgorithm, spec: AlgoSpec, path: Path) -> None:
     """:raises ConfigError: if the loaded model cannot act by GPI (no representation, empty library)."""
     if not getattr(model, "keeps_library", False):
         raise ConfigError(
-            f"--gpi needs a policy representation to tell policies apart; {path} is a {spec.name} model "
-            "without one (repr_dim 0). Evaluate it without --gpi, or train cpesfa_sac or sf_sac_gpi."
+            f"`gpi` needs a policy representation to tell policies apart; {path} is a {spec.name} model "
+            "without one (repr_dim 0). Evaluate it without `gpi`, or train cpesfa_sac or sf_sac_gpi."
         )
     if not model.policy_library:  # type: ignore[attr-defined]
         raise ConfigError(
             f"{path} has an empty policy library (saved before any task of a schedule ended, or by a "
-            "version without libraries), so GPI has nothing to choose from: evaluate it without --gpi."
+            "version without libraries), so GPI has nothing to choose from: evaluate it without `gpi`."
         )

@@ -65,7 +65,7 @@ def create_run_folder(log_folder: str | os.PathLike[str], algo: str, env_name: s
 
     :param log_folder: The log folder.
     :param algo: The algorithm's CLI name.
-    :param env_name: The env name (:func:`~sb3_cpesfa.experiment.envs.env_name`).
+    :param env_name: The env name (:func:`~sb3_cpesfa.experiment.env_specs.env_name`).
     :return: The new, empty folder.
     """
     algo_folder = Path(log_folder) / algo
@@ -81,28 +81,30 @@ def create_run_folder(log_folder: str | os.PathLike[str], algo: str, env_name: s
         return folder
 
 
-def check_output(path: str | os.PathLike[str], option: str, folder: bool = False) -> Path:
+def check_output(path: str | os.PathLike[str], parameter: str, folder: bool = False) -> Path:
     """
     Check, before any work, that an output file (or folder) can be written: it is not of the other
     kind, and its nearest existing ancestor is a folder this process may write in.
 
     :param path: The output.
-    :param option: The option that named it, for messages (e.g. ``"-o"``).
+    :param parameter: The parameter that named it, for messages (e.g. ``"output"``).
     :param folder: Whether the output is a folder (created if missing) rather than a file.
     :return: The path.
     :raises ConfigError: if it cannot be written.
     """
     out = Path(path)
     if folder and out.exists() and not out.is_dir():
-        raise ConfigError(f"{option} {out} is a file; give a folder.")
+        raise ConfigError(f"`{parameter}` {out} is a file; give a folder.")
     if not folder and out.is_dir():
-        raise ConfigError(f"{option} {out} is a folder; give a file name.")
+        raise ConfigError(f"`{parameter}` {out} is a folder; give a file name.")
     start = out if folder else out.parent
     existing = next(p for p in (start.absolute(), *start.absolute().parents) if p.exists())
     if not existing.is_dir():
-        raise ConfigError(f"Cannot write {option} {out}: {existing} is a file, not a folder.")
+        raise ConfigError(f"Cannot write `{parameter}` {out}: {existing} is a file, not a folder.")
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise ConfigError(f"Cannot write {option} {out}: {existing} is not writable; choose another path.")
+        raise ConfigError(
+            f"Cannot write `{parameter}` {out}: {existing} is not writable; choose another path."
+        )
     return out
 
 
@@ -247,7 +249,7 @@ def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
     if schedule is None:
         raise ConfigError(
             f"{path} is an rl-zoo3 run without the {ZOO_SCHEDULE_CALLBACK} callback, so its tasks are not "
-            "recorded: give the env and tasks (--env, --tasks or --w)."
+            "recorded: give the env and tasks (`env`, `tasks` or `w`)."
         )
     try:
         total = int(data.get("n_timesteps") or -1)

@@ -14,14 +14,16 @@ checkpoint is saved). See ``docs/reliability.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import importlib.util
 import inspect
 import os
 import shlex
 import shutil
+import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,7 +46,7 @@ from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts, check_action_space, 
 from sb3_cpesfa.experiment.checkpoints import (
     MONITOR_FILE,
     Checkpoint,
-    CheckpointCallback,
+    RunCheckpointCallback,
     latest_checkpoint,
     list_checkpoints,
     prune_checkpoints,
@@ -61,8 +63,14 @@ from sb3_cpesfa.experiment.config import (
     parse_hyperparams,
     resolve_config,
 )
-from sb3_cpesfa.experiment.envs import EnvSpec, feature_dim, normalised_score, resolve_env, upper_bound
-from sb3_cpesfa.experiment.errors import ConfigError, TrainingDiverged, WriteFailed
+from sb3_cpesfa.experiment.env_specs import EnvSpec, feature_dim, normalised_score, resolve_env, upper_bound
+from sb3_cpesfa.experiment.errors import (
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    ConfigError,
+    TrainingDiverged,
+    WriteFailed,
+)
 from sb3_cpesfa.experiment.folders import (
     ARGS_FILE,
     COMMAND_FILE,
@@ -76,65 +84,10 @@ from sb3_cpesfa.experiment.folders import (
 )
 from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
 from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock, is_locked, read_holder
+from sb3_cpesfa.experiment.options import RESUME_OPTIONS, TrainOptions, options_from_record, record_options
 from sb3_cpesfa.experiment.progress import RichProgressCallback
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 from sb3_cpesfa.experiment.values import check_values
-
-
-@dataclass
-class TrainOptions:
-    """
-    The inputs of a training run, as the CLI's ``train`` takes them (``None``: from the config).
-
-    :param algo: Algorithm name (``cpesfa list``).
-    :param env: Env alias or id.
-    :param tasks: Task spec of the env's table, e.g. ``"1-9"`` (default: all tasks).
-    :param w: Literal tasks instead of ``tasks``: one (``"1,0,0,0"``) or a sequence of them.
-    :param steps_per_task: Env steps per task.
-    :param n_timesteps: Env steps of the whole schedule instead of ``steps_per_task`` (rl-zoo3's
-        ``-n``): split evenly over the tasks.
-    :param eval_freq: Evaluate every this many env steps (0: only at the end of each task).
-    :param eval_episodes: Episodes per evaluation.
-    :param n_envs: Number of training envs.
-    :param seed: Seed (``None``: a random one, recorded in ``args.yml``).
-    :param log_folder: Root of the run folders.
-    :param run_folder: This exact run folder (new or empty) instead of the next free
-        ``<log_folder>/<algo>/<EnvName>_<N>`` (``cpesfa benchmark`` names its runs so).
-    :param conf_file: Config file to use instead of the package's ``zoo_configs/<algo>.yml``.
-    :param hyperparams: ``key:value`` overrides.
-    :param tensorboard_log: TensorBoard log folder.
-    :param device: PyTorch device.
-    :param save_freq: Save a checkpoint (model, replay buffer, schedule position) every this many env
-        steps (<= 0: none; the model alone is still saved at each task end).
-    :param keep_checkpoints: How many of the latest checkpoints to keep while the run goes on (a
-        finished run keeps its last one).
-    :param verbose: SB3 verbosity (1 prints SB3's logger tables).
-    :param num_threads: PyTorch CPU threads (``torch.set_num_threads``; ``None``: PyTorch's default).
-        1 is often fastest for these small networks, and lets runs share the cores.
-    :param command: The command line, recorded in ``command.txt``.
-    """
-
-    algo: str = "cpesfa_sac"
-    env: str = "reacher"
-    tasks: str | None = None
-    w: str | Sequence[str] | None = None
-    steps_per_task: int | None = None
-    n_timesteps: int | None = None
-    eval_freq: int | None = None
-    eval_episodes: int | None = None
-    n_envs: int | None = None
-    seed: int | None = None
-    log_folder: str | os.PathLike[str] = "logs"
-    run_folder: str | os.PathLike[str] | None = None
-    conf_file: str | os.PathLike[str] | None = None
-    hyperparams: Sequence[str] = ()
-    tensorboard_log: str | None = None
-    device: str | None = None
-    save_freq: int = -1
-    keep_checkpoints: int = 2
-    verbose: int | None = None
-    num_threads: int | None = None
-    command: Sequence[str] = field(default_factory=list)
 
 
 @dataclass
@@ -230,6 +183,13 @@ class RunResult:
     signal: int | None = None
 
     @property
+    def exit_status(self) -> int:
+        """The exit status of a process that ran it: 0, or after a signal 130 (SIGINT) or 143 (SIGTERM)."""
+        if self.signal is None:
+            return 0
+        return EXIT_TERMINATED if self.signal == signal.SIGTERM else EXIT_INTERRUPTED
+
+    @property
     def steps_per_second(self) -> float:
         """Training speed in env steps per second."""
         return self.timesteps / self.wall_time_s if self.wall_time_s > 0 else float("nan")
@@ -242,8 +202,7 @@ def _check_cli_settings(options: TrainOptions) -> dict[str, int]:
         if value is None:
             continue
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < RUN_MINIMUMS[key]:
-            option = "--" + key.replace("_", "-")
-            raise ConfigError(f"{option} must be an integer >= {RUN_MINIMUMS[key]}, got {value!r}.")
+            raise ConfigError(f"`{key}` must be an integer >= {RUN_MINIMUMS[key]}, got {value!r}.")
         settings[key] = int(value)
     return settings
 
@@ -257,19 +216,19 @@ def _check_divisible(config: ResolvedConfig) -> None:
 
 def _check_options(options: TrainOptions) -> None:
     if isinstance(options.keep_checkpoints, bool) or options.keep_checkpoints < 1:
-        raise ConfigError(f"--keep-checkpoints must be an integer >= 1, got {options.keep_checkpoints!r}.")
+        raise ConfigError(f"`keep_checkpoints` must be an integer >= 1, got {options.keep_checkpoints!r}.")
     if options.num_threads is not None and (isinstance(options.num_threads, bool) or options.num_threads < 1):
-        raise ConfigError(f"--num-threads must be an integer >= 1, got {options.num_threads!r}.")
+        raise ConfigError(f"`num_threads` must be an integer >= 1, got {options.num_threads!r}.")
     if options.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
-        raise ConfigError("--tensorboard-log needs TensorBoard: pip install tensorboard.")
+        raise ConfigError("`tensorboard_log` needs TensorBoard: pip install tensorboard.")
     if options.device is not None:
         try:
             th.device(options.device)
         except RuntimeError as err:
-            raise ConfigError(f"Bad --device {options.device!r}: {err}") from err
+            raise ConfigError(f"Bad `device` {options.device!r}: {err}") from err
     log_folder = Path(options.log_folder)
     if log_folder.exists() and not log_folder.is_dir():
-        raise ConfigError(f"--log-folder {log_folder} exists and is not a folder.")
+        raise ConfigError(f"`log_folder` {log_folder} exists and is not a folder.")
     existing = next(p for p in (log_folder.absolute(), *log_folder.absolute().parents) if p.exists())
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ConfigError(f"Cannot write the run folder under {log_folder}: {existing} is not writable.")
@@ -277,29 +236,29 @@ def _check_options(options: TrainOptions) -> None:
         run_folder = Path(options.run_folder)
         if run_folder.is_dir() and is_locked(run_folder):
             raise ConfigError(
-                f"--run-folder {run_folder} is in use by {_holder(run_folder)}: choose another folder."
+                f"`run_folder` {run_folder} is in use by {_holder(run_folder)}: choose another folder."
             )
         if run_folder.exists() and (not run_folder.is_dir() or _contents(run_folder)):
             raise ConfigError(
-                f"--run-folder {run_folder} exists and is not an empty folder: choose a new one."
+                f"`run_folder` {run_folder} exists and is not an empty folder: choose a new one."
             )
     if options.conf_file is not None and not Path(options.conf_file).is_file():
         raise ConfigError(f"Config file not found: {options.conf_file}")
 
 
 def _split_timesteps(options: TrainOptions, config: ResolvedConfig, n_tasks: int) -> ResolvedConfig:
-    """``--n-timesteps``: the schedule's length, as ``steps_per_task`` = n_timesteps / n_tasks."""
+    """``n_timesteps``: the schedule's length, as ``steps_per_task`` = n_timesteps / n_tasks."""
     if options.n_timesteps is None:
         return config
     total = options.n_timesteps
     if options.steps_per_task is not None:
-        raise ConfigError("Give either --n-timesteps or --steps-per-task, not both.")
+        raise ConfigError("Give either `n_timesteps` or `steps_per_task`, not both.")
     if isinstance(total, bool) or not isinstance(total, (int, np.integer)) or total < n_tasks:
         raise ConfigError(
-            f"--n-timesteps must be an integer >= the number of tasks ({n_tasks}), got {total!r}."
+            f"`n_timesteps` must be an integer >= the number of tasks ({n_tasks}), got {total!r}."
         )
     if total % n_tasks:
-        raise ConfigError(f"--n-timesteps {total} must be a multiple of the number of tasks ({n_tasks}).")
+        raise ConfigError(f"`n_timesteps` {total} must be a multiple of the number of tasks ({n_tasks}).")
     config = ResolvedConfig({**config.hyperparams, "steps_per_task": int(total) // n_tasks}, config.source)
     _check_divisible(config)
     return config
@@ -311,7 +270,7 @@ def _check_config_found(algo: AlgoSpec, env: EnvSpec, config: ResolvedConfig) ->
         raise ConfigError(
             f"No {algo.name} hyperparameters for {env.env_id} in {default_config_file(algo)}: the package "
             "ships an entry for each of its envs an algorithm supports, so the installation is incomplete "
-            "or the file was edited; give a config with -conf."
+            "or the file was edited; give a config with `conf_file`."
         )
 
 
@@ -411,7 +370,7 @@ def prepare(options: TrainOptions) -> Experiment:
     algo = get_algo(options.algo)
     env = resolve_env(_import_env_module(options.env))
     if options.tasks is not None and options.w is not None:
-        raise ConfigError("Give either --tasks or --w, not both.")
+        raise ConfigError("Give either `tasks` or `w`, not both.")
     _check_options(options)
     overrides = deep_merge(parse_hyperparams(options.hyperparams), _check_cli_settings(options))
     config = resolve_config(algo, env.env_id, options.conf_file, overrides)
@@ -436,33 +395,38 @@ def prepare(options: TrainOptions) -> Experiment:
     return Experiment(options, algo, env, tasks, config, seed, model, train_env, eval_env)
 
 
+def resolved_options(exp: Experiment) -> TrainOptions:
+    """
+    :param exp: A prepared experiment.
+    :return: Its options with what :func:`prepare` resolved filled in (the algorithm's registry name,
+        the run settings, the seed, the config file; ``n_timesteps`` as ``steps_per_task``): what
+        ``args.yml`` records, so that a resume repeats the run exactly.
+    """
+    return dataclasses.replace(
+        exp.options,
+        algo=exp.algo.name,
+        steps_per_task=exp.steps_per_task,
+        n_timesteps=None,
+        eval_freq=exp.config.run_setting("eval_freq"),
+        eval_episodes=exp.config.run_setting("eval_episodes"),
+        n_envs=exp.config.run_setting("n_envs"),
+        seed=exp.seed,
+        conf_file=None if exp.config.source is None else exp.config.source.absolute(),
+    )
+
+
 def _args_record(exp: Experiment) -> dict[str, Any]:
-    options = exp.options
+    """``args.yml``: rl-zoo3's keys (which :func:`~sb3_cpesfa.experiment.folders.read_run_args` and
+    rl-zoo3's scripts read) and the resolved options (:func:`record_options`, read by a resume)."""
+    record = record_options(resolved_options(exp))
     return {
-        "algo": exp.algo.name,
+        "algo": record.pop("algo"),
         "env": exp.env.env_id,
         "env_name": exp.env.name,
-        "env_arg": options.env,
         "tasks": list(exp.tasks.ids),
         "task_weights": exp.tasks.weights.tolist(),
-        "task_spec": options.tasks,
-        "w": options.w if options.w is None or isinstance(options.w, str) else list(options.w),
-        "steps_per_task": exp.steps_per_task,
-        "eval_freq": exp.config.run_setting("eval_freq"),
-        "eval_episodes": exp.config.run_setting("eval_episodes"),
-        "n_envs": exp.config.run_setting("n_envs"),
+        **record,
         "total_timesteps": exp.total_timesteps,
-        "seed": exp.seed,
-        "log_folder": os.fspath(options.log_folder),
-        "run_folder": None if options.run_folder is None else os.fspath(options.run_folder),
-        "conf_file": None if exp.config.source is None else str(exp.config.source.absolute()),  # for --resume
-        "hyperparams": list(options.hyperparams),
-        "tensorboard_log": options.tensorboard_log,
-        "device": options.device,
-        "save_freq": options.save_freq,
-        "keep_checkpoints": options.keep_checkpoints,
-        "verbose": options.verbose,
-        "num_threads": options.num_threads,
         "n_timesteps": exp.total_timesteps,
         "env_kwargs": None,  # rl-zoo3's enjoy reads it
         "sb3_cpesfa_version": sb3_cpesfa.__version__,
@@ -577,7 +541,7 @@ def _create_folder(exp: Experiment) -> Path:
     if _contents(folder):
         lock.release()
         raise ConfigError(
-            f"--run-folder {folder} is not empty any more (another run wrote there): choose a new one."
+            f"`run_folder` {folder} is not empty any more (another run wrote there): choose a new one."
         )
     exp.lock, exp.run_folder = lock, folder
     config_folder = folder / exp.env.name
@@ -593,7 +557,7 @@ def _create_folder(exp: Experiment) -> Path:
         exp.run_folder = None
         raise ConfigError(
             f"Cannot write the run folder {folder}: {err.strerror or err}. Nothing was kept; free some "
-            "space or choose another --log-folder."
+            "space or choose another `log_folder`."
         ) from err
     return folder
 
@@ -642,7 +606,7 @@ def _close_envs(exp: Experiment) -> None:
 def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: bool) -> RunResult:
     model = exp.model
     try:
-        model.set_env(_monitor(exp, folder))
+        model.set_env(_monitor(exp, folder))  # force_reset: the first step resets the envs (resumed too)
     except OSError as err:
         _close_envs(exp)
         raise WriteFailed(err, folder, last_good_model(folder)) from err
@@ -665,7 +629,7 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
     callbacks: list[BaseCallback] = [finite_check, schedule, StopOnSignalCallback(signals)]
     checkpoints = None
     if exp.options.save_freq > 0:
-        checkpoints = CheckpointCallback(exp.options.save_freq, folder, exp.options.keep_checkpoints)
+        checkpoints = RunCheckpointCallback(exp.options.save_freq, folder, exp.options.keep_checkpoints)
         callbacks.append(checkpoints)
     display = RichProgressCallback(schedule, exp.tasks, console) if progress else None
     if display is not None:
@@ -723,44 +687,36 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
     )
 
 
-def resume_options(run_folder: str | os.PathLike[str], command: Sequence[str] = ()) -> TrainOptions:
+def resume_options(
+    run_folder: str | os.PathLike[str],
+    command: Sequence[str] = (),
+    changes: Mapping[str, Any] | None = None,
+) -> TrainOptions:
     """
     The options a run was started with, from its ``<EnvName>/args.yml``.
 
     :param run_folder: The run folder.
     :param command: The command line of the resuming process.
+    :param changes: New values of :data:`~sb3_cpesfa.experiment.options.RESUME_OPTIONS` (``device``,
+        ``verbose``, ``num_threads``); the other options are the run's.
     :return: The options.
     :raises ConfigError: if the folder is not a run folder.
+    :raises ValueError: if ``changes`` names another option.
     """
+    changes = dict(changes or {})
+    others = sorted(set(changes) - set(RESUME_OPTIONS))
+    if others:
+        raise ValueError(f"A resumed run takes {', '.join(others)} from its args.yml.")
     folder = Path(run_folder)
     args_file = run_args_file(folder) if folder.is_dir() else None
     if args_file is None:
         raise ConfigError(f"{folder} is not a run folder (no <EnvName>/{ARGS_FILE}).")
     data = read_yaml_mapping(args_file)
     try:
-        return TrainOptions(
-            algo=str(data["algo"]),
-            env=str(data.get("env_arg") or data["env"]),
-            tasks=data.get("task_spec"),
-            w=data.get("w"),
-            steps_per_task=int(data["steps_per_task"]),
-            eval_freq=int(data["eval_freq"]),
-            eval_episodes=int(data["eval_episodes"]),
-            n_envs=int(data["n_envs"]),
-            seed=int(data["seed"]),
-            log_folder=str(data.get("log_folder", "logs")),
-            conf_file=data.get("conf_file"),
-            hyperparams=list(data.get("hyperparams") or []),
-            tensorboard_log=data.get("tensorboard_log"),
-            device=data.get("device"),
-            save_freq=int(data.get("save_freq", -1)),
-            keep_checkpoints=int(data.get("keep_checkpoints", 2)),
-            verbose=data.get("verbose"),
-            num_threads=data.get("num_threads"),
-            command=list(command),
-        )
+        options = options_from_record(data, command)
     except (KeyError, TypeError, ValueError) as err:
         raise ConfigError(f"{args_file} is not a complete args.yml of a cpesfa run: {err!r}") from err
+    return dataclasses.replace(options, **changes)
 
 
 def _load_checkpoint(exp: Experiment, checkpoint: Checkpoint, device: str) -> BaseAlgorithm:
@@ -836,14 +792,14 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
         if not checkpoints:
             raise ConfigError(
                 f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with "
-                "--save-freq, or interrupt with Ctrl-C)."
+                "`save_freq`, or interrupt with Ctrl-C)."
             )
         saved_config = read_yaml_mapping(folder / exp.env.name / CONFIG_FILE)
         now = yaml.safe_load(yaml.safe_dump(dict(exp.config.hyperparams), sort_keys=False))
         if saved_config != now:
             raise ConfigError(
                 f"The config of {folder} changed since it started ({CONFIG_FILE} differs from what "
-                f"{exp.config.source or 'the defaults'} and its -params give now)."
+                f"{exp.config.source or 'the defaults'} and its `hyperparams` give now)."
             )
         problems: list[tuple[Checkpoint, str]] = []
         for checkpoint in reversed(checkpoints):
@@ -870,7 +826,6 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
         notes.append(f"Deleted {len(removed)} temporary file(s) of interrupted saves.")
     if options.verbose is not None:
         model.verbose = options.verbose
-    model._last_obs = None  # fresh envs: learn() resets them
     model.set_random_seed(exp.seed + model.num_timesteps)  # new RNG streams, reproducible per resume step
     exp.model = model
     exp.run_folder = folder

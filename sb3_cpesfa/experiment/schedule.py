@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_cpesfa.experiment.envs import EnvSpec
+from sb3_cpesfa.experiment.env_specs import EnvSpec
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.tasks import format_task, task_table, tasks_from_spec, validate_task
 
@@ -63,7 +63,7 @@ def parse_weights(text: str | Sequence[float], feature_dim: int) -> np.ndarray:
             values: Sequence[float] = [float(item) for item in items]
         except ValueError as err:
             raise ConfigError(
-                f"--w must be {feature_dim} comma-separated numbers "
+                f"`w` must be {feature_dim} comma-separated numbers "
                 f"(e.g. {_example(feature_dim)}), got {text!r}."
             ) from err
     else:
@@ -72,7 +72,7 @@ def parse_weights(text: str | Sequence[float], feature_dim: int) -> np.ndarray:
         return validate_task(values, feature_dim)
     except ValueError as err:
         raise ConfigError(
-            f"--w must be {feature_dim} finite numbers for this env (e.g. {_example(feature_dim)}), "
+            f"`w` must be {feature_dim} finite numbers for this env (e.g. {_example(feature_dim)}), "
             f"got {text!r}: {err}"
         ) from err
 
@@ -117,16 +117,16 @@ def resolve_tasks(
         a task table.
     """
     if tasks is not None and w is not None:
-        raise ConfigError("Give either --tasks or --w, not both.")
+        raise ConfigError("Give either `tasks` or `w`, not both.")
     if w is not None:
         rows = [parse_weights(task, feature_dim) for task in literal_tasks(w)]
         if not rows:
-            raise ConfigError("--w needs at least one task.")
+            raise ConfigError("`w` needs at least one task.")
         return TaskList((None,) * len(rows), np.stack(rows))
     if env.family is None:
         raise ConfigError(
-            f"{env.env_id} has no task table, so --tasks cannot name its tasks: give one task with --w "
-            f"(e.g. --w {','.join([f'{1 / feature_dim:g}'] * feature_dim)})."
+            f"{env.env_id} has no task table, so `tasks` cannot name its tasks: give one task with `w` "
+            f"(e.g. `w` {','.join([f'{1 / feature_dim:g}'] * feature_dim)})."
         )
     if tasks is None:
         tasks = f"1-{len(task_table(env.family))}"
@@ -134,7 +134,7 @@ def resolve_tasks(
     try:
         ids, weights = tasks_from_spec(env.family, spec)
     except ValueError as err:
-        raise ConfigError(f"Bad --tasks for {env.env_id}: {err}") from err
+        raise ConfigError(f"Bad `tasks` for {env.env_id}: {err}") from err
     if weights.shape[1] != feature_dim:
         raise ConfigError(
             f"The {env.family!r} task table has {weights.shape[1]} weights but {env.env_id} has "

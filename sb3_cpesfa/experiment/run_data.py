@@ -1,0 +1,165 @@
+"""Reading what runs left on disk, without building any model: a run folder's evaluations and training
+episodes (:class:`RunData`) and the summary that ``cpesfa benchmark`` writes in a log folder
+(:class:`BenchmarkRecord`)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.folders import RunArgs, read_run_args, run_args_file
+
+#: The summary of the latest ``cpesfa benchmark`` in a log folder.
+SUMMARY_FILE = "benchmark.json"
+
+
+@dataclass(frozen=True)
+class RunData:
+    """
+    What a plot needs from one run folder.
+
+    :param args: The run's ``args.yml``.
+    :param eval_steps: Env step of each evaluation.
+    :param eval_means: Mean return of each evaluation.
+    :param eval_tasks: Schedule position (0-based) of each evaluation.
+    :param episode_lengths: Length of each training episode, in the order they ended.
+    :param episode_rewards: Return of each training episode, in the same order.
+    """
+
+    args: RunArgs
+    eval_steps: np.ndarray
+    eval_means: np.ndarray
+    eval_tasks: np.ndarray
+    episode_lengths: np.ndarray
+    episode_rewards: np.ndarray
+
+    @property
+    def total_timesteps(self) -> int:
+        """Env steps of the whole schedule."""
+        return self.args.steps_per_task * len(self.args.task_weights)
+
+
+def read_monitor(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Read the episodes of every ``*.monitor.csv`` (SB3 ``Monitor``/``VecMonitor``) in a folder.
+
+    :param folder: The run folder.
+    :return: Episode lengths and returns, ordered by the time each episode ended.
+    :raises ConfigError: for a malformed file.
+    """
+    rows: list[tuple[float, int, float]] = []
+    for file in sorted(folder.glob("*monitor.csv")):
+        with open(file, encoding="utf-8", newline="") as handle:
+            header = handle.readline()
+            if not header.startswith("#") or not isinstance(json.loads(header[1:]), dict):
+                raise ConfigError(f"{file} is not an SB3 monitor file.")
+            try:
+                rows.extend((float(r["t"]), int(r["l"]), float(r["r"])) for r in csv.DictReader(handle))
+            except (KeyError, TypeError, ValueError) as err:
+                raise ConfigError(f"{file} is corrupt: {err}") from err
+    rows.sort()
+    lengths = np.array([length for _, length, _ in rows], dtype=np.int64)
+    return lengths, np.array([reward for _, _, reward in rows], dtype=np.float64)
+
+
+def load_run(folder: str | os.PathLike[str]) -> RunData:
+    """
+    Read a run folder's ``args.yml``, ``evaluations.npz`` and monitor files.
+
+    :param folder: The run folder.
+    :return: The run's data.
+    :raises ConfigError: for a folder that is not a run folder or holds corrupt files.
+    """
+    path = Path(folder)
+    args_file = run_args_file(path)
+    if args_file is None:
+        raise ConfigError(f"{path} is not a run folder (no <EnvName>/args.yml).")
+    args = read_run_args(args_file)
+    steps, means, tasks = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.int64)
+    evaluations = path / EVALUATIONS_FILE
+    if evaluations.is_file():
+        try:
+            with np.load(evaluations) as data:
+                steps = data["timesteps"]
+                # rl-zoo3's EvalCallback writes no tasks: an evaluation at a task's last step is of that task
+                tasks = data["tasks"] if "tasks" in data else _tasks_of_steps(steps, args)
+                means = data["results"].mean(axis=1) if len(steps) else means
+        except (OSError, KeyError, ValueError) as err:
+            raise ConfigError(f"{evaluations} is corrupt: {err}") from err
+    lengths, rewards = read_monitor(path)
+    return RunData(args, steps, means, tasks, lengths, rewards)
+
+
+def _tasks_of_steps(steps: np.ndarray, args: RunArgs) -> np.ndarray:
+    """The schedule position of evaluations at these env steps."""
+    positions = (np.asarray(steps, dtype=np.int64) - 1) // args.steps_per_task
+    return np.clip(positions, 0, len(args.task_weights) - 1)
+
+
+@dataclass(frozen=True)
+class BenchmarkRecord:
+    """
+    What a ``cpesfa benchmark`` recorded in its log folder (``benchmark.json``).
+
+    :param path: The file.
+    :param command: The command line.
+    :param env_id: The env id.
+    :param steps_per_task: Env steps per task.
+    :param wall_time_s: Wall time of the (latest) command.
+    :param jobs_at_once: Parallel jobs (``None`` on Ray).
+    :param run_wall_times_s: Wall time of each run, by run folder.
+    """
+
+    path: Path
+    command: str
+    env_id: str
+    steps_per_task: int
+    wall_time_s: float
+    jobs_at_once: int | None
+    run_wall_times_s: dict[str, float]
+
+
+def read_summary(log_folder: Path) -> BenchmarkRecord | None:
+    """
+    The summary that ``cpesfa benchmark`` wrote in a log folder.
+
+    :param log_folder: The log folder.
+    :return: Its record, ``None`` if it has no ``benchmark.json``.
+    :raises ConfigError: for a corrupt file.
+    """
+    path = log_folder / SUMMARY_FILE
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        times = {str(j["run_folder"]): float(j["wall_time_s"]) for j in data["jobs"] if j["wall_time_s"]}
+        return BenchmarkRecord(
+            path,
+            str(data["command"]),
+            str(data["env"]),
+            int(data["steps_per_task"]),
+            float(data["wall_time_s"]),
+            None if data["jobs_at_once"] is None else int(data["jobs_at_once"]),
+            times,
+        )
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
+
+
+def load_benchmark_records(paths: Iterable[str | os.PathLike[str]]) -> list[BenchmarkRecord]:
+    """
+    The ``benchmark.json`` files directly in the given folders.
+
+    :param paths: Folders given to the report.
+    :return: Their records.
+    :raises ConfigError: for a corrupt file.
+    """
+    return [record for item in paths if (record := read_summary(Path(item))) is not None]
