@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import shutil
+import zipfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -91,6 +95,62 @@ def test_saved_models_are_recognised(tmp_path: Path) -> None:
         path = tmp_path / f"{algo}.zip"
         exp.model.save(path)
         assert algo_of_saved_model(read_saved_model(path)).name == algo
+
+
+def _rewrite_data(path: Path, target: Path, change: Callable[[dict[str, Any]], None]) -> Path:
+    with zipfile.ZipFile(path) as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    data = json.loads(entries["data"])
+    change(data)
+    entries["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(target, "w") as archive:
+        for name, raw in entries.items():
+            archive.writestr(name, raw)
+    return target
+
+
+@pytest.mark.parametrize("algo", ["cpesfa_sac", "sf_sac", "sf_sac_gpi"])
+def test_the_saved_algorithm_class_tells_the_algorithm(algo: str, tmp_path: Path) -> None:
+    """The package's zips record their class: that name is read, the policy class's text is not."""
+    exp = prepare(TrainOptions(algo=algo, tasks="1", seed=0, log_folder=tmp_path, hyperparams=TINY))
+    exp.model.save(tmp_path / "model.zip")
+    saved = read_saved_model(tmp_path / "model.zip")
+    assert saved.algorithm_class == f"{type(exp.model).__module__}.{type(exp.model).__name__}"
+    assert saved.policy_name is None  # not sniffed
+    assert algo_of_saved_model(saved).name == algo
+
+    def no_method_text(data: dict[str, Any]) -> None:
+        data["policy_class"] = {"__module__": data["policy_class"]["__module__"]}
+
+    bare = _rewrite_data(tmp_path / "model.zip", tmp_path / "bare.zip", no_method_text)
+    assert algo_of_saved_model(read_saved_model(bare)).name == algo
+
+    def other_class(data: dict[str, Any]) -> None:
+        data["algorithm_class"] = "somewhere.Else"
+
+    other = _rewrite_data(tmp_path / "model.zip", tmp_path / "other.zip", other_class)
+    with pytest.raises(ConfigError, match=r"its algorithm class is somewhere\.Else"):
+        algo_of_saved_model(read_saved_model(other))
+
+
+# sf_sac_gpi came with the recorded class: no zip of it lacks one (without, it would read as sf_sac).
+@pytest.mark.parametrize("algo", ["cpesfa_sac", "sf_sac", "cpesfa_discrete", "sfdqn", "pesfa"])
+def test_old_zips_without_the_algorithm_class_are_told_by_their_policy_class(
+    algo: str, tmp_path: Path
+) -> None:
+    """Zips saved before the class was recorded: told by the policy class, its name sniffed."""
+    env = "reacher" if algo.startswith(("cpesfa_sac", "sf_")) else "grid-world"
+    options = TrainOptions(
+        algo=algo, env=env, tasks="1", seed=0, log_folder=tmp_path, hyperparams=["buffer_size:100"]
+    )
+    exp = prepare(options)
+    exp.model.save(tmp_path / "model.zip")
+    old = _rewrite_data(
+        tmp_path / "model.zip", tmp_path / "old.zip", lambda data: data.pop("algorithm_class")
+    )
+    saved = read_saved_model(old)
+    assert saved.algorithm_class is None and saved.policy_name == exp.algo.policy_class.__name__
+    assert algo_of_saved_model(saved).name == algo
 
 
 # --- envs and tasks -----------------------------------------------------------------------------

@@ -4,12 +4,18 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 from sb3_cpesfa_cli.main import app, cli_message
 from typer.main import get_command
+
+from sb3_cpesfa.experiment.job import TrainJob
+from sb3_cpesfa.experiment.options import TrainOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = sorted((ROOT / "sb3_cpesfa").rglob("*.py"))
@@ -114,3 +120,35 @@ def test_library_messages_name_parameters_of_the_cli_commands() -> None:
 )
 def test_the_cli_prints_parameters_as_its_options(message: str, printed: str) -> None:
     assert cli_message(message) == printed
+
+
+def test_a_job_runs_through_the_library_entry_point(tmp_path: Path) -> None:
+    """``python -m sb3_cpesfa.experiment.job``: a run without the CLI; bad input exits with 2."""
+    options = TrainOptions(
+        algo="sac",
+        tasks="1",
+        steps_per_task=20,
+        eval_freq=0,
+        eval_episodes=1,
+        seed=0,
+        log_folder=tmp_path / "logs",
+        hyperparams=["learning_starts:10", "batch_size:8", "policy_kwargs:{net_arch:[8]}"],
+    )
+    job = TrainJob(options)
+    code = (
+        "import sys; from sb3_cpesfa.experiment.job import main; status = main(sys.argv[1:]); "
+        "assert not [m for m in sys.modules if m.startswith('sb3_cpesfa_cli')]; sys.exit(status)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, job.to_json()], capture_output=True, text=True, timeout=300, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    folder = tmp_path / "logs" / "sac" / "cpesfa-Reacher-v0_1"
+    assert f"Run folder: {folder}" in done.stdout
+    assert (folder / "cpesfa-Reacher-v0.zip").is_file()
+    command = (folder / "cpesfa-Reacher-v0" / "command.txt").read_text()
+    assert command.startswith("python -m sb3_cpesfa.experiment.job ")
+    bad = TrainJob(dataclasses.replace(options, keep_checkpoints=0)).command(sys.executable)
+    failed = subprocess.run(bad, capture_output=True, text=True, timeout=300, check=False)
+    assert failed.returncode == 2
+    assert "Error: `keep_checkpoints` must be an integer >= 1, got 0." in failed.stderr

@@ -88,18 +88,18 @@ class AlgoSpec:
 
     def matches(self, saved: SavedModel) -> bool:
         """
-        Whether a saved model was trained by this algorithm.
+        Whether a saved model was trained by this algorithm: by the algorithm class the zip records,
+        else (SB3's own algorithms, older zips) by its policy class.
 
         :param saved: The facts read from the model's zip.
-        :return: True if the policy class matches and :attr:`saved_check` (if any) agrees.
+        :return: True if the class matches and :attr:`saved_check` (if any) agrees.
         """
+        if saved.algorithm_class is not None:
+            algo = self.algo_class
+            if saved.algorithm_class != f"{algo.__module__}.{algo.__name__}":
+                return False
+            return self.saved_check is None or self.saved_check(saved)
         policy = self.policy_class
-        algo = self.algo_class
-        if (
-            saved.algorithm_class is not None
-            and saved.algorithm_class != f"{algo.__module__}.{algo.__name__}"
-        ):
-            return False
         if saved.policy_module != policy.__module__:
             return False
         if saved.policy_name is not None and saved.policy_name != policy.__name__:
@@ -179,10 +179,12 @@ def algo_of_saved_model(saved: SavedModel) -> AlgoSpec:
     for spec in ALGOS.values():
         if spec.matches(saved):
             return spec
-    policy = f"{saved.policy_module}.{saved.policy_name or '?'}"
+    if saved.algorithm_class is not None:
+        found = f"its algorithm class is {saved.algorithm_class}"
+    else:
+        found = f"its policy class is {saved.policy_module}.{saved.policy_name or '?'}"
     raise ConfigError(
-        f"{saved.path} was not saved by a supported algorithm (its policy class is {policy}); "
-        f"supported: {', '.join(ALGOS)}."
+        f"{saved.path} was not saved by a supported algorithm ({found}); supported: {', '.join(ALGOS)}."
     )
 
 

@@ -1,4 +1,11 @@
-"""What a saved SB3 model is, read from its zip's ``data`` JSON without unpickling anything."""
+"""What a saved SB3 model is, read from its zip's ``data`` JSON without unpickling anything.
+
+The package's algorithms record their class in the zip (``algorithm_class``, set by
+:class:`~sb3_cpesfa.common.sf_mixins.SFOffPolicyMixin`): that name tells the algorithm. A zip without it
+(SB3's own algorithms, and the package's zips saved before it was recorded) is told by its policy
+class: its module, recorded as JSON, and its name, guessed from the text of its methods that SB3 stores
+beside the cloudpickle (the fallback: :func:`sniff_class_name`).
+"""
 
 from __future__ import annotations
 
@@ -22,7 +29,8 @@ class SavedModel:
 
     :param path: The zip file.
     :param policy_module: Module of the policy class (e.g. ``"stable_baselines3.sac.policies"``).
-    :param policy_name: Name of the policy class where the zip shows it, else ``None``.
+    :param policy_name: Name of the policy class, guessed for a zip without ``algorithm_class`` where
+        its text shows it, else ``None``.
     :param policy_kwargs: The policy kwargs stored as JSON (values that are not JSON become text).
     :param replay_buffer_module: Module of the replay buffer class, ``None`` if none is stored.
     :param gamma: The discount factor, ``None`` if not stored.
@@ -39,18 +47,28 @@ class SavedModel:
     algorithm_class: str | None = None
 
 
-def _class_facts(entry: object) -> tuple[str | None, str | None]:
-    """Module and (best-effort) name of a class that SB3 stored with cloudpickle plus its ``__dict__``."""
+def _class_module(entry: object) -> str | None:
+    """The module of a class that SB3 stored as cloudpickle plus its ``__dict__`` as text."""
+    module = entry.get("__module__") if isinstance(entry, dict) else None
+    return module if isinstance(module, str) else None
+
+
+def sniff_class_name(entry: object) -> str | None:
+    """
+    The name of a class that SB3 stored as cloudpickle plus its ``__dict__`` as text, guessed from the
+    text of its methods (``<function Name.method at 0x...>``): for zips that do not record their
+    algorithm.
+
+    :param entry: The class's entry in the zip's data.
+    :return: The name, ``None`` if no method shows it.
+    """
     if not isinstance(entry, dict):
-        return None, None
-    module = entry.get("__module__")
-    name = None
+        return None
     for value in entry.values():
         match = _METHOD.match(value) if isinstance(value, str) else None
         if match:
-            name = match.group(1)
-            break
-    return (module if isinstance(module, str) else None), name
+            return match.group(1)
+    return None
 
 
 def read_saved_model(path: str | os.PathLike[str]) -> SavedModel:
@@ -77,19 +95,20 @@ def read_saved_model(path: str | os.PathLike[str]) -> SavedModel:
         raise ConfigError(f"{file} is corrupt: its 'data' entry is not JSON ({err}).") from err
     if not isinstance(data, dict):
         raise ConfigError(f"{file} is corrupt: its 'data' entry is not a mapping.")
-    policy_module, policy_name = _class_facts(data.get("policy_class"))
+    policy_module = _class_module(data.get("policy_class"))
     if policy_module is None:
         raise ConfigError(f"{file} is not an SB3 model: it records no policy class.")
-    buffer_module, _ = _class_facts(data.get("replay_buffer_class"))
+    algorithm_class = data.get("algorithm_class")
+    if not isinstance(algorithm_class, str):
+        algorithm_class = None
     policy_kwargs = data.get("policy_kwargs")
     gamma = data.get("gamma")
-    algorithm_class = data.get("algorithm_class")
     return SavedModel(
         path=file,
         policy_module=policy_module,
-        policy_name=policy_name,
+        policy_name=sniff_class_name(data.get("policy_class")) if algorithm_class is None else None,
         policy_kwargs=policy_kwargs if isinstance(policy_kwargs, dict) else {},
-        replay_buffer_module=buffer_module,
+        replay_buffer_module=_class_module(data.get("replay_buffer_class")),
         gamma=float(gamma) if isinstance(gamma, (int, float)) else None,
-        algorithm_class=algorithm_class if isinstance(algorithm_class, str) else None,
+        algorithm_class=algorithm_class,
     )
