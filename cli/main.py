@@ -317,7 +317,7 @@ def train(
 ) -> None:
     """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
     # The options but --resume and --progress are the fields of TrainOptions, with its defaults
-    # (tests/test_cli.py checks it): they are read by name from ctx.params.
+    # (tests/test_options.py checks it): they are read by name from ctx.params.
     from sb3_cpesfa.experiment.options import RESUME_OPTIONS
     from sb3_cpesfa.experiment.run import prepare, prepare_resume, resume_options
     from sb3_cpesfa.tasks import format_task

@@ -7,12 +7,14 @@ import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from sb3_cpesfa_cli.main import app
 from typer.testing import CliRunner, Result
 
+from sb3_cpesfa.experiment import figures
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import RunArgs
 from sb3_cpesfa.experiment.report import JUMPSTART_FALLBACK_NOTE, METRICS_HEADER, format_statistic
@@ -156,6 +158,29 @@ def test_groups_by_schedule_get_their_own_names() -> None:
     groups = group_runs([a, b, a])
     assert [g.name for g in groups] == [f"{ENV}_tasks-1-2_100-steps", f"{ENV}_tasks-1-2_200-steps"]
     assert [len(g.algos[0].runs) for g in groups] == [2, 1]
+
+
+def test_both_cumulative_figures_draw_with_the_one_curve_function(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``cpesfa plot`` (raw returns, ± std) and the report (normalised, min-max): one running mean."""
+    calls: list[tuple[dict[str, list[tuple[np.ndarray, np.ndarray]]], int, str]] = []
+    draw = figures.cumulative_curves
+
+    def spy(ax: Any, episodes: Any, total: int, colors: Any, spread: str) -> None:
+        calls.append((episodes, total, spread))
+        draw(ax, episodes, total, colors, spread)
+
+    monkeypatch.setattr(figures, "cumulative_curves", spy)
+    data = [_run([1, 2, 4, 5, 6, 8], [2, 4, 1, 3], seed=k) for k in (0, 1)]
+    (group,) = group_runs([score_run(run, [10.0, 5.0]) for run in data])
+    figures.cumulative_figure(group, tmp_path / "cumulative.png")
+    reacher = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0))  # the plot draws the env's bounds of the tasks
+    figures.plot_figure([replace(run, args=replace(run.args, task_weights=reacher)) for run in data])
+    (report_episodes, total, spread), (plot_episodes, plot_total, plot_spread) = calls
+    assert (total, spread, plot_total, plot_spread) == (200, "minmax", 200, "std")
+    np.testing.assert_allclose(report_episodes["sac"][0][1], [0.2, 0.4, 0.2, 0.6])  # normalised
+    np.testing.assert_allclose(plot_episodes["sac"][0][1], [2, 4, 1, 3])  # raw returns
 
 
 def test_throughput_file_is_checked(tmp_path: Path) -> None:
