@@ -9,11 +9,12 @@ The difference between two rows is what that part costs per env step:
   CPU) and with ``Adam(fused=True)``;
 * ``cpesfa_sac``: as shipped; ``…, per-tensor Adam``: with ``optimizer_kwargs={"foreach": False}``;
   ``…, SB3's mode switch``: the policy's ``set_training_mode`` replaced by SB3's recursive one;
+* ``…, 8 library policies``: with 8 actors in its policy library (as after 8 tasks), so that
+  ``library_training`` (on by default) fits one of them per gradient step;
 * ``sf_sac``: CPeSFASAC without the policy representation (``repr_dim=0``: no encoder, no χ);
 * ``sbx_sac``: SBX's SAC (JAX, one XLA thread), when ``sbx-rl`` is installed.
 
-It also times ``train`` alone (``--steps`` gradient steps) for ``sac`` and ``cpesfa_sac``: the rest of
-an env step is collecting (acting, the env, the buffer, callbacks).
+The gradient step alone (the env left out) is measured by ``benchmarks/gradient_step.py``.
 
     python benchmarks/cost_model.py --steps 1000
 
@@ -25,7 +26,6 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
-import statistics
 from collections.abc import Callable
 from typing import Any
 
@@ -41,12 +41,23 @@ def sb3_mode_switch(model: Any) -> Any:
     return model
 
 
+def with_library(model: Any, size: int = 8) -> Any:
+    """The model with ``size`` actors in its library (snapshots 1 step apart, under distinct tasks)."""
+    for k in range(size):
+        model.num_timesteps += 1  # one snapshot per step and task
+        model.set_task([1.0 if i == k % model.feature_dim else 0.0 for i in range(model.feature_dim)])
+        model.snapshot_policy()
+    model.set_task([1.0] + [0.0] * (model.feature_dim - 1))
+    return model
+
+
 VARIANTS: dict[str, Callable[[], Any]] = {
     "sac": lambda: make("sac", 0),
     "sac, fused Adam": lambda: make("sac", 0, {"fused": True}),
     "cpesfa_sac": lambda: make("cpesfa_sac", 0),
     "cpesfa_sac, per-tensor Adam": lambda: make("cpesfa_sac", 0, {"foreach": False}),
     "cpesfa_sac, SB3's mode switch": lambda: sb3_mode_switch(make("cpesfa_sac", 0)),
+    "cpesfa_sac, 8 library policies": lambda: with_library(make("cpesfa_sac", 0)),
     "sf_sac": lambda: make("sf_sac", 0),
 }
 
@@ -71,19 +82,12 @@ def main() -> None:
     learn = interleaved_seconds(
         models, lambda m, n: m.learn(n, reset_num_timesteps=False), args.steps, args.block
     )
-    trainers = {name: models[name] for name in ("sac", "cpesfa_sac")}
-    train = interleaved_seconds(trainers, lambda m, n: m.train(n, m.batch_size), args.steps, args.block)
     ms = {name: seconds / args.steps * 1e3 for name, seconds in learn.items()}
     print("| variant | ms per env step | steps/s | vs `cpesfa_sac` |")
     print("|---|---|---|---|")
     for name, value in ms.items():
         print(f"| {name} | {value:.2f} | {1e3 / value:.1f} | {value - ms['cpesfa_sac']:+.2f} ms |")
-    print("\n| one gradient step (`train`) | ms | collecting (env step - gradient step) | ms |")
-    print("|---|---|---|---|")
-    for name, seconds in train.items():
-        grad = seconds / args.steps * 1e3
-        print(f"| {name} | {grad:.2f} | {name} | {ms[name] - grad:.2f} |")
-    ratio = statistics.median([ms["sac"] / ms["cpesfa_sac"]])
+    ratio = ms["sac"] / ms["cpesfa_sac"]
     print(
         f"\n{args.steps} env steps per variant after 500 untimed, blocks of {args.block}, 1 thread, "
         f"torch {th.__version__}; cpesfa_sac / sac steps/s: {ratio:.3f}."
