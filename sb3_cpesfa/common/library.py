@@ -56,19 +56,6 @@ def module_arrays(module: nn.Module) -> dict[str, np.ndarray]:
     return {name: t.detach().cpu().numpy().copy() for name, t in module.state_dict().items()}
 
 
-class _Method(nn.Module):
-    """Calls one method of a module as ``forward``, so that ``torch.func.functional_call`` can run it
-    with other parameters (a library actor's)."""
-
-    def __init__(self, module: nn.Module, method: str) -> None:
-        super().__init__()
-        self.module = module
-        self.method = method
-
-    def forward(self, *args: Any, **kwargs: Any) -> Any:
-        return getattr(self.module, self.method)(*args, **kwargs)
-
-
 class PolicyLibraryMixin:
     """
     The policy library and GPI of the package's actor-critic algorithms (put it first in the bases).
@@ -254,14 +241,25 @@ class PolicyLibraryMixin:
 
     def _library_actor_call(self, index: int, method: str, *args: Any, **kwargs: Any) -> Any:
         """Run ``actor.<method>(*args)`` with library actor ``index``'s parameters."""
-        wrapper = self._library_cache.get(f"call:{method}")
-        if wrapper is None:  # built once per method (library training calls this every gradient step)
-            wrapper = self._library_cache[f"call:{method}"] = _Method(self.actor, method)
-        prefixed = self._library_cache.get(f"prefixed@{self.device}")
-        if prefixed is None:
-            prefixed = [{f"module.{k}": v for k, v in p.items()} for p in self._library_tensors("actor")]
-            self._library_cache[f"prefixed@{self.device}"] = prefixed
-        return th.func.functional_call(wrapper, prefixed[index], args, kwargs)
+        return getattr(self._library_actors()[index], method)(*args, **kwargs)
+
+    def _library_actors(self) -> list[nn.Module]:
+        """
+        A copy of the actor per library record, holding its parameters without gradient (cached):
+        library training calls one every gradient step, and a module call costs a fraction of
+        ``torch.func.functional_call``'s swap of parameters.
+        """
+        cache_key = f"actors@{self.device}"
+        cached = self._library_cache.get(cache_key)
+        if cached is None:
+            cached = []
+            for tensors in self._library_tensors("actor"):
+                actor = self.policy.make_actor()  # the policy's actor class with its arguments
+                actor.load_state_dict(tensors)
+                actor.requires_grad_(False)
+                cached.append(actor)
+            self._library_cache[cache_key] = cached
+        return cached
 
     def _require_library(self, what: str) -> None:
         if not self.keeps_library:
