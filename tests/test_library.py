@@ -396,7 +396,7 @@ def test_eval_gpi_refuses_an_empty_library(logs: Path, tmp_path: Path) -> None:
 def test_models_of_float64_observation_envs_evaluate_on_float32_envs() -> None:
     from gymnasium import spaces
 
-    from sb3_cpesfa.experiment.evaluate import same_space
+    from sb3_cpesfa.experiment.env_specs import same_space
 
     old = spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float64)
     assert same_space(old, spaces.Box(-np.inf, np.inf, shape=(6,), dtype=np.float32))

@@ -14,9 +14,11 @@ import stat
 import subprocess
 import sys
 import time
+import warnings
 import zipfile
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -678,3 +680,22 @@ def test_a_signal_during_an_atomic_write_waits_until_the_file_is_complete(tmp_pa
     finally:
         signal.signal(signal.SIGINT, previous)
     assert (tmp_path / "model.zip").read_text() == "whole" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_resume_of_a_checkpoint_with_float64_observations(checkpointed: Path, tmp_path: Path) -> None:
+    """Runs checkpointed before the envs moved to float32 observations resume (spaces differ in dtype only)."""
+    folder = copy_run(checkpointed, tmp_path)
+    (folder / "ReliableLine-v0.zip").unlink()
+    for checkpoint in list_checkpoints(folder)[:-1]:
+        checkpoint.model_path.unlink()
+    path = folder / "rl_model_600_steps.zip"
+    model = get_algo("cpesfa_sac").algo_class.load(path)
+    space = model.observation_space
+    with warnings.catch_warnings():  # the infinite bounds cast to float64
+        warnings.simplefilter("ignore", RuntimeWarning)
+        model.observation_space = gym.spaces.Box(space.low, space.high, space.shape, np.float64)
+    model.save(path)
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert f"Resuming {folder} at step 600" in result.stderr
+    assert (folder / "ReliableLine-v0.zip").is_file()

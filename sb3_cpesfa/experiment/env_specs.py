@@ -238,3 +238,23 @@ def list_envs() -> list[EnvSummary]:
 def mo_gymnasium_available() -> bool:
     """Whether MO-Gymnasium (the ``mo`` extra) is installed, so ``mo-*`` ids can be used."""
     return importlib.util.find_spec("mo_gymnasium") is not None
+
+
+def same_space(model_space: gym.Space, env_space: gym.Space) -> bool:
+    """
+    Whether a model trained on ``model_space`` acts in ``env_space``: equal spaces, or Box spaces of the
+    same shape and bounds that differ only in dtype (the package's envs moved from float64 to float32
+    observations; SB3 converts observations to float32 tensors either way).
+
+    :param model_space: The space the model was trained on.
+    :param env_space: The env's space.
+    """
+    if model_space == env_space:
+        return True
+    if isinstance(model_space, gym.spaces.Box) and isinstance(env_space, gym.spaces.Box):
+        return (
+            model_space.shape == env_space.shape
+            and np.array_equal(model_space.low.astype(np.float32), env_space.low.astype(np.float32))
+            and np.array_equal(model_space.high.astype(np.float32), env_space.high.astype(np.float32))
+        )
+    return False

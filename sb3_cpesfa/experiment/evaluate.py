@@ -32,6 +32,7 @@ from sb3_cpesfa.experiment.env_specs import (
     feature_dim,
     normalised_score,
     resolve_env,
+    same_space,
     set_env_task,
     upper_bound,
 )
@@ -438,26 +439,6 @@ def evaluate_model(
     return Evaluation(
         path, spec.name, env_spec.env_id, gamma, deterministic, n_episodes, seed, results, video_path, gpi
     )
-
-
-def same_space(model_space: gym.Space, env_space: gym.Space) -> bool:
-    """
-    Whether a model trained on ``model_space`` acts in ``env_space``: equal spaces, or Box spaces of the
-    same shape and bounds that differ only in dtype (the package's envs moved from float64 to float32
-    observations; SB3 converts observations to float32 tensors either way).
-
-    :param model_space: The space the model was trained on.
-    :param env_space: The env's space.
-    """
-    if model_space == env_space:
-        return True
-    if isinstance(model_space, gym.spaces.Box) and isinstance(env_space, gym.spaces.Box):
-        return (
-            model_space.shape == env_space.shape
-            and np.array_equal(model_space.low.astype(np.float32), env_space.low.astype(np.float32))
-            and np.array_equal(model_space.high.astype(np.float32), env_space.high.astype(np.float32))
-        )
-    return False
 
 
 def _check_library(model: BaseAlgorithm, spec: AlgoSpec, path: Path) -> None:

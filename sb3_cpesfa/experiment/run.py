@@ -36,6 +36,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.monitor import Monitor, ResultsWriter
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 import sb3_cpesfa
@@ -63,7 +64,14 @@ from sb3_cpesfa.experiment.config import (
     parse_hyperparams,
     resolve_config,
 )
-from sb3_cpesfa.experiment.env_specs import EnvSpec, feature_dim, normalised_score, resolve_env, upper_bound
+from sb3_cpesfa.experiment.env_specs import (
+    EnvSpec,
+    feature_dim,
+    normalised_score,
+    resolve_env,
+    same_space,
+    upper_bound,
+)
 from sb3_cpesfa.experiment.errors import (
     EXIT_INTERRUPTED,
     EXIT_TERMINATED,
@@ -726,7 +734,10 @@ def _load_checkpoint(exp: Experiment, checkpoint: Checkpoint, device: str) -> Ba
         missing = checkpoint.model_path.with_name(f"rl_model_replay_buffer_{checkpoint.steps}_steps.pkl")
         raise ValueError(f"its replay buffer {missing.name} is missing")
     try:
-        model = exp.algo.algo_class.load(checkpoint.model_path, env=exp.train_env, device=device)
+        spaces = _space_updates(checkpoint.model_path, exp.train_env)
+        model = exp.algo.algo_class.load(
+            checkpoint.model_path, env=exp.train_env, device=device, custom_objects=spaces
+        )
     except (
         Exception
     ) as err:  # a truncated zip, a corrupt pickle, a wrong file: not loadable, whatever the type
@@ -740,6 +751,24 @@ def _load_checkpoint(exp: Experiment, checkpoint: Checkpoint, device: str) -> Ba
             name = checkpoint.buffer_path.name
             raise ValueError(f"{name} cannot be loaded ({type(err).__name__}: {err})") from err
     return model
+
+
+def _space_updates(path: Path, env: VecEnv) -> dict[str, Any]:
+    """
+    SB3 ``load``'s ``custom_objects`` for a checkpoint whose spaces differ from the env's only in
+    dtype (runs checkpointed before the package's envs moved from float64 to float32 observations):
+    the env's spaces, which SB3's check then accepts; none for a checkpoint whose spaces match.
+
+    :param path: The checkpoint's model zip.
+    :param env: The training env the run resumes with.
+    """
+    data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    updates: dict[str, Any] = {}
+    for key in ("observation_space", "action_space"):
+        saved, current = (data or {}).get(key), getattr(env, key)
+        if saved is not None and saved != current and same_space(saved, current):
+            updates[key] = current
+    return updates
 
 
 def _set_aside(checkpoint: Checkpoint) -> list[Path]:
