@@ -683,7 +683,7 @@ def test_a_signal_during_an_atomic_write_waits_until_the_file_is_complete(tmp_pa
 
 
 def test_resume_of_a_checkpoint_with_float64_observations(checkpointed: Path, tmp_path: Path) -> None:
-    """Runs checkpointed before the envs moved to float32 observations resume (spaces differ in dtype only)."""
+    """Runs checkpointed before the envs moved to float32 observations resume (dtypes differ only)."""
     folder = copy_run(checkpointed, tmp_path)
     (folder / "ReliableLine-v0.zip").unlink()
     for checkpoint in list_checkpoints(folder)[:-1]:
