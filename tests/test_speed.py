@@ -34,29 +34,19 @@ def cpesfa_discrete(**policy_kwargs: Any) -> BaseAlgorithm:
     )
 
 
-def sfdqn(**policy_kwargs: Any) -> BaseAlgorithm:
-    return SFDQN(
-        "MlpPolicy",
-        Corridor(),
-        policy_kwargs={"net_arch": [32, 32], **policy_kwargs},
-        learning_starts=50,
-        batch_size=32,
-        train_freq=1,
-        target_update_interval=20,
-        seed=0,
+def value_based(algo: type[BaseAlgorithm], **policy_kwargs: Any) -> BaseAlgorithm:
+    kwargs = {"net_arch": [32, 32], **policy_kwargs}
+    return algo(
+        "MlpPolicy", Corridor(), policy_kwargs=kwargs, learning_starts=50, batch_size=32, train_freq=1, seed=0
     )
+
+
+def sfdqn(**policy_kwargs: Any) -> BaseAlgorithm:
+    return value_based(SFDQN, **policy_kwargs)
 
 
 def pesfa(**policy_kwargs: Any) -> BaseAlgorithm:
-    return PeSFA(
-        "MlpPolicy",
-        Corridor(),
-        policy_kwargs={"net_arch": [32, 32], **policy_kwargs},
-        learning_starts=50,
-        batch_size=32,
-        train_freq=1,
-        seed=0,
-    )
+    return value_based(PeSFA, **policy_kwargs)
 
 
 BUILDERS: list[Callable[..., BaseAlgorithm]] = [cpesfa_sac, cpesfa_discrete, sfdqn, pesfa]
