@@ -50,7 +50,8 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         final mean score from 0.79 to 0.87 (docs/results/library.md).
     :param library_batch: Library policies fitted per gradient step with ``library_training``.
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI over the
-        library and the current actor (0: always the current actor).
+        library and the current actor (0: always the current actor; on Reacher 1000 lowered the
+        actor's jumpstart, docs/results/library.md).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param kwargs: Passed to :class:`stable_baselines3.SAC`.
