@@ -149,7 +149,8 @@ def main() -> None:
         )
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
-        meta = {**vars(args), "output": str(args.output), "task_weights": w.tolist(), "bound": bound}
+        meta = {k: v for k, v in vars(args).items() if k != "output"}  # the file itself: not recorded
+        meta.update(task_weights=w.tolist(), bound=bound)
         meta["seconds"] = time.perf_counter() - start
         args.output.write_text(
             json.dumps({"args": meta, "records": records}, indent=1) + "\n", encoding="utf-8"
