@@ -699,3 +699,16 @@ def test_resume_of_a_checkpoint_with_float64_observations(checkpointed: Path, tm
     assert result.returncode == 0, result.stderr
     assert f"Resuming {folder} at step 600" in result.stderr
     assert (folder / "ReliableLine-v0.zip").is_file()
+
+
+def test_resume_of_a_run_given_its_run_folder(tmp_path: Path) -> None:
+    """A run made with --run-folder (as `cpesfa benchmark` makes them) resumes in that folder."""
+    folder = tmp_path / "run"
+    result = cpesfa("train", "--env", LINE, *TINY, "--save-freq", "100", "--run-folder", folder, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    (folder / "ReliableLine-v0.zip").unlink()  # as an interrupted run leaves it
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert f"Resuming {folder} at step 600" in result.stderr
+    assert (folder / "ReliableLine-v0.zip").is_file()
+    assert_clean(folder)

@@ -810,7 +810,8 @@ def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) ->
 
 def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -> Experiment:
     notes = [] if lock.note is None else [lock.note]
-    exp = prepare(options)
+    # The run folder is this one, locked by this process: not a new run's folder to check as empty.
+    exp = prepare(dataclasses.replace(options, run_folder=None))
     try:
         final = folder / f"{exp.env.name}.zip"
         if final.is_file():
