@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.encoders import linear_layers
-from sb3_cpesfa.common.safety import NonFiniteError, check_finite
+from sb3_cpesfa.common.safety import check_finite
 from sb3_cpesfa.common.sf_losses import SFLoss, sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
@@ -144,9 +144,9 @@ class SoftSFMixin(SFOffPolicyMixin):
     ``sf_loss``; the training loop around :meth:`_gradient_step`. The host is an SB3 ``SAC``.
 
     The critic and entropy-coefficient losses are checked before their backward pass, the actor loss
-    right after its gradient step (:meth:`_check_finite`): a NaN or infinity raises
-    :class:`~sb3_cpesfa.common.safety.NonFiniteError` naming it and the env step, before the next
-    sampling from the actor could fail on it.
+    right after its gradient step (:func:`~sb3_cpesfa.common.safety.check_finite`): a NaN or infinity
+    raises :class:`~sb3_cpesfa.common.safety.NonFiniteError` naming it and the env step, before the
+    next sampling from the actor could fail on it.
     """
 
     sf_loss: SFLoss
@@ -200,18 +200,6 @@ class SoftSFMixin(SFOffPolicyMixin):
     def _q_weights(self, w: object | None) -> np.ndarray:
         return np.append(super()._q_weights(w), 1.0)  # w̄ = [w, 1]
 
-    def _check_finite(self, quantity: str, value: th.Tensor) -> None:
-        """
-        Raise :class:`~sb3_cpesfa.common.safety.NonFiniteError` unless every element of ``value`` is
-        finite.
-
-        :param quantity: Its name for the message, e.g. ``"critic loss"``.
-        :param value: A loss or another tensor of the gradient step.
-        """
-        if not bool(th.isfinite(value.detach()).all()):
-            shown = value.detach().reshape(-1)[:4].tolist()
-            raise NonFiniteError(quantity, int(getattr(self, "num_timesteps", 0)), f"value {shown}")
-
     def _entropy_coef(self, log_prob: th.Tensor, ent_coef_losses: list[float]) -> th.Tensor:
         """
         SAC's entropy coefficient for this gradient step, optimised first when it is learned.
@@ -226,8 +214,9 @@ class SoftSFMixin(SFOffPolicyMixin):
         ent_coef = th.exp(self.log_ent_coef.detach())
         assert isinstance(self.target_entropy, float)
         ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
-        self._check_finite("entropy coefficient loss", ent_coef_loss)
-        ent_coef_losses.append(ent_coef_loss.item())
+        value = ent_coef_loss.item()
+        check_finite(value, "entropy coefficient loss", int(getattr(self, "num_timesteps", 0)))
+        ent_coef_losses.append(value)
         self.ent_coef_optimizer.zero_grad()
         ent_coef_loss.backward()
         self.ent_coef_optimizer.step()
@@ -246,7 +235,7 @@ class SoftSFMixin(SFOffPolicyMixin):
         if metric is None:
             metric = self._loss_metrics[self.sf_loss] = sf_loss_metric(self.sf_loss, self._task_bar)
         loss = sf_td_loss(psi, target, metric)
-        self._check_finite("critic loss", loss)
+        check_finite(loss.item(), "critic loss", int(getattr(self, "num_timesteps", 0)))
         return loss
 
     def _library_critic_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor | None:
