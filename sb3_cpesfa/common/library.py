@@ -245,9 +245,9 @@ class PolicyLibraryMixin:
 
     def _library_actors(self) -> list[nn.Module]:
         """
-        A copy of the actor per library record, holding its parameters without gradient (cached):
-        library training calls one every gradient step, and a module call costs a fraction of
-        ``torch.func.functional_call``'s swap of parameters.
+        A copy of the actor per library record, built by the policy's ``make_actor`` and holding the
+        record's parameters without gradient (cached until the library changes): library training
+        and GPI call them as plain modules.
         """
         cache_key = f"actors@{self.device}"
         cached = self._library_cache.get(cache_key)
