@@ -11,11 +11,15 @@ LINE = "ReliableLine-v0"
 #: LineEnv whose steps 101-120 of each instance take 0.1 s: for a 600-step run with evaluations of
 #: 2 episodes every 200 steps, the eval env's steps 101-120 are in the final evaluation.
 SLOW_END_LINE = "SlowEndLine-v0"
+#: LineEnv whose steps wait while the file named by the environment variable ``GATE_VARIABLE`` exists.
+GATED_LINE = "GatedLine-v0"
+GATE_VARIABLE = "CPESFA_TEST_GATE"
 
 _LINES: tuple[tuple[str, dict[str, object]], ...] = (
     (NAN_LINE, {"nan_phi_at": 120}),
     (LINE, {}),
     (SLOW_END_LINE, {"slow_steps": (101, 120, 0.1)}),
+    (GATED_LINE, {"gate_variable": GATE_VARIABLE}),
 )
 for _id, _kwargs in _LINES:
     if _id not in gym.registry:

@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from reliability_envs import GATE_VARIABLE
 from sb3_cpesfa_cli.main import app
 from stable_baselines3 import SAC
 from typer.testing import CliRunner, Result
@@ -62,11 +63,13 @@ def cpesfa(*args: str | os.PathLike[str], cwd: Path) -> subprocess.CompletedProc
     )
 
 
-def start(*args: str | os.PathLike[str], cwd: Path) -> subprocess.Popen[str]:
+def start(
+    *args: str | os.PathLike[str], cwd: Path, extra_env: dict[str, str] | None = None
+) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [CLI, *map(os.fspath, args)],
         cwd=cwd,
-        env=_env(),
+        env={**_env(), **(extra_env or {})},
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -314,6 +317,7 @@ def test_resume_continues_at_the_step_and_task_of_the_checkpoint(tmp_path: Path)
 #    divergence in the SAC family, the lock, leftovers, compact buffers.
 
 SLOW_END = "reliability_envs:SlowEndLine-v0"
+GATED = "reliability_envs:GatedLine-v0"
 CORRIDOR = "reliability_envs:ReliableCorridor-v0"
 FOLDER = Path("logs") / "cpesfa_sac" / "ReliableLine-v0_1"
 
@@ -507,18 +511,21 @@ def _wait_for(path: Path, proc: subprocess.Popen[str]) -> None:
 
 def test_a_second_writer_is_refused_naming_the_holder(tmp_path: Path) -> None:
     folder = tmp_path / "run"
-    proc = start("train", "--env", SLOW_END, *TINY, "--run-folder", folder, cwd=tmp_path)
+    gate = tmp_path / "gate"  # the holder's env steps wait while it exists: it holds the lock until then
+    gate.touch()
+    held = {GATE_VARIABLE: str(gate)}
+    proc = start("train", "--env", GATED, *TINY, "--run-folder", folder, cwd=tmp_path, extra_env=held)
     try:
         _wait_for(folder / "cpesfa.lock", proc)
         second = cpesfa("train", "--env", LINE, *TINY, "--run-folder", folder, cwd=tmp_path)
         assert_one_error(second, 2, "is in use by process", str(proc.pid))
         resumed = cpesfa("train", "--resume", folder, cwd=tmp_path)
         assert_one_error(resumed, 2, "is in use by process", str(proc.pid))
+        assert proc.poll() is None  # the holder was alive all along
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    assert proc.returncode in (0, 130), err
+        gate.unlink()
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
     assert not (folder / "cpesfa.lock").exists()  # released at the end
 
 

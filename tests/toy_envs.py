@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any, ClassVar
 
@@ -21,24 +22,30 @@ class LineEnv(gym.Env, SFTaskMixin):
     :param nan_phi_at: If set, ``info["phi"]`` is NaN at this global step (to test failure handling).
     :param slow_steps: ``(first, last, seconds)``: sleep this long in each of this instance's steps
         ``first..last`` (to interrupt a run at a known moment, e.g. in its final evaluation).
+    :param gate_variable: If set, the name of an environment variable holding a file path: each step
+        waits while that file exists (at most :attr:`gate_timeout` seconds), so that a test can hold a
+        run alive for exactly as long as it needs.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
     feature_dim = 2
     targets = np.array([0.8, -0.8])
     horizon = 20
+    gate_timeout = 120.0
 
     def __init__(
         self,
         task: object | None = None,
         nan_phi_at: int | None = None,
         slow_steps: tuple[int, int, float] | None = None,
+        gate_variable: str | None = None,
     ) -> None:
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._init_task(task, np.array([1.0, 0.0]))
         self.nan_phi_at = nan_phi_at
         self.slow_steps = slow_steps
+        self.gate = os.environ.get(gate_variable) if gate_variable is not None else None
         self.total_steps = 0
         self._x = 0.0
         self._t = 0
@@ -57,6 +64,10 @@ class LineEnv(gym.Env, SFTaskMixin):
         self.total_steps += 1
         if self.slow_steps is not None and self.slow_steps[0] <= self.total_steps <= self.slow_steps[1]:
             time.sleep(self.slow_steps[2])
+        if self.gate is not None:
+            deadline = time.monotonic() + self.gate_timeout
+            while os.path.exists(self.gate) and time.monotonic() < deadline:
+                time.sleep(0.05)
         phi = 1.0 - np.abs(self._x - self.targets)
         if self.nan_phi_at is not None and self.total_steps == self.nan_phi_at:
             phi = np.full(2, np.nan)
