@@ -14,8 +14,9 @@ cpesfa/Reacher-v0:
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95
-  learning_rate: 0.001
-  batch_size: 128
+  # SB3's SAC defaults, not the paper's lr 1e-3 / batch 128: those collapse in long runs (docs/benchmarks.md)
+  learning_rate: 0.0003
+  batch_size: 256
   policy_kwargs:
     net_arch:
       pi: [64, 64]
