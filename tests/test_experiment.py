@@ -6,6 +6,7 @@ import json
 import shutil
 import zipfile
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -382,6 +383,25 @@ def test_value_estimate_is_the_min_over_critic_heads(algo: str, tmp_path: Path) 
             heads = model.critic(obs_tensor, th.as_tensor(action[None]))  # Reacher's actions are in [-1, 1]
         expected = min(float(q) for q in heads)
     assert value_estimate(model, obs, action, w) == pytest.approx(float(expected), rel=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["cpesfa_sac", "sf_sac", "sf_sac_gpi", "sac", "sac_relabel"])
+def test_reacher_ships_the_stable_learning_rate_and_batch_to_every_continuous_algorithm(
+    algo: str, tmp_path: Path
+) -> None:
+    """The late-collapse fix: SB3's lr 3e-4 and batch 256 on Reacher, not the paper's lr 1e-3 and
+    batch 128 (those collapse in long runs); the model and its optimizers get them."""
+    options = TrainOptions(algo=algo, env="reacher", tasks="1", steps_per_task=100, log_folder=tmp_path)
+    for hyperparams, lr, batch in ([], 3e-4, 256), (["learning_rate:0.001", "batch_size:128"], 1e-3, 128):
+        exp = prepare(replace(options, hyperparams=hyperparams))  # the paper's values: one option away
+        try:
+            model = exp.model
+            assert (model.learning_rate, model.batch_size) == (lr, batch)
+            optimizers = [model.actor.optimizer, model.critic.optimizer]
+            assert all(group["lr"] == lr for opt in optimizers for group in opt.param_groups)
+        finally:
+            exp.train_env.close()
+            exp.eval_env.close()
 
 
 def test_a_known_env_without_packaged_hyperparameters_is_an_error(

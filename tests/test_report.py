@@ -24,6 +24,7 @@ from sb3_cpesfa.experiment.scores import (
     Statistic,
     auc_scores,
     bootstrap_ci,
+    dip_scores,
     end_scores,
     episode_tasks,
     interquartile_mean,
@@ -84,6 +85,17 @@ def test_auc_is_each_tasks_mean_evaluation_score() -> None:
     np.testing.assert_allclose(auc_scores(np.array([0.0, 0.3, 0.6, 0.5, 1.0]), tasks, 2), [0.3, 0.75])
     with pytest.raises(ValueError, match="task 3 of the schedule has no evaluation"):
         auc_scores(np.zeros(5), tasks, 3)
+
+
+def test_dip_is_the_largest_fall_below_a_tasks_first_evaluation() -> None:
+    steps = np.array([10, 20, 30, 40, 50, 60, 70])
+    tasks = np.array([0, 0, 0, 1, 1, 1, 2])
+    scores = np.array([0.5, 0.9, 0.2, 0.8, 0.9, 0.95, 0.4])  # task 1 never falls; task 2 has one
+    np.testing.assert_allclose(dip_scores(steps, scores, tasks, 3), [0.3, 0.0, 0.0])
+    order = np.array([2, 0, 1, 5, 3, 4, 6])  # by step, not by position in the file
+    np.testing.assert_allclose(dip_scores(steps[order], scores[order], tasks[order], 3), [0.3, 0.0, 0.0])
+    with pytest.raises(ValueError, match="task 4 of the schedule has no evaluation"):
+        dip_scores(steps, scores, tasks, 4)
 
 
 def test_jumpstart_averages_the_first_tenth_of_each_later_task() -> None:
@@ -257,6 +269,8 @@ def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> 
     low, high = cpesfa["end_score"]["ci"]
     assert low <= cpesfa["end_score"]["mean"] <= high
     assert group["algorithms"]["sac"]["end_score"]["ci"] is None
+    assert len(cpesfa["dip_per_task"]) == 2 and 0 <= cpesfa["largest_dip"]["mean"] <= 1
+    assert "largest dip per run" in text
     assert summary["throughput"]["ratio"] == pytest.approx(THROUGHPUT["ratio"])
     assert [run["reason"] for run in summary["skipped"]] == [f"unfinished (no final model {ENV}.zip)"]
 

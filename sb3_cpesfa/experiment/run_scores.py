@@ -10,6 +10,8 @@ Every score is normalised: a mean return divided by the env's upper bound of the
 * **jumpstart** of task ``p >= 1``: the mean score of its evaluations in the first
   :data:`~sb3_cpesfa.experiment.scores.JUMPSTART_FRACTION` of the task (the first evaluation after the
   switch where there is none);
+* **dip** of task ``p``: how far its evaluations fell below its first one (0 if never); a run's
+  *largest dip* is the largest over its tasks;
 * **cumulative average**: the mean score of all training episodes, each normalised by the bound of the
   task it ended in.
 """
@@ -34,6 +36,7 @@ from sb3_cpesfa.experiment.run_data import BenchmarkRecord, RunData, load_run
 from sb3_cpesfa.experiment.scores import (
     Statistic,
     auc_scores,
+    dip_scores,
     end_scores,
     jumpstart_scores,
     normalised_episode_rewards,
@@ -57,6 +60,7 @@ class RunScores:
     :param jumpstart: Jumpstart of each task after the first.
     :param jumpstart_fallback: Whether a jumpstart is a first evaluation after the window.
     :param episode_scores: Normalised return of each training episode.
+    :param dips: Dip of each task (:func:`dip_scores`).
     """
 
     data: RunData
@@ -67,6 +71,7 @@ class RunScores:
     jumpstart: np.ndarray
     jumpstart_fallback: bool
     episode_scores: np.ndarray
+    dips: np.ndarray
 
     @property
     def cumulative_average(self) -> float:
@@ -92,6 +97,7 @@ def score_run(data: RunData, bounds: Sequence[float]) -> RunScores:
     try:
         end = end_scores(data.eval_steps, eval_scores, data.eval_tasks, n_tasks)
         curve = auc_scores(eval_scores, data.eval_tasks, n_tasks)
+        dips = dip_scores(data.eval_steps, eval_scores, data.eval_tasks, n_tasks)
         jump, fallback = jumpstart_scores(
             data.eval_steps, eval_scores, data.eval_tasks, args.steps_per_task, n_tasks
         )
@@ -100,7 +106,7 @@ def score_run(data: RunData, bounds: Sequence[float]) -> RunScores:
     episodes = normalised_episode_rewards(
         data.episode_lengths, data.episode_rewards, bounds, args.steps_per_task
     )
-    return RunScores(data, tuple(bounds), eval_scores, end, curve, jump, fallback, episodes)
+    return RunScores(data, tuple(bounds), eval_scores, end, curve, jump, fallback, episodes, dips)
 
 
 @dataclass(frozen=True)
@@ -246,6 +252,8 @@ class AlgoResult:
     :param task_end_scores: Mean end score of each task over the runs.
     :param auc: Mean evaluation score over runs (mean over tasks per run).
     :param task_aucs: Mean evaluation score of each task over the runs.
+    :param largest_dip: Largest dip over runs (the largest over tasks per run).
+    :param task_dips: Mean dip of each task over the runs.
     """
 
     algo: str
@@ -256,6 +264,8 @@ class AlgoResult:
     task_end_scores: np.ndarray
     auc: Statistic
     task_aucs: np.ndarray
+    largest_dip: Statistic
+    task_dips: np.ndarray
 
     @property
     def jumpstart_fallback(self) -> bool:
@@ -278,6 +288,7 @@ def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
     jump = np.vstack([run.jumpstart for run in runs])
     cumulative = np.array([[run.cumulative_average] for run in runs])
     curve = np.vstack([run.auc_scores for run in runs])
+    dips = np.vstack([run.dips for run in runs])
     return AlgoResult(
         algo,
         tuple(runs),
@@ -287,6 +298,8 @@ def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
         end.mean(axis=0),
         summarise(curve),
         curve.mean(axis=0),
+        summarise(dips.max(axis=1, keepdims=True)),
+        dips.mean(axis=0),
     )
 
 

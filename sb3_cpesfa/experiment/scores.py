@@ -1,5 +1,5 @@
-"""Scores of continual-transfer runs, on plain arrays: per task the end score, the AUC and the jumpstart,
-the normalised training episodes; over runs the mean with a bootstrap confidence interval and the
+"""Scores of continual-transfer runs, on plain arrays: per task the end score, the AUC, the jumpstart and
+the dip, the normalised training episodes; over runs the mean with a bootstrap confidence interval and the
 interquartile mean, as rliable (Agarwal et al., 2021) defines them — computed with scipy, because
 rliable itself fails to import with current pandas."""
 
@@ -65,6 +65,31 @@ def auc_scores(scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int) -> np.n
         if not mask.any():
             raise ValueError(f"task {position + 1} of the schedule has no evaluation")
         out[position] = scores[mask].mean()
+    return out
+
+
+def dip_scores(
+    eval_steps: np.ndarray, scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int
+) -> np.ndarray:
+    """
+    The dip of each task: how far its evaluations fell below its first one, ``max(0, first - min(later))``
+    (0 for a task that never scored below its start, or has one evaluation). It measures forgetting
+    and collapses *within* a task, after the transfer from the previous one.
+
+    :param eval_steps: Env step of each evaluation.
+    :param scores: Normalised score of each evaluation.
+    :param eval_tasks: Schedule position (0-based) of each evaluation.
+    :param n_tasks: Number of tasks of the schedule.
+    :return: One dip per schedule position.
+    :raises ValueError: if a task has no evaluation.
+    """
+    out = np.empty(n_tasks)
+    for position in range(n_tasks):
+        index = np.flatnonzero(eval_tasks == position)
+        if len(index) == 0:
+            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
+        ordered = scores[index[np.argsort(eval_steps[index], kind="stable")]]
+        out[position] = max(0.0, float(ordered[0] - ordered.min()))
     return out
 
 
