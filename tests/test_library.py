@@ -19,6 +19,7 @@ from typer.testing import CliRunner
 
 from sb3_cpesfa import SFGPISAC, CPeSFADiscreteSAC, CPeSFASAC, TaskScheduleCallback
 from sb3_cpesfa.common.encoders import linear_layers
+from sb3_cpesfa.common.sf_losses import library_td_loss
 
 TINY = {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
 TASKS = [[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]]
@@ -290,6 +291,50 @@ def test_library_training_changes_the_update_only_when_on() -> None:
     assert off._sample_library() is None and on._sample_library() is not None
     same = [th.equal(a, b) for a, b in zip(off.critic.parameters(), on.critic.parameters(), strict=True)]
     assert not all(same)  # task 2's updates also fitted the task-1 snapshot
+
+
+def _critic_gradients(model: Any, loss: th.Tensor) -> list[th.Tensor]:
+    model.critic.optimizer.zero_grad()
+    loss.backward()
+    return [p.grad.clone() for p in model.critic.parameters() if p.grad is not None]
+
+
+@pytest.mark.parametrize("discrete", [False, True], ids=["cpesfa_sac", "cpesfa_discrete"])
+def test_the_joint_library_pass_computes_the_separate_losses_gradient(discrete: bool) -> None:
+    """Training passes the current actor and the library policies through the encoder and the critic
+    as one batch; its loss and gradient are the current actor's loss plus ``library_loss`` computed
+    apart, up to float32 rounding of the batched products (1e-5 relative)."""
+    if discrete:
+        model = trained(
+            CPeSFADiscreteSAC,
+            env=gym.make("cpesfa/ReacherDiscrete-v0"),
+            library_training=True,
+            library_batch=2,
+        )
+    else:
+        model = trained(n_tasks=3, library_training=True, library_batch=2)
+    data = model.replay_buffer.sample(16)
+    ent_coef = th.tensor(0.1)
+    rows = model.critic.actor_rows(model._actor_layers)
+    target = model.sf_target(data, ent_coef, rows)
+    model._library_actors()  # built (and their initialisation drawn) before the seeded draws
+    th.manual_seed(3)  # the same library draw and next actions on both paths
+    chis, targets = model._library_fit(data, ent_coef, rows)
+    psi = model._pairs_psi(data, chis)
+    joint = model.sf_critic_loss(psi[-1], target) + library_td_loss(psi[:-1], targets)
+    joint_grads = _critic_gradients(model, joint)
+    th.manual_seed(3)
+    index = model._sample_library()
+    chi = model.critic.represent(model._actor_layers)
+    separate = model.sf_critic_loss(model._pairs_psi(data, chi), target) + model.library_loss(
+        data, ent_coef, index
+    )
+    separate_grads = _critic_gradients(model, separate)
+    assert len(chis) == len(index) + 1 == 3
+    assert joint.item() == pytest.approx(separate.item(), rel=1e-5)
+    assert len(joint_grads) == len(separate_grads)
+    for a, b in zip(joint_grads, separate_grads, strict=True):
+        th.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
 
 
 def test_discrete_library_training_runs() -> None:

@@ -11,7 +11,7 @@ valued (``_policies_psi``) and which actions GPI considers (``_gpi_actions``).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +23,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.common.sf_losses import library_td_loss
 
 __all__ = ["ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "module_arrays"]
 
@@ -483,6 +484,7 @@ class ChiLibraryMixin(PolicyLibraryMixin):
     critic: Any
     critic_target: Any
     _actor_layers: list[nn.Linear]
+    _pairs_psi: Callable[[PhiReplayBufferSamples, th.Tensor | None], th.Tensor]  # the host's (SoftSFMixin)
 
     @property
     def keeps_library(self) -> bool:
@@ -506,37 +508,73 @@ class ChiLibraryMixin(PolicyLibraryMixin):
             self._library_cache[cache_key] = cached
         return cached
 
-    def _policy_chis(self, critic: Any, index: th.Tensor | None = None, current: bool = False) -> th.Tensor:
+    def _policy_chis(
+        self,
+        critic: Any,
+        index: th.Tensor | None = None,
+        current: bool = False,
+        current_rows: th.Tensor | None = None,
+    ) -> th.Tensor:
         """
         χ of library policies through ``critic``'s encoder (the online or the target one).
 
         :param critic: The critic whose encoder to use.
         :param index: Which library policies (default: all).
         :param current: Append the current actor's χ.
+        :param current_rows: The current actor's encoder input, when already built: it is then
+            encoded in the same batched pass as the library's.
         :return: Shape (n_policies, repr_dim).
         """
-        parts = []
+        rows = None
         if self._library_records:
             rows = self._library_rows()
-            parts.append(critic.encoder.encode_many(rows if index is None else rows[index]))
+            rows = rows if index is None else rows[index]
+        if current and current_rows is not None:
+            stacked = current_rows.unsqueeze(0) if rows is None else th.cat([rows, current_rows.unsqueeze(0)])
+            return critic.encoder.encode_many(stacked)
+        parts = [] if rows is None else [critic.encoder.encode_many(rows)]
         if current:
             parts.append(critic.represent(self._actor_layers).unsqueeze(0))
         return th.cat(parts)
 
-    def library_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor) -> th.Tensor:
+    def library_targets(
+        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor
+    ) -> th.Tensor:
         """
-        The vector SF loss of the library policies at ``index`` (each algorithm defines its own targets).
+        The TD targets of the library policies at ``index`` for the vector SF loss (each algorithm
+        defines its own), without gradient.
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
-        :param index: The library positions to fit.
+        :param index: The library positions to fit (k of them).
+        :return: Shape (k, batch, d+1).
         """
         raise NotImplementedError
 
-    def _library_critic_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor | None:
-        """The ``library_loss`` of ``library_batch`` random library policies, with ``library_training``."""
+    def library_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor) -> th.Tensor:
+        """
+        The vector SF loss of the library policies at ``index``: ψ(s, a, χ_i) against
+        :meth:`library_targets`, averaged over the policies. Training computes it in one pass with the
+        current actor's loss (:meth:`_critic_step`); this is the same loss alone.
+
+        :param data: A replay sample.
+        :param ent_coef: The entropy coefficient α.
+        :param index: The library positions to fit (k of them).
+        :return: The scalar loss.
+        """
+        targets = self.library_targets(data, ent_coef, index)
+        return library_td_loss(self._pairs_psi(data, self._policy_chis(self.critic, index)), targets)
+
+    def _library_fit(
+        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, rows: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor] | None:
+        """``library_batch`` random library policies' χ (and the current actor's) and targets, with
+        ``library_training``."""
         index = self._sample_library()
-        return None if index is None else self.library_loss(data, ent_coef, index)
+        if index is None:
+            return None
+        targets = self.library_targets(data, ent_coef, index)
+        return self._policy_chis(self.critic, index, current=True, current_rows=rows), targets
 
     def _sample_library(self) -> th.Tensor | None:
         """``library_batch`` distinct library positions drawn at random, or ``None`` (no library training)."""

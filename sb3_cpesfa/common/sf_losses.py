@@ -91,3 +91,15 @@ def sf_td_loss(psi: th.Tensor, target: th.Tensor, metric: th.Tensor | None = Non
     error = psi - target.unsqueeze(1)  # (batch, n_heads, dim)
     weighted = error if metric is None else error @ metric
     return (weighted * error).sum() * (0.5 / len(error))
+
+
+def library_td_loss(psi: th.Tensor, targets: th.Tensor) -> th.Tensor:
+    """
+    The vector SF TD loss of k policies, averaged over them: the mean over ``j`` of
+    ``sf_td_loss(psi[j], targets[j])`` (up to float rounding), in one pass over all of them.
+
+    :param psi: ψ of the sampled pairs under each policy, shape (k, batch, n_heads, dim).
+    :param targets: Each policy's y, shape (k, batch, dim).
+    :return: The scalar loss.
+    """
+    return sf_td_loss(psi.flatten(0, 1), targets.flatten(0, 1))

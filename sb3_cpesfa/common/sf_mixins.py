@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.encoders import linear_layers
 from sb3_cpesfa.common.safety import check_finite
-from sb3_cpesfa.common.sf_losses import SFLoss, sf_loss_metric, sf_td_loss
+from sb3_cpesfa.common.sf_losses import SFLoss, library_td_loss, sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
 from sb3_cpesfa.tasks import validate_task
@@ -238,15 +238,30 @@ class SoftSFMixin(SFOffPolicyMixin):
         check_finite(loss.item(), "critic loss", int(getattr(self, "num_timesteps", 0)))
         return loss
 
-    def _library_critic_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor) -> th.Tensor | None:
+    def _library_fit(
+        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, rows: th.Tensor | None
+    ) -> tuple[th.Tensor, th.Tensor] | None:
         """
-        The loss that keeps ψ right for the policy library's χ, added to the critic loss (``None``:
-        none this step). A model with a policy library overrides it.
+        What keeps ψ right for the policy library's χ this gradient step (``None``: nothing). A model
+        with a policy library overrides it.
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
+        :param rows: The current actor's encoder input (:meth:`SFCritic.actor_rows`).
+        :return: χ of the k library policies to fit and, last, of the current actor, shape
+            (k + 1, repr_dim), with the library policies' TD targets, shape (k, batch, d+1).
         """
         return None
+
+    def _pairs_psi(self, data: PhiReplayBufferSamples, chi: th.Tensor | None) -> th.Tensor:
+        """
+        ψ of the sampled state-action pairs under one policy's χ, shape (batch, n_critics, d+1), or
+        under P policies' χ (shape (P, repr_dim)), shape (P, batch, n_critics, d+1).
+
+        :param data: A replay sample.
+        :param chi: χ of the policy or policies.
+        """
+        return self.critic(data.observations, data.actions, chi)
 
     def _critic_step(
         self,
@@ -256,7 +271,9 @@ class SoftSFMixin(SFOffPolicyMixin):
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """
         One update of the critic and its policy encoder (paper eq. 10: the encoder learns end to end
-        through the critic loss), with the library's loss when there is one.
+        through the critic loss), with the library's loss when there is one: then the current actor
+        and the library policies go through the encoder and the critic in one batched pass, and the
+        loss is the current actor's plus the library's (:func:`library_td_loss`).
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
@@ -267,11 +284,15 @@ class SoftSFMixin(SFOffPolicyMixin):
         """
         rows = self.critic.actor_rows(self._actor_layers)
         target = target_of(rows)
-        chi = self.critic.represent(self._actor_layers, rows=rows)
-        critic_loss = self.sf_critic_loss(self.critic(data.observations, data.actions, chi), target)
-        library_loss = self._library_critic_loss(data, ent_coef)
-        if library_loss is not None:
-            critic_loss = critic_loss + library_loss
+        library = self._library_fit(data, ent_coef, rows)
+        if library is None:
+            chi = self.critic.represent(self._actor_layers, rows=rows)
+            critic_loss = self.sf_critic_loss(self._pairs_psi(data, chi), target)
+        else:
+            chis, library_targets = library
+            psi = self._pairs_psi(data, chis)  # (k + 1, batch, n_critics, d+1)
+            chi = chis[-1]
+            critic_loss = self.sf_critic_loss(psi[-1], target) + library_td_loss(psi[:-1], library_targets)
         self.critic.optimizer.zero_grad()
         critic_loss.backward()
         self.critic.optimizer.step()

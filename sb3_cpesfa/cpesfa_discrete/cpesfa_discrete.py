@@ -14,7 +14,7 @@ from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.library import ChiLibraryMixin
-from sb3_cpesfa.common.sf_losses import SFLoss, check_sf_loss, min_head, sf_td_loss, soft_sf_target
+from sb3_cpesfa.common.sf_losses import SFLoss, check_sf_loss, min_head, soft_sf_target
 from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin, SoftSFMixin
 from sb3_cpesfa.cpesfa_discrete.policies import CPeSFADiscretePolicy, DiscreteActor, DiscreteSFCritic
 
@@ -181,15 +181,18 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         self.actor.optimizer.step()
         return ent_coef.item(), critic_loss.item(), actor_loss.item()
 
-    def library_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor) -> th.Tensor:
+    def library_targets(
+        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor
+    ) -> th.Tensor:
         """
-        The vector SF loss of library policies, with exact expectations over each policy's own next
-        action distribution π_i(·|s') (as :meth:`sf_target`, with π_i and the head chosen by ψ'ᵀw̄_i).
+        The targets of the vector SF loss of library policies, with exact expectations over each
+        policy's own next action distribution π_i(·|s') (as :meth:`sf_target`, with π_i and the head
+        chosen by ψ'ᵀw̄_i).
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
         :param index: The library positions to fit (k of them).
-        :return: The mean over the k policies of their vector loss.
+        :return: Shape (k, batch, d+1).
         """
         with th.no_grad():
             next_psi = self._selected_target(
@@ -208,14 +211,16 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
                         data.phis, data.dones, self.gamma, expected_psi, expected_log_prob, ent_coef
                     )
                 )
-        psi_all = self.critic.all_actions(data.observations, self._policy_chis(self.critic, index))
+            return th.stack(targets)
+
+    def _pairs_psi(self, data: PhiReplayBufferSamples, chi: th.Tensor | None) -> th.Tensor:
+        if chi is None or chi.dim() == 1:
+            return super()._pairs_psi(data, chi)
+        psi_all = self.critic.all_actions(data.observations, chi)  # (P, batch, n_critics, |A|, d+1)
         actions = data.actions.long().reshape(1, -1, 1, 1, 1)
-        psi = psi_all.gather(
-            3, actions.expand(len(index), -1, psi_all.shape[2], 1, psi_all.shape[4])
-        ).squeeze(3)
-        return sum(
-            (sf_td_loss(psi[j], y) for j, y in enumerate(targets)), th.zeros((), device=self.device)
-        ) / len(targets)
+        return psi_all.gather(3, actions.expand(len(chi), -1, psi_all.shape[2], 1, psi_all.shape[4])).squeeze(
+            3
+        )
 
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
         return self.critic.all_actions(obs, self._policy_chis(self.critic, current=current))

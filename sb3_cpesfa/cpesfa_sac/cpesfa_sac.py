@@ -12,7 +12,7 @@ from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.library import ChiLibraryMixin
-from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, sf_td_loss, soft_sf_target
+from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, soft_sf_target
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
 from sb3_cpesfa.common.utils import frozen
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
@@ -172,16 +172,18 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         self.actor.optimizer.step()
         return ent_coef.item(), critic_loss.item(), actor_loss.item()
 
-    def library_loss(self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor) -> th.Tensor:
+    def library_targets(
+        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor
+    ) -> th.Tensor:
         """
-        The vector SF loss of library policies: ψ(s, a, χ_i) against
+        The targets of the vector SF loss of library policies:
         ``y_i = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π_i(a'_i|s'))]`` with
         ``a'_i ~ π_i(s')`` (policy i's own next action) and the target head chosen by ψ'ᵀw̄_i.
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
         :param index: The library positions to fit (k of them).
-        :return: The mean over the k policies of their vector loss.
+        :return: Shape (k, batch, d+1).
         """
         with th.no_grad():
             drawn = [
@@ -192,14 +194,12 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
             next_psi = self._selected_target(
                 self.critic_target(data.next_observations, next_actions, chi_target), index
             )  # (k, batch, d+1)
-            targets = [
-                soft_sf_target(data.phis, data.dones, self.gamma, next_psi[j], log_prob, ent_coef)
-                for j, (_, log_prob) in enumerate(drawn)
-            ]
-        psi = self.critic(data.observations, data.actions, self._policy_chis(self.critic, index))
-        return sum(
-            (sf_td_loss(psi[j], y) for j, y in enumerate(targets)), th.zeros((), device=self.device)
-        ) / len(targets)
+            return th.stack(
+                [
+                    soft_sf_target(data.phis, data.dones, self.gamma, next_psi[j], log_prob, ent_coef)
+                    for j, (_, log_prob) in enumerate(drawn)
+                ]
+            )
 
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
         return self.critic(obs, actions, self._policy_chis(self.critic, current=current))
