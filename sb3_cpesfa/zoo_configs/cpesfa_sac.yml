@@ -4,6 +4,8 @@
 # batch_size (minibatch), the actor MLP([64, 64]) as net_arch.pi, the CPeSFA network MLP([256, 256])
 # as net_arch.qf, the policy representation dim (repr_dim) and the OPR encoder MLP([32, 32]).
 # Everything else is SB3 SAC's default (buffer_size, tau, learning_starts, train_freq, ent_coef, ...).
+# Except on Reacher: learning_rate 3e-4 and batch_size 256, SB3's SAC defaults, for every continuous
+# algorithm (the paper's 1e-3 and 128 collapse in long runs; docs/benchmarks.md, "The late collapse").
 #
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo cpesfa_sac`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.

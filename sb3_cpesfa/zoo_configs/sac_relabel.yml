@@ -5,6 +5,8 @@
 # The paper lists no hyperparameters for its SAC baseline; these are the values it uses for CPeSFA-SAC
 # (Table 2: gamma, learning_rate, batch_size, actor MLP([64, 64]) as net_arch.pi, critic MLP([256, 256])
 # as net_arch.qf), so the comparison changes only the critic. Everything else is SB3 SAC's default.
+# Except on Reacher: learning_rate 3e-4 and batch_size 256, SB3's SAC defaults, for every continuous
+# algorithm (the paper's 1e-3 and 128 collapse in long runs; docs/benchmarks.md, "The late collapse").
 #
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sac_relabel`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.

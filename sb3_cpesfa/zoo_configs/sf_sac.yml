@@ -5,6 +5,8 @@
 # (gamma, learning_rate, batch_size, actor MLP([64, 64]) as net_arch.pi, SF network MLP([256, 256]) as
 # net_arch.qf); Table 4 (the SF baseline: same critic size, learning rate, batch and gamma) agrees.
 # Everything else is SB3 SAC's default.
+# Except on Reacher: learning_rate 3e-4 and batch_size 256, SB3's SAC defaults, for every continuous
+# algorithm (the paper's 1e-3 and 128 collapse in long runs; docs/benchmarks.md, "The late collapse").
 #
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sf_sac`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
