@@ -108,6 +108,55 @@ def test_vector_target_dotted_with_w_bar_is_sacs_soft_target() -> None:
     th.testing.assert_close(data.rewards[:, 0], data.phis @ w_bar[:2])
 
 
+def test_the_phi_buffer_keeps_the_range_of_phi_seen() -> None:
+    model = tiny_model()
+    model.learn(120)
+    buffer = model.replay_buffer
+    stored = buffer.phis[: buffer.pos, 0]
+    low, high = buffer.phi_range()
+    np.testing.assert_array_equal(low, stored.min(axis=0))
+    np.testing.assert_array_equal(high, stored.max(axis=0))
+    del buffer.phi_low, buffer.phi_high  # a buffer saved before the range was kept
+    np.testing.assert_array_equal(buffer.phi_range()[1], stored.max(axis=0))
+
+
+def test_clip_psi_targets_bounds_an_overshooting_critic_and_nothing_else() -> None:
+    model = tiny_model(clip_psi_targets=True, gamma=0.9)
+    data = sampled_batch(model)
+    low, high = model.replay_buffer.phi_range()
+    alpha = th.tensor(0.2)
+    th.manual_seed(3)
+    inside = model.sf_target(data, alpha)  # the young critic's targets are far inside the range
+    model.clip_psi_targets = False
+    th.manual_seed(3)
+    assert th.equal(inside, model.sf_target(data, alpha))
+    with th.no_grad():  # a critic that overshoots every return: ψ' of +-1000 per component
+        for head in model.critic_target.psi_networks:
+            last = list(head.children())[-1]
+            last.weight.zero_()
+            last.bias.copy_(th.tensor([1000.0, -1000.0, 1000.0]))
+    th.manual_seed(3)
+    raw = model.sf_target(data, alpha)
+    model.clip_psi_targets = True
+    th.manual_seed(3)
+    clipped = model.sf_target(data, alpha)
+    assert raw[:, 0].min() > 10 * high[0] / (1 - 0.9)  # unclipped: far past any return
+    expected_high = th.tensor(np.maximum(high, high / (1 - 0.9)))
+    expected_low = th.tensor(np.minimum(low, low / (1 - 0.9)))
+    th.testing.assert_close(clipped[:, 0], expected_high[0].expand(len(raw)))
+    th.testing.assert_close(clipped[:, 1], th.maximum(raw[:, 1], expected_low[1]))
+    assert th.equal(clipped[:, 2], raw[:, 2])  # the entropy part is left alone
+
+
+def test_clip_psi_targets_trains_and_saves_the_option(tmp_path) -> None:
+    model = tiny_model(clip_psi_targets=True, library_size=2)
+    schedule = TaskScheduleCallback([[1.0, 0.0], [0.0, 1.0]], 150)  # the library's targets clipped too
+    model.learn(schedule.total_timesteps, callback=schedule)
+    assert all(bool(p.isfinite().all()) for p in model.policy.parameters())
+    model.save(tmp_path / "m.zip")
+    assert CPeSFASAC.load(tmp_path / "m.zip").clip_psi_targets
+
+
 def test_q_is_affine_in_w_for_every_head() -> None:
     model = tiny_model(policy_kwargs={**TINY, "n_critics": 3})
     model.learn(100)
@@ -260,6 +309,8 @@ def test_set_task_updates_every_training_env() -> None:
 def test_bad_configuration_errors() -> None:
     with pytest.raises(ValueError, match="sf_loss"):
         tiny_model(sf_loss="l1")
+    with pytest.raises(ValueError, match="clip_psi_targets must be True or False"):
+        tiny_model(clip_psi_targets="yes")
     with pytest.raises(ValueError, match="n_steps"):
         tiny_model(n_steps=3)
     with pytest.raises(ValueError, match="feature_dim"):

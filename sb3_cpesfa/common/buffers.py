@@ -59,6 +59,8 @@ class PhiReplayBuffer(ReplayBuffer):
             raise ValueError(f"feature_dim must be a positive int, got {feature_dim!r}.")
         self.feature_dim = feature_dim
         self.phis = np.zeros((self.buffer_size, self.n_envs, feature_dim), dtype=np.float32)
+        self.phi_low = np.full(feature_dim, np.inf, dtype=np.float32)
+        self.phi_high = np.full(feature_dim, -np.inf, dtype=np.float32)
         self.task = np.zeros(feature_dim, dtype=np.float32)
         if task is not None:
             self.set_task(task)
@@ -90,7 +92,24 @@ class PhiReplayBuffer(ReplayBuffer):
         if phi.shape != (self.n_envs, self.feature_dim):
             raise ValueError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
         self.phis[self.pos] = phi  # written before super().add() advances self.pos
+        low, high = self.phi_range()
+        np.minimum(low, phi.min(axis=0), out=low)
+        np.maximum(high, phi.max(axis=0), out=high)
         super().add(obs, next_obs, action, reward, done, infos)
+
+    def phi_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """
+        The smallest and the largest value of each φ component added so far (``inf`` and ``-inf``
+        before the first transition); overwritten transitions still count.
+
+        :return: ``(low, high)``, each of shape (feature_dim,), updated in place by :meth:`add`.
+        """
+        if not hasattr(self, "phi_low"):  # a buffer saved before the range was kept: from what it holds
+            filled = self.phis[: self.buffer_size if self.full else self.pos].reshape(-1, self.feature_dim)
+            empty = len(filled) == 0
+            self.phi_low = np.full(self.feature_dim, np.inf, np.float32) if empty else filled.min(axis=0)
+            self.phi_high = np.full(self.feature_dim, -np.inf, np.float32) if empty else filled.max(axis=0)
+        return self.phi_low, self.phi_high
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> PhiReplayBufferSamples:  # type: ignore[override]
         if self.n_envs == 1:

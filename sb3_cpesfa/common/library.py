@@ -24,6 +24,7 @@ from torch import nn
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.sf_losses import library_td_loss
+from sb3_cpesfa.common.utils import check_flag
 
 __all__ = ["ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "module_arrays"]
 
@@ -125,11 +126,9 @@ class PolicyLibraryMixin:
         ):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
                 raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-        if not isinstance(library_training, (bool, np.bool_)):
-            raise ValueError(f"library_training must be True or False, got {library_training!r}.")
         self.library_size = int(library_size)
         self.library_snapshot_freq = int(library_snapshot_freq)
-        self.library_training = bool(library_training)
+        self.library_training = check_flag("library_training", library_training)
         self.library_batch = int(library_batch)
         self.gpi_collect_steps = int(gpi_collect_steps)
         self._library_records = []

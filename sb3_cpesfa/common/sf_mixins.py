@@ -141,7 +141,8 @@ class SoftSFMixin(SFOffPolicyMixin):
     The soft successor-feature critic shared by CPeSFA-SAC and CPeSFA-Discrete (docs/algorithm.md):
     ψ ∈ R^(d+1) whose last component is the discounted entropy bonus, so the soft Q-value is ψᵀw̄ with
     w̄ = [w, 1] (cached as ``_task_bar``); SAC's entropy-coefficient step; the loss selected by
-    ``sf_loss``; the training loop around :meth:`_gradient_step`. The host is an SB3 ``SAC``.
+    ``sf_loss``; the targets clipped with ``clip_psi_targets``; the training loop around
+    :meth:`_gradient_step`. The host is an SB3 ``SAC``.
 
     The critic and entropy-coefficient losses are checked before their backward pass, the actor loss
     right after its gradient step (:func:`~sb3_cpesfa.common.safety.check_finite`): a NaN or infinity
@@ -150,6 +151,10 @@ class SoftSFMixin(SFOffPolicyMixin):
     """
 
     sf_loss: SFLoss
+    #: Clip ψ's TD targets to the range of discounted sums of the φ seen (see :meth:`_clip_psi_target`);
+    #: the class default serves models saved before the option existed.
+    clip_psi_targets: bool = False
+    gamma: float
     device: th.device
     tau: float
     target_update_interval: int
@@ -221,6 +226,29 @@ class SoftSFMixin(SFOffPolicyMixin):
         ent_coef_loss.backward()
         self.ent_coef_optimizer.step()
         return ent_coef
+
+    def _clip_psi_target(self, target: th.Tensor) -> th.Tensor:
+        """
+        With ``clip_psi_targets``, the TD target's φ part clipped to what a discounted sum of the φ
+        seen so far can reach: component i to ``[min(m_i, m_i / (1 - γ)), max(M_i, M_i / (1 - γ))]``,
+        m_i and M_i the smallest and largest φ_i in the replay buffer (a sum that ends after one step
+        is φ itself). The entropy part is left as it is. Without the option, or before any
+        transition, the target unchanged.
+
+        :param target: y, shape (..., d+1).
+        :return: The clipped y.
+        """
+        if not self.clip_psi_targets:
+            return target
+        low, high = self.replay_buffer.phi_range()
+        if not np.isfinite(low).all():
+            return target
+        scale = 1.0 / (1.0 - self.gamma)
+        bounds = th.as_tensor(
+            np.stack([np.minimum(low, low * scale), np.maximum(high, high * scale)]), device=target.device
+        ).to(target.dtype)
+        phi_part = th.clamp(target[..., :-1], bounds[0], bounds[1])
+        return th.cat([phi_part, target[..., -1:]], dim=-1)
 
     def sf_critic_loss(self, psi: th.Tensor, target: th.Tensor) -> th.Tensor:
         """

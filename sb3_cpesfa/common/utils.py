@@ -5,7 +5,20 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
+import numpy as np
 import torch as th
+
+
+def check_flag(name: str, value: object) -> bool:
+    """
+    :param name: The option's name, for the message.
+    :param value: Its value.
+    :return: The value as a ``bool``.
+    :raises ValueError: if it is not ``True`` or ``False`` (a NumPy bool counts).
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}.")
+    return bool(value)
 
 
 def polyak_update(params: Sequence[th.Tensor], target_params: Sequence[th.Tensor], tau: float) -> None:

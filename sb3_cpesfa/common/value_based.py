@@ -17,6 +17,7 @@ from torch import nn
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin
 from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
+from sb3_cpesfa.common.utils import check_flag
 
 #: Paper Tables 3 and 4: the ψ network is MLP([256, 256]).
 DEFAULT_PSI_ARCH: list[int] = [256, 256]
@@ -212,9 +213,7 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        if not isinstance(exploration_restart, (bool, np.bool_)):
-            raise ValueError(f"exploration_restart must be True or False, got {exploration_restart!r}.")
-        self.exploration_restart = bool(exploration_restart)
+        self.exploration_restart = check_flag("exploration_restart", exploration_restart)
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]

@@ -14,7 +14,7 @@ from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.library import ChiLibraryMixin
 from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, soft_sf_target
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
-from sb3_cpesfa.common.utils import frozen
+from sb3_cpesfa.common.utils import check_flag, frozen
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss"]
@@ -40,6 +40,9 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         transferred best in ``benchmarks/transfer.py`` (docs/benchmarks.md).
     :param actor_chi_grad: Let the actor loss's gradient flow through χπ into the actor's parameters
         (off by default: the actor sees its own representation as a constant).
+    :param clip_psi_targets: Clip the φ part of every TD target of ψ (the current actor's and the
+        library's) to what a discounted sum of the φ seen so far can reach, so that no value is learned
+        beyond what any return reaches (see docs/algorithm.md).
     :param library_size: Most actor snapshots the policy library keeps (0: none); see
         :class:`~sb3_cpesfa.common.library.PolicyLibraryMixin` for snapshots, eviction and GPI.
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: only at the
@@ -70,6 +73,7 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         task: object | None = None,
         sf_loss: SFLoss = "both",
         actor_chi_grad: bool = False,
+        clip_psi_targets: bool = False,
         library_size: int = 16,
         library_snapshot_freq: int = 0,
         library_training: bool = True,
@@ -91,6 +95,7 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         )
         self.sf_loss = sf_loss
         self.actor_chi_grad = actor_chi_grad
+        self.clip_psi_targets = check_flag("clip_psi_targets", clip_psi_targets)
         self._init_library(
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
         )
@@ -126,7 +131,8 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
                 data.next_observations, next_actions, chi_target
             )  # (batch, n_critics, d+1)
             next_psi = min_head(next_psi, self._task_bar)  # (batch, d+1)
-            return soft_sf_target(data.phis, data.dones, self.gamma, next_psi, next_log_prob, ent_coef)
+            target = soft_sf_target(data.phis, data.dones, self.gamma, next_psi, next_log_prob, ent_coef)
+            return self._clip_psi_target(target)
 
     def _policy_samples(
         self, data: PhiReplayBufferSamples
@@ -194,12 +200,13 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
             next_psi = self._selected_target(
                 self.critic_target(data.next_observations, next_actions, chi_target), index
             )  # (k, batch, d+1)
-            return th.stack(
+            targets = th.stack(
                 [
                     soft_sf_target(data.phis, data.dones, self.gamma, next_psi[j], log_prob, ent_coef)
                     for j, (_, log_prob) in enumerate(drawn)
                 ]
             )
+            return self._clip_psi_target(targets)
 
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
         return self.critic(obs, actions, self._policy_chis(self.critic, current=current))
