@@ -121,7 +121,8 @@ def test_the_phi_buffer_keeps_the_range_of_phi_seen() -> None:
 
 
 def test_clip_psi_targets_bounds_an_overshooting_critic_and_nothing_else() -> None:
-    model = tiny_model(clip_psi_targets=True, gamma=0.9)
+    assert tiny_model().clip_psi_targets  # the late-collapse fix is on by default
+    model = tiny_model(gamma=0.9)
     data = sampled_batch(model)
     low, high = model.replay_buffer.phi_range()
     alpha = th.tensor(0.2)
@@ -149,12 +150,14 @@ def test_clip_psi_targets_bounds_an_overshooting_critic_and_nothing_else() -> No
 
 
 def test_clip_psi_targets_trains_and_saves_the_option(tmp_path) -> None:
-    model = tiny_model(clip_psi_targets=True, library_size=2)
+    model = tiny_model(library_size=2)
     schedule = TaskScheduleCallback([[1.0, 0.0], [0.0, 1.0]], 150)  # the library's targets clipped too
     model.learn(schedule.total_timesteps, callback=schedule)
     assert all(bool(p.isfinite().all()) for p in model.policy.parameters())
     model.save(tmp_path / "m.zip")
     assert CPeSFASAC.load(tmp_path / "m.zip").clip_psi_targets
+    tiny_model(clip_psi_targets=False).save(tmp_path / "off.zip")
+    assert not CPeSFASAC.load(tmp_path / "off.zip").clip_psi_targets
 
 
 def test_q_is_affine_in_w_for_every_head() -> None:

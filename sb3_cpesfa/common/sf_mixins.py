@@ -152,7 +152,7 @@ class SoftSFMixin(SFOffPolicyMixin):
 
     sf_loss: SFLoss
     #: Clip ψ's TD targets to the range of discounted sums of the φ seen (see :meth:`_clip_psi_target`);
-    #: the class default serves models saved before the option existed.
+    #: an option of CPeSFA-SAC (on there by default), off for a host that does not set it.
     clip_psi_targets: bool = False
     gamma: float
     device: th.device

@@ -42,7 +42,9 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         (off by default: the actor sees its own representation as a constant).
     :param clip_psi_targets: Clip the φ part of every TD target of ψ (the current actor's and the
         library's) to what a discounted sum of the φ seen so far can reach, so that no value is learned
-        beyond what any return reaches (see docs/algorithm.md).
+        beyond what any return reaches (docs/algorithm.md). On by default: in 30000-step Reacher runs
+        (5 seeds each) no evaluation after 4000 steps fell below 0.85 of the bound in 9 of 10 runs of
+        cpesfa_sac and sf_sac with it, against 5 of 10 without (docs/benchmarks.md).
     :param library_size: Most actor snapshots the policy library keeps (0: none); see
         :class:`~sb3_cpesfa.common.library.PolicyLibraryMixin` for snapshots, eviction and GPI.
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: only at the
@@ -73,7 +75,7 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         task: object | None = None,
         sf_loss: SFLoss = "both",
         actor_chi_grad: bool = False,
-        clip_psi_targets: bool = False,
+        clip_psi_targets: bool = True,
         library_size: int = 16,
         library_snapshot_freq: int = 0,
         library_training: bool = True,
