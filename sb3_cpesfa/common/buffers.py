@@ -61,6 +61,7 @@ class PhiReplayBuffer(ReplayBuffer):
         self.phis = np.zeros((self.buffer_size, self.n_envs, feature_dim), dtype=np.float32)
         self.phi_low = np.full(feature_dim, np.inf, dtype=np.float32)
         self.phi_high = np.full(feature_dim, -np.inf, dtype=np.float32)
+        self.phi_range_version = 0
         self.task = np.zeros(feature_dim, dtype=np.float32)
         if task is not None:
             self.set_task(task)
@@ -93,8 +94,11 @@ class PhiReplayBuffer(ReplayBuffer):
             raise ValueError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
         self.phis[self.pos] = phi  # written before super().add() advances self.pos
         low, high = self.phi_range()
-        np.minimum(low, phi.min(axis=0), out=low)
-        np.maximum(high, phi.max(axis=0), out=high)
+        phi_low, phi_high = phi.min(axis=0), phi.max(axis=0)
+        if (phi_low < low).any() or (phi_high > high).any():
+            np.minimum(low, phi_low, out=low)
+            np.maximum(high, phi_high, out=high)
+            self.phi_range_version = getattr(self, "phi_range_version", 0) + 1
         super().add(obs, next_obs, action, reward, done, infos)
 
     def phi_range(self) -> tuple[np.ndarray, np.ndarray]:
@@ -102,7 +106,8 @@ class PhiReplayBuffer(ReplayBuffer):
         The smallest and the largest value of each φ component added so far (``inf`` and ``-inf``
         before the first transition); overwritten transitions still count.
 
-        :return: ``(low, high)``, each of shape (feature_dim,), updated in place by :meth:`add`.
+        :return: ``(low, high)``, each of shape (feature_dim,), updated in place by :meth:`add`, which
+            counts the changes in ``phi_range_version``.
         """
         if not hasattr(self, "phi_low"):  # a buffer saved before the range was kept: from what it holds
             filled = self.phis[: self.buffer_size if self.full else self.pos].reshape(-1, self.feature_dim)

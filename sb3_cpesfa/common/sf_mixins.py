@@ -200,6 +200,7 @@ class SoftSFMixin(SFOffPolicyMixin):
             "_critic_params",
             "_critic_target_params",
             "_critic_trained_params",
+            "_psi_target_bounds",
         ]
 
     def _q_weights(self, w: object | None) -> np.ndarray:
@@ -240,13 +241,24 @@ class SoftSFMixin(SFOffPolicyMixin):
         """
         if not self.clip_psi_targets:
             return target
-        low, high = self.replay_buffer.phi_range()
-        if not np.isfinite(low).all():
-            return target
-        scale = 1.0 / (1.0 - self.gamma)
-        bounds = th.as_tensor(
-            np.stack([np.minimum(low, low * scale), np.maximum(high, high * scale)]), device=target.device
-        ).to(target.dtype)
+        buffer = self.replay_buffer
+        key = (
+            buffer,  # held, not its id: a replaced buffer never matches
+            getattr(buffer, "phi_range_version", None),
+            self.gamma,
+            target.device,
+            target.dtype,
+        )
+        cached = getattr(self, "_psi_target_bounds", None)
+        if cached is None or cached[0] != key:  # the range changes rarely once the data has spread
+            low, high = buffer.phi_range()
+            if not np.isfinite(low).all():
+                return target
+            scale = 1.0 / (1.0 - self.gamma)
+            limits = np.stack([np.minimum(low, low * scale), np.maximum(high, high * scale)])
+            cached = (key, th.as_tensor(limits, device=target.device, dtype=target.dtype))
+            self._psi_target_bounds = cached
+        bounds = cached[1]
         phi_part = th.clamp(target[..., :-1], bounds[0], bounds[1])
         return th.cat([phi_part, target[..., -1:]], dim=-1)
 
