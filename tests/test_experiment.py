@@ -79,7 +79,8 @@ def test_prepare_builds_each_algorithm_and_writes_nothing(algo: str, tmp_path: P
     exp = prepare(TrainOptions(algo=algo, tasks="1-2", seed=0, log_folder=logs, hyperparams=TINY))
     model = exp.model
     assert isinstance(model, get_algo(algo).algo_class)
-    assert model.gamma == 0.95 and model.learning_rate == 0.001 and model.batch_size == 128  # Table 2
+    # Table 2's gamma; SB3's lr and batch on Reacher (the paper's collapse in long runs)
+    assert model.gamma == 0.95 and model.learning_rate == 3e-4 and model.batch_size == 256
     if algo in ("cpesfa_sac", "sf_sac"):
         assert isinstance(model, CPeSFASAC)
         assert model.policy.repr_dim == (0 if algo == "sf_sac" else 16)
@@ -243,16 +244,17 @@ def test_deep_merge_merges_mappings_and_replaces_the_rest() -> None:
 
 
 def test_zoo_configs_hold_the_papers_table_2() -> None:
+    """Table 2, but Reacher's learning rate and batch: SB3's SAC defaults there (the paper's collapse)."""
     folder = default_config_dir()
     assert folder is not None
-    expected = {"cpesfa/Reacher-v0": (0.95, 16), "cpesfa/PointMaze-v0": (0.99, 32)}
+    expected = {"cpesfa/Reacher-v0": (0.95, 16, 3e-4, 256), "cpesfa/PointMaze-v0": (0.99, 32, 0.001, 128)}
     for algo in CONTINUOUS_ALGOS:
         data = read_config_file(folder / f"{algo}.yml")
         assert set(data) == set(expected)
-        for env_id, (gamma, repr_dim) in expected.items():
+        for env_id, (gamma, repr_dim, lr, batch) in expected.items():
             config = resolve_config(get_algo(algo), env_id).hyperparams
             assert (
-                config["gamma"] == gamma and config["learning_rate"] == 0.001 and config["batch_size"] == 128
+                config["gamma"] == gamma and config["learning_rate"] == lr and config["batch_size"] == batch
             )
             assert config["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "qf": [256, 256]}
             # rl-zoo3's format: n_timesteps and policy, no run settings (rl_zoo3 would pass them on)
