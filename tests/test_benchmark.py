@@ -168,3 +168,27 @@ def test_hyphenated_algorithm_names_are_the_rl_zoo_names(tmp_path: Path) -> None
         BenchmarkOptions(env="reacher", algos=["sac-relabel"], seeds=1, tasks="1", log_folder=tmp_path)
     )
     assert [job.run_folder.parent.name for job in plan.jobs] == ["sac_relabel"]
+
+
+def test_ctrl_c_starts_no_queued_job(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An interrupt while jobs run lets the running ones end (they save a checkpoint on the same
+    signal) but starts none of those still queued."""
+    import sb3_cpesfa.experiment.benchmark as benchmark
+
+    started: list[str] = []
+
+    def fake_run_job(job: object, log_file: str) -> tuple[int, float]:
+        started.append(log_file)
+        return 130, 0.0
+
+    def interrupt(result: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(benchmark, "run_job", fake_run_job)
+    jobs = [
+        benchmark.BenchmarkJob("sac", seed, tmp_path / f"run_{seed}", "new", None, tmp_path / f"{seed}.log")  # type: ignore[arg-type]
+        for seed in range(5)
+    ]
+    with pytest.raises(KeyboardInterrupt):
+        benchmark._run_local(jobs, 1, interrupt)
+    assert 1 <= len(started) <= 2  # the first, and the next if the worker took it before the interrupt
