@@ -98,7 +98,7 @@ class PhiReplayBuffer(ReplayBuffer):
         if (phi_low < low).any() or (phi_high > high).any():
             np.minimum(low, phi_low, out=low)
             np.maximum(high, phi_high, out=high)
-            self.phi_range_version = getattr(self, "phi_range_version", 0) + 1
+            self.phi_range_version += 1
         super().add(obs, next_obs, action, reward, done, infos)
 
     def phi_range(self) -> tuple[np.ndarray, np.ndarray]:
@@ -114,6 +114,7 @@ class PhiReplayBuffer(ReplayBuffer):
             empty = len(filled) == 0
             self.phi_low = np.full(self.feature_dim, np.inf, np.float32) if empty else filled.min(axis=0)
             self.phi_high = np.full(self.feature_dim, -np.inf, np.float32) if empty else filled.max(axis=0)
+            self.phi_range_version = 0
         return self.phi_low, self.phi_high
 
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> PhiReplayBufferSamples:  # type: ignore[override]

@@ -242,16 +242,10 @@ class SoftSFMixin(SFOffPolicyMixin):
         if not self.clip_psi_targets:
             return target
         buffer = self.replay_buffer
-        key = (
-            buffer,  # held, not its id: a replaced buffer never matches
-            getattr(buffer, "phi_range_version", None),
-            self.gamma,
-            target.device,
-            target.dtype,
-        )
-        cached = getattr(self, "_psi_target_bounds", None)
+        low, high = buffer.phi_range()
+        key = (buffer, buffer.phi_range_version, self.gamma, target.device, target.dtype)  # the buffer held,
+        cached = getattr(self, "_psi_target_bounds", None)  # not its id: a replaced one never matches
         if cached is None or cached[0] != key:  # the range changes rarely once the data has spread
-            low, high = buffer.phi_range()
             if not np.isfinite(low).all():
                 return target
             scale = 1.0 / (1.0 - self.gamma)

@@ -305,20 +305,19 @@ def _run_local(
     jobs: list[BenchmarkJob], workers: int, report: Callable[[JobResult], None]
 ) -> list[JobResult]:
     results = []
-    pool = ThreadPoolExecutor(max_workers=workers)
-    try:
+    with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(run_job, job.train, os.fspath(job.log_file)): job for job in jobs}
-        for future in as_completed(futures):
-            job = futures[future]
-            result = _result(job, *future.result())
-            report(result)
-            results.append(result)
-    except BaseException:
-        # Ctrl-C: start no queued job; the running ones got the signal too (one process group) and
-        # save a checkpoint, so a rerun resumes every job.
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
+        try:
+            for future in as_completed(futures):
+                job = futures[future]
+                result = _result(job, *future.result())
+                report(result)
+                results.append(result)
+        except BaseException:
+            # Ctrl-C: start no queued job; the running ones got the signal too (one process group)
+            # and save a checkpoint, so a rerun resumes every job.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     return results
 
 

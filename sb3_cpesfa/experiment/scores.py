@@ -26,6 +26,19 @@ IQM_TRIM = 0.25
 DECIMALS = 3
 
 
+def _task_scores(
+    eval_steps: np.ndarray, scores: np.ndarray, eval_tasks: np.ndarray, position: int
+) -> np.ndarray:
+    """
+    :return: The scores of the evaluations of the task at ``position``, in the order of their steps.
+    :raises ValueError: if the task has no evaluation.
+    """
+    index = np.flatnonzero(eval_tasks == position)
+    if len(index) == 0:
+        raise ValueError(f"task {position + 1} of the schedule has no evaluation")
+    return scores[index[np.argsort(eval_steps[index], kind="stable")]]
+
+
 def end_scores(
     eval_steps: np.ndarray, scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int
 ) -> np.ndarray:
@@ -39,13 +52,7 @@ def end_scores(
     :return: One score per schedule position.
     :raises ValueError: if a task has no evaluation.
     """
-    out = np.empty(n_tasks)
-    for position in range(n_tasks):
-        index = np.flatnonzero(eval_tasks == position)
-        if len(index) == 0:
-            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
-        out[position] = scores[index[np.argmax(eval_steps[index])]]
-    return out
+    return np.array([_task_scores(eval_steps, scores, eval_tasks, p)[-1] for p in range(n_tasks)])
 
 
 def auc_scores(scores: np.ndarray, eval_tasks: np.ndarray, n_tasks: int) -> np.ndarray:
@@ -85,10 +92,7 @@ def dip_scores(
     """
     out = np.empty(n_tasks)
     for position in range(n_tasks):
-        index = np.flatnonzero(eval_tasks == position)
-        if len(index) == 0:
-            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
-        ordered = scores[index[np.argsort(eval_steps[index], kind="stable")]]
+        ordered = _task_scores(eval_steps, scores, eval_tasks, position)
         out[position] = max(0.0, float(ordered[0] - ordered.min()))
     return out
 
@@ -123,10 +127,7 @@ def jumpstart_scores(
         if window.any():
             values.append(float(scores[window].mean()))
             continue
-        index = np.flatnonzero(mine)
-        if len(index) == 0:
-            raise ValueError(f"task {position + 1} of the schedule has no evaluation")
-        values.append(float(scores[index[np.argmin(eval_steps[index])]]))
+        values.append(float(_task_scores(eval_steps, scores, eval_tasks, position)[0]))
         fallback = True
     return np.array(values, dtype=np.float64), fallback
 
