@@ -14,7 +14,10 @@ policy library: cpesfa-sac, cpesfa-discrete, sf-sac-gpi), from the final model a
   with its actor and by GPI (zero-shot transfer).
 
 Scores are return / the env's upper bound. Every episode is deterministic, the first of each task
-seeded (``--seed``), as in ``cpesfa eval``. Prints a table (mean over runs, 95% bootstrap CI) and
+seeded (``--seed``), as in ``cpesfa eval``. A run of an algorithm without a policy library (sfdqn, whose
+``predict`` is already GPI over its per-task ψ, or sf-sac, pesfa) gets the measurements of its own
+``predict`` only: the final model on every task and the jumpstart, recorded as the actor's (``"gpi"``
+entries are ``null``). Prints a table (mean over runs, 95% bootstrap CI) and
 writes everything as JSON::
 
     python benchmarks/library_eval.py bench/library/cpesfa-sac/* --json docs/results/library/cpesfa-sac.json
@@ -85,6 +88,15 @@ def _library_errors(path: Path, env_id: str, n_episodes: int, seed: int) -> list
     return out
 
 
+def _has_library(path: Path) -> bool:
+    """Whether the model can act by GPI over a policy library (``cpesfa eval --gpi`` accepts it)."""
+    spec = algo_of_saved_model(read_saved_model(path))
+    if not callable(getattr(spec.algo_class, "gpi_predict", None)):
+        return False
+    model: Any = spec.algo_class.load(path, device="cpu")
+    return bool(getattr(model, "keeps_library", False)) and len(model.policy_library) > 0
+
+
 def evaluate_run(folder: Path, n_episodes: int, seed: int) -> dict[str, Any]:
     """All measurements of one run folder (see the module docstring)."""
     args_file = find_args_file(next(folder.glob("*.zip")))
@@ -98,10 +110,12 @@ def evaluate_run(folder: Path, n_episodes: int, seed: int) -> dict[str, Any]:
     env = resolve_env(run.env_id).make()
     bounds = [upper_bound(env, np.asarray(w)) for w in weights]
     env.close()
+    has_library = _has_library(final)
     jump_actor, jump_gpi = [], []
     for k in range(n_tasks - 1):
         jump_actor.append(_scores(task_models[k], n_episodes, seed, gpi=False, w=weights[k + 1])[0])
-        jump_gpi.append(_scores(task_models[k], n_episodes, seed, gpi=True, w=weights[k + 1])[0])
+        if has_library:
+            jump_gpi.append(_scores(task_models[k], n_episodes, seed, gpi=True, w=weights[k + 1])[0])
     return {
         "folder": os.path.relpath(folder),
         "algo": run.algo,
@@ -109,17 +123,19 @@ def evaluate_run(folder: Path, n_episodes: int, seed: int) -> dict[str, Any]:
         "tasks": list(run.task_ids),
         "upper_bounds": bounds,
         "final_actor": _scores(final, n_episodes, seed, gpi=False),
-        "final_gpi": _scores(final, n_episodes, seed, gpi=True),
-        "library": _library_errors(final, run.env_id, n_episodes, seed),
+        "final_gpi": _scores(final, n_episodes, seed, gpi=True) if has_library else None,
+        "library": _library_errors(final, run.env_id, n_episodes, seed) if has_library else [],
         "own_critic_error": [
             _own_critic_error(task_models[k], weights[k], n_episodes, seed) for k in range(n_tasks)
         ],
         "jumpstart_actor": jump_actor,
-        "jumpstart_gpi": jump_gpi,
+        "jumpstart_gpi": jump_gpi if has_library else None,
     }
 
 
 def _line(name: str, matrix: list[list[float]]) -> str:
+    if not matrix or any(row is None or not row for row in matrix):
+        return f"  {name:<34}     n/a"
     stat = summarise(np.asarray(matrix))
     ci = "" if stat.ci is None else f" [{stat.ci[0]:.3f}, {stat.ci[1]:.3f}]"
     lowest = float(np.min(np.asarray(matrix).mean(axis=0)))

@@ -550,8 +550,17 @@ def benchmark(
             )
             progress.advance(bar)
 
-        with _user_errors():
-            results = run_benchmark(plan, report, command)
+        try:
+            with _user_errors():
+                results = run_benchmark(plan, report, command)
+        except KeyboardInterrupt:
+            progress.stop()
+            err_console.print(
+                "Interrupted: each running job saved a checkpoint and no queued job was started. "
+                "Rerun the same command to resume: " + shlex.join(command),
+                highlight=False,
+            )
+            raise typer.Exit(EXIT_INTERRUPTED) from None
     table = Table(title=f"Benchmark on {plan.env_id}")
     for column in ("algo", "seed", "outcome", "wall time (s)", "run folder / log"):
         table.add_column(column, overflow="fold")

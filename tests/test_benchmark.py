@@ -192,3 +192,21 @@ def test_ctrl_c_starts_no_queued_job(tmp_path: Path, monkeypatch: pytest.MonkeyP
     with pytest.raises(KeyboardInterrupt):
         benchmark._run_local(jobs, 1, interrupt)
     assert 1 <= len(started) <= 2  # the first, and the next if the worker took it before the interrupt
+
+
+def test_ctrl_c_on_the_benchmark_exits_130_with_the_command_to_resume(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Ctrl-C while the jobs run: one line saying what was kept and the command that resumes, exit 130
+    (as ``cpesfa train``), not a traceback or click's ``Aborted!``."""
+    import sb3_cpesfa.experiment.benchmark as benchmark
+
+    def interrupted(*args: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(benchmark, "run_benchmark", interrupted)
+    result = invoke("benchmark", "--env", "reacher", "--algos", "sac", "--seeds", "1", "-f", tmp_path / "b")
+    assert result.exit_code == 130, result.output
+    assert "Interrupted: each running job saved a checkpoint" in result.output
+    assert "Rerun the same command to resume: cpesfa benchmark --env reacher --algos sac" in result.output
+    assert "Traceback" not in result.output and "Aborted" not in result.output
