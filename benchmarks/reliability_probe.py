@@ -26,6 +26,7 @@ Prints each case that was not handled, and the counts per group.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import random
@@ -333,9 +334,21 @@ def interruption_cases(work: Path, rng: random.Random, repeats: int) -> Iterator
 def checkpoint_cases(work: Path) -> Iterator[Case]:
     """Corrupt, truncated and incomplete checkpoints, and leftovers, on --resume."""
     source = work / "ckpt_source"
-    result = _cpesfa("train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3",
-                     "--run-folder", source, cwd=work)  # fmt: skip
-    assert result.returncode == 0, result.stderr
+    # A finished run keeps only its last checkpoint; an interrupted one keeps the last K. The source is
+    # a run stopped after its last step: finished with that pruning off, then its final model removed.
+    if str(TESTS) not in sys.path:
+        sys.path.insert(0, str(TESTS))  # the probe's envs
+    run_module = importlib.import_module("sb3_cpesfa.experiment.run")
+    prune = run_module.prune_checkpoints
+    run_module.prune_checkpoints = lambda folder, keep: None
+    try:
+        status, stderr, exception = _invoke(
+            ["train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3",
+             "--run-folder", os.fspath(source), "--no-progress"]
+        )  # fmt: skip
+    finally:
+        run_module.prune_checkpoints = prune
+    assert status == 0 and exception is None, stderr
     (source / "ReliableLine-v0.zip").unlink()
 
     def truncate(path: Path) -> None:
