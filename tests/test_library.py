@@ -246,6 +246,17 @@ def test_gpi_predict_batch_and_single_observation() -> None:
     assert np.all(np.abs(batch) <= 1.0)  # in the env's units, inside its bounds
 
 
+def test_building_the_library_actors_draws_no_random_numbers() -> None:
+    """The library's actor copies are built (weights initialised, then overwritten) outside the
+    global RNG's stream: the first library-training step of a task draws what it would draw anyway."""
+    model = trained()
+    model._library_cache.clear()
+    state = th.random.get_rng_state()
+    actors = model._library_actors()
+    assert len(actors) == len(model.policy_library) > 0
+    assert th.equal(th.random.get_rng_state(), state)
+
+
 def test_gpi_collection_acts_by_gpi_for_the_first_steps_of_a_task(monkeypatch: pytest.MonkeyPatch) -> None:
     model = tiny(gpi_collect_steps=15)
     calls: list[int] = []

@@ -253,11 +253,15 @@ class PolicyLibraryMixin:
         cached = self._library_cache.get(cache_key)
         if cached is None:
             cached = []
-            for tensors in self._library_tensors("actor"):
-                actor = self.policy.make_actor()  # the policy's actor class with its arguments
-                actor.load_state_dict(tensors)
-                actor.requires_grad_(False)
-                cached.append(actor)
+            # Building an actor initialises its weights (overwritten at once) from the global RNG; keep
+            # that out of the training's random stream, so that the library changes no other draw.
+            cuda = [self.device.index or 0] if self.device.type == "cuda" else []
+            with th.random.fork_rng(devices=cuda):
+                for tensors in self._library_tensors("actor"):
+                    actor = self.policy.make_actor()  # the policy's actor class with its arguments
+                    actor.load_state_dict(tensors)
+                    actor.requires_grad_(False)
+                    cached.append(actor)
             self._library_cache[cache_key] = cached
         return cached
 
