@@ -153,9 +153,10 @@ def main() -> None:
     runs = [evaluate_run(folder, args.n_episodes, args.seed) for folder in args.folders]
     errors = [[entry["error"] for entry in run["library"]] for run in runs]
     print(f"{runs[0]['algo']} on {runs[0]['env']}, tasks {runs[0]['tasks']}:")
-    print(_line("final model, current actor", [run["final_actor"] for run in runs]))
+    acting = "current actor" if runs[0]["final_gpi"] is not None else "its predict"  # SF-DQN's is GPI
+    print(_line(f"final model, {acting}", [run["final_actor"] for run in runs]))
     print(_line("final model, GPI", [run["final_gpi"] for run in runs]))
-    print(_line("jumpstart, actor of task k on k+1", [run["jumpstart_actor"] for run in runs]))
+    print(_line(f"jumpstart, {acting} of task k on k+1", [run["jumpstart_actor"] for run in runs]))
     print(_line("jumpstart, GPI after task k on k+1", [run["jumpstart_gpi"] for run in runs]))
     print(_line("|psi(s0,a0,chi_i)^T w_i - G_i| final", errors))
     print(_line("|Q(s0,a0) - G| own critic at task end", [run["own_critic_error"] for run in runs]))
