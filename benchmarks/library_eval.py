@@ -9,7 +9,9 @@ policy library: cpesfa-sac, cpesfa-discrete, sf-sac-gpi), from the final model a
 * **policy-level generalisation**: for each library policy i (trained for w_i), the final critic's
   ``ψ(s0, a0, χ_i)ᵀ[w_i, 1]`` against the discounted return that policy i measures on w_i, and, beside
   it, the same error of each task-end model's own critic for its own actor (what the critic knew when
-  the actor was current);
+  the actor was current). A soft critic values the *stochastic* policy with its entropy bonus, so also
+  the plain part ``ψ(s0, a0, χ_i)[:d]ᵀw_i`` (the entropy part left out) against the discounted return
+  of episodes that sample their actions from policy i (``plain_error``);
 * **jumpstart**: the score on task k+1 of the model at the end of task k, before any training on k+1,
   with its actor and by GPI (zero-shot transfer).
 
@@ -55,33 +57,60 @@ def _own_critic_error(path: Path, w: list[float], n_episodes: int, seed: int) ->
     return abs(float(task.estimation_error))
 
 
+def _library_episodes(
+    model: Any, env: Any, index: int, w: np.ndarray, n_episodes: int, seed: int, deterministic: bool
+) -> tuple[float, float, float]:
+    """
+    Episodes of library policy ``index`` on w: the mean over episodes of the final critic's soft value
+    ``ψ(s0, a0, χ_i)ᵀ[w, 1]`` and of its plain part ``ψ[:d]ᵀw`` (min over heads, at the first action
+    taken), and the mean measured discounted return.
+    """
+    gamma = float(model.gamma)
+    soft, plain, returns = [], [], []
+    for episode in range(n_episodes):
+        obs, _ = env.reset(seed=seed if episode == 0 else None)
+        discounted, discount, done, step = 0.0, 1.0, False, 0
+        while not done:
+            action, _ = model.library_predict(obs, index, deterministic=deterministic)
+            if step == 0:
+                soft.append(float(model.library_q_values(obs[None], action[None], w=w)[0, index]))
+                psi = model.library_psi(obs[None], action[None])[0, index]  # (heads, d+1)
+                plain.append(float((psi[:, :-1] @ w).min()))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            discounted += discount * float(reward)
+            discount *= gamma
+            done, step = terminated or truncated, step + 1
+        returns.append(discounted)
+    return float(np.mean(soft)), float(np.mean(plain)), float(np.mean(returns))
+
+
 def _library_errors(path: Path, env_id: str, n_episodes: int, seed: int) -> list[dict[str, float]]:
-    """Per library policy: the final critic's estimate at (s0, a0) and that policy's measured return."""
+    """
+    Per library policy: the final critic's estimate at (s0, a0) and that policy's measured return,
+    twice: acting deterministically against the soft value (``error``), and sampling from the policy
+    (the policy the critic values) against the plain value, the entropy part left out (``plain_error``).
+    """
     spec = algo_of_saved_model(read_saved_model(path))
     model: Any = spec.algo_class.load(path, device="cpu")
     env = resolve_env(env_id).make()
-    gamma = float(model.gamma)
+    env.action_space.seed(seed)
+    th.manual_seed(seed)  # the sampled actions of the stochastic episodes
     out = []
     try:
         for i, entry in enumerate(model.policy_library):
             w = np.asarray(entry.task, dtype=np.float64)
             set_env_task(env, w)
-            estimates, returns = [], []
-            for episode in range(n_episodes):
-                obs, _ = env.reset(seed=seed if episode == 0 else None)
-                discounted, discount, done, step = 0.0, 1.0, False, 0
-                while not done:
-                    action, _ = model.library_predict(obs, i)
-                    if step == 0:
-                        estimates.append(float(model.library_q_values(obs[None], action[None], w=w)[0, i]))
-                    obs, reward, terminated, truncated, _ = env.step(action)
-                    discounted += discount * float(reward)
-                    discount *= gamma
-                    done, step = terminated or truncated, step + 1
-                returns.append(discounted)
-            estimate, measured = float(np.mean(estimates)), float(np.mean(returns))
+            estimate, _, measured = _library_episodes(model, env, i, w, n_episodes, seed, deterministic=True)
+            _, plain, sampled = _library_episodes(model, env, i, w, n_episodes, seed, deterministic=False)
             out.append(
-                {"estimate": estimate, "discounted_return": measured, "error": abs(estimate - measured)}
+                {
+                    "estimate": estimate,
+                    "discounted_return": measured,
+                    "error": abs(estimate - measured),
+                    "plain_estimate": plain,
+                    "stochastic_discounted_return": sampled,
+                    "plain_error": abs(plain - sampled),
+                }
             )
     finally:
         env.close()
@@ -159,6 +188,8 @@ def main() -> None:
     print(_line(f"jumpstart, {acting} of task k on k+1", [run["jumpstart_actor"] for run in runs]))
     print(_line("jumpstart, GPI after task k on k+1", [run["jumpstart_gpi"] for run in runs]))
     print(_line("|psi(s0,a0,chi_i)^T w_i - G_i| final", errors))
+    plain = [[entry["plain_error"] for entry in run["library"]] for run in runs]
+    print(_line("plain part, sampled episodes, final", plain))
     print(_line("|Q(s0,a0) - G| own critic at task end", [run["own_critic_error"] for run in runs]))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -261,6 +261,14 @@ def train(
     eval_episodes: Annotated[
         int | None, typer.Option("--eval-episodes", help="Episodes per evaluation.")
     ] = None,
+    eval_gpi: Annotated[
+        bool,
+        typer.Option(
+            "--eval-gpi",
+            help="At every evaluation also act by GPI over the policy library (results_gpi in "
+            "evaluations.npz; `cpesfa report` shows them as '<algo> (GPI)'). Training is unchanged.",
+        ),
+    ] = False,
     conf_file: Annotated[
         Path | None,
         typer.Option(
@@ -484,6 +492,13 @@ def benchmark(
         int | None,
         typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default="from the configs"),
     ] = None,
+    eval_gpi: Annotated[
+        bool,
+        typer.Option(
+            "--eval-gpi",
+            help="Evaluate by GPI too, for the algorithms with a policy library (see `cpesfa train`).",
+        ),
+    ] = False,
     jobs: Annotated[
         int | None, typer.Option("-j", "--jobs", help="Jobs at once on this machine.", show_default="cores")
     ] = None,
@@ -518,6 +533,7 @@ def benchmark(
         steps_per_task=steps_per_task,
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,
+        eval_gpi=eval_gpi,
         log_folder=log_folder,
         jobs=jobs,
         num_threads=num_threads,

@@ -162,6 +162,14 @@ def test_library_q_values_equal_psi_of_the_snapshots_chi_by_hand() -> None:
             psi = model.critic(th.as_tensor(obs), scaled, chi)  # (n, heads, d+1)
         expected = (psi.numpy() @ np.append(w, 1.0)).min(axis=1)
         np.testing.assert_allclose(values[:, i], expected, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(model.library_psi(obs, acts)[:, i], psi.numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_library_psi_of_an_empty_library_has_no_policy_column() -> None:
+    model = tiny()
+    obs, acts = sample_obs(model), sample_actions(model)
+    assert model.library_psi(obs, acts).shape == (5, 0, 2, 3)  # 2 heads, d + 1 = 3
+    assert model.library_q_values(obs, acts).shape == (5, 0)
 
 
 def test_current_actor_in_the_library_values_as_q_values() -> None:
@@ -459,3 +467,70 @@ def test_models_of_float64_observation_envs_evaluate_on_float32_envs() -> None:
     assert not same_space(old, spaces.Box(-np.inf, np.inf, shape=(7,), dtype=np.float32))
     assert not same_space(old, spaces.Box(-1.0, 1.0, shape=(6,), dtype=np.float32))
     assert not same_space(spaces.Discrete(3), spaces.Discrete(4))
+
+
+# --- evaluating by GPI during training (eval_gpi) -----------------------------------------------------
+
+
+def _schedule_run(eval_gpi: bool) -> tuple[Any, TaskScheduleCallback]:
+    model = tiny()
+    schedule = TaskScheduleCallback(
+        TASKS[:2], steps_per_task=40, eval_env=LineEnv(), eval_freq=20, n_eval_episodes=2, eval_gpi=eval_gpi
+    )
+    model.learn(schedule.total_timesteps, callback=schedule)
+    return model, schedule
+
+
+def test_eval_gpi_records_gpi_episodes_and_leaves_training_unchanged(tmp_path: Path) -> None:
+    plain_model, plain = _schedule_run(eval_gpi=False)
+    gpi_model, gpi = _schedule_run(eval_gpi=True)
+    for a, b in zip(plain_model.policy.parameters(), gpi_model.policy.parameters(), strict=True):
+        assert th.equal(a, b)
+    assert plain.evaluations_results_gpi == [] and plain.evaluations_timesteps == gpi.evaluations_timesteps
+    assert np.shape(gpi.evaluations_results_gpi) == np.shape(gpi.evaluations_results) == (4, 2)
+    gpi.save_evaluations(tmp_path / "evaluations.npz")
+    plain.save_evaluations(tmp_path / "plain.npz")
+    with np.load(tmp_path / "evaluations.npz") as saved, np.load(tmp_path / "plain.npz") as without:
+        assert saved["results_gpi"].shape == saved["results"].shape == (4, 2)
+        assert "results_gpi" not in without
+
+
+def test_eval_gpi_needs_a_model_that_acts_by_gpi() -> None:
+    from stable_baselines3 import SAC
+
+    schedule = TaskScheduleCallback(
+        TASKS[:1], steps_per_task=20, eval_env=LineEnv(), eval_freq=10, eval_gpi=True
+    )
+    model = SAC("MlpPolicy", LineEnv(), learning_starts=10, batch_size=8, seed=0)
+    with pytest.raises(ValueError, match="eval_gpi needs a model that acts by GPI"):
+        model.learn(schedule.total_timesteps, callback=schedule)
+
+
+def test_eval_gpi_through_train_and_report(logs: Path, tmp_path: Path) -> None:
+    gpi_logs = tmp_path / "gpi"
+    model = _train(gpi_logs, "cpesfa_sac", "--eval-gpi", "--eval-freq", "40")
+    with np.load(model.parent / "evaluations.npz") as data:
+        assert data["results_gpi"].shape == data["results"].shape
+    result = invoke("report", gpi_logs, "-o", tmp_path / "report")
+    assert result.exit_code == 0, result.output
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "| cpesfa_sac (GPI) | 1 |" in report and "| cpesfa_sac | 1 |" in report
+    assert "1 finished run(s)" in report
+    summary = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert set(summary["groups"][0]["algorithms"]) == {"cpesfa_sac", "cpesfa_sac (GPI)"}
+
+
+@pytest.mark.parametrize("command", ["train", "benchmark"])
+def test_eval_gpi_refuses_algorithms_without_a_library(tmp_path: Path, command: str) -> None:
+    if command == "train":
+        args = ["train", "--algo", "sf_sac", "--env", "reacher", "--eval-gpi", "-f", tmp_path]
+    else:
+        args = ["benchmark", "--algos", "sf_sac,sac", "--env", "reacher", "--eval-gpi", "-f", tmp_path]
+    result = invoke(*args)
+    assert result.exit_code == 2, result.output
+    assert (
+        "Traceback" not in result.output
+        and "--eval-gpi needs an algorithm with a policy library" in result.stderr
+    )
+    assert "cpesfa_sac, sf_sac_gpi, cpesfa_discrete" in result.stderr
+    assert not any(tmp_path.iterdir())

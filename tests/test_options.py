@@ -129,6 +129,7 @@ def test_a_train_job_travels_as_json_with_every_field() -> None:
         run_folder=Path("r"),
         eval_freq=1,
         eval_episodes=2,
+        eval_gpi=True,
         conf_file=Path("c.yml"),
         hyperparams=["gamma:0.5"],
         tensorboard_log="tb",

@@ -32,6 +32,11 @@ class TaskScheduleCallback(BaseCallback):
     ``log_path/evaluations.npz`` in rl-zoo3's format (``timesteps``, ``results``, ``ep_lengths``)
     plus ``tasks`` (the schedule position of each evaluation, 0-based) and ``task_weights``.
 
+    With ``eval_gpi``, every evaluation also acts by GPI over the model's policy library
+    (``gpi_predict``) for as many episodes, right after the actor's, on the same eval env (so the
+    actor's later episodes start from other initial states than without it; training is the same).
+    They are written as ``results_gpi`` and ``ep_lengths_gpi``.
+
     At the end of each task a model with a policy library (``snapshot_policy``) stores its actor there,
     before ``on_task_end`` runs.
 
@@ -52,6 +57,8 @@ class TaskScheduleCallback(BaseCallback):
     :param n_eval_episodes: Episodes per evaluation.
     :param log_path: Folder for ``evaluations.npz`` (``None``: keep the results in memory only).
     :param deterministic: Evaluate the deterministic policy.
+    :param eval_gpi: Evaluate by GPI over the model's policy library too (the model needs
+        ``gpi_predict``).
     :param on_task_end: Called with the finished task's schedule position just before a switch and
         after the last task (e.g. to save a model at each task boundary).
     :param verbose: 1 prints each switch and evaluation.
@@ -68,6 +75,7 @@ class TaskScheduleCallback(BaseCallback):
         deterministic: bool = True,
         on_task_end: Callable[[int], None] | None = None,
         verbose: int = 0,
+        eval_gpi: bool = False,
     ) -> None:
         super().__init__(verbose)
         for name, value, minimum in (("eval_freq", eval_freq, 0), ("n_eval_episodes", n_eval_episodes, 1)):
@@ -81,6 +89,7 @@ class TaskScheduleCallback(BaseCallback):
             self.eval_env = eval_env if isinstance(eval_env, VecEnv) else DummyVecEnv([lambda: eval_env])
         self.log_path = None if log_path is None else os.fspath(log_path)
         self.deterministic = deterministic
+        self.eval_gpi = bool(eval_gpi)
         self.on_task_end = on_task_end
         self.task_index = 0
         self.start_timestep = 0
@@ -89,6 +98,9 @@ class TaskScheduleCallback(BaseCallback):
         self.evaluations_results: list[list[float]] = []
         self.evaluations_length: list[list[int]] = []
         self.evaluations_tasks: list[int] = []
+        #: With ``eval_gpi``: the GPI episodes of each evaluation.
+        self.evaluations_results_gpi: list[list[float]] = []
+        self.evaluations_length_gpi: list[list[int]] = []
         #: Other callbacks holding an eval env that follow the schedule: (callback, runs before this one).
         self.followers: list[tuple[BaseCallback, bool]] = []
         self._pending_followers: np.ndarray | None = None
@@ -142,6 +154,11 @@ class TaskScheduleCallback(BaseCallback):
                 raise ValueError(
                     f"{name}={value} must be a multiple of the number of training envs ({n_envs})."
                 )
+        if self.eval_gpi and not callable(getattr(self.model, "gpi_predict", None)):
+            raise ValueError(
+                f"eval_gpi needs a model that acts by GPI (gpi_predict); "
+                f"{type(self.model).__name__} has none."
+            )
         feature_dim = env_feature_dim(self.training_env)
         if self.tasks.shape[1] != feature_dim:
             raise ValueError(
@@ -174,6 +191,9 @@ class TaskScheduleCallback(BaseCallback):
             self.evaluations_results = data["results"][keep].tolist()
             self.evaluations_length = data["ep_lengths"][keep].tolist()
             self.evaluations_tasks = data["tasks"][keep].tolist()
+            if self.eval_gpi and "results_gpi" in data:
+                self.evaluations_results_gpi = data["results_gpi"][keep].tolist()
+                self.evaluations_length_gpi = data["ep_lengths_gpi"][keep].tolist()
 
     def _on_training_start(self) -> None:
         # learn()'s locals hold the callback list this callback is part of: find the eval envs in it.
@@ -243,8 +263,31 @@ class TaskScheduleCallback(BaseCallback):
         assert self.eval_env is not None, "evaluate() needs an eval_env"
         if self.model.get_vec_normalize_env() is not None:
             sync_envs_normalization(self.training_env, self.eval_env)
+        returns, lengths = self._episodes(self.model)
+        self.evaluations_timesteps.append(self.num_timesteps)
+        self.evaluations_results.append(returns)
+        self.evaluations_length.append(lengths)
+        self.evaluations_tasks.append(self.task_index)
+        self.last_mean_reward = float(np.mean(returns))
+        self.logger.record("eval/mean_reward", self.last_mean_reward)
+        self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
+        if self.eval_gpi:
+            gpi_returns, gpi_lengths = self._episodes(_GPIActing(self.model))
+            self.evaluations_results_gpi.append(gpi_returns)
+            self.evaluations_length_gpi.append(gpi_lengths)
+            self.logger.record("eval/mean_reward_gpi", float(np.mean(gpi_returns)))
+        if self.log_path is not None:
+            self.save_evaluations(os.path.join(self.log_path, EVALUATIONS_FILE))
+        if self.verbose >= 1:
+            step, task = self.num_timesteps, self.task_index + 1
+            print(f"Eval at step {step}, task {task}: return {self.last_mean_reward:.2f}")
+        return returns, lengths
+
+    def _episodes(self, model: Any) -> tuple[list[float], list[int]]:
+        """The returns and lengths of ``n_eval_episodes`` episodes acted by ``model.predict``."""
+        assert self.eval_env is not None
         returns, lengths = evaluate_policy(
-            self.model,
+            model,
             self.eval_env,
             n_eval_episodes=self.n_eval_episodes,
             deterministic=self.deterministic,
@@ -252,19 +295,7 @@ class TaskScheduleCallback(BaseCallback):
             warn=False,
         )
         assert isinstance(returns, list) and isinstance(lengths, list)
-        self.evaluations_timesteps.append(self.num_timesteps)
-        self.evaluations_results.append([float(r) for r in returns])
-        self.evaluations_length.append([int(n) for n in lengths])
-        self.evaluations_tasks.append(self.task_index)
-        self.last_mean_reward = float(np.mean(returns))
-        self.logger.record("eval/mean_reward", self.last_mean_reward)
-        self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
-        if self.log_path is not None:
-            self.save_evaluations(os.path.join(self.log_path, EVALUATIONS_FILE))
-        if self.verbose >= 1:
-            step, task = self.num_timesteps, self.task_index + 1
-            print(f"Eval at step {step}, task {task}: return {self.last_mean_reward:.2f}")
-        return returns, lengths
+        return [float(r) for r in returns], [int(n) for n in lengths]
 
     def save_evaluations(self, path: str | os.PathLike[str]) -> None:
         """
@@ -273,6 +304,12 @@ class TaskScheduleCallback(BaseCallback):
         :param path: The ``.npz`` file.
         """
         tasks = np.asarray(self.evaluations_tasks, dtype=np.int64)
+        gpi = {}
+        if self.eval_gpi:
+            gpi = {
+                "results_gpi": np.asarray(self.evaluations_results_gpi, dtype=np.float64),
+                "ep_lengths_gpi": np.asarray(self.evaluations_length_gpi, dtype=np.int64),
+            }
         atomic_savez(
             path,
             timesteps=np.asarray(self.evaluations_timesteps, dtype=np.int64),
@@ -280,7 +317,25 @@ class TaskScheduleCallback(BaseCallback):
             ep_lengths=np.asarray(self.evaluations_length, dtype=np.int64),
             tasks=tasks,
             task_weights=self.tasks[tasks] if len(tasks) else np.zeros((0, self.tasks.shape[1])),
+            **gpi,
         )
+
+
+class _GPIActing:
+    """A model seen through SB3's ``predict`` interface, acting by GPI (``gpi_predict``)."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        actions, _ = self.model.gpi_predict(observation, deterministic=deterministic)
+        return actions, None
 
 
 def _walk_callbacks(callback: object) -> Iterator[BaseCallback]:

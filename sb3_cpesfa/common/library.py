@@ -321,14 +321,35 @@ class PolicyLibraryMixin:
         :raises ValueError: for a model that cannot value library policies, or bad shapes.
         """
         self._require_library("library values")
-        obs_tensor, _ = self.policy.obs_to_tensor(obs)
-        acts = self._prepare_actions(actions, len(obs_tensor))
-        if not self._library_records:
-            return np.zeros((len(obs_tensor), 0), dtype=np.float32)
         with th.no_grad():
-            psi = self._psi_at(obs_tensor, acts, current=False)  # (P, n, heads, d+1)
+            psi = self._library_psi(obs, actions)  # (P, n, heads, d+1)
             q = (psi @ self._weights_bar(w)).min(dim=2).values  # (P, n)
         return q.t().cpu().numpy()
+
+    def library_psi(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """
+        Successor features ``ψ(s, a, χ_i)`` of every library policy i and every critic head, from the
+        same batched pass as :meth:`library_q_values` (which is their product with ``[w, 1]``, min over
+        heads). The first d components are the discounted features, so ``ψ[..., :d] @ w`` is the
+        policy's plain expected discounted return on w; the last is the discounted entropy bonus.
+
+        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param actions: Actions in the env's units, shape (n, action_dim), or indices (n,) for Discrete.
+        :return: ψ, shape (n, n_policies, n_heads, d+1), policies in library order.
+        :raises ValueError: for a model that cannot value library policies, or bad shapes.
+        """
+        self._require_library("library successor features")
+        with th.no_grad():
+            psi = self._library_psi(obs, actions)
+        return psi.transpose(0, 1).cpu().numpy()
+
+    def _library_psi(self, obs: np.ndarray, actions: np.ndarray) -> th.Tensor:
+        """ψ of the library policies at user observations and actions, shape (P, n, heads, d+1)."""
+        obs_tensor, _ = self.policy.obs_to_tensor(obs)
+        acts = self._prepare_actions(actions, len(obs_tensor))
+        if not self._library_records:  # no policy: the current one's pass gives the other dimensions
+            return self._psi_at(obs_tensor, acts, current=True)[:0]
+        return self._psi_at(obs_tensor, acts, current=False)
 
     def gpi_q_values(self, obs: np.ndarray, actions: np.ndarray, w: object | None = None) -> np.ndarray:
         """

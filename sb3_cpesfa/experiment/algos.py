@@ -62,6 +62,8 @@ class AlgoSpec:
         ``feature_dim``); like ``fixed``, not settable from a config.
     :param saved_check: An extra test of a saved model, for algorithms that share a policy class.
     :param policy: The policy alias to build.
+    :param policy_library: Whether its models keep a policy library that GPI acts over
+        (``cpesfa eval --gpi``, ``cpesfa train --eval-gpi``).
     """
 
     name: str
@@ -73,6 +75,7 @@ class AlgoSpec:
     derived: Callable[[EnvFacts], dict[str, Any]] | None = None
     saved_check: Callable[[SavedModel], bool] | None = None
     policy: str = "MlpPolicy"
+    policy_library: bool = False
 
     @property
     def policy_class(self) -> type[BasePolicy]:
@@ -168,6 +171,19 @@ def check_action_space(spec: AlgoSpec, env_id: str, action_space: spaces.Space) 
     )
 
 
+def keeps_policy_library(model: object) -> bool:
+    """
+    :param model: A built or loaded model.
+    :return: Whether it keeps a policy library that GPI can act over (``gpi_predict``).
+    """
+    return callable(getattr(model, "gpi_predict", None)) and bool(getattr(model, "keeps_library", False))
+
+
+def library_algo_names() -> list[str]:
+    """:return: The registered algorithms whose models keep a policy library (GPI can act with them)."""
+    return [name for name, spec in ALGOS.items() if spec.policy_library]
+
+
 def algo_of_saved_model(saved: SavedModel) -> AlgoSpec:
     """
     The registered algorithm that trained a saved model.
@@ -216,6 +232,7 @@ register_algo(
         algo_class=CPeSFASAC,
         action_spaces=(spaces.Box,),
         summary="CPeSFA-SAC: SF critic ψ(s, a, χπ) with the actor's own policy representation",
+        policy_library=True,
         saved_check=lambda saved: not _repr_dim_is_zero(saved),
     )
 )
@@ -235,6 +252,7 @@ register_algo(
         algo_class=SFGPISAC,
         action_spaces=(spaces.Box,),
         summary="SF-SAC keeping one actor and one ψ network per task, acting by GPI over them",
+        policy_library=True,
         fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
     )
 )
@@ -265,6 +283,7 @@ register_algo(
         algo_class=CPeSFADiscreteSAC,
         action_spaces=(spaces.Discrete,),
         summary="CPeSFA-Discrete: discrete SAC with the SF critic ψ(s, ·, χπ) and OPR",
+        policy_library=True,
     )
 )
 register_algo(

@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from sb3_cpesfa.experiment.algos import get_algo
+from sb3_cpesfa.experiment.algos import get_algo, keeps_policy_library, library_algo_names
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
 from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ConfigError
 from sb3_cpesfa.experiment.folders import read_run_args, run_args_file, write_text
@@ -58,6 +58,9 @@ class BenchmarkOptions:
     :param eval_freq: Evaluate every N steps (default: a tenth of a task when that divides it, else the
         config's).
     :param eval_episodes: Episodes per evaluation (default: the config's).
+    :param eval_gpi: Evaluate by GPI too (:class:`~sb3_cpesfa.experiment.options.TrainOptions`'s
+        ``eval_gpi``), for every algorithm whose model keeps a policy library; the others are evaluated
+        as usual.
     :param log_folder: Root of the run folders.
     :param jobs: Jobs at once on this machine (default: the number of cores).
     :param num_threads: PyTorch threads of each job.
@@ -73,6 +76,7 @@ class BenchmarkOptions:
     steps_per_task: int | None = None
     eval_freq: int | None = None
     eval_episodes: int | None = None
+    eval_gpi: bool = False
     log_folder: str | os.PathLike[str] = Path("logs")
     jobs: int | None = None
     num_threads: int = 1
@@ -217,9 +221,10 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
     log_folder = Path(options.log_folder).absolute()
     options.log_folder = log_folder
     settings: dict[str, tuple[int, int, list[list[float]]]] = {}
+    gpi_algos: set[str] = set()  # the algorithms evaluated by GPI too (``eval_gpi``)
     env_id = env_name = ""
     for algo in options.algos:
-        exp = prepare(_train_options(options, algo, 0, None))
+        exp = prepare(dataclasses.replace(_train_options(options, algo, 0, None), eval_gpi=False))
         try:
             steps = exp.steps_per_task
             eval_freq = exp.config.run_setting("eval_freq")
@@ -227,9 +232,16 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
                 eval_freq = steps // EVALS_PER_TASK
             settings[algo] = (steps, eval_freq, exp.tasks.weights.tolist())
             env_id, env_name = exp.env.env_id, exp.env.name
+            if options.eval_gpi and keeps_policy_library(exp.model):
+                gpi_algos.add(algo)
         finally:
             exp.train_env.close()
             exp.eval_env.close()
+    if options.eval_gpi and not gpi_algos:
+        raise ConfigError(
+            f"`eval_gpi` needs an algorithm with a policy library ({', '.join(library_algo_names())}); "
+            f"none of {', '.join(options.algos)} keeps one."
+        )
     steps_per_task = {steps for steps, _, _ in settings.values()}
     if len(steps_per_task) > 1:
         raise ConfigError(
@@ -248,6 +260,7 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
                 status = "new"
             train_options = dataclasses.replace(
                 _train_options(options, algo, seed, folder),
+                eval_gpi=algo in gpi_algos,
                 steps_per_task=steps,
                 eval_freq=eval_freq,
                 # A checkpoint at every task end: an interrupted or killed job resumes there on a rerun.

@@ -26,7 +26,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_cpesfa.common.io import atomic_write
-from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, algo_of_saved_model, get_algo
+from sb3_cpesfa.experiment.algos import AlgoSpec, algo_of_saved_model, get_algo, library_algo_names
 from sb3_cpesfa.experiment.env_specs import (
     EnvSpec,
     feature_dim,
@@ -382,11 +382,9 @@ def evaluate_model(
     run_args = read_run_args(args_file) if args_file is not None else None
     spec = _resolve_algo(path, algo, run_args)
     if gpi and not callable(getattr(spec.algo_class, "gpi_predict", None)):
-        able = ", ".join(
-            name for name, other in ALGOS.items() if callable(getattr(other.algo_class, "gpi_predict", None))
-        )
         raise ConfigError(
-            f"`gpi` needs a model with a policy library ({able}); {path} holds a {spec.name} model."
+            f"`gpi` needs a model with a policy library ({', '.join(library_algo_names())}); "
+            f"{path} holds a {spec.name} model."
         )
     if env is None and run_args is None:
         raise ConfigError(f"No args.yml found next to {path}: give the env with `env`.")

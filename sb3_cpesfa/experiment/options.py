@@ -38,6 +38,10 @@ class TrainOptions:
         ``<log_folder>/<algo>/<EnvName>_<N>`` (``cpesfa benchmark`` names its runs so).
     :param eval_freq: Evaluate every this many env steps (0: only at the end of each task).
     :param eval_episodes: Episodes per evaluation.
+    :param eval_gpi: At every evaluation, also act by GPI over the model's policy library
+        (``gpi_predict``) for the same number of episodes, after the actor's; ``evaluations.npz``
+        records them as ``results_gpi`` and ``cpesfa report`` shows them as the algorithm's GPI row.
+        Needs an algorithm with a policy library. It does not change training.
     :param conf_file: Config file to use instead of the package's ``zoo_configs/<algo>.yml``.
     :param hyperparams: ``key:value`` overrides.
     :param tensorboard_log: TensorBoard log folder.
@@ -65,6 +69,7 @@ class TrainOptions:
     run_folder: str | os.PathLike[str] | None = None
     eval_freq: int | None = None
     eval_episodes: int | None = None
+    eval_gpi: bool = False
     conf_file: str | os.PathLike[str] | None = None
     hyperparams: Sequence[str] = ()
     tensorboard_log: str | None = None

@@ -21,7 +21,7 @@ from typing import Any
 
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
 from sb3_cpesfa.experiment.folders import check_output, write_text
-from sb3_cpesfa.experiment.run_data import load_benchmark_records
+from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
     GroupResult,
@@ -195,9 +195,16 @@ def report_markdown(report: Report, output: Path) -> str:
     :param output: The folder of ``report.md`` (links are relative to it).
     :return: The text of ``report.md``.
     """
-    n_runs = sum(len(a.runs) for g in report.groups for a in g.algos)
+    n_runs = sum(len(a.runs) for g in report.groups for a in g.algos if not a.algo.endswith(GPI_SUFFIX))
     lines = ["# Benchmark report", "", f"{n_runs} finished run(s), made by `cpesfa report`.", ""]
     lines += [_definitions(), ""]
+    if any(a.algo.endswith(GPI_SUFFIX) for g in report.groups for a in g.algos):
+        lines += [
+            f"A row `<algorithm>{GPI_SUFFIX}` is the same runs' evaluations acted by GPI over the policy "
+            "library (runs trained with `--eval-gpi`), beside those of the actor; their training "
+            "episodes (the cumulative average) are the same.",
+            "",
+        ]
     for group in report.groups:
         lines += _group_markdown(group, output)
     if report.throughput is not None:

@@ -43,7 +43,14 @@ import sb3_cpesfa
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
 from sb3_cpesfa.envs import ENV_FAMILIES
-from sb3_cpesfa.experiment.algos import AlgoSpec, EnvFacts, check_action_space, get_algo
+from sb3_cpesfa.experiment.algos import (
+    AlgoSpec,
+    EnvFacts,
+    check_action_space,
+    get_algo,
+    keeps_policy_library,
+    library_algo_names,
+)
 from sb3_cpesfa.experiment.checkpoints import (
     MONITOR_FILE,
     Checkpoint,
@@ -395,6 +402,11 @@ def prepare(options: TrainOptions) -> Experiment:
         config = _split_timesteps(options, config, len(tasks))
         total = config.run_setting("steps_per_task") * len(tasks)
         model = _build_model(algo, config, train_env, facts, options, seed, env.name, total)
+        if options.eval_gpi and not keeps_policy_library(model):
+            raise ConfigError(
+                f"`eval_gpi` needs an algorithm with a policy library ({', '.join(library_algo_names())}); "
+                f"this {algo.name} model keeps none. Train without `eval_gpi`."
+            )
     except BaseException:
         train_env.close()
         raise
@@ -628,6 +640,7 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
         eval_freq=exp.config.run_setting("eval_freq"),
         n_eval_episodes=exp.config.run_setting("eval_episodes"),
         log_path=folder,
+        eval_gpi=exp.options.eval_gpi,
         on_task_end=on_task_end,
     )
     schedule_ref.append(schedule)

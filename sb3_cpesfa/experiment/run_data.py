@@ -5,6 +5,7 @@ episodes (:class:`RunData`) and the summary that ``cpesfa benchmark`` writes in 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 from collections.abc import Iterable
@@ -17,6 +18,8 @@ from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import RunArgs, read_run_args, run_args_file
 
+#: What :attr:`RunData.label` adds to the algorithm's name for evaluations acted by GPI.
+GPI_SUFFIX = " (GPI)"
 #: The summary of the latest ``cpesfa benchmark`` in a log folder.
 SUMMARY_FILE = "benchmark.json"
 
@@ -32,6 +35,10 @@ class RunData:
     :param eval_tasks: Schedule position (0-based) of each evaluation.
     :param episode_lengths: Length of each training episode, in the order they ended.
     :param episode_rewards: Return of each training episode, in the same order.
+    :param eval_means_gpi: Mean return of each evaluation acted by GPI (a run trained with
+        ``eval_gpi``), else ``None``.
+    :param acting: What acted in the evaluations of ``eval_means``: ``"policy"`` (the model's
+        ``predict``) or ``"gpi"`` (:meth:`gpi_view`).
     """
 
     args: RunArgs
@@ -40,6 +47,19 @@ class RunData:
     eval_tasks: np.ndarray
     episode_lengths: np.ndarray
     episode_rewards: np.ndarray
+    eval_means_gpi: np.ndarray | None = None
+    acting: str = "policy"
+
+    @property
+    def label(self) -> str:
+        """The algorithm's name, with ``" (GPI)"`` for the GPI evaluations."""
+        return self.args.algo if self.acting == "policy" else self.args.algo + GPI_SUFFIX
+
+    def gpi_view(self) -> RunData | None:
+        """:return: The same run with the GPI evaluations as its evaluations (``None``: it has none)."""
+        if self.eval_means_gpi is None:
+            return None
+        return dataclasses.replace(self, eval_means=self.eval_means_gpi, eval_means_gpi=None, acting="gpi")
 
     @property
     def total_timesteps(self) -> int:
@@ -84,6 +104,7 @@ def load_run(folder: str | os.PathLike[str]) -> RunData:
         raise ConfigError(f"{path} is not a run folder (no <EnvName>/args.yml).")
     args = read_run_args(args_file)
     steps, means, tasks = np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0, dtype=np.int64)
+    gpi_means: np.ndarray | None = None
     evaluations = path / EVALUATIONS_FILE
     if evaluations.is_file():
         try:
@@ -92,10 +113,14 @@ def load_run(folder: str | os.PathLike[str]) -> RunData:
                 # rl-zoo3's EvalCallback writes no tasks: an evaluation at a task's last step is of that task
                 tasks = data["tasks"] if "tasks" in data else _tasks_of_steps(steps, args)
                 means = data["results"].mean(axis=1) if len(steps) else means
+                if "results_gpi" in data:
+                    gpi_means = data["results_gpi"].mean(axis=1) if len(steps) else np.zeros(0)
+                    if len(gpi_means) != len(steps):
+                        raise ValueError(f"{len(gpi_means)} GPI evaluations for {len(steps)} evaluations")
         except (OSError, KeyError, ValueError) as err:
             raise ConfigError(f"{evaluations} is corrupt: {err}") from err
     lengths, rewards = read_monitor(path)
-    return RunData(args, steps, means, tasks, lengths, rewards)
+    return RunData(args, steps, means, tasks, lengths, rewards, gpi_means)
 
 
 def _tasks_of_steps(steps: np.ndarray, args: RunArgs) -> np.ndarray:

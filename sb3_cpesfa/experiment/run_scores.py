@@ -206,6 +206,9 @@ def load_finished_runs(
                 skipped.append(SkippedRun(folder, str(err)))
                 continue
             scored.append(score_run(data, run_bounds))
+            gpi = data.gpi_view()
+            if gpi is not None:  # trained with eval_gpi: GPI's evaluations are a row of their own
+                scored.append(score_run(gpi, run_bounds))
     finally:
         bounds.close()
     if not scored:
@@ -244,7 +247,7 @@ class AlgoResult:
     """
     The metrics of one algorithm on one env and task schedule.
 
-    :param algo: The algorithm's CLI name.
+    :param algo: The algorithm's CLI name ("<name> (GPI)" for the evaluations acted by GPI).
     :param runs: Its scored runs.
     :param end_score: End score over runs (mean over tasks per run).
     :param jumpstart: Jumpstart over runs (undefined for a single task).
@@ -280,7 +283,7 @@ class AlgoResult:
 
 def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
     """
-    :param algo: The algorithm's CLI name.
+    :param algo: The algorithm's CLI name ("<name> (GPI)" for the evaluations acted by GPI).
     :param runs: Its runs of one env and task schedule.
     :return: Its metrics over the runs.
     """
@@ -365,7 +368,7 @@ def group_runs(runs: Sequence[RunScores]) -> list[GroupResult]:
     for run in runs:
         args = run.data.args
         key = (args.env_id, args.task_weights, args.steps_per_task)
-        groups.setdefault(key, {}).setdefault(args.algo, []).append(run)
+        groups.setdefault(key, {}).setdefault(run.data.label, []).append(run)
     per_env: dict[str, int] = {}
     for env_id, _, _ in groups:
         per_env[env_id] = per_env.get(env_id, 0) + 1
