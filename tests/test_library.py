@@ -305,7 +305,7 @@ def test_library_training_changes_the_update_only_when_on() -> None:
     on = trained()
     assert (
         on.library_training
-        and not tiny(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0")).library_training
+        and tiny(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0")).library_training
     )
     assert off._sample_library() is None and on._sample_library() is not None
     same = [th.equal(a, b) for a, b in zip(off.critic.parameters(), on.critic.parameters(), strict=True)]

@@ -50,7 +50,9 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         end of an episode (Grid World's goal): a large entropy bonus for staying alive outweighs it.
     :param library_size: Most actor snapshots the policy library keeps (as :class:`CPeSFASAC`).
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: task ends only).
-    :param library_training: Also fit ψ(s, ·, χ_i) of library policies every gradient step.
+    :param library_training: Also fit ψ(s, ·, χ_i) of library policies every gradient step (on by
+        default, as for CPeSFA-SAC: without it GPI over the library fell below the current actor on
+        Grid World; it costs about 1.45x the time per env step once the library is not empty).
     :param library_batch: Library policies fitted per gradient step.
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI.
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
@@ -80,7 +82,7 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         target_entropy_ratio: float = 0.98,
         library_size: int = 16,
         library_snapshot_freq: int = 0,
-        library_training: bool = False,
+        library_training: bool = True,
         library_batch: int = 1,
         gpi_collect_steps: int = 0,
         learning_rate: float = 1e-3,

@@ -1,0 +1,76 @@
+"""What ``library_training`` costs CPeSFA-Discrete per env step, at the shipped settings of an env.
+
+Three models of ``cpesfa_discrete`` as ``cpesfa train`` builds them (the package's config for the
+env), timed in one run with alternating blocks (``benchmarks/throughput.py``'s
+``interleaved_seconds``), one thread, after ``learning_starts`` + 500 untimed steps each:
+
+* an empty policy library (the first task of a schedule);
+* 8 library policies (as after 8 tasks), ``library_training=False`` (the discrete default);
+* 8 library policies, ``library_training=True`` (one of them fitted per gradient step).
+
+    python benchmarks/discrete_library_cost.py --env grid-world --steps 1000
+
+Prints a markdown table (docs/results/library.md, Grid World).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import torch as th
+from cost_model import with_library
+from throughput import interleaved_seconds
+
+from sb3_cpesfa.experiment.options import TrainOptions
+from sb3_cpesfa.experiment.run import prepare
+
+
+def build(env: str, library_training: bool, policies: int) -> Any:
+    """The shipped ``cpesfa_discrete`` model of ``env`` with ``policies`` actors in its library."""
+    exp = prepare(
+        TrainOptions(
+            algo="cpesfa_discrete", env=env, seed=0, hyperparams=[f"library_training:{library_training}"]
+        )
+    )
+    exp.eval_env.close()
+    model = exp.model
+    model.set_env(exp.train_env)
+    return with_library(model, policies) if policies else model
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--env", default="grid-world", help="env alias or id (a Discrete-action SF env)")
+    parser.add_argument("--steps", type=int, default=1000, help="timed env steps per variant")
+    parser.add_argument("--block", type=int, default=250, help="env steps of one variant before switching")
+    args = parser.parse_args()
+    if args.steps < 1 or args.block < 1:
+        parser.error("--steps and --block must be positive")
+    th.set_num_threads(1)
+    models = {
+        "empty library": build(args.env, True, 0),
+        "8 policies, library_training=False": build(args.env, False, 8),
+        "8 policies, library_training=True": build(args.env, True, 8),
+    }
+    for model in models.values():
+        model.learn(model.learning_starts + 500, reset_num_timesteps=False)
+    seconds = interleaved_seconds(
+        models, lambda m, n: m.learn(n, reset_num_timesteps=False), args.steps, args.block
+    )
+    ms = {name: value / args.steps * 1e3 for name, value in seconds.items()}
+    base = ms["8 policies, library_training=False"]
+    print("| variant | ms per env step | steps/s | vs library_training=False |")
+    print("|---|---|---|---|")
+    for name, value in ms.items():
+        print(f"| {name} | {value:.2f} | {1e3 / value:.1f} | {value / base:.2f}x |")
+    print(
+        f"\n{args.env}: {args.steps} env steps per variant in blocks of {args.block}, 1 thread, "
+        f"torch {th.__version__}."
+    )
+
+
+if __name__ == "__main__":
+    main()
