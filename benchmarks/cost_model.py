@@ -23,7 +23,6 @@ Prints a markdown table (docs/benchmarks.md, "Cost model").
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import os
 from collections.abc import Callable
@@ -31,7 +30,7 @@ from typing import Any
 
 import torch as th
 from stable_baselines3.sac.policies import SACPolicy
-from throughput import SBX, interleaved_seconds, make
+from throughput import SBX, interleaved_seconds, make, parse_variant_timing, variant_timing_parser
 
 
 def sb3_mode_switch(model: Any) -> Any:
@@ -63,14 +62,7 @@ VARIANTS: dict[str, Callable[[], Any]] = {
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--steps", type=int, default=1000, help="timed env steps per variant")
-    parser.add_argument("--block", type=int, default=250, help="env steps of one variant before switching")
-    args = parser.parse_args()
-    if args.steps < 1 or args.block < 1:
-        parser.error("--steps and --block must be positive")
+    args = parse_variant_timing(variant_timing_parser(__doc__))
     th.set_num_threads(1)
     variants = dict(VARIANTS)
     if importlib.util.find_spec("sbx") is not None:

@@ -15,12 +15,11 @@ Prints a markdown table (docs/results/library.md, Grid World).
 
 from __future__ import annotations
 
-import argparse
 from typing import Any
 
 import torch as th
 from cost_model import with_library
-from throughput import interleaved_seconds
+from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser
 
 from sb3_cpesfa.experiment.options import TrainOptions
 from sb3_cpesfa.experiment.run import prepare
@@ -40,15 +39,9 @@ def build(env: str, library_training: bool, policies: int) -> Any:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = variant_timing_parser(__doc__)
     parser.add_argument("--env", default="grid-world", help="env alias or id (a Discrete-action SF env)")
-    parser.add_argument("--steps", type=int, default=1000, help="timed env steps per variant")
-    parser.add_argument("--block", type=int, default=250, help="env steps of one variant before switching")
-    args = parser.parse_args()
-    if args.steps < 1 or args.block < 1:
-        parser.error("--steps and --block must be positive")
+    args = parse_variant_timing(parser)
     th.set_num_threads(1)
     models = {
         "empty library": build(args.env, True, 0),

@@ -70,6 +70,31 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -
     return CPeSFASAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
 
 
+def variant_timing_parser(description: str | None) -> argparse.ArgumentParser:
+    """
+    The command line of a script that times variants of one model in alternating blocks:
+    ``--steps`` (timed env steps per variant) and ``--block`` (env steps of one variant per turn);
+    parse it with :func:`parse_variant_timing`.
+
+    :param description: The script's docstring.
+    :return: The parser, for more arguments.
+    """
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--steps", type=int, default=1000, help="timed env steps per variant")
+    parser.add_argument("--block", type=int, default=250, help="env steps of one variant before switching")
+    return parser
+
+
+def parse_variant_timing(parser: argparse.ArgumentParser) -> argparse.Namespace:
+    """:return: The arguments of a :func:`variant_timing_parser` parser (an error for a bad size)."""
+    args = parser.parse_args()
+    if args.steps < 1 or args.block < 1:
+        parser.error("--steps and --block must be positive")
+    return args
+
+
 def interleaved_seconds(
     models: dict[str, Any], run: Callable[[Any, int], object], total: int, block: int
 ) -> dict[str, float]:
