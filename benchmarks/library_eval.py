@@ -58,30 +58,32 @@ def _own_critic_error(path: Path, w: list[float], n_episodes: int, seed: int) ->
 
 
 def _library_episodes(
-    model: Any, env: Any, index: int, w: np.ndarray, n_episodes: int, seed: int, deterministic: bool
-) -> tuple[float, float, float]:
+    model: Any, env: Any, index: int, w: np.ndarray, n_episodes: int, seed: int, plain: bool
+) -> tuple[float, float]:
     """
-    Episodes of library policy ``index`` on w: the mean over episodes of the final critic's soft value
-    ``ψ(s0, a0, χ_i)ᵀ[w, 1]`` and of its plain part ``ψ[:d]ᵀw`` (min over heads, at the first action
-    taken), and the mean measured discounted return.
+    Episodes of library policy ``index`` on w: the mean over episodes of the final critic's estimate at
+    (s0, a0) and the mean measured discounted return. ``plain=False``: deterministic episodes, the soft
+    value ``ψ(s0, a0, χ_i)ᵀ[w, 1]``; ``plain=True``: actions sampled from the policy, the plain part
+    ``ψ[:d]ᵀw`` (min over heads in both).
     """
     gamma = float(model.gamma)
-    soft, plain, returns = [], [], []
+    estimates, returns = [], []
     for episode in range(n_episodes):
         obs, _ = env.reset(seed=seed if episode == 0 else None)
         discounted, discount, done, step = 0.0, 1.0, False, 0
         while not done:
-            action, _ = model.library_predict(obs, index, deterministic=deterministic)
-            if step == 0:
-                soft.append(float(model.library_q_values(obs[None], action[None], w=w)[0, index]))
+            action, _ = model.library_predict(obs, index, deterministic=not plain)
+            if step == 0 and plain:
                 psi = model.library_psi(obs[None], action[None])[0, index]  # (heads, d+1)
-                plain.append(float((psi[:, :-1] @ w).min()))
+                estimates.append(float((psi[:, :-1] @ w).min()))
+            elif step == 0:
+                estimates.append(float(model.library_q_values(obs[None], action[None], w=w)[0, index]))
             obs, reward, terminated, truncated, _ = env.step(action)
             discounted += discount * float(reward)
             discount *= gamma
             done, step = terminated or truncated, step + 1
         returns.append(discounted)
-    return float(np.mean(soft)), float(np.mean(plain)), float(np.mean(returns))
+    return float(np.mean(estimates)), float(np.mean(returns))
 
 
 def _library_errors(path: Path, env_id: str, n_episodes: int, seed: int) -> list[dict[str, float]]:
@@ -100,8 +102,8 @@ def _library_errors(path: Path, env_id: str, n_episodes: int, seed: int) -> list
         for i, entry in enumerate(model.policy_library):
             w = np.asarray(entry.task, dtype=np.float64)
             set_env_task(env, w)
-            estimate, _, measured = _library_episodes(model, env, i, w, n_episodes, seed, deterministic=True)
-            _, plain, sampled = _library_episodes(model, env, i, w, n_episodes, seed, deterministic=False)
+            estimate, measured = _library_episodes(model, env, i, w, n_episodes, seed, plain=False)
+            plain, sampled = _library_episodes(model, env, i, w, n_episodes, seed, plain=True)
             out.append(
                 {
                     "estimate": estimate,

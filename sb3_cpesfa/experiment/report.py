@@ -195,10 +195,10 @@ def report_markdown(report: Report, output: Path) -> str:
     :param output: The folder of ``report.md`` (links are relative to it).
     :return: The text of ``report.md``.
     """
-    n_runs = sum(len(a.runs) for g in report.groups for a in g.algos if not a.algo.endswith(GPI_SUFFIX))
+    n_runs = sum(len(a.runs) for g in report.groups for a in g.algos if not a.by_gpi)
     lines = ["# Benchmark report", "", f"{n_runs} finished run(s), made by `cpesfa report`.", ""]
     lines += [_definitions(), ""]
-    if any(a.algo.endswith(GPI_SUFFIX) for g in report.groups for a in g.algos):
+    if any(a.by_gpi for g in report.groups for a in g.algos):
         lines += [
             f"A row `<algorithm>{GPI_SUFFIX}` is the same runs' evaluations acted by GPI over the policy "
             "library (runs trained with `--eval-gpi`), beside those of the actor; their training "

@@ -271,6 +271,11 @@ class AlgoResult:
     task_dips: np.ndarray
 
     @property
+    def by_gpi(self) -> bool:
+        """Whether these are evaluations acted by GPI (the runs' ``--eval-gpi`` episodes)."""
+        return self.runs[0].data.acting == "gpi"
+
+    @property
     def jumpstart_fallback(self) -> bool:
         """Whether a jumpstart of a run is a first evaluation after the window."""
         return any(run.jumpstart_fallback for run in self.runs)
