@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 from torch import nn
 
+from sb3_cpesfa.experiment.action_noise import NOISE_KEYS, build_action_noise, check_noise_keys
 from sb3_cpesfa.experiment.errors import ConfigError
 
 if TYPE_CHECKING:  # the registry imports every algorithm; the file readers need none of them
@@ -50,8 +51,6 @@ UNSUPPORTED_ZOO_KEYS: frozenset[str] = frozenset(
         "frame_stack",
         "monitor_kwargs",
         "env_kwargs",
-        "noise_type",
-        "noise_std",
     }
 )
 #: Constructor parameters the runner sets itself.
@@ -294,10 +293,14 @@ def constructor_params(cls: type) -> set[str]:
 def valid_keys(algo: AlgoSpec) -> set[str]:
     """
     :param algo: The algorithm.
-    :return: The keys a config of it may hold: its constructor's parameters, the run settings and the
-        rl-zoo3 keys :data:`ZOO_ONLY_KEYS`.
+    :return: The keys a config of it may hold: its constructor's parameters, the run settings, the
+        rl-zoo3 keys :data:`ZOO_ONLY_KEYS` and, for an algorithm that takes ``action_noise``, rl-zoo3's
+        ``noise_type``/``noise_std`` (:mod:`~sb3_cpesfa.experiment.action_noise`) instead of it.
     """
-    return (constructor_params(algo.algo_class) - RESERVED_KEYS) | set(RUN_DEFAULTS) | ZOO_ONLY_KEYS
+    params = constructor_params(algo.algo_class) - RESERVED_KEYS
+    if "action_noise" in params:
+        params = (params - {"action_noise"}) | NOISE_KEYS
+    return params | set(RUN_DEFAULTS) | ZOO_ONLY_KEYS
 
 
 def _unknown_key(key: str, valid: Iterable[str], where: str) -> ConfigError:
@@ -321,6 +324,11 @@ def validate_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any], where: 
         if key in RESERVED_KEYS:
             raise ConfigError(
                 f"{key!r} in {where} is set by the runner (from `env` and `tasks`), not a config."
+            )
+        if key == "action_noise":
+            raise ConfigError(
+                f"action_noise in {where} is an object, not a config value; set noise_type "
+                "(normal or ornstein-uhlenbeck) and noise_std instead, as rl-zoo3 does."
             )
         if key in UNSUPPORTED_ZOO_KEYS:
             raise ConfigError(
@@ -419,23 +427,32 @@ def resolve_config(
     _check_fixed(algo, merged, algo.fixed)
     merged = deep_merge(merged, algo.fixed)
     validate_hyperparams(algo, merged, "the merged config")
+    check_noise_keys(merged, "the merged config")
     return ResolvedConfig(merged, source)
 
 
 def model_kwargs(algo: AlgoSpec, config: ResolvedConfig, env: EnvFacts) -> dict[str, Any]:
     """
     The constructor kwargs of the algorithm from a resolved config: run settings removed, named
-    activations turned into classes, ``train_freq`` lists into tuples, and the env-derived kwargs added.
+    activations turned into classes, ``train_freq`` lists into tuples, ``noise_type``/``noise_std`` into
+    ``action_noise``, and the env-derived kwargs added.
 
     :param algo: The algorithm.
     :param config: The resolved config.
     :param env: Facts of the env.
     :return: Keyword arguments for ``algo.algo_class(policy, env, **kwargs)``.
-    :raises ConfigError: if a derived kwarg is also set by the config.
+    :raises ConfigError: if a derived kwarg is also set by the config, or noise is set for an env whose
+        actions are not continuous.
     """
     kwargs = {
-        key: copy.deepcopy(value) for key, value in config.hyperparams.items() if key not in RUN_DEFAULTS
+        key: copy.deepcopy(value)
+        for key, value in config.hyperparams.items()
+        if key not in RUN_DEFAULTS and key not in NOISE_KEYS
     }
+    if config.hyperparams.get("noise_type") is not None:
+        kwargs["action_noise"] = build_action_noise(
+            config.hyperparams["noise_type"], config.hyperparams["noise_std"], env.action_space
+        )
     kwargs.setdefault("policy", algo.policy)
     policy_kwargs = kwargs.get("policy_kwargs")
     if isinstance(policy_kwargs, dict) and isinstance(policy_kwargs.get("activation_fn"), str):
