@@ -10,7 +10,7 @@ if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
 from sb3_cpesfa import envs as envs  # registers the environments
-from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.buffers import NStepPhiReplayBuffer, PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.encoders import OPREncoder
 from sb3_cpesfa.common.library import LibraryPolicy
@@ -31,6 +31,7 @@ __all__ = [
     "CPeSFAPolicy",
     "CPeSFASAC",
     "LibraryPolicy",
+    "NStepPhiReplayBuffer",
     "OPREncoder",
     "PeSFA",
     "PhiReplayBuffer",

@@ -28,7 +28,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_cpesfa.common.buffers import PhiReplayBuffer
+from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.task_models import env_feature_dim
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
@@ -49,7 +49,8 @@ class SACRelabel(SAC):
     :param policy: The policy, as SAC's.
     :param env: An SF task env (its ``feature_dim`` sizes the buffer), its id, or ``None`` (loading).
     :param replay_buffer_kwargs: Extra buffer arguments (``feature_dim`` is filled in).
-    :param kwargs: Passed to :class:`stable_baselines3.SAC`.
+    :param kwargs: Passed to :class:`stable_baselines3.SAC` (``n_steps`` > 1: the n-step φ buffer,
+        :class:`~sb3_cpesfa.common.buffers.NStepPhiReplayBuffer`).
     """
 
     def __init__(
@@ -66,14 +67,18 @@ class SACRelabel(SAC):
             env = made
             vec = made if isinstance(made, VecEnv) else DummyVecEnv([lambda: made])
             buffer_kwargs["feature_dim"] = env_feature_dim(vec)
-        kwargs["replay_buffer_class"] = PhiReplayBuffer
-        super().__init__(
-            policy,
-            env,  # type: ignore[arg-type]  # None when SB3 loads a model
-            replay_buffer_kwargs=buffer_kwargs,
-            _init_setup_model=_init_setup_model,
-            **kwargs,
+        buffer_class, buffer_kwargs = phi_buffer_setup(
+            PhiReplayBuffer, buffer_kwargs, kwargs.get("n_steps", 1), kwargs.get("gamma", 0.99)
         )
+        kwargs["replay_buffer_class"] = buffer_class
+        with n_step_buffer_set_up():
+            super().__init__(
+                policy,
+                env,  # type: ignore[arg-type]  # None when SB3 loads a model
+                replay_buffer_kwargs=buffer_kwargs,
+                _init_setup_model=_init_setup_model,
+                **kwargs,
+            )
 
 
 #: The entries this module adds to rl_zoo3's ``ALGOS``. ``sf_sac`` is CPeSFA-SAC whose hyperparameter

@@ -314,8 +314,8 @@ def test_bad_configuration_errors() -> None:
         tiny_model(sf_loss="l1")
     with pytest.raises(ValueError, match="clip_psi_targets must be True or False"):
         tiny_model(clip_psi_targets="yes")
-    with pytest.raises(ValueError, match="n_steps"):
-        tiny_model(n_steps=3)
+    with pytest.raises(ValueError, match="n_steps must be a positive int"):
+        tiny_model(n_steps=0)
     with pytest.raises(ValueError, match="feature_dim"):
         CPeSFASAC("MlpPolicy", gym.make("Pendulum-v1"))
     with pytest.raises(ValueError, match="repr_dim"):

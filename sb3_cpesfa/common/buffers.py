@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import warnings
+from collections.abc import Iterator
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_cpesfa.tasks import validate_task
@@ -117,6 +120,19 @@ class PhiReplayBuffer(ReplayBuffer):
             self.phi_range_version = 0
         return self.phi_low, self.phi_high
 
+    def _sample_phis(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray | int, discounts: th.Tensor | None
+    ) -> np.ndarray:
+        """
+        The features of the sampled transitions.
+
+        :param batch_inds: The sampled buffer positions.
+        :param env_indices: Their env indices.
+        :param discounts: The bootstrap discounts of SB3's sample (``None`` for one-step samples).
+        :return: φ, shape (batch, feature_dim).
+        """
+        return self.phis[batch_inds, env_indices]
+
     def _get_samples(self, batch_inds: np.ndarray, env: VecNormalize | None = None) -> PhiReplayBufferSamples:  # type: ignore[override]
         if self.n_envs == 1:
             samples = super()._get_samples(batch_inds, env)
@@ -131,7 +147,7 @@ class PhiReplayBuffer(ReplayBuffer):
             np.random.set_state(before)
             env_indices = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
             np.random.set_state(after)
-        phis = self.phis[batch_inds, env_indices]
+        phis = self._sample_phis(batch_inds, env_indices, samples.discounts)
         rewards = (phis @ self.task).reshape(-1, 1)
         return PhiReplayBufferSamples(
             observations=samples.observations,
@@ -142,3 +158,80 @@ class PhiReplayBuffer(ReplayBuffer):
             phis=self.to_torch(phis),
             discounts=samples.discounts,
         )
+
+
+class NStepPhiReplayBuffer(PhiReplayBuffer, NStepReplayBuffer):  # type: ignore[misc]  # PhiReplayBufferSamples
+    """
+    The :class:`PhiReplayBuffer` with n-step returns, on SB3's
+    :class:`~stable_baselines3.common.buffers.NStepReplayBuffer`: a sample's φ is the discounted sum
+    ``sum_{k<m} gamma^k phi_{t+k}`` over the ``m <= n_steps`` transitions up to the episode's end (SB3
+    stops a sum at a termination, a time-limit truncation and the newest transition), its reward that
+    sum's ``@ w`` for the current task, its next observation and ``done`` those of transition
+    ``t + m - 1``, and ``discounts`` the bootstrap factor ``gamma^m``. The successor-feature TD target
+    is then ``phi_n + discounts (1 - done) psi(s_{t+m}, a')`` (uncorrected n-step, as SB3's SAC with
+    ``n_steps``). ``m`` is read back from SB3's ``discounts``, so ``gamma`` must be in (0, 1).
+
+    :param args: As :class:`PhiReplayBuffer`.
+    :param n_steps: The most transitions a return sums.
+    :param gamma: The discount factor (the algorithm's).
+    :param kwargs: As :class:`PhiReplayBuffer`.
+    """
+
+    def __init__(self, *args: Any, n_steps: int = 3, gamma: float = 0.99, **kwargs: Any) -> None:
+        if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
+            raise ValueError(f"n_steps must be a positive int, got {n_steps!r}.")
+        if not 0.0 < gamma < 1.0:
+            raise ValueError(f"n-step φ sums need a discount factor gamma in (0, 1), got {gamma!r}.")
+        super().__init__(*args, n_steps=n_steps, gamma=gamma, **kwargs)
+
+    def _sample_phis(
+        self, batch_inds: np.ndarray, env_indices: np.ndarray | int, discounts: th.Tensor | None
+    ) -> np.ndarray:
+        if discounts is None:
+            raise RuntimeError("SB3's n-step sample carries no discounts.")
+        factors = discounts.detach().cpu().numpy().reshape(-1).astype(np.float64)
+        lengths = np.rint(np.log(factors) / np.log(self.gamma)).astype(np.int64)  # m of each sample
+        lengths = np.clip(lengths, 1, self.n_steps)
+        steps = np.arange(self.n_steps)
+        positions = (batch_inds[:, None] + steps) % self.buffer_size  # (batch, n_steps)
+        envs = env_indices if isinstance(env_indices, int) else env_indices[:, None]
+        weights = (self.gamma**steps)[None, :] * (steps[None, :] < lengths[:, None])
+        phis = self.phis[positions, envs]  # (batch, n_steps, feature_dim)
+        return np.einsum("bk,bkd->bd", weights, phis).astype(np.float32)
+
+
+def phi_buffer_setup(
+    buffer_class: type[ReplayBuffer] | None, buffer_kwargs: dict[str, Any], n_steps: int, gamma: float
+) -> tuple[type[ReplayBuffer] | None, dict[str, Any]]:
+    """
+    The φ buffer class and arguments for ``n_steps``: with ``n_steps > 1`` a :class:`PhiReplayBuffer`
+    becomes an :class:`NStepPhiReplayBuffer` of that ``n_steps`` and ``gamma`` (SB3 sets up n-step
+    returns itself only when no buffer class is given).
+
+    :param buffer_class: The configured buffer class.
+    :param buffer_kwargs: Its arguments (not changed).
+    :param n_steps: The algorithm's ``n_steps``.
+    :param gamma: The algorithm's discount factor.
+    :return: The class and the arguments to use.
+    :raises ValueError: for ``n_steps > 1`` with a φ buffer class that is not an n-step one.
+    """
+    if n_steps == 1 or buffer_class is None or not issubclass(buffer_class, PhiReplayBuffer):
+        return buffer_class, buffer_kwargs
+    if buffer_class is PhiReplayBuffer:
+        buffer_class = NStepPhiReplayBuffer
+    if not issubclass(buffer_class, NStepPhiReplayBuffer):
+        raise ValueError(
+            f"n_steps={n_steps} needs an NStepPhiReplayBuffer; {buffer_class.__name__} is a one-step buffer."
+        )
+    return buffer_class, {**buffer_kwargs, "n_steps": n_steps, "gamma": gamma}
+
+
+@contextlib.contextmanager
+def n_step_buffer_set_up() -> Iterator[None]:
+    """
+    Silence SB3's warning that ``n_steps`` is ignored with a custom buffer class, where
+    :func:`phi_buffer_setup` has set that buffer up for it.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+        yield

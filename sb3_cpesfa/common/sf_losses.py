@@ -35,7 +35,7 @@ def min_head(psi: th.Tensor, weights: th.Tensor) -> th.Tensor:
 def soft_sf_target(
     phis: th.Tensor,
     dones: th.Tensor,
-    gamma: float,
+    gamma: float | th.Tensor,
     next_psi: th.Tensor,
     next_log_prob: th.Tensor,
     ent_coef: th.Tensor,
@@ -44,10 +44,12 @@ def soft_sf_target(
     Soft TD target of ψ ∈ R^(d+1) (docs/algorithm.md):
     ``y = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π(a'|s'))]``, so that ``yᵀ[w, 1]`` is
     SAC's soft TD target. For discrete SAC pass the expectations over a' ~ π(·|s') of ψ' and log π.
+    For n-step samples φ is the discounted n-step sum and γ each sample's ``γ^m`` (the entropy of the
+    intermediate steps is left out, as in SB3's n-step SAC).
 
     :param phis: φ of the transitions, shape (batch, d).
     :param dones: Episode-end flags, shape (batch, 1).
-    :param gamma: The discount factor.
+    :param gamma: The discount factor, or one per sample, shape (batch, 1).
     :param next_psi: ψ' at the next states (already head-selected), shape (batch, d + 1).
     :param next_log_prob: log π(a'|s'), shape (batch,) or (batch, 1).
     :param ent_coef: The entropy coefficient α.

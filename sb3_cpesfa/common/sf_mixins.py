@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
@@ -13,7 +13,12 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import MaybeCallback, PyTorchObs
 from stable_baselines3.common.vec_env import VecNormalize
 
-from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.buffers import (
+    PhiReplayBuffer,
+    PhiReplayBufferSamples,
+    n_step_buffer_set_up,
+    phi_buffer_setup,
+)
 from sb3_cpesfa.common.encoders import linear_layers
 from sb3_cpesfa.common.safety import check_finite
 from sb3_cpesfa.common.sf_losses import SFLoss, library_td_loss, sf_loss_metric, sf_td_loss
@@ -38,7 +43,12 @@ class SFOffPolicyMixin(SFTaskModelMixin):
     policy_kwargs: dict[str, Any]
     replay_buffer_kwargs: dict[str, Any]
     replay_buffer_class: type[ReplayBuffer] | None
+    gamma: float
     _initial_task: object | None
+    #: Whether the algorithm's TD targets take n-step samples (SB3's ``n_steps`` > 1: the φ buffer
+    #: becomes an :class:`~sb3_cpesfa.common.buffers.NStepPhiReplayBuffer`, the targets bootstrap with
+    #: each sample's ``discounts``).
+    supports_n_steps: ClassVar[bool] = False
 
     @staticmethod
     def _sb3_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -64,7 +74,8 @@ class SFOffPolicyMixin(SFTaskModelMixin):
             self._setup_model()
 
     def _setup_model(self) -> None:
-        if getattr(self, "n_steps", 1) != 1:
+        n_steps = getattr(self, "n_steps", 1)
+        if n_steps != 1 and not self.supports_n_steps:
             raise ValueError(f"{type(self).__name__} does not support n-step returns (n_steps must be 1).")
         initial_task = getattr(self, "_initial_task", None)
         self._setup_feature_dim()
@@ -75,8 +86,11 @@ class SFOffPolicyMixin(SFTaskModelMixin):
             )
         # Copies: SB3 keeps the caller's dicts by reference, and we must not write into them.
         self.policy_kwargs = {**self.policy_kwargs, "feature_dim": self.feature_dim}
-        self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "feature_dim": self.feature_dim}
-        super()._setup_model()  # type: ignore[misc]
+        self.replay_buffer_class, self.replay_buffer_kwargs = phi_buffer_setup(
+            buffer_class, {**self.replay_buffer_kwargs, "feature_dim": self.feature_dim}, n_steps, self.gamma
+        )
+        with n_step_buffer_set_up():
+            super()._setup_model()  # type: ignore[misc]
         self._setup_task(initial_task)
         self._initial_task = None
         # Saved in the zip's data, so that a reader can tell the algorithm without unpickling.
@@ -84,6 +98,15 @@ class SFOffPolicyMixin(SFTaskModelMixin):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_initial_task"]  # type: ignore[misc]
+
+    def _bootstrap_discount(self, data: PhiReplayBufferSamples) -> th.Tensor | float:
+        """
+        The factor of the bootstrapped term of a sample's TD target: ``gamma``, or ``gamma^m`` of each
+        n-step sample (its ``discounts``, shape (batch, 1)).
+
+        :param data: A replay sample.
+        """
+        return self.gamma if data.discounts is None else data.discounts
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
         """

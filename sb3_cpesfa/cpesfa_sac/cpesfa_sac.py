@@ -59,10 +59,13 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         actor's jumpstart, docs/results/library.md).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
-    :param kwargs: Passed to :class:`stable_baselines3.SAC`.
+    :param kwargs: Passed to :class:`stable_baselines3.SAC`; its ``n_steps`` > 1 gives n-step TD
+        targets of ψ (an :class:`~sb3_cpesfa.common.buffers.NStepPhiReplayBuffer`, for the library's
+        targets too).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CPeSFAPolicy}
+    supports_n_steps: ClassVar[bool] = True
     policy: CPeSFAPolicy
     critic: SFCritic  # type: ignore[assignment]
     critic_target: SFCritic  # type: ignore[assignment]
@@ -133,7 +136,8 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
                 data.next_observations, next_actions, chi_target
             )  # (batch, n_critics, d+1)
             next_psi = min_head(next_psi, self._task_bar)  # (batch, d+1)
-            target = soft_sf_target(data.phis, data.dones, self.gamma, next_psi, next_log_prob, ent_coef)
+            discount = self._bootstrap_discount(data)
+            target = soft_sf_target(data.phis, data.dones, discount, next_psi, next_log_prob, ent_coef)
             return self._clip_psi_target(target)
 
     def _policy_samples(
@@ -202,9 +206,10 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
             next_psi = self._selected_target(
                 self.critic_target(data.next_observations, next_actions, chi_target), index
             )  # (k, batch, d+1)
+            discount = self._bootstrap_discount(data)
             targets = th.stack(
                 [
-                    soft_sf_target(data.phis, data.dones, self.gamma, next_psi[j], log_prob, ent_coef)
+                    soft_sf_target(data.phis, data.dones, discount, next_psi[j], log_prob, ent_coef)
                     for j, (_, log_prob) in enumerate(drawn)
                 ]
             )
