@@ -172,6 +172,19 @@ def test_groups_by_schedule_get_their_own_names() -> None:
     assert [len(g.algos[0].runs) for g in groups] == [2, 1]
 
 
+def test_runs_with_other_overrides_are_their_own_rows() -> None:
+    """Runs of one algorithm with other -params are reported apart, labelled by their overrides."""
+    plain = _run([1, 2, 4, 5, 6, 8], [2, 4, 1, 3], seed=0)
+    tuned = replace(plain, args=replace(plain.args, hyperparams=("n_steps:10", "gamma:0.9")))
+    assert tuned.label == "sac" and tuned.label_for(with_overrides=True) == "sac [n_steps:10 gamma:0.9]"
+    gpi = replace(tuned, eval_means_gpi=tuned.eval_means).gpi_view()
+    assert gpi is not None and gpi.label_for(with_overrides=True) == "sac [n_steps:10 gamma:0.9] (GPI)"
+    (group,) = group_runs([score_run(run, [10.0, 5.0]) for run in (plain, tuned, plain)])
+    assert [(a.algo, len(a.runs)) for a in group.algos] == [("sac", 2), ("sac [n_steps:10 gamma:0.9]", 1)]
+    (same,) = group_runs([score_run(run, [10.0, 5.0]) for run in (tuned, tuned)])
+    assert [(a.algo, len(a.runs)) for a in same.algos] == [("sac", 2)]  # one setting: the plain name
+
+
 def test_both_cumulative_figures_draw_with_the_one_curve_function(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

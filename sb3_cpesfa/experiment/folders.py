@@ -210,6 +210,7 @@ class RunArgs:
     :param task_weights: Task weights of the schedule, one row per task.
     :param steps_per_task: Env steps per task.
     :param seed: The run's seed.
+    :param hyperparams: The ``-params`` overrides it was trained with, as given (``key:value``).
     """
 
     path: Path
@@ -219,6 +220,7 @@ class RunArgs:
     task_weights: tuple[tuple[float, ...], ...]
     steps_per_task: int
     seed: int | None
+    hyperparams: tuple[str, ...] = ()
 
     @property
     def run_folder(self) -> Path:
@@ -295,5 +297,9 @@ def read_run_args(path: Path) -> RunArgs:
         raise ConfigError(f"{path} is corrupt: {err}") from err
     if len(ids) != len(weights) or not weights or len({len(row) for row in weights}) != 1:
         raise ConfigError(f"{path} is corrupt: its tasks and task_weights do not match.")
+    overrides = data.get("hyperparams") or []
+    if not isinstance(overrides, list):
+        raise ConfigError(f"{path} is corrupt: hyperparams is not a list.")
     # "cpesfa-sac" in the runs of earlier versions is "cpesfa_sac"
-    return RunArgs(path, str(data["algo"]).replace("-", "_"), str(data["env"]), ids, weights, steps, seed)
+    algo = str(data["algo"]).replace("-", "_")
+    return RunArgs(path, algo, str(data["env"]), ids, weights, steps, seed, tuple(str(h) for h in overrides))

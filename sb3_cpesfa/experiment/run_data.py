@@ -53,7 +53,18 @@ class RunData:
     @property
     def label(self) -> str:
         """The algorithm's name, with ``" (GPI)"`` for the GPI evaluations."""
-        return self.args.algo if self.acting == "policy" else self.args.algo + GPI_SUFFIX
+        return self.label_for(with_overrides=False)
+
+    def label_for(self, with_overrides: bool) -> str:
+        """
+        :param with_overrides: Put the run's ``-params`` overrides in brackets after the algorithm's name
+            (what tells apart runs of one algorithm trained with other settings).
+        :return: The label, with ``" (GPI)"`` for the GPI evaluations.
+        """
+        label = self.args.algo
+        if with_overrides and self.args.hyperparams:
+            label += f" [{' '.join(self.args.hyperparams)}]"
+        return label if self.acting == "policy" else label + GPI_SUFFIX
 
     def gpi_view(self) -> RunData | None:
         """:return: The same run with the GPI evaluations as its evaluations (``None``: it has none)."""

@@ -364,16 +364,25 @@ def _schedule_slug(task_ids: Sequence[int | None], steps_per_task: int) -> str:
 
 def group_runs(runs: Sequence[RunScores]) -> list[GroupResult]:
     """
-    Group runs by env and task schedule (weights and steps per task), then by algorithm.
+    Group runs by env and task schedule (weights and steps per task), then by algorithm. Where runs of
+    one algorithm in a group were trained with different ``-params`` overrides, each set of overrides
+    is a row of its own, labelled ``algo [key:value ...]``.
 
     :param runs: Scored runs.
     :return: One group per env and schedule, in the order first seen; algorithms in the order first seen.
     """
+    overrides: dict[tuple[Any, ...], set[tuple[str, ...]]] = {}
+    for run in runs:
+        args = run.data.args
+        overrides.setdefault((args.env_id, args.task_weights, args.steps_per_task, args.algo), set()).add(
+            args.hyperparams
+        )
     groups: dict[tuple[Any, ...], dict[str, list[RunScores]]] = {}
     for run in runs:
         args = run.data.args
         key = (args.env_id, args.task_weights, args.steps_per_task)
-        groups.setdefault(key, {}).setdefault(run.data.label, []).append(run)
+        label = run.data.label_for(with_overrides=len(overrides[(*key, args.algo)]) > 1)
+        groups.setdefault(key, {}).setdefault(label, []).append(run)
     per_env: dict[str, int] = {}
     for env_id, _, _ in groups:
         per_env[env_id] = per_env.get(env_id, 0) + 1
