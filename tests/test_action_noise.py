@@ -13,6 +13,7 @@ from sb3_cpesfa_cli.main import app
 from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from typer.testing import CliRunner
 
+from sb3_cpesfa import NStepPhiReplayBuffer
 from sb3_cpesfa.experiment import TrainOptions, prepare
 from sb3_cpesfa.experiment.action_noise import build_action_noise
 from sb3_cpesfa.experiment.algos import EnvFacts, get_algo
@@ -100,3 +101,19 @@ def test_train_records_the_noise_and_rejects_bad_values(tmp_path: Path) -> None:
     assert bad.exit_code == 2 and "Traceback" not in bad.output
     assert "noise_type in the merged config needs noise_std" in bad.stderr
     assert sorted(p.name for p in (tmp_path / "cpesfa_sac").iterdir()) == ["cpesfa-Reacher-v0_1"]
+
+
+@pytest.mark.parametrize("algo", ["cpesfa_sac", "sf_sac", "sf_sac_gpi", "sac", "sac_relabel"])
+def test_point_maze_ships_correlated_noise_and_ten_step_targets(algo: str, tmp_path: Path) -> None:
+    """Every continuous algorithm's Point Maze entry: OU noise and 10-step targets (docs/benchmarks.md)."""
+    exp = prepare(TrainOptions(algo=algo, env="point-maze", tasks="1", log_folder=tmp_path))
+    try:
+        model = exp.model
+        assert isinstance(model.action_noise, OrnsteinUhlenbeckActionNoise)
+        assert np.array_equal(model.action_noise._sigma, np.full(2, 0.5))
+        assert model.n_steps == 10 and model.replay_buffer.n_steps == 10
+        if algo != "sac":
+            assert isinstance(model.replay_buffer, NStepPhiReplayBuffer)
+    finally:
+        exp.train_env.close()
+        exp.eval_env.close()

@@ -7,6 +7,8 @@
 # as net_arch.qf), so the comparison changes only the critic. Everything else is SB3 SAC's default.
 # Except on Reacher: learning_rate 3e-4 and batch_size 256, SB3's SAC defaults, for every continuous
 # algorithm (the paper's 1e-3 and 128 collapse in long runs; docs/benchmarks.md, "The late collapse").
+# And on Point Maze: Ornstein-Uhlenbeck action noise (sigma 0.5) and 10-step TD targets, for every
+# continuous algorithm (docs/benchmarks.md, "Point Maze: what it takes").
 #
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sac_relabel`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
@@ -32,6 +34,11 @@ cpesfa/PointMaze-v0:
   gamma: 0.99
   learning_rate: 0.001
   batch_size: 128
+  # Correlated exploration noise and 10-step targets, for every continuous algorithm: with SAC's own
+  # noise and one-step targets the goal is not learned within the budget (docs/benchmarks.md, "Point Maze")
+  noise_type: ornstein-uhlenbeck
+  noise_std: 0.5
+  n_steps: 10
   policy_kwargs:
     net_arch:
       pi: [64, 64]
