@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,9 +11,10 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import NStepReplayBuffer
-from toy_envs import LineEnv
+from toy_envs import EchoPhiEnv, LineEnv
 
 from sb3_cpesfa import CPeSFADiscreteSAC, CPeSFASAC, NStepPhiReplayBuffer, PhiReplayBuffer
+from sb3_cpesfa.common.buffer_files import save_compact_buffer
 from sb3_cpesfa.common.buffers import phi_buffer_setup
 from sb3_cpesfa.common.sf_losses import soft_sf_target
 from sb3_cpesfa.zoo import SACRelabel
@@ -117,3 +119,21 @@ def test_sac_relabel_and_discrete_with_n_steps() -> None:
     assert relabel.replay_buffer.gamma == 0.8
     with pytest.raises(ValueError, match="does not support n-step returns"):
         CPeSFADiscreteSAC("MlpPolicy", "cpesfa/ReacherDiscrete-v0", n_steps=3)
+
+
+def test_n_step_buffer_files_load_back_as_n_step_buffers(tmp_path: Path) -> None:
+    ours, _ = _filled(2, 4)
+    path = tmp_path / "buffer.pkl"
+    with open(path, "wb") as handle:
+        save_compact_buffer(ours, handle)
+    model = CPeSFASAC("MlpPolicy", EchoPhiEnv(3), n_steps=4, gamma=GAMMA, buffer_size=50)
+    model.load_replay_buffer(path)
+    loaded = model.replay_buffer
+    assert type(loaded) is NStepPhiReplayBuffer and (loaded.n_steps, loaded.gamma) == (4, GAMMA)
+    np.random.seed(5)
+    before = ours.sample(32)
+    np.random.seed(5)
+    after = loaded.sample(32)
+    for name in ("phis", "discounts", "next_observations", "dones"):
+        expected, got = getattr(before, name).numpy(), getattr(after, name).numpy()
+        np.testing.assert_array_equal(expected, got, err_msg=name)
