@@ -137,3 +137,16 @@ def test_n_step_buffer_files_load_back_as_n_step_buffers(tmp_path: Path) -> None
     for name in ("phis", "discounts", "next_observations", "dones"):
         expected, got = getattr(before, name).numpy(), getattr(after, name).numpy()
         np.testing.assert_array_equal(expected, got, err_msg=name)
+
+
+def test_an_n_step_model_saves_and_loads_as_one(tmp_path: Path) -> None:
+    model = CPeSFASAC("MlpPolicy", LineEnv(), n_steps=3, gamma=0.9, learning_starts=10, seed=0,
+                      policy_kwargs={"net_arch": [8], "repr_dim": 4, "encoder_arch": [4]})  # fmt: skip
+    model.learn(20)
+    model.save(tmp_path / "model.zip")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        loaded = CPeSFASAC.load(tmp_path / "model.zip", env=LineEnv())
+    assert loaded.n_steps == 3 and isinstance(loaded.replay_buffer, NStepPhiReplayBuffer)
+    assert (loaded.replay_buffer.n_steps, loaded.replay_buffer.gamma) == (3, 0.9)
+    loaded.learn(20, reset_num_timesteps=False)
