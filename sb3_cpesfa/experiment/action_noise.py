@@ -53,9 +53,8 @@ def check_noise_keys(hyperparams: Mapping[str, Any], where: str) -> None:
         raise ConfigError(
             f"noise_type in {where} must be one of {', '.join(NOISE_TYPES)}; got {noise_type!r}."
         )
-    if isinstance(noise_std, bool) or not isinstance(noise_std, int | float) or not math.isfinite(noise_std):
-        raise ConfigError(f"noise_std in {where} must be a positive number, got {noise_std!r}.")
-    if noise_std <= 0:
+    number = not isinstance(noise_std, bool) and isinstance(noise_std, int | float)
+    if not number or not math.isfinite(noise_std) or noise_std <= 0:
         raise ConfigError(f"noise_std in {where} must be a positive number, got {noise_std!r}.")
 
 
