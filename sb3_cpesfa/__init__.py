@@ -18,6 +18,7 @@ from sb3_cpesfa.common.task_models import apply_task
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFAPolicy, CPeSFASAC
 from sb3_cpesfa.pesfa import PeSFA
+from sb3_cpesfa.sac_relabel import SACRelabel
 from sb3_cpesfa.sfdqn import SFDQN
 from sb3_cpesfa.sfgpi_sac import SFGPISAC
 from sb3_cpesfa.tasks import parse_task_spec, task_table, tasks_from_spec, validate_task
@@ -36,6 +37,7 @@ __all__ = [
     "PeSFA",
     "PhiReplayBuffer",
     "PhiReplayBufferSamples",
+    "SACRelabel",
     "TaskScheduleCallback",
     "__version__",
     "apply_task",

@@ -19,71 +19,23 @@ from __future__ import annotations
 import importlib.util
 import sys
 from collections.abc import Sequence
-from typing import Any
 
-import gymnasium as gym
 import numpy as np
-from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.type_aliases import GymEnv
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
-from sb3_cpesfa.common.task_models import env_feature_dim
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFASAC
 from sb3_cpesfa.envs import ENV_FAMILIES
 from sb3_cpesfa.pesfa import PeSFA
+from sb3_cpesfa.sac_relabel import SACRelabel
 from sb3_cpesfa.sfdqn import SFDQN
 from sb3_cpesfa.sfgpi_sac import SFGPISAC
 from sb3_cpesfa.tasks import task_table, tasks_from_spec, validate_task
 
-
-class SACRelabel(SAC):
-    """
-    The ``sac_relabel`` baseline as one class, for rl_zoo3's ``ALGOS``: SB3's SAC with the
-    :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer`, whose ``feature_dim`` is read from the env
-    (``cpesfa train --algo sac_relabel`` builds the same model from SB3's SAC directly).
-
-    :param policy: The policy, as SAC's.
-    :param env: An SF task env (its ``feature_dim`` sizes the buffer), its id, or ``None`` (loading).
-    :param replay_buffer_kwargs: Extra buffer arguments (``feature_dim`` is filled in).
-    :param kwargs: Passed to :class:`stable_baselines3.SAC` (``n_steps`` > 1: the n-step φ buffer,
-        :class:`~sb3_cpesfa.common.buffers.NStepPhiReplayBuffer`).
-    """
-
-    def __init__(
-        self,
-        policy: Any,
-        env: GymEnv | str | None,
-        replay_buffer_kwargs: dict[str, Any] | None = None,
-        _init_setup_model: bool = True,
-        **kwargs: Any,
-    ) -> None:
-        buffer_kwargs = dict(replay_buffer_kwargs or {})
-        if env is not None and "feature_dim" not in buffer_kwargs:
-            made = gym.make(env) if isinstance(env, str) else env
-            env = made
-            vec = made if isinstance(made, VecEnv) else DummyVecEnv([lambda: made])
-            buffer_kwargs["feature_dim"] = env_feature_dim(vec)
-        buffer_class, buffer_kwargs = phi_buffer_setup(
-            PhiReplayBuffer, buffer_kwargs, kwargs.get("n_steps", 1), kwargs.get("gamma", 0.99)
-        )
-        kwargs["replay_buffer_class"] = buffer_class
-        with n_step_buffer_set_up():
-            super().__init__(
-                policy,
-                env,  # type: ignore[arg-type]  # None when SB3 loads a model
-                replay_buffer_kwargs=buffer_kwargs,
-                _init_setup_model=_init_setup_model,
-                **kwargs,
-            )
-
-
 #: The entries this module adds to rl_zoo3's ``ALGOS``. ``sf_sac`` is CPeSFA-SAC whose hyperparameter
 #: file sets ``policy_kwargs.repr_dim: 0``; ``sac`` is rl_zoo3's own (with the package's ``sac.yml`` on
-#: the package's envs); ``sac_relabel`` is :class:`SACRelabel`.
+#: the package's envs); ``sac_relabel`` is :class:`~sb3_cpesfa.sac_relabel.SACRelabel`.
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {
     "sac_relabel": SACRelabel,
     "cpesfa_sac": CPeSFASAC,

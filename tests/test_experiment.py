@@ -18,7 +18,7 @@ from gymnasium import spaces
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 
-from sb3_cpesfa import CPeSFASAC, PhiReplayBuffer
+from sb3_cpesfa import CPeSFASAC, PhiReplayBuffer, SACRelabel
 from sb3_cpesfa.experiment import (
     ALGOS,
     ConfigError,
@@ -54,7 +54,7 @@ def test_registry_names_classes_and_action_spaces() -> None:
     assert set(CONTINUOUS_ALGOS) <= set(ALGOS)
     assert get_algo("cpesfa_sac").algo_class is CPeSFASAC
     assert get_algo("sf_sac").algo_class is CPeSFASAC
-    assert get_algo("sac").algo_class is SAC and get_algo("sac_relabel").algo_class is SAC
+    assert get_algo("sac").algo_class is SAC and get_algo("sac_relabel").algo_class is SACRelabel
     for name in CONTINUOUS_ALGOS:
         assert get_algo(name).supports(spaces.Box(-1, 1, (2,)))
         assert not get_algo(name).supports(spaces.Discrete(4))

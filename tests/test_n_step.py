@@ -10,14 +10,14 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import SAC
-from stable_baselines3.common.buffers import NStepReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from toy_envs import EchoPhiEnv, LineEnv
 
 from sb3_cpesfa import CPeSFADiscreteSAC, CPeSFASAC, NStepPhiReplayBuffer, PhiReplayBuffer
 from sb3_cpesfa.common.buffer_files import save_compact_buffer
 from sb3_cpesfa.common.buffers import phi_buffer_setup
 from sb3_cpesfa.common.sf_losses import soft_sf_target
-from sb3_cpesfa.zoo import SACRelabel
+from sb3_cpesfa.sac_relabel import SACRelabel
 
 OBS = spaces.Box(-10.0, 10.0, (3,))
 ACT = spaces.Box(-1.0, 1.0, (1,))
@@ -117,6 +117,8 @@ def test_sac_relabel_and_discrete_with_n_steps() -> None:
         relabel = SACRelabel("MlpPolicy", LineEnv(), n_steps=3, gamma=0.8, policy_kwargs={"net_arch": [8]})
     assert isinstance(relabel, SAC) and isinstance(relabel.replay_buffer, NStepPhiReplayBuffer)
     assert relabel.replay_buffer.gamma == 0.8
+    with pytest.raises(TypeError, match="PhiReplayBuffer subclass"):
+        SACRelabel("MlpPolicy", LineEnv(), replay_buffer_class=ReplayBuffer)
     with pytest.raises(ValueError, match="does not support n-step returns"):
         CPeSFADiscreteSAC("MlpPolicy", "cpesfa/ReacherDiscrete-v0", n_steps=3)
 
@@ -148,5 +150,18 @@ def test_an_n_step_model_saves_and_loads_as_one(tmp_path: Path) -> None:
         warnings.simplefilter("error")
         loaded = CPeSFASAC.load(tmp_path / "model.zip", env=LineEnv())
     assert loaded.n_steps == 3 and isinstance(loaded.replay_buffer, NStepPhiReplayBuffer)
+    assert (loaded.replay_buffer.n_steps, loaded.replay_buffer.gamma) == (3, 0.9)
+    loaded.learn(20, reset_num_timesteps=False)
+
+
+def test_an_n_step_sac_relabel_loads_without_the_n_steps_warning(tmp_path: Path) -> None:
+    model = SACRelabel("MlpPolicy", LineEnv(), n_steps=3, gamma=0.9, learning_starts=10, seed=0,
+                       policy_kwargs={"net_arch": [8]})  # fmt: skip
+    model.learn(20)
+    model.save(tmp_path / "model.zip")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # SB3 warns that n_steps is ignored unless the class sets it up
+        loaded = SACRelabel.load(tmp_path / "model.zip", env=LineEnv())
+    assert isinstance(loaded.replay_buffer, NStepPhiReplayBuffer)
     assert (loaded.replay_buffer.n_steps, loaded.replay_buffer.gamma) == (3, 0.9)
     loaded.learn(20, reset_num_timesteps=False)

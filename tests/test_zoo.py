@@ -158,7 +158,7 @@ def test_zoo_trains_sac_relabel_with_the_phi_buffer(tmp_path: Path) -> None:
     from stable_baselines3 import SAC
 
     from sb3_cpesfa.common.buffers import PhiReplayBuffer
-    from sb3_cpesfa.zoo import SACRelabel
+    from sb3_cpesfa.sac_relabel import SACRelabel
 
     zoo(
         tmp_path, "train", "--algo", "sac_relabel", "--env", ENV_ID, "-n", "90", "--eval-freq", "0",

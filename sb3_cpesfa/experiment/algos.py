@@ -20,6 +20,7 @@ from sb3_cpesfa.cpesfa_sac.policies import DEFAULT_NET_ARCH
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.saved_models import SavedModel
 from sb3_cpesfa.pesfa import PeSFA
+from sb3_cpesfa.sac_relabel import SACRelabel
 from sb3_cpesfa.sfdqn import SFDQN
 from sb3_cpesfa.sfgpi_sac import SFGPISAC
 
@@ -58,8 +59,6 @@ class AlgoSpec:
         in full for an env the file has no entry for.
     :param fixed: Hyperparameters (YAML values) that make this algorithm what it is (e.g. ``sf_sac``
         is CPeSFA-SAC with ``policy_kwargs.repr_dim: 0``); a config may repeat them but not change them.
-    :param derived: Constructor kwargs computed from the env (e.g. a φ replay buffer's
-        ``feature_dim``); like ``fixed``, not settable from a config.
     :param saved_check: An extra test of a saved model, for algorithms that share a policy class.
     :param policy: The policy alias to build.
     :param policy_library: Whether its models keep a policy library that GPI acts over
@@ -72,7 +71,6 @@ class AlgoSpec:
     summary: str
     defaults: Mapping[str, Any] = field(default_factory=_frozen)
     fixed: Mapping[str, Any] = field(default_factory=_frozen)
-    derived: Callable[[EnvFacts], dict[str, Any]] | None = None
     saved_check: Callable[[SavedModel], bool] | None = None
     policy: str = "MlpPolicy"
     policy_library: bool = False
@@ -212,10 +210,6 @@ def _repr_dim_is_zero(saved: SavedModel) -> bool:
     return saved.policy_kwargs.get("repr_dim") == 0
 
 
-def _phi_buffer(env: EnvFacts) -> dict[str, Any]:
-    return {"replay_buffer_class": PhiReplayBuffer, "replay_buffer_kwargs": {"feature_dim": env.feature_dim}}
-
-
 #: Paper Table 2's optimiser and network sizes (CPeSFASAC's own defaults), given to the plain-SAC
 #: baselines too, so that an env without a zoo_configs entry still compares like with like.
 TABLE_2_SAC: Mapping[str, Any] = _frozen(
@@ -269,11 +263,10 @@ register_algo(
 register_algo(
     AlgoSpec(
         name="sac_relabel",
-        algo_class=SAC,
+        algo_class=SACRelabel,
         action_spaces=(spaces.Box,),
         summary="SB3 SAC with the φ replay buffer: rewards relabelled for the current task",
         defaults=TABLE_2_SAC,
-        derived=_phi_buffer,
         saved_check=_has_phi_buffer,
     )
 )

@@ -435,14 +435,13 @@ def model_kwargs(algo: AlgoSpec, config: ResolvedConfig, env: EnvFacts) -> dict[
     """
     The constructor kwargs of the algorithm from a resolved config: run settings removed, named
     activations turned into classes, ``train_freq`` lists into tuples, ``noise_type``/``noise_std`` into
-    ``action_noise``, and the env-derived kwargs added.
+    ``action_noise``.
 
     :param algo: The algorithm.
     :param config: The resolved config.
     :param env: Facts of the env.
     :return: Keyword arguments for ``algo.algo_class(policy, env, **kwargs)``.
-    :raises ConfigError: if a derived kwarg is also set by the config, or noise is set for an env whose
-        actions are not continuous.
+    :raises ConfigError: if noise is set for an env whose actions are not continuous.
     """
     kwargs = {
         key: copy.deepcopy(value)
@@ -459,9 +458,4 @@ def model_kwargs(algo: AlgoSpec, config: ResolvedConfig, env: EnvFacts) -> dict[
         policy_kwargs["activation_fn"] = ACTIVATIONS[policy_kwargs["activation_fn"].lower()]
     if isinstance(kwargs.get("train_freq"), list):
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
-    derived = algo.derived(env) if algo.derived is not None else {}
-    for key in derived:
-        if key in kwargs:
-            raise ConfigError(f"{algo.name} sets {key} itself (from the env); remove it from the config.")
-    kwargs.update(derived)
     return kwargs

@@ -40,7 +40,6 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 import sb3_cpesfa
-from sb3_cpesfa.common.buffers import n_step_buffer_set_up, phi_buffer_setup
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
 from sb3_cpesfa.envs import ENV_FAMILIES
@@ -349,15 +348,8 @@ def _build_model(
             kwargs[key] = getattr(options, key)
     if options.tensorboard_log is not None:
         kwargs["tensorboard_log"] = os.path.join(options.tensorboard_log, name)  # as rl-zoo3
-    n_steps = kwargs.get("n_steps", 1)
-    if kwargs.get("replay_buffer_class") is not None and isinstance(n_steps, int) and n_steps > 1:
-        gamma = kwargs.get("gamma", constructor_default(algo.algo_class, "gamma"))
-        kwargs["replay_buffer_class"], kwargs["replay_buffer_kwargs"] = phi_buffer_setup(
-            kwargs["replay_buffer_class"], dict(kwargs.get("replay_buffer_kwargs") or {}), n_steps, gamma
-        )
     try:
-        with n_step_buffer_set_up():
-            return algo.algo_class(policy, env, **kwargs)
+        return algo.algo_class(policy, env, **kwargs)
     except (
         TypeError,
         ValueError,

@@ -1,0 +1,70 @@
+"""The ``sac_relabel`` baseline: SB3's SAC on the φ replay buffer, rewards relabelled for the current task."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
+from sb3_cpesfa.common.task_models import env_feature_dim
+
+
+class SACRelabel(SAC):
+    """
+    SB3's SAC whose replay buffer is a :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer`: it stores
+    φ(s, a, s') instead of rewards and samples r = φᵀw for the task the env has now, so that after a
+    task switch the old transitions are valued for the new task. The buffer's ``feature_dim`` is read
+    from the env; with ``n_steps > 1`` the buffer is the n-step
+    :class:`~sb3_cpesfa.common.buffers.NStepPhiReplayBuffer` (φ summed over SB3's n-step window).
+
+    :param policy: The policy, as SAC's.
+    :param env: An SF task env (its ``feature_dim`` sizes the buffer), its id, or ``None`` (loading).
+    :param replay_buffer_class: A :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` subclass
+        (default: that class).
+    :param replay_buffer_kwargs: Extra buffer arguments (``feature_dim`` is filled in from the env).
+    :param kwargs: Passed to :class:`stable_baselines3.SAC`.
+    :raises TypeError: if ``replay_buffer_class`` is not a φ buffer.
+    """
+
+    def __init__(
+        self,
+        policy: Any,
+        env: GymEnv | str | None,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        buffer_class = PhiReplayBuffer if replay_buffer_class is None else replay_buffer_class
+        if not (isinstance(buffer_class, type) and issubclass(buffer_class, PhiReplayBuffer)):
+            raise TypeError(
+                f"SACRelabel needs a PhiReplayBuffer subclass as replay_buffer_class, got {buffer_class!r}; "
+                "leave it out for the default."
+            )
+        buffer_kwargs = dict(replay_buffer_kwargs or {})
+        if env is not None and "feature_dim" not in buffer_kwargs:
+            env = gym.make(env) if isinstance(env, str) else env
+            made = env
+            vec = made if isinstance(made, VecEnv) else DummyVecEnv([lambda: made])
+            buffer_kwargs["feature_dim"] = env_feature_dim(vec)
+        super().__init__(
+            policy,
+            env,  # type: ignore[arg-type]  # None when SB3 loads a model
+            replay_buffer_class=buffer_class,
+            replay_buffer_kwargs=buffer_kwargs,
+            _init_setup_model=_init_setup_model,
+            **kwargs,
+        )
+
+    def _setup_model(self) -> None:
+        # Here, not in __init__: SB3's load calls _setup_model again on the saved n_steps and buffer.
+        self.replay_buffer_class, self.replay_buffer_kwargs = phi_buffer_setup(
+            self.replay_buffer_class, dict(self.replay_buffer_kwargs), self.n_steps, self.gamma
+        )
+        with n_step_buffer_set_up():
+            super()._setup_model()
