@@ -99,7 +99,7 @@ class VectorRewardWrapper(gym.Wrapper):
         self.reward_space = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(dim,), dtype=np.float32)
         env.unwrapped.reward_space = self.reward_space  # type: ignore[attr-defined]
 
-    def step(self, action: Any) -> tuple[Any, np.ndarray, bool, bool, dict[str, Any]]:  # type: ignore[override]
+    def step(self, action: Any) -> tuple[Any, np.ndarray, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         scalar: SupportsFloat = reward
         info = dict(info, scalar_reward=float(scalar))
@@ -185,7 +185,7 @@ def run_seed(
             agent.set_weight_support([*seen, w])
             jumpstarts_new_w.append(evaluate(agent, eval_env, w, episodes, eval_seed))
         seen.append(np.asarray(w, dtype=np.float64))
-        env.unwrapped.set_task(w)  # type: ignore[attr-defined]  (the vector reward does not depend on it)
+        env.unwrapped.set_task(w)  # type: ignore[attr-defined]  # the vector reward does not depend on it
         tick = time.perf_counter()
         agent.train_iteration(
             total_timesteps=steps_per_task,

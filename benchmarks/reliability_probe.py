@@ -41,6 +41,7 @@ import zipfile
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = REPO / "tests"
@@ -213,7 +214,7 @@ def output_cases(run: Path, work: Path) -> Iterator[Case]:
 def _cpesfa(
     *args: str | os.PathLike[str], cwd: Path, timeout: float = 300
 ) -> subprocess.CompletedProcess[str]:
-    command = [CLI, *map(os.fspath, args)]
+    command = [CLI, *(os.fspath(arg) for arg in args)]
     return subprocess.run(command, cwd=cwd, env=_env(), capture_output=True, text=True, timeout=timeout)
 
 
@@ -338,7 +339,7 @@ def checkpoint_cases(work: Path) -> Iterator[Case]:
     # a run stopped after its last step: finished with that pruning off, then its final model removed.
     if str(TESTS) not in sys.path:
         sys.path.insert(0, str(TESTS))  # the probe's envs
-    run_module = importlib.import_module("sb3_cpesfa.experiment.run")
+    run_module: Any = importlib.import_module("sb3_cpesfa.experiment.run")
     prune = run_module.prune_checkpoints
     run_module.prune_checkpoints = lambda folder, keep: None
     try:
@@ -354,7 +355,7 @@ def checkpoint_cases(work: Path) -> Iterator[Case]:
     def truncate(path: Path) -> None:
         path.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 3])
 
-    damages: dict[str, Callable[[Path], None]] = {
+    damages: dict[str, Callable[[Path], object]] = {
         "latest model zip truncated": lambda f: truncate(f / "rl_model_600_steps.zip"),
         "latest model zip emptied": lambda f: (f / "rl_model_600_steps.zip").write_bytes(b""),
         "latest buffer truncated": lambda f: truncate(f / "rl_model_replay_buffer_600_steps.pkl"),
@@ -413,10 +414,11 @@ def concurrency_cases(work: Path) -> Iterator[Case]:
     )  # fmt: skip
     while not (folder / "cpesfa.lock").exists() and proc.poll() is None:
         time.sleep(0.01)
-    for name, args in (
+    attempts: tuple[tuple[str, list[str | Path]], ...] = (
         ("same --run-folder", ["train", "--env", LINE, *TINY, "--run-folder", folder]),
         ("--resume of a running run", ["train", "--resume", folder]),
-    ):
+    )
+    for name, args in attempts:
         result = _cpesfa(*args, cwd=work)
         problem = _one_error(result.returncode, result.stderr, 2)
         if not problem and str(proc.pid) not in result.stderr:
@@ -465,7 +467,7 @@ def main() -> None:
     cases: list[Case] = []
     with tempfile.TemporaryDirectory(prefix="cpesfa-probe-") as tmp:
         work = Path(tmp)
-        for group in (
+        for source in (
             bad_input_cases(work),
             interruption_cases(work, rng, args.repeats),
             checkpoint_cases(work),
@@ -474,7 +476,7 @@ def main() -> None:
             concurrency_cases(work),
             disk_full_cases(work),
         ):
-            for case in group:
+            for case in source:
                 cases.append(case)
                 if not case.handled:
                     print(f"NOT HANDLED [{case.group}] {case.name}: {case.detail}", flush=True)
@@ -484,8 +486,8 @@ def main() -> None:
         counts[0] += 1
         counts[1] += case.handled
     print(f"{'group':<52} {'tried':>5} {'handled':>7}")
-    for group, (tried, handled) in groups.items():
-        print(f"{group:<52} {tried:>5} {handled:>7}")
+    for name, (tried, handled) in groups.items():
+        print(f"{name:<52} {tried:>5} {handled:>7}")
     total, handled = len(cases), sum(c.handled for c in cases)
     print(f"{'all':<52} {total:>5} {handled:>7}")
     if args.json is not None:
