@@ -2,6 +2,8 @@
 
 import collections
 import itertools
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -233,3 +235,12 @@ def test_registered_time_limit_is_the_envs_horizon() -> None:
     from sb3_cpesfa.envs import POINT_MAZE_HORIZON
 
     assert gym.spec("cpesfa/PointMaze-v0").max_episode_steps == POINT_MAZE_HORIZON
+
+
+def test_importing_point_maze_prints_nothing() -> None:
+    """gymnasium-robotics' import-time notice (about its Adroit envs) is held back; a user of the
+    Point Maze env sees a clean terminal."""
+    code = "import gymnasium as gym, sb3_cpesfa; gym.make('cpesfa/PointMaze-v0').reset(seed=0)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == "" and done.stdout == ""

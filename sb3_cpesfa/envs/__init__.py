@@ -32,8 +32,8 @@ _ENTRY_POINTS = {
     "cpesfa/Reacher-v0": ("sb3_cpesfa.envs.reacher:SFReacherEnv", 50),
     "cpesfa/ReacherDiscrete-v0": ("sb3_cpesfa.envs.reacher:SFReacherDiscreteEnv", 50),
     "cpesfa/GridWorld-v0": ("sb3_cpesfa.envs.grid_world:SFGridWorldEnv", GRID_WORLD_HORIZON),
-    # point_maze.POINT_MAZE_HORIZON; the module is imported lazily (gymnasium-robotics prints a notice
-    # on stderr when imported), tests/test_point_maze.py checks the two agree.
+    # point_maze.POINT_MAZE_HORIZON; the module is imported lazily (importing gymnasium-robotics takes
+    # about 0.7 s here), tests/test_point_maze.py checks the two agree.
     "cpesfa/PointMaze-v0": ("sb3_cpesfa.envs.point_maze:SFPointMazeEnv", 800),
 }
 

@@ -16,13 +16,10 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
-from gymnasium_robotics.envs.maze import point_maze
-from gymnasium_robotics.envs.maze.maps import GOAL, RESET
-from gymnasium_robotics.envs.maze.maze_v4 import Maze
-from gymnasium_robotics.envs.maze.point import PointEnv
 
 from sb3_cpesfa.envs.core import SFTaskMixin
 from sb3_cpesfa.envs.grid_world import N_OBJECT_TYPES, GridLayout, parse_grid_map
+from sb3_cpesfa.envs.robotics import GOAL, RESET, Maze, PointEnv, point_maze
 from sb3_cpesfa.tasks import task_table, validate_task
 
 #: The maze, outer walls included, in the legend of :data:`~sb3_cpesfa.envs.grid_world.GRID_WORLD_MAP`
