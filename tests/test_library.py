@@ -18,7 +18,6 @@ from toy_envs import LineEnv
 from typer.testing import CliRunner
 
 from sb3_cpesfa import SFGPISAC, CPeSFADiscreteSAC, CPeSFASAC, TaskScheduleCallback
-from sb3_cpesfa.common import library
 from sb3_cpesfa.common.encoders import linear_layers
 from sb3_cpesfa.common.sf_losses import library_td_loss
 
@@ -253,28 +252,6 @@ def test_gpi_predict_batch_and_single_observation() -> None:
     single, _ = model.gpi_predict(obs[0])
     np.testing.assert_allclose(single, batch[0], rtol=1e-5, atol=1e-6)
     assert np.all(np.abs(batch) <= 1.0)  # in the env's units, inside its bounds
-
-
-@pytest.mark.parametrize("cls", [CPeSFASAC, SFGPISAC, CPeSFADiscreteSAC])
-def test_gpi_predict_scores_a_large_batch_in_slices_with_the_same_choice(
-    cls: type, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    env = gym.make("cpesfa/ReacherDiscrete-v0") if cls is CPeSFADiscreteSAC else None
-    model = trained(cls, n_tasks=3, env=env, **({"policy_kwargs": TINY} if env is not None else {}))
-    obs = sample_obs(model, 7)
-    whole, _ = model.gpi_predict(obs)
-    calls: list[int] = []
-    gpi_actions = model._gpi_actions
-
-    def counted(obs_slice: th.Tensor, *args: Any) -> th.Tensor:
-        calls.append(len(obs_slice))
-        return gpi_actions(obs_slice, *args)
-
-    monkeypatch.setattr(library, "GPI_CHUNK_ROWS", 3 * (len(model.policy_library) + 1) ** 2)
-    monkeypatch.setattr(model, "_gpi_actions", counted)
-    sliced, _ = model.gpi_predict(obs)
-    assert calls == [3, 3, 1]  # slices of 3 observations: (P + 1)² rows each
-    np.testing.assert_array_equal(sliced, whole)
 
 
 def test_building_the_library_actors_draws_no_random_numbers() -> None:

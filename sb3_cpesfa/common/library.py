@@ -26,14 +26,7 @@ from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.sf_losses import library_td_loss
 from sb3_cpesfa.common.utils import check_flag
 
-__all__ = ["GPI_CHUNK_ROWS", "ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "module_arrays"]
-
-#: The most critic rows one GPI pass scores: a batch of n observations with P library policies values
-#: (P + 1)² · n candidate-policy pairs, and :meth:`PolicyLibraryMixin.gpi_predict` scores larger
-#: batches a slice of observations at a time (each observation's choice is its own): one pass of the
-#: χ-conditioned critic over all rows of a large batch is slower per row, its activations no longer in
-#: cache (docs/results/library.md, "GPI query time").
-GPI_CHUNK_ROWS = 16384
+__all__ = ["ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "module_arrays"]
 
 
 @dataclass(frozen=True)
@@ -384,8 +377,7 @@ class PolicyLibraryMixin:
 
         Box actions: the candidates are each actor's action at s (its mean with ``deterministic``,
         else a sample). Discrete actions: with ``deterministic`` every action is a candidate (GPI as
-        Barreto et al.), else each actor's sampled action. A large batch is scored in slices of
-        observations (:data:`GPI_CHUNK_ROWS`).
+        Barreto et al.), else each actor's sampled action.
 
         :param observation: One observation or a batch.
         :param w: Task weights (default: the current task).
@@ -396,16 +388,8 @@ class PolicyLibraryMixin:
         obs_tensor, vectorized = self.policy.obs_to_tensor(observation)
         if not isinstance(obs_tensor, th.Tensor):
             raise TypeError("GPI supports array observations, not dict observations.")
-        w_bar = self._weights_bar(w)
-        n_policies = len(self._library_records) + 1
-        step = max(1, GPI_CHUNK_ROWS // n_policies**2)
         with th.no_grad():
-            chosen = th.cat(
-                [
-                    self._gpi_actions(obs_tensor[start : start + step], w_bar, deterministic)
-                    for start in range(0, len(obs_tensor), step)
-                ]
-            )
+            chosen = self._gpi_actions(obs_tensor, self._weights_bar(w), deterministic)
         return self._env_actions(chosen, vectorized), None
 
     def _env_actions(self, actions: th.Tensor, vectorized: bool) -> np.ndarray:
