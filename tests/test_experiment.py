@@ -430,7 +430,10 @@ def test_rl_zoo_files_work_with_cpesfa_train(tmp_path: Path) -> None:
     """rl-zoo3's n_timesteps/policy/callback are accepted (and not passed on); its preprocessing keys
     are a clear error; hyphenated names are the rl-zoo names."""
     algo = get_algo("cpesfa-sac")
-    assert algo is get_algo("cpesfa_sac")
+    assert algo is get_algo("cpesfa_sac") is get_algo("CPeSFA-SAC")
+    assert get_algo("SAC") is get_algo("sac")
+    with pytest.raises(ConfigError, match=r"Unknown algorithm 'SAC_X'\. Did you mean 'sac'"):
+        get_algo("SAC_X")
     conf = tmp_path / "zoo.yml"
     conf.write_text(
         "cpesfa/Reacher-v0:\n  n_timesteps: 900\n  policy: MlpPolicy\n"

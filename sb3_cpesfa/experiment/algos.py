@@ -132,17 +132,17 @@ def register_algo(spec: AlgoSpec) -> AlgoSpec:
 
 def get_algo(name: str) -> AlgoSpec:
     """
-    Look up an algorithm by name; ``-`` may stand for ``_`` (``cpesfa-sac``, the spelling of earlier
-    versions, is ``cpesfa_sac``).
+    Look up an algorithm by name, in any case; ``-`` may stand for ``_`` (``cpesfa-sac``, the spelling
+    of earlier versions, and ``SAC`` are ``cpesfa_sac`` and ``sac``).
 
     :param name: E.g. ``"cpesfa_sac"``.
     :return: Its entry.
     :raises ConfigError: for an unknown name (with the closest names).
     """
-    key = name.replace("-", "_")
+    key = name.strip().lower().replace("-", "_")
     if key in ALGOS:
         return ALGOS[key]
-    close = difflib.get_close_matches(name, list(ALGOS), n=3, cutoff=0.5)
+    close = difflib.get_close_matches(key, list(ALGOS), n=3, cutoff=0.5)
     hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
     raise ConfigError(f"Unknown algorithm {name!r}.{hint} Available: {', '.join(ALGOS)}.")
 
