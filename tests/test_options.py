@@ -14,12 +14,14 @@ import yaml
 from sb3_cpesfa_cli import main as cli
 
 from sb3_cpesfa.experiment.benchmark import SHARED_OPTIONS, BenchmarkOptions, plan_benchmark
+from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.job import TrainJob
 from sb3_cpesfa.experiment.options import (
     NOT_RECORDED,
     RECORD_KEYS,
     RESUME_OPTIONS,
     TrainOptions,
+    check_device,
     option_names,
     plain_options,
     record_options,
@@ -172,3 +174,34 @@ def test_benchmark_jobs_are_train_options(tmp_path: Path) -> None:
         assert (options.steps_per_task, options.eval_freq, options.eval_episodes) == (60, 6, 1)
         assert (options.save_freq, options.keep_checkpoints) == (60, 1)  # a checkpoint at every task end
         assert list(options.hyperparams) == ["buffer_size:100"] and options.tasks == "1-2"
+
+
+def test_a_device_that_is_not_there_is_an_error_before_anything_is_built(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """``cuda`` on a machine without CUDA is refused (SB3 would run on the CPU while args.yml says cuda),
+    by train and eval alike; ``auto`` and ``cpu`` always pass; a missing CUDA index is named."""
+    import torch as th
+
+    from sb3_cpesfa.experiment.evaluate import evaluate_model
+
+    check_device("auto")
+    check_device("cpu")
+    with pytest.raises(ConfigError, match=r"Bad `device` 'gpu0'"):
+        check_device("gpu0")
+    monkeypatch.setattr(th.cuda, "is_available", lambda: False)
+    with pytest.raises(
+        ConfigError, match=r"`device` 'cuda': CUDA is not available here.*Give `cpu` or `auto`"
+    ):
+        check_device("cuda")
+    logs = tmp_path / "logs"
+    with pytest.raises(ConfigError, match="CUDA is not available"):
+        prepare(TrainOptions(env="reacher", tasks="1", steps_per_task=10, log_folder=logs, device="cuda:0"))
+    assert not logs.exists()
+    with pytest.raises(ConfigError, match="CUDA is not available"):
+        evaluate_model(tmp_path / "missing.zip", env="reacher", device="cuda")
+    monkeypatch.setattr(th.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(th.cuda, "device_count", lambda: 1)
+    check_device("cuda:0")
+    with pytest.raises(ConfigError, match=r"has 1 CUDA device\(s\) \(cuda:0 to cuda:0\)"):
+        check_device("cuda:2")

@@ -38,6 +38,7 @@ from sb3_cpesfa.experiment.env_specs import (
 )
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import RunArgs, check_output, find_args_file, read_run_args
+from sb3_cpesfa.experiment.options import check_device
 from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 from sb3_cpesfa.sfdqn import SFDQN
@@ -374,6 +375,7 @@ def evaluate_model(
     :raises ConfigError: for invalid input (``gpi`` for a model without a policy library included).
     """
     path = Path(model_path)
+    check_device(device)
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
         raise ConfigError(f"`n_episodes` must be an integer >= 1, got {n_episodes!r}.")
     if tasks is not None and w is not None:

@@ -99,7 +99,13 @@ from sb3_cpesfa.experiment.folders import (
 )
 from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
 from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock, is_locked, read_holder
-from sb3_cpesfa.experiment.options import RESUME_OPTIONS, TrainOptions, options_from_record, record_options
+from sb3_cpesfa.experiment.options import (
+    RESUME_OPTIONS,
+    TrainOptions,
+    check_device,
+    options_from_record,
+    record_options,
+)
 from sb3_cpesfa.experiment.progress import RichProgressCallback
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 from sb3_cpesfa.experiment.values import check_values
@@ -237,10 +243,7 @@ def _check_options(options: TrainOptions) -> None:
     if options.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
         raise ConfigError("`tensorboard_log` needs TensorBoard: pip install tensorboard.")
     if options.device is not None:
-        try:
-            th.device(options.device)
-        except RuntimeError as err:
-            raise ConfigError(f"Bad `device` {options.device!r}: {err}") from err
+        check_device(options.device)
     log_folder = Path(options.log_folder)
     if log_folder.exists() and not log_folder.is_dir():
         raise ConfigError(f"`log_folder` {log_folder} exists and is not a folder.")
