@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -46,3 +47,25 @@ def test_docs_links_point_at_files_in_the_repository() -> None:
             if not (doc.parent / target).exists():
                 broken.append(f"{doc.relative_to(ROOT)}: {target}")
     assert not broken, "broken links:\n" + "\n".join(broken)
+
+
+def test_the_readme_python_builds_the_model_cpesfa_train_would(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The README's experiment-layer snippet runs as written (its last line, the full 45000-step run,
+    replaced by a check of what it would train) and builds the zoo_configs model, not the paper's defaults."""
+    from sb3_cpesfa import CPeSFASAC
+
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S)
+    snippet = next(block for block in blocks if "prepare(TrainOptions" in block)
+    lines = snippet.splitlines()
+    assert lines[-1].startswith("result = train(TrainOptions(")
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, object] = {}
+    exec("\n".join(lines[:-1]), namespace)  # the repository's own README
+    exp: Any = namespace["exp"]
+    model = exp.model
+    assert isinstance(model, CPeSFASAC)
+    assert (model.learning_rate, model.batch_size, model.gamma) == (3e-4, 256, 0.95)
+    assert exp.steps_per_task == 5000 and len(exp.tasks) == 9
+    assert not any(tmp_path.iterdir())  # "nothing written"
