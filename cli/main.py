@@ -8,6 +8,7 @@ exits with 1 when a run failed."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shlex
 import sys
@@ -28,6 +29,22 @@ if TYPE_CHECKING:
 
     from sb3_cpesfa.experiment.options import TrainOptions
     from sb3_cpesfa.experiment.run import Experiment, RunResult
+
+#: Width of tables and messages written to a file or a pipe (rich's own default there is 80 columns, which
+#: wraps the eval and report tables); ``COLUMNS`` still wins.
+_PIPE_WIDTH = 160
+
+
+def _console(stderr: bool = False) -> Console:
+    """
+    :param stderr: Write to stderr.
+    :return: A console for the terminal's width, or :data:`_PIPE_WIDTH` columns when not writing to one.
+    """
+    console = Console(stderr=stderr)
+    if not console.is_terminal and "COLUMNS" not in os.environ:
+        console.width = _PIPE_WIDTH
+    return console
+
 
 #: Options that take several values, as rl-zoo3's ``-params a:1 b:2`` (argparse ``nargs="+"``).
 _MULTI_VALUE_OPTIONS = ("-params", "--hyperparams")
@@ -188,7 +205,7 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
 
     try:
         with _user_errors():
-            return run(experiment, console=Console(stderr=True), progress=progress)
+            return run(experiment, console=_console(stderr=True), progress=progress)
     except TrainingDiverged as err:
         last = err.last_good if err.last_good is not None else "none (train with --save-freq N)"
         typer.echo(f"Error: training diverged: {err}. Nothing was saved after it.", err=True)
@@ -338,7 +355,7 @@ def train(
             _check_resume_options(ctx)
             changes = {name: ctx.params[name] for name in RESUME_OPTIONS if ctx.params[name] is not None}
             experiment = prepare_resume(resume_options(resume, command, changes), resume)
-    console = Console()
+    console = _console()
     algo = experiment.algo.name
     for note in experiment.notes:
         typer.echo(f"Note: {note}", err=True)
@@ -441,9 +458,8 @@ def evaluate(
         return
     mode = "deterministic" if deterministic else "stochastic"
     acting = ", acting by GPI over its policy library" if result.gpi else ""
-    table = Table(
-        title=f"{result.algo} on {result.env_id}: {result.n_episodes} {mode} episodes per task{acting}"
-    )
+    episodes = f"{result.n_episodes} {mode} episode{'s' if result.n_episodes != 1 else ''}"
+    table = Table(title=f"{result.algo} on {result.env_id}: {episodes} per task{acting}")
     columns = ("task", "w", "return (mean ± std)", "score", "disc. return", "Q(s0, a0)", "Q - disc.")
     for column in columns:
         table.add_column(column, justify="left" if column in ("task", "w") else "right")
@@ -457,7 +473,7 @@ def evaluate(
             _fmt(task.value_mean),
             _fmt(task.estimation_error),
         )
-    console = Console()
+    console = _console()
     console.print(table)
     console.print(
         f"Q(s0, a0): {GPI_VALUE_ESTIMATE if result.gpi else VALUE_ESTIMATE}; "
@@ -542,7 +558,7 @@ def benchmark(
         ray_address=ray_address,
     )
     command = ["cpesfa", ctx.info_name or "benchmark", *ctx.meta.get("cpesfa.argv", [])]
-    err_console = Console(stderr=True)
+    err_console = _console(stderr=True)
     with _user_errors():
         plan = plan_benchmark(options)
     for old, new in plan.moved:
@@ -584,7 +600,7 @@ def benchmark(
         where = result.run_folder if result.outcome in ("finished", "skipped") else result.log_file
         wall = _fmt(result.wall_time_s, ".0f")
         table.add_row(result.algo, str(result.seed), result.outcome, wall, str(where))
-    Console().print(table)
+    _console().print(table)
     failed = [r for r in results if r.outcome == "failed"]
     interrupted = [r for r in results if r.outcome == "interrupted"]
     if failed:
@@ -607,7 +623,7 @@ def plot(
 
     with _user_errors():
         path = plot_runs(runs, output)
-    Console().print(f"Plot: {path}", highlight=False, soft_wrap=True)
+    _console().print(f"Plot: {path}", highlight=False, soft_wrap=True)
 
 
 @app.command()
@@ -633,7 +649,7 @@ def report(
         result = write_report(runs, output, throughput)
     for skipped in result.skipped:
         typer.echo(f"Warning: skipped {skipped}", err=True)
-    console = Console()
+    console = _console()
     for group in result.groups:
         table = Table(title=group.title)
         for column in ("algorithm", "runs", "end score", "jumpstart", "cumulative avg"):
@@ -665,7 +681,7 @@ def list_all() -> None:
     from sb3_cpesfa.experiment.env_specs import list_envs, mo_gymnasium_available
     from sb3_cpesfa.tasks import TASK_TABLES, format_task
 
-    console = Console()
+    console = _console()
     envs = [(e.env_id, e.alias, e.action_space, e.feature_dim, e.family) for e in list_envs()]
     console.print(_table("Environments", ("id", "alias", "action space", "feature_dim", "task table"), envs))
     if mo_gymnasium_available():
