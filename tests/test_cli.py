@@ -308,3 +308,13 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
     assert unknown.returncode == 2 and len(unknown.stderr.splitlines()) == 1
     assert unknown.stderr.startswith("Error: No such option: --bogus")
     assert "Traceback" not in bad.stderr + bad.stdout and not (tmp_path / "bad").exists()
+
+
+def test_tables_written_to_a_pipe_are_not_wrapped_at_80_columns() -> None:
+    """Without a terminal (a log file, a pipe) rich would wrap tables at 80 columns; the CLI writes them
+    wider, and ``COLUMNS`` still decides when set."""
+    what = "SB3 SAC as is: its buffer keeps old rewards after a task switch (naive baseline)"
+    wide = CliRunner().invoke(app, ["list"], env={"COLUMNS": None})
+    assert wide.exit_code == 0 and any(what in line for line in wide.output.splitlines())
+    narrow = CliRunner().invoke(app, ["list"], env={"COLUMNS": "80"})
+    assert narrow.exit_code == 0 and not any(what in line for line in narrow.output.splitlines())
