@@ -18,7 +18,7 @@ from sb3_cpesfa.tasks import task_table
 
 def _run(env_id: str, task_ids: tuple[int, ...], means: list[list[float]]) -> RunData:
     family = "reacher" if "Reacher" in env_id else "objects"
-    weights = tuple(task_table(family)[k - 1] for k in task_ids)
+    weights = tuple(tuple(float(x) for x in task_table(family)[k - 1]) for k in task_ids)
     args = RunArgs(Path("run") / "x" / "args.yml", "cpesfa_sac", env_id, task_ids, weights, 100, 0)
     steps = np.array([50 + 100 * k + 50 * j for k in range(len(task_ids)) for j in range(2)])
     tasks = np.repeat(np.arange(len(task_ids)), 2)
@@ -62,3 +62,20 @@ def test_titles_are_inside_the_figure(n_tasks: int) -> None:
     fig.canvas.draw()
     for ax in fig.axes:
         assert _extent_inside(fig, ax.title), ax.get_title()
+
+
+def test_runs_of_other_schedules_are_refused_with_what_differs() -> None:
+    """One plot holds runs of one env and schedule; the error names both schedules and points at report."""
+    from sb3_cpesfa.experiment.errors import ConfigError
+    from sb3_cpesfa.experiment.figures import _check_comparable
+
+    env = "cpesfa/Reacher-v0"
+    one, two = _run(env, (1, 2), [[1, 2], [3, 4]]), _run(env, (2, 3), [[1, 2], [3, 4]])
+    with pytest.raises(
+        ConfigError, match=r"\(2 tasks x 100 steps, other task weights\)\. Give .*cpesfa report"
+    ):
+        _check_comparable([one, two])
+    single = _run(env, (1,), [[1, 2]])
+    with pytest.raises(ConfigError, match=r"\(2 tasks x 100 steps\) and run \(1 task x 100 steps\)\."):
+        _check_comparable([one, single])
+    _check_comparable([one, _run(env, (1, 2), [[5, 6], [7, 8]])])

@@ -24,7 +24,7 @@ from matplotlib.figure import Figure
 
 from sb3_cpesfa.common.io import atomic_write
 from sb3_cpesfa.experiment.errors import ConfigError
-from sb3_cpesfa.experiment.folders import check_output, find_run_folders
+from sb3_cpesfa.experiment.folders import RunArgs, check_output, find_run_folders
 from sb3_cpesfa.experiment.run_data import RunData, load_run
 from sb3_cpesfa.experiment.run_scores import GroupResult, task_bounds
 from sb3_cpesfa.experiment.scores import running_average
@@ -166,6 +166,18 @@ def _task_curves(
     return values
 
 
+_ONE_GROUP = (
+    " Give the run folders of one of them"
+    " (`cpesfa report` takes them all and groups them by env and schedule)."
+)
+
+
+def _schedule(args: RunArgs) -> str:
+    """:return: A run's schedule in words, e.g. ``"3 tasks x 400 steps"``."""
+    n_tasks = len(args.task_weights)
+    return f"{n_tasks} task{'s' if n_tasks != 1 else ''} x {args.steps_per_task} steps"
+
+
 def _check_comparable(runs: list[RunData]) -> None:
     first = runs[0].args
     for run in runs[1:]:
@@ -173,12 +185,15 @@ def _check_comparable(runs: list[RunData]) -> None:
         if other.env_id != first.env_id:
             raise ConfigError(
                 f"Runs of different envs cannot share a plot: {first.run_folder} ({first.env_id}), "
-                f"{other.run_folder} ({other.env_id})."
+                f"{other.run_folder} ({other.env_id}).{_ONE_GROUP}"
             )
         if other.task_weights != first.task_weights or other.steps_per_task != first.steps_per_task:
             raise ConfigError(
                 "Runs with different task schedules cannot share a plot: "
-                f"{first.run_folder} and {other.run_folder}."
+                f"{first.run_folder} ({_schedule(first)}) and {other.run_folder} ({_schedule(other)}"
+                + (", other task weights" if _schedule(first) == _schedule(other) else "")
+                + ")."
+                + _ONE_GROUP
             )
 
 
