@@ -90,6 +90,49 @@ app = typer.Typer(
 )
 
 
+def _versions() -> str:
+    """:return: This package's version and those of the libraries a bug report needs, one line."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    names = (
+        "sb3-cpesfa",
+        "stable-baselines3",
+        "torch",
+        "gymnasium",
+        "gymnasium-robotics",
+        "mujoco",
+        "minigrid",
+    )
+    found = []
+    for name in names:
+        try:
+            found.append(f"{name} {version(name)}")
+        except PackageNotFoundError:
+            found.append(f"{name} (not installed)")
+    return ", ".join(found)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        print(_versions())
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            help="Print the versions of sb3-cpesfa and its libraries, then exit.",
+            is_eager=True,
+            callback=_print_version,
+        ),
+    ] = False,
+) -> None:
+    """Successor-feature RL with CPeSFA-SAC and its baselines: train on task schedules, evaluate, plot."""
+
+
 def _expand_multi_value(args: Sequence[str]) -> list[str]:
     """Rewrite ``-params a:1 b:2`` as ``-params a:1 -params b:2`` (click options take one value each)."""
     out: list[str] = []

@@ -318,3 +318,12 @@ def test_tables_written_to_a_pipe_are_not_wrapped_at_80_columns() -> None:
     assert wide.exit_code == 0 and any(what in line for line in wide.output.splitlines())
     narrow = CliRunner().invoke(app, ["list"], env={"COLUMNS": "80"})
     assert narrow.exit_code == 0 and not any(what in line for line in narrow.output.splitlines())
+
+
+def test_version_names_the_package_and_its_libraries() -> None:
+    import sb3_cpesfa
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0, result.output
+    assert result.output.startswith(f"sb3-cpesfa {sb3_cpesfa.__version__}, stable-baselines3 ")
+    assert "torch " in result.output and "gymnasium " in result.output
