@@ -49,6 +49,10 @@ ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {
 SCRIPTS = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
 
 
+class ScheduleError(ValueError):
+    """A :class:`TaskSchedule` that does not fit its run: :func:`main` prints it as one ``Error:`` line."""
+
+
 class TaskSchedule(TaskScheduleCallback):
     """
     :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback` for a hyperparameter file's ``callback``
@@ -60,8 +64,9 @@ class TaskSchedule(TaskScheduleCallback):
     :param w: Literal task weights instead, one list per task (for an env without a table).
     :param steps_per_task: Env steps per task (default: ``n_timesteps`` split evenly over the tasks).
     :param verbose: 1 prints each switch.
-    :raises ValueError: for both ``tasks`` and ``w``; at the start of training, for a schedule that does
-        not fit the env or the number of timesteps.
+    :raises ValueError: for both ``tasks`` and ``w``.
+    :raises ScheduleError: at the start of training, for a schedule that does not fit the env or the number
+        of timesteps.
     """
 
     def __init__(
@@ -80,13 +85,21 @@ class TaskSchedule(TaskScheduleCallback):
 
     def _init_callback(self) -> None:
         env_id = self.training_env.get_attr("spec")[0].id
-        self._set_schedule(self._weights(env_id), 1)
+        try:
+            self._set_schedule(self._weights(env_id), 1)
+        except ValueError as err:
+            raise ScheduleError(f"The TaskSchedule callback's tasks do not fit {env_id}: {err}") from err
         total = self.model._total_timesteps - self.model.num_timesteps
         steps = self.requested_steps_per_task
         if steps is None:
             if total % self.n_tasks:
-                raise ValueError(
-                    f"n_timesteps {total} is not a multiple of the {self.n_tasks} tasks of the schedule."
+                below, above = (
+                    total // self.n_tasks * self.n_tasks,
+                    (total // self.n_tasks + 1) * self.n_tasks,
+                )
+                raise ScheduleError(
+                    f"n_timesteps {total} is not a multiple of the {self.n_tasks} tasks of the schedule: "
+                    f"give -n {above}{f' or {below}' if below else ''}, or the callback's steps_per_task."
                 )
             steps = total // self.n_tasks
         self._set_schedule(self.tasks, steps)
@@ -166,8 +179,16 @@ def main(argv: Sequence[str] | None = None) -> None:
     if script == "train":
         rest = zoo_arguments(rest)
     sys.argv = [f"sb3_cpesfa.zoo {script}", script, *rest]
-    cli.main()
+    try:
+        cli.main()
+    except ScheduleError as err:
+        print(f"Error: {err}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":
-    main()
+    # Run the imported module's main, not this __main__ copy's: the callback rl_zoo3 builds from the
+    # string "sb3_cpesfa.zoo.TaskSchedule" raises sb3_cpesfa.zoo's ScheduleError, which main catches.
+    from sb3_cpesfa.zoo import main as zoo_main
+
+    zoo_main()

@@ -176,3 +176,18 @@ def test_zoo_trains_sac_relabel_with_the_phi_buffer(tmp_path: Path) -> None:
     sample = buffer.sample(16)
     expected = sample.phis.numpy() @ task_table("reacher")[8].astype(np.float32)
     np.testing.assert_allclose(sample.rewards.numpy()[:, 0], expected, rtol=1e-5, atol=1e-6)
+
+
+def test_a_schedule_that_does_not_fit_is_one_error_line(tmp_path: Path) -> None:
+    """``python -m sb3_cpesfa.zoo train`` with n_timesteps not a multiple of the tasks: exit 2, one line
+    naming the lengths that fit, no traceback."""
+    command = [sys.executable, "-m", "sb3_cpesfa.zoo", "train", "--algo", "cpesfa_sac", "--env", ENV_ID,
+               "-n", "300", "--seed", "0", "-f", "logs", "-params", *ZOO_TINY]  # fmt: skip
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    result = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
+    assert "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines()[-1] == (
+        "Error: n_timesteps 300 is not a multiple of the 9 tasks of the schedule: give -n 306 or 297, "
+        "or the callback's steps_per_task."
+    )
