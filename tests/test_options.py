@@ -191,7 +191,7 @@ def test_a_device_that_is_not_there_is_an_error_before_anything_is_built(
         check_device("gpu0")
     monkeypatch.setattr(th.cuda, "is_available", lambda: False)
     with pytest.raises(
-        ConfigError, match=r"`device` 'cuda': CUDA is not available here.*Give `cpu` or `auto`"
+        ConfigError, match=r"`device` 'cuda': CUDA is not available here.*Give 'cpu' or 'auto'"
     ):
         check_device("cuda")
     logs = tmp_path / "logs"

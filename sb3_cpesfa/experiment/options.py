@@ -120,12 +120,12 @@ def check_device(device: str) -> None:
     except (RuntimeError, TypeError) as err:
         raise ConfigError(f"Bad `device` {device!r}: {err}") from err
     if parsed.type == "mps" and not th.backends.mps.is_available():
-        raise ConfigError(f"`device` {device!r}: MPS is not available here. Give `cpu` or `auto`.")
+        raise ConfigError(f"`device` {device!r}: MPS is not available here. Give 'cpu' or 'auto'.")
     if parsed.type == "cuda":
         if not th.cuda.is_available():
             raise ConfigError(
                 f"`device` {device!r}: CUDA is not available here (PyTorch {th.__version__}, "
-                f"built for CUDA: {th.version.cuda or 'no'}). Give `cpu` or `auto`, or install a CUDA "
+                f"built for CUDA: {th.version.cuda or 'no'}). Give 'cpu' or 'auto', or install a CUDA "
                 "build of PyTorch."
             )
         if parsed.index is not None and parsed.index >= th.cuda.device_count():
