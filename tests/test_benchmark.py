@@ -99,6 +99,20 @@ def test_a_run_of_another_setup_in_the_folder_is_refused(benchmark_folder: Path)
     assert "holds a run of another setup (tasks differ)" in result.stderr
 
 
+def test_a_run_of_other_hyperparameters_in_the_folder_is_refused(benchmark_folder: Path) -> None:
+    """A rerun with other ``-params`` (or another evaluation frequency) would report the old runs as its
+    own: refused, naming each key with both values, and nothing is written."""
+    before = sorted(p.relative_to(benchmark_folder) for p in benchmark_folder.rglob("*"))
+    changed = [a if a != "learning_starts:20" else "learning_starts:30" for a in TINY]
+    result = invoke("benchmark", *changed, "-f", benchmark_folder)
+    assert result.exit_code == 2, result.output
+    assert "holds a run of other hyperparameters (learning_starts: 20 in the run, 30 now)" in result.stderr
+    result = invoke("benchmark", *TINY, "--eval-freq", "30", "-f", benchmark_folder)
+    assert result.exit_code == 2, result.output
+    assert "(eval_freq: 6 in the run, 30 now)" in result.stderr
+    assert sorted(p.relative_to(benchmark_folder) for p in benchmark_folder.rglob("*")) == before
+
+
 def test_a_failed_job_is_reported_and_the_others_finish(tmp_path: Path) -> None:
     plan = plan_benchmark(tiny_options(tmp_path, seeds=2))
     missing = dataclasses.replace(plan.jobs[0].train, resume=tmp_path / "missing")

@@ -22,16 +22,24 @@ import shlex
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import yaml
+
 from sb3_cpesfa.experiment.algos import get_algo, keeps_policy_library, library_algo_names
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
 from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ConfigError
-from sb3_cpesfa.experiment.folders import read_run_args, run_args_file, write_text
+from sb3_cpesfa.experiment.folders import (
+    CONFIG_FILE,
+    read_run_args,
+    read_yaml_mapping,
+    run_args_file,
+    write_text,
+)
 from sb3_cpesfa.experiment.job import TrainJob
 from sb3_cpesfa.experiment.options import TrainOptions, option_names
 from sb3_cpesfa.experiment.run import prepare
@@ -175,8 +183,38 @@ def _train_options(options: BenchmarkOptions, algo: str, seed: int, run_folder: 
     return TrainOptions(**shared, algo=algo, seed=seed, run_folder=run_folder)
 
 
-def _existing_status(folder: Path, env_name: str, expected: dict[str, Any]) -> JobStatus | None:
-    """The status of a job whose folder exists (``None``: died without a checkpoint)."""
+def _plain_config(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+    """:return: Hyperparameters as a run's ``config.yml`` reads back (YAML types: lists, plain numbers)."""
+    return dict(yaml.safe_load(yaml.safe_dump(dict(hyperparams), sort_keys=False)) or {})
+
+
+def _config_differences(found: Mapping[str, Any], expected: Mapping[str, Any]) -> str:
+    """
+    :param found: A run's ``config.yml``.
+    :param expected: What the benchmark's job would write.
+    :return: The keys whose values differ, with both values (``learning_starts: 50 in the run, 60 now``).
+    """
+    keys = [*expected, *(k for k in found if k not in expected)]
+    return "; ".join(
+        f"{key}: {found.get(key, '(unset)')} in the run, {expected.get(key, '(unset)')} now"
+        for key in keys
+        if found.get(key) != expected.get(key)
+    )
+
+
+def _existing_status(
+    folder: Path, env_name: str, expected: dict[str, Any], config: Mapping[str, Any]
+) -> JobStatus | None:
+    """
+    The status of a job whose folder exists (``None``: died without a checkpoint).
+
+    :param folder: The job's run folder.
+    :param env_name: The env's file name.
+    :param expected: The job's algorithm, env, seed, tasks and steps per task.
+    :param config: The hyperparameters the job would write to its ``config.yml``.
+    :raises ConfigError: if the folder holds a run of another setup (another schedule or other
+        hyperparameters), which a rerun would otherwise report as this benchmark's.
+    """
     args_file = run_args_file(folder)
     if args_file is None:
         return None if any(folder.iterdir()) else "new"
@@ -194,6 +232,14 @@ def _existing_status(folder: Path, env_name: str, expected: dict[str, Any]) -> J
             f"{folder} holds a run of another setup ({differs} differ): give the benchmark another "
             "`log_folder`, or move that run away."
         )
+    config_file = args_file.parent / CONFIG_FILE
+    if config_file.is_file():
+        differences = _config_differences(read_yaml_mapping(config_file), _plain_config(config))
+        if differences:
+            raise ConfigError(
+                f"{folder} holds a run of other hyperparameters ({differences}): give the benchmark "
+                "another `log_folder`, or move that run away."
+            )
     if (folder / f"{env_name}.zip").is_file():
         return "finished"
     return "resume" if latest_checkpoint(folder) is not None else None
@@ -221,6 +267,7 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
     log_folder = Path(options.log_folder).absolute()
     options.log_folder = log_folder
     settings: dict[str, tuple[int, int, list[list[float]]]] = {}
+    configs: dict[str, dict[str, Any]] = {}  # per algorithm, what its jobs write to config.yml
     gpi_algos: set[str] = set()  # the algorithms evaluated by GPI too (``eval_gpi``)
     env_id = env_name = ""
     for algo in options.algos:
@@ -231,6 +278,7 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
             if options.eval_freq is None and steps % EVALS_PER_TASK == 0:
                 eval_freq = steps // EVALS_PER_TASK
             settings[algo] = (steps, eval_freq, exp.tasks.weights.tolist())
+            configs[algo] = {**exp.config.hyperparams, "steps_per_task": steps, "eval_freq": eval_freq}
             env_id, env_name = exp.env.env_id, exp.env.name
             if options.eval_gpi and keeps_policy_library(exp.model):
                 gpi_algos.add(algo)
@@ -254,7 +302,7 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
         for seed in range(options.seeds):
             folder = log_folder / algo / f"{env_name}_{seed + 1}"
             expected = {"algo": algo, "env": env_id, "seed": seed, "tasks": weights, "steps_per_task": steps}
-            status = _existing_status(folder, env_name, expected) if folder.exists() else "new"
+            status = _existing_status(folder, env_name, expected, configs[algo]) if folder.exists() else "new"
             if status is None:
                 plan_moves.append(folder)
                 status = "new"
