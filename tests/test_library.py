@@ -438,7 +438,8 @@ def test_eval_gpi_through_the_cli(logs: Path, algo: str) -> None:
 
 
 @pytest.mark.parametrize(
-    ("algo", "message"), [("sf_sac", "without one (repr_dim 0)"), ("sac", "--gpi needs a model")]
+    ("algo", "message"),
+    [("sf_sac", "without one (repr_dim 0)"), ("sac", "holds a sac model (SB3 SAC as is: its buffer")],
 )
 def test_eval_gpi_refuses_models_without_a_library(logs: Path, algo: str, message: str) -> None:
     result = invoke("eval", _train(logs, algo), "--gpi")
@@ -533,4 +534,6 @@ def test_eval_gpi_refuses_algorithms_without_a_library(tmp_path: Path, command: 
         and "--eval-gpi needs an algorithm with a policy library" in result.stderr
     )
     assert "cpesfa_sac, sf_sac_gpi, cpesfa_discrete" in result.stderr
+    if command == "train":
+        assert "keeps none (CPeSFA-SAC without policy representation" in result.stderr
     assert not any(tmp_path.iterdir())

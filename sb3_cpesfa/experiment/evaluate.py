@@ -386,7 +386,7 @@ def evaluate_model(
     if gpi and not callable(getattr(spec.algo_class, "gpi_predict", None)):
         raise ConfigError(
             f"`gpi` needs a model with a policy library ({', '.join(library_algo_names())}); "
-            f"{path} holds a {spec.name} model."
+            f"{path} holds a {spec.name} model ({spec.summary}): evaluate it without `gpi`."
         )
     if env is None and run_args is None:
         raise ConfigError(f"No args.yml found next to {path}: give the env with `env`.")

@@ -408,7 +408,7 @@ def prepare(options: TrainOptions) -> Experiment:
         if options.eval_gpi and not keeps_policy_library(model):
             raise ConfigError(
                 f"`eval_gpi` needs an algorithm with a policy library ({', '.join(library_algo_names())}); "
-                f"this {algo.name} model keeps none. Train without `eval_gpi`."
+                f"this {algo.name} model keeps none ({algo.summary}). Train without `eval_gpi`."
             )
     except BaseException:
         train_env.close()
