@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+import yaml
 from reliability_envs import GATE_VARIABLE
 from sb3_cpesfa_cli.main import app
 from stable_baselines3 import SAC
@@ -447,6 +448,22 @@ def test_resume_without_a_usable_checkpoint_is_one_error(checkpointed: Path, tmp
         checkpoint.buffer_path.write_bytes(b"\x80\x05garbage")
     result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
     assert_one_error(result, 2, "has no usable checkpoint", "step 600:", "step 400:")
+    assert [c.steps for c in list_checkpoints(folder)] == [400, 500, 600]  # nothing renamed or lost
+
+
+def test_resume_of_a_run_whose_config_changed_names_the_keys(checkpointed: Path, tmp_path: Path) -> None:
+    folder = copy_run(checkpointed, tmp_path)
+    (folder / "ReliableLine-v0.zip").unlink()
+    config_file = folder / "ReliableLine-v0" / "config.yml"
+    saved = config_file.read_text()
+    config = yaml.safe_load(saved)
+    config["learning_starts"] = config["learning_starts"] + 7
+    config_file.write_text(yaml.safe_dump(config, sort_keys=False))
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    was = config["learning_starts"]
+    assert_one_error(
+        result, 2, "changed since it started", f"learning_starts: {was} in the run, {was - 7} now"
+    )
     assert [c.steps for c in list_checkpoints(folder)] == [400, 500, 600]  # nothing renamed or lost
 
 

@@ -28,13 +28,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-import yaml
-
 from sb3_cpesfa.experiment.algos import get_algo, keeps_policy_library, library_algo_names
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
 from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ConfigError
 from sb3_cpesfa.experiment.folders import (
     CONFIG_FILE,
+    config_differences,
+    plain_config,
     read_run_args,
     read_yaml_mapping,
     run_args_file,
@@ -183,25 +183,6 @@ def _train_options(options: BenchmarkOptions, algo: str, seed: int, run_folder: 
     return TrainOptions(**shared, algo=algo, seed=seed, run_folder=run_folder)
 
 
-def _plain_config(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
-    """:return: Hyperparameters as a run's ``config.yml`` reads back (YAML types: lists, plain numbers)."""
-    return dict(yaml.safe_load(yaml.safe_dump(dict(hyperparams), sort_keys=False)) or {})
-
-
-def _config_differences(found: Mapping[str, Any], expected: Mapping[str, Any]) -> str:
-    """
-    :param found: A run's ``config.yml``.
-    :param expected: What the benchmark's job would write.
-    :return: The keys whose values differ, with both values (``learning_starts: 50 in the run, 60 now``).
-    """
-    keys = [*expected, *(k for k in found if k not in expected)]
-    return "; ".join(
-        f"{key}: {found.get(key, '(unset)')} in the run, {expected.get(key, '(unset)')} now"
-        for key in keys
-        if found.get(key) != expected.get(key)
-    )
-
-
 def _existing_status(
     folder: Path, env_name: str, expected: dict[str, Any], config: Mapping[str, Any]
 ) -> JobStatus | None:
@@ -234,7 +215,7 @@ def _existing_status(
         )
     config_file = args_file.parent / CONFIG_FILE
     if config_file.is_file():
-        differences = _config_differences(read_yaml_mapping(config_file), _plain_config(config))
+        differences = config_differences(read_yaml_mapping(config_file), plain_config(config))
         if differences:
             raise ConfigError(
                 f"{folder} holds a run of other hyperparameters ({differences}): give the benchmark "

@@ -146,6 +146,29 @@ def read_yaml_mapping(path: Path) -> dict[str, Any]:
     return data
 
 
+def plain_config(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    :param hyperparams: Hyperparameters as a run would write them to its ``config.yml``.
+    :return: The same, as that file reads back (YAML types: lists, plain numbers), to compare with it.
+    """
+    return dict(yaml.safe_load(yaml.safe_dump(dict(hyperparams), sort_keys=False)) or {})
+
+
+def config_differences(found: Mapping[str, Any], expected: Mapping[str, Any]) -> str:
+    """
+    :param found: A run's ``config.yml``.
+    :param expected: What it would hold now (:func:`plain_config`).
+    :return: The keys whose values differ, with both values (``learning_starts: 50 in the run, 60 now``);
+        empty when none differ.
+    """
+    keys = [*expected, *(k for k in found if k not in expected)]
+    return "; ".join(
+        f"{key}: {found.get(key, '(unset)')} in the run, {expected.get(key, '(unset)')} now"
+        for key in keys
+        if found.get(key) != expected.get(key)
+    )
+
+
 def find_args_file(model_path: Path) -> Path | None:
     """
     The ``args.yml`` of the run a model belongs to: in the model's folder or its parent, directly or

@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 import torch as th
-import yaml
 from rich.console import Console
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -91,7 +90,9 @@ from sb3_cpesfa.experiment.folders import (
     COMMAND_FILE,
     CONFIG_FILE,
     MONITOR_PREFIX,
+    config_differences,
     create_run_folder,
+    plain_config,
     read_yaml_mapping,
     run_args_file,
     write_text,
@@ -840,12 +841,13 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
                 f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with "
                 "`save_freq`, or interrupt with Ctrl-C)."
             )
-        saved_config = read_yaml_mapping(folder / exp.env.name / CONFIG_FILE)
-        now = yaml.safe_load(yaml.safe_dump(dict(exp.config.hyperparams), sort_keys=False))
-        if saved_config != now:
+        differences = config_differences(
+            read_yaml_mapping(folder / exp.env.name / CONFIG_FILE), plain_config(exp.config.hyperparams)
+        )
+        if differences:
             raise ConfigError(
-                f"The config of {folder} changed since it started ({CONFIG_FILE} differs from what "
-                f"{exp.config.source or 'the defaults'} and its `hyperparams` give now)."
+                f"The config of {folder} changed since it started ({differences}: {CONFIG_FILE} "
+                f"against what {exp.config.source or 'the defaults'} and its `hyperparams` give now)."
             )
         problems: list[tuple[Checkpoint, str]] = []
         for checkpoint in reversed(checkpoints):
