@@ -15,6 +15,7 @@ look like on the latest ``--window`` transitions of the replay buffer:
 
     python benchmarks/collapse_probe.py --algo cpesfa_sac --steps 30000 -o docs/benchmarks/collapse_s0.json
     python benchmarks/collapse_probe.py --algo sac --learning-rate 3e-4 --batch-size 256 --steps 30000
+    python benchmarks/collapse_probe.py --algo sac --learning-rate 3e-4 --batch-size 256 --target-entropy 0
 
 Writes the records as JSON (``-o``) and prints one line per evaluation.
 """
@@ -99,6 +100,9 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=128)
     parser.add_argument("--gamma", type=float, default=0.95)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--target-entropy", default="auto", help="SAC's target entropy: 'auto' (-dim(A)) or a number"
+    )
     parser.add_argument("-o", "--output", type=Path, default=None)
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -109,6 +113,7 @@ def main() -> None:
         "batch_size": args.batch_size,
         "gamma": args.gamma,
         "seed": args.seed,
+        "target_entropy": "auto" if args.target_entropy == "auto" else float(args.target_entropy),
         "replay_buffer_class": PhiReplayBuffer,
         "replay_buffer_kwargs": {"feature_dim": len(w), "task": w},
     }

@@ -45,6 +45,26 @@ def _positive() -> _Range:
     return (lambda v: not _number(v) or (_finite_number(v) and v > 0)), "> 0 and finite"
 
 
+def _auto_or_positive(value: Any) -> bool:
+    """SAC's ``ent_coef``: a number > 0, ``"auto"`` or ``"auto_<initial value > 0>"``."""
+    if isinstance(value, str):
+        if value == "auto":
+            return True
+        head, _, initial = value.partition("_")
+        try:
+            return head == "auto" and math.isfinite(float(initial)) and float(initial) > 0
+        except ValueError:
+            return False
+    return not _number(value) or (_finite_number(value) and value > 0)
+
+
+def _auto_or_finite(value: Any) -> bool:
+    """SAC's ``target_entropy``: a finite number or ``"auto"``."""
+    if isinstance(value, str):
+        return value == "auto"
+    return not _number(value) or _finite_number(value)
+
+
 def _widths(value: Any) -> bool:
     """Every integer in a (nested) layer list or dict is at least 1."""
     if isinstance(value, Mapping):
@@ -70,7 +90,8 @@ RANGES: dict[str, _Range] = {
     "gradient_steps": ((lambda v: not _number(v) or v >= 1 or v == -1), ">= 1, or -1 (as many as env steps)"),
     "target_update_interval": _at_least(1),
     "train_freq": (_train_freq, ">= 1 (or [n >= 1, 'step' | 'episode'])"),
-    "ent_coef": _positive(),
+    "ent_coef": (_auto_or_positive, "> 0 and finite, 'auto' or 'auto_<initial value > 0>'"),
+    "target_entropy": (_auto_or_finite, "a finite number or 'auto' (minus the action dimension)"),
     "exploration_fraction": _within(0, 1),
     "exploration_initial_eps": _within(0, 1),
     "exploration_final_eps": _within(0, 1),
