@@ -6,6 +6,7 @@ import dataclasses
 import importlib.util
 import json
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -193,6 +194,10 @@ def test_ctrl_c_starts_no_queued_job(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
     def fake_run_job(job: object, log_file: str) -> tuple[int, float]:
         started.append(log_file)
+        if len(started) > 1:
+            # A real job runs for minutes; one that ended at once would let the worker start a third
+            # before the main thread has even seen the first result (this test failed so under load).
+            time.sleep(0.5)
         return 130, 0.0
 
     def interrupt(result: object) -> None:

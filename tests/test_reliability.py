@@ -189,6 +189,23 @@ def test_stop_signals_flag_the_first_signal_and_let_the_second_act() -> None:
     assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
 
 
+def test_stop_signals_leave_an_ignored_signal_ignored() -> None:
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job of a script starts
+    try:
+        with StopSignals() as signals:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+            assert not signals.requested
+            os.kill(os.getpid(), signal.SIGTERM)  # still handled
+            time.sleep(0.01)
+            assert signals.signum == signal.SIGTERM
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two uninterrupted runs with the same seed, in one log folder (run 1 and run 2)."""

@@ -22,7 +22,8 @@ class StopSignals:
     """
     Context manager: while active, the first SIGINT/SIGTERM only records itself in :attr:`signum` and
     sets the default handlers, so that a second one stops the process at once; on exit the handlers
-    from before are put back. Outside the main thread (where handlers cannot be set) it does nothing.
+    from before are put back. A signal that is ignored on entry stays ignored. Outside the main thread
+    (where handlers cannot be set) it does nothing.
     """
 
     def __init__(self) -> None:
@@ -36,7 +37,7 @@ class StopSignals:
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.signum = signum
-        for handled in SIGNALS:  # the defaults, even where they were ignored: a second signal acts now
+        for handled in self._previous:  # the defaults: a second signal acts now
             signal.signal(handled, _DEFAULTS[handled])
 
     def _restore(self) -> None:
@@ -47,7 +48,12 @@ class StopSignals:
     def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():
             for signum in SIGNALS:
-                self._previous[signum] = signal.getsignal(signum)
+                previous = signal.getsignal(signum)
+                if previous is signal.SIG_IGN:
+                    # Ignored when the process started (a background job of a script, nohup-style):
+                    # stays ignored, as Python itself leaves it, so that a benchmark and its jobs agree.
+                    continue
+                self._previous[signum] = previous
                 signal.signal(signum, self._handle)
         return self
 
