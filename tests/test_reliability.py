@@ -64,6 +64,12 @@ def cpesfa(*args: str | os.PathLike[str], cwd: Path) -> subprocess.CompletedProc
     )
 
 
+def _default_signals() -> None:
+    """In the child: SIGINT as at a terminal, even where the test runner was started with it ignored
+    (a background job of a script), which a training run leaves ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(
     *args: str | os.PathLike[str], cwd: Path, extra_env: dict[str, str] | None = None
 ) -> subprocess.Popen[str]:
@@ -74,6 +80,7 @@ def start(
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_signals,
     )
 
 
@@ -178,15 +185,20 @@ def test_a_nan_phi_stops_training_with_exit_1_and_saves_nothing_after(tmp_path: 
 
 
 def test_stop_signals_flag_the_first_signal_and_let_the_second_act() -> None:
-    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
-    with StopSignals() as signals:
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(0.01)  # Python runs handlers between bytecodes of the main thread
-        assert signals.signum == signal.SIGTERM and signals.requested
-        with pytest.raises(KeyboardInterrupt):
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.01)
-    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    # Python's own SIGINT handler, as at a terminal, even where the runner started with it ignored.
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+        with StopSignals() as signals:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)  # Python runs handlers between bytecodes of the main thread
+            assert signals.signum == signal.SIGTERM and signals.requested
+            with pytest.raises(KeyboardInterrupt):
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.01)
+        assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    finally:
+        signal.signal(signal.SIGINT, outer)
 
 
 def test_stop_signals_leave_an_ignored_signal_ignored() -> None:
