@@ -484,8 +484,7 @@ def test_resume_of_a_run_whose_config_changed_names_the_keys(checkpointed: Path,
     folder = copy_run(checkpointed, tmp_path)
     (folder / "ReliableLine-v0.zip").unlink()
     config_file = folder / "ReliableLine-v0" / "config.yml"
-    saved = config_file.read_text()
-    config = yaml.safe_load(saved)
+    config = yaml.safe_load(config_file.read_text())
     config["learning_starts"] = config["learning_starts"] + 7
     config_file.write_text(yaml.safe_dump(config, sort_keys=False))
     result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)

@@ -48,14 +48,14 @@ def _positive() -> _Range:
 def _auto_or_positive(value: Any) -> bool:
     """SAC's ``ent_coef``: a number > 0, ``"auto"`` or ``"auto_<initial value > 0>"``."""
     if isinstance(value, str):
-        if value == "auto":
-            return True
         head, _, initial = value.partition("_")
+        if value == "auto" or head != "auto":
+            return value == "auto"
         try:
-            return head == "auto" and math.isfinite(float(initial)) and float(initial) > 0
+            return _positive()[0](float(initial))
         except ValueError:
             return False
-    return not _number(value) or (_finite_number(value) and value > 0)
+    return _positive()[0](value)
 
 
 def _auto_or_finite(value: Any) -> bool:
