@@ -446,7 +446,10 @@ def train(
 @app.command("eval")
 def evaluate(
     model: Annotated[
-        Path, typer.Argument(help="A model zip (e.g. logs/<algo>/<EnvName>_<N>/<EnvName>.zip).")
+        Path,
+        typer.Argument(
+            help="A model zip (e.g. logs/<algo>/<EnvName>_<N>/<EnvName>.zip) or a run folder (its final one)."
+        ),
     ],
     env: Annotated[
         str | None, typer.Option("--env", help="Env alias or id.", show_default="the run's")

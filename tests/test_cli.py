@@ -109,6 +109,20 @@ def test_eval_json_has_one_row_per_task(run_folder: Path) -> None:
         assert row["estimation_error"] == pytest.approx(row["value_mean"] - row["discounted_mean"])
 
 
+def test_eval_takes_a_run_folder_for_its_final_model(run_folder: Path, tmp_path: Path) -> None:
+    by_zip = invoke("eval", run_folder / f"{ENV}.zip", "--n-episodes", "1", "--json")
+    by_folder = invoke("eval", run_folder, "--n-episodes", "1", "--json")
+    assert by_folder.exit_code == 0, by_folder.output
+    assert json.loads(by_folder.stdout)["tasks"] == json.loads(by_zip.stdout)["tasks"]
+    copy = _copy_run(run_folder, tmp_path)
+    (copy / f"{ENV}.zip").unlink()  # as a run still training has it
+    assert_bad_input(invoke("eval", copy), f"no final model {ENV}.zip")
+    assert_bad_input(invoke("eval", copy), f"task_1_{ENV}.zip, task_2_{ENV}.zip")
+    assert_bad_input(invoke("eval", tmp_path / "empty_dir"), "Model file not found")
+    (tmp_path / "plain").mkdir()
+    assert_bad_input(invoke("eval", tmp_path / "plain"), "not a run folder")
+
+
 def test_eval_table_literal_task_and_video(run_folder: Path, tmp_path: Path) -> None:
     video = tmp_path / "episode.gif"
     result = invoke(

@@ -37,7 +37,13 @@ from sb3_cpesfa.experiment.env_specs import (
     upper_bound,
 )
 from sb3_cpesfa.experiment.errors import ConfigError
-from sb3_cpesfa.experiment.folders import RunArgs, check_output, find_args_file, read_run_args
+from sb3_cpesfa.experiment.folders import (
+    RunArgs,
+    check_output,
+    final_model_file,
+    find_args_file,
+    read_run_args,
+)
 from sb3_cpesfa.experiment.options import check_device
 from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
@@ -360,7 +366,7 @@ def evaluate_model(
     The algorithm is read from the zip (and checked against the run's ``args.yml`` and ``algo``); the
     env and the task list default to the run's (``args.yml`` next to the model or in its parent).
 
-    :param model_path: The model zip.
+    :param model_path: The model zip, or a run folder for its final model (``<EnvName>.zip``).
     :param env: Env alias or id (default: the run's).
     :param tasks: Task spec of the env's table (default: the run's schedule).
     :param w: Literal tasks instead of ``tasks``: one, or a sequence of them.
@@ -375,6 +381,8 @@ def evaluate_model(
     :raises ConfigError: for invalid input (``gpi`` for a model without a policy library included).
     """
     path = Path(model_path)
+    if path.is_dir():
+        path = final_model_file(path)
     check_device(device)
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
         raise ConfigError(f"`n_episodes` must be an integer >= 1, got {n_episodes!r}.")

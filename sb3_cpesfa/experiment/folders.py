@@ -196,6 +196,32 @@ def run_args_file(run_folder: Path) -> Path | None:
     return nested[0] if len(nested) == 1 else None
 
 
+def final_model_file(run_folder: Path) -> Path:
+    """
+    The final model of a run folder, for commands that take a model zip or a run folder.
+
+    :param run_folder: A run folder (``<EnvName>/args.yml`` in it).
+    :return: Its ``<EnvName>.zip``.
+    :raises ConfigError: for a folder that is not a run folder, or a run without a final model (one
+        still training or interrupted), naming the models it has.
+    """
+    args = run_args_file(run_folder)
+    if args is None:
+        raise ConfigError(
+            f"{run_folder} is a folder, not a model zip, and not a run folder (no <EnvName>/{ARGS_FILE}): "
+            "give a model zip or a run folder."
+        )
+    model = run_folder / f"{args.parent.name}.zip"
+    if model.is_file():
+        return model
+    others = sorted(path.name for path in run_folder.glob("*.zip"))
+    found = f"its models: {', '.join(others)}" if others else "it holds no model yet"
+    raise ConfigError(
+        f"{run_folder} has no final model {model.name} (the run is unfinished or was interrupted; "
+        f"`cpesfa train --resume {run_folder}` completes it): {found}. Give one of them as a zip."
+    )
+
+
 def find_run_folders(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     """
     Expand paths to run folders: a run folder stays itself; a folder holding run folders (a log folder
