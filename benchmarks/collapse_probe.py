@@ -18,6 +18,12 @@ look like on the latest ``--window`` transitions of the replay buffer:
     python benchmarks/collapse_probe.py --algo sac --learning-rate 3e-4 --batch-size 256 --target-entropy 0
 
 Writes the records as JSON (``-o``) and prints one line per evaluation.
+
+With ``--checkpoints RUN_DIR ...`` it trains nothing: it loads each run folder's latest checkpoint
+(model and replay buffer, e.g. the one a finished run keeps) and prints the same diagnostics for its
+latest transitions, with the run's last evaluation score beside them:
+
+    python benchmarks/collapse_probe.py --checkpoints te0/sac/cpesfa-Reacher-v0_1 te0/sac/cpesfa-Reacher-v0_2
 """
 
 from __future__ import annotations
@@ -86,6 +92,31 @@ def diagnostics(model: Any, window: int) -> dict[str, Any]:
     return record
 
 
+def diagnose_checkpoints(run_folders: list[Path], window: int) -> list[dict[str, Any]]:
+    """The diagnostics of each run folder's latest checkpoint, with its last evaluation's score."""
+    from sb3_cpesfa.experiment.algos import get_algo
+    from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
+    from sb3_cpesfa.experiment.folders import read_run_args, run_args_file
+    from sb3_cpesfa.experiment.run_scores import load_finished_runs
+
+    records = []
+    for folder in run_folders:
+        args_file = run_args_file(folder)
+        checkpoint = latest_checkpoint(folder)
+        finished, _ = load_finished_runs([folder])
+        if args_file is None or checkpoint is None or checkpoint.buffer_path is None or not finished:
+            raise SystemExit(f"{folder}: needs a finished run with a checkpoint and its replay buffer.")
+        algo_class = get_algo(read_run_args(args_file).algo).algo_class
+        model: Any = algo_class.load(checkpoint.model_path, device="cpu")
+        model.load_replay_buffer(checkpoint.buffer_path)
+        score = float(finished[0].eval_scores[-1])
+        record = {"run_folder": str(folder), "steps": checkpoint.steps, "score": score}
+        record.update(diagnostics(model, window))
+        records.append(record)
+        print(json.dumps(record), flush=True)
+    return records
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -103,9 +134,19 @@ def main() -> None:
     parser.add_argument(
         "--target-entropy", default="auto", help="SAC's target entropy: 'auto' (-dim(A)) or a number"
     )
+    parser.add_argument(
+        "--checkpoints", type=Path, nargs="+", default=None, metavar="RUN_DIR",
+        help="diagnose these run folders' latest checkpoints instead of training",
+    )  # fmt: skip
     parser.add_argument("-o", "--output", type=Path, default=None)
     args = parser.parse_args()
     th.set_num_threads(1)
+    if args.checkpoints is not None:
+        found = diagnose_checkpoints(args.checkpoints, args.window)
+        if args.output is not None:
+            args.output.parent.mkdir(parents=True, exist_ok=True)
+            args.output.write_text(json.dumps({"records": found}, indent=1) + "\n", encoding="utf-8")
+        return
     env_id = "cpesfa/Reacher-v0"
     w = task_table("reacher")[args.task - 1]
     common = {
