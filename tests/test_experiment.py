@@ -406,6 +406,29 @@ def test_reacher_ships_the_stable_learning_rate_and_batch_to_every_continuous_al
             exp.eval_env.close()
 
 
+@pytest.mark.parametrize("algo", ["cpesfa_sac", "sf_sac", "sf_sac_gpi", "sac", "sac_relabel"])
+def test_reacher_ships_the_higher_entropy_target_and_the_sac_baselines_three_heads(
+    algo: str, tmp_path: Path
+) -> None:
+    """The late-collapse fix of the entropy target: 0 on Reacher, not SB3's -dim(A) = -2, for every
+    continuous algorithm; the SAC baselines (no clip of their targets) take the minimum over three Q
+    heads. The entropy coefficient's loss uses the target; the critic and its target have the heads."""
+    options = TrainOptions(algo=algo, env="reacher", tasks="1", steps_per_task=100, log_folder=tmp_path)
+    heads = 3 if algo in ("sac", "sac_relabel") else 2
+    for hyperparams, target, n_critics in (
+        ([], 0.0, heads),
+        (["target_entropy:auto", "policy_kwargs:{n_critics:2}"], -2.0, 2),  # SB3's: one option away
+    ):
+        exp = prepare(replace(options, hyperparams=hyperparams))
+        try:
+            model = exp.model
+            assert model.target_entropy == target and isinstance(model.target_entropy, float)
+            assert model.policy.critic.n_critics == model.policy.critic_target.n_critics == n_critics
+        finally:
+            exp.train_env.close()
+            exp.eval_env.close()
+
+
 def test_a_known_env_without_packaged_hyperparameters_is_an_error(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

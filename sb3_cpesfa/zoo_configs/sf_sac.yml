@@ -5,8 +5,9 @@
 # (gamma, learning_rate, batch_size, actor MLP([64, 64]) as net_arch.pi, SF network MLP([256, 256]) as
 # net_arch.qf); Table 4 (the SF baseline: same critic size, learning rate, batch and gamma) agrees.
 # Everything else is SB3 SAC's default.
-# Except on Reacher: learning_rate 3e-4 and batch_size 256, SB3's SAC defaults, for every continuous
-# algorithm (the paper's 1e-3 and 128 collapse in long runs; docs/benchmarks.md, "The late collapse").
+# Except on Reacher: learning_rate 3e-4 and batch_size 256, SB3's SAC defaults, and target_entropy 0,
+# for every continuous algorithm (the paper's 1e-3 and 128 and SB3's entropy target collapse in long
+# runs; docs/benchmarks.md, "The late collapse").
 # And on Point Maze: Ornstein-Uhlenbeck action noise (sigma 0.5) and 10-step TD targets, for every
 # continuous algorithm (docs/benchmarks.md, "Point Maze: what it takes").
 #
@@ -22,6 +23,9 @@ cpesfa/Reacher-v0:
   # SB3's SAC defaults, not the paper's lr 1e-3 / batch 128: those collapse in long runs (docs/benchmarks.md)
   learning_rate: 0.0003
   batch_size: 256
+  # Entropy target 0, not SB3's -dim(A) = -2: the policy stays less deterministic, so the replay data
+  # keep a spread around the actor's actions (the late collapse follows a nearly deterministic policy)
+  target_entropy: 0
   policy_kwargs:
     net_arch:
       pi: [64, 64]
