@@ -217,8 +217,8 @@ def final_model_file(run_folder: Path) -> Path:
     others = sorted(path.name for path in run_folder.glob("*.zip"))
     found = f"its models: {', '.join(others)}" if others else "it holds no model yet"
     raise ConfigError(
-        f"{run_folder} has no final model {model.name} (the run is unfinished or was interrupted; "
-        f"`cpesfa train --resume {run_folder}` completes it): {found}. Give one of them as a zip."
+        f"{run_folder} has no final model {model.name} (the run is still training or was interrupted; "
+        f"training with `resume` set to it completes it): {found}. Give one of them as a zip."
     )
 
 
