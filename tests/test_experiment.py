@@ -412,7 +412,7 @@ def test_reacher_ships_the_higher_entropy_target_and_the_sac_baselines_three_hea
 ) -> None:
     """The late-collapse fix of the entropy target: 0 on Reacher, not SB3's -dim(A) = -2, for every
     continuous algorithm; the SAC baselines (no clip of their targets) take the minimum over three Q
-    heads. The entropy coefficient's loss uses the target; the critic and its target have the heads."""
+    heads. The model gets the target as a float; the critic and its target both have the heads."""
     options = TrainOptions(algo=algo, env="reacher", tasks="1", steps_per_task=100, log_folder=tmp_path)
     heads = 3 if algo in ("sac", "sac_relabel") else 2
     for hyperparams, target, n_critics in (

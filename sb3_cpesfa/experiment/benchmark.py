@@ -34,6 +34,7 @@ from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, Conf
 from sb3_cpesfa.experiment.folders import (
     CONFIG_FILE,
     config_differences,
+    final_model_path,
     plain_config,
     read_run_args,
     read_yaml_mapping,
@@ -221,7 +222,7 @@ def _existing_status(
                 f"{folder} holds a run of other hyperparameters ({differences}): give the benchmark "
                 "another `log_folder`, or move that run away."
             )
-    if (folder / f"{env_name}.zip").is_file():
+    if final_model_path(folder, env_name).is_file():
         return "finished"
     return "resume" if latest_checkpoint(folder) is not None else None
 

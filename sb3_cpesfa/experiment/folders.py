@@ -196,6 +196,15 @@ def run_args_file(run_folder: Path) -> Path | None:
     return nested[0] if len(nested) == 1 else None
 
 
+def final_model_path(run_folder: Path, env_name: str) -> Path:
+    """
+    :param run_folder: A run folder.
+    :param env_name: The env's file name (``cpesfa-Reacher-v0``).
+    :return: Where its final model is (``<EnvName>.zip``), there or not.
+    """
+    return run_folder / f"{env_name}.zip"
+
+
 def final_model_file(run_folder: Path) -> Path:
     """
     The final model of a run folder, for commands that take a model zip or a run folder.
@@ -211,7 +220,7 @@ def final_model_file(run_folder: Path) -> Path:
             f"{run_folder} is a folder, not a model zip, and not a run folder (no <EnvName>/{ARGS_FILE}): "
             "give a model zip or a run folder."
         )
-    model = run_folder / f"{args.parent.name}.zip"
+    model = final_model_path(run_folder, args.parent.name)
     if model.is_file():
         return model
     others = sorted(path.name for path in run_folder.glob("*.zip"))

@@ -92,6 +92,7 @@ from sb3_cpesfa.experiment.folders import (
     MONITOR_PREFIX,
     config_differences,
     create_run_folder,
+    final_model_path,
     plain_config,
     read_yaml_mapping,
     run_args_file,
@@ -682,7 +683,7 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
                 on_task_end(len(exp.tasks) - 1)
             if checkpoints is not None:
                 checkpoints.flush()
-            model_path = folder / f"{exp.env.name}.zip"
+            model_path = final_model_path(folder, exp.env.name)
             last_task = folder / f"task_{len(exp.tasks)}_{exp.env.name}.zip"
             same = saved_at.get(last_task) == model.num_timesteps  # nothing trained since: the same model
             save_model_as(model, model_path, last_task if same else None)
@@ -830,7 +831,7 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
     # The run folder is this one, locked by this process: not a new run's folder to check as empty.
     exp = prepare(dataclasses.replace(options, run_folder=None))
     try:
-        final = folder / f"{exp.env.name}.zip"
+        final = final_model_path(folder, exp.env.name)
         if final.is_file():
             raise ConfigError(
                 f"{folder} is finished (its final model {final.name} exists): nothing to resume."

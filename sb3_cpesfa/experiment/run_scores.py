@@ -31,7 +31,7 @@ import numpy as np
 
 from sb3_cpesfa.experiment.env_specs import env_name, normalised_score, resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
-from sb3_cpesfa.experiment.folders import find_run_folders, read_yaml_mapping
+from sb3_cpesfa.experiment.folders import final_model_path, find_run_folders, read_yaml_mapping
 from sb3_cpesfa.experiment.run_data import BenchmarkRecord, RunData, load_run
 from sb3_cpesfa.experiment.scores import (
     Statistic,
@@ -177,7 +177,7 @@ class _Bounds:
 
 
 def _final_model(data: RunData) -> Path:
-    return data.args.run_folder / f"{env_name(data.args.env_id)}.zip"
+    return final_model_path(data.args.run_folder, env_name(data.args.env_id))
 
 
 def load_finished_runs(
