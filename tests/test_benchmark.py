@@ -6,10 +6,12 @@ import dataclasses
 import importlib.util
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
 import pytest
+import yaml
 from sb3_cpesfa_cli.main import app
 from typer.testing import CliRunner, Result
 
@@ -112,6 +114,26 @@ def test_a_run_of_other_hyperparameters_in_the_folder_is_refused(benchmark_folde
     assert result.exit_code == 2, result.output
     assert "(eval_freq: 6 in the run, 30 now)" in result.stderr
     assert sorted(p.relative_to(benchmark_folder) for p in benchmark_folder.rglob("*")) == before
+
+
+def test_a_key_an_older_config_left_out_counts_as_the_algorithms_default(
+    benchmark_folder: Path, tmp_path: Path
+) -> None:
+    """A run made before the Reacher config set ``target_entropy`` (its ``config.yml`` leaves the key
+    out: SAC's ``"auto"``) differs from today's 0, and the message says what it trained with; giving
+    that value back with ``-params`` makes it the same run again (skipped as finished)."""
+    folder = tmp_path / "bench"
+    shutil.copytree(benchmark_folder, folder)
+    for config_file in folder.glob("*/*/*/config.yml"):
+        config = yaml.safe_load(config_file.read_text())
+        assert config.pop("target_entropy") == 0
+        config_file.write_text(yaml.safe_dump(config, sort_keys=False))
+    result = invoke("benchmark", *TINY, "-f", folder)
+    assert result.exit_code == 2, result.output
+    assert "(target_entropy: (unset: auto) in the run, 0 now)" in result.stderr
+    result = invoke("benchmark", *TINY, "target_entropy:auto", "-f", folder)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("skipped") == 4
 
 
 def test_a_failed_job_is_reported_and_the_others_finish(tmp_path: Path) -> None:

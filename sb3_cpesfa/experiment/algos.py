@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+import inspect
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -106,6 +107,28 @@ class AlgoSpec:
         if saved.policy_name is not None and saved.policy_name != policy.__name__:
             return False
         return self.saved_check is None or self.saved_check(saved)
+
+    def constructor_defaults(self) -> dict[str, Any]:
+        """
+        The defaults of :attr:`algo_class`'s constructor that a ``config.yml`` can hold (plain YAML
+        values: text, numbers, booleans, ``None``), through the classes it passes ``**kwargs`` to
+        (CPeSFA-SAC's ``target_entropy`` is SAC's ``"auto"``). A config that leaves a key out trains
+        with this value, so a run that left it out and one that sets it to this value are the same.
+
+        :return: Parameter name -> default.
+        """
+        defaults: dict[str, Any] = {}
+        for cls in self.algo_class.__mro__:
+            if "__init__" not in vars(cls) or cls is object:
+                continue
+            parameters = inspect.signature(cls.__init__).parameters.values()
+            for p in parameters:
+                plain = p.default is None or isinstance(p.default, (str, int, float, bool))
+                if p.default is not p.empty and plain:
+                    defaults.setdefault(p.name, p.default)
+            if not any(p.kind is p.VAR_KEYWORD for p in parameters):
+                break
+        return defaults
 
     def action_space_names(self) -> str:
         """The supported action space types as text, e.g. ``"Box"``."""

@@ -216,7 +216,8 @@ def _existing_status(
         )
     config_file = args_file.parent / CONFIG_FILE
     if config_file.is_file():
-        differences = config_differences(read_yaml_mapping(config_file), plain_config(config))
+        defaults = get_algo(expected["algo"]).constructor_defaults()
+        differences = config_differences(read_yaml_mapping(config_file), plain_config(config), defaults)
         if differences:
             raise ConfigError(
                 f"{folder} holds a run of other hyperparameters ({differences}): give the benchmark "

@@ -154,18 +154,35 @@ def plain_config(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
     return dict(yaml.safe_load(yaml.safe_dump(dict(hyperparams), sort_keys=False)) or {})
 
 
-def config_differences(found: Mapping[str, Any], expected: Mapping[str, Any]) -> str:
+def config_differences(
+    found: Mapping[str, Any], expected: Mapping[str, Any], defaults: Mapping[str, Any] | None = None
+) -> str:
     """
     :param found: A run's ``config.yml``.
     :param expected: What it would hold now (:func:`plain_config`).
+    :param defaults: The algorithm's constructor defaults
+        (:meth:`~sb3_cpesfa.experiment.algos.AlgoSpec.constructor_defaults`): a key one side leaves out
+        counts as its default, so that a run made before a config set a key to SB3's own value (or
+        after one stopped setting it) is the same run.
     :return: The keys whose values differ, with both values (``learning_starts: 50 in the run, 60 now``);
         empty when none differ.
     """
+    fill = plain_config(defaults or {})
+    unset = object()
+
+    def value(config: Mapping[str, Any], key: str) -> Any:
+        return config[key] if key in config else fill.get(key, unset)
+
+    def text(config: Mapping[str, Any], key: str) -> str:
+        if key in config:
+            return str(config[key])
+        return f"(unset: {fill[key]})" if key in fill else "(unset)"
+
     keys = [*expected, *(k for k in found if k not in expected)]
     return "; ".join(
-        f"{key}: {found.get(key, '(unset)')} in the run, {expected.get(key, '(unset)')} now"
+        f"{key}: {text(found, key)} in the run, {text(expected, key)} now"
         for key in keys
-        if found.get(key) != expected.get(key)
+        if value(found, key) != value(expected, key)
     )
 
 

@@ -843,7 +843,9 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
                 "`save_freq`, or interrupt with Ctrl-C)."
             )
         differences = config_differences(
-            read_yaml_mapping(folder / exp.env.name / CONFIG_FILE), plain_config(exp.config.hyperparams)
+            read_yaml_mapping(folder / exp.env.name / CONFIG_FILE),
+            plain_config(exp.config.hyperparams),
+            exp.algo.constructor_defaults(),
         )
         if differences:
             raise ConfigError(
