@@ -121,7 +121,7 @@ class AlgoSpec:
         for cls in self.algo_class.__mro__:
             if "__init__" not in vars(cls) or cls is object:
                 continue
-            parameters = inspect.signature(cls.__init__).parameters.values()
+            parameters = inspect.signature(vars(cls)["__init__"]).parameters.values()
             for p in parameters:
                 plain = p.default is None or isinstance(p.default, (str, int, float, bool))
                 if p.default is not p.empty and plain:
