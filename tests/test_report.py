@@ -283,7 +283,9 @@ def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> 
     assert low <= cpesfa["end_score"]["mean"] <= high
     assert group["algorithms"]["sac"]["end_score"]["ci"] is None
     assert len(cpesfa["dip_per_task"]) == 2 and 0 <= cpesfa["largest_dip"]["mean"] <= 1
-    assert "largest dip per run" in text
+    assert "largest dip per run" in text and "largest after a switch" in text
+    # two tasks: a run's largest dip after the switch is its task 2's dip, so the means agree exactly
+    assert cpesfa["largest_dip_after_a_switch"]["mean"] == pytest.approx(cpesfa["dip_per_task"][1])
     assert summary["throughput"]["ratio"] == pytest.approx(THROUGHPUT["ratio"])
     assert [run["reason"] for run in summary["skipped"]] == [f"unfinished (no final model {ENV}.zip)"]
 

@@ -74,7 +74,8 @@ def _definitions() -> str:
         f"*Jumpstart*: the mean score of a task's evaluations in its first {JUMPSTART_FRACTION:.0%} "
         "(tasks after the first; — for a single task). "
         "*Dip*: how far a task's evaluations fell below its first one (0 if never); a run's largest "
-        "dip is the largest over its tasks. "
+        "dip is the largest over its tasks, its largest dip after a switch the largest over the tasks after "
+        "the first (— for a single task). "
         "*Cumulative avg*: the mean normalised return of all training episodes, each normalised by the "
         "bound of the task it ended in. Per run the mean over tasks; over runs the mean with a "
         f"{CONFIDENCE:.0%} percentile-bootstrap confidence interval ({BOOTSTRAP_RESAMPLES} resamples, "
@@ -137,11 +138,19 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
     lines += _md_table(["algorithm", *group.task_labels], per_task)
     lines += ["", "Dips: how far a task's evaluations fell below its first one (0 if never).", ""]
     dips = [
-        [a.algo, format_statistic(a.largest_dip), *(_num(float(s)) for s in a.task_dips)] for a in group.algos
+        [
+            a.algo,
+            format_statistic(a.largest_dip),
+            format_statistic(a.largest_switch_dip),
+            *(_num(float(s)) for s in a.task_dips),
+        ]
+        for a in group.algos
     ]
-    lines += _md_table(
-        ["algorithm", f"largest dip per run, mean [{CONFIDENCE:.0%} CI]", *group.task_labels], dips
-    )
+    header = [
+        f"largest dip per run, mean [{CONFIDENCE:.0%} CI]",
+        f"largest after a switch, mean [{CONFIDENCE:.0%} CI]",
+    ]
+    lines += _md_table(["algorithm", *header, *group.task_labels], dips)
     lines += [""]
     for kind, path in group.figures.items():
         link = os.path.relpath(path, output)
@@ -232,6 +241,7 @@ def _algo_summary(algo: AlgoResult) -> dict[str, Any]:
         "auc": algo.auc.to_dict(),
         "auc_per_task": [_finite(s) for s in algo.task_aucs],
         "largest_dip": algo.largest_dip.to_dict(),
+        "largest_dip_after_a_switch": algo.largest_switch_dip.to_dict(),
         "dip_per_task": [_finite(s) for s in algo.task_dips],
     }
 

@@ -11,7 +11,8 @@ Every score is normalised: a mean return divided by the env's upper bound of the
   :data:`~sb3_cpesfa.experiment.scores.JUMPSTART_FRACTION` of the task (the first evaluation after the
   switch where there is none);
 * **dip** of task ``p``: how far its evaluations fell below its first one (0 if never); a run's
-  *largest dip* is the largest over its tasks;
+  *largest dip* is the largest over its tasks, its *largest dip after a switch* the largest over the
+  tasks after the first;
 * **cumulative average**: the mean score of all training episodes, each normalised by the bound of the
   task it ended in.
 """
@@ -257,6 +258,9 @@ class AlgoResult:
     :param task_aucs: Mean evaluation score of each task over the runs.
     :param largest_dip: Largest dip over runs (the largest over tasks per run).
     :param task_dips: Mean dip of each task over the runs.
+    :param largest_switch_dip: Largest dip after a switch over runs (the largest over the tasks after
+        the first per run; undefined for a single task): the first task's dip is part of learning from
+        scratch, the later ones are what a switch costs.
     """
 
     algo: str
@@ -269,6 +273,7 @@ class AlgoResult:
     task_aucs: np.ndarray
     largest_dip: Statistic
     task_dips: np.ndarray
+    largest_switch_dip: Statistic
 
     @property
     def by_gpi(self) -> bool:
@@ -308,6 +313,7 @@ def algo_result(algo: str, runs: Sequence[RunScores]) -> AlgoResult:
         curve.mean(axis=0),
         summarise(dips.max(axis=1, keepdims=True)),
         dips.mean(axis=0),
+        summarise(dips[:, 1:].max(axis=1, keepdims=True) if dips.shape[1] > 1 else dips[:, 1:]),
     )
 
 
