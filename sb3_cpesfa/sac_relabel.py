@@ -10,11 +10,12 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from sb3_cpesfa.common.action_spaces import ActionSpaceCheckMixin
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
 from sb3_cpesfa.common.task_models import env_feature_dim
 
 
-class SACRelabel(SAC):
+class SACRelabel(ActionSpaceCheckMixin, SAC):
     """
     SB3's SAC whose replay buffer is a :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer`: it stores
     φ(s, a, s') instead of rewards and samples r = φᵀw for the task the env has now, so that after a

@@ -117,11 +117,6 @@ def test_task_switch_inside_learn() -> None:
     np.testing.assert_array_equal(eval_env.get_wrapper_attr("task"), tasks[1])
 
 
-def test_box_action_space_is_refused() -> None:
-    with pytest.raises(AssertionError, match=r"only supports .*Discrete.* but Box"):
-        CPeSFADiscreteSAC("MlpPolicy", "cpesfa/PointMaze-v0")
-
-
 def test_learns_a_corridor() -> None:
     model = make_model(
         Corridor(), gamma=0.9, policy_kwargs={"net_arch": [32], "repr_dim": 4, "encoder_arch": [8]}

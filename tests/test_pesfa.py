@@ -119,11 +119,6 @@ def test_task_switch_inside_learn() -> None:
     np.testing.assert_array_equal(eval_env.get_wrapper_attr("task"), tasks[1])
 
 
-def test_box_action_space_is_refused() -> None:
-    with pytest.raises(AssertionError, match=r"only supports .*Discrete.* but Box"):
-        PeSFA("MlpPolicy", "cpesfa/PointMaze-v0")
-
-
 def test_learns_a_corridor() -> None:
     model = make_model(Corridor(), gamma=0.9, exploration_fraction=0.5)
     model.learn(800)

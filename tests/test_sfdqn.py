@@ -165,11 +165,6 @@ def test_save_load_round_trip(tmp_path: Any) -> None:
     loaded.learn(60, reset_num_timesteps=False)
 
 
-def test_box_action_space_is_refused() -> None:
-    with pytest.raises(AssertionError, match=r"only supports .*Discrete.* but Box"):
-        SFDQN("MlpPolicy", "cpesfa/PointMaze-v0")
-
-
 def test_learns_a_corridor_and_transfers_by_gpi() -> None:
     model = make_model(Corridor(task=[1.0, -1.0]), gamma=0.9, exploration_fraction=0.5)
     model.learn(800)

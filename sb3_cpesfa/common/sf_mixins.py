@@ -407,6 +407,7 @@ class DiscreteSFMixin(SFOffPolicyMixin):
     Q of all actions per head, shape (n, n_heads, n_actions), or per head at given actions, (n, n_heads).
     """
 
+    action_space_types = (spaces.Discrete,)
     policy: BasePolicy
     action_space: spaces.Space
 

@@ -8,6 +8,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_cpesfa.common.action_spaces import ActionSpaceCheckMixin
 from sb3_cpesfa.common.buffers import PhiReplayBuffer
 from sb3_cpesfa.tasks import validate_task
 
@@ -62,7 +63,7 @@ def _broadcast_task(weights: np.ndarray, buffer: object, env: VecEnv | None) -> 
         env.env_method("set_task", weights)
 
 
-class SFTaskModelMixin:
+class SFTaskModelMixin(ActionSpaceCheckMixin):
     """
     Task handling for the package's algorithms: ``model.task``, ``model.feature_dim`` and
     :meth:`set_task`, which updates the model, its φ replay buffer and every training env.
@@ -70,7 +71,8 @@ class SFTaskModelMixin:
     :meth:`set_task` gives a task other than the current one; saved with the model, so a reload or a
     resumed run keeps it): per-task schedules (ε restarts, GPI collection) count from it.
 
-    The host class is an SB3 algorithm; it calls :meth:`_setup_task` from ``_setup_model``.
+    The host class is an SB3 algorithm; it calls :meth:`_setup_task` from ``_setup_model``. Its envs'
+    action spaces are checked (:class:`~sb3_cpesfa.common.action_spaces.ActionSpaceCheckMixin`).
     """
 
     feature_dim: int
