@@ -109,7 +109,8 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
     for record in group.benchmarks:
         folders = group.run_folders
         runs = [t for folder, t in record.run_wall_times_s.items() if str(Path(folder).resolve()) in folders]
-        at_once = "on Ray" if record.jobs_at_once is None else f"{record.jobs_at_once} jobs at once"
+        n = record.jobs_at_once
+        at_once = "on Ray" if n is None else f"{n} job{'' if n == 1 else 's'} at once"
         lines.append(f"- Made by: `{record.command}` ({at_once})")
         if runs:
             lines.append(
