@@ -23,6 +23,8 @@ from sb3_cpesfa.experiment.benchmark import (
     run_benchmark,
 )
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.locks import RunLock
 
 ENV = "cpesfa-Reacher-v0"
 TINY_NETS = "policy_kwargs:{net_arch:[16]}"
@@ -134,6 +136,21 @@ def test_a_key_an_older_config_left_out_counts_as_the_algorithms_default(
     result = invoke("benchmark", *TINY, "target_entropy:auto", "-f", folder)
     assert result.exit_code == 0, result.output
     assert result.stdout.count("skipped") == 4
+
+
+def test_a_run_another_process_is_training_is_refused_not_moved_aside(tmp_path: Path) -> None:
+    """A second benchmark of the same folder while the first trains: the running job's folder has no
+    checkpoint yet, like a dead run's, but its lock is held, so the plan stops with the holder named
+    and the folder stays where it is."""
+    folder = tmp_path / "cpesfa_sac" / f"{ENV}_1"
+    folder.mkdir(parents=True)
+    (folder / "0.monitor.csv").write_text("a run in progress\n")
+    with RunLock(folder):
+        with pytest.raises(ConfigError, match=rf"{folder} is in use by process {os.getpid()}"):
+            plan_benchmark(tiny_options(tmp_path))
+        left = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+        run = f"cpesfa_sac/{ENV}_1"
+        assert left == ["cpesfa_sac", run, f"{run}/0.monitor.csv", f"{run}/cpesfa.lock"]
 
 
 def test_a_failed_job_is_reported_and_the_others_finish(tmp_path: Path) -> None:

@@ -42,6 +42,7 @@ from sb3_cpesfa.experiment.folders import (
     write_text,
 )
 from sb3_cpesfa.experiment.job import TrainJob
+from sb3_cpesfa.experiment.locks import check_not_in_use
 from sb3_cpesfa.experiment.options import TrainOptions, option_names
 from sb3_cpesfa.experiment.run import prepare
 from sb3_cpesfa.experiment.run_data import SUMMARY_FILE, read_summary
@@ -285,6 +286,8 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
         for seed in range(options.seeds):
             folder = log_folder / algo / f"{env_name}_{seed + 1}"
             expected = {"algo": algo, "env": env_id, "seed": seed, "tasks": weights, "steps_per_task": steps}
+            if folder.exists():
+                check_not_in_use(folder)  # a live run: not to be moved aside or resumed twice
             status = _existing_status(folder, env_name, expected, configs[algo]) if folder.exists() else "new"
             if status is None:
                 plan_moves.append(folder)

@@ -59,6 +59,23 @@ def is_locked(folder: Path) -> bool:
     return False
 
 
+def _in_use(folder: Path) -> ConfigError:
+    return ConfigError(
+        f"{folder} is in use by {_describe(read_holder(folder))} (lock file {folder / LOCK_FILE}): "
+        "wait until it has finished, or stop it first."
+    )
+
+
+def check_not_in_use(folder: Path) -> None:
+    """
+    :param folder: A run folder.
+    :raises ConfigError: if a live process holds its lock (naming it), e.g. a run that a second
+        ``cpesfa benchmark`` of the same folder would otherwise take for a dead one.
+    """
+    if is_locked(folder):
+        raise _in_use(folder)
+
+
 class RunLock:
     """
     The lock of a run folder, held from :meth:`acquire` to :meth:`release` (or as a context manager).
@@ -90,10 +107,7 @@ class RunLock:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
                 os.close(fd)
-                raise ConfigError(
-                    f"{self.folder} is in use by {_describe(read_holder(self.folder))} (lock file "
-                    f"{self.path}): wait until it has finished, or stop it first."
-                ) from None
+                raise _in_use(self.folder) from None
             try:
                 same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
             except FileNotFoundError:
