@@ -98,6 +98,18 @@ def test_the_report_names_the_benchmark_command_and_its_wall_time(
     assert "- Wall time: " in text and "(2 jobs at once)" in text
 
 
+def test_the_report_says_when_the_benchmark_was_stopped(benchmark_folder: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "b"
+    shutil.copytree(benchmark_folder, folder)
+    summary = json.loads((folder / SUMMARY_FILE).read_text())
+    (folder / SUMMARY_FILE).write_text(json.dumps({**summary, "complete": False}))
+    result = invoke("report", folder, "-o", tmp_path / "out")
+    assert result.exit_code == 0, result.output
+    assert (
+        "(2 jobs at once; stopped before all its runs ended)" in (tmp_path / "out" / "report.md").read_text()
+    )
+
+
 def test_a_run_of_another_setup_in_the_folder_is_refused(benchmark_folder: Path) -> None:
     result = invoke("benchmark", *[a if a != "1-2" else "1-3" for a in TINY], "-f", benchmark_folder)
     assert result.exit_code == 2
@@ -268,3 +280,52 @@ def test_ctrl_c_on_the_benchmark_exits_130_with_the_command_to_resume(
     assert "Interrupted: each running job saved a checkpoint" in result.output
     assert "Rerun the same command to resume: cpesfa benchmark --env reacher --algos sac" in result.output
     assert "Traceback" not in result.output and "Aborted" not in result.output
+
+
+def test_a_stopped_benchmark_keeps_the_summary_of_the_jobs_that_ended(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """benchmark.json is rewritten as each job ends: a benchmark stopped after its first job still
+    records that job's outcome and wall time (which a rerun carries over), the rest "pending"; a run
+    stopped and resumed counts the time of both parts."""
+    import sb3_cpesfa.experiment.benchmark as benchmark
+    from sb3_cpesfa.experiment.run_data import read_summary
+
+    calls: list[str] = []
+
+    def fake_run_job(job: object, log_file: str) -> tuple[int, float]:
+        calls.append(log_file)
+        if len(calls) > 1:
+            time.sleep(0.5)
+            return 130, 0.5
+        return 0, 5.0
+
+    def stop(result: object) -> None:
+        deadline = time.monotonic() + 10
+        while len(calls) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)  # Ctrl-C once the second job runs (the third is still queued)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(benchmark, "run_job", fake_run_job)
+    plan = plan_benchmark(tiny_options(tmp_path / "b", seeds=3, jobs=1))
+    with pytest.raises(KeyboardInterrupt):
+        run_benchmark(plan, stop, ["cpesfa", "benchmark"])
+    summary = json.loads((tmp_path / "b" / SUMMARY_FILE).read_text())
+    assert summary["complete"] is False
+    first, *_, last = summary["jobs"]
+    assert (first["outcome"], first["wall_time_s"]) == ("finished", 5.0)
+    assert (last["outcome"], last["wall_time_s"]) == ("pending", None)
+    record = read_summary(tmp_path / "b")
+    assert record is not None and record.run_wall_times_s == {first["run_folder"]: 5.0}
+    assert record.stopped_wall_times_s == {summary["jobs"][1]["run_folder"]: 0.5}  # it ran, then stopped
+    assert not record.complete
+
+    # The rerun: the first finished, the second resumes from its checkpoint, the third starts anew.
+    statuses = ("finished", "resume", "new")
+    plan.jobs[:] = [dataclasses.replace(job, status=s) for job, s in zip(plan.jobs, statuses, strict=True)]
+    monkeypatch.setattr(benchmark, "run_job", lambda job, log_file: (0, 2.0))
+    run_benchmark(plan, command=["cpesfa", "benchmark"])
+    summary = json.loads((tmp_path / "b" / SUMMARY_FILE).read_text())
+    assert summary["complete"] is True
+    assert [job["outcome"] for job in summary["jobs"]] == ["skipped", "finished", "finished"]
+    assert [job["wall_time_s"] for job in summary["jobs"]] == [5.0, 2.5, 2.0]

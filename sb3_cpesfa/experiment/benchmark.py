@@ -124,9 +124,11 @@ class JobResult:
     :param algo: Algorithm name.
     :param seed: Seed.
     :param run_folder: Its run folder.
-    :param outcome: ``"finished"``, ``"skipped"`` (finished before), ``"failed"`` or ``"interrupted"``.
+    :param outcome: ``"finished"``, ``"skipped"`` (finished before), ``"failed"`` or ``"interrupted"``;
+        in ``benchmark.json`` also ``"pending"`` (not ended when the summary was written).
     :param returncode: The process's exit status (``None`` if skipped).
-    :param wall_time_s: Seconds the process ran (for a skipped job: from the earlier summary, if any).
+    :param wall_time_s: Seconds the job's processes ran, over every benchmark that ran it (a stopped
+        and resumed run adds up; for a skipped job: from the earlier summary, if any).
     :param log_file: The job's output.
     """
 
@@ -334,12 +336,13 @@ def _outcome(returncode: int) -> str:
     return "interrupted" if returncode in (EXIT_INTERRUPTED, EXIT_TERMINATED) else "failed"
 
 
-def _previous_wall_times(log_folder: Path) -> dict[str, float]:
+def _previous_wall_times(log_folder: Path) -> tuple[dict[str, float], dict[str, float]]:
+    """The wall times the log folder's summary holds: of the finished runs, and of the stopped ones."""
     try:
         record = read_summary(log_folder)
     except ConfigError:  # an unreadable old summary only loses the carried-over wall times
-        return {}
-    return {} if record is None else record.run_wall_times_s
+        return {}, {}
+    return ({}, {}) if record is None else (record.run_wall_times_s, record.stopped_wall_times_s)
 
 
 def _result(job: BenchmarkJob, returncode: int, wall_time_s: float) -> JobResult:
@@ -348,27 +351,26 @@ def _result(job: BenchmarkJob, returncode: int, wall_time_s: float) -> JobResult
     )
 
 
-def _run_local(
-    jobs: list[BenchmarkJob], workers: int, report: Callable[[JobResult], None]
-) -> list[JobResult]:
-    results = []
+def _run_local(jobs: list[BenchmarkJob], workers: int, report: Callable[[JobResult], None]) -> None:
     with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(run_job, job.train, os.fspath(job.log_file)): job for job in jobs}
+        reported = set()
         try:
             for future in as_completed(futures):
-                job = futures[future]
-                result = _result(job, *future.result())
-                report(result)
-                results.append(result)
+                reported.add(future)
+                report(_result(futures[future], *future.result()))
         except BaseException:
             # Ctrl-C: start no queued job; the running ones got the signal too (one process group)
-            # and save a checkpoint, so a rerun resumes every job.
+            # and save a checkpoint, so a rerun resumes every job. Their outcomes are still reported.
             pool.shutdown(wait=True, cancel_futures=True)
+            for future, job in futures.items():
+                if future not in reported and future.done() and not future.cancelled():
+                    if future.exception() is None:
+                        report(_result(job, *future.result()))
             raise
-    return results
 
 
-def _run_ray(jobs: list[BenchmarkJob], address: str, report: Callable[[JobResult], None]) -> list[JobResult]:
+def _run_ray(jobs: list[BenchmarkJob], address: str, report: Callable[[JobResult], None]) -> None:
     try:
         import ray
     except ImportError as err:
@@ -377,7 +379,6 @@ def _run_ray(jobs: list[BenchmarkJob], address: str, report: Callable[[JobResult
     try:
         remote = ray.remote(num_cpus=1)(run_job)
         pending = {remote.remote(job.train, os.fspath(job.log_file)): job for job in jobs}
-        results = []
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             job = pending.pop(done[0])
@@ -387,10 +388,7 @@ def _run_ray(jobs: list[BenchmarkJob], address: str, report: Callable[[JobResult
                 with open(job.log_file, "a", encoding="utf-8") as log:
                     log.write(f"Ray: {err}\n")
                 returncode, wall = -1, 0.0
-            result = _result(job, returncode, wall)
-            report(result)
-            results.append(result)
-        return results
+            report(_result(job, returncode, wall))
     finally:
         ray.shutdown()
 
@@ -403,7 +401,9 @@ def run_benchmark(
     """
     Run a plan's jobs (the finished ones are skipped) and write ``<log_folder>/benchmark.json``: the
     command, the setup, and each job's outcome and wall time (unless every job was finished before).
-    A failed job does not stop the others.
+    It is rewritten as each job ends (``"complete": false`` and the jobs not ended ``"pending"`` until
+    the last), so a benchmark stopped in any way keeps what its ended jobs took. A failed job does not
+    stop the others.
 
     :param plan: The plan (:func:`plan_benchmark`).
     :param report: Called with each job's result as it ends (skipped jobs first).
@@ -412,7 +412,13 @@ def run_benchmark(
     """
     options = plan.options
     log_folder = Path(options.log_folder)
-    previous = _previous_wall_times(log_folder)
+    previous, stopped = _previous_wall_times(log_folder)
+    # A resumed run's wall time counts the time it ran before it was stopped.
+    earlier = {
+        job.run_folder: stopped.get(os.fspath(job.run_folder), 0.0)
+        for job in plan.jobs
+        if job.status == "resume"
+    }
     results: dict[Path, JobResult] = {}
     for job in plan.jobs:
         if job.status == "finished":
@@ -422,16 +428,42 @@ def run_benchmark(
             )
             report(results[job.run_folder])
     todo = [job for job in plan.jobs if job.status != "finished"]
-    start = time.perf_counter()
-    if todo:
-        if options.ray_address is not None:
-            ran = _run_ray(todo, options.ray_address, report)
-        else:
-            ran = _run_local(todo, options.jobs or os.cpu_count() or 1, report)
-        results.update({result.run_folder: result for result in ran})
-    ordered = [results[job.run_folder] for job in plan.jobs]
     if not todo:
-        return ordered  # nothing ran: the summary of the command that ran them stays as it is
+        return [results[job.run_folder] for job in plan.jobs]  # the summary of the run that ran them stays
+    start = time.perf_counter()
+
+    def record(result: JobResult) -> None:
+        # Rewritten at every job's end, so that a benchmark stopped in any way (Ctrl-C, SIGTERM, a
+        # kill) keeps the wall times and outcomes of the jobs that ended.
+        if result.wall_time_s is not None and result.run_folder in earlier:
+            result = dataclasses.replace(result, wall_time_s=result.wall_time_s + earlier[result.run_folder])
+        results[result.run_folder] = result
+        _write_summary(plan, results, earlier, command, time.perf_counter() - start)
+        report(result)
+
+    if options.ray_address is not None:
+        _run_ray(todo, options.ray_address, record)
+    else:
+        _run_local(todo, options.jobs or os.cpu_count() or 1, record)
+    return [results[job.run_folder] for job in plan.jobs]
+
+
+def _write_summary(
+    plan: BenchmarkPlan,
+    results: dict[Path, JobResult],
+    earlier: dict[Path, float],
+    command: Sequence[str],
+    wall_time_s: float,
+) -> None:
+    options = plan.options
+    jobs = []
+    for job in plan.jobs:
+        result = results.get(job.run_folder)
+        if result is None:  # not ended yet: what it ran before it was stopped, if it was
+            wall = earlier.get(job.run_folder) or None
+            result = JobResult(job.algo, job.seed, job.run_folder, "pending", None, wall, job.log_file)
+        paths = {"run_folder": os.fspath(result.run_folder), "log_file": os.fspath(result.log_file)}
+        jobs.append({**asdict(result), **paths})
     summary = {
         "command": " ".join(command),
         "env": plan.env_id,
@@ -441,11 +473,8 @@ def run_benchmark(
         "steps_per_task": plan.steps_per_task,
         "jobs_at_once": None if options.ray_address else options.jobs or os.cpu_count(),
         "ray_address": options.ray_address,
-        "wall_time_s": time.perf_counter() - start,
-        "jobs": [
-            {**asdict(r), "run_folder": os.fspath(r.run_folder), "log_file": os.fspath(r.log_file)}
-            for r in ordered
-        ],
+        "complete": len(results) == len(plan.jobs),
+        "wall_time_s": wall_time_s,
+        "jobs": jobs,
     }
-    write_text(log_folder / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n")
-    return ordered
+    write_text(Path(options.log_folder) / SUMMARY_FILE, json.dumps(summary, indent=2) + "\n")

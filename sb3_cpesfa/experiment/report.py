@@ -111,6 +111,8 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
         runs = [t for folder, t in record.run_wall_times_s.items() if str(Path(folder).resolve()) in folders]
         n = record.jobs_at_once
         at_once = "on Ray" if n is None else f"{n} job{'' if n == 1 else 's'} at once"
+        if not record.complete:
+            at_once += "; stopped before all its runs ended"
         lines.append(f"- Made by: `{record.command}` ({at_once})")
         if runs:
             lines.append(

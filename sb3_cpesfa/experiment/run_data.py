@@ -151,7 +151,11 @@ class BenchmarkRecord:
     :param steps_per_task: Env steps per task.
     :param wall_time_s: Wall time of the (latest) command.
     :param jobs_at_once: Parallel jobs (``None`` on Ray).
-    :param run_wall_times_s: Wall time of each run, by run folder.
+    :param run_wall_times_s: Wall time of each finished run, by run folder (summed over the benchmarks
+        that ran it, when it was stopped and resumed).
+    :param stopped_wall_times_s: Wall time so far of each run that was stopped (interrupted, or not
+        ended when the benchmark was stopped), by run folder: a benchmark that resumes it adds it.
+    :param complete: Whether every run of the command had ended when the file was written.
     """
 
     path: Path
@@ -161,6 +165,8 @@ class BenchmarkRecord:
     wall_time_s: float
     jobs_at_once: int | None
     run_wall_times_s: dict[str, float]
+    stopped_wall_times_s: dict[str, float] = dataclasses.field(default_factory=dict)
+    complete: bool = True
 
 
 def read_summary(log_folder: Path) -> BenchmarkRecord | None:
@@ -176,7 +182,11 @@ def read_summary(log_folder: Path) -> BenchmarkRecord | None:
         return None
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-        times = {str(j["run_folder"]): float(j["wall_time_s"]) for j in data["jobs"] if j["wall_time_s"]}
+        times: dict[str, dict[str, float]] = {"ended": {}, "stopped": {}}
+        for job in data["jobs"]:
+            if job["wall_time_s"]:
+                kind = "ended" if job["outcome"] in ("finished", "skipped") else "stopped"
+                times[kind][str(job["run_folder"])] = float(job["wall_time_s"])
         return BenchmarkRecord(
             path,
             str(data["command"]),
@@ -184,7 +194,9 @@ def read_summary(log_folder: Path) -> BenchmarkRecord | None:
             int(data["steps_per_task"]),
             float(data["wall_time_s"]),
             None if data["jobs_at_once"] is None else int(data["jobs_at_once"]),
-            times,
+            times["ended"],
+            times["stopped"],
+            bool(data.get("complete", True)),  # files from before the key: written at the end
         )
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
