@@ -60,6 +60,16 @@ def test_registry_names_classes_and_action_spaces() -> None:
         assert not get_algo(name).supports(spaces.Discrete(4))
 
 
+def test_the_registry_reads_action_spaces_from_the_classes_that_check_them() -> None:
+    from sb3_cpesfa.experiment.algos import AlgoSpec
+
+    for spec in ALGOS.values():
+        checked = getattr(spec.algo_class, "action_space_types", None)
+        assert checked is None or spec.action_spaces == checked  # one statement of the fact
+    with pytest.raises(TypeError, match="SAC checks no action space itself"):
+        AlgoSpec(name="x", algo_class=SAC, summary="SB3's SAC, with no action_spaces given")
+
+
 def test_unknown_algorithm_suggests_the_closest() -> None:
     with pytest.raises(ConfigError, match="Did you mean 'cpesfa_sac'"):
         get_algo("cpesfa-sak")

@@ -54,8 +54,9 @@ class AlgoSpec:
         ``zoo_configs/<name>.yml``, of its run folders ``<log_folder>/<name>/`` and of its rl_zoo3
         ``ALGOS`` entry (:mod:`sb3_cpesfa.zoo`).
     :param algo_class: The SB3 algorithm class.
-    :param action_spaces: The action space types it supports.
     :param summary: One line for ``cpesfa list``.
+    :param action_spaces: The action space types it supports; left out, those the class checks for
+        (``action_space_types`` of :class:`~sb3_cpesfa.common.action_spaces.ActionSpaceCheckMixin`).
     :param defaults: Config-level hyperparameters (YAML values) under the zoo_configs entry, used
         in full for an env the file has no entry for.
     :param fixed: Hyperparameters (YAML values) that make this algorithm what it is (e.g. ``sf_sac``
@@ -68,13 +69,23 @@ class AlgoSpec:
 
     name: str
     algo_class: type[BaseAlgorithm]
-    action_spaces: tuple[type[spaces.Space], ...]
     summary: str
+    action_spaces: tuple[type[spaces.Space], ...] = ()
     defaults: Mapping[str, Any] = field(default_factory=_frozen)
     fixed: Mapping[str, Any] = field(default_factory=_frozen)
     saved_check: Callable[[SavedModel], bool] | None = None
     policy: str = "MlpPolicy"
     policy_library: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.action_spaces:
+            checked = getattr(self.algo_class, "action_space_types", ())
+            if not checked:
+                raise TypeError(
+                    f"AlgoSpec {self.name!r}: {self.algo_class.__name__} checks no action space itself "
+                    "(no `action_space_types`): give `action_spaces`."
+                )
+            object.__setattr__(self, "action_spaces", tuple(checked))
 
     @property
     def policy_class(self) -> type[BasePolicy]:
@@ -247,7 +258,6 @@ register_algo(
     AlgoSpec(
         name="cpesfa_sac",
         algo_class=CPeSFASAC,
-        action_spaces=(spaces.Box,),
         summary="CPeSFA-SAC: SF critic ψ(s, a, χπ) with the actor's own policy representation",
         policy_library=True,
         saved_check=lambda saved: not _repr_dim_is_zero(saved),
@@ -257,7 +267,6 @@ register_algo(
     AlgoSpec(
         name="sf_sac",
         algo_class=CPeSFASAC,
-        action_spaces=(spaces.Box,),
         summary="CPeSFA-SAC without policy representation (repr_dim 0): what OPR adds",
         fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
         saved_check=_repr_dim_is_zero,
@@ -267,7 +276,6 @@ register_algo(
     AlgoSpec(
         name="sf_sac_gpi",
         algo_class=SFGPISAC,
-        action_spaces=(spaces.Box,),
         summary="SF-SAC keeping one actor and one ψ network per task, acting by GPI over them",
         policy_library=True,
         fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
@@ -287,7 +295,6 @@ register_algo(
     AlgoSpec(
         name="sac_relabel",
         algo_class=SACRelabel,
-        action_spaces=(spaces.Box,),
         summary="SB3 SAC with the φ replay buffer: rewards relabelled for the current task",
         defaults=TABLE_2_SAC,
         saved_check=_has_phi_buffer,
@@ -297,7 +304,6 @@ register_algo(
     AlgoSpec(
         name="cpesfa_discrete",
         algo_class=CPeSFADiscreteSAC,
-        action_spaces=(spaces.Discrete,),
         summary="CPeSFA-Discrete: discrete SAC with the SF critic ψ(s, ·, χπ) and OPR",
         policy_library=True,
     )
@@ -306,7 +312,6 @@ register_algo(
     AlgoSpec(
         name="sfdqn",
         algo_class=SFDQN,
-        action_spaces=(spaces.Discrete,),
         summary="SF-DQN: one ψ per task seen, acting by GPI (Barreto et al. 2017)",
     )
 )
@@ -314,7 +319,6 @@ register_algo(
     AlgoSpec(
         name="pesfa",
         algo_class=PeSFA,
-        action_spaces=(spaces.Discrete,),
         summary="PeSFA: value-based ψ(s, a, χπ) with a surface policy representation",
     )
 )

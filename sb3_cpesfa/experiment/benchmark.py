@@ -198,8 +198,10 @@ def _existing_status(
     :param expected: The job's algorithm, env, seed, tasks and steps per task.
     :param config: The hyperparameters the job would write to its ``config.yml``.
     :raises ConfigError: if the folder holds a run of another setup (another schedule or other
-        hyperparameters), which a rerun would otherwise report as this benchmark's.
+        hyperparameters), which a rerun would otherwise report as this benchmark's, or a run that a
+        live process is training (not to be moved aside as dead, or resumed twice).
     """
+    check_not_in_use(folder)
     args_file = run_args_file(folder)
     if args_file is None:
         return None if any(folder.iterdir()) else "new"
@@ -288,8 +290,6 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
         for seed in range(options.seeds):
             folder = log_folder / algo / f"{env_name}_{seed + 1}"
             expected = {"algo": algo, "env": env_id, "seed": seed, "tasks": weights, "steps_per_task": steps}
-            if folder.exists():
-                check_not_in_use(folder)  # a live run: not to be moved aside or resumed twice
             status = _existing_status(folder, env_name, expected, configs[algo]) if folder.exists() else "new"
             if status is None:
                 plan_moves.append(folder)
