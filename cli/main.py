@@ -224,14 +224,15 @@ def _train_options(ctx: typer.Context, command: list[str]) -> TrainOptions:
 
 
 def _check_resume_options(ctx: typer.Context) -> None:
-    """Refuse run options given with ``--resume`` (they come from the run folder's ``args.yml``)."""
+    """Refuse run options given with ``--resume`` (they come from the run folder's ``args.yml``), but
+    ``-params``, which may give back what the run trained with (checked against its ``config.yml``)."""
     from sb3_cpesfa.experiment.errors import ConfigError
     from sb3_cpesfa.experiment.options import RESUME_OPTIONS, option_names
 
     given = [
         name
         for name in option_names()
-        if name not in RESUME_OPTIONS
+        if name not in (*RESUME_OPTIONS, "hyperparams")  # -params may give a run's own values back
         and name in ctx.params
         and (source := ctx.get_parameter_source(name))
         and source.name == "COMMANDLINE"
@@ -366,7 +367,8 @@ def train(
         typer.Option(
             "--resume",
             help="Continue the run in RUN_DIR from its latest checkpoint (its args.yml gives the other "
-            "options; only --device, --num-threads, --verbose and --progress apply).",
+            "options; only --device, --num-threads, --verbose and --progress apply, and -params "
+            "that give back what the run trained with, e.g. a default changed since).",
             metavar="RUN_DIR",
         ),
     ] = None,
@@ -397,7 +399,8 @@ def train(
         else:
             _check_resume_options(ctx)
             changes = {name: ctx.params[name] for name in RESUME_OPTIONS if ctx.params[name] is not None}
-            experiment = prepare_resume(resume_options(resume, command, changes), resume)
+            given = ctx.params["hyperparams"] or []
+            experiment = prepare_resume(resume_options(resume, command, changes, given), resume)
     console = _console()
     algo = experiment.algo.name
     for note in experiment.notes:

@@ -135,7 +135,7 @@ def test_a_key_an_older_config_left_out_counts_as_the_algorithms_default(
 ) -> None:
     """A run made before the Reacher config set ``target_entropy`` (its ``config.yml`` leaves the key
     out: SAC's ``"auto"``) differs from today's 0, and the message says what it trained with; giving
-    that value back with ``-params`` makes it the same run again (skipped as finished)."""
+    that value back with ``-params`` makes it the same run again (skipped as finished, or resumed)."""
     folder = tmp_path / "bench"
     shutil.copytree(benchmark_folder, folder)
     for config_file in folder.glob("*/*/*/config.yml"):
@@ -145,9 +145,15 @@ def test_a_key_an_older_config_left_out_counts_as_the_algorithms_default(
     result = invoke("benchmark", *TINY, "-f", folder)
     assert result.exit_code == 2, result.output
     assert "(target_entropy: (unset: auto) in the run, 0 now)" in result.stderr
+    assert "or add target_entropy:auto to -params to go on with it as it trained." in result.stderr
+    interrupted = folder / "sac" / f"{ENV}_1"
+    (interrupted / f"{ENV}.zip").unlink()  # stopped after its first task: resumed from its checkpoint
     result = invoke("benchmark", *TINY, "target_entropy:auto", "-f", folder)
     assert result.exit_code == 0, result.output
-    assert result.stdout.count("skipped") == 4
+    assert result.stdout.count("skipped") == 3 and "sac seed 0: finished" in result.stderr
+    assert (
+        "target_entropy:auto" in yaml.safe_load((interrupted / ENV / "args.yml").read_text())["hyperparams"]
+    )
 
 
 def test_a_run_another_process_is_training_is_refused_not_moved_aside(tmp_path: Path) -> None:

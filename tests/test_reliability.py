@@ -495,6 +495,37 @@ def test_resume_of_a_run_whose_config_changed_names_the_keys(checkpointed: Path,
     assert [c.steps for c in list_checkpoints(folder)] == [400, 500, 600]  # nothing renamed or lost
 
 
+def test_resume_gives_a_run_its_own_values_back_with_params(checkpointed: Path, tmp_path: Path) -> None:
+    """A run whose config.yml leaves out a key the config now sets (made before a default changed)
+    is refused with the -params that give its value back; with them it resumes, and its args.yml
+    records them. -params that change what the run trained with are still refused."""
+    from sb3_cpesfa.experiment.algos import get_algo
+
+    folder = copy_run(checkpointed, tmp_path)
+    (folder / "ReliableLine-v0.zip").unlink()
+    config_file = folder / "ReliableLine-v0" / "config.yml"
+    config = yaml.safe_load(config_file.read_text())
+    assert config.pop("learning_starts") == 50  # the run trained with the constructor's default
+    config_file.write_text(yaml.safe_dump(config, sort_keys=False))
+    default = get_algo("cpesfa_sac").constructor_defaults()["learning_starts"]
+    result = cpesfa("train", "--resume", folder, "--no-progress", cwd=tmp_path)
+    assert_one_error(result, 2, f"learning_starts: (unset: {default}) in the run, 50 now",
+                     f"give its values back: -params learning_starts:{default}")  # fmt: skip
+    result = cpesfa(
+        "train", "--resume", folder, "-params", "learning_starts:60", "--no-progress", cwd=tmp_path
+    )
+    assert_one_error(result, 2, f"learning_starts: (unset: {default}) in the run, 60 now")
+    result = cpesfa(
+        "train", "--resume", folder, "-params", f"learning_starts:{default}", "--no-progress", cwd=tmp_path
+    )
+    assert result.returncode == 0, result.stderr
+    assert f"Resuming {folder} at step 600" in result.stderr
+    args = yaml.safe_load((folder / "ReliableLine-v0" / "args.yml").read_text())
+    assert args["hyperparams"][-1] == f"learning_starts:{default}"
+    assert "learning_starts:50" not in args["hyperparams"]  # replaced, not repeated
+    assert (folder / "ReliableLine-v0.zip").is_file()
+
+
 def test_resume_of_a_run_stopped_after_its_last_step_finishes_it(checkpointed: Path, tmp_path: Path) -> None:
     folder = copy_run(checkpointed, tmp_path)  # as an earlier version left it: checkpoint 600, no final model
     (folder / "ReliableLine-v0.zip").unlink()

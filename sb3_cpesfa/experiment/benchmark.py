@@ -38,6 +38,7 @@ from sb3_cpesfa.experiment.folders import (
     plain_config,
     read_run_args,
     read_yaml_mapping,
+    restoring_hyperparams,
     run_args_file,
     write_text,
 )
@@ -222,11 +223,16 @@ def _existing_status(
     config_file = args_file.parent / CONFIG_FILE
     if config_file.is_file():
         defaults = get_algo(expected["algo"]).constructor_defaults()
-        differences = config_differences(read_yaml_mapping(config_file), plain_config(config), defaults)
+        comparison = (read_yaml_mapping(config_file), plain_config(config), defaults)
+        differences = config_differences(*comparison)
         if differences:
+            restore = restoring_hyperparams(*comparison)
+            hint = (
+                f", or add {shlex.join(restore)} to -params to go on with it as it trained" if restore else ""
+            )
             raise ConfigError(
                 f"{folder} holds a run of other hyperparameters ({differences}): give the benchmark "
-                "another `log_folder`, or move that run away."
+                f"another `log_folder`, move that run away{hint}."
             )
     if final_model_path(folder, env_name).is_file():
         return "finished"

@@ -254,6 +254,20 @@ def parse_hyperparams(items: Iterable[str]) -> dict[str, Any]:
     return result
 
 
+def merge_hyperparams(base: Sequence[str], override: Sequence[str]) -> list[str]:
+    """
+    ``key:value`` overrides one after the other, as one list: the items of ``base`` whose key
+    ``override`` does not set, then ``override``'s (what :func:`parse_hyperparams` reads from
+    ``[*base, *override]``, without the items that a later one replaces).
+
+    :param base: The earlier overrides.
+    :param override: The later ones.
+    :return: The merged list.
+    """
+    keys = {item.partition(":")[0].strip() for item in override}
+    return [item for item in base if item.partition(":")[0].strip() not in keys] + list(override)
+
+
 def deep_merge(base: Mapping[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
     """
     Merge two hyperparameter mappings: nested mappings merge key by key, other values are replaced.

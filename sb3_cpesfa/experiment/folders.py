@@ -154,6 +154,20 @@ def plain_config(hyperparams: Mapping[str, Any]) -> dict[str, Any]:
     return dict(yaml.safe_load(yaml.safe_dump(dict(hyperparams), sort_keys=False)) or {})
 
 
+#: A key a config leaves out, with no constructor default to stand for it.
+_UNSET = object()
+
+
+def _differing_keys(
+    found: Mapping[str, Any], expected: Mapping[str, Any], fill: Mapping[str, Any]
+) -> list[str]:
+    def value(config: Mapping[str, Any], key: str) -> Any:
+        return config[key] if key in config else fill.get(key, _UNSET)
+
+    keys = [*expected, *(k for k in found if k not in expected)]
+    return [key for key in keys if value(found, key) != value(expected, key)]
+
+
 def config_differences(
     found: Mapping[str, Any], expected: Mapping[str, Any], defaults: Mapping[str, Any] | None = None
 ) -> str:
@@ -168,22 +182,40 @@ def config_differences(
         empty when none differ.
     """
     fill = plain_config(defaults or {})
-    unset = object()
-
-    def value(config: Mapping[str, Any], key: str) -> Any:
-        return config[key] if key in config else fill.get(key, unset)
 
     def text(config: Mapping[str, Any], key: str) -> str:
         if key in config:
             return str(config[key])
         return f"(unset: {fill[key]})" if key in fill else "(unset)"
 
-    keys = [*expected, *(k for k in found if k not in expected)]
     return "; ".join(
         f"{key}: {text(found, key)} in the run, {text(expected, key)} now"
-        for key in keys
-        if value(found, key) != value(expected, key)
+        for key in _differing_keys(found, expected, fill)
     )
+
+
+def restoring_hyperparams(
+    found: Mapping[str, Any], expected: Mapping[str, Any], defaults: Mapping[str, Any] | None = None
+) -> list[str]:
+    """
+    The ``key:value`` overrides (``-params``) that give a run's own values back where its config and
+    today's differ (:func:`config_differences`), for the keys whose run value is a scalar (text, a
+    number, a boolean, ``None``): e.g. ``["target_entropy:auto"]`` for a run made before a default
+    changed. Mappings and lists are left out: their plain form need not read back as the same object.
+
+    :param found: A run's ``config.yml``.
+    :param expected: What it would hold now.
+    :param defaults: The algorithm's constructor defaults.
+    :return: The overrides, in the order of :func:`config_differences`.
+    """
+    fill = plain_config(defaults or {})
+    items = []
+    for key in _differing_keys(found, expected, fill):
+        run_value = found[key] if key in found else fill.get(key, _UNSET)
+        if run_value is None or isinstance(run_value, (str, int, float, bool)):
+            text = yaml.safe_dump(run_value, default_flow_style=True).removesuffix("\n...\n").strip()
+            items.append(f"{key}:{text}")
+    return items
 
 
 def find_args_file(model_path: Path) -> Path | None:

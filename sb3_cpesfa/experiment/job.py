@@ -43,8 +43,9 @@ class TrainJob:
     A training run to do in a process of its own.
 
     :param options: The options of a new run; of a resumed run only the
-        :data:`~sb3_cpesfa.experiment.options.RESUME_OPTIONS` are used (its ``args.yml`` gives the
-        others). Its ``command`` is replaced by the job's own command line.
+        :data:`~sb3_cpesfa.experiment.options.RESUME_OPTIONS` and the ``hyperparams`` (after the run's
+        own: they may give back what it trained with, never change it) are used (its ``args.yml`` gives
+        the others). Its ``command`` is replaced by the job's own command line.
     :param resume: Continue this run folder from its latest checkpoint (``None``: a new run).
     """
 
@@ -111,7 +112,8 @@ def run_train_job(job: TrainJob) -> int:
         if job.resume is None:
             exp = prepare(replace(job.options, command=command))
         else:
-            exp = prepare_resume(resume_options(job.resume, command, job.resume_changes()), job.resume)
+            options = resume_options(job.resume, command, job.resume_changes(), job.options.hyperparams)
+            exp = prepare_resume(options, job.resume)
             print(f"Resuming {job.resume} at step {exp.model.num_timesteps}.", file=sys.stderr)
         shown = len(exp.notes)
         for note in exp.notes:

@@ -66,6 +66,7 @@ from sb3_cpesfa.experiment.config import (
     ResolvedConfig,
     deep_merge,
     default_config_file,
+    merge_hyperparams,
     model_kwargs,
     parse_hyperparams,
     resolve_config,
@@ -95,6 +96,7 @@ from sb3_cpesfa.experiment.folders import (
     final_model_path,
     plain_config,
     read_yaml_mapping,
+    restoring_hyperparams,
     run_args_file,
     write_text,
     write_yaml,
@@ -717,6 +719,7 @@ def resume_options(
     run_folder: str | os.PathLike[str],
     command: Sequence[str] = (),
     changes: Mapping[str, Any] | None = None,
+    hyperparams: Sequence[str] = (),
 ) -> TrainOptions:
     """
     The options a run was started with, from its ``<EnvName>/args.yml``.
@@ -725,6 +728,10 @@ def resume_options(
     :param command: The command line of the resuming process.
     :param changes: New values of :data:`~sb3_cpesfa.experiment.options.RESUME_OPTIONS` (``device``,
         ``verbose``, ``num_threads``); the other options are the run's.
+    :param hyperparams: ``key:value`` overrides after the run's own (a later one wins). They may only
+        give back what the run trained with, e.g. a value the config files no longer give
+        (``target_entropy:auto`` for a run from before that default changed): :func:`prepare_resume`
+        refuses a config that differs from the run's ``config.yml``.
     :return: The options.
     :raises ConfigError: if the folder is not a run folder.
     :raises ValueError: if ``changes`` names another option.
@@ -742,7 +749,8 @@ def resume_options(
         options = options_from_record(data, command)
     except (KeyError, TypeError, ValueError) as err:
         raise ConfigError(f"{args_file} is not a complete args.yml of a cpesfa run: {err!r}") from err
-    return dataclasses.replace(options, **changes)
+    merged = merge_hyperparams(options.hyperparams, hyperparams)
+    return dataclasses.replace(options, **changes, hyperparams=merged)
 
 
 def _load_checkpoint(exp: Experiment, checkpoint: Checkpoint, device: str) -> BaseAlgorithm:
@@ -800,6 +808,18 @@ def _set_aside(checkpoint: Checkpoint) -> list[Path]:
     return moved
 
 
+def _record_hyperparams(args_file: Path, hyperparams: list[str], notes: list[str]) -> None:
+    """Record in ``args.yml`` the ``hyperparams`` that rebuilt a resumed run's config (those given on
+    resume gave back its own values), so that the next resume needs them no more."""
+    record = read_yaml_mapping(args_file)
+    if list(record.get("hyperparams") or []) == hyperparams:
+        return
+    write_yaml(args_file, {**record, "hyperparams": hyperparams})
+    notes.append(
+        f"{args_file.name} now records -params {shlex.join(hyperparams)}: they give the run's own config."
+    )
+
+
 def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) -> Experiment:
     """
     Lock a run folder, rebuild the run from :func:`resume_options` and load its latest usable
@@ -808,7 +828,8 @@ def prepare_resume(options: TrainOptions, run_folder: str | os.PathLike[str]) ->
 
     A checkpoint that cannot be loaded (truncated, corrupt) or lacks its replay buffer is skipped for
     the one before it, with a note, and its files are renamed to ``<name>.unusable``; temporary files of
-    interrupted saves are deleted.
+    interrupted saves are deleted. ``hyperparams`` given on resume (:func:`resume_options`) that give
+    the run's config back are recorded in its ``args.yml``, with a note.
 
     :param options: The run's options (:func:`resume_options`; ``device``, ``num_threads`` and
         ``verbose`` may be changed).
@@ -842,15 +863,22 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
                 f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with "
                 "`save_freq`, or interrupt with Ctrl-C)."
             )
-        differences = config_differences(
+        comparison = (
             read_yaml_mapping(folder / exp.env.name / CONFIG_FILE),
             plain_config(exp.config.hyperparams),
             exp.algo.constructor_defaults(),
         )
+        differences = config_differences(*comparison)
         if differences:
+            restore = restoring_hyperparams(*comparison)
+            hint = (
+                f" To resume it as it trained, give its values back: -params {shlex.join(restore)}"
+                if restore
+                else ""
+            )
             raise ConfigError(
                 f"The config of {folder} changed since it started ({differences}: {CONFIG_FILE} "
-                f"against what {exp.config.source or 'the defaults'} and its `hyperparams` give now)."
+                f"against what {exp.config.source or 'the defaults'} and its `hyperparams` give now).{hint}"
             )
         problems: list[tuple[Checkpoint, str]] = []
         for checkpoint in reversed(checkpoints):
@@ -875,6 +903,7 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
     removed = remove_temporary_files(folder)
     if removed:
         notes.append(f"Deleted {len(removed)} temporary file(s) of interrupted saves.")
+    _record_hyperparams(folder / exp.env.name / ARGS_FILE, list(options.hyperparams), notes)
     if options.verbose is not None:
         model.verbose = options.verbose
     model.set_random_seed(exp.seed + model.num_timesteps)  # new RNG streams, reproducible per resume step
