@@ -13,6 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_cpesfa.common.action_spaces import ActionSpaceCheckMixin
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
 from sb3_cpesfa.common.task_models import env_feature_dim
+from sb3_cpesfa.common.value_ranges import check_value_ranges
 
 
 class SACRelabel(ActionSpaceCheckMixin, SAC):
@@ -53,6 +54,8 @@ class SACRelabel(ActionSpaceCheckMixin, SAC):
             made = env
             vec = made if isinstance(made, VecEnv) else DummyVecEnv([lambda: made])
             buffer_kwargs["feature_dim"] = env_feature_dim(vec)
+        if kwargs.get("policy_kwargs") is not None:  # SB3's SAC writes use_sde into the dict it gets
+            kwargs["policy_kwargs"] = dict(kwargs["policy_kwargs"])
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]  # None when SB3 loads a model
@@ -63,6 +66,7 @@ class SACRelabel(ActionSpaceCheckMixin, SAC):
         )
 
     def _setup_model(self) -> None:
+        check_value_ranges(self)
         # Here, not in __init__: SB3's load calls _setup_model again on the saved n_steps and buffer.
         self.replay_buffer_class, self.replay_buffer_kwargs = phi_buffer_setup(
             self.replay_buffer_class, dict(self.replay_buffer_kwargs), self.n_steps, self.gamma

@@ -24,6 +24,7 @@ from sb3_cpesfa.common.safety import check_finite
 from sb3_cpesfa.common.sf_losses import SFLoss, library_td_loss, sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
+from sb3_cpesfa.common.value_ranges import check_value_ranges
 from sb3_cpesfa.tasks import validate_task
 
 if TYPE_CHECKING:
@@ -58,9 +59,13 @@ class SFOffPolicyMixin(SFTaskModelMixin):
         (then :meth:`_setup_model` checks that it is one). The model is set up by
         :meth:`_finish_init` once the subclass's attributes exist (pass SB3 ``_init_setup_model=False``).
 
-        :param kwargs: The caller's keyword arguments for the SB3 algorithm.
+        :param kwargs: The caller's keyword arguments for the SB3 algorithm. Its ``policy_kwargs`` is
+            copied: SB3's SAC writes ``use_sde`` into the dict it is given, which would then reach
+            another model built from the same dict.
         """
-        return {"replay_buffer_class": PhiReplayBuffer, **kwargs}
+        policy_kwargs = kwargs.get("policy_kwargs")
+        copied = {} if policy_kwargs is None else {"policy_kwargs": dict(policy_kwargs)}
+        return {"replay_buffer_class": PhiReplayBuffer, **kwargs, **copied}
 
     def _finish_init(self, task: object | None, init_setup_model: bool) -> None:
         """
@@ -74,6 +79,7 @@ class SFOffPolicyMixin(SFTaskModelMixin):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        check_value_ranges(self)
         n_steps = getattr(self, "n_steps", 1)
         if n_steps != 1 and not self.supports_n_steps:
             raise ValueError(f"{type(self).__name__} does not support n-step returns (n_steps must be 1).")

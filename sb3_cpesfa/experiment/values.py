@@ -2,7 +2,7 @@
 
 Two checks, for every key of every algorithm: the value's type against the constructor's annotation
 (the algorithm's, through the SB3 base classes its ``**kwargs`` reach; ``policy_kwargs`` against the
-policy's), and the ranges an annotation cannot state (:data:`RANGES`, :data:`POLICY_RANGES`: a
+policy's), and the ranges an annotation cannot state (:mod:`sb3_cpesfa.common.value_ranges`: a
 ``batch_size`` of at least 1, a ``gamma`` in [0, 1], layer widths of at least 1, ...). Values that pass
 both and still make SB3 or PyTorch refuse are caught where the model is built.
 """
@@ -10,8 +10,6 @@ both and still make SB3 or PyTorch refuse are caught where the model is built.
 from __future__ import annotations
 
 import inspect
-import math
-import numbers
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -20,91 +18,8 @@ from typing import Any
 
 import stable_baselines3.common.vec_env as sb3_vec_env
 
+from sb3_cpesfa.common.value_ranges import is_number, range_violation
 from sb3_cpesfa.experiment.errors import ConfigError
-
-_Range = tuple[Callable[[Any], bool], str]
-
-
-def _number(value: Any) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
-
-
-def _finite_number(value: Any) -> bool:
-    return _number(value) and math.isfinite(value)
-
-
-def _at_least(minimum: float) -> _Range:
-    return (lambda v: not _number(v) or v >= minimum), f">= {minimum}"
-
-
-def _within(low: float, high: float) -> _Range:
-    return (lambda v: not _number(v) or low <= v <= high), f"in [{low}, {high}]"
-
-
-def _positive() -> _Range:
-    return (lambda v: not _number(v) or (_finite_number(v) and v > 0)), "> 0 and finite"
-
-
-def _auto_or_positive(value: Any) -> bool:
-    """SAC's ``ent_coef``: a number > 0, ``"auto"`` or ``"auto_<initial value > 0>"``."""
-    if isinstance(value, str):
-        head, _, initial = value.partition("_")
-        if value == "auto" or head != "auto":
-            return value == "auto"
-        try:
-            return _positive()[0](float(initial))
-        except ValueError:
-            return False
-    return _positive()[0](value)
-
-
-def _auto_or_finite(value: Any) -> bool:
-    """SAC's ``target_entropy``: a finite number or ``"auto"``."""
-    if isinstance(value, str):
-        return value == "auto"
-    return not _number(value) or _finite_number(value)
-
-
-def _widths(value: Any) -> bool:
-    """Every integer in a (nested) layer list or dict is at least 1."""
-    if isinstance(value, Mapping):
-        return all(_widths(v) for v in value.values())
-    if isinstance(value, (list, tuple)):
-        return all(_widths(v) for v in value)
-    return not _number(value) or value >= 1
-
-
-def _train_freq(value: Any) -> bool:
-    first = value[0] if isinstance(value, (list, tuple)) and value else value
-    return not _number(first) or first >= 1
-
-
-#: Ranges of algorithm hyperparameters: key -> (test, what the value must be).
-RANGES: dict[str, _Range] = {
-    "batch_size": _at_least(1),
-    "buffer_size": _at_least(1),
-    "learning_starts": _at_least(0),
-    "gamma": _within(0, 1),
-    "tau": _within(0, 1),
-    "learning_rate": _positive(),
-    "gradient_steps": ((lambda v: not _number(v) or v >= 1 or v == -1), ">= 1, or -1 (as many as env steps)"),
-    "target_update_interval": _at_least(1),
-    "train_freq": (_train_freq, ">= 1 (or [n >= 1, 'step' | 'episode'])"),
-    "ent_coef": (_auto_or_positive, "> 0 and finite, 'auto' or 'auto_<initial value > 0>'"),
-    "target_entropy": (_auto_or_finite, "a finite number or 'auto' (minus the action dimension)"),
-    "exploration_fraction": _within(0, 1),
-    "exploration_initial_eps": _within(0, 1),
-    "exploration_final_eps": _within(0, 1),
-    "max_grad_norm": _positive(),
-    "target_entropy_ratio": ((lambda v: not _number(v) or 0 < v <= 1), "in (0, 1]"),
-    "sde_sample_freq": ((lambda v: not _number(v) or v >= 1 or v == -1), ">= 1, or -1"),
-}
-#: Ranges of ``policy_kwargs`` entries; every key ending in ``arch`` holds layer widths >= 1.
-POLICY_RANGES: dict[str, _Range] = {
-    "n_critics": _at_least(1),
-    "repr_dim": _at_least(0),
-}
-_ARCH: _Range = (_widths, "a list of layer widths >= 1")
 
 
 def _resolved_hints(klass: type) -> dict[str, Any]:
@@ -177,7 +92,7 @@ def matches(value: Any, annotation: Any) -> bool:
     if origin is not None:  # Callable and other generics: no YAML value is one
         return callable(value) if origin is Callable or str(origin).endswith("Callable") else True
     if annotation is float:
-        return _number(value)
+        return is_number(value)
     if annotation is int:
         return isinstance(value, int) and not isinstance(value, bool)
     if isinstance(annotation, type):
@@ -213,13 +128,14 @@ def describe(annotation: Any) -> str:
     return getattr(annotation, "__name__", str(annotation))
 
 
-def _check(key: str, value: Any, annotation: Any | None, limit: _Range | None) -> None:
+def _check(key: str, value: Any, annotation: Any | None) -> None:
     if annotation is not None and not matches(value, annotation):
         raise ConfigError(
             f"Bad value for hyperparameter {key}: expected {describe(annotation)}, got {value!r}."
         )
-    if limit is not None and not limit[0](value):
-        raise ConfigError(f"Bad value for hyperparameter {key}: it must be {limit[1]}, got {value!r}.")
+    must = range_violation(key, value)
+    if must is not None:
+        raise ConfigError(f"Bad value for hyperparameter {key}: it must be {must}, got {value!r}.")
 
 
 def check_values(algo_class: type, policy_class: type, kwargs: Mapping[str, Any]) -> None:
@@ -236,10 +152,9 @@ def check_values(algo_class: type, policy_class: type, kwargs: Mapping[str, Any]
     for key, value in kwargs.items():
         if key == "policy":
             continue
-        _check(key, value, hints.get(key), RANGES.get(key))
+        _check(key, value, hints.get(key))
     policy_kwargs = kwargs.get("policy_kwargs")
     if isinstance(policy_kwargs, Mapping):
         policy_hints = constructor_annotations(policy_class)
         for key, value in policy_kwargs.items():
-            limit = _ARCH if key.endswith("arch") else POLICY_RANGES.get(key)
-            _check(f"policy_kwargs.{key}", value, policy_hints.get(key), limit)
+            _check(f"policy_kwargs.{key}", value, policy_hints.get(key))

@@ -1,0 +1,136 @@
+"""The ranges of hyperparameter values that a type cannot state (a ``batch_size`` of at least 1, a
+``gamma`` in [0, 1], layer widths of at least 1, ...), and their check in the package's algorithms:
+:func:`check_value_ranges` runs when a model is set up, so that ``CPeSFASAC(..., batch_size=0)`` is a
+``ValueError`` naming the value instead of a NaN loss or an assertion many steps later. The CLI checks
+the same ranges (and the types) before anything is built (:mod:`sb3_cpesfa.experiment.values`).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable, Mapping
+from typing import Any
+
+_Range = tuple[Callable[[Any], bool], str]
+
+
+def is_number(value: Any) -> bool:
+    """Whether a value is a real number (not a boolean)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _finite_number(value: Any) -> bool:
+    return is_number(value) and math.isfinite(value)
+
+
+def _at_least(minimum: float) -> _Range:
+    return (lambda v: not is_number(v) or v >= minimum), f">= {minimum}"
+
+
+def _within(low: float, high: float) -> _Range:
+    return (lambda v: not is_number(v) or low <= v <= high), f"in [{low}, {high}]"
+
+
+def _positive() -> _Range:
+    return (lambda v: not is_number(v) or (_finite_number(v) and v > 0)), "> 0 and finite"
+
+
+def _auto_or_positive(value: Any) -> bool:
+    """SAC's ``ent_coef``: a number > 0, ``"auto"`` or ``"auto_<initial value > 0>"``."""
+    if isinstance(value, str):
+        head, _, initial = value.partition("_")
+        if value == "auto" or head != "auto":
+            return value == "auto"
+        try:
+            return _positive()[0](float(initial))
+        except ValueError:
+            return False
+    return _positive()[0](value)
+
+
+def _auto_or_finite(value: Any) -> bool:
+    """SAC's ``target_entropy``: a finite number or ``"auto"``."""
+    if isinstance(value, str):
+        return value == "auto"
+    return not is_number(value) or _finite_number(value)
+
+
+def _widths(value: Any) -> bool:
+    """Every integer in a (nested) layer list or dict is at least 1."""
+    if isinstance(value, Mapping):
+        return all(_widths(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_widths(v) for v in value)
+    return not is_number(value) or value >= 1
+
+
+def _steps_or_minus_one(value: Any) -> bool:
+    return not is_number(value) or value >= 1 or value == -1
+
+
+def _train_freq(value: Any) -> bool:
+    first = value[0] if isinstance(value, (list, tuple)) and value else value
+    return not is_number(first) or first >= 1
+
+
+#: Ranges of algorithm hyperparameters: key -> (test, what the value must be).
+RANGES: dict[str, _Range] = {
+    "batch_size": _at_least(1),
+    "buffer_size": _at_least(1),
+    "learning_starts": _at_least(0),
+    "gamma": _within(0, 1),
+    "tau": _within(0, 1),
+    "learning_rate": _positive(),
+    "gradient_steps": (_steps_or_minus_one, ">= 1, or -1 (as many as env steps)"),
+    "target_update_interval": _at_least(1),
+    "train_freq": (_train_freq, ">= 1 (or [n >= 1, 'step' | 'episode'])"),
+    "ent_coef": (_auto_or_positive, "> 0 and finite, 'auto' or 'auto_<initial value > 0>'"),
+    "target_entropy": (_auto_or_finite, "a finite number or 'auto' (minus the action dimension)"),
+    "exploration_fraction": _within(0, 1),
+    "exploration_initial_eps": _within(0, 1),
+    "exploration_final_eps": _within(0, 1),
+    "max_grad_norm": _positive(),
+    "target_entropy_ratio": ((lambda v: not is_number(v) or 0 < v <= 1), "in (0, 1]"),
+    "sde_sample_freq": (_steps_or_minus_one, ">= 1, or -1"),
+}
+#: Ranges of ``policy_kwargs`` entries; every key ending in ``arch`` holds layer widths >= 1.
+POLICY_RANGES: dict[str, _Range] = {
+    "n_critics": _at_least(1),
+    "repr_dim": _at_least(0),
+}
+#: The range of every ``policy_kwargs`` entry whose name ends in ``arch``.
+ARCH_RANGE: _Range = (_widths, "a list of layer widths >= 1")
+
+
+def range_violation(key: str, value: Any) -> str | None:
+    """
+    :param key: A hyperparameter name; ``policy_kwargs.<name>`` for a policy's.
+    :param value: Its value.
+    :return: What it must be (e.g. ``">= 1"``) when the value is out of its range, else ``None``.
+    """
+    name = key.removeprefix("policy_kwargs.")
+    if name != key:
+        limit = ARCH_RANGE if name.endswith("arch") else POLICY_RANGES.get(name)
+    else:
+        limit = RANGES.get(key)
+    return None if limit is None or limit[0](value) else limit[1]
+
+
+def check_value_ranges(model: Any) -> None:
+    """
+    Check the hyperparameters a model holds (those of :data:`RANGES` it has but the learning rate, and
+    its ``policy_kwargs``); the package's algorithms call it first thing in ``_setup_model``.
+
+    :param model: An SB3 algorithm, its attributes set.
+    :raises ValueError: naming the first value out of range and what it must be.
+    """
+    # Not the learning rate: rl-zoo3's enjoy loads models with 0 (no training), and PyTorch's
+    # optimizers refuse a negative one themselves.
+    values = {key: getattr(model, key) for key in RANGES if key != "learning_rate" and hasattr(model, key)}
+    policy_kwargs = getattr(model, "policy_kwargs", None) or {}
+    values.update({f"policy_kwargs.{k}": v for k, v in policy_kwargs.items()})
+    for key, value in values.items():
+        must = range_violation(key, value)
+        if must is not None:
+            raise ValueError(f"{type(model).__name__}: {key} must be {must}, got {value!r}.")

@@ -1,0 +1,72 @@
+"""Every algorithm of the package refuses a hyperparameter out of its range (a ``batch_size`` of 0, a
+``gamma`` above 1, a layer of width 0) with a ``ValueError`` naming it, when the model is built — not
+a NaN loss or SB3's assertion later — and still loads its own saved models."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+from stable_baselines3.common.base_class import BaseAlgorithm
+from toy_envs import Corridor, LineEnv
+
+from sb3_cpesfa import PeSFA, SACRelabel
+from sb3_cpesfa.common.value_ranges import RANGES, range_violation
+from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
+from sb3_cpesfa.cpesfa_sac import CPeSFASAC
+from sb3_cpesfa.sfdqn import SFDQN
+from sb3_cpesfa.sfgpi_sac import SFGPISAC
+
+ALGOS: list[type[BaseAlgorithm]] = [CPeSFASAC, SFGPISAC, SACRelabel, CPeSFADiscreteSAC, SFDQN, PeSFA]
+SMALL: dict[str, Any] = {"learning_starts": 10, "buffer_size": 200, "policy_kwargs": {"net_arch": [8]}}
+
+
+def env_for(algo: type[BaseAlgorithm]) -> LineEnv | Corridor:
+    return Corridor() if algo in (CPeSFADiscreteSAC, SFDQN, PeSFA) else LineEnv()
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"batch_size": 0}, "batch_size must be >= 1, got 0."),
+        ({"gamma": 1.5}, r"gamma must be in \[0, 1\], got 1.5."),
+        ({"train_freq": 0}, "train_freq must be >= 1"),
+        ({"policy_kwargs": {"net_arch": [0]}}, r"policy_kwargs.net_arch must be a list of layer widths >= 1"),
+    ],
+)  # fmt: skip
+def test_a_value_out_of_range_is_a_value_error_naming_it(
+    algo: type[BaseAlgorithm], change: dict[str, Any], message: str
+) -> None:
+    with pytest.raises(ValueError, match=rf"^{algo.__name__}: {message}"):
+        algo("MlpPolicy", env_for(algo), **{**SMALL, **change})
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_a_saved_model_loads_through_the_check(algo: type[BaseAlgorithm], tmp_path: Path) -> None:
+    model = algo("MlpPolicy", env_for(algo), **SMALL)
+    model.save(tmp_path / "model")
+    loaded = algo.load(tmp_path / "model", env=env_for(algo))  # its TrainFreq, resolved target entropy, ...
+    assert loaded.get_parameters().keys() == model.get_parameters().keys()
+
+
+def test_the_callers_policy_kwargs_are_not_changed() -> None:
+    """SB3's SAC writes ``use_sde`` into the ``policy_kwargs`` it is given; the package's algorithms
+    pass a copy, so that one dict builds models of any of them."""
+    policy_kwargs = {"net_arch": [8]}
+    for algo in ALGOS:
+        algo("MlpPolicy", env_for(algo), **{**SMALL, "policy_kwargs": policy_kwargs})
+    assert policy_kwargs == {"net_arch": [8]}
+
+
+def test_the_ranges_let_the_edges_through() -> None:
+    assert range_violation("gamma", 1.0) is None and range_violation("gamma", 0.0) is None
+    assert range_violation("gradient_steps", -1) is None and range_violation("gradient_steps", 0) is not None
+    assert (
+        range_violation("ent_coef", "auto_0.1") is None and range_violation("ent_coef", "auto_0") is not None
+    )
+    assert range_violation("learning_rate", lambda progress: 1e-3) is None  # a schedule: not a number
+    assert range_violation("policy_kwargs.net_arch", {"pi": [64], "qf": [1]}) is None
+    assert range_violation("not_a_key", -5) is None
+    assert set(RANGES) >= {"batch_size", "buffer_size", "gamma", "tau", "learning_rate", "train_freq"}
