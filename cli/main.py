@@ -588,7 +588,8 @@ def benchmark(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from sb3_cpesfa.experiment.benchmark import BenchmarkOptions, JobResult, plan_benchmark, run_benchmark
-    from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED
+    from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED
+    from sb3_cpesfa.experiment.job_processes import BenchmarkTerminated
 
     options = BenchmarkOptions(
         env=env,
@@ -634,14 +635,15 @@ def benchmark(
         try:
             with _user_errors():
                 results = run_benchmark(plan, report, command)
-        except KeyboardInterrupt:
+        except (KeyboardInterrupt, BenchmarkTerminated) as stop:
             progress.stop()
+            what = "Interrupted" if isinstance(stop, KeyboardInterrupt) else "Terminated"
             err_console.print(
-                "Interrupted: each running job saved a checkpoint and no queued job was started. "
+                f"{what}: each running job saved a checkpoint and no queued job was started. "
                 "Rerun the same command to resume: " + shlex.join(command),
                 highlight=False,
             )
-            raise typer.Exit(EXIT_INTERRUPTED) from None
+            raise typer.Exit(EXIT_INTERRUPTED if what == "Interrupted" else EXIT_TERMINATED) from None
     table = Table(title=f"Benchmark on {plan.env_id}")
     for column in ("algo", "seed", "outcome", "wall time (s)", "run folder / log"):
         table.add_column(column, overflow="fold")

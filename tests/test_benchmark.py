@@ -249,7 +249,7 @@ def test_ctrl_c_starts_no_queued_job(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
     started: list[str] = []
 
-    def fake_run_job(job: object, log_file: str) -> tuple[int, float]:
+    def fake_run_job(job: object, log_file: str, processes: object = None) -> tuple[int, float]:
         started.append(log_file)
         if len(started) > 1:
             # A real job runs for minutes; one that ended at once would let the worker start a third
@@ -299,7 +299,7 @@ def test_a_stopped_benchmark_keeps_the_summary_of_the_jobs_that_ended(
 
     calls: list[str] = []
 
-    def fake_run_job(job: object, log_file: str) -> tuple[int, float]:
+    def fake_run_job(job: object, log_file: str, processes: object = None) -> tuple[int, float]:
         calls.append(log_file)
         if len(calls) > 1:
             time.sleep(0.5)
@@ -329,7 +329,7 @@ def test_a_stopped_benchmark_keeps_the_summary_of_the_jobs_that_ended(
     # The rerun: the first finished, the second resumes from its checkpoint, the third starts anew.
     statuses = ("finished", "resume", "new")
     plan.jobs[:] = [dataclasses.replace(job, status=s) for job, s in zip(plan.jobs, statuses, strict=True)]
-    monkeypatch.setattr(benchmark, "run_job", lambda job, log_file: (0, 2.0))
+    monkeypatch.setattr(benchmark, "run_job", lambda job, log_file, processes=None: (0, 2.0))
     run_benchmark(plan, command=["cpesfa", "benchmark"])
     summary = json.loads((tmp_path / "b" / SUMMARY_FILE).read_text())
     assert summary["complete"] is True

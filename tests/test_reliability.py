@@ -274,6 +274,29 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
     assert_clean(folder)
 
 
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_to_the_benchmark_alone_reaches_its_jobs(tmp_path: Path, signum: int, status: int) -> None:
+    """``kill PID`` (or ``timeout``) of a benchmark: its running job gets the signal once, through the
+    benchmark, saves a checkpoint and stops; the benchmark records it and says how to resume. (Before,
+    SIGTERM killed the benchmark and left the job training on, unwatched.)"""
+    folder = tmp_path / "b" / "cpesfa_sac" / "cpesfa-Reacher-v0_1"
+    proc = start(
+        "benchmark", "--env", "reacher", "--algos", "cpesfa_sac", "--seeds", "1", "--tasks", "1-2",
+        "--steps-per-task", "5000", "-j", "1", "-f", tmp_path / "b",
+        "-params", "policy_kwargs:{net_arch:[16]}", "learning_starts:20", "batch_size:16",
+        cwd=tmp_path,
+    )  # fmt: skip
+    interrupt_after_rows(proc, folder, 2, signum)
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == status, err
+    assert "each running job saved a checkpoint" in err and "Rerun the same command to resume" in err
+    assert "Traceback" not in err
+    assert latest_checkpoint(folder) is not None and not is_locked(folder)  # the job saved and ended
+    summary = yaml.safe_load((tmp_path / "b" / "benchmark.json").read_text())  # JSON is YAML
+    assert [job["outcome"] for job in summary["jobs"]] == ["interrupted"]
+    assert_clean(folder)
+
+
 def test_a_second_sigint_stops_at_once_and_leaves_valid_checkpoints(tmp_path: Path) -> None:
     folder = tmp_path / "logs" / "cpesfa_sac" / "ReliableLine-v0_1"
     proc = start("train", "--env", LINE, *TINY, "--save-freq", "20", cwd=tmp_path)

@@ -4,7 +4,9 @@ Each job is one training run in a process of its own (:mod:`~sb3_cpesfa.experime
 file, one PyTorch thread by default), so that a crash of one run cannot take the others with it. Jobs
 run in parallel on this machine (:class:`concurrent.futures.ThreadPoolExecutor` driving the processes,
 one per core by default) or on a Ray cluster (``ray_address``; Ray is the optional extra
-``sb3-cpesfa[ray]``, and the log folder must be on a file system that every node sees).
+``sb3-cpesfa[ray]``, and the log folder must be on a file system that every node sees). Locally, each
+job runs in a session of its own and hears SIGINT and SIGTERM through the benchmark
+(:mod:`~sb3_cpesfa.experiment.job_processes`).
 
 The run folder of a job is ``<log_folder>/<algo>/<EnvName>_<seed + 1>``. On a rerun, a finished run
 (its final model ``<EnvName>.zip`` exists) is skipped, an interrupted one resumes from its latest
@@ -43,6 +45,7 @@ from sb3_cpesfa.experiment.folders import (
     write_text,
 )
 from sb3_cpesfa.experiment.job import TrainJob
+from sb3_cpesfa.experiment.job_processes import JobProcesses, relay_stop_signals
 from sb3_cpesfa.experiment.locks import check_not_in_use
 from sb3_cpesfa.experiment.options import TrainOptions, option_names
 from sb3_cpesfa.experiment.run import prepare
@@ -317,14 +320,17 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
     return BenchmarkPlan(options, env_id, env_name, steps_per_task.pop(), n_tasks, jobs, moved)
 
 
-def run_job(job: TrainJob, log_file: str) -> tuple[int, float]:
+def run_job(job: TrainJob, log_file: str, processes: JobProcesses | None = None) -> tuple[int, float]:
     """
     Run a job in a new process (``python -m sb3_cpesfa.experiment.job``) with the Python running this
     function (on a Ray worker: the worker's), its output going to ``log_file``.
 
     :param job: The job.
     :param log_file: The log file (appended to).
+    :param processes: The benchmark's job processes, which relay its stop signals to the job (run in
+        a session of its own); ``None`` (on Ray): a plain child process.
     :return: The exit status and the wall time in seconds.
+    :raises NotStarted: if ``processes`` is stopping.
     """
     Path(log_file).parent.mkdir(parents=True, exist_ok=True)
     command = job.command(sys.executable)
@@ -332,8 +338,13 @@ def run_job(job: TrainJob, log_file: str) -> tuple[int, float]:
     with open(log_file, "a", encoding="utf-8") as log:
         log.write(f"$ {shlex.join(job.command())}\n")
         log.flush()
-        process = subprocess.run(command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
-    return process.returncode, time.perf_counter() - start
+        if processes is not None:
+            returncode = processes.run(command, log)
+        else:
+            returncode = subprocess.run(
+                command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT
+            ).returncode
+    return returncode, time.perf_counter() - start
 
 
 def _outcome(returncode: int) -> str:
@@ -358,16 +369,18 @@ def _result(job: BenchmarkJob, returncode: int, wall_time_s: float) -> JobResult
 
 
 def _run_local(jobs: list[BenchmarkJob], workers: int, report: Callable[[JobResult], None]) -> None:
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_job, job.train, os.fspath(job.log_file)): job for job in jobs}
+    processes = JobProcesses()
+    with relay_stop_signals(processes), ThreadPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_job, job.train, os.fspath(job.log_file), processes): job for job in jobs}
         reported = set()
         try:
             for future in as_completed(futures):
                 reported.add(future)
                 report(_result(futures[future], *future.result()))
         except BaseException:
-            # Ctrl-C: start no queued job; the running ones got the signal too (one process group)
-            # and save a checkpoint, so a rerun resumes every job. Their outcomes are still reported.
+            # Ctrl-C or SIGTERM (relayed to the running jobs, which save a checkpoint, so a rerun
+            # resumes every job): start no queued job, wait for the running ones, report them.
+            processes.stop()
             pool.shutdown(wait=True, cancel_futures=True)
             for future, job in futures.items():
                 if future not in reported and future.done() and not future.cancelled():
