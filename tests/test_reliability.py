@@ -274,11 +274,14 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(tmp_path: Path) -> None:
     assert_clean(folder)
 
 
-@pytest.mark.parametrize(("signum", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.parametrize(
+    ("signum", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130), (signal.SIGHUP, 143)]
+)
 def test_a_signal_to_the_benchmark_alone_reaches_its_jobs(tmp_path: Path, signum: int, status: int) -> None:
-    """``kill PID`` (or ``timeout``) of a benchmark: its running job gets the signal once, through the
-    benchmark, saves a checkpoint and stops; the benchmark records it and says how to resume. (Before,
-    SIGTERM killed the benchmark and left the job training on, unwatched.)"""
+    """``kill PID`` (or ``timeout``, or the terminal closing: SIGHUP) of a benchmark: its running job
+    gets the signal once, through the benchmark, saves a checkpoint and stops; the benchmark records
+    it and says how to resume. (Before, SIGTERM killed the benchmark and left the job training on,
+    unwatched.)"""
     folder = tmp_path / "b" / "cpesfa_sac" / "cpesfa-Reacher-v0_1"
     proc = start(
         "benchmark", "--env", "reacher", "--algos", "cpesfa_sac", "--seeds", "1", "--tasks", "1-2",

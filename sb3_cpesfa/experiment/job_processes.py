@@ -1,11 +1,11 @@
 """The job processes of a benchmark on this machine, and the signals they hear.
 
 Each job runs in a session of its own, so that a Ctrl-C at the terminal, or a signal sent to the
-benchmark alone (``kill PID``, ``timeout``), reaches the jobs once, through the benchmark:
-:func:`relay_stop_signals` passes every SIGINT and SIGTERM on to the running jobs (the first makes
-each save a checkpoint and stop; a second, as for ``cpesfa train``, stops them at once) and starts no
-job after the first. Without the relay a job would not hear a signal sent to the benchmark's PID and
-would train on, unwatched, to its end.
+benchmark alone (``kill PID``, ``timeout``, the terminal closing), reaches the jobs once, through the
+benchmark: :func:`relay_stop_signals` passes every SIGINT and SIGTERM on to the running jobs (the
+first makes each save a checkpoint and stop; a second, as for ``cpesfa train``, stops them at once)
+and starts no job after the first. Without the relay a job would not hear a signal sent to the
+benchmark's PID and would train on, unwatched, to its end.
 """
 
 from __future__ import annotations
@@ -19,6 +19,9 @@ from types import FrameType
 from typing import IO, Any
 
 from sb3_cpesfa.experiment.interrupt import SIGNALS
+
+#: The terminal hung up (the jobs, in sessions of their own, would not hear it): relayed as SIGTERM.
+_SIGHUP: int | None = getattr(signal, "SIGHUP", None)
 
 
 class BenchmarkTerminated(BaseException):
@@ -83,9 +86,11 @@ class JobProcesses:
 def relay_stop_signals(processes: JobProcesses) -> Iterator[None]:
     """
     While active (in the main thread; elsewhere it does nothing), every SIGINT and SIGTERM the process
-    gets is passed on to the running jobs; the first also raises ``KeyboardInterrupt`` (SIGINT) or
-    :class:`BenchmarkTerminated` (SIGTERM) in the benchmark, which then waits for its jobs to end. A
-    signal ignored on entry stays ignored. The handlers from before are put back on exit.
+    gets is passed on to the running jobs (a SIGHUP, the terminal closing, as SIGTERM); the first also
+    raises ``KeyboardInterrupt`` (SIGINT) or :class:`BenchmarkTerminated` (SIGTERM, SIGHUP) in the
+    benchmark, which then waits for its jobs to end. A signal ignored on entry stays ignored (a
+    benchmark started with ``nohup`` ignores SIGHUP, and so do its jobs). The handlers from before are
+    put back on exit.
 
     :param processes: The benchmark's jobs.
     """
@@ -97,12 +102,12 @@ def relay_stop_signals(processes: JobProcesses) -> Iterator[None]:
 
     def handle(signum: int, frame: FrameType | None) -> None:
         nonlocal raised
-        processes.stop(signum)
+        processes.stop(signal.SIGTERM if signum == _SIGHUP else signum)
         if not raised:
             raised = True
             raise KeyboardInterrupt if signum == signal.SIGINT else BenchmarkTerminated
 
-    for signum in SIGNALS:
+    for signum in (*SIGNALS, *([_SIGHUP] if _SIGHUP is not None else [])):
         handler = signal.getsignal(signum)
         if handler is signal.SIG_IGN:
             continue
