@@ -98,16 +98,21 @@ def test_the_report_names_the_benchmark_command_and_its_wall_time(
     assert "- Wall time: " in text and "(2 jobs at once)" in text
 
 
-def test_the_report_says_when_the_benchmark_was_stopped(benchmark_folder: Path, tmp_path: Path) -> None:
+def test_the_report_says_when_the_benchmark_was_stopped_and_what_ran_before(
+    benchmark_folder: Path, tmp_path: Path
+) -> None:
     folder = tmp_path / "b"
     shutil.copytree(benchmark_folder, folder)
     summary = json.loads((folder / SUMMARY_FILE).read_text())
-    (folder / SUMMARY_FILE).write_text(json.dumps({**summary, "complete": False}))
+    earlier = ["cpesfa benchmark --env reacher -j 1"]
+    (folder / SUMMARY_FILE).write_text(
+        json.dumps({**summary, "complete": False, "earlier_commands": earlier})
+    )
     result = invoke("report", folder, "-o", tmp_path / "out")
     assert result.exit_code == 0, result.output
-    assert (
-        "(2 jobs at once; stopped before all its runs ended)" in (tmp_path / "out" / "report.md").read_text()
-    )
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "(2 jobs at once; stopped before all its runs ended)" in text
+    assert "- Earlier in the same folder: `cpesfa benchmark --env reacher -j 1`" in text
 
 
 def test_a_run_of_another_setup_in_the_folder_is_refused(benchmark_folder: Path) -> None:
@@ -330,8 +335,9 @@ def test_a_stopped_benchmark_keeps_the_summary_of_the_jobs_that_ended(
     statuses = ("finished", "resume", "new")
     plan.jobs[:] = [dataclasses.replace(job, status=s) for job, s in zip(plan.jobs, statuses, strict=True)]
     monkeypatch.setattr(benchmark, "run_job", lambda job, log_file, processes=None: (0, 2.0))
-    run_benchmark(plan, command=["cpesfa", "benchmark"])
+    run_benchmark(plan, command=["cpesfa", "benchmark", "-j", "2"])  # resumed by another command
     summary = json.loads((tmp_path / "b" / SUMMARY_FILE).read_text())
     assert summary["complete"] is True
+    assert summary["earlier_commands"] == ["cpesfa benchmark"]  # kept: the report names both
     assert [job["outcome"] for job in summary["jobs"]] == ["skipped", "finished", "finished"]
     assert [job["wall_time_s"] for job in summary["jobs"]] == [5.0, 2.5, 2.0]

@@ -49,7 +49,7 @@ from sb3_cpesfa.experiment.job_processes import JobProcesses, relay_stop_signals
 from sb3_cpesfa.experiment.locks import check_not_in_use
 from sb3_cpesfa.experiment.options import TrainOptions, option_names
 from sb3_cpesfa.experiment.run import prepare
-from sb3_cpesfa.experiment.run_data import SUMMARY_FILE, read_summary
+from sb3_cpesfa.experiment.run_data import SUMMARY_FILE, BenchmarkRecord, read_summary
 
 #: Where the jobs' output goes, inside the log folder.
 JOB_LOG_FOLDER = "benchmark_logs"
@@ -353,13 +353,12 @@ def _outcome(returncode: int) -> str:
     return "interrupted" if returncode in (EXIT_INTERRUPTED, EXIT_TERMINATED) else "failed"
 
 
-def _previous_wall_times(log_folder: Path) -> tuple[dict[str, float], dict[str, float]]:
-    """The wall times the log folder's summary holds: of the finished runs, and of the stopped ones."""
+def _previous_record(log_folder: Path) -> BenchmarkRecord | None:
+    """The log folder's summary, if it has a readable one (an unreadable one only loses what it held)."""
     try:
-        record = read_summary(log_folder)
-    except ConfigError:  # an unreadable old summary only loses the carried-over wall times
-        return {}, {}
-    return ({}, {}) if record is None else (record.run_wall_times_s, record.stopped_wall_times_s)
+        return read_summary(log_folder)
+    except ConfigError:
+        return None
 
 
 def _result(job: BenchmarkJob, returncode: int, wall_time_s: float) -> JobResult:
@@ -431,13 +430,18 @@ def run_benchmark(
     """
     options = plan.options
     log_folder = Path(options.log_folder)
-    previous, stopped = _previous_wall_times(log_folder)
+    before = _previous_record(log_folder)
+    previous = {} if before is None else before.run_wall_times_s
+    stopped = {} if before is None else before.stopped_wall_times_s
     # A resumed run's wall time counts the time it ran before it was stopped.
     earlier = {
         job.run_folder: stopped.get(os.fspath(job.run_folder), 0.0)
         for job in plan.jobs
         if job.status == "resume"
     }
+    this_command = " ".join(command)
+    earlier_commands = [] if before is None else [*before.earlier_commands, before.command]
+    earlier_commands = [c for c in dict.fromkeys(earlier_commands) if c != this_command]
     results: dict[Path, JobResult] = {}
     for job in plan.jobs:
         if job.status == "finished":
@@ -457,7 +461,7 @@ def run_benchmark(
         if result.wall_time_s is not None and result.run_folder in earlier:
             result = dataclasses.replace(result, wall_time_s=result.wall_time_s + earlier[result.run_folder])
         results[result.run_folder] = result
-        _write_summary(plan, results, earlier, command, time.perf_counter() - start)
+        _write_summary(plan, results, earlier, command, earlier_commands, time.perf_counter() - start)
         report(result)
 
     if options.ray_address is not None:
@@ -472,6 +476,7 @@ def _write_summary(
     results: dict[Path, JobResult],
     earlier: dict[Path, float],
     command: Sequence[str],
+    earlier_commands: list[str],
     wall_time_s: float,
 ) -> None:
     options = plan.options
@@ -493,6 +498,7 @@ def _write_summary(
         "jobs_at_once": None if options.ray_address else options.jobs or os.cpu_count(),
         "ray_address": options.ray_address,
         "complete": len(results) == len(plan.jobs),
+        "earlier_commands": earlier_commands,
         "wall_time_s": wall_time_s,
         "jobs": jobs,
     }

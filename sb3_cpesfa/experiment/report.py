@@ -114,6 +114,7 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
         if not record.complete:
             at_once += "; stopped before all its runs ended"
         lines.append(f"- Made by: `{record.command}` ({at_once})")
+        lines += [f"- Earlier in the same folder: `{command}`" for command in record.earlier_commands]
         if runs:
             lines.append(
                 f"- Wall time: {record.wall_time_s / 60:.1f} min for the command; per run "

@@ -156,6 +156,8 @@ class BenchmarkRecord:
     :param stopped_wall_times_s: Wall time so far of each run that was stopped (interrupted, or not
         ended when the benchmark was stopped), by run folder: a benchmark that resumes it adds it.
     :param complete: Whether every run of the command had ended when the file was written.
+    :param earlier_commands: The commands of earlier benchmarks in the same folder (oldest first),
+        whose runs this one skipped or resumed.
     """
 
     path: Path
@@ -167,6 +169,7 @@ class BenchmarkRecord:
     run_wall_times_s: dict[str, float]
     stopped_wall_times_s: dict[str, float] = dataclasses.field(default_factory=dict)
     complete: bool = True
+    earlier_commands: tuple[str, ...] = ()
 
 
 def read_summary(log_folder: Path) -> BenchmarkRecord | None:
@@ -197,6 +200,7 @@ def read_summary(log_folder: Path) -> BenchmarkRecord | None:
             times["ended"],
             times["stopped"],
             bool(data.get("complete", True)),  # files from before the key: written at the end
+            tuple(str(command) for command in data.get("earlier_commands", [])),
         )
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
