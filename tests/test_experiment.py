@@ -187,6 +187,29 @@ def test_unknown_or_non_sf_env_is_a_config_error() -> None:
         resolve_env("CartPole-v1")
 
 
+def _needs_box2d(**kwargs: Any) -> Any:
+    import gymnasium as gym
+
+    raise gym.error.DependencyNotInstalled("Box2D is not installed, pip install 'gymnasium[box2d]'")
+
+
+def test_an_env_whose_dependency_is_missing_is_one_config_error(tmp_path: Path) -> None:
+    """An env that needs a package not installed here (a lunar lander without Box2D) is a ConfigError
+    naming the env and Gymnasium's advice; the CLI prints it and exits 2, no traceback."""
+    import gymnasium as gym
+    from sb3_cpesfa_cli.main import app
+    from typer.testing import CliRunner
+
+    if "NeedsBox2D-v0" not in gym.registry:
+        gym.register("NeedsBox2D-v0", entry_point=_needs_box2d)
+    with pytest.raises(ConfigError, match=r"NeedsBox2D-v0 cannot be built here: Box2D is not installed"):
+        resolve_env("NeedsBox2D-v0").make()
+    result = CliRunner().invoke(app, ["train", "--env", "NeedsBox2D-v0", "-f", str(tmp_path / "logs")])
+    assert result.exit_code == 2, result.output
+    assert "cannot be built here: Box2D is not installed" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "logs").exists()
+
+
 @pytest.mark.skipif(not mo_gymnasium_available(), reason="needs the mo extra")
 def test_mo_env_takes_w_but_not_tasks() -> None:
     spec = resolve_env("mo-reacher-v5")

@@ -60,11 +60,16 @@ class EnvSpec:
 
         :param render_mode: Gymnasium render mode (``None``: no rendering).
         :return: An SF task env.
+        :raises ConfigError: if the env needs a package that is not installed (Gymnasium's
+            ``DependencyNotInstalled``, e.g. Box2D for a lunar lander, or the ``mo`` extra).
         """
         kwargs: dict[str, Any] = {} if render_mode is None else {"render_mode": render_mode}
-        if self.multi_objective:
-            return make_mo_env(self.env_id, **kwargs)
-        return gym.make(self.env_id, **kwargs)
+        try:
+            if self.multi_objective:
+                return make_mo_env(self.env_id, **kwargs)
+            return gym.make(self.env_id, **kwargs)
+        except (gym.error.DependencyNotInstalled, ImportError) as err:
+            raise ConfigError(f"{self.env_id} cannot be built here: {err}") from err
 
 
 def feature_dim(env: gym.Env) -> int:
