@@ -34,7 +34,7 @@ from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint, list_checkpoints
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.interrupt import StopSignals
-from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock, is_locked
+from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock, is_locked, read_holder
 
 TESTS = Path(__file__).parent
 CLI = str(Path(sys.executable).parent / "cpesfa")
@@ -65,9 +65,10 @@ def cpesfa(*args: str | os.PathLike[str], cwd: Path) -> subprocess.CompletedProc
 
 
 def _default_signals() -> None:
-    """In the child: SIGINT as at a terminal, even where the test runner was started with it ignored
-    (a background job of a script), which a training run leaves ignored."""
+    """In the child: SIGINT and SIGHUP as at a terminal, even where the test runner was started with
+    them ignored (a background job of a script, ``nohup``), which a training run leaves ignored."""
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def start(
@@ -290,7 +291,14 @@ def test_a_signal_to_the_benchmark_alone_reaches_its_jobs(tmp_path: Path, signum
         cwd=tmp_path,
     )  # fmt: skip
     interrupt_after_rows(proc, folder, 2, signum)
-    _, err = proc.communicate(timeout=90)
+    try:
+        _, err = proc.communicate(timeout=90)
+    except subprocess.TimeoutExpired:
+        pid = (read_holder(folder) or {}).get("pid")  # leave no training behind: the job, the benchmark
+        if isinstance(pid, int):
+            os.kill(pid, signal.SIGKILL)
+        proc.kill()
+        raise
     assert proc.returncode == status, err
     assert "each running job saved a checkpoint" in err and "Rerun the same command to resume" in err
     assert "Traceback" not in err
