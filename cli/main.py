@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     # The context type of click's Command.parse_args (Typer vendors click; typer.Context subclasses it).
     from typer._click import Context as ClickContext
 
+    from sb3_cpesfa.experiment.benchmark import BenchmarkPlan
     from sb3_cpesfa.experiment.options import TrainOptions
     from sb3_cpesfa.experiment.run import Experiment, RunResult
 
@@ -583,6 +584,13 @@ def benchmark(
             "log folder every node sees.",
         ),
     ] = None,
+    dry_run: Annotated[
+        bool,
+        typer.Option(
+            "--dry-run",
+            help="Check the input and show what each run would do (start, resume, skip); run nothing.",
+        ),
+    ] = False,
 ) -> None:
     """Train every (algorithm, seed) on one env and schedule, in parallel; finished runs are skipped."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -610,7 +618,10 @@ def benchmark(
     command = ["cpesfa", ctx.info_name or "benchmark", *ctx.meta.get("cpesfa.argv", [])]
     err_console = _console(stderr=True)
     with _user_errors():
-        plan = plan_benchmark(options)
+        plan = plan_benchmark(options, move_aside=not dry_run)
+    if dry_run:
+        _print_plan(plan)
+        return
     for old, new in plan.moved:
         err_console.print(
             f"Moved an incomplete run without checkpoint aside: {old} -> {new}", highlight=False
@@ -660,6 +671,33 @@ def benchmark(
     if interrupted:
         typer.echo("Interrupted: rerun the same command to resume.", err=True)
         raise typer.Exit(EXIT_INTERRUPTED)
+
+
+def _print_plan(plan: BenchmarkPlan) -> None:
+    """``cpesfa benchmark --dry-run``: what each run of a plan would do."""
+    from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
+
+    aside = dict(plan.moved)
+    table = Table(
+        title=f"Benchmark plan on {plan.env_id}: {plan.n_tasks} tasks x {plan.steps_per_task} steps"
+    )
+    for column in ("algo", "seed", "would", "run folder"):
+        table.add_column(column, overflow="fold")
+    for job in plan.jobs:
+        if job.status == "finished":
+            would = "skip (finished)"
+        elif job.status == "resume":
+            checkpoint = latest_checkpoint(job.run_folder)
+            would = f"resume at step {checkpoint.steps}" if checkpoint is not None else "resume"
+        elif job.run_folder in aside:
+            would = "start anew (its folder: moved aside first)"
+        else:
+            would = "start"
+        table.add_row(job.algo, str(job.seed), would, str(job.run_folder))
+    _console().print(table)
+    for old, new in plan.moved:
+        typer.echo(f"Would move an incomplete run without checkpoint aside: {old} -> {new}")
+    typer.echo("Dry run: nothing was run, moved or written.")
 
 
 @app.command()

@@ -161,6 +161,28 @@ def test_a_key_an_older_config_left_out_counts_as_the_algorithms_default(
     )
 
 
+def test_a_dry_run_shows_what_each_run_would_do_and_changes_nothing(
+    benchmark_folder: Path, tmp_path: Path
+) -> None:
+    folder = tmp_path / "bench"
+    shutil.copytree(benchmark_folder, folder)
+    (folder / "cpesfa_sac" / f"{ENV}_1" / f"{ENV}.zip").unlink()  # stopped after its last task-end checkpoint
+    dead = folder / "sac" / f"{ENV}_2"
+    for path in (dead / f"{ENV}.zip", *dead.glob("rl_model_*")):
+        path.unlink()  # died without a checkpoint
+    before = sorted(p.relative_to(folder) for p in folder.rglob("*"))
+    result = invoke("benchmark", *TINY, "--seeds", "3", "-f", folder, "--dry-run")
+    assert result.exit_code == 0, result.output
+    out = result.stdout
+    # cpesfa_sac: seed 0 resumes, 1 is finished, 2 is new; sac: 0 finished, 1 dead, 2 new
+    assert out.count("resume at step 120") == 1 and out.count("skip (finished)") == 2
+    assert out.index("resume at step 120") < out.index("skip (finished)")
+    assert out.count("start anew (its folder: moved aside first)") == 1
+    assert f"Would move an incomplete run without checkpoint aside: {dead} -> {dead}.incomplete-1" in out
+    assert "Dry run: nothing was run, moved or written." in result.stdout
+    assert sorted(p.relative_to(folder) for p in folder.rglob("*")) == before
+
+
 def test_a_run_another_process_is_training_is_refused_not_moved_aside(tmp_path: Path) -> None:
     """A second benchmark of the same folder while the first trains: the running job's folder has no
     checkpoint yet, like a dead run's, but its lock is held, so the plan stops with the holder named

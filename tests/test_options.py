@@ -65,7 +65,7 @@ def test_train_has_one_option_per_field_in_order_with_its_default() -> None:
 
 def test_benchmark_has_one_option_per_field_with_its_default() -> None:
     fields = {f.name: f for f in dataclasses.fields(BenchmarkOptions)}
-    cli_defaults = _cli_defaults(cli.benchmark, ("ctx",))
+    cli_defaults = _cli_defaults(cli.benchmark, ("ctx", "dry_run"))  # dry_run: an action, not an input
     assert set(cli_defaults) == set(fields)
     for name, f in fields.items():
         if name != "algos":  # a comma-separated string on the command line

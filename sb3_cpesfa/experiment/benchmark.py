@@ -156,7 +156,8 @@ class BenchmarkPlan:
     :param steps_per_task: Steps per task of every job.
     :param n_tasks: Tasks in the schedule.
     :param jobs: Every (algorithm, seed), in order.
-    :param moved: Incomplete run folders moved aside (old path, new path).
+    :param moved: Incomplete run folders moved aside (old path, new path; in a dry run, where they
+        would go).
     """
 
     options: BenchmarkOptions
@@ -242,21 +243,29 @@ def _existing_status(
     return "resume" if latest_checkpoint(folder) is not None else None
 
 
-def _move_aside(folder: Path) -> Path:
+def _aside_target(folder: Path) -> Path:
+    """Where an incomplete run folder goes: ``<folder>.incomplete-<k>``, the first ``k`` free."""
     k = 1
     while (target := folder.with_name(f"{folder.name}.incomplete-{k}")).exists():
         k += 1
+    return target
+
+
+def _move_aside(folder: Path) -> Path:
+    target = _aside_target(folder)
     folder.rename(target)
     return target
 
 
-def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
+def plan_benchmark(options: BenchmarkOptions, move_aside: bool = True) -> BenchmarkPlan:
     """
     Validate a benchmark and plan its jobs. Every algorithm's run is fully prepared once (env, config,
     model) so that bad input stops here, before any job starts; nothing is written except that run
     folders of dead runs without a checkpoint are moved aside.
 
     :param options: The inputs.
+    :param move_aside: Move those folders aside now; ``False`` (a dry run) only says where they would
+        go (:attr:`BenchmarkPlan.moved`), and writes nothing.
     :return: The plan.
     :raises ConfigError: for bad input, or a run folder holding a run of another setup.
     """
@@ -315,7 +324,7 @@ def plan_benchmark(options: BenchmarkOptions) -> BenchmarkPlan:
             train = TrainJob(train_options, folder if status == "resume" else None)
             log_file = log_folder / JOB_LOG_FOLDER / f"{algo}_{env_name}_seed{seed}.log"
             jobs.append(BenchmarkJob(algo, seed, folder, status, train, log_file))
-    moved = [(folder, _move_aside(folder)) for folder in plan_moves]
+    moved = [(folder, _move_aside(folder) if move_aside else _aside_target(folder)) for folder in plan_moves]
     n_tasks = len(next(iter(settings.values()))[2])
     return BenchmarkPlan(options, env_id, env_name, steps_per_task.pop(), n_tasks, jobs, moved)
 
