@@ -486,6 +486,9 @@ def evaluate(
     Evaluate a saved model on each task: return, normalised score, and its value estimate next to
     the measured discounted return.
     """
+    from stable_baselines3 import SAC
+
+    from sb3_cpesfa.experiment.algos import get_algo
     from sb3_cpesfa.experiment.evaluate import GPI_VALUE_ESTIMATE, VALUE_ESTIMATE, evaluate_model
     from sb3_cpesfa.tasks import format_task
 
@@ -530,6 +533,13 @@ def evaluate(
         f"disc. return: Σ γ^t r_t with γ = {result.gamma:g} (the model's).",
         highlight=False,
     )
+    if issubclass(get_algo(result.algo).algo_class, SAC):
+        console.print(
+            f"{result.algo}'s Q is SAC's soft value: it includes the discounted entropy bonus of its "
+            "stochastic policy (α·H per step), which the episodes above do not collect, so Q - disc. "
+            "is above 0 even for an exact critic.",
+            highlight=False,
+        )
     if result.video is not None:
         console.print(f"Video: {result.video}", highlight=False, soft_wrap=True)
 
