@@ -36,7 +36,8 @@ class JobProcesses:
     """The live job processes of a benchmark: :meth:`run` starts one, :meth:`stop` signals them all."""
 
     def __init__(self) -> None:
-        self._lock = threading.Lock()
+        # Re-entrant: the signal handler calls stop() in the main thread, which may already be in it.
+        self._lock = threading.RLock()
         self._live: set[subprocess.Popen[bytes]] = set()
         self.stopping = False
 
