@@ -131,7 +131,8 @@ def test_eval_table_literal_task_and_video(run_folder: Path, tmp_path: Path) -> 
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     assert "Q(s0, a0)" in result.stdout and "disc. return" in result.stdout and "[0.25, 0.25" in result.stdout
-    assert "Q is SAC's soft value: it includes the discounted entropy bonus" in " ".join(result.stdout.split())
+    soft = "Q is SAC's soft value: it includes the discounted entropy bonus"
+    assert soft in " ".join(result.stdout.split())
     import imageio.v3 as iio
 
     assert iio.imread(video, index=None).shape[0] == 51  # the reset frame and 50 steps

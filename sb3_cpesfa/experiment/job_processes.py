@@ -25,7 +25,7 @@ _SIGHUP: int | None = getattr(signal, "SIGHUP", None)
 
 
 class BenchmarkTerminated(BaseException):
-    """SIGTERM reached the benchmark: its running jobs got it too (and save a checkpoint)."""
+    """SIGTERM (or SIGHUP) reached the benchmark: its running jobs got SIGTERM too (and save a checkpoint)."""
 
 
 class NotStarted(Exception):
