@@ -35,12 +35,11 @@ from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
 from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ConfigError
 from sb3_cpesfa.experiment.folders import (
     CONFIG_FILE,
-    config_differences,
+    config_change,
     final_model_path,
     plain_config,
     read_run_args,
     read_yaml_mapping,
-    restoring_hyperparams,
     run_args_file,
     write_text,
 )
@@ -227,10 +226,8 @@ def _existing_status(
     config_file = args_file.parent / CONFIG_FILE
     if config_file.is_file():
         defaults = get_algo(expected["algo"]).constructor_defaults()
-        comparison = (read_yaml_mapping(config_file), plain_config(config), defaults)
-        differences = config_differences(*comparison)
+        differences, restore = config_change(read_yaml_mapping(config_file), plain_config(config), defaults)
         if differences:
-            restore = restoring_hyperparams(*comparison)
             hint = (
                 f", or add {shlex.join(restore)} to -params to go on with it as it trained" if restore else ""
             )

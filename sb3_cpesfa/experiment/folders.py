@@ -218,6 +218,23 @@ def restoring_hyperparams(
     return items
 
 
+def config_change(
+    found: Mapping[str, Any], expected: Mapping[str, Any], defaults: Mapping[str, Any] | None = None
+) -> tuple[str, list[str]]:
+    """
+    One comparison of a run's config with today's, for a refusal to go on with it: what differs and what
+    gives the run its own values back.
+
+    :param found: A run's ``config.yml``.
+    :param expected: What it would hold now.
+    :param defaults: The algorithm's constructor defaults.
+    :return: :func:`config_differences` (empty when the run is the same) and
+        :func:`restoring_hyperparams`.
+    """
+    differences = config_differences(found, expected, defaults)
+    return differences, restoring_hyperparams(found, expected, defaults) if differences else []
+
+
 def find_args_file(model_path: Path) -> Path | None:
     """
     The ``args.yml`` of the run a model belongs to: in the model's folder or its parent, directly or

@@ -91,12 +91,11 @@ from sb3_cpesfa.experiment.folders import (
     COMMAND_FILE,
     CONFIG_FILE,
     MONITOR_PREFIX,
-    config_differences,
+    config_change,
     create_run_folder,
     final_model_path,
     plain_config,
     read_yaml_mapping,
-    restoring_hyperparams,
     run_args_file,
     write_text,
     write_yaml,
@@ -863,14 +862,12 @@ def _prepare_resume_locked(options: TrainOptions, folder: Path, lock: RunLock) -
                 f"{folder} has no checkpoint to resume from (rl_model_<N>_steps.zip: train with "
                 "`save_freq`, or interrupt with Ctrl-C)."
             )
-        comparison = (
+        differences, restore = config_change(
             read_yaml_mapping(folder / exp.env.name / CONFIG_FILE),
             plain_config(exp.config.hyperparams),
             exp.algo.constructor_defaults(),
         )
-        differences = config_differences(*comparison)
         if differences:
-            restore = restoring_hyperparams(*comparison)
             hint = (
                 f" To resume it as it trained, give its values back: -params {shlex.join(restore)}"
                 if restore
