@@ -628,7 +628,7 @@ def benchmark(
     command = ["cpesfa", ctx.info_name or "benchmark", *ctx.meta.get("cpesfa.argv", [])]
     err_console = _console(stderr=True)
     with _user_errors():
-        plan = plan_benchmark(options, move_aside=not dry_run)
+        plan = plan_benchmark(options, dry_run=dry_run)
     if dry_run:
         _print_plan(plan)
         return
@@ -686,6 +686,7 @@ def benchmark(
 def _print_plan(plan: BenchmarkPlan) -> None:
     """``cpesfa benchmark --dry-run``: what each run of a plan would do."""
     from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
+    from sb3_cpesfa.experiment.locks import describe_holder
 
     aside = dict(plan.moved)
     table = Table(
@@ -699,6 +700,8 @@ def _print_plan(plan: BenchmarkPlan) -> None:
         elif job.status == "resume":
             checkpoint = latest_checkpoint(job.run_folder)
             would = f"resume at step {checkpoint.steps}" if checkpoint is not None else "resume"
+        elif job.status == "running":
+            would = f"running now ({describe_holder(job.run_folder)})"
         elif job.run_folder in aside:
             would = "start anew (its folder: moved aside first)"
         else:

@@ -170,17 +170,20 @@ def test_a_dry_run_shows_what_each_run_would_do_and_changes_nothing(
     dead = folder / "sac" / f"{ENV}_2"
     for path in (dead / f"{ENV}.zip", *dead.glob("rl_model_*")):
         path.unlink()  # died without a checkpoint
-    before = sorted(p.relative_to(folder) for p in folder.rglob("*"))
-    result = invoke("benchmark", *TINY, "--seeds", "3", "-f", folder, "--dry-run")
+    training = folder / "cpesfa_sac" / f"{ENV}_2"
+    with RunLock(training):  # a live process trains it: shown, not refused as a real run would be
+        before = sorted(p.relative_to(folder) for p in folder.rglob("*"))
+        result = invoke("benchmark", *TINY, "--seeds", "3", "-f", folder, "--dry-run")
+        assert sorted(p.relative_to(folder) for p in folder.rglob("*")) == before
     assert result.exit_code == 0, result.output
     out = result.stdout
-    # cpesfa_sac: seed 0 resumes, 1 is finished, 2 is new; sac: 0 finished, 1 dead, 2 new
-    assert out.count("resume at step 120") == 1 and out.count("skip (finished)") == 2
+    # cpesfa_sac: seed 0 resumes, 1 is training, 2 is new; sac: 0 finished, 1 dead, 2 new
+    assert out.count("resume at step 120") == 1 and out.count("skip (finished)") == 1
+    assert out.count(f"running now (process {os.getpid()} on host") == 1
     assert out.index("resume at step 120") < out.index("skip (finished)")
     assert out.count("start anew (its folder: moved aside first)") == 1
     assert f"Would move an incomplete run without checkpoint aside: {dead} -> {dead}.incomplete-1" in out
     assert "Dry run: nothing was run, moved or written." in result.stdout
-    assert sorted(p.relative_to(folder) for p in folder.rglob("*")) == before
 
 
 def test_a_run_another_process_is_training_is_refused_not_moved_aside(tmp_path: Path) -> None:

@@ -45,7 +45,7 @@ from sb3_cpesfa.experiment.folders import (
 )
 from sb3_cpesfa.experiment.job import TrainJob
 from sb3_cpesfa.experiment.job_processes import JobProcesses, relay_stop_signals
-from sb3_cpesfa.experiment.locks import check_not_in_use
+from sb3_cpesfa.experiment.locks import check_not_in_use, is_locked
 from sb3_cpesfa.experiment.options import TrainOptions, option_names
 from sb3_cpesfa.experiment.run import prepare
 from sb3_cpesfa.experiment.run_data import SUMMARY_FILE, BenchmarkRecord, read_summary
@@ -55,7 +55,7 @@ JOB_LOG_FOLDER = "benchmark_logs"
 #: Share of a task that the default evaluation interval is (jumpstart: the first 10% of a task).
 EVALS_PER_TASK = 10
 
-JobStatus = Literal["new", "resume", "finished"]
+JobStatus = Literal["new", "resume", "finished", "running"]
 
 
 @dataclass
@@ -106,7 +106,8 @@ class BenchmarkJob:
     :param algo: Algorithm name.
     :param seed: Seed.
     :param run_folder: Its run folder.
-    :param status: ``"new"``, ``"resume"`` (from its latest checkpoint) or ``"finished"`` (skipped).
+    :param status: ``"new"``, ``"resume"`` (from its latest checkpoint), ``"finished"`` (skipped), or in a
+        dry run's plan only, ``"running"`` (a live process is training it now).
     :param train: The training run that does it.
     :param log_file: Where its output goes.
     """
@@ -254,15 +255,16 @@ def _move_aside(folder: Path) -> Path:
     return target
 
 
-def plan_benchmark(options: BenchmarkOptions, move_aside: bool = True) -> BenchmarkPlan:
+def plan_benchmark(options: BenchmarkOptions, dry_run: bool = False) -> BenchmarkPlan:
     """
     Validate a benchmark and plan its jobs. Every algorithm's run is fully prepared once (env, config,
     model) so that bad input stops here, before any job starts; nothing is written except that run
     folders of dead runs without a checkpoint are moved aside.
 
     :param options: The inputs.
-    :param move_aside: Move those folders aside now; ``False`` (a dry run) only says where they would
-        go (:attr:`BenchmarkPlan.moved`), and writes nothing.
+    :param dry_run: Only say what the runs would do: write nothing (:attr:`BenchmarkPlan.moved` says
+        where those folders would go), and show a run that a live process is training as
+        ``"running"`` instead of refusing it (e.g. to look at a benchmark while it runs).
     :return: The plan.
     :raises ConfigError: for bad input, or a run folder holding a run of another setup.
     """
@@ -305,7 +307,11 @@ def plan_benchmark(options: BenchmarkOptions, move_aside: bool = True) -> Benchm
         for seed in range(options.seeds):
             folder = log_folder / algo / f"{env_name}_{seed + 1}"
             expected = {"algo": algo, "env": env_id, "seed": seed, "tasks": weights, "steps_per_task": steps}
-            status = _existing_status(folder, env_name, expected, configs[algo]) if folder.exists() else "new"
+            status: JobStatus | None = "new"
+            if dry_run and is_locked(folder):
+                status = "running"
+            elif folder.exists():
+                status = _existing_status(folder, env_name, expected, configs[algo])
             if status is None:
                 plan_moves.append(folder)
                 status = "new"
@@ -321,7 +327,7 @@ def plan_benchmark(options: BenchmarkOptions, move_aside: bool = True) -> Benchm
             train = TrainJob(train_options, folder if status == "resume" else None)
             log_file = log_folder / JOB_LOG_FOLDER / f"{algo}_{env_name}_seed{seed}.log"
             jobs.append(BenchmarkJob(algo, seed, folder, status, train, log_file))
-    moved = [(folder, _move_aside(folder) if move_aside else _aside_target(folder)) for folder in plan_moves]
+    moved = [(folder, _aside_target(folder) if dry_run else _move_aside(folder)) for folder in plan_moves]
     n_tasks = len(next(iter(settings.values()))[2])
     return BenchmarkPlan(options, env_id, env_name, steps_per_task.pop(), n_tasks, jobs, moved)
 

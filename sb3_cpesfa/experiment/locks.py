@@ -40,6 +40,14 @@ def read_holder(folder: Path) -> dict[str, object] | None:
     return data if isinstance(data, dict) else None
 
 
+def describe_holder(folder: Path) -> str:
+    """
+    :param folder: A run folder.
+    :return: Who holds its lock, for messages (``process 123 on host vm, since ...``).
+    """
+    return _describe(read_holder(folder))
+
+
 def is_locked(folder: Path) -> bool:
     """
     :param folder: A run folder.
@@ -61,7 +69,7 @@ def is_locked(folder: Path) -> bool:
 
 def _in_use(folder: Path) -> ConfigError:
     return ConfigError(
-        f"{folder} is in use by {_describe(read_holder(folder))} (lock file {folder / LOCK_FILE}): "
+        f"{folder} is in use by {describe_holder(folder)} (lock file {folder / LOCK_FILE}): "
         "wait until it has finished, or stop it first."
     )
 
