@@ -161,6 +161,29 @@ def test_a_key_an_older_config_left_out_counts_as_the_algorithms_default(
     )
 
 
+def test_a_report_that_fails_stops_no_job_and_loses_no_outcome(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The CLI's report prints; printing to a terminal that went away raises OSError. The jobs go on
+    and are recorded; the error comes once they have ended (before, it stopped every running job)."""
+    import sb3_cpesfa.experiment.benchmark as benchmark
+
+    monkeypatch.setattr(benchmark, "run_job", lambda job, log_file, processes=None: (0, 1.0))
+    reported: list[object] = []
+
+    def gone_terminal(result: object) -> None:
+        reported.append(result)
+        raise OSError(5, "Input/output error")
+
+    plan = plan_benchmark(tiny_options(tmp_path / "b", seeds=3, jobs=1))
+    with pytest.raises(OSError, match="Input/output error"):
+        run_benchmark(plan, gone_terminal, ["cpesfa", "benchmark"])
+    assert len(reported) == 1
+    summary = json.loads((tmp_path / "b" / SUMMARY_FILE).read_text())
+    assert summary["complete"] is True
+    assert [job["outcome"] for job in summary["jobs"]] == ["finished"] * len(plan.jobs)
+
+
 def test_a_dry_run_shows_what_each_run_would_do_and_changes_nothing(
     benchmark_folder: Path, tmp_path: Path
 ) -> None:

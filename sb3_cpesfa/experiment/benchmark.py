@@ -436,7 +436,9 @@ def run_benchmark(
     stop the others.
 
     :param plan: The plan (:func:`plan_benchmark`).
-    :param report: Called with each job's result as it ends (skipped jobs first).
+    :param report: Called with each job's result as it ends (skipped jobs first). If it raises an
+        ``Exception``, it is not called again; the jobs go on, are recorded, and the error is raised
+        when they have ended.
     :param command: The command line, recorded in the summary.
     :return: Every job's result, in the plan's order.
     """
@@ -466,6 +468,7 @@ def run_benchmark(
     if not todo:
         return [results[job.run_folder] for job in plan.jobs]  # the summary of the run that ran them stays
     start = time.perf_counter()
+    report_errors: list[Exception] = []
 
     def record(result: JobResult) -> None:
         # Rewritten at every job's end, so that a benchmark stopped in any way (Ctrl-C, SIGTERM, a
@@ -474,12 +477,21 @@ def run_benchmark(
             result = dataclasses.replace(result, wall_time_s=result.wall_time_s + earlier[result.run_folder])
         results[result.run_folder] = result
         _write_summary(plan, results, earlier, command, earlier_commands, time.perf_counter() - start)
-        report(result)
+        if report_errors:
+            return
+        try:
+            report(result)
+        except Exception as err:
+            # E.g. an OSError printing to a terminal that went away: the jobs go on and are recorded,
+            # and the error is raised once they have ended. Ctrl-C and SIGTERM are BaseExceptions.
+            report_errors.append(err)
 
     if options.ray_address is not None:
         _run_ray(todo, options.ray_address, record)
     else:
         _run_local(todo, options.jobs or os.cpu_count() or 1, record)
+    if report_errors:
+        raise report_errors[0]
     return [results[job.run_folder] for job in plan.jobs]
 
 
