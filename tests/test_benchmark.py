@@ -104,15 +104,23 @@ def test_the_report_says_when_the_benchmark_was_stopped_and_what_ran_before(
     folder = tmp_path / "b"
     shutil.copytree(benchmark_folder, folder)
     summary = json.loads((folder / SUMMARY_FILE).read_text())
+    first, *others = summary["jobs"]
+    first_folder = folder / Path(first["run_folder"]).relative_to(benchmark_folder)
+    pending = {**first, "outcome": "pending", "wall_time_s": None, "run_folder": str(first_folder)}
     earlier = ["cpesfa benchmark --env reacher -j 1"]
     (folder / SUMMARY_FILE).write_text(
-        json.dumps({**summary, "complete": False, "earlier_commands": earlier})
+        json.dumps({**summary, "jobs": [pending, *others], "complete": False, "earlier_commands": earlier})
     )
     result = invoke("report", folder, "-o", tmp_path / "out")
     assert result.exit_code == 0, result.output
     text = (tmp_path / "out" / "report.md").read_text()
     assert "(2 jobs at once; stopped before all its runs ended)" in text
     assert "- Earlier in the same folder: `cpesfa benchmark --env reacher -j 1`" in text
+    with RunLock(first_folder):  # its job is training now: the benchmark is running, not stopped
+        result = invoke("report", folder, "-o", tmp_path / "out2")
+    assert result.exit_code == 0, result.output
+    text = (tmp_path / "out2" / "report.md").read_text()
+    assert "(2 jobs at once; still running, 1 of its runs now)" in text
 
 
 def test_a_run_of_another_setup_in_the_folder_is_refused(benchmark_folder: Path) -> None:

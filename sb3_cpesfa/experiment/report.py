@@ -21,6 +21,7 @@ from typing import Any
 
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
 from sb3_cpesfa.experiment.folders import check_output, write_text
+from sb3_cpesfa.experiment.locks import is_locked
 from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
@@ -112,7 +113,12 @@ def _group_markdown(group: GroupResult, output: Path) -> list[str]:
         n = record.jobs_at_once
         at_once = "on Ray" if n is None else f"{n} job{'' if n == 1 else 's'} at once"
         if not record.complete:
-            at_once += "; stopped before all its runs ended"
+            running = sum(is_locked(Path(folder)) for folder in record.pending_run_folders)
+            at_once += (
+                f"; still running, {running} of its runs now"
+                if running
+                else "; stopped before all its runs ended"
+            )
         lines.append(f"- Made by: `{record.command}` ({at_once})")
         lines += [f"- Earlier in the same folder: `{command}`" for command in record.earlier_commands]
         if runs:

@@ -158,6 +158,8 @@ class BenchmarkRecord:
     :param complete: Whether every run of the command had ended when the file was written.
     :param earlier_commands: The commands of earlier benchmarks in the same folder (oldest first),
         whose runs this one skipped or resumed.
+    :param pending_run_folders: The run folders of the jobs that had not ended when the file was
+        written (empty when ``complete``).
     """
 
     path: Path
@@ -170,6 +172,7 @@ class BenchmarkRecord:
     stopped_wall_times_s: dict[str, float] = dataclasses.field(default_factory=dict)
     complete: bool = True
     earlier_commands: tuple[str, ...] = ()
+    pending_run_folders: tuple[str, ...] = ()
 
 
 def read_summary(log_folder: Path) -> BenchmarkRecord | None:
@@ -201,6 +204,7 @@ def read_summary(log_folder: Path) -> BenchmarkRecord | None:
             times["stopped"],
             bool(data.get("complete", True)),  # files from before the key: written at the end
             tuple(str(command) for command in data.get("earlier_commands", [])),
+            tuple(str(job["run_folder"]) for job in data["jobs"] if job["outcome"] == "pending"),
         )
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
