@@ -217,6 +217,13 @@ def test_a_dry_run_shows_what_each_run_would_do_and_changes_nothing(
     assert "Dry run: nothing was run, moved or written." in result.stdout
 
 
+def test_a_dry_runs_plan_is_not_run(tmp_path: Path) -> None:
+    plan = plan_benchmark(tiny_options(tmp_path / "b"), dry_run=True)
+    with pytest.raises(ValueError, match="dry run"):
+        run_benchmark(plan)
+    assert not (tmp_path / "b").exists()
+
+
 def test_a_run_another_process_is_training_is_refused_not_moved_aside(tmp_path: Path) -> None:
     """A second benchmark of the same folder while the first trains: the running job's folder has no
     checkpoint yet, like a dead run's, but its lock is held, so the plan stops with the holder named

@@ -158,6 +158,7 @@ class BenchmarkPlan:
     :param jobs: Every (algorithm, seed), in order.
     :param moved: Incomplete run folders moved aside (old path, new path; in a dry run, where they
         would go).
+    :param dry_run: A dry run's plan (nothing was moved; :func:`run_benchmark` refuses it).
     """
 
     options: BenchmarkOptions
@@ -167,6 +168,7 @@ class BenchmarkPlan:
     n_tasks: int
     jobs: list[BenchmarkJob]
     moved: list[tuple[Path, Path]] = field(default_factory=list)
+    dry_run: bool = False
 
 
 def _check_options(options: BenchmarkOptions) -> None:
@@ -329,7 +331,7 @@ def plan_benchmark(options: BenchmarkOptions, dry_run: bool = False) -> Benchmar
             jobs.append(BenchmarkJob(algo, seed, folder, status, train, log_file))
     moved = [(folder, _aside_target(folder) if dry_run else _move_aside(folder)) for folder in plan_moves]
     n_tasks = len(next(iter(settings.values()))[2])
-    return BenchmarkPlan(options, env_id, env_name, steps_per_task.pop(), n_tasks, jobs, moved)
+    return BenchmarkPlan(options, env_id, env_name, steps_per_task.pop(), n_tasks, jobs, moved, dry_run)
 
 
 def run_job(job: TrainJob, log_file: str, processes: JobProcesses | None = None) -> tuple[int, float]:
@@ -441,7 +443,13 @@ def run_benchmark(
         when they have ended.
     :param command: The command line, recorded in the summary.
     :return: Every job's result, in the plan's order.
+    :raises ValueError: for a dry run's plan (its folders were not moved aside, its running runs not
+        refused).
     """
+    if plan.dry_run:
+        raise ValueError(
+            "This plan is a dry run's (plan_benchmark(dry_run=True)): plan again without it to run it."
+        )
     options = plan.options
     log_folder = Path(options.log_folder)
     before = _previous_record(log_folder)
