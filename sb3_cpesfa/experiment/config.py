@@ -36,6 +36,8 @@ if TYPE_CHECKING:  # the registry imports every algorithm; the file readers need
 #: Settings of the run (not of the model) that a config may hold, with their defaults and minimums.
 RUN_DEFAULTS: dict[str, int] = {"steps_per_task": 10_000, "eval_freq": 1_000, "eval_episodes": 5, "n_envs": 1}
 RUN_MINIMUMS: dict[str, int] = {"steps_per_task": 1, "eval_freq": 0, "eval_episodes": 1, "n_envs": 1}
+#: The run settings that change only how a run is evaluated, not how it trains.
+EVALUATION_SETTINGS: tuple[str, ...] = ("eval_freq", "eval_episodes")
 #: The file of the run settings per env id, beside the hyperparameter files.
 RUN_SETTINGS_FILE = "run_settings.yml"
 #: rl-zoo3 keys of a hyperparameter file that are not constructor arguments and that ``cpesfa train``

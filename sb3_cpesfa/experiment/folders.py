@@ -213,9 +213,16 @@ def restoring_hyperparams(
     for key in _differing_keys(found, expected, fill):
         run_value = found[key] if key in found else fill.get(key, _UNSET)
         if run_value is None or isinstance(run_value, (str, int, float, bool)):
-            text = yaml.safe_dump(run_value, default_flow_style=True).removesuffix("\n...\n").strip()
-            items.append(f"{key}:{text}")
+            items.append(f"{key}:{flow_text(run_value)}")
     return items
+
+
+def flow_text(value: Any) -> str:
+    """
+    :param value: A plain YAML value (as a ``config.yml`` holds).
+    :return: It as one line of YAML flow style, as ``-params`` takes it (``auto``, ``0``, ``[64, 64]``).
+    """
+    return str(yaml.safe_dump(value, default_flow_style=True, width=10**6).removesuffix("\n...\n").strip())
 
 
 def config_change(

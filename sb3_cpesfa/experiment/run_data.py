@@ -8,15 +8,22 @@ import csv
 import dataclasses
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
 from sb3_cpesfa.experiment.errors import ConfigError
-from sb3_cpesfa.experiment.folders import RunArgs, read_run_args, run_args_file
+from sb3_cpesfa.experiment.folders import (
+    CONFIG_FILE,
+    RunArgs,
+    read_run_args,
+    read_yaml_mapping,
+    run_args_file,
+)
 
 #: What :attr:`RunData.label` adds to the algorithm's name for evaluations acted by GPI.
 GPI_SUFFIX = " (GPI)"
@@ -39,6 +46,8 @@ class RunData:
         ``eval_gpi``), else ``None``.
     :param acting: What acted in the evaluations of ``eval_means``: ``"policy"`` (the model's
         ``predict``) or ``"gpi"`` (:meth:`gpi_view`).
+    :param config: The run's ``config.yml`` (the hyperparameters it trained with), ``None`` for a run
+        without one.
     """
 
     args: RunArgs
@@ -49,6 +58,7 @@ class RunData:
     episode_rewards: np.ndarray
     eval_means_gpi: np.ndarray | None = None
     acting: str = "policy"
+    config: Mapping[str, Any] | None = None
 
     @property
     def label(self) -> str:
@@ -131,7 +141,9 @@ def load_run(folder: str | os.PathLike[str]) -> RunData:
         except (OSError, KeyError, ValueError) as err:
             raise ConfigError(f"{evaluations} is corrupt: {err}") from err
     lengths, rewards = read_monitor(path)
-    return RunData(args, steps, means, tasks, lengths, rewards, gpi_means)
+    config_file = args_file.parent / CONFIG_FILE
+    config = read_yaml_mapping(config_file) if config_file.is_file() else None
+    return RunData(args, steps, means, tasks, lengths, rewards, gpi_means, config=config)
 
 
 def _tasks_of_steps(steps: np.ndarray, args: RunArgs) -> np.ndarray:

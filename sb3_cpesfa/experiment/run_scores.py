@@ -30,9 +30,17 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from sb3_cpesfa.experiment.algos import get_algo
+from sb3_cpesfa.experiment.config import EVALUATION_SETTINGS
 from sb3_cpesfa.experiment.env_specs import env_name, normalised_score, resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
-from sb3_cpesfa.experiment.folders import final_model_path, find_run_folders, read_yaml_mapping
+from sb3_cpesfa.experiment.folders import (
+    final_model_path,
+    find_run_folders,
+    flow_text,
+    plain_config,
+    read_yaml_mapping,
+)
 from sb3_cpesfa.experiment.run_data import BenchmarkRecord, RunData, load_run
 from sb3_cpesfa.experiment.scores import (
     Statistic,
@@ -368,27 +376,67 @@ def _schedule_slug(task_ids: Sequence[int | None], steps_per_task: int) -> str:
     return f"tasks-{ids}_{steps_per_task}-steps"
 
 
+def _settings(data: RunData) -> dict[str, Any] | None:
+    """A run's hyperparameters as it trained with them: its ``config.yml`` less the evaluation
+    settings, a key it leaves out counting as the algorithm's constructor default (``None``: a run
+    without a ``config.yml``)."""
+    if data.config is None:
+        return None
+    try:
+        defaults = plain_config(get_algo(data.args.algo).constructor_defaults())
+    except ConfigError:  # not one of the package's algorithms
+        defaults = {}
+    setting = {**defaults, **data.config}
+    return {key: value for key, value in setting.items() if key not in EVALUATION_SETTINGS}
+
+
+def _setting_labels(runs: Sequence[RunScores]) -> list[str]:
+    """
+    The row labels of one algorithm's runs in one group: the algorithm's name where they trained alike,
+    else ``algo [key:value ...]`` with the keys whose values differ among them, from their
+    ``config.yml`` (so that runs made before and after a default changed are told apart, and runs
+    whose ``-params`` only repeat a value are not), or from their ``-params`` where a run has none.
+    """
+    settings = [_settings(run.data) for run in runs]
+    known = [s for s in settings if s is not None]
+    if len(known) < len(settings):
+        with_overrides = len({run.data.args.hyperparams for run in runs}) > 1
+        return [run.data.label_for(with_overrides=with_overrides) for run in runs]
+    keys = list(dict.fromkeys(key for s in known for key in s))
+    differ = [key for key in keys if len({flow_text(s.get(key)) for s in known}) > 1]
+    labels = []
+    for run, setting in zip(runs, known, strict=True):
+        label = run.data.label
+        if differ:
+            name = " ".join(f"{key}:{flow_text(setting.get(key))}" for key in differ)
+            label = label.replace(run.data.args.algo, f"{run.data.args.algo} [{name}]", 1)
+        labels.append(label)
+    return labels
+
+
 def group_runs(runs: Sequence[RunScores]) -> list[GroupResult]:
     """
     Group runs by env and task schedule (weights and steps per task), then by algorithm. Where runs of
-    one algorithm in a group were trained with different ``-params`` overrides, each set of overrides
-    is a row of its own, labelled ``algo [key:value ...]``.
+    one algorithm in a group trained with different hyperparameters (their ``config.yml``), each
+    setting is a row of its own, labelled ``algo [key:value ...]`` by the keys that differ.
 
     :param runs: Scored runs.
     :return: One group per env and schedule, in the order first seen; algorithms in the order first seen.
     """
-    overrides: dict[tuple[Any, ...], set[tuple[str, ...]]] = {}
+    runs_of_algo: dict[tuple[Any, ...], list[RunScores]] = {}
     for run in runs:
         args = run.data.args
-        overrides.setdefault((args.env_id, args.task_weights, args.steps_per_task, args.algo), set()).add(
-            args.hyperparams
+        runs_of_algo.setdefault((args.env_id, args.task_weights, args.steps_per_task, args.algo), []).append(
+            run
         )
+    labels: dict[int, str] = {}
+    for algo_runs in runs_of_algo.values():
+        labels.update(zip(map(id, algo_runs), _setting_labels(algo_runs), strict=True))
     groups: dict[tuple[Any, ...], dict[str, list[RunScores]]] = {}
     for run in runs:
         args = run.data.args
         key = (args.env_id, args.task_weights, args.steps_per_task)
-        label = run.data.label_for(with_overrides=len(overrides[(*key, args.algo)]) > 1)
-        groups.setdefault(key, {}).setdefault(label, []).append(run)
+        groups.setdefault(key, {}).setdefault(labels[id(run)], []).append(run)
     per_env: dict[str, int] = {}
     for env_id, _, _ in groups:
         per_env[env_id] = per_env.get(env_id, 0) + 1
