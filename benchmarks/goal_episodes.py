@@ -87,9 +87,10 @@ def main() -> None:
     args = parser.parse_args()
     results = {}
     for folder in args.runs:
+        run_args = load_run(folder).args
         rows = goal_episodes(folder)
-        results[str(folder)] = rows
-        print(folder)
+        results[str(folder)] = {"algo": run_args.algo, "seed": run_args.seed, "tasks": rows}
+        print(f"{folder}: {run_args.algo}, seed {run_args.seed}")
         for row in rows:
             coef = "—" if row["ent_coef"] is None else f"{row['ent_coef']:.4f}"
             reached = f"{row['reached']} of {row['episodes']} episodes reached the goal"
