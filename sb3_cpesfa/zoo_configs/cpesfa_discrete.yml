@@ -4,7 +4,9 @@
 # CPeSFA network MLP([256, 256]) (net_arch.qf), repr_dim and the OPR encoder MLP([32, 32]).
 # target_entropy_ratio is not in the paper: 0.98 (Christodoulou 2019) on Reacher; 0.3 on Grid World,
 # where the 0.98 default reached a return of 1 (of 14) in 30k steps of task 1 while 0.3 reached 12 by
-# 6k steps (one seed, measured while writing the algorithm).
+# 6k steps (one seed, measured while writing the algorithm). Over 5 seeds of task 1 (10k steps) 0.3 reached
+# the goal in 2 and 0.7 in 4 (docs/benchmarks.md, "Grid World at 10000 steps per task"); 0.3 stays until a
+# 9-task run at 0.7 is measured: pass -params target_entropy_ratio:0.7 to try it.
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo cpesfa_discrete`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
 # The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
