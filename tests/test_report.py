@@ -187,13 +187,15 @@ def test_runs_with_other_overrides_are_their_own_rows() -> None:
 
 def test_rows_follow_the_settings_a_run_trained_with_not_how_they_were_spelt() -> None:
     """With config.yml known: a run made before a default changed is its own row even without
-    -params, a run whose -params repeat its algorithm's value is not, and evaluation settings do not
-    split a row."""
+    -params, a run whose -params repeat its algorithm's value is not, and neither evaluation settings
+    nor how the schedule is stated (rl-zoo3's n_timesteps) split a row."""
     plain = _run([1, 2, 4, 5, 6, 8], [2, 4, 1, 3], seed=0)
     before = replace(plain, config={"target_entropy": "auto", "gamma": 0.99, "eval_freq": 10})
     after = replace(plain, config={"target_entropy": 0, "gamma": 0.99, "eval_freq": 50})
     spelt = replace(
-        before, args=replace(plain.args, hyperparams=("target_entropy:auto",)), config={"gamma": 0.99}
+        before,
+        args=replace(plain.args, hyperparams=("target_entropy:auto",)),
+        config={"gamma": 0.99, "n_timesteps": 200},
     )
     (group,) = group_runs([score_run(run, [10.0, 5.0]) for run in (before, after, spelt)])
     assert [(a.algo, len(a.runs)) for a in group.algos] == [

@@ -376,10 +376,16 @@ def _schedule_slug(task_ids: Sequence[int | None], steps_per_task: int) -> str:
     return f"tasks-{ids}_{steps_per_task}-steps"
 
 
+#: ``config.yml`` keys that do not tell apart how two runs of a group trained: the evaluation
+#: settings, and the schedule (the group's key), which an rl-zoo3 run states as ``n_timesteps`` and
+#: its ``callback`` where a ``cpesfa train`` run states ``steps_per_task``.
+_NOT_TRAINING_SETTINGS = frozenset({*EVALUATION_SETTINGS, "steps_per_task", "n_timesteps", "callback"})
+
+
 def _settings(data: RunData) -> dict[str, Any] | None:
-    """A run's hyperparameters as it trained with them: its ``config.yml`` less the evaluation
-    settings, a key it leaves out counting as the algorithm's constructor default (``None``: a run
-    without a ``config.yml``)."""
+    """A run's hyperparameters as it trained with them: its ``config.yml`` less the keys of
+    :data:`_NOT_TRAINING_SETTINGS`, a key it leaves out counting as the algorithm's constructor default
+    (``None``: a run without a ``config.yml``)."""
     if data.config is None:
         return None
     try:
@@ -387,7 +393,7 @@ def _settings(data: RunData) -> dict[str, Any] | None:
     except ConfigError:  # not one of the package's algorithms
         defaults = {}
     setting = {**defaults, **data.config}
-    return {key: value for key, value in setting.items() if key not in EVALUATION_SETTINGS}
+    return {key: value for key, value in setting.items() if key not in _NOT_TRAINING_SETTINGS}
 
 
 def _setting_labels(runs: Sequence[RunScores]) -> list[str]:
