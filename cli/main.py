@@ -744,11 +744,12 @@ def report(
     """Benchmark report of finished runs: end score, jumpstart and cumulative average per algorithm."""
     from rich.markup import escape
 
+    from sb3_cpesfa.experiment.algos import algo_defaults
     from sb3_cpesfa.experiment.report import format_statistic, write_report
     from sb3_cpesfa.experiment.scores import CONFIDENCE
 
     with _user_errors():
-        result = write_report(runs, output, throughput)
+        result = write_report(runs, output, throughput, defaults_of=algo_defaults)
     for skipped in result.skipped:
         typer.echo(f"Warning: skipped {skipped}", err=True)
     console = _console()

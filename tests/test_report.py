@@ -15,6 +15,7 @@ from sb3_cpesfa_cli.main import app
 from typer.testing import CliRunner, Result
 
 from sb3_cpesfa.experiment import figures
+from sb3_cpesfa.experiment.algos import algo_defaults
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import RunArgs
 from sb3_cpesfa.experiment.report import JUMPSTART_FALLBACK_NOTE, METRICS_HEADER, format_statistic
@@ -197,12 +198,12 @@ def test_rows_follow_the_settings_a_run_trained_with_not_how_they_were_spelt() -
         args=replace(plain.args, hyperparams=("target_entropy:auto",)),
         config={"gamma": 0.99, "n_timesteps": 200},
     )
-    (group,) = group_runs([score_run(run, [10.0, 5.0]) for run in (before, after, spelt)])
+    (group,) = group_runs([score_run(run, [10.0, 5.0]) for run in (before, after, spelt)], algo_defaults)
     assert [(a.algo, len(a.runs)) for a in group.algos] == [
         ("sac [target_entropy:auto]", 2),  # SB3's SAC's own default is "auto": spelt out or left out
         ("sac [target_entropy:0]", 1),
     ]
-    (same,) = group_runs([score_run(run, [10.0, 5.0]) for run in (before, spelt)])
+    (same,) = group_runs([score_run(run, [10.0, 5.0]) for run in (before, spelt)], algo_defaults)
     assert [(a.algo, len(a.runs)) for a in same.algos] == [("sac", 2)]
 
 

@@ -322,3 +322,14 @@ register_algo(
         summary="PeSFA: value-based ψ(s, a, χπ) with a surface policy representation",
     )
 )
+
+
+def algo_defaults(name: str) -> dict[str, Any]:
+    """
+    :param name: An algorithm's name (an unknown name has none).
+    :return: Its constructor defaults (:meth:`AlgoSpec.constructor_defaults`), empty for an unknown name.
+    """
+    try:
+        return get_algo(name).constructor_defaults()
+    except ConfigError:
+        return {}

@@ -25,6 +25,7 @@ from sb3_cpesfa.experiment.locks import is_locked
 from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
+    DefaultsOf,
     GroupResult,
     SkippedRun,
     group_runs,
@@ -288,6 +289,7 @@ def write_report(
     paths: Iterable[str | os.PathLike[str]],
     output: str | os.PathLike[str] = DEFAULT_OUTPUT,
     throughput: str | os.PathLike[str] | None = None,
+    defaults_of: DefaultsOf | None = None,
 ) -> Report:
     """
     Write the benchmark report of finished runs into a folder: ``report.md``, ``summary.json``,
@@ -298,6 +300,8 @@ def write_report(
     :param paths: Run folders, or folders holding them (``logs/``, ``logs/<algo>``).
     :param output: The folder (created if missing).
     :param throughput: A JSON file of ``benchmarks/throughput.py`` (``None``: no throughput section).
+    :param defaults_of: The constructor defaults of an algorithm by name (:func:`group_runs`; the CLI
+        gives ``AlgoSpec.constructor_defaults``).
     :return: What was written.
     :raises ConfigError: for missing or corrupt inputs, no finished run, or a bad output folder.
     """
@@ -306,7 +310,7 @@ def write_report(
     check_output(out, "output", folder=True)
     measured = None if throughput is None else load_throughput(throughput)
     runs, skipped = load_finished_runs(paths)
-    groups = group_runs(runs)
+    groups = group_runs(runs, defaults_of)
     for record in load_benchmark_records(paths):
         for group in groups:
             if group.env_id == record.env_id and group.steps_per_task == record.steps_per_task:

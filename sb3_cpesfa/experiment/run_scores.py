@@ -22,7 +22,7 @@ from __future__ import annotations
 import importlib
 import math
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,7 +30,6 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.config import EVALUATION_SETTINGS
 from sb3_cpesfa.experiment.env_specs import env_name, normalised_score, resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
@@ -382,28 +381,30 @@ def _schedule_slug(task_ids: Sequence[int | None], steps_per_task: int) -> str:
 _NOT_TRAINING_SETTINGS = frozenset({*EVALUATION_SETTINGS, "steps_per_task", "n_timesteps", "callback"})
 
 
-def _settings(data: RunData) -> dict[str, Any] | None:
+#: An algorithm's constructor defaults by its name (``AlgoSpec.constructor_defaults``), given by the
+#: caller: this module does not import the algorithms.
+DefaultsOf = Callable[[str], Mapping[str, Any]]
+
+
+def _settings(data: RunData, defaults_of: DefaultsOf | None) -> dict[str, Any] | None:
     """A run's hyperparameters as it trained with them: its ``config.yml`` less the keys of
     :data:`_NOT_TRAINING_SETTINGS`, a key it leaves out counting as the algorithm's constructor default
-    (``None``: a run without a ``config.yml``)."""
+    where ``defaults_of`` gives them (``None``: a run without a ``config.yml``)."""
     if data.config is None:
         return None
-    try:
-        defaults = plain_config(get_algo(data.args.algo).constructor_defaults())
-    except ConfigError:  # not one of the package's algorithms
-        defaults = {}
+    defaults = {} if defaults_of is None else plain_config(defaults_of(data.args.algo))
     setting = {**defaults, **data.config}
     return {key: value for key, value in setting.items() if key not in _NOT_TRAINING_SETTINGS}
 
 
-def _setting_labels(runs: Sequence[RunScores]) -> list[str]:
+def _setting_labels(runs: Sequence[RunScores], defaults_of: DefaultsOf | None) -> list[str]:
     """
     The row labels of one algorithm's runs in one group: the algorithm's name where they trained alike,
     else ``algo [key:value ...]`` with the keys whose values differ among them, from their
     ``config.yml`` (so that runs made before and after a default changed are told apart, and runs
     whose ``-params`` only repeat a value are not), or from their ``-params`` where a run has none.
     """
-    settings = [_settings(run.data) for run in runs]
+    settings = [_settings(run.data, defaults_of) for run in runs]
     known = [s for s in settings if s is not None]
     if len(known) < len(settings):
         with_overrides = len({run.data.args.hyperparams for run in runs}) > 1
@@ -420,13 +421,15 @@ def _setting_labels(runs: Sequence[RunScores]) -> list[str]:
     return labels
 
 
-def group_runs(runs: Sequence[RunScores]) -> list[GroupResult]:
+def group_runs(runs: Sequence[RunScores], defaults_of: DefaultsOf | None = None) -> list[GroupResult]:
     """
     Group runs by env and task schedule (weights and steps per task), then by algorithm. Where runs of
     one algorithm in a group trained with different hyperparameters (their ``config.yml``), each
     setting is a row of its own, labelled ``algo [key:value ...]`` by the keys that differ.
 
     :param runs: Scored runs.
+    :param defaults_of: The constructor defaults of an algorithm by name, so that a key one run's
+        ``config.yml`` leaves out counts as its default (``None``: it counts as unset).
     :return: One group per env and schedule, in the order first seen; algorithms in the order first seen.
     """
     runs_of_algo: dict[tuple[Any, ...], list[RunScores]] = {}
@@ -437,7 +440,7 @@ def group_runs(runs: Sequence[RunScores]) -> list[GroupResult]:
         )
     labels: dict[int, str] = {}
     for algo_runs in runs_of_algo.values():
-        labels.update(zip(map(id, algo_runs), _setting_labels(algo_runs), strict=True))
+        labels.update(zip(map(id, algo_runs), _setting_labels(algo_runs, defaults_of), strict=True))
     groups: dict[tuple[Any, ...], dict[str, list[RunScores]]] = {}
     for run in runs:
         args = run.data.args
