@@ -4,8 +4,8 @@ For envs whose episodes end at a goal (Grid World, Point Maze) an episode shorte
 reached it. For each run folder and each task of its schedule: the number of training episodes that
 ended in the task (an episode counts for the task it ended in), how many of them were shorter than the
 time limit, and, for the SAC family, the entropy coefficient of the model saved at the task's end
-(``task_<k>_<EnvName>.zip``). A run whose policy became near-deterministic before it found the goal
-shows a small coefficient and no early episodes.
+(``task_<k>_<EnvName>.zip``): a run that never found the goal shows no early episodes, whatever its
+coefficient.
 
     python benchmarks/goal_episodes.py ../bench/zoo/grid-world/cpesfa_discrete/* --json out.json
 """
@@ -17,12 +17,12 @@ import json
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 import torch as th
 
 from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.env_specs import env_name
 from sb3_cpesfa.experiment.run_data import RunData, load_run
+from sb3_cpesfa.experiment.scores import episode_tasks
 
 
 def time_limit(env_id: str) -> int:
@@ -54,17 +54,16 @@ def entropy_coefficient(model_path: Path, algo: str) -> float | None:
     return None if coef is None else float(coef.item())
 
 
-def goal_episodes(folder: Path) -> list[dict[str, object]]:
+def goal_episodes(folder: Path, run: RunData) -> list[dict[str, object]]:
     """
     :param folder: A run folder.
+    :param run: Its data (:func:`~sb3_cpesfa.experiment.run_data.load_run`).
     :return: One row per task of its schedule: ``task`` (its id; a literal task: its position),
         ``episodes``, ``reached`` (episodes shorter than the time limit) and ``ent_coef``.
     """
-    run: RunData = load_run(folder)
     args = run.args
     limit = time_limit(args.env_id)
-    ends = np.cumsum(run.episode_lengths)
-    task_of_episode = np.clip((ends - 1) // args.steps_per_task, 0, len(args.task_weights) - 1)
+    task_of_episode = episode_tasks(run.episode_lengths, args.steps_per_task, len(args.task_weights))
     name = env_name(args.env_id)
     rows: list[dict[str, object]] = []
     for k, task_id in enumerate(args.task_ids):
@@ -87,8 +86,9 @@ def main() -> None:
     args = parser.parse_args()
     results = {}
     for folder in args.runs:
-        run_args = load_run(folder).args
-        rows = goal_episodes(folder)
+        run = load_run(folder)
+        run_args = run.args
+        rows = goal_episodes(folder, run)
         results[str(folder)] = {"algo": run_args.algo, "seed": run_args.seed, "tasks": rows}
         print(f"{folder}: {run_args.algo}, seed {run_args.seed}")
         for row in rows:

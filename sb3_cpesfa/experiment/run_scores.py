@@ -386,13 +386,12 @@ _NOT_TRAINING_SETTINGS = frozenset({*EVALUATION_SETTINGS, "steps_per_task", "n_t
 DefaultsOf = Callable[[str], Mapping[str, Any]]
 
 
-def _settings(data: RunData, defaults_of: DefaultsOf | None) -> dict[str, Any] | None:
+def _settings(data: RunData, defaults: Mapping[str, Any]) -> dict[str, Any] | None:
     """A run's hyperparameters as it trained with them: its ``config.yml`` less the keys of
-    :data:`_NOT_TRAINING_SETTINGS`, a key it leaves out counting as the algorithm's constructor default
-    where ``defaults_of`` gives them (``None``: a run without a ``config.yml``)."""
+    :data:`_NOT_TRAINING_SETTINGS`, a key it leaves out counting as its algorithm's constructor default
+    in ``defaults`` (``None``: a run without a ``config.yml``)."""
     if data.config is None:
         return None
-    defaults = {} if defaults_of is None else plain_config(defaults_of(data.args.algo))
     setting = {**defaults, **data.config}
     return {key: value for key, value in setting.items() if key not in _NOT_TRAINING_SETTINGS}
 
@@ -404,7 +403,8 @@ def _setting_labels(runs: Sequence[RunScores], defaults_of: DefaultsOf | None) -
     ``config.yml`` (so that runs made before and after a default changed are told apart, and runs
     whose ``-params`` only repeat a value are not), or from their ``-params`` where a run has none.
     """
-    settings = [_settings(run.data, defaults_of) for run in runs]
+    defaults = {} if defaults_of is None else plain_config(defaults_of(runs[0].data.args.algo))
+    settings = [_settings(run.data, defaults) for run in runs]
     known = [s for s in settings if s is not None]
     if len(known) < len(settings):
         with_overrides = len({run.data.args.hyperparams for run in runs}) > 1
