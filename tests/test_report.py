@@ -207,6 +207,22 @@ def test_rows_follow_the_settings_a_run_trained_with_not_how_they_were_spelt() -
     assert [(a.algo, len(a.runs)) for a in same.algos] == [("sac", 2)]
 
 
+def test_rows_compare_setting_values_not_their_yaml_spelling() -> None:
+    """0 and 0.0 are one value (as resuming and the benchmark's plan compare them), so they are one row;
+    a value that differs still splits it, and a bool is not the number 1."""
+    plain = _run([1, 2, 4, 5, 6, 8], [2, 4, 1, 3], seed=0)
+    integer = replace(plain, config={"target_entropy": 0, "net_arch": [64, 64], "use_sde": True})
+    real = replace(plain, config={"target_entropy": 0.0, "net_arch": [64.0, 64], "use_sde": True})
+    (group,) = group_runs([score_run(run, [10.0, 5.0]) for run in (integer, real)], algo_defaults)
+    assert [(a.algo, len(a.runs)) for a in group.algos] == [("sac", 2)]
+    other = replace(plain, config={"target_entropy": 0.5, "net_arch": [64, 64], "use_sde": 1})
+    (group,) = group_runs([score_run(run, [10.0, 5.0]) for run in (integer, other)], algo_defaults)
+    assert [a.algo for a in group.algos] == [
+        "sac [target_entropy:0 use_sde:true]",
+        "sac [target_entropy:0.5 use_sde:1]",
+    ]
+
+
 def test_both_cumulative_figures_draw_with_the_one_curve_function(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -396,6 +396,21 @@ def _settings(data: RunData, defaults: Mapping[str, Any]) -> dict[str, Any] | No
     return {key: value for key, value in setting.items() if key not in _NOT_TRAINING_SETTINGS}
 
 
+def _comparable(value: Any) -> Any:
+    """A ``config.yml`` value in a form that compares by value, not spelling: numbers as floats (``0`` and
+    ``0.0`` are one value, as resuming compares them), a bool kept apart from the numbers 0 and 1,
+    lists and mappings element by element."""
+    if isinstance(value, bool):
+        return ("bool", value)
+    if isinstance(value, int | float):
+        return float(value)
+    if isinstance(value, list | tuple):
+        return ("list", tuple(_comparable(item) for item in value))
+    if isinstance(value, dict):
+        return ("dict", tuple(sorted((str(k), _comparable(v)) for k, v in value.items())))
+    return value
+
+
 def _setting_labels(runs: Sequence[RunScores], defaults_of: DefaultsOf | None) -> list[str]:
     """
     The row labels of one algorithm's runs in one group: the algorithm's name where they trained alike,
@@ -410,7 +425,7 @@ def _setting_labels(runs: Sequence[RunScores], defaults_of: DefaultsOf | None) -
         with_overrides = len({run.data.args.hyperparams for run in runs}) > 1
         return [run.data.label_for(with_overrides=with_overrides) for run in runs]
     keys = list(dict.fromkeys(key for s in known for key in s))
-    differ = [key for key in keys if len({flow_text(s.get(key)) for s in known}) > 1]
+    differ = [key for key in keys if len({_comparable(s.get(key)) for s in known}) > 1]
     labels = []
     for run, setting in zip(runs, known, strict=True):
         label = run.data.label
