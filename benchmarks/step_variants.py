@@ -7,10 +7,10 @@ The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one threa
 
 * ``sac`` and ``cpesfa_sac``: as shipped (float32 products through PyTorch's default, MKL's sgemm);
 * ``… + oneDNN GEMM``: the same with ``torch.backends.mkldnn.matmul.fp32_precision = "bf16"`` set
-  for the variant's turns only. It sends float32 products to oneDNN, which may then compute them in
-  bfloat16; it does so only on CPUs with AMX, elsewhere it runs its float32 kernel (run with
-  ``ONEDNN_VERBOSE=1`` to see which: ``brg_matmul:avx512_core`` is float32). The script prints
-  whether this CPU has AMX and how far one product of each kind is from float64;
+  for the variant's turns only. It sends float32 products to oneDNN and allows it to compute them in
+  bfloat16; whether it does depends on the CPU (``ONEDNN_VERBOSE=1`` names the kernel:
+  ``brg_matmul:avx512_core`` with float32 tensors is its float32 kernel). The script prints whether
+  this CPU has AMX and how far one product is from float64 with each GEMM, which tells the two apart;
 * ``cpesfa_sac + compiled modules``: ``torch.compile`` (default mode) of the critic's, the target
   critic's and the actor's ``action_log_prob`` forward passes;
 * ``cpesfa_sac + compiled step``: ``torch.compile`` of the whole ``_gradient_step`` (graph breaks at
