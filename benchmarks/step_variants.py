@@ -17,7 +17,9 @@ The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one threa
   the optimizers' steps, ``.item()`` and the backward passes).
 
 Compilation happens in the warm-up (untimed; its seconds are printed). Before the timing, one
-128x256 by 256x256 product, the size of the critic's hidden layer, is timed alone with each GEMM.
+128x256 by 256x256 product, the size of the critic's hidden layer, is timed alone with each GEMM, and
+with JAX's (jitted, one XLA thread) when JAX is installed (the ``sbx`` extra); ``--products-only``
+stops there.
 
     python benchmarks/step_variants.py --blocks 300 --block 5
 """
@@ -25,6 +27,8 @@ Compilation happens in the warm-up (untimed; its seconds are printed). Before th
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -67,6 +71,31 @@ def product_time(precision: str, n: int = 400) -> tuple[float, float]:
         return (time.perf_counter() - start) / n * 1e6, error
     finally:
         set_gemm(DEFAULT)
+
+
+def jax_product_time(n: int = 1000) -> float | None:
+    """
+    The same product jitted in JAX on one XLA thread (SBX's GEMM), or ``None`` without JAX.
+
+    :param n: Repetitions.
+    :return: Microseconds per product.
+    """
+    if importlib.util.find_spec("jax") is None:
+        return None
+    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    import jax
+    import numpy as np
+
+    generator = np.random.default_rng(0)
+    x = jax.numpy.asarray(generator.standard_normal((128, 256), dtype=np.float32))
+    w = jax.numpy.asarray(generator.standard_normal((256, 256), dtype=np.float32) / 16)
+    product = jax.jit(lambda a, b: a @ b)
+    product(x, w).block_until_ready()  # compiles
+    start = time.perf_counter()
+    for _ in range(n):
+        y = product(x, w)
+    y.block_until_ready()
+    return (time.perf_counter() - start) / n * 1e6
 
 
 class Variant:
@@ -124,6 +153,7 @@ def main() -> None:
     parser.add_argument(
         "--variants", default=",".join(VARIANTS), help="comma-separated variants to time (default: all)"
     )
+    parser.add_argument("--products-only", action="store_true", help="time the products alone, no steps")
     args = parser.parse_args()
     if args.blocks < 1 or args.block < 1:
         parser.error("--blocks and --block must be positive")
@@ -137,6 +167,11 @@ def main() -> None:
     for name, precision in (("MKL (default)", DEFAULT), ("oneDNN", ONEDNN)):
         micros, error = product_time(precision)
         print(f"one 128x256 @ 256x256 product, {name}: {micros:.1f} us, relative error {error:.1e}")
+    jax_micros = jax_product_time()
+    if jax_micros is not None:
+        print(f"one 128x256 @ 256x256 product, JAX (jit, one XLA thread): {jax_micros:.1f} us")
+    if args.products_only:
+        return
     variants = {name: VARIANTS[name]() for name in names}
     for name, variant in variants.items():
         seconds = variant.warm_up()
