@@ -647,7 +647,12 @@ def benchmark(
         bar = progress.add_task("runs", total=len(plan.jobs))
 
         def report(result: JobResult) -> None:
-            wall = "" if result.wall_time_s is None else f" in {result.wall_time_s:.0f} s"
+            if result.outcome == "skipped":  # its wall time is that of the command that trained it
+                wall = " (finished before" + (
+                    ")" if result.wall_time_s is None else f", trained in {result.wall_time_s:.0f} s)"
+                )
+            else:
+                wall = "" if result.wall_time_s is None else f" in {result.wall_time_s:.0f} s"
             progress.console.print(
                 f"{result.algo} seed {result.seed}: {result.outcome}{wall}", highlight=False
             )

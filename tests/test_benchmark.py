@@ -83,6 +83,7 @@ def test_a_rerun_skips_finished_runs(benchmark_folder: Path) -> None:
     result = invoke("benchmark", *TINY, "-f", benchmark_folder)
     assert result.exit_code == 0, result.output
     assert result.stdout.count("skipped") == 4
+    assert result.stderr.count("skipped (finished before, trained in ") == 4  # not "skipped in N s"
     assert {p: p.stat().st_mtime_ns for p in before} == before
     summary = json.loads((benchmark_folder / SUMMARY_FILE).read_text())
     assert [job["outcome"] for job in summary["jobs"]] == ["finished"] * 4  # the command that ran them
