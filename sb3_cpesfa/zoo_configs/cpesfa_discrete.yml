@@ -5,9 +5,10 @@
 # target_entropy_ratio is not in the paper: 0.98 (Christodoulou 2019) on Reacher; 0.7 on Grid World.
 # There the 0.98 default reached a return of 1 (of 14) in 30k steps of task 1 while 0.3 reached 12 by 6k
 # steps (one seed, measured while writing the algorithm), so 0.3 shipped first; over 5 seeds of task 1
-# (10k steps) 0.3 reached the goal in 2 and 0.7 in 4, and over tasks 1-9 (10k steps each, seeds 0-2)
-# 0.7 found the goal in every run by task 2 (end score 0.779 [0.723, 0.810]) where 0.3 never found it
-# in one run of three (0.588 [0.196, 0.796]) (docs/benchmarks.md, "Grid World at 10000 steps per task").
+# (10k steps) 0.3 reached the goal in 2 and 0.7 in 4, and over tasks 1-9 (10k steps each) 0.7 found the
+# goal in every run by task 2 (seeds 0-4, end score 0.790 [0.756, 0.809]; seeds 0-2 0.779) where 0.3
+# never found it in one run of three (seeds 0-2, 0.588 [0.196, 0.796]) (docs/benchmarks.md, "Grid
+# World at 10000 steps per task").
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo cpesfa_discrete`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
 # The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
