@@ -24,13 +24,19 @@ Prints a markdown table (docs/benchmarks.md, "Cost model").
 from __future__ import annotations
 
 import importlib.util
-import os
 from collections.abc import Callable
 from typing import Any
 
 import torch as th
 from stable_baselines3.sac.policies import SACPolicy
-from throughput import SBX, interleaved_seconds, make, parse_variant_timing, variant_timing_parser
+from throughput import (
+    SBX,
+    interleaved_seconds,
+    make,
+    parse_variant_timing,
+    use_one_xla_thread,
+    variant_timing_parser,
+)
 
 
 def sb3_mode_switch(model: Any) -> Any:
@@ -66,7 +72,7 @@ def main() -> None:
     th.set_num_threads(1)
     variants = dict(VARIANTS)
     if importlib.util.find_spec("sbx") is not None:
-        os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+        use_one_xla_thread()
         variants["sbx_sac"] = lambda: make(SBX, 0)
     models = {name: build() for name, build in variants.items()}
     for model in models.values():

@@ -28,13 +28,13 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import torch as th
-from throughput import interleaved_seconds, make
+from throughput import interleaved_seconds, make, use_one_xla_thread
 
 #: The setting that routes float32 products to oneDNN.
 ONEDNN = "bf16"
@@ -42,9 +42,15 @@ ONEDNN = "bf16"
 DEFAULT = "ieee"
 
 
-def set_gemm(precision: str) -> None:
-    """Set ``torch.backends.mkldnn.matmul.fp32_precision`` (not in torch's type stubs)."""
+@contextmanager
+def gemm(precision: str) -> Iterator[None]:
+    """``torch.backends.mkldnn.matmul.fp32_precision`` (not in torch's type stubs) set to ``precision``
+    inside, PyTorch's default after."""
     th.backends.mkldnn.matmul.fp32_precision = precision  # type: ignore[attr-defined]
+    try:
+        yield
+    finally:
+        th.backends.mkldnn.matmul.fp32_precision = DEFAULT  # type: ignore[attr-defined]
 
 
 def product_time(precision: str, n: int = 400) -> tuple[float, float]:
@@ -60,8 +66,7 @@ def product_time(precision: str, n: int = 400) -> tuple[float, float]:
     x = th.randn(128, 256, generator=generator)
     w = th.randn(256, 256, generator=generator) / 16
     exact = x.double() @ w.double()
-    set_gemm(precision)
-    try:
+    with gemm(precision):
         error = ((x @ w).double() - exact).abs().max().item() / exact.abs().max().item()
         for _ in range(20):
             x @ w
@@ -69,8 +74,6 @@ def product_time(precision: str, n: int = 400) -> tuple[float, float]:
         for _ in range(n):
             x @ w
         return (time.perf_counter() - start) / n * 1e6, error
-    finally:
-        set_gemm(DEFAULT)
 
 
 def jax_product_time(n: int = 1000) -> float | None:
@@ -82,7 +85,7 @@ def jax_product_time(n: int = 1000) -> float | None:
     """
     if importlib.util.find_spec("jax") is None:
         return None
-    os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+    use_one_xla_thread()
     import jax
     import numpy as np
 
@@ -127,11 +130,8 @@ class Variant:
 
     def train(self, n: int) -> None:
         """``n`` gradient steps under this variant's GEMM setting."""
-        set_gemm(self.precision)
-        try:
+        with gemm(self.precision):
             self.model.train(n, batch_size=self.model.batch_size)
-        finally:
-            set_gemm(DEFAULT)
 
 
 VARIANTS: dict[str, Callable[[], Variant]] = {

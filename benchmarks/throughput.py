@@ -43,6 +43,15 @@ SIZES = {"net_arch": {"pi": [64, 64], "qf": [256, 256]}}
 COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.95, "learning_starts": 200}
 #: SBX's SAC, measured when ``sbx-rl`` is installed (``pip install -e ".[sbx]"``).
 SBX = "sbx_sac"
+#: XLA's flags for one CPU thread (its CPU backend otherwise uses every core).
+ONE_XLA_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+def use_one_xla_thread() -> None:
+    """Add :data:`ONE_XLA_THREAD` to ``XLA_FLAGS``; call it before JAX starts its CPU backend."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if ONE_XLA_THREAD not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {ONE_XLA_THREAD}".strip()
 
 
 def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -> Any:
@@ -156,11 +165,8 @@ def main() -> None:
     th.set_num_threads(args.threads)
     algos = ["sac", "cpesfa_sac"]
     if not args.no_sbx and importlib.util.find_spec("sbx") is not None:
-        if args.threads == 1:  # before JAX starts: its CPU backend otherwise uses every core
-            os.environ["XLA_FLAGS"] = (
-                os.environ.get("XLA_FLAGS", "")
-                + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-            ).strip()
+        if args.threads == 1:
+            use_one_xla_thread()
         algos.append(SBX)
     sac_kwargs = {"fused": True} if args.fused_adam else None
     results: dict[str, list[float]] = {algo: [] for algo in algos}
