@@ -1,4 +1,4 @@
-"""Two ways to a faster gradient step that were tried and not adopted: another GEMM, torch.compile.
+"""Ways to a faster gradient step: another GEMM (process-wide, or the opt-in onednn_products), torch.compile.
 
 The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one thread), each filled with
 ``learning_starts`` plus 400 env steps, then ``model.train(--block)`` on each variant in turn,
@@ -11,6 +11,9 @@ The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one threa
   bfloat16; whether it does depends on the CPU (``ONEDNN_VERBOSE=1`` names the kernel:
   ``brg_matmul:avx512_core`` with float32 tensors is its float32 kernel). The script prints whether
   this CPU has AMX and how far one product is from float64 with each GEMM, which tells the two apart;
+* ``cpesfa_sac + onednn_products``: the package's opt-in, the critic's products of both sides at least
+  128 through oneDNN's float32 kernel (``torch.ops.mkldnn._linear_pointwise``) and every other
+  product as shipped; unlike the process-wide setting above it never allows bfloat16;
 * ``cpesfa_sac + compiled modules``: ``torch.compile`` (default mode) of the critic's, the target
   critic's and the actor's ``action_log_prob`` forward passes;
 * ``cpesfa_sac + compiled step``: ``torch.compile`` of the whole ``_gradient_step`` (graph breaks at
@@ -34,6 +37,7 @@ from contextlib import contextmanager
 from typing import Any
 
 import torch as th
+from throughput import ONEDNN as ONEDNN_PRODUCTS
 from throughput import interleaved_seconds, make, use_one_xla_thread
 
 #: The setting that routes float32 products to oneDNN.
@@ -139,6 +143,7 @@ VARIANTS: dict[str, Callable[[], Variant]] = {
     "sac + oneDNN GEMM": lambda: Variant(make("sac", 0, optimizer_kwargs={}), ONEDNN),
     "cpesfa_sac": lambda: Variant(make("cpesfa_sac", 0)),
     "cpesfa_sac + oneDNN GEMM": lambda: Variant(make("cpesfa_sac", 0), ONEDNN),
+    "cpesfa_sac + onednn_products": lambda: Variant(make(ONEDNN_PRODUCTS, 0)),
     "cpesfa_sac + compiled modules": lambda: Variant(make("cpesfa_sac", 0), compile_parts="modules"),
     "cpesfa_sac + compiled step": lambda: Variant(make("cpesfa_sac", 0), compile_parts="step"),
 }

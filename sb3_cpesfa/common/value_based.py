@@ -15,6 +15,7 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch import nn
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.onednn import check_onednn_products
 from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin
 from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
 from sb3_cpesfa.common.utils import check_flag
@@ -38,6 +39,8 @@ class TaskQNetwork(BasePolicy):
     :param net_arch: Hidden sizes of the ψ network.
     :param activation_fn: Activation of the hidden layers.
     :param normalize_images: Whether to divide images by 255.
+    :param onednn_products: Compute the hidden-to-hidden products on the CPU with oneDNN's float32
+        kernel (see :mod:`sb3_cpesfa.common.onednn`; off by default: it changes float rounding).
     """
 
     action_space: spaces.Discrete
@@ -53,6 +56,7 @@ class TaskQNetwork(BasePolicy):
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
+        onednn_products: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -60,6 +64,7 @@ class TaskQNetwork(BasePolicy):
             features_extractor=features_extractor,
             normalize_images=normalize_images,
         )
+        self.onednn_products = check_onednn_products(onednn_products)
         self.features_dim = features_dim
         self.feature_dim = feature_dim
         self.net_arch = list(DEFAULT_PSI_ARCH if net_arch is None else net_arch)
@@ -98,6 +103,7 @@ class TaskQNetwork(BasePolicy):
             feature_dim=self.feature_dim,
             activation_fn=self.activation_fn,
             features_extractor=self.features_extractor,
+            onednn_products=self.onednn_products,
         )
         return data
 
@@ -112,6 +118,8 @@ class SFValuePolicy(DQNPolicy):
     :param lr_schedule: Learning-rate schedule.
     :param feature_dim: Number d of successor features.
     :param net_arch: Hidden sizes of the ψ network (default: paper Tables 3-4, [256, 256]).
+    :param onednn_products: Compute the network's hidden-to-hidden products on the CPU with oneDNN's float32
+        kernel (see :mod:`sb3_cpesfa.common.onednn`; off by default: it changes float rounding).
     :param kwargs: Passed to :class:`~stable_baselines3.dqn.policies.DQNPolicy`; ``optimizer_kwargs``
         gets ``fused=True`` unless it chooses an implementation (see
         :func:`~sb3_cpesfa.common.speed.fast_optimizer_kwargs`).
@@ -128,9 +136,11 @@ class SFValuePolicy(DQNPolicy):
         lr_schedule: Schedule,
         feature_dim: int,
         net_arch: list[int] | None = None,
+        onednn_products: bool = False,
         **kwargs: Any,
     ) -> None:
         self.feature_dim = feature_dim
+        self.onednn_products = check_onednn_products(onednn_products)
         optimizer_class = kwargs.get("optimizer_class", th.optim.Adam)
         kwargs["optimizer_kwargs"] = fast_optimizer_kwargs(optimizer_class, kwargs.get("optimizer_kwargs"))
         super().__init__(
@@ -153,7 +163,7 @@ class SFValuePolicy(DQNPolicy):
 
     def _network_kwargs(self) -> dict[str, Any]:
         """Constructor arguments of the network beyond DQN's."""
-        return {"feature_dim": self.feature_dim}
+        return {"feature_dim": self.feature_dim, "onednn_products": self.onednn_products}
 
     def make_q_net(self) -> TaskQNetwork:  # type: ignore[override]
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)

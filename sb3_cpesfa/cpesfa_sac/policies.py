@@ -16,6 +16,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from sb3_cpesfa.common.encoders import OPREncoder, linear_layers
+from sb3_cpesfa.common.onednn import check_onednn_products, mlp
 from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
 
 #: Paper Table 2: actor MLP([64, 64]), CPeSFA network MLP([256, 256]).
@@ -43,6 +44,8 @@ class SFCritic(BaseModel):
     :param normalize_images: Whether to divide images by 255.
     :param n_critics: Number of ψ heads (clipped double Q).
     :param share_features_extractor: Whether the extractor is shared with the actor.
+    :param onednn_products: Compute the heads' hidden-to-hidden products on the CPU with oneDNN's
+        float32 kernel (see :mod:`sb3_cpesfa.common.onednn`; off by default: it changes float rounding).
     """
 
     features_extractor: BaseFeaturesExtractor
@@ -60,6 +63,7 @@ class SFCritic(BaseModel):
         normalize_images: bool = True,
         n_critics: int = 2,
         share_features_extractor: bool = True,
+        onednn_products: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -67,6 +71,7 @@ class SFCritic(BaseModel):
             features_extractor=features_extractor,
             normalize_images=normalize_images,
         )
+        self.onednn_products = check_onednn_products(onednn_products)
         self.feature_dim = feature_dim
         self.encoder = encoder
         self.n_critics = n_critics
@@ -156,9 +161,7 @@ class SFCritic(BaseModel):
                     bias = th.addmm(first.bias, chi, chi_layer.weight.t())
                     h = F.linear(x, first.weight)
                     h = (h if h.dim() == 3 else h.unsqueeze(0)) + bias.unsqueeze(1)
-            for layer in rest:
-                h = layer(h)
-            outputs.append(h)
+            outputs.append(mlp(rest, h, self.onednn_products))
         return th.stack(outputs, dim=-2)
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor, chi: th.Tensor | None) -> th.Tensor:
@@ -189,6 +192,9 @@ class CPeSFAPolicy(SACPolicy):
     :param repr_dim: Size of χπ (paper Table 2: Reacher 16, Point Maze 32, Grid World 48);
         0 removes the policy representation (the ``sf_sac`` ablation).
     :param encoder_arch: Hidden sizes of each actor layer's OPR encoder (default: paper Table 2).
+    :param onednn_products: Compute the critic's hidden-to-hidden products on the CPU with oneDNN's
+        float32 kernel: faster where PyTorch's default CPU GEMM is slow for these sizes, the same
+        arithmetic in another summation order (off by default; see :mod:`sb3_cpesfa.common.onednn`).
     :param kwargs: Passed to :class:`~stable_baselines3.sac.policies.SACPolicy` (``n_critics``,
         ``activation_fn``, ``share_features_extractor``, ...). ``optimizer_kwargs`` gets
         ``fused=True`` unless it chooses an implementation (see
@@ -209,8 +215,10 @@ class CPeSFAPolicy(SACPolicy):
         net_arch: list[int] | dict[str, list[int]] | None = None,
         repr_dim: int = 16,
         encoder_arch: list[int] | None = None,
+        onednn_products: bool = False,
         **kwargs: Any,
     ) -> None:
+        self.onednn_products = check_onednn_products(onednn_products)
         if not isinstance(repr_dim, int) or repr_dim < 0:
             raise ValueError(f"repr_dim must be an int >= 0 (0: no policy representation), got {repr_dim!r}.")
         self.feature_dim = feature_dim
@@ -246,7 +254,12 @@ class CPeSFAPolicy(SACPolicy):
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> SFCritic:  # type: ignore[override]
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
-        critic = self.critic_class(**critic_kwargs, feature_dim=self.feature_dim, encoder=self.make_encoder())
+        critic = self.critic_class(
+            **critic_kwargs,
+            feature_dim=self.feature_dim,
+            encoder=self.make_encoder(),
+            onednn_products=self.onednn_products,
+        )
         return critic.to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -255,6 +268,7 @@ class CPeSFAPolicy(SACPolicy):
             feature_dim=self.feature_dim,
             repr_dim=self.repr_dim,
             encoder_arch=self.encoder_arch,
+            onednn_products=self.onednn_products,
             share_features_extractor=self.share_features_extractor,
         )
         return data

@@ -11,6 +11,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_cpesfa.common.onednn import mlp
 from sb3_cpesfa.common.value_based import SFValuePolicy, TaskQNetwork
 
 #: Paper Table 3: SPR encoder MLP([64, 64]) and decoder MLP([128, 128]).
@@ -43,6 +44,7 @@ class PeSFANetwork(TaskQNetwork):
     :param decoder_arch: Hidden sizes of the SPR decoder.
     :param activation_fn: Activation of the hidden layers.
     :param normalize_images: Whether to divide images by 255.
+    :param onednn_products: Hidden-to-hidden products through oneDNN (see :class:`TaskQNetwork`).
     """
 
     chi: th.Tensor
@@ -60,6 +62,7 @@ class PeSFANetwork(TaskQNetwork):
         decoder_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
+        onednn_products: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -70,6 +73,7 @@ class PeSFANetwork(TaskQNetwork):
             net_arch,
             activation_fn,
             normalize_images,
+            onednn_products=onednn_products,
         )
         if not isinstance(repr_dim, int) or repr_dim < 1:
             raise ValueError(f"repr_dim must be a positive int, got {repr_dim!r}.")
@@ -93,7 +97,7 @@ class PeSFANetwork(TaskQNetwork):
         :return: ψ of every action, shape (batch, n_actions, feature_dim).
         """
         x = self._with_chi(obs, self.chi if chi is None else chi)
-        return self.psi_net(x).unflatten(-1, (self.n_actions, self.feature_dim))
+        return mlp(self.psi_net, x, self.onednn_products).unflatten(-1, (self.n_actions, self.feature_dim))
 
     def psi_all(self, obs: PyTorchObs) -> th.Tensor:
         return self.psi(obs).unsqueeze(1)  # (batch, 1, |A|, d): one head
@@ -116,7 +120,7 @@ class PeSFANetwork(TaskQNetwork):
         :param chi: χπ.
         :return: Logits of the represented policy's action, shape (batch, n_actions).
         """
-        return self.decoder(self._with_chi(obs, chi))
+        return mlp(self.decoder, self._with_chi(obs, chi), self.onednn_products)
 
     def set_chi(self, chi: th.Tensor) -> None:
         """

@@ -11,6 +11,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from sb3_cpesfa.common.onednn import mlp
 from sb3_cpesfa.common.value_based import SFValuePolicy, TaskQNetwork
 
 
@@ -30,6 +31,7 @@ class GPISFNetwork(TaskQNetwork):
     :param net_arch: Hidden sizes of each head.
     :param activation_fn: Activation of the hidden layers.
     :param normalize_images: Whether to divide images by 255.
+    :param onednn_products: Hidden-to-hidden products through oneDNN (see :class:`TaskQNetwork`).
     """
 
     def __init__(
@@ -43,6 +45,7 @@ class GPISFNetwork(TaskQNetwork):
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
+        onednn_products: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -53,6 +56,7 @@ class GPISFNetwork(TaskQNetwork):
             net_arch,
             activation_fn,
             normalize_images,
+            onednn_products=onednn_products,
         )
         if not isinstance(n_heads, int) or n_heads < 1:
             raise ValueError(f"n_heads must be a positive int, got {n_heads!r}.")
@@ -85,11 +89,15 @@ class GPISFNetwork(TaskQNetwork):
         :return: ψ_index of every action, shape (batch, n_actions, feature_dim).
         """
         features = self.extract_features(obs, self.features_extractor)
-        return self.heads[index](features).unflatten(-1, (self.n_actions, self.feature_dim))
+        return mlp(self.heads[index], features, self.onednn_products).unflatten(
+            -1, (self.n_actions, self.feature_dim)
+        )
 
     def psi_all(self, obs: PyTorchObs) -> th.Tensor:
         features = self.extract_features(obs, self.features_extractor)
-        psi = th.stack([head(features) for head in self.heads], dim=1)  # (batch, n_heads, |A| * d)
+        psi = th.stack(
+            [mlp(head, features, self.onednn_products) for head in self.heads], dim=1
+        )  # (batch, n_heads, |A| * d)
         return psi.unflatten(-1, (self.n_actions, self.feature_dim))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

@@ -1,0 +1,116 @@
+"""
+Float32 matrix products of the wide layers through oneDNN instead of PyTorch's default CPU GEMM
+(``onednn_products``, opt-in; docs/benchmarks.md, "oneDNN products").
+
+On CPUs where PyTorch's default float32 GEMM is slow for the critics' sizes (on an AMD EPYC with
+AVX-512 a 128x256 by 256x256 product takes about 200 µs with it and about 110 µs with oneDNN), the
+hidden-to-hidden layers of the ψ heads are computed with oneDNN's float32 kernel, forward and
+backward. The arithmetic is float32 throughout, but in another summation order: the results differ
+from :func:`torch.nn.functional.linear` by float rounding, so the option is off by default.
+
+Only products where both sides of the weight have at least :data:`MIN_WIDTH` entries go through
+oneDNN (each call costs about 15 µs more, more than the smaller products take), on CPU float32
+tensors only: on a GPU, or in another dtype, :func:`linear` is :func:`torch.nn.functional.linear`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import torch as th
+from torch import nn
+from torch.nn import functional as F
+
+#: Whether this PyTorch build has oneDNN and its dense linear operator.
+ONEDNN_AVAILABLE: bool = th.backends.mkldnn.is_available() and hasattr(th.ops.mkldnn, "_linear_pointwise")
+#: The smallest weight side (inputs and outputs) whose products go through oneDNN.
+MIN_WIDTH = 128
+
+
+def check_onednn_products(value: object) -> bool:
+    """
+    Validate the ``onednn_products`` option.
+
+    :param value: The option's value.
+    :return: The value.
+    :raises TypeError: When it is not a bool.
+    :raises ValueError: When it is ``True`` and this PyTorch build has no oneDNN.
+    """
+    if not isinstance(value, bool):
+        raise TypeError(f"onednn_products must be True or False, got {value!r}.")
+    if value and not ONEDNN_AVAILABLE:
+        raise ValueError(
+            "onednn_products=True needs a PyTorch build with oneDNN "
+            "(torch.backends.mkldnn.is_available() is False here); leave it False."
+        )
+    return value
+
+
+def _product(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
+    """``x @ weight.T + bias`` with oneDNN's float32 kernel (``x`` 2-D)."""
+    return th.ops.mkldnn._linear_pointwise(x, weight, bias, "none", [], "")
+
+
+class _OneDNNLinear(th.autograd.Function):
+    """``F.linear`` on a 2-D input, forward and backward products through oneDNN."""
+
+    @staticmethod
+    def forward(ctx: Any, x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        return _product(x, weight, bias)
+
+    @staticmethod
+    def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, th.Tensor | None]:
+        x, weight = ctx.saved_tensors
+        grad_x = grad_weight = grad_bias = None
+        if ctx.needs_input_grad[0]:
+            grad_x = _product(grad, weight.t(), None)  # grad @ weight
+        if ctx.needs_input_grad[1]:
+            grad_weight = _product(grad.t(), x.t(), None)  # grad.T @ x
+        if ctx.has_bias and ctx.needs_input_grad[2]:
+            grad_bias = grad.sum(0)
+        return grad_x, grad_weight, grad_bias
+
+
+def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None, onednn: bool) -> th.Tensor:
+    """
+    :func:`torch.nn.functional.linear`, with the product through oneDNN when ``onednn`` is set and the
+    product qualifies (CPU float32 tensors, both weight sides at least :data:`MIN_WIDTH`).
+
+    :param x: Inputs, shape (..., in_features).
+    :param weight: Weights, shape (out_features, in_features).
+    :param bias: Biases, shape (out_features,), or ``None``.
+    :param onednn: Whether qualifying products go through oneDNN.
+    :return: ``x @ weight.T + bias``, shape (..., out_features).
+    """
+    if not (
+        onednn
+        and ONEDNN_AVAILABLE
+        and min(weight.shape) >= MIN_WIDTH
+        and x.device.type == "cpu"
+        and x.dtype == weight.dtype == th.float32
+    ):
+        return F.linear(x, weight, bias)
+    flat = x.reshape(-1, x.shape[-1])
+    tracked = flat.requires_grad or weight.requires_grad or (bias is not None and bias.requires_grad)
+    if th.is_grad_enabled() and tracked:
+        out = _OneDNNLinear.apply(flat, weight, bias)
+    else:
+        out = _product(flat, weight, bias)
+    return out.view(*x.shape[:-1], weight.shape[0])
+
+
+def mlp(layers: nn.Module | Iterable[nn.Module], x: th.Tensor, onednn: bool) -> th.Tensor:
+    """
+    Run ``layers`` on ``x`` one after the other, each ``nn.Linear`` through :func:`linear`.
+
+    :param layers: An ``nn.Sequential`` (its children are run), or the modules, first first.
+    :param x: The input.
+    :param onednn: Whether qualifying products go through oneDNN.
+    :return: The last module's output.
+    """
+    for layer in layers.children() if isinstance(layers, nn.Module) else layers:
+        x = linear(x, layer.weight, layer.bias, onednn) if isinstance(layer, nn.Linear) else layer(x)
+    return x
