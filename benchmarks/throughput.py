@@ -196,7 +196,7 @@ def main() -> None:
     )
     for algo in algos:
         ratio = f"  ratio to SB3 SAC {median_ratios[algo]:.3f}" if algo in median_ratios else ""
-        print(f"  {algo:12s} {median[algo]:7.1f} steps/s{ratio}")
+        print(f"  {algo:18s} {median[algo]:7.1f} steps/s{ratio}")
     if args.json:
         record = {
             "runs": results,
