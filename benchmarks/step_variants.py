@@ -14,6 +14,8 @@ The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one threa
 * ``cpesfa_sac + onednn_products``: the package's opt-in, the critic's products of both sides at least
   128 through oneDNN's float32 kernel (``torch.ops.mkldnn._linear_pointwise``) and every other
   product as shipped; unlike the process-wide setting above it never allows bfloat16;
+* ``cpesfa_sac with 8 library policies`` and ``… + onednn_products``: the same two with a library of 8
+  actors (``cost_model.with_library``), as from the ninth task of a schedule on, library training on;
 * ``cpesfa_sac + compiled modules``: ``torch.compile`` (default mode) of the critic's, the target
   critic's and the actor's ``action_log_prob`` forward passes;
 * ``cpesfa_sac + compiled step``: ``torch.compile`` of the whole ``_gradient_step`` (graph breaks at
@@ -37,6 +39,7 @@ from contextlib import contextmanager
 from typing import Any
 
 import torch as th
+from cost_model import with_library
 from throughput import ONEDNN as ONEDNN_PRODUCTS
 from throughput import interleaved_seconds, make, use_one_xla_thread
 
@@ -144,6 +147,10 @@ VARIANTS: dict[str, Callable[[], Variant]] = {
     "cpesfa_sac": lambda: Variant(make("cpesfa_sac", 0)),
     "cpesfa_sac + oneDNN GEMM": lambda: Variant(make("cpesfa_sac", 0), ONEDNN),
     "cpesfa_sac + onednn_products": lambda: Variant(make(ONEDNN_PRODUCTS, 0)),
+    "cpesfa_sac with 8 library policies": lambda: Variant(with_library(make("cpesfa_sac", 0))),
+    "cpesfa_sac with 8 library policies + onednn_products": lambda: Variant(
+        with_library(make(ONEDNN_PRODUCTS, 0))
+    ),
     "cpesfa_sac + compiled modules": lambda: Variant(make("cpesfa_sac", 0), compile_parts="modules"),
     "cpesfa_sac + compiled step": lambda: Variant(make("cpesfa_sac", 0), compile_parts="step"),
 }
