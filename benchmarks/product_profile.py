@@ -1,7 +1,8 @@
 """Where a gradient step's matrix products go: ``torch.profiler`` over gradient steps, by shape.
 
 A model of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one thread), filled with
-``learning_starts`` plus 400 env steps and 50 more gradient steps, then ``--steps`` gradient steps
+``learning_starts`` plus 400 env steps (with ``--library``, that many actors in its library, library
+training on) and 50 more gradient steps, then ``--steps`` gradient steps
 under the profiler (the env left out). Prints one row per product operator and input shapes: calls
 per gradient step, microseconds per call and milliseconds per gradient step (the operator's own
 time), then the products' and all operators' totals. The profiler adds its own cost to every
@@ -10,6 +11,7 @@ between the rows are what this measures.
 
     python benchmarks/product_profile.py --algo cpesfa_sac --steps 200
     python benchmarks/product_profile.py --algo cpesfa_sac_onednn --steps 200
+    python benchmarks/product_profile.py --algo cpesfa_sac --steps 200 --library 8
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 
 import torch as th
+from cost_model import with_library
 from throughput import ONEDNN, make
 from torch.profiler import ProfilerActivity, profile
 
@@ -34,11 +37,16 @@ def main() -> None:
     parser.add_argument("--algo", default="cpesfa_sac", choices=["sac", "cpesfa_sac", "sf_sac", ONEDNN])
     parser.add_argument("--steps", type=int, default=200, help="profiled gradient steps")
     parser.add_argument("--rows", type=int, default=12, help="product rows to print (the largest)")
+    parser.add_argument("--library", type=int, default=0, help="library policies (CPeSFA-SAC; 0: none)")
     args = parser.parse_args()
-    if args.steps < 1 or args.rows < 1:
-        parser.error("--steps and --rows must be positive")
+    if args.steps < 1 or args.rows < 1 or args.library < 0:
+        parser.error("--steps and --rows must be positive, --library at least 0")
+    if args.library and args.algo == "sac":
+        parser.error("--library needs a CPeSFA-SAC model (--algo cpesfa_sac, sf_sac or cpesfa_sac_onednn)")
     th.set_num_threads(1)
     model = make(args.algo, seed=0)
+    if args.library:
+        with_library(model, args.library)
     model.learn(600)  # learning_starts=200: fills the buffer and trains 400 steps
     model.train(50, batch_size=model.batch_size)
     with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
@@ -47,7 +55,9 @@ def main() -> None:
     products = sorted((e for e in events if e.key in PRODUCTS), key=lambda e: -e.self_cpu_time_total)
     per_step = 1e3 * args.steps  # microseconds in total -> milliseconds per gradient step
 
-    print(f"{args.algo}, {args.steps} gradient steps under torch.profiler, torch {th.__version__}, 1 thread")
+    library = f", {args.library} library policies" if args.library else ""
+    setting = f"{args.steps} gradient steps under torch.profiler, torch {th.__version__}, 1 thread"
+    print(f"{args.algo}{library}, {setting}")
     print()
     print("| operator | input shapes | calls per step | µs per call | ms per step |")
     print("|---|---|---|---|---|")
