@@ -11,14 +11,25 @@ import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from test_speed import BUILDERS, trained
 from torch.nn import functional as F
+from toy_envs import LineEnv
 
 from sb3_cpesfa.common import onednn
 from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE, check_onednn_products, linear
+from sb3_cpesfa.sfgpi_sac import SFGPISAC
 
 needs_onednn = pytest.mark.skipif(not ONEDNN_AVAILABLE, reason="this PyTorch build has no oneDNN")
 #: Hidden layers wide enough for their middle product to go through oneDNN (at 128 inputs the two
 #: GEMMs happen to round alike here; at 256 they do not).
 WIDE = {"net_arch": [2 * MIN_WIDTH, 2 * MIN_WIDTH]}
+
+
+def sfgpi_sac(**policy_kwargs: Any) -> BaseAlgorithm:
+    kwargs = {"learning_starts": 50, "batch_size": 32, "seed": 0}
+    return SFGPISAC("MlpPolicy", LineEnv(), policy_kwargs=policy_kwargs, **kwargs)
+
+
+#: Every algorithm whose networks take the option.
+ALL_BUILDERS = [*BUILDERS, sfgpi_sac]
 
 
 @pytest.fixture
@@ -113,7 +124,7 @@ def test_the_option_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 @needs_onednn
-@pytest.mark.parametrize("builder", BUILDERS, ids=lambda b: b.__name__)
+@pytest.mark.parametrize("builder", ALL_BUILDERS, ids=lambda b: b.__name__)
 def test_the_option_trains_as_the_default_up_to_rounding(
     builder: Callable[..., BaseAlgorithm], products: list[tuple[int, ...]]
 ) -> None:
@@ -130,7 +141,7 @@ def test_the_option_trains_as_the_default_up_to_rounding(
 
 
 @needs_onednn
-@pytest.mark.parametrize("builder", BUILDERS, ids=lambda b: b.__name__)
+@pytest.mark.parametrize("builder", ALL_BUILDERS, ids=lambda b: b.__name__)
 def test_the_option_is_saved_with_the_model(builder: Callable[..., BaseAlgorithm], tmp_path: Any) -> None:
     model = builder(onednn_products=True, **WIDE)
     model.learn(60)
