@@ -58,7 +58,6 @@ class _OneDNNLinear(th.autograd.Function):
     @staticmethod
     def forward(ctx: Any, x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
         ctx.save_for_backward(x, weight)
-        ctx.has_bias = bias is not None
         return _product(x, weight, bias)
 
     @staticmethod
@@ -69,7 +68,7 @@ class _OneDNNLinear(th.autograd.Function):
             grad_x = _product(grad, weight.t(), None)  # grad @ weight
         if ctx.needs_input_grad[1]:
             grad_weight = _product(grad.t(), x.t(), None)  # grad.T @ x
-        if ctx.has_bias and ctx.needs_input_grad[2]:
+        if ctx.needs_input_grad[2]:  # False without a bias
             grad_bias = grad.sum(0)
         return grad_x, grad_weight, grad_bias
 
@@ -104,7 +103,9 @@ def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None, onednn: bool
 
 def mlp(layers: nn.Module | Iterable[nn.Module], x: th.Tensor, onednn: bool) -> th.Tensor:
     """
-    Run ``layers`` on ``x`` one after the other, each ``nn.Linear`` through :func:`linear`.
+    Run ``layers`` on ``x`` one after the other; with ``onednn``, each plain ``nn.Linear`` through
+    :func:`linear` (its module call, hooks and subclasses' ``forward`` are then skipped). Without it,
+    every module is called as ``nn.Sequential`` would.
 
     :param layers: An ``nn.Sequential`` (its children are run), or the modules, first first.
     :param x: The input.
@@ -112,5 +113,5 @@ def mlp(layers: nn.Module | Iterable[nn.Module], x: th.Tensor, onednn: bool) -> 
     :return: The last module's output.
     """
     for layer in layers.children() if isinstance(layers, nn.Module) else layers:
-        x = linear(x, layer.weight, layer.bias, onednn) if isinstance(layer, nn.Linear) else layer(x)
+        x = linear(x, layer.weight, layer.bias, True) if onednn and type(layer) is nn.Linear else layer(x)
     return x
