@@ -37,6 +37,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from outputs import add_force_argument, refuse_existing
 from stable_baselines3 import SAC
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -139,7 +140,9 @@ def main() -> None:
         help="diagnose these run folders' latest checkpoints instead of training",
     )  # fmt: skip
     parser.add_argument("-o", "--output", type=Path, default=None)
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.output)
     th.set_num_threads(1)
     if args.checkpoints is not None:
         found = diagnose_checkpoints(args.checkpoints, args.window)

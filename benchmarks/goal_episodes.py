@@ -18,6 +18,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import torch as th
+from outputs import add_force_argument, refuse_existing
 
 from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.env_specs import env_name
@@ -83,7 +84,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", nargs="+", type=Path, help="Run folders.")
     parser.add_argument("--json", type=Path, help="Also write the rows here.")
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.json)
     results = {}
     for folder in args.runs:
         run = load_run(folder)

@@ -50,6 +50,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 import torch as th
+from outputs import add_force_argument, refuse_existing
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import tasks_from_spec
@@ -269,7 +270,9 @@ def main() -> None:
     parser.add_argument("--steps-per-task", type=int, default=5000)
     parser.add_argument("--episodes", type=int, default=5, help="evaluation episodes per task")
     parser.add_argument("--json", type=Path, default=None, help="write the results here (after every seed)")
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.json)
     try:
         import morl_baselines  # noqa: F401
     except ImportError:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from cost_model import with_library
+from outputs import add_force_argument, refuse_existing
 from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser
 
 from sb3_cpesfa.experiment.options import TrainOptions
@@ -61,7 +62,9 @@ def main() -> None:
     parser.add_argument("--policies", default="1,4,9", help="library sizes, comma-separated")
     parser.add_argument("--batch", type=int, default=256, help="observations of the batched query")
     parser.add_argument("--json", type=Path, default=None)
+    add_force_argument(parser)
     args = parse_variant_timing(parser)
+    refuse_existing(parser, args.force, args.json)
     sizes = [int(n) for n in args.policies.split(",")]
     th.set_num_threads(1)
     models = {(algo, n): build(algo, args.env, n) for algo in ALGOS for n in sizes}

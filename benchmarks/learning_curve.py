@@ -15,6 +15,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
+from outputs import add_force_argument, refuse_existing
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -35,7 +36,9 @@ def main() -> None:
     parser.add_argument("--repr-dim", type=int, default=16)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("-o", "--output", type=Path, default=None)
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.output)
     th.set_num_threads(1)
     w = task_table(ENV_FAMILIES[args.env])[args.task - 1]
     model = CPeSFASAC(

@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from outputs import add_force_argument, refuse_existing
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa.experiment.algos import algo_of_saved_model
@@ -179,7 +180,9 @@ def main() -> None:
     parser.add_argument("-n", "--n-episodes", type=int, default=5, help="Episodes per evaluation.")
     parser.add_argument("--seed", type=int, default=0, help="Seed of each evaluation's first reset.")
     parser.add_argument("--json", type=Path, help="Write the measurements here.")
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.json)
     th.set_num_threads(1)
     runs = [evaluate_run(folder, args.n_episodes, args.seed) for folder in args.folders]
     errors = [[entry["error"] for entry in run["library"]] for run in runs]

@@ -23,6 +23,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from outputs import add_force_argument, refuse_existing
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
 from sb3_cpesfa.envs.point_maze import SFPointMazeEnv
@@ -78,7 +79,9 @@ def main() -> None:
     parser.add_argument("--ou-sigmas", default="0.5", help="sigmas of SB3's OU noise, comma-separated")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, default=None)
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.json)
     if args.episodes < 1:
         parser.error("--episodes must be positive")
     env = SFPointMazeEnv()

@@ -21,6 +21,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
+from outputs import add_force_argument, refuse_existing
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -45,7 +46,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("-params", "--hyperparams", nargs="*", default=[], help="key:value overrides")
     parser.add_argument("--json", type=Path, default=None)
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.json)
     th.set_num_threads(1)
     algo = get_algo(args.algo)
     config = resolve_config(algo, ENV_ID, overrides=args.hyperparams)

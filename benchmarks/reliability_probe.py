@@ -43,6 +43,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from outputs import add_force_argument, refuse_existing
+
 REPO = Path(__file__).resolve().parents[1]
 TESTS = REPO / "tests"
 CLI = str(Path(sys.executable).parent / "cpesfa")
@@ -462,7 +464,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="Rounds of random signals (3 cases each).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the random moments.")
     parser.add_argument("--json", type=Path, help="Write the cases and counts here.")
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.json)
     rng = random.Random(args.seed)
     cases: list[Case] = []
     with tempfile.TemporaryDirectory(prefix="cpesfa-probe-") as tmp:

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from outputs import add_force_argument, refuse_existing
 
 from sb3_cpesfa.experiment.run_scores import RunScores, load_finished_runs
 
@@ -93,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--after", type=int, default=4000, help="warm-up of each task in env steps")
     parser.add_argument("--bar", type=float, default=0.85, help="lowest normalised score allowed after it")
     parser.add_argument("-o", "--output", type=Path, help="write the records as JSON here")
+    add_force_argument(parser)
     args = parser.parse_args(argv)
+    refuse_existing(parser, args.force, args.output)
     runs, skipped = load_finished_runs(args.paths)
     for run in skipped:
         print(f"skipped {run}", file=sys.stderr)

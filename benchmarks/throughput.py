@@ -36,6 +36,7 @@ from typing import Any
 
 import gymnasium as gym
 import torch as th
+from outputs import add_force_argument, refuse_existing
 from stable_baselines3 import SAC
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -166,7 +167,9 @@ def main() -> None:
     parser.add_argument("--no-sbx", action="store_true", help="leave SBX out even when it is installed")
     parser.add_argument("--onednn", action="store_true", help="also CPeSFASAC with onednn_products=True")
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.json)
     if args.steps < 1 or args.repeats < 1 or args.block < 1 or args.threads < 1:
         parser.error("--steps, --repeats, --block and --threads must be positive")
     th.set_num_threads(args.threads)

@@ -21,6 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from outputs import add_force_argument, refuse_existing
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -98,7 +99,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--variants", default=",".join(VARIANTS))
     parser.add_argument("-o", "--output", type=Path, default=None, help="write the raw runs as JSON here")
+    add_force_argument(parser)
     args = parser.parse_args()
+    refuse_existing(parser, args.force, args.output)
     task_ids, _ = tasks_from_spec("reacher", args.tasks)
     jobs = [(v, s) for s in range(args.seeds) for v in args.variants.split(",")]
     start = time.perf_counter()

@@ -745,8 +745,19 @@ def report(
         Path | None,
         typer.Option("--throughput", help="JSON of benchmarks/throughput.py: adds a throughput section."),
     ] = None,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force", help="Replace the output folder's report even when it holds runs this one lacks."
+        ),
+    ] = False,
 ) -> None:
-    """Benchmark report of finished runs: end score, jumpstart and cumulative average per algorithm."""
+    """Benchmark report of finished runs: end score, jumpstart and cumulative average per algorithm.
+
+    A report already in the output folder is replaced only when the new one reports all of its runs
+    (as a benchmark goes on) and keeps its throughput section; otherwise the command refuses (exit 2)
+    unless --force is given.
+    """
     from rich.markup import escape
 
     from sb3_cpesfa.experiment.algos import algo_defaults
@@ -754,7 +765,7 @@ def report(
     from sb3_cpesfa.experiment.scores import CONFIDENCE
 
     with _user_errors():
-        result = write_report(runs, output, throughput, defaults_of=algo_defaults)
+        result = write_report(runs, output, throughput, defaults_of=algo_defaults, force=force)
     for skipped in result.skipped:
         typer.echo(f"Warning: skipped {skipped}", err=True)
     console = _console()

@@ -328,6 +328,32 @@ def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> 
     assert [run["reason"] for run in summary["skipped"]] == [f"unfinished (no final model {ENV}.zip)"]
 
 
+def test_a_report_of_other_runs_is_not_written_over(logs: Path, tmp_path: Path) -> None:
+    out, grows = tmp_path / "results", tmp_path / "grows"
+    throughput = tmp_path / "throughput.json"
+    throughput.write_text(json.dumps(THROUGHPUT))
+    assert invoke("report", logs, "-o", out, "--throughput", throughput).exit_code == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    fewer = invoke("report", logs / "cpesfa_sac", "-o", out, "--throughput", throughput)
+    assert_bad_input(fewer, "holds the report of other runs: 1 of its run folders are not in this report")
+    assert "--force" in fewer.stderr and "-o" in fewer.stderr
+    assert_bad_input(invoke("report", logs, "-o", out), "holds a report with a throughput section")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing written
+    # the same runs again, or more of them (a benchmark that goes on), replace the report
+    assert invoke("report", logs, "-o", out, "--throughput", throughput).exit_code == 0
+    assert invoke("report", logs / "cpesfa_sac", "-o", grows).exit_code == 0
+    assert invoke("report", logs, "-o", grows).exit_code == 0
+    assert json.loads((grows / "summary.json").read_text())["groups"][0]["algorithms"].keys() == {
+        "cpesfa_sac",
+        "sac",
+    }
+    forced = invoke("report", logs / "cpesfa_sac", "-o", out, "--force")
+    assert forced.exit_code == 0, forced.output
+    assert "sac" not in json.loads((out / "summary.json").read_text())["groups"][0]["algorithms"]
+    (out / "summary.json").write_text("{not json")
+    assert_bad_input(invoke("report", logs, "-o", out), "summary.json is missing or unreadable")
+
+
 def test_bad_report_input_exits_2(logs: Path, tmp_path: Path) -> None:
     out = tmp_path / "results"
     assert_bad_input(invoke("report", tmp_path / "missing", "-o", out), "Run folder not found")

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
 from sb3_cpesfa.experiment.folders import check_output, write_text
 from sb3_cpesfa.experiment.locks import is_locked
@@ -285,25 +286,84 @@ def report_summary(report: Report) -> dict[str, Any]:
     }
 
 
+def _reported(summary: Path) -> tuple[set[str], bool] | None:
+    """
+    What the report in a folder holds, from its ``summary.json``.
+
+    :param summary: The file.
+    :return: The run folders it reports and whether it has a throughput section, or ``None`` when the
+        file is missing, unreadable or not a report's summary.
+    """
+    try:
+        data = json.loads(summary.read_text(encoding="utf-8"))
+        folders = {
+            str(folder)
+            for group in data["groups"]
+            for algo in group["algorithms"].values()
+            for folder in algo["run_folders"]
+        }
+        return folders, data.get("throughput") is not None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def check_replaceable(out: Path, groups: Sequence[GroupResult], with_throughput: bool) -> None:
+    """
+    Refuse to write a report over one that holds more: runs this report lacks, or a throughput section
+    it would drop. Writing again over a report of the same runs (or of fewer, as a benchmark goes on)
+    is allowed.
+
+    :param out: The output folder.
+    :param groups: The runs of the new report.
+    :param with_throughput: Whether the new report has a throughput section.
+    :raises ConfigError: if the folder holds a report that writing would lose (``force`` replaces it).
+    """
+    if not (out / REPORT_FILE).exists() and not (out / SUMMARY_FILE).exists():
+        return
+    then = "choose another `output` folder, or give `force` to replace it."
+    held = _reported(out / SUMMARY_FILE)
+    if held is None:
+        raise ConfigError(
+            f"`output` {out} holds a report whose {SUMMARY_FILE} is missing or unreadable; {then}"
+        )
+    folders, had_throughput = held
+    new = {str(run.data.args.run_folder) for group in groups for algo in group.algos for run in algo.runs}
+    lost = sorted(folders - new)
+    if lost:
+        raise ConfigError(
+            f"`output` {out} holds the report of other runs: {len(lost)} of its run folders are not in "
+            f"this report (e.g. {lost[0]}); {then}"
+        )
+    if had_throughput and not with_throughput:
+        raise ConfigError(
+            f"`output` {out} holds a report with a throughput section and this one has none (give "
+            f"`throughput`); {then}"
+        )
+
+
 def write_report(
     paths: Iterable[str | os.PathLike[str]],
     output: str | os.PathLike[str] = DEFAULT_OUTPUT,
     throughput: str | os.PathLike[str] | None = None,
     defaults_of: DefaultsOf | None = None,
+    force: bool = False,
 ) -> Report:
     """
     Write the benchmark report of finished runs into a folder: ``report.md``, ``summary.json``,
     ``<env>_scores.png`` and ``<env>_cumulative.png`` per env and task schedule, and with a throughput
     file also ``throughput.png``. Other files in the folder are left alone; unfinished runs are skipped
-    and listed.
+    and listed. A report already in the folder is replaced only when this one reports all its runs (and
+    its throughput section), or with ``force`` (:func:`check_replaceable`).
 
     :param paths: Run folders, or folders holding them (``logs/``, ``logs/<algo>``).
     :param output: The folder (created if missing).
     :param throughput: A JSON file of ``benchmarks/throughput.py`` (``None``: no throughput section).
     :param defaults_of: The constructor defaults of an algorithm by name (:func:`group_runs`; the CLI
         gives ``AlgoSpec.constructor_defaults``).
+    :param force: Replace the folder's report even when it holds runs this one lacks.
     :return: What was written.
-    :raises ConfigError: for missing or corrupt inputs, no finished run, or a bad output folder.
+    :raises ConfigError: for missing or corrupt inputs, no finished run, a bad output folder, or one
+        holding a report of other runs (without ``force``).
     """
     paths = list(paths)  # read twice: for the runs and for the benchmark records
     out = Path(output)
@@ -311,6 +371,8 @@ def write_report(
     measured = None if throughput is None else load_throughput(throughput)
     runs, skipped = load_finished_runs(paths)
     groups = group_runs(runs, defaults_of)
+    if not force:
+        check_replaceable(out, groups, measured is not None)
     for record in load_benchmark_records(paths):
         for group in groups:
             if group.env_id == record.env_id and group.steps_per_task == record.steps_per_task:
