@@ -13,7 +13,9 @@ Every algorithm runs at its package's defaults: CPeSFASAC with the fused Adam it
 SB3 SAC with PyTorch's default Adam (its per-tensor loop on the CPU). ``--fused-adam`` gives SB3 SAC
 the fused Adam too, which measures what is left once that is equal. ``--onednn`` adds CPeSFASAC with
 its opt-in ``onednn_products`` (the critic's wide products through oneDNN; another rounding), timed
-in the same turns as ``cpesfa_sac_onednn``.
+in the same turns as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with its opt-in ``compile_update``
+(each gradient step one ``torch.compile`` program; compiled in the warm-up, untimed) as
+``cpesfa_sac_compiled``.
 
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
@@ -48,6 +50,8 @@ COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.9
 SBX = "sbx_sac"
 #: CPeSFASAC with ``policy_kwargs=dict(onednn_products=True)`` (``--onednn``).
 ONEDNN = "cpesfa_sac_onednn"
+#: CPeSFASAC with ``compile_update=True`` (``--compile``).
+COMPILED = "cpesfa_sac_compiled"
 #: XLA's flags for one CPU thread (its CPU backend otherwise uses every core).
 ONE_XLA_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
@@ -64,7 +68,8 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -
     Build a model with the identical sizes.
 
     :param algo: ``sac``, ``cpesfa_sac``, ``sf_sac`` (CPeSFASAC without a policy representation),
-        ``cpesfa_sac_onednn`` (CPeSFASAC with ``onednn_products``) or ``sbx_sac``.
+        ``cpesfa_sac_onednn`` (CPeSFASAC with ``onednn_products``), ``cpesfa_sac_compiled`` (with
+        ``compile_update``) or ``sbx_sac``.
     :param seed: The seed.
     :param optimizer_kwargs: The torch optimizer's arguments (default: each package's own).
     :return: The model.
@@ -83,7 +88,9 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -
         policy_kwargs["repr_dim"] = 0
     if algo == ONEDNN:
         policy_kwargs["onednn_products"] = True
-    return CPeSFASAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
+    return CPeSFASAC(
+        "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, compile_update=algo == COMPILED, **COMMON
+    )
 
 
 def variant_timing_parser(description: str | None) -> argparse.ArgumentParser:
@@ -166,6 +173,7 @@ def main() -> None:
     parser.add_argument("--fused-adam", action="store_true", help="give SB3 SAC Adam(fused=True) too")
     parser.add_argument("--no-sbx", action="store_true", help="leave SBX out even when it is installed")
     parser.add_argument("--onednn", action="store_true", help="also CPeSFASAC with onednn_products=True")
+    parser.add_argument("--compile", action="store_true", help="also CPeSFASAC with compile_update=True")
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
     add_force_argument(parser)
     args = parser.parse_args()
@@ -173,7 +181,7 @@ def main() -> None:
     if args.steps < 1 or args.repeats < 1 or args.block < 1 or args.threads < 1:
         parser.error("--steps, --repeats, --block and --threads must be positive")
     th.set_num_threads(args.threads)
-    algos = ["sac", "cpesfa_sac", *([ONEDNN] if args.onednn else [])]
+    algos = ["sac", "cpesfa_sac", *([ONEDNN] if args.onednn else []), *([COMPILED] if args.compile else [])]
     if not args.no_sbx and importlib.util.find_spec("sbx") is not None:
         if args.threads == 1:
             use_one_xla_thread()

@@ -602,10 +602,14 @@ class ChiLibraryMixin(PolicyLibraryMixin):
 
     def _sample_library(self) -> th.Tensor | None:
         """``library_batch`` distinct library positions drawn at random, or ``None`` (no library training)."""
-        n = len(self._library_records)
-        if not self.library_training or n == 0:
+        if not self._fits_library():
             return None
+        n = len(self._library_records)
         return th.randperm(n, device=self.device)[: min(self.library_batch, n)]
+
+    def _fits_library(self) -> bool:
+        """Whether a gradient step fits library policies now (``library_training`` and a library)."""
+        return bool(self.library_training and self._library_records)
 
     def _selected_target(self, next_psi: th.Tensor, index: th.Tensor) -> th.Tensor:
         """

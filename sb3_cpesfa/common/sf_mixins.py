@@ -268,22 +268,41 @@ class SoftSFMixin(SFOffPolicyMixin):
         :param target: y, shape (..., d+1).
         :return: The clipped y.
         """
-        if not self.clip_psi_targets:
+        bounds = self._psi_target_bounds_now(target.device, target.dtype)
+        if bounds is None:
             return target
-        buffer = self.replay_buffer
-        low, high = buffer.phi_range()
-        key = (buffer, buffer.phi_range_version, self.gamma, target.device, target.dtype)  # the buffer held,
-        cached = getattr(self, "_psi_target_bounds", None)  # not its id: a replaced one never matches
-        if cached is None or cached[0] != key:  # the range changes rarely once the data has spread
-            if not np.isfinite(low).all():
-                return target
-            scale = 1.0 / (1.0 - self.gamma)
-            limits = np.stack([np.minimum(low, low * scale), np.maximum(high, high * scale)])
-            cached = (key, th.as_tensor(limits, device=target.device, dtype=target.dtype))
-            self._psi_target_bounds = cached
-        bounds = cached[1]
         phi_part = th.clamp(target[..., :-1], bounds[0], bounds[1])
         return th.cat([phi_part, target[..., -1:]], dim=-1)
+
+    def _psi_target_bounds_now(self, device: th.device, dtype: th.dtype) -> th.Tensor | None:
+        """
+        The bounds :meth:`_clip_psi_target` clips the φ part to, shape (2, d): lows, highs; ``None``
+        without ``clip_psi_targets`` or before any transition. Cached until the buffer's φ range changes.
+
+        :param device: The targets' device.
+        :param dtype: The targets' dtype.
+        """
+        if not self.clip_psi_targets:
+            return None
+        buffer = self.replay_buffer
+        low, high = buffer.phi_range()
+        key = (buffer, buffer.phi_range_version, self.gamma, device, dtype)  # the buffer held, not its id:
+        cached = getattr(self, "_psi_target_bounds", None)  # a replaced one never matches
+        if cached is None or cached[0] != key:  # the range changes rarely once the data has spread
+            if not np.isfinite(low).all():
+                return None
+            scale = 1.0 / (1.0 - self.gamma)
+            limits = np.stack([np.minimum(low, low * scale), np.maximum(high, high * scale)])
+            cached = (key, th.as_tensor(limits, device=device, dtype=dtype))
+            self._psi_target_bounds = cached
+        return cached[1]
+
+    def _loss_metric(self) -> th.Tensor:
+        """M of ``sf_loss`` for the current task (:func:`sf_loss_metric`), built once per task."""
+        metric = self._loss_metrics.get(self.sf_loss)
+        if metric is None:
+            metric = self._loss_metrics[self.sf_loss] = sf_loss_metric(self.sf_loss, self._task_bar)
+        return metric
 
     def sf_critic_loss(self, psi: th.Tensor, target: th.Tensor) -> th.Tensor:
         """
@@ -294,10 +313,7 @@ class SoftSFMixin(SFOffPolicyMixin):
         :return: The scalar loss.
         :raises NonFiniteError: if it is not finite.
         """
-        metric = self._loss_metrics.get(self.sf_loss)
-        if metric is None:
-            metric = self._loss_metrics[self.sf_loss] = sf_loss_metric(self.sf_loss, self._task_bar)
-        loss = sf_td_loss(psi, target, metric)
+        loss = sf_td_loss(psi, target, self._loss_metric())
         check_finite(loss.item(), "critic loss", int(getattr(self, "num_timesteps", 0)))
         return loss
 

@@ -15,6 +15,7 @@ from sb3_cpesfa.common.library import ChiLibraryMixin
 from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, soft_sf_target
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
 from sb3_cpesfa.common.utils import check_flag, frozen
+from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss"]
@@ -57,6 +58,12 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI over the
         library and the current actor (0: always the current actor; on Reacher 1000 lowered the
         actor's jumpstart, docs/results/library.md).
+    :param compile_update: Run each gradient step as one ``torch.compile`` program
+        (:mod:`sb3_cpesfa.cpesfa_sac.compiled`): the same update up to float rounding, faster on the CPU
+        (docs/benchmarks.md); the first step compiles it (tens of seconds). Steps that fit library
+        policies (``library_training`` with a library) run eagerly. Off by default: it changes float
+        rounding, and it needs Adam optimizers, no gSDE, no ``actor_chi_grad`` and no
+        ``onednn_products``.
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param kwargs: Passed to :class:`stable_baselines3.SAC`; its ``n_steps`` > 1 gives n-step TD
@@ -84,6 +91,7 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         library_training: bool = True,
         library_batch: int = 1,
         gpi_collect_steps: int = 0,
+        compile_update: bool = False,
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         _init_setup_model: bool = True,
@@ -101,10 +109,24 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         self.sf_loss = sf_loss
         self.actor_chi_grad = actor_chi_grad
         self.clip_psi_targets = check_flag("clip_psi_targets", clip_psi_targets)
+        self.compile_update = check_flag("compile_update", compile_update)
         self._init_library(
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
         )
         self._finish_init(task, _init_setup_model)
+        if _init_setup_model and self.compile_update:
+            self._check_compile_update()
+
+    def _check_compile_update(self) -> None:
+        """:raises ValueError: if ``compile_update`` cannot compute this model's update."""
+        reason = CompiledUpdate.reason_not_supported(self)
+        if reason is not None:
+            raise ValueError(
+                f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
+            )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_compiled_update"]
 
     # --- training -------------------------------------------------------------------------------
 
@@ -159,6 +181,12 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
     ) -> tuple[float, float, float]:
+        if getattr(self, "compile_update", False) and not self._fits_library():
+            compiled = getattr(self, "_compiled_update", None)
+            if compiled is None or not compiled.serves(self):
+                self._check_compile_update()
+                compiled = self._compiled_update = CompiledUpdate(self)
+            return compiled(data, ent_coef_losses)
         if self.use_sde:
             self.actor.reset_noise()
         actions_pi, log_prob, next_pi = self._policy_samples(data)

@@ -1,0 +1,302 @@
+"""CPeSFA-SAC's gradient step as one compiled program (the opt-in ``compile_update``).
+
+The eager step runs some 1600 PyTorch operators, each dispatched from Python, with autograd's engine
+for three backward passes and three optimizer calls. Here the same step — entropy coefficient,
+critic and policy encoder, actor — is one function of the tensors: its gradients are traced into it
+(``torch.func.grad_and_value`` over the networks' parameters through ``torch.func.functional_call``,
+so the networks' own ``forward`` code and SB3's squashed Gaussian compute it), the optimizers' Adam
+is PyTorch's functional ``adam`` on the optimizers' own state, and ``torch.compile(fullgraph=True)``
+turns it into one inductor program. The Gaussian noise is drawn outside the program with the eager
+step's call, so both draw the same numbers; what differs is float rounding (compiled code sums in
+other orders and fuses elementwise operations).
+
+It computes the step of CPeSFASAC's ``_gradient_step`` when no library policy is fitted in it (an
+empty library, or ``library_training`` off); a step that fits library policies runs eagerly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch as th
+from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.sac.policies import Actor
+from torch import nn
+from torch.func import functional_call, grad_and_value
+from torch.optim.adam import adam
+
+from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.common.safety import check_finite
+from sb3_cpesfa.common.sf_losses import min_head, sf_td_loss, soft_sf_target
+from sb3_cpesfa.cpesfa_sac.policies import SFCritic
+
+Params = dict[str, th.Tensor]
+
+
+def squashed_gaussian(actor: Actor, obs: th.Tensor, noise: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """
+    SB3's ``actor.action_log_prob(obs)`` with the standard normal draws given: ``tanh(μ + σ·noise)``
+    and its log-probability, computed by the actor's distribution object.
+
+    :param actor: An SB3 SAC actor with a squashed diagonal Gaussian (no gSDE).
+    :param obs: Observations, shape (batch, obs_dim).
+    :param noise: The draws ``Normal.rsample`` would make, shape (batch, action_dim).
+    :return: Actions in [-1, 1] and log π, shapes (batch, action_dim) and (batch,).
+    """
+    mean, log_std, _ = actor.get_action_dist_params(obs)
+    shared = actor.action_dist
+    assert isinstance(shared, SquashedDiagGaussianDistribution)
+    # A distribution of its own: the actor's keeps its last tensors, which must not be the program's.
+    dist = SquashedDiagGaussianDistribution(shared.action_dim, shared.epsilon).proba_distribution(
+        mean, log_std
+    )
+    gaussian = dist.distribution.loc + noise * dist.distribution.scale  # Normal.rsample
+    actions = th.tanh(gaussian)
+    return actions, dist.log_prob(actions, gaussian)
+
+
+class _Losses(nn.Module):
+    """
+    The critic's and the actor's losses as one module over the actor and the critic (shared, not
+    copied), so that ``functional_call`` can put the tensors being differentiated in place of either
+    network's parameters.
+    """
+
+    actor: Actor
+    critic: SFCritic
+
+    def __init__(self, actor: Actor, critic: SFCritic) -> None:
+        super().__init__()
+        self.actor = actor
+        self.critic = critic
+
+    def forward(self, which: str, *args: Any) -> Any:
+        """:param which: ``"critic"`` (:meth:`critic_loss`) or ``"actor"`` (:meth:`actor_loss`)."""
+        return self.critic_loss(*args) if which == "critic" else self.actor_loss(*args)
+
+    def critic_loss(
+        self, rows: th.Tensor | None, obs: th.Tensor, actions: th.Tensor, target: th.Tensor, metric: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """The SF TD loss of the sampled pairs under this step's χπ, and that χπ."""
+        chi = self.critic.represent([], rows=rows)
+        return sf_td_loss(self.critic(obs, actions, chi), target, metric), chi
+
+    def actor_loss(
+        self,
+        both_obs: th.Tensor,
+        noise: th.Tensor,
+        chi: th.Tensor | None,
+        ent_coef: th.Tensor,
+        task_bar: th.Tensor,
+    ) -> th.Tensor:
+        """SAC's actor loss (paper eq. 8) through the ψ heads, from the same draws as the step's."""
+        batch = len(both_obs) // 2
+        both_actions, both_log_prob = squashed_gaussian(self.actor, both_obs, noise)
+        q_pi = self.critic(both_obs[:batch], both_actions[:batch], chi) @ task_bar
+        min_q_pi, _ = th.min(q_pi, dim=1, keepdim=True)
+        return (ent_coef * both_log_prob[:batch].reshape(-1, 1) - min_q_pi).mean()
+
+
+class CompiledUpdate:
+    """
+    A CPeSFASAC model's gradient step as one ``torch.compile`` program (the ``compile_update`` option).
+    Compilation happens at the first call (tens of seconds) and again when a shape, a dtype or a task's
+    size changes.
+
+    :param model: The model (a ``CPeSFASAC``).
+    """
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.losses = _Losses(model.actor, model.critic)
+        self._parameters: Params = dict(self.losses.named_parameters())
+        names = {id(p): name for name, p in self._parameters.items()}
+        actor_trained = [p for group in model.actor.optimizer.param_groups for p in group["params"]]
+        self._actor_names = [names[id(p)] for p in actor_trained]
+        self._critic_names = [names[id(p)] for p in model._critic_trained_params]
+        self._built_for = self._parts(model)
+        # Dynamo's guards on the networks' modules cost more per call than the rest of the program's
+        # Python: they are skipped, and serves() checks instead that the networks are the same objects
+        # (their code and structure do not change while a model trains).
+        options: dict[str, str | int | bool | Callable[..., Any]] = {
+            "guard_filter_fn": th.compiler.skip_guard_on_all_nn_modules_unsafe
+        }
+        self._program = th.compile(self._step, fullgraph=True, dynamic=False, options=options)
+
+    def _parts(self, model: Any) -> tuple[Any, ...]:
+        optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
+        return (model, model.actor, model.critic, model.critic_target, *optimizers)
+
+    def serves(self, model: Any) -> bool:
+        """Whether this program was built for ``model`` as it is now (its networks and optimizers)."""
+        return all(a is b for a, b in zip(self._built_for, self._parts(model), strict=True))
+
+    @staticmethod
+    def reason_not_supported(model: Any) -> str | None:
+        """
+        :param model: A CPeSFASAC model.
+        :return: Why its update cannot be compiled, or ``None`` when it can.
+        """
+        if model.use_sde:
+            return "gSDE (use_sde) draws its noise inside the actor"
+        if getattr(model.policy, "onednn_products", False):
+            return "the products of onednn_products cannot be differentiated inside the program"
+        if model.actor_chi_grad:
+            return "actor_chi_grad differentiates the actor through its own representation"
+        for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer):
+            if optimizer is None:
+                continue
+            if type(optimizer) is not th.optim.Adam:
+                return f"the compiled step computes Adam, and an optimizer is {type(optimizer).__name__}"
+            if len(optimizer.param_groups) != 1:
+                return "the compiled step computes Adam over one parameter group per optimizer"
+            for group in optimizer.param_groups:
+                if group["amsgrad"] or group["maximize"] or group["weight_decay"] != 0.0:
+                    return "the compiled step computes Adam without amsgrad, maximize or weight decay"
+        return None
+
+    @staticmethod
+    def _adam(
+        optimizer: th.optim.Optimizer, lr: th.Tensor, params: list[th.Tensor], grads: list[th.Tensor]
+    ) -> None:
+        """
+        PyTorch's functional Adam on ``params`` with ``optimizer``'s hyperparameters and state; compiled,
+        as ``capturable`` (bias corrections from the step tensors: the program needs no ``.item()``),
+        which eager PyTorch allows on a GPU only.
+        """
+        (group,) = optimizer.param_groups
+        states = [optimizer.state[p] for p in params]
+        capturable = th.compiler.is_compiling()
+        beta1, beta2 = group["betas"]
+        adam(
+            params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
+            [s["step"] for s in states], foreach=True, capturable=capturable, amsgrad=False,
+            beta1=beta1, beta2=beta2, lr=lr if capturable else float(lr), weight_decay=0.0,
+            eps=group["eps"], maximize=False,
+        )  # fmt: skip
+
+    def _step(
+        self,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        next_obs: th.Tensor,
+        phis: th.Tensor,
+        dones: th.Tensor,
+        discount: th.Tensor | float,
+        noise: th.Tensor,
+        task_bar: th.Tensor,
+        metric: th.Tensor,
+        bounds: th.Tensor | None,
+        rates: list[th.Tensor],
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        model = self.model
+        actor, critic, target_critic = model.actor, model.critic, model.critic_target
+        batch = len(obs)
+        both_obs = th.cat([obs, next_obs])
+        both_actions, both_log_prob = squashed_gaussian(actor, both_obs, noise)
+        log_prob = both_log_prob[:batch].reshape(-1, 1)
+        next_actions, next_log_prob = both_actions[batch:], both_log_prob[batch:]
+
+        # Entropy coefficient: α of this step is the one before its update, as in the eager step.
+        if model.ent_coef_optimizer is not None:
+            log_ent_coef = model.log_ent_coef
+            ent_coef = th.exp(log_ent_coef)
+            entropy_gap = log_prob + model.target_entropy
+            ent_grad, ent_loss = grad_and_value(lambda x: -(x * entropy_gap).mean())(log_ent_coef)
+            self._adam(model.ent_coef_optimizer, rates[2], [log_ent_coef], [ent_grad])
+        else:
+            ent_coef, ent_loss = model.ent_coef_tensor, th.zeros(())
+
+        # Critic and its encoder (the target encodes the same actor rows).
+        rows = None if critic.encoder is None else critic.encoder.actor_rows(model._actor_layers)
+        chi_target = target_critic.represent([], rows=rows)
+        next_psi = min_head(target_critic(next_obs, next_actions, chi_target), task_bar)
+        target = soft_sf_target(phis, dones, discount, next_psi, next_log_prob, ent_coef)
+        if bounds is not None:
+            target = th.cat([th.clamp(target[..., :-1], bounds[0], bounds[1]), target[..., -1:]], dim=-1)
+
+        losses = self.losses
+        critic_params: Params = {name: self._parameters[name] for name in self._critic_names}
+
+        def critic_objective(params: Params) -> tuple[th.Tensor, th.Tensor | None]:
+            return functional_call(
+                losses, params, ("critic", rows, obs, actions, target, metric), strict=False
+            )
+
+        grads, (loss, chi) = grad_and_value(critic_objective, has_aux=True)(critic_params)
+        self._adam(
+            model.critic.optimizer, rates[1], list(critic_params.values()), [grads[n] for n in critic_params]
+        )
+
+        # Actor (eq. 8) with the updated ψ heads and this step's χπ as a constant.
+        actor_params: Params = {name: self._parameters[name] for name in self._actor_names}
+
+        def actor_objective(params: Params) -> th.Tensor:
+            return functional_call(
+                losses, params, ("actor", both_obs, noise, chi, ent_coef, task_bar), strict=False
+            )
+
+        actor_grads, policy_loss = grad_and_value(actor_objective)(actor_params)
+        self._adam(
+            model.actor.optimizer,
+            rates[0],
+            list(actor_params.values()),
+            [actor_grads[n] for n in actor_params],
+        )
+        return ent_coef, loss, policy_loss, ent_loss
+
+    def __call__(
+        self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
+    ) -> tuple[float, float, float]:
+        """
+        One gradient step on a replay sample, as ``CPeSFASAC._gradient_step`` computes it.
+
+        :param data: The sample.
+        :param ent_coef_losses: Where the entropy-coefficient loss is logged (when α is learned).
+        :return: α, the critic loss and the actor loss.
+        """
+        model = self.model
+        noise = th.empty(2 * len(data.observations), model.actor.action_dist.action_dim, device=model.device)
+        noise.normal_()  # Normal.rsample's draw in the eager step: the same numbers
+        optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
+        rates = [  # tensors, so that a new learning rate does not recompile the program
+            th.as_tensor(0.0 if opt is None else opt.param_groups[0]["lr"], device=model.device)
+            for opt in optimizers
+        ]
+        for optimizer in optimizers:
+            if optimizer is not None:
+                _init_adam_state(optimizer)
+        metric = model._loss_metric()
+        bounds = model._psi_target_bounds_now(model.device, th.float32)
+        validate = th.distributions.Distribution._validate_args
+        th.distributions.Distribution.set_default_validate_args(False)
+        try:
+            with th.no_grad():
+                ent_coef, critic_loss, actor_loss, ent_loss = self._program(
+                    data.observations, data.actions, data.next_observations, data.phis, data.dones,
+                    model._bootstrap_discount(data), noise, model._task_bar, metric, bounds, rates,
+                )  # fmt: skip
+        finally:
+            th.distributions.Distribution.set_default_validate_args(validate)
+        step = int(model.num_timesteps)
+        if model.ent_coef_optimizer is not None:
+            check_finite(float(ent_loss), "entropy coefficient loss", step)
+            ent_coef_losses.append(float(ent_loss))
+        check_finite(float(critic_loss), "critic loss", step)
+        return float(ent_coef), float(critic_loss), float(actor_loss)
+
+
+def _init_adam_state(optimizer: th.optim.Optimizer) -> None:
+    """
+    Give each parameter without optimizer state the state ``torch.optim.Adam`` starts it with (no step
+    yet, zero moments; the step count a 0-d float32 tensor, as Adam keeps it when fused), so that the
+    program and the eager step share one state.
+    """
+    for group in optimizer.param_groups:
+        for param in group["params"]:
+            state = optimizer.state[param]
+            if not state:
+                state["step"] = th.zeros((), dtype=th.float32, device=param.device)
+                state["exp_avg"] = th.zeros_like(param, memory_format=th.preserve_format)
+                state["exp_avg_sq"] = th.zeros_like(param, memory_format=th.preserve_format)
