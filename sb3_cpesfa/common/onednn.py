@@ -53,12 +53,19 @@ def _product(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tens
 
 
 class _OneDNNLinear(th.autograd.Function):
-    """``F.linear`` on a 2-D input, forward and backward products through oneDNN."""
+    """``F.linear`` on a 2-D input, forward and backward products through oneDNN. Written with
+    ``setup_context``, so that ``torch.func`` transforms (the ``compile_update`` program) can apply it."""
 
     @staticmethod
-    def forward(ctx: Any, x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
-        ctx.save_for_backward(x, weight)
+    def forward(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
         return _product(x, weight, bias)
+
+    @staticmethod
+    def setup_context(
+        ctx: Any, inputs: tuple[th.Tensor, th.Tensor, th.Tensor | None], output: th.Tensor
+    ) -> None:
+        x, weight, _ = inputs
+        ctx.save_for_backward(x, weight)
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, th.Tensor | None]:

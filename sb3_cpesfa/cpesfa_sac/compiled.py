@@ -77,10 +77,10 @@ class _Losses(nn.Module):
 
     def critic_loss(
         self, rows: th.Tensor | None, obs: th.Tensor, actions: th.Tensor, target: th.Tensor, metric: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor | None]:
-        """The SF TD loss of the sampled pairs under this step's χπ, and that χπ."""
+    ) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
+        """The SF TD loss of the sampled pairs under this step's χπ, and that χπ (``()`` without one)."""
         chi = self.critic.represent([], rows=rows)
-        return sf_td_loss(self.critic(obs, actions, chi), target, metric), chi
+        return sf_td_loss(self.critic(obs, actions, chi), target, metric), (() if chi is None else (chi,))
 
     def actor_loss(
         self,
@@ -219,12 +219,13 @@ class CompiledUpdate:
         losses = self.losses
         critic_params: Params = {name: self._parameters[name] for name in self._critic_names}
 
-        def critic_objective(params: Params) -> tuple[th.Tensor, th.Tensor | None]:
+        def critic_objective(params: Params) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
             return functional_call(
                 losses, params, ("critic", rows, obs, actions, target, metric), strict=False
             )
 
-        grads, (loss, chi) = grad_and_value(critic_objective, has_aux=True)(critic_params)
+        grads, (loss, chis) = grad_and_value(critic_objective, has_aux=True)(critic_params)
+        chi = chis[0] if chis else None
         self._adam(
             model.critic.optimizer, rates[1], list(critic_params.values()), [grads[n] for n in critic_params]
         )

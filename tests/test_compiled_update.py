@@ -1,0 +1,167 @@
+"""The opt-in compile_update: the eager step's update up to float rounding, and where it does not apply.
+
+Compiling takes tens of seconds, so one model of each kind is compiled once (module fixtures) and the
+CLI test compiles one more.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch as th
+from sb3_cpesfa_cli.main import app
+from toy_envs import LineEnv
+from typer.testing import CliRunner
+
+from sb3_cpesfa import CPeSFASAC
+from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
+
+SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
+#: Compiled code sums in other orders and fuses elementwise operations: after ``STEPS`` updates the
+#: parameters agree to about 1e-6 of the largest (measured); the bound leaves room for other CPUs.
+STEPS, TOLERANCE = 10, 1e-4
+
+
+def build(compile_update: bool, seed: int = 0, **kwargs: Any) -> CPeSFASAC:
+    """A small CPeSFA-SAC on the line env, its buffer filled by ``learning_starts`` random steps."""
+    model = CPeSFASAC(
+        "MlpPolicy", LineEnv(), policy_kwargs=SMALL, learning_starts=64, batch_size=32, seed=seed,
+        compile_update=compile_update, **kwargs,
+    )  # fmt: skip
+    model.learn(64)  # no gradient step yet
+    return model
+
+
+def parameters(model: CPeSFASAC) -> th.Tensor:
+    tensors = [*model.actor.parameters(), *model.critic.parameters(), model.log_ent_coef]
+    return th.cat([t.detach().flatten() for t in tensors])
+
+
+def relative_difference(a: th.Tensor, b: th.Tensor) -> float:
+    return float((a - b).abs().max() / a.abs().max())
+
+
+def steps_side_by_side(eager: CPeSFASAC, other: CPeSFASAC, steps: int) -> list[tuple[Any, Any]]:
+    """``steps`` gradient steps of both on the same samples and random draws; their returns."""
+    returns = []
+    for _ in range(steps):
+        data = eager.replay_buffer.sample(eager.batch_size)
+        assert isinstance(data, PhiReplayBufferSamples)
+        rng = th.get_rng_state()
+        first = eager._gradient_step(data, [])
+        th.set_rng_state(rng)
+        returns.append((first, other._gradient_step(data, [])))
+    return returns
+
+
+@pytest.fixture(scope="module")
+def pair() -> Iterator[tuple[CPeSFASAC, CPeSFASAC]]:
+    """An eager and a compiled model from the same start, after ``STEPS`` side-by-side updates."""
+    eager, compiled = build(False), build(True)
+    assert th.equal(parameters(eager), parameters(compiled))
+    returns = steps_side_by_side(eager, compiled, STEPS)
+    compiled.side_by_side_returns = returns  # type: ignore[attr-defined]
+    yield eager, compiled
+
+
+def test_the_compiled_step_computes_the_eager_update_up_to_rounding(
+    pair: tuple[CPeSFASAC, CPeSFASAC],
+) -> None:
+    eager, compiled = pair
+    assert isinstance(compiled._compiled_update, CompiledUpdate)  # the program did run
+    assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
+    for first, second in compiled.side_by_side_returns:  # type: ignore[attr-defined]
+        assert first == pytest.approx(second, rel=TOLERANCE, abs=TOLERANCE)
+    for a, b in zip(eager.critic_target.parameters(), compiled.critic_target.parameters(), strict=True):
+        assert relative_difference(a.detach(), b.detach()) < TOLERANCE  # polyak runs on both
+    # the optimizers' state is Adam's own: an eager step continues from it
+    for optimizer in (compiled.actor.optimizer, compiled.critic.optimizer, compiled.ent_coef_optimizer):
+        assert all(float(state["step"]) == STEPS for state in optimizer.state.values())
+
+
+def test_the_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run uncompiled, the program differs from the eager step only by Adam's foreach-vs-fused rounding."""
+    eager, functional = build(False), build(True)
+    program = CompiledUpdate(functional)
+    monkeypatch.setattr(program, "_program", program._step)  # the same function, not compiled
+    functional._compiled_update = program  # type: ignore[attr-defined]
+    steps_side_by_side(eager, functional, STEPS)
+    assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
+
+
+def test_steps_that_fit_library_policies_run_eagerly(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
+    eager, compiled = pair
+    for model in (eager, compiled):
+        assert model.snapshot_policy()
+        assert model._fits_library()
+    calls = []
+    original = CompiledUpdate.__call__
+
+    def counted(self: CompiledUpdate, *args: Any) -> Any:
+        calls.append(1)
+        return original(self, *args)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(CompiledUpdate, "__call__", counted)
+        start = relative_difference(parameters(eager), parameters(compiled))
+        steps_side_by_side(eager, compiled, 3)
+    assert not calls
+    # the eager step continues from the compiled one's optimizer state
+    assert relative_difference(parameters(eager), parameters(compiled)) < max(10 * start, TOLERANCE)
+
+
+def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
+    _, compiled = pair
+    buffer = io.BytesIO()
+    compiled.save(buffer)
+    buffer.seek(0)
+    loaded = CPeSFASAC.load(buffer)
+    assert loaded.compile_update is True
+    assert getattr(loaded, "_compiled_update", None) is None  # built again at its first step
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"compile_update": "yes"}, "compile_update must be True or False"),
+        ({"compile_update": True, "use_sde": True}, "gSDE"),
+        ({"compile_update": True, "actor_chi_grad": True}, "actor_chi_grad"),
+        ({"compile_update": True, "policy_kwargs": {"onednn_products": True}}, "onednn_products"),
+        (
+            {"compile_update": True, "policy_kwargs": {"optimizer_class": th.optim.SGD}},
+            "an optimizer is SGD",
+        ),
+        (
+            {"compile_update": True, "policy_kwargs": {"optimizer_kwargs": {"amsgrad": True}}},
+            "without amsgrad",
+        ),
+    ],
+)
+def test_what_the_program_cannot_compute_is_refused(kwargs: dict[str, Any], message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        CPeSFASAC("MlpPolicy", LineEnv(), **kwargs)
+
+
+def test_the_cli_trains_with_compile_update_and_refuses_a_bad_value(tmp_path: Path) -> None:
+    """SF-SAC (no policy representation: the program's other path) through ``cpesfa train``."""
+    runner = CliRunner()
+    common = [
+        "train", "--algo", "sf_sac", "--env", "reacher", "--tasks", "1", "--steps-per-task", "120",
+        "--eval-episodes", "1", "--no-progress", "-f", os.fspath(tmp_path),
+    ]  # fmt: skip
+    small = "policy_kwargs:{net_arch:{pi:[16,16],qf:[32,32]}}"
+    bad = runner.invoke(app, [*common, "-params", "compile_update:maybe"])
+    assert bad.exit_code == 2 and "compile_update" in bad.output
+    result = runner.invoke(
+        app, [*common, "-params", "compile_update:true", "learning_starts:100", "batch_size:16", small]
+    )
+    assert result.exit_code == 0, result.output
+    (run,) = (tmp_path / "sf_sac").iterdir()
+    model = CPeSFASAC.load(run / "cpesfa-Reacher-v0.zip")
+    assert model.compile_update is True and model.num_timesteps == 120
