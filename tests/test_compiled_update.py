@@ -165,3 +165,19 @@ def test_the_cli_trains_with_compile_update_and_refuses_a_bad_value(tmp_path: Pa
     (run,) = (tmp_path / "sf_sac").iterdir()
     model = CPeSFASAC.load(run / "cpesfa-Reacher-v0.zip")
     assert model.compile_update is True and model.num_timesteps == 120
+
+
+def test_a_program_that_cannot_be_compiled_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    model = build(True)
+    program = CompiledUpdate(model)
+
+    def fails(*args: Any) -> Any:
+        raise th._dynamo.exc.TorchDynamoException("InvalidCxxCompiler: No working C++ compiler found")
+
+    monkeypatch.setattr(program, "_program", fails)
+    model._compiled_update = program  # type: ignore[attr-defined]
+    data = model.replay_buffer.sample(model.batch_size)
+    with pytest.raises(
+        RuntimeError, match=r"compile_update: torch.compile could not build .*No working C\+\+"
+    ):
+        model._gradient_step(data, [])  # type: ignore[arg-type]

@@ -278,6 +278,13 @@ class CompiledUpdate:
                     data.observations, data.actions, data.next_observations, data.phis, data.dones,
                     model._bootstrap_discount(data), noise, model._task_bar, metric, bounds, rates,
                 )  # fmt: skip
+        except th._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler for inductor
+            first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise RuntimeError(
+                f"compile_update: torch.compile could not build the gradient step ({first_line}). "
+                "Train without it (compile_update=False), or see PyTorch's torch.compile requirements "
+                "(inductor needs a C++ compiler on the CPU)."
+            ) from err
         finally:
             th.distributions.Distribution.set_default_validate_args(validate)
         step = int(model.num_timesteps)
