@@ -177,6 +177,7 @@ def test_a_program_that_cannot_be_compiled_is_one_clear_error(monkeypatch: pytes
     monkeypatch.setattr(program, "_program", fails)
     model._compiled_update = program  # type: ignore[attr-defined]
     data = model.replay_buffer.sample(model.batch_size)
+    model._gradient_step(data, [])  # type: ignore[arg-type]  # eager: Adam creates its state
     with pytest.raises(
         RuntimeError, match=r"compile_update: torch.compile could not build .*No working C\+\+"
     ):

@@ -60,6 +60,20 @@ def soft_sf_target(
     return th.cat([phis + discount * next_psi[:, :-1], discount * entropy_part], dim=1)
 
 
+def clip_phi_part(target: th.Tensor, bounds: th.Tensor | None) -> th.Tensor:
+    """
+    A TD target of ψ with its φ part clipped to ``bounds`` and its entropy part (the last component)
+    as it is.
+
+    :param target: y, shape (..., d + 1).
+    :param bounds: Lows and highs of the φ part, shape (2, d), or ``None`` (no clip).
+    :return: The clipped y.
+    """
+    if bounds is None:
+        return target
+    return th.cat([th.clamp(target[..., :-1], bounds[0], bounds[1]), target[..., -1:]], dim=-1)
+
+
 def sf_loss_metric(sf_loss: SFLoss, weights: th.Tensor) -> th.Tensor:
     """
     The matrix M of the TD loss selected by ``sf_loss``, which is ``0.5 eᵀ M e`` of the TD error

@@ -21,7 +21,7 @@ from sb3_cpesfa.common.buffers import (
 )
 from sb3_cpesfa.common.encoders import linear_layers
 from sb3_cpesfa.common.safety import check_finite
-from sb3_cpesfa.common.sf_losses import SFLoss, library_td_loss, sf_loss_metric, sf_td_loss
+from sb3_cpesfa.common.sf_losses import SFLoss, clip_phi_part, library_td_loss, sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
 from sb3_cpesfa.common.value_ranges import check_value_ranges
@@ -268,11 +268,7 @@ class SoftSFMixin(SFOffPolicyMixin):
         :param target: y, shape (..., d+1).
         :return: The clipped y.
         """
-        bounds = self._psi_target_bounds_now(target.device, target.dtype)
-        if bounds is None:
-            return target
-        phi_part = th.clamp(target[..., :-1], bounds[0], bounds[1])
-        return th.cat([phi_part, target[..., -1:]], dim=-1)
+        return clip_phi_part(target, self._psi_target_bounds_now(target.device, target.dtype))
 
     def _psi_target_bounds_now(self, device: th.device, dtype: th.dtype) -> th.Tensor | None:
         """

@@ -5,7 +5,8 @@ for three backward passes and three optimizer calls. Here the same step — entr
 critic and policy encoder, actor — is one function of the tensors: its gradients are traced into it
 (``torch.func.grad_and_value`` over the networks' parameters through ``torch.func.functional_call``,
 so the networks' own ``forward`` code and SB3's squashed Gaussian compute it), the optimizers' Adam
-is PyTorch's functional ``adam`` on the optimizers' own state, and ``torch.compile(fullgraph=True)``
+is PyTorch's functional ``adam`` on the optimizers' own state (which Adam itself creates in the one
+eager step taken before the program's first), and ``torch.compile(fullgraph=True)``
 turns it into one inductor program. The Gaussian noise is drawn outside the program with the eager
 step's call, so both draw the same numbers; what differs is float rounding (compiled code sums in
 other orders and fuses elementwise operations).
@@ -28,7 +29,7 @@ from torch.optim.adam import adam
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.safety import check_finite
-from sb3_cpesfa.common.sf_losses import min_head, sf_td_loss, soft_sf_target
+from sb3_cpesfa.common.sf_losses import clip_phi_part, min_head, sf_td_loss, soft_sf_target
 from sb3_cpesfa.cpesfa_sac.policies import SFCritic
 
 Params = dict[str, th.Tensor]
@@ -116,6 +117,7 @@ class CompiledUpdate:
         self._actor_names = [names[id(p)] for p in actor_trained]
         self._critic_names = [names[id(p)] for p in model._critic_trained_params]
         self._built_for = self._parts(model)
+        self._has_state = False  # whether every optimizer has Adam's state (see __call__)
         # Dynamo's guards on the networks' modules cost more per call than the rest of the program's
         # Python: they are skipped, and serves() checks instead that the networks are the same objects
         # (their code and structure do not change while a model trains).
@@ -212,9 +214,9 @@ class CompiledUpdate:
         rows = None if critic.encoder is None else critic.encoder.actor_rows(model._actor_layers)
         chi_target = target_critic.represent([], rows=rows)
         next_psi = min_head(target_critic(next_obs, next_actions, chi_target), task_bar)
-        target = soft_sf_target(phis, dones, discount, next_psi, next_log_prob, ent_coef)
-        if bounds is not None:
-            target = th.cat([th.clamp(target[..., :-1], bounds[0], bounds[1]), target[..., -1:]], dim=-1)
+        target = clip_phi_part(
+            soft_sf_target(phis, dones, discount, next_psi, next_log_prob, ent_coef), bounds
+        )
 
         losses = self.losses
         critic_params: Params = {name: self._parameters[name] for name in self._critic_names}
@@ -249,15 +251,24 @@ class CompiledUpdate:
 
     def __call__(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
-    ) -> tuple[float, float, float]:
+    ) -> tuple[float, float, float] | None:
         """
         One gradient step on a replay sample, as ``CPeSFASAC._gradient_step`` computes it.
 
         :param data: The sample.
         :param ent_coef_losses: Where the entropy-coefficient loss is logged (when α is learned).
-        :return: α, the critic loss and the actor loss.
+        :return: α, the critic loss and the actor loss; ``None``, nothing done, while an optimizer has
+            no state yet (before its first step): the caller takes that step eagerly, and Adam itself
+            creates the state the program then updates.
         """
         model = self.model
+        if not self._has_state:
+            self._has_state = all(
+                opt is None or all(p in opt.state for group in opt.param_groups for p in group["params"])
+                for opt in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
+            )
+            if not self._has_state:
+                return None
         noise = th.empty(2 * len(data.observations), model.actor.action_dist.action_dim, device=model.device)
         noise.normal_()  # Normal.rsample's draw in the eager step: the same numbers
         optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
@@ -265,9 +276,6 @@ class CompiledUpdate:
             th.as_tensor(0.0 if opt is None else opt.param_groups[0]["lr"], device=model.device)
             for opt in optimizers
         ]
-        for optimizer in optimizers:
-            if optimizer is not None:
-                _init_adam_state(optimizer)
         metric = model._loss_metric()
         bounds = model._psi_target_bounds_now(model.device, th.float32)
         validate = th.distributions.Distribution._validate_args
@@ -293,18 +301,3 @@ class CompiledUpdate:
             ent_coef_losses.append(float(ent_loss))
         check_finite(float(critic_loss), "critic loss", step)
         return float(ent_coef), float(critic_loss), float(actor_loss)
-
-
-def _init_adam_state(optimizer: th.optim.Optimizer) -> None:
-    """
-    Give each parameter without optimizer state the state ``torch.optim.Adam`` starts it with (no step
-    yet, zero moments; the step count a 0-d float32 tensor, as Adam keeps it when fused), so that the
-    program and the eager step share one state.
-    """
-    for group in optimizer.param_groups:
-        for param in group["params"]:
-            state = optimizer.state[param]
-            if not state:
-                state["step"] = th.zeros((), dtype=th.float32, device=param.device)
-                state["exp_avg"] = th.zeros_like(param, memory_format=th.preserve_format)
-                state["exp_avg_sq"] = th.zeros_like(param, memory_format=th.preserve_format)

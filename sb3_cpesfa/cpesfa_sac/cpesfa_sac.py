@@ -110,6 +110,7 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         self.actor_chi_grad = actor_chi_grad
         self.clip_psi_targets = check_flag("clip_psi_targets", clip_psi_targets)
         self.compile_update = check_flag("compile_update", compile_update)
+        self._compiled_update: CompiledUpdate | None = None  # built at the first step that uses it
         self._init_library(
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
         )
@@ -181,12 +182,14 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
     ) -> tuple[float, float, float]:
-        if getattr(self, "compile_update", False) and not self._fits_library():
-            compiled = getattr(self, "_compiled_update", None)
+        if self.compile_update and not self._fits_library():
+            compiled = self._compiled_update
             if compiled is None or not compiled.serves(self):
                 self._check_compile_update()
                 compiled = self._compiled_update = CompiledUpdate(self)
-            return compiled(data, ent_coef_losses)
+            done = compiled(data, ent_coef_losses)
+            if done is not None:
+                return done
         if self.use_sde:
             self.actor.reset_noise()
         actions_pi, log_prob, next_pi = self._policy_samples(data)
