@@ -15,7 +15,7 @@ the fused Adam too, which measures what is left once that is equal. ``--onednn``
 its opt-in ``onednn_products`` (the critic's wide products through oneDNN; another rounding), timed
 in the same turns as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with its opt-in ``compile_update``
 (each gradient step one ``torch.compile`` program; compiled in the warm-up, untimed) as
-``cpesfa_sac_compiled``.
+``cpesfa_sac_compiled``; both flags also add the two options together, ``cpesfa_sac_compiled_onednn``.
 
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
@@ -52,6 +52,8 @@ SBX = "sbx_sac"
 ONEDNN = "cpesfa_sac_onednn"
 #: CPeSFASAC with ``compile_update=True`` (``--compile``).
 COMPILED = "cpesfa_sac_compiled"
+#: CPeSFASAC with both (``--compile --onednn``).
+COMPILED_ONEDNN = "cpesfa_sac_compiled_onednn"
 #: XLA's flags for one CPU thread (its CPU backend otherwise uses every core).
 ONE_XLA_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
@@ -69,7 +71,7 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -
 
     :param algo: ``sac``, ``cpesfa_sac``, ``sf_sac`` (CPeSFASAC without a policy representation),
         ``cpesfa_sac_onednn`` (CPeSFASAC with ``onednn_products``), ``cpesfa_sac_compiled`` (with
-        ``compile_update``) or ``sbx_sac``.
+        ``compile_update``), ``cpesfa_sac_compiled_onednn`` (with both) or ``sbx_sac``.
     :param seed: The seed.
     :param optimizer_kwargs: The torch optimizer's arguments (default: each package's own).
     :return: The model.
@@ -86,10 +88,11 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -
         return SAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
     if algo == "sf_sac":  # the ablation without a policy representation
         policy_kwargs["repr_dim"] = 0
-    if algo == ONEDNN:
+    if algo in (ONEDNN, COMPILED_ONEDNN):
         policy_kwargs["onednn_products"] = True
+    compile_update = algo in (COMPILED, COMPILED_ONEDNN)
     return CPeSFASAC(
-        "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, compile_update=algo == COMPILED, **COMMON
+        "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, compile_update=compile_update, **COMMON
     )
 
 
@@ -182,6 +185,8 @@ def main() -> None:
         parser.error("--steps, --repeats, --block and --threads must be positive")
     th.set_num_threads(args.threads)
     algos = ["sac", "cpesfa_sac", *([ONEDNN] if args.onednn else []), *([COMPILED] if args.compile else [])]
+    if args.onednn and args.compile:
+        algos.append(COMPILED_ONEDNN)
     if not args.no_sbx and importlib.util.find_spec("sbx") is not None:
         if args.threads == 1:
             use_one_xla_thread()

@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 
 from sb3_cpesfa import CPeSFASAC
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE
 from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
 
 SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
@@ -28,11 +29,14 @@ SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_a
 STEPS, TOLERANCE = 10, 1e-4
 
 
-def build(compile_update: bool, seed: int = 0, **kwargs: Any) -> CPeSFASAC:
-    """A small CPeSFA-SAC on the line env, its buffer filled by ``learning_starts`` random steps."""
+def build(
+    compile_update: bool, seed: int = 0, policy_kwargs: dict[str, Any] | None = None, **kwargs: Any
+) -> CPeSFASAC:
+    """A CPeSFA-SAC on the line env (networks: ``SMALL`` by default), its buffer filled by
+    ``learning_starts`` random steps."""
     model = CPeSFASAC(
-        "MlpPolicy", LineEnv(), policy_kwargs=SMALL, learning_starts=64, batch_size=32, seed=seed,
-        compile_update=compile_update, **kwargs,
+        "MlpPolicy", LineEnv(), policy_kwargs=SMALL if policy_kwargs is None else policy_kwargs,
+        learning_starts=64, batch_size=32, seed=seed, compile_update=compile_update, **kwargs,
     )  # fmt: skip
     model.learn(64)  # no gradient step yet
     return model
@@ -95,6 +99,20 @@ def test_the_program_itself_computes_the_eager_update(monkeypatch: pytest.Monkey
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
 
 
+@pytest.mark.skipif(not ONEDNN_AVAILABLE, reason="this PyTorch build has no oneDNN")
+def test_with_onednn_products_the_program_computes_their_eager_update() -> None:
+    """The ψ heads' hidden products through oneDNN inside the program, as in the eager step."""
+    wide = {**SMALL, "net_arch": {"pi": [16, 16], "qf": [MIN_WIDTH, MIN_WIDTH]}, "onednn_products": True}
+    eager, compiled = build(False, policy_kwargs=wide), build(True, policy_kwargs=wide)
+    steps_side_by_side(eager, compiled, 1)  # eager in both: Adam creates its state
+    with th.profiler.profile() as profile:
+        steps_side_by_side(eager, compiled, STEPS)
+    assert isinstance(compiled._compiled_update, CompiledUpdate)
+    # the eager step calls oneDNN directly, the program through this operator
+    assert any(event.name == "sb3_cpesfa::onednn_linear" for event in profile.events())
+    assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
+
+
 def test_steps_that_fit_library_policies_run_eagerly(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
     eager, compiled = pair
     for model in (eager, compiled):
@@ -132,7 +150,6 @@ def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]
         ({"compile_update": "yes"}, "compile_update must be True or False"),
         ({"compile_update": True, "use_sde": True}, "gSDE"),
         ({"compile_update": True, "actor_chi_grad": True}, "actor_chi_grad"),
-        ({"compile_update": True, "policy_kwargs": {"onednn_products": True}}, "onednn_products"),
         (
             {"compile_update": True, "policy_kwargs": {"optimizer_class": th.optim.SGD}},
             "an optimizer is SGD",

@@ -92,6 +92,33 @@ def test_linear_without_gradient_is_one_product(products: list[tuple[int, ...]])
     assert products == [(8, MIN_WIDTH, MIN_WIDTH)]
 
 
+@needs_onednn
+def test_linear_inside_compiled_torch_func_gives_f_linears_gradients() -> None:
+    """As the compile_update program uses it: ``torch.func.grad`` compiled, with an input layer (its
+    input needs no gradient), a hidden layer and one whose weight needs none."""
+    gen = th.Generator().manual_seed(0)
+    params = {
+        "first": th.randn(2 * MIN_WIDTH, MIN_WIDTH, generator=gen) / MIN_WIDTH**0.5,
+        "hidden": th.randn(2 * MIN_WIDTH, 2 * MIN_WIDTH, generator=gen) / (2 * MIN_WIDTH) ** 0.5,
+        "bias": th.randn(2 * MIN_WIDTH, generator=gen),
+    }
+    x, last = th.randn(32, MIN_WIDTH, generator=gen), th.randn(MIN_WIDTH, 2 * MIN_WIDTH, generator=gen)
+
+    def loss(params: dict[str, th.Tensor], onednn: bool) -> th.Tensor:
+        h = th.relu(linear(x, params["first"], None, onednn))
+        h = th.relu(linear(h, params["hidden"], params["bias"], onednn))
+        return linear(h, last, None, onednn).square().mean()
+
+    reference = th.func.grad(loss)(params, False)
+    program = th.compile(th.func.grad(loss), fullgraph=True)
+    with th.profiler.profile() as profile:
+        grads = program(params, True)
+    assert any(event.name == "sb3_cpesfa::onednn_linear" for event in profile.events())
+    for name, grad in reference.items():
+        assert float(grad.abs().max()) > 0
+        assert close(grads[name], grad), name
+
+
 @pytest.mark.parametrize(
     ("x", "weight"),
     [

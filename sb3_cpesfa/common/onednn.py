@@ -47,9 +47,29 @@ def check_onednn_products(value: object) -> bool:
     return value
 
 
-def _product(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
-    """``x @ weight.T + bias`` with oneDNN's float32 kernel (``x`` 2-D)."""
+def _onednn_product(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
     return th.ops.mkldnn._linear_pointwise(x, weight, bias, "none", [], "")
+
+
+# The product as an operator of its own for torch.compile (the compile_update program): inductor
+# calls it as it is, where it would otherwise lower oneDNN's linear to its weight-prepacking kernels,
+# which need constant weights. Its gradient is _OneDNNLinear's backward: the operator has none itself.
+_LIBRARY = th.library.Library("sb3_cpesfa", "DEF")
+_LIBRARY.define("onednn_linear(Tensor x, Tensor weight, Tensor? bias) -> Tensor")
+_LIBRARY.impl("onednn_linear", _onednn_product, "CPU")
+
+
+@th.library.register_fake("sb3_cpesfa::onednn_linear")
+def _onednn_product_shape(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
+    return x.new_empty(x.shape[0], weight.shape[0])
+
+
+def _product(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None) -> th.Tensor:
+    """``x @ weight.T + bias`` with oneDNN's float32 kernel (``x`` 2-D); inside ``torch.compile``
+    through the operator ``sb3_cpesfa::onednn_linear`` (the same kernel)."""
+    if th.compiler.is_compiling():
+        return th.ops.sb3_cpesfa.onednn_linear(x, weight, bias)
+    return _onednn_product(x, weight, bias)
 
 
 class _OneDNNLinear(th.autograd.Function):
@@ -64,18 +84,23 @@ class _OneDNNLinear(th.autograd.Function):
     def setup_context(
         ctx: Any, inputs: tuple[th.Tensor, th.Tensor, th.Tensor | None], output: th.Tensor
     ) -> None:
-        x, weight, _ = inputs
+        x, weight, bias = inputs
         ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, th.Tensor | None]:
         x, weight = ctx.saved_tensors
+        # Traced by torch.compile inside torch.func's transforms, needs_input_grad is False for the
+        # transform's own inputs (the parameters): every gradient is computed there, and the compiled
+        # program keeps the ones it uses.
+        every = th.compiler.is_compiling()
         grad_x = grad_weight = grad_bias = None
-        if ctx.needs_input_grad[0]:
+        if every or ctx.needs_input_grad[0]:
             grad_x = _product(grad, weight.t(), None)  # grad @ weight
-        if ctx.needs_input_grad[1]:
+        if every or ctx.needs_input_grad[1]:
             grad_weight = _product(grad.t(), x.t(), None)  # grad.T @ x
-        if ctx.needs_input_grad[2]:  # False without a bias
+        if ctx.has_bias and (every or ctx.needs_input_grad[2]):
             grad_bias = grad.sum(0)
         return grad_x, grad_weight, grad_bias
 
@@ -100,6 +125,11 @@ def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None, onednn: bool
     ):
         return F.linear(x, weight, bias)
     flat = x.reshape(-1, x.shape[-1])
+    if th.is_grad_enabled() and th.compiler.is_compiling() and not flat.requires_grad:
+        # Traced inside torch.func's transforms, the transform's inputs (the parameters) read
+        # requires_grad False, and an autograd.Function is differentiated only through an input
+        # computed in the program that needs a gradient: without one, PyTorch's own linear.
+        return F.linear(x, weight, bias)
     tracked = flat.requires_grad or weight.requires_grad or (bias is not None and bias.requires_grad)
     if th.is_grad_enabled() and tracked:
         out = _OneDNNLinear.apply(flat, weight, bias)

@@ -142,8 +142,6 @@ class CompiledUpdate:
         """
         if model.use_sde:
             return "gSDE (use_sde) draws its noise inside the actor"
-        if getattr(model.policy, "onednn_products", False):
-            return "the products of onednn_products cannot be differentiated inside the program"
         if model.actor_chi_grad:
             return "actor_chi_grad differentiates the actor through its own representation"
         for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer):
