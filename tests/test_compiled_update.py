@@ -113,6 +113,18 @@ def test_with_onednn_products_the_program_computes_their_eager_update() -> None:
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
 
 
+def test_every_model_compiles_a_program_of_its_own() -> None:
+    """torch.compile limits recompilations per code object (8 by default, 1 here): a program shared by
+    all models would refuse the second model's."""
+    with th._dynamo.config.patch(recompile_limit=1):
+        for seed in (1, 2):
+            model = build(True, seed=seed)
+            for _ in range(3):  # eager (Adam's state), then the program
+                data = model.replay_buffer.sample(model.batch_size)
+                model._gradient_step(data, [])  # type: ignore[arg-type]
+            assert isinstance(model._compiled_update, CompiledUpdate)
+
+
 def test_steps_that_fit_library_policies_run_eagerly(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
     eager, compiled = pair
     for model in (eager, compiled):

@@ -17,6 +17,7 @@ empty library, or ``library_training`` off); a step that fits library policies r
 
 from __future__ import annotations
 
+import types
 from collections.abc import Callable
 from typing import Any
 
@@ -124,7 +125,19 @@ class CompiledUpdate:
         options: dict[str, str | int | bool | Callable[..., Any]] = {
             "guard_filter_fn": th.compiler.skip_guard_on_all_nn_modules_unsafe
         }
-        self._program = th.compile(self._step, fullgraph=True, dynamic=False, options=options)
+        self._program = th.compile(self._own_step(), fullgraph=True, dynamic=False, options=options)
+
+    def _own_step(self) -> Callable[..., Any]:
+        """
+        :meth:`_step` bound to this instance with a code object of its own: torch.compile keeps its
+        programs, and its limit of recompilations (8), per code object, and every model's program is
+        another (its guards name the model's objects). With one code object for all, the ninth
+        model of a process could not be compiled; with its own, each model's program is compiled
+        once and freed with it.
+        """
+        step = CompiledUpdate._step
+        function = types.FunctionType(step.__code__.replace(), step.__globals__, step.__name__)
+        return types.MethodType(function, self)
 
     def _parts(self, model: Any) -> tuple[Any, ...]:
         optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)

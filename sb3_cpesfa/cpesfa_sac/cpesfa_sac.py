@@ -62,8 +62,9 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         (:mod:`sb3_cpesfa.cpesfa_sac.compiled`): the same update up to float rounding, faster on the CPU
         (docs/benchmarks.md); the first step compiles it (tens of seconds). Steps that fit library
         policies (``library_training`` with a library) run eagerly. Off by default: it changes float
-        rounding, and it needs Adam optimizers, no gSDE, no ``actor_chi_grad`` and no
-        ``onednn_products``.
+        rounding, and it needs Adam optimizers, no gSDE and no ``actor_chi_grad``. With
+        ``policy_kwargs=dict(onednn_products=True)`` the program computes the heads' wide products
+        with oneDNN too (the fastest combination on an AMD EPYC, docs/benchmarks.md).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param kwargs: Passed to :class:`stable_baselines3.SAC`; its ``n_steps`` > 1 gives n-step TD
