@@ -11,6 +11,10 @@ from :func:`torch.nn.functional.linear` by float rounding, so the option is off 
 Only products where both sides of the weight have at least :data:`MIN_WIDTH` entries go through
 oneDNN (each call costs about 15 µs more, more than the smaller products take), on CPU float32
 tensors only: on a GPU, or in another dtype, :func:`linear` is :func:`torch.nn.functional.linear`.
+
+Inside a ``torch.compile`` program (CPeSFASAC's ``compile_update``) the product is the operator
+``sb3_cpesfa::onednn_linear`` (the same kernel, which inductor calls as it is), differentiated by the
+same backward.
 """
 
 from __future__ import annotations
