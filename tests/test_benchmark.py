@@ -6,6 +6,7 @@ import dataclasses
 import importlib.util
 import json
 import os
+import shlex
 import shutil
 import time
 from pathlib import Path
@@ -27,7 +28,7 @@ from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.locks import RunLock
 
 ENV = "cpesfa-Reacher-v0"
-TINY_NETS = "policy_kwargs:{net_arch:[16]}"
+TINY_NETS = "policy_kwargs:{net_arch: [16]}"  # a space: the recorded command must quote it
 #: Two algorithms x two seeds, 2 tasks of 60 steps: a few seconds per job.
 TINY = [
     "--env", "reacher", "--algos", "cpesfa_sac,sac", "--seeds", "2", "--tasks", "1-2",
@@ -74,6 +75,7 @@ def test_every_algorithm_and_seed_is_an_ordinary_run_folder(benchmark_folder: Pa
             assert (benchmark_folder / JOB_LOG_FOLDER / f"{algo}_{ENV}_seed{seed}.log").is_file()
     summary = json.loads((benchmark_folder / SUMMARY_FILE).read_text())
     assert summary["command"].startswith("cpesfa benchmark --env reacher")
+    assert shlex.split(summary["command"]) == ["cpesfa", "benchmark", *TINY, "-f", os.fspath(benchmark_folder)]
     assert [job["outcome"] for job in summary["jobs"]] == ["finished"] * 4
     assert all(job["wall_time_s"] > 0 for job in summary["jobs"])
 

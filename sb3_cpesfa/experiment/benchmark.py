@@ -461,7 +461,7 @@ def run_benchmark(
         for job in plan.jobs
         if job.status == "resume"
     }
-    this_command = " ".join(command)
+    this_command = shlex.join(command)
     earlier_commands = [] if before is None else [*before.earlier_commands, before.command]
     earlier_commands = [c for c in dict.fromkeys(earlier_commands) if c != this_command]
     results: dict[Path, JobResult] = {}
@@ -521,7 +521,7 @@ def _write_summary(
         paths = {"run_folder": os.fspath(result.run_folder), "log_file": os.fspath(result.log_file)}
         jobs.append({**asdict(result), **paths})
     summary = {
-        "command": " ".join(command),
+        "command": shlex.join(command),
         "env": plan.env_id,
         "algos": list(options.algos),
         "seeds": options.seeds,
