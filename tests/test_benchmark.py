@@ -75,7 +75,8 @@ def test_every_algorithm_and_seed_is_an_ordinary_run_folder(benchmark_folder: Pa
             assert (benchmark_folder / JOB_LOG_FOLDER / f"{algo}_{ENV}_seed{seed}.log").is_file()
     summary = json.loads((benchmark_folder / SUMMARY_FILE).read_text())
     assert summary["command"].startswith("cpesfa benchmark --env reacher")
-    assert shlex.split(summary["command"]) == ["cpesfa", "benchmark", *TINY, "-f", os.fspath(benchmark_folder)]
+    command = ["cpesfa", "benchmark", *TINY, "-f", os.fspath(benchmark_folder)]
+    assert shlex.split(summary["command"]) == command
     assert [job["outcome"] for job in summary["jobs"]] == ["finished"] * 4
     assert all(job["wall_time_s"] > 0 for job in summary["jobs"])
 

@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 from sb3_cpesfa import CPeSFASAC
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE
-from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
+from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate, CompileUpdateError
 
 SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
 #: Compiled code sums in other orders and fuses elementwise operations: after ``STEPS`` updates the
@@ -196,6 +196,31 @@ def test_the_cli_trains_with_compile_update_and_refuses_a_bad_value(tmp_path: Pa
     assert model.compile_update is True and model.num_timesteps == 120
 
 
+def test_the_cli_reports_a_compile_failure_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def no_compiler(function: Any, **kwargs: Any) -> Any:
+        def fails(*args: Any) -> Any:
+            raise th._dynamo.exc.TorchDynamoException("InvalidCxxCompiler: No working C++ compiler found")
+
+        return fails
+
+    monkeypatch.setattr(th, "compile", no_compiler)
+    result = CliRunner().invoke(
+        app,
+        [
+            "train", "--algo", "sf_sac", "--env", "reacher", "--tasks", "1", "--steps-per-task", "60",
+            "--eval-episodes", "1", "--no-progress", "-f", os.fspath(tmp_path), "-params",
+            "compile_update:true", "learning_starts:20", "batch_size:16",
+            "policy_kwargs:{net_arch:{pi:[16,16],qf:[32,32]}}",
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 1, result.output
+    assert "Error: compile_update: torch.compile could not build" in result.output
+    assert "-params compile_update:false" in result.output
+    assert "Traceback" not in result.output
+
+
 def test_a_program_that_cannot_be_compiled_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     model = build(True)
     program = CompiledUpdate(model)
@@ -208,6 +233,6 @@ def test_a_program_that_cannot_be_compiled_is_one_clear_error(monkeypatch: pytes
     data = model.replay_buffer.sample(model.batch_size)
     model._gradient_step(data, [])  # type: ignore[arg-type]  # eager: Adam creates its state
     with pytest.raises(
-        RuntimeError, match=r"compile_update: torch.compile could not build .*No working C\+\+"
+        CompileUpdateError, match=r"compile_update: torch.compile could not build .*No working C\+\+"
     ):
         model._gradient_step(data, [])  # type: ignore[arg-type]

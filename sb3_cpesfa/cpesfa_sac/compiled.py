@@ -100,6 +100,11 @@ class _Losses(nn.Module):
         return (ent_coef * both_log_prob[:batch].reshape(-1, 1) - min_q_pi).mean()
 
 
+class CompileUpdateError(RuntimeError):
+    """``torch.compile`` could not build the ``compile_update`` program (e.g. no C++ compiler for
+    inductor); the message says what failed and to train without the option."""
+
+
 class CompiledUpdate:
     """
     A CPeSFASAC model's gradient step as one ``torch.compile`` program (the ``compile_update`` option).
@@ -299,7 +304,7 @@ class CompiledUpdate:
                 )  # fmt: skip
         except th._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler for inductor
             first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise RuntimeError(
+            raise CompileUpdateError(
                 f"compile_update: torch.compile could not build the gradient step ({first_line}). "
                 "Train without it (compile_update=False), or see PyTorch's torch.compile requirements "
                 "(inductor needs a C++ compiler on the CPU)."

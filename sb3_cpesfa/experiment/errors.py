@@ -12,7 +12,8 @@ from pathlib import Path
 
 #: Exit status for bad input (:class:`ConfigError`, as click's usage errors).
 EXIT_BAD_INPUT = 2
-#: Exit status when training diverged or a write failed (nothing more is saved).
+#: Exit status when training diverged, a write failed or ``compile_update`` could not be compiled
+#: (nothing more is saved).
 EXIT_DIVERGED = 1
 #: Exit status after SIGINT (128 + 2; a checkpoint is saved first unless it came twice).
 EXIT_INTERRUPTED = 130
