@@ -113,6 +113,34 @@ def test_with_onednn_products_the_program_computes_their_eager_update() -> None:
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
 
 
+def test_the_programs_adam_steps_as_the_eager_adam() -> None:
+    """Adam's first steps compiled (capturable) against the eager fused Adam: the bias corrections
+    ``1 - β**t`` computed in float32 made each update differ by 1e-5 of its size (measured; then a
+    fresh model's run parted from the eager one by 7e-3 after 100 updates), in float64 by 7e-7."""
+    gen = th.Generator().manual_seed(0)
+    eager_param, program_param = th.zeros(64, 64), th.zeros(64, 64)  # exact differences of updates
+    grads = [th.randn(64, 64, generator=gen) * 1e-2 for _ in range(5)]
+    eager = th.optim.Adam([eager_param], lr=1e-3, fused=True)
+    optimizer = th.optim.Adam([program_param], lr=1e-3, fused=True)
+    for param, adam in ((eager_param, eager), (program_param, optimizer)):
+        param.grad = grads[0]
+        adam.step()  # Adam creates its state, as the eager first step of a model does
+
+    def step(lr: th.Tensor, grad: th.Tensor) -> None:
+        CompiledUpdate._adam(optimizer, lr, [program_param], [grad])
+
+    program = th.compile(step, fullgraph=True)
+    for grad in grads[1:]:
+        eager_before, program_before = eager_param.clone(), program_param.clone()
+        eager_param.grad = grad
+        eager.step()
+        with th.no_grad():
+            program(th.tensor(1e-3), grad)
+        update = eager_param - eager_before
+        assert relative_difference(update, program_param - program_before) < 3e-6
+    assert float(optimizer.state[program_param]["step"]) == len(grads)
+
+
 def test_every_model_compiles_a_program_of_its_own() -> None:
     """torch.compile limits recompilations per code object (8 by default, 1 here): a program shared by
     all models would refuse the second model's."""

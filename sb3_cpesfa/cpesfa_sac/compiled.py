@@ -182,17 +182,30 @@ class CompiledUpdate:
         PyTorch's functional Adam on ``params`` with ``optimizer``'s hyperparameters and state; compiled,
         as ``capturable`` (bias corrections from the step tensors: the program needs no ``.item()``),
         which eager PyTorch allows on a GPU only.
+
+        Capturable, Adam computes its bias corrections ``1 - β**t`` in the step tensors' dtype, where
+        the eager step computes them in double precision; in float32 ``1 - 0.999**t`` loses four to
+        five digits in a model's first steps, and a fresh model's compiled run then parted from the
+        eager one by 7e-3 of the largest parameter after 100 updates (7e-6 in double). So the steps
+        are taken as float64 copies (float32 where the device has no float64) and written back.
         """
         (group,) = optimizer.param_groups
         states = [optimizer.state[p] for p in params]
         capturable = th.compiler.is_compiling()
         beta1, beta2 = group["betas"]
+        steps = [s["step"] for s in states]
+        if capturable:
+            precise = th.float32 if steps[0].device.type == "mps" else th.float64
+            steps = [step.to(precise) for step in steps]
         adam(
             params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
-            [s["step"] for s in states], foreach=True, capturable=capturable, amsgrad=False,
+            steps, foreach=True, capturable=capturable, amsgrad=False,
             beta1=beta1, beta2=beta2, lr=lr if capturable else float(lr), weight_decay=0.0,
             eps=group["eps"], maximize=False,
         )  # fmt: skip
+        if capturable:
+            for state, step in zip(states, steps, strict=True):
+                state["step"].copy_(step)
 
     def _step(
         self,
