@@ -60,6 +60,19 @@ def soft_sf_target(
     return th.cat([phis + discount * next_psi[:, :-1], discount * entropy_part], dim=1)
 
 
+def entropy_coef_loss(log_ent_coef: th.Tensor, log_prob: th.Tensor, target_entropy: float) -> th.Tensor:
+    """
+    SAC's loss of the log entropy coefficient, ``-mean(log α · (log π(a|s) + H̄))`` with log π a
+    constant: its gradient moves α up when the policy's entropy is below the target H̄.
+
+    :param log_ent_coef: log α, shape (1,).
+    :param log_prob: log π(a|s) of the sampled states, shape (batch, 1).
+    :param target_entropy: H̄.
+    :return: The scalar loss.
+    """
+    return -(log_ent_coef * (log_prob + target_entropy).detach()).mean()
+
+
 def clip_phi_part(target: th.Tensor, bounds: th.Tensor | None) -> th.Tensor:
     """
     A TD target of ψ with its φ part clipped to ``bounds`` and its entropy part (the last component)

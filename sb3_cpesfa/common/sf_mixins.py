@@ -21,7 +21,14 @@ from sb3_cpesfa.common.buffers import (
 )
 from sb3_cpesfa.common.encoders import linear_layers
 from sb3_cpesfa.common.safety import check_finite
-from sb3_cpesfa.common.sf_losses import SFLoss, clip_phi_part, library_td_loss, sf_loss_metric, sf_td_loss
+from sb3_cpesfa.common.sf_losses import (
+    SFLoss,
+    clip_phi_part,
+    entropy_coef_loss,
+    library_td_loss,
+    sf_loss_metric,
+    sf_td_loss,
+)
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
 from sb3_cpesfa.common.value_ranges import check_value_ranges
@@ -248,7 +255,7 @@ class SoftSFMixin(SFOffPolicyMixin):
             return self.ent_coef_tensor
         ent_coef = th.exp(self.log_ent_coef.detach())
         assert isinstance(self.target_entropy, float)
-        ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+        ent_coef_loss = entropy_coef_loss(self.log_ent_coef, log_prob, self.target_entropy)
         value = ent_coef_loss.item()
         check_finite(value, "entropy coefficient loss", int(getattr(self, "num_timesteps", 0)))
         ent_coef_losses.append(value)

@@ -30,7 +30,7 @@ from torch.optim.adam import adam
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.safety import check_finite
-from sb3_cpesfa.common.sf_losses import clip_phi_part, min_head, sf_td_loss, soft_sf_target
+from sb3_cpesfa.common.sf_losses import clip_phi_part, entropy_coef_loss, min_head, sf_td_loss, soft_sf_target
 from sb3_cpesfa.cpesfa_sac.policies import SFCritic
 
 Params = dict[str, th.Tensor]
@@ -233,8 +233,10 @@ class CompiledUpdate:
         if model.ent_coef_optimizer is not None:
             log_ent_coef = model.log_ent_coef
             ent_coef = th.exp(log_ent_coef)
-            entropy_gap = log_prob + model.target_entropy
-            ent_grad, ent_loss = grad_and_value(lambda x: -(x * entropy_gap).mean())(log_ent_coef)
+            target_entropy = model.target_entropy
+            ent_grad, ent_loss = grad_and_value(lambda x: entropy_coef_loss(x, log_prob, target_entropy))(
+                log_ent_coef
+            )
             self._adam(model.ent_coef_optimizer, rates[2], [log_ent_coef], [ent_grad])
         else:
             ent_coef, ent_loss = model.ent_coef_tensor, th.zeros(())
