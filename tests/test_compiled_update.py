@@ -93,7 +93,7 @@ def test_the_program_itself_computes_the_eager_update(monkeypatch: pytest.Monkey
     """Run uncompiled, the program differs from the eager step only by Adam's foreach-vs-fused rounding."""
     eager, functional = build(False), build(True)
     program = CompiledUpdate(functional)
-    monkeypatch.setattr(program, "_program", program._step)  # the same function, not compiled
+    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
     functional._compiled_update = program  # type: ignore[attr-defined]
     steps_side_by_side(eager, functional, STEPS)
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
@@ -153,25 +153,47 @@ def test_every_model_compiles_a_program_of_its_own() -> None:
             assert isinstance(model._compiled_update, CompiledUpdate)
 
 
-def test_steps_that_fit_library_policies_run_eagerly(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
-    eager, compiled = pair
-    for model in (eager, compiled):
-        assert model.snapshot_policy()
-        assert model._fits_library()
-    calls = []
-    original = CompiledUpdate.__call__
+def grow_library(models: tuple[CPeSFASAC, ...], batch: int) -> None:
+    """Three library policies of three tasks (an update apart, so that their actors differ), then a
+    fourth task, fitting ``batch`` library policies per gradient step."""
+    for k, task in enumerate(([1.0, 0.0], [0.0, 1.0], [0.5, -0.5])):
+        for model in models:
+            model.set_task(task)
+        steps_side_by_side(*models, 1)
+        for model in models:
+            assert model.snapshot_policy(), k
+            model.library_batch = batch
+    for model in models:
+        model.set_task([1.0, 1.0])
+    assert all(model._fits_library() for model in models)
 
-    def counted(self: CompiledUpdate, *args: Any) -> Any:
-        calls.append(1)
-        return original(self, *args)
+
+def test_the_program_itself_fits_library_policies_as_the_eager_step(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two of three library policies per step (drawn at random, as the eager step draws them)."""
+    eager, functional = build(False), build(True)
+    program = CompiledUpdate(functional)
+    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
+    functional._compiled_update = program  # type: ignore[attr-defined]
+    grow_library((eager, functional), batch=2)
+    steps_side_by_side(eager, functional, STEPS)
+    assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
+
+
+def test_the_compiled_step_fits_library_policies(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
+    eager, compiled = pair
+    grow_library(pair, batch=2)
+    calls: list[int] = []
+    original = CompiledUpdate._program
+
+    def counted(self: CompiledUpdate, n_library: int) -> Any:
+        calls.append(n_library)
+        return original(self, n_library)
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(CompiledUpdate, "__call__", counted)
-        start = relative_difference(parameters(eager), parameters(compiled))
-        steps_side_by_side(eager, compiled, 3)
-    assert not calls
-    # the eager step continues from the compiled one's optimizer state
-    assert relative_difference(parameters(eager), parameters(compiled)) < max(10 * start, TOLERANCE)
+        patch.setattr(CompiledUpdate, "_program", counted)
+        steps_side_by_side(eager, compiled, STEPS)
+    assert calls == [2] * STEPS  # every step the program of two library policies
+    assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
 
 
 def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
@@ -256,7 +278,7 @@ def test_a_program_that_cannot_be_compiled_is_one_clear_error(monkeypatch: pytes
     def fails(*args: Any) -> Any:
         raise th._dynamo.exc.TorchDynamoException("InvalidCxxCompiler: No working C++ compiler found")
 
-    monkeypatch.setattr(program, "_program", fails)
+    monkeypatch.setattr(program, "_program", lambda n_library: fails)
     model._compiled_update = program  # type: ignore[attr-defined]
     data = model.replay_buffer.sample(model.batch_size)
     model._gradient_step(data, [])  # type: ignore[arg-type]  # eager: Adam creates its state

@@ -23,7 +23,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
-from sb3_cpesfa.common.sf_losses import library_td_loss
+from sb3_cpesfa.common.sf_losses import library_td_loss, min_head_per_policy
 from sb3_cpesfa.common.utils import check_flag
 
 __all__ = ["ChiLibraryMixin", "LibraryPolicy", "PolicyLibraryMixin", "module_arrays"]
@@ -613,15 +613,11 @@ class ChiLibraryMixin(PolicyLibraryMixin):
 
     def _selected_target(self, next_psi: th.Tensor, index: th.Tensor) -> th.Tensor:
         """
-        Clipped double Q per library policy: the target head with the smallest ψ'ᵀw̄_i, w̄_i the
-        policy's own task.
+        Clipped double Q per library policy (:func:`~sb3_cpesfa.common.sf_losses.min_head_per_policy`):
+        the target head with the smallest ψ'ᵀw̄_i, w̄_i the policy's own task.
 
         :param next_psi: Shape (k, batch, n_heads, ..., d+1).
         :param index: The k library positions.
         :return: Shape (k, batch, ..., d+1).
         """
-        w_bar = self._library_tasks_bar()[index]  # (k, d+1)
-        shape = (len(index),) + (1,) * (next_psi.dim() - 2)
-        q = (next_psi * w_bar.view(*shape, -1)).sum(-1)  # (k, batch, heads, ...)
-        head = q.argmin(dim=2, keepdim=True)
-        return next_psi.gather(2, head.unsqueeze(-1).expand(*head.shape, next_psi.shape[-1])).squeeze(2)
+        return min_head_per_policy(next_psi, self._library_tasks_bar()[index])

@@ -32,6 +32,21 @@ def min_head(psi: th.Tensor, weights: th.Tensor) -> th.Tensor:
     return psi.gather(1, index).squeeze(1)
 
 
+def min_head_per_policy(psi: th.Tensor, weights: th.Tensor) -> th.Tensor:
+    """
+    :func:`min_head` for k policies at once, each with weights of its own: for policy ``j``, the head
+    (dim 2) whose ``ψᵀw_j`` is smallest.
+
+    :param psi: ψ of all heads under each policy, shape (k, batch, n_heads, ..., dim).
+    :param weights: Each policy's vector (w̄_j = [w_j, 1]), shape (k, dim).
+    :return: The selected ψ, shape (k, batch, ..., dim).
+    """
+    shape = (len(weights),) + (1,) * (psi.dim() - 2)
+    q = (psi * weights.view(*shape, -1)).sum(-1)  # (k, batch, heads, ...)
+    head = q.argmin(dim=2, keepdim=True)
+    return psi.gather(2, head.unsqueeze(-1).expand(*head.shape, psi.shape[-1])).squeeze(2)
+
+
 def soft_sf_target(
     phis: th.Tensor,
     dones: th.Tensor,
@@ -71,6 +86,33 @@ def entropy_coef_loss(log_ent_coef: th.Tensor, log_prob: th.Tensor, target_entro
     :return: The scalar loss.
     """
     return -(log_ent_coef * (log_prob + target_entropy).detach()).mean()
+
+
+def soft_sf_targets(
+    phis: th.Tensor,
+    dones: th.Tensor,
+    gamma: float | th.Tensor,
+    next_psi: th.Tensor,
+    next_log_probs: list[th.Tensor],
+    ent_coef: th.Tensor,
+) -> th.Tensor:
+    """
+    :func:`soft_sf_target` of k policies on the same transitions, each with its own next actions.
+
+    :param phis: φ, shape (batch, d).
+    :param dones: Shape (batch, 1).
+    :param gamma: The discount (or per-sample discounts, shape (batch, 1)).
+    :param next_psi: Each policy's selected target ψ', shape (k, batch, d+1).
+    :param next_log_probs: Each policy's log π_j(a'_j|s'), k tensors of shape (batch,).
+    :param ent_coef: The entropy coefficient α.
+    :return: y of each policy, shape (k, batch, d+1).
+    """
+    return th.stack(
+        [
+            soft_sf_target(phis, dones, gamma, psi, log_prob, ent_coef)
+            for psi, log_prob in zip(next_psi, next_log_probs, strict=True)
+        ]
+    )
 
 
 def clip_phi_part(target: th.Tensor, bounds: th.Tensor | None) -> th.Tensor:

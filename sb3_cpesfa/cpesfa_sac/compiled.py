@@ -11,8 +11,10 @@ turns it into one inductor program. The Gaussian noise is drawn outside the prog
 step's call, so both draw the same numbers; what differs is float rounding (compiled code sums in
 other orders and fuses elementwise operations).
 
-It computes the step of CPeSFASAC's ``_gradient_step`` when no library policy is fitted in it (an
-empty library, or ``library_training`` off); a step that fits library policies runs eagerly.
+It computes the step of CPeSFASAC's ``_gradient_step``, with the policy library's fit when it has one
+(``library_training``): the library policies to fit are drawn outside, as the eager step draws them,
+and their actors are the live actor's code on their snapshots' parameters. One program is compiled per
+number of policies fitted in a step (0 without a library; ``min(library_batch, library size)``).
 """
 
 from __future__ import annotations
@@ -30,10 +32,22 @@ from torch.optim.adam import adam
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.safety import check_finite
-from sb3_cpesfa.common.sf_losses import clip_phi_part, entropy_coef_loss, min_head, sf_td_loss, soft_sf_target
+from sb3_cpesfa.common.sf_losses import (
+    clip_phi_part,
+    entropy_coef_loss,
+    library_td_loss,
+    min_head,
+    min_head_per_policy,
+    sf_td_loss,
+    soft_sf_target,
+    soft_sf_targets,
+)
 from sb3_cpesfa.cpesfa_sac.policies import SFCritic
 
 Params = dict[str, th.Tensor]
+#: The library policies a step fits: each one's actor parameters (named as in :class:`_Losses`), the
+#: standard normal draws of its next actions, their encoder rows and their tasks w̄.
+LibraryInputs = tuple[list[Params], list[th.Tensor], th.Tensor, th.Tensor]
 
 
 def squashed_gaussian(actor: Actor, obs: th.Tensor, noise: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -74,15 +88,39 @@ class _Losses(nn.Module):
         self.critic = critic
 
     def forward(self, which: str, *args: Any) -> Any:
-        """:param which: ``"critic"`` (:meth:`critic_loss`) or ``"actor"`` (:meth:`actor_loss`)."""
-        return self.critic_loss(*args) if which == "critic" else self.actor_loss(*args)
+        """:param which: ``"critic"`` (:meth:`critic_loss`), ``"actor"`` (:meth:`actor_loss`) or
+        ``"policy"`` (:func:`squashed_gaussian` of the actor: with a library policy's parameters put in
+        place of the actor's, that policy's actions)."""
+        if which == "critic":
+            return self.critic_loss(*args)
+        if which == "actor":
+            return self.actor_loss(*args)
+        return squashed_gaussian(self.actor, *args)
 
     def critic_loss(
-        self, rows: th.Tensor | None, obs: th.Tensor, actions: th.Tensor, target: th.Tensor, metric: th.Tensor
+        self,
+        rows: th.Tensor | None,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        target: th.Tensor,
+        metric: th.Tensor,
+        library_rows: th.Tensor | None,
+        library_targets: th.Tensor | None,
     ) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
-        """The SF TD loss of the sampled pairs under this step's χπ, and that χπ (``()`` without one)."""
-        chi = self.critic.represent([], rows=rows)
-        return sf_td_loss(self.critic(obs, actions, chi), target, metric), (() if chi is None else (chi,))
+        """
+        The SF TD loss of the sampled pairs under this step's χπ, and that χπ (``()`` without one);
+        with library policies (their encoder rows and TD targets), their vector loss added, all
+        policies encoded and valued in one batched pass as in the eager step.
+        """
+        encoder = self.critic.encoder
+        if library_rows is None or library_targets is None or encoder is None:
+            chi = self.critic.represent([], rows=rows)
+            return sf_td_loss(self.critic(obs, actions, chi), target, metric), (() if chi is None else (chi,))
+        assert rows is not None  # a critic with an encoder reads the actor's rows
+        chis = encoder.encode_many(th.cat([library_rows, rows.unsqueeze(0)]))
+        psi = self.critic(obs, actions, chis)  # (k + 1, batch, n_critics, d+1), the current actor last
+        loss = sf_td_loss(psi[-1], target, metric) + library_td_loss(psi[:-1], library_targets)
+        return loss, (chis[-1],)
 
     def actor_loss(
         self,
@@ -108,8 +146,8 @@ class CompileUpdateError(RuntimeError):
 class CompiledUpdate:
     """
     A CPeSFASAC model's gradient step as one ``torch.compile`` program (the ``compile_update`` option).
-    Compilation happens at the first call (tens of seconds) and again when a shape, a dtype or a task's
-    size changes.
+    Compilation happens at the first call (tens of seconds), at the first step that fits library
+    policies, and again when a shape, a dtype or a task's size changes.
 
     :param model: The model (a ``CPeSFASAC``).
     """
@@ -127,18 +165,32 @@ class CompiledUpdate:
         # Dynamo's guards on the networks' modules cost more per call than the rest of the program's
         # Python: they are skipped, and serves() checks instead that the networks are the same objects
         # (their code and structure do not change while a model trains).
-        options: dict[str, str | int | bool | Callable[..., Any]] = {
+        self._options: dict[str, str | int | bool | Callable[..., Any]] = {
             "guard_filter_fn": th.compiler.skip_guard_on_all_nn_modules_unsafe
         }
-        self._program = th.compile(self._own_step(), fullgraph=True, dynamic=False, options=options)
+        self._programs: dict[int, Callable[..., Any]] = {}
+        self._library_params: tuple[object, list[Params]] = (None, [])
+
+    def _program(self, n_library: int) -> Callable[..., Any]:
+        """
+        The program of a step that fits ``n_library`` library policies (0: none), compiled at its
+        first call: one per number, each with a code object of its own (:meth:`_own_step`), so that a
+        library that grows to ``library_batch`` policies does not count against torch.compile's limit
+        of recompilations.
+        """
+        program = self._programs.get(n_library)
+        if program is None:
+            program = th.compile(self._own_step(), fullgraph=True, dynamic=False, options=self._options)
+            self._programs[n_library] = program
+        return program
 
     def _own_step(self) -> Callable[..., Any]:
         """
         :meth:`_step` bound to this instance with a code object of its own: torch.compile keeps its
         programs, and its limit of recompilations (8), per code object, and every model's program is
         another (its guards name the model's objects). With one code object for all, the ninth
-        model of a process could not be compiled; with its own, each model's program is compiled
-        once and freed with it.
+        model of a process could not be compiled; with its own, each program is compiled once and
+        freed with its model.
         """
         step = CompiledUpdate._step
         function = types.FunctionType(step.__code__.replace(), step.__globals__, step.__name__)
@@ -220,6 +272,7 @@ class CompiledUpdate:
         metric: th.Tensor,
         bounds: th.Tensor | None,
         rates: list[th.Tensor],
+        library: LibraryInputs | None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         model = self.model
         actor, critic, target_critic = model.actor, model.critic, model.critic_target
@@ -248,13 +301,32 @@ class CompiledUpdate:
         target = clip_phi_part(
             soft_sf_target(phis, dones, discount, next_psi, next_log_prob, ent_coef), bounds
         )
-
         losses = self.losses
+        library_rows = library_targets = None
+        if library is not None:  # CPeSFASAC.library_targets
+            library_params, library_noise, library_rows, library_tasks = library
+            drawn = [
+                functional_call(losses, params, ("policy", next_obs, draws), strict=False)
+                for params, draws in zip(library_params, library_noise, strict=True)
+            ]
+            chi_library = target_critic.encoder.encode_many(library_rows)
+            next_library_actions = th.stack([actions for actions, _ in drawn])  # (k, batch, action_dim)
+            next_library_psi = min_head_per_policy(
+                target_critic(next_obs, next_library_actions, chi_library), library_tasks
+            )
+            library_log_probs = [log_prob for _, log_prob in drawn]
+            library_targets = clip_phi_part(
+                soft_sf_targets(phis, dones, discount, next_library_psi, library_log_probs, ent_coef), bounds
+            )
+
         critic_params: Params = {name: self._parameters[name] for name in self._critic_names}
 
         def critic_objective(params: Params) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
             return functional_call(
-                losses, params, ("critic", rows, obs, actions, target, metric), strict=False
+                losses,
+                params,
+                ("critic", rows, obs, actions, target, metric, library_rows, library_targets),
+                strict=False,
             )
 
         grads, (loss, chis) = grad_and_value(critic_objective, has_aux=True)(critic_params)
@@ -280,6 +352,27 @@ class CompiledUpdate:
         )
         return ent_coef, loss, policy_loss, ent_loss
 
+    def _library_inputs(self, batch: int) -> LibraryInputs | None:
+        """
+        The library policies this step fits, drawn as the eager step draws them (``_sample_library``'s
+        permutation, then each policy's next-action noise in turn), or ``None`` (no library fit).
+
+        :param batch: The sample's size.
+        """
+        model = self.model
+        index = model._sample_library()
+        if index is None:
+            return None
+        tensors = model._library_tensors("actor")  # cached until the library changes
+        if self._library_params[0] is not tensors:
+            named = [{f"actor.{name}": tensor for name, tensor in policy.items()} for policy in tensors]
+            self._library_params = (tensors, named)
+        positions = index.tolist()
+        action_dim = model.actor.action_dist.action_dim
+        noise = [th.empty(batch, action_dim, device=model.device).normal_() for _ in positions]
+        params = [self._library_params[1][i] for i in positions]
+        return params, noise, model._library_rows()[index], model._library_tasks_bar()[index]
+
     def __call__(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
     ) -> tuple[float, float, float] | None:
@@ -302,6 +395,7 @@ class CompiledUpdate:
                 return None
         noise = th.empty(2 * len(data.observations), model.actor.action_dist.action_dim, device=model.device)
         noise.normal_()  # Normal.rsample's draw in the eager step: the same numbers
+        library = self._library_inputs(len(data.observations))
         optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
         rates = [  # tensors, so that a new learning rate does not recompile the program
             th.as_tensor(0.0 if opt is None else opt.param_groups[0]["lr"], device=model.device)
@@ -314,8 +408,11 @@ class CompiledUpdate:
         try:
             with th.no_grad():
                 ent_coef, critic_loss, actor_loss, ent_loss = self._program(
+                    0 if library is None else len(library[0])
+                )(
                     data.observations, data.actions, data.next_observations, data.phis, data.dones,
                     model._bootstrap_discount(data), noise, model._task_bar, metric, bounds, rates,
+                    library,
                 )  # fmt: skip
         except th._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler for inductor
             first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__

@@ -12,7 +12,14 @@ from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.library import ChiLibraryMixin
-from sb3_cpesfa.common.sf_losses import SF_LOSSES, SFLoss, check_sf_loss, min_head, soft_sf_target
+from sb3_cpesfa.common.sf_losses import (
+    SF_LOSSES,
+    SFLoss,
+    check_sf_loss,
+    min_head,
+    soft_sf_target,
+    soft_sf_targets,
+)
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
 from sb3_cpesfa.common.utils import check_flag, frozen
 from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
@@ -60,11 +67,12 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         actor's jumpstart, docs/results/library.md).
     :param compile_update: Run each gradient step as one ``torch.compile`` program
         (:mod:`sb3_cpesfa.cpesfa_sac.compiled`): the same update up to float rounding, faster on the CPU
-        (docs/benchmarks.md); the first step compiles it (tens of seconds). Steps that fit library
-        policies (``library_training`` with a library) run eagerly. Off by default: it changes float
-        rounding, and it needs Adam optimizers, no gSDE and no ``actor_chi_grad``. With
-        ``policy_kwargs=dict(onednn_products=True)`` the program computes the heads' wide products
-        with oneDNN too (the fastest combination on an AMD EPYC, docs/benchmarks.md).
+        (docs/benchmarks.md); the first step compiles it (tens of seconds), and the first step that
+        fits library policies (``library_training`` with a library) compiles their program. Off by
+        default: it changes float rounding, and it needs Adam optimizers, no gSDE and no
+        ``actor_chi_grad``. With ``policy_kwargs=dict(onednn_products=True)`` the program computes the
+        heads' wide products with oneDNN too (the fastest combination on an AMD EPYC,
+        docs/benchmarks.md).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param kwargs: Passed to :class:`stable_baselines3.SAC`; its ``n_steps`` > 1 gives n-step TD
@@ -183,7 +191,7 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
     ) -> tuple[float, float, float]:
-        if self.compile_update and not self._fits_library():
+        if self.compile_update:
             compiled = self._compiled_update
             if compiled is None or not compiled.serves(self):
                 self._check_compile_update()
@@ -239,12 +247,8 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
                 self.critic_target(data.next_observations, next_actions, chi_target), index
             )  # (k, batch, d+1)
             discount = self._bootstrap_discount(data)
-            targets = th.stack(
-                [
-                    soft_sf_target(data.phis, data.dones, discount, next_psi[j], log_prob, ent_coef)
-                    for j, (_, log_prob) in enumerate(drawn)
-                ]
-            )
+            log_probs = [log_prob for _, log_prob in drawn]
+            targets = soft_sf_targets(data.phis, data.dones, discount, next_psi, log_probs, ent_coef)
             return self._clip_psi_target(targets)
 
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
