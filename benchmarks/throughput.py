@@ -19,6 +19,11 @@ in the same turns as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with its opt
 
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
+``--library N`` measures a later task of a multi-task job instead: before timing, every CPeSFASAC
+model takes N snapshots into its policy library (a few env steps apart, in the warm-up), so each of
+its gradient steps also fits one library policy (``library_training``, ``library_batch=1``, the
+defaults); SB3 SAC and SBX are as before.
+
 ``--json`` writes the measurement for ``cpesfa report --throughput`` (its figure and table).
 """
 
@@ -142,8 +147,29 @@ def interleaved_seconds(
     return elapsed
 
 
+def fill_library(model: Any, policies: int) -> None:
+    """
+    Snapshot ``policies`` actors into a CPeSFASAC model's library, ten env steps (and gradient steps)
+    apart, and train a further 100 steps: a compiled model compiles its program of a library step
+    here, untimed.
+
+    :param model: A CPeSFASAC model after its warm-up.
+    :param policies: How many snapshots.
+    """
+    for _ in range(policies):
+        model.learn(10, reset_num_timesteps=False)
+        if not model.snapshot_policy():
+            raise RuntimeError(f"{type(model).__name__} took no snapshot: it keeps no policy library")
+    model.learn(100, reset_num_timesteps=False)
+
+
 def steps_per_second(
-    algos: list[str], steps: int, block: int, seed: int, sac_optimizer_kwargs: dict[str, Any] | None
+    algos: list[str],
+    steps: int,
+    block: int,
+    seed: int,
+    sac_optimizer_kwargs: dict[str, Any] | None,
+    library: int = 0,
 ) -> dict[str, float]:
     """
     One repeat: the models warmed up untimed, then ``steps`` env steps (each with one gradient step)
@@ -154,11 +180,14 @@ def steps_per_second(
     :param block: Env steps per turn.
     :param seed: The models' seed.
     :param sac_optimizer_kwargs: SB3 SAC's optimizer arguments (default: PyTorch's Adam defaults).
+    :param library: Policies in each CPeSFASAC model's library (:func:`fill_library`; 0: none).
     :return: Steps/s per algorithm.
     """
     models = {algo: make(algo, seed, sac_optimizer_kwargs if algo == "sac" else None) for algo in algos}
     for model in models.values():
         model.learn(500)
+        if library and isinstance(model, CPeSFASAC):
+            fill_library(model, library)
     elapsed = interleaved_seconds(
         models, lambda model, n: model.learn(n, reset_num_timesteps=False), steps, block
     )
@@ -177,12 +206,17 @@ def main() -> None:
     parser.add_argument("--no-sbx", action="store_true", help="leave SBX out even when it is installed")
     parser.add_argument("--onednn", action="store_true", help="also CPeSFASAC with onednn_products=True")
     parser.add_argument("--compile", action="store_true", help="also CPeSFASAC with compile_update=True")
+    parser.add_argument(
+        "--library", type=int, default=0, help="policies in CPeSFASAC's library while timed (a later task)"
+    )
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
     add_force_argument(parser)
     args = parser.parse_args()
     refuse_existing(parser, args.force, args.json)
     if args.steps < 1 or args.repeats < 1 or args.block < 1 or args.threads < 1:
         parser.error("--steps, --repeats, --block and --threads must be positive")
+    if not 0 <= args.library <= 16:
+        parser.error("--library must be between 0 and 16 (CPeSFASAC's library_size)")
     th.set_num_threads(args.threads)
     algos = ["sac", "cpesfa_sac", *([ONEDNN] if args.onednn else []), *([COMPILED] if args.compile else [])]
     if args.onednn and args.compile:
@@ -195,7 +229,7 @@ def main() -> None:
     results: dict[str, list[float]] = {algo: [] for algo in algos}
     ratios: dict[str, list[float]] = {algo: [] for algo in algos if algo != "sac"}
     for repeat in range(args.repeats):
-        run = steps_per_second(algos, args.steps, args.block, repeat, sac_kwargs)
+        run = steps_per_second(algos, args.steps, args.block, repeat, sac_kwargs, args.library)
         for algo in algos:
             results[algo].append(run[algo])
         for algo in ratios:
@@ -206,9 +240,10 @@ def main() -> None:
     median = {algo: statistics.median(values) for algo, values in results.items()}
     median_ratios = {algo: statistics.median(values) for algo, values in ratios.items()}
     adam = "Adam(fused=True)" if args.fused_adam else "Adam (torch default)"
+    library = f", CPeSFASAC with {args.library} library policies" if args.library else ""
     print(
         f"\nmedian over {args.repeats} runs of {args.steps} steps in blocks of {args.block}, "
-        f"{args.threads} thread(s), SB3 SAC with {adam}:"
+        f"{args.threads} thread(s), SB3 SAC with {adam}{library}:"
     )
     for algo in algos:
         ratio = f"  ratio to SB3 SAC {median_ratios[algo]:.3f}" if algo in median_ratios else ""
@@ -225,6 +260,7 @@ def main() -> None:
             "steps": args.steps,
             "repeats": args.repeats,
             "fused_adam": args.fused_adam,
+            "library": args.library,
             "command": shlex.join(["python", "benchmarks/throughput.py", *sys.argv[1:]]),
             "machine": f"{platform.processor() or platform.machine()}, torch {th.__version__}",
         }
