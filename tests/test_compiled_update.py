@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 from sb3_cpesfa import CPeSFASAC
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE
-from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate, CompileUpdateError
+from sb3_cpesfa.cpesfa_sac.compiled import GUARD_FILTER, CompiledUpdate, CompileUpdateError
 
 SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
 #: Compiled code sums in other orders and fuses elementwise operations: after ``STEPS`` updates the
@@ -225,6 +225,12 @@ def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]
 def test_what_the_program_cannot_compute_is_refused(kwargs: dict[str, Any], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         CPeSFASAC("MlpPolicy", LineEnv(), **kwargs)
+
+
+def test_a_pytorch_without_the_guard_filter_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delattr(th.compiler, GUARD_FILTER)
+    with pytest.raises(ValueError, match=f"has no torch.compiler.{GUARD_FILTER}.*newer PyTorch"):
+        CPeSFASAC("MlpPolicy", LineEnv(), compile_update=True)
 
 
 def test_the_cli_trains_with_compile_update_and_refuses_a_bad_value(tmp_path: Path) -> None:

@@ -45,6 +45,9 @@ from sb3_cpesfa.common.sf_losses import (
 from sb3_cpesfa.cpesfa_sac.policies import SFCritic
 
 Params = dict[str, th.Tensor]
+#: The ``torch.compiler`` function that drops dynamo's guards on the networks' modules (recent PyTorch
+#: versions have it; without it the option is refused).
+GUARD_FILTER = "skip_guard_on_all_nn_modules_unsafe"
 #: The library policies a step fits: each one's actor parameters (named as in :class:`_Losses`), the
 #: standard normal draws of its next actions, their encoder rows and their tasks w̄.
 LibraryInputs = tuple[list[Params], list[th.Tensor], th.Tensor, th.Tensor]
@@ -166,7 +169,7 @@ class CompiledUpdate:
         # Python: they are skipped, and serves() checks instead that the networks are the same objects
         # (their code and structure do not change while a model trains).
         self._options: dict[str, str | int | bool | Callable[..., Any]] = {
-            "guard_filter_fn": th.compiler.skip_guard_on_all_nn_modules_unsafe
+            "guard_filter_fn": getattr(th.compiler, GUARD_FILTER)
         }
         self._programs: dict[int, Callable[..., Any]] = {}
         self._library_params: tuple[object, list[Params]] = (None, [])
@@ -210,6 +213,11 @@ class CompiledUpdate:
         :param model: A CPeSFASAC model.
         :return: Why its update cannot be compiled, or ``None`` when it can.
         """
+        if not hasattr(th.compiler, GUARD_FILTER):
+            return (
+                f"this PyTorch ({th.__version__}) has no torch.compiler.{GUARD_FILTER}, which the program "
+                "needs; install a newer PyTorch"
+            )
         if model.use_sde:
             return "gSDE (use_sde) draws its noise inside the actor"
         if model.actor_chi_grad:
