@@ -168,7 +168,7 @@ class CompiledUpdate:
         # Dynamo's guards on the networks' modules cost more per call than the rest of the program's
         # Python: they are skipped, and serves() checks instead that the networks are the same objects
         # (their code and structure do not change while a model trains).
-        self._options: dict[str, str | int | bool | Callable[..., Any]] = {
+        self._compile_options: dict[str, str | int | bool | Callable[..., Any]] = {
             "guard_filter_fn": getattr(th.compiler, GUARD_FILTER)
         }
         self._programs: dict[int, Callable[..., Any]] = {}
@@ -183,7 +183,8 @@ class CompiledUpdate:
         """
         program = self._programs.get(n_library)
         if program is None:
-            program = th.compile(self._own_step(), fullgraph=True, dynamic=False, options=self._options)
+            options = self._compile_options
+            program = th.compile(self._own_step(), fullgraph=True, dynamic=False, options=options)
             self._programs[n_library] = program
         return program
 
