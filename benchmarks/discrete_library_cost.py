@@ -8,7 +8,11 @@ env), timed in one run with alternating blocks (``benchmarks/throughput.py``'s
 * 8 library policies (as after 8 tasks), ``library_training=False`` (the discrete default);
 * 8 library policies, ``library_training=True`` (one of them fitted per gradient step).
 
+``--compile`` adds the first and the last with the opt-in ``compile_update`` (each gradient step one
+``torch.compile`` program; compiled in the untimed warm-up), timed in the same turns.
+
     python benchmarks/discrete_library_cost.py --env grid-world --steps 1000
+    python benchmarks/discrete_library_cost.py --env grid-world --steps 2000 --compile
 
 Prints a markdown table (docs/results/library.md, Grid World).
 """
@@ -25,13 +29,10 @@ from sb3_cpesfa.experiment.options import TrainOptions
 from sb3_cpesfa.experiment.run import prepare
 
 
-def build(env: str, library_training: bool, policies: int) -> Any:
+def build(env: str, library_training: bool, policies: int, compile_update: bool = False) -> Any:
     """The shipped ``cpesfa_discrete`` model of ``env`` with ``policies`` actors in its library."""
-    exp = prepare(
-        TrainOptions(
-            algo="cpesfa_discrete", env=env, seed=0, hyperparams=[f"library_training:{library_training}"]
-        )
-    )
+    hyperparams = [f"library_training:{library_training}", f"compile_update:{compile_update}"]
+    exp = prepare(TrainOptions(algo="cpesfa_discrete", env=env, seed=0, hyperparams=hyperparams))
     exp.eval_env.close()
     model = exp.model
     model.set_env(exp.train_env)
@@ -41,6 +42,7 @@ def build(env: str, library_training: bool, policies: int) -> Any:
 def main() -> None:
     parser = variant_timing_parser(__doc__)
     parser.add_argument("--env", default="grid-world", help="env alias or id (a Discrete-action SF env)")
+    parser.add_argument("--compile", action="store_true", help="also the first and last with compile_update")
     args = parse_variant_timing(parser)
     th.set_num_threads(1)
     models = {
@@ -48,6 +50,9 @@ def main() -> None:
         "8 policies, library_training=False": build(args.env, False, 8),
         "8 policies, library_training=True": build(args.env, True, 8),
     }
+    if args.compile:
+        models["empty library, compile_update"] = build(args.env, True, 0, compile_update=True)
+        models["8 policies, library_training=True, compile_update"] = build(args.env, True, 8, True)
     for model in models.values():
         model.learn(model.learning_starts + 500, reset_num_timesteps=False)
     seconds = interleaved_seconds(

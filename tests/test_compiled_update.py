@@ -15,15 +15,17 @@ from typing import Any
 import pytest
 import torch as th
 from sb3_cpesfa_cli.main import app
-from toy_envs import LineEnv
+from toy_envs import Corridor, LineEnv
 from typer.testing import CliRunner
 
-from sb3_cpesfa import CPeSFASAC
+from sb3_cpesfa import CPeSFADiscreteSAC, CPeSFASAC
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE
+from sb3_cpesfa.cpesfa_discrete.compiled import CompiledDiscreteUpdate
 from sb3_cpesfa.cpesfa_sac.compiled import GUARD_FILTER, CompiledUpdate, CompileUpdateError
 
 SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
+SMALL_DISCRETE = {"net_arch": [32], "repr_dim": 4, "encoder_arch": [8]}
 #: Compiled code sums in other orders and fuses elementwise operations: after ``STEPS`` updates the
 #: parameters agree to about 1e-6 of the largest (measured); the bound leaves room for other CPUs.
 STEPS, TOLERANCE = 10, 1e-4
@@ -196,6 +198,40 @@ def test_the_compiled_step_fits_library_policies(pair: tuple[CPeSFASAC, CPeSFASA
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
 
 
+def build_discrete(compile_update: bool) -> CPeSFADiscreteSAC:
+    """A CPeSFA-Discrete on the corridor, its buffer filled by ``learning_starts`` random steps."""
+    model = CPeSFADiscreteSAC(
+        "MlpPolicy", Corridor(), policy_kwargs=SMALL_DISCRETE, learning_starts=64, batch_size=32, seed=0,
+        compile_update=compile_update,
+    )  # fmt: skip
+    model.learn(64)
+    return model
+
+
+def test_the_discrete_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
+    """CPeSFA-Discrete's program run uncompiled, without and then with library policies."""
+    eager, functional = build_discrete(False), build_discrete(True)
+    program = CompiledDiscreteUpdate(functional)
+    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
+    functional._compiled_update = program  # type: ignore[attr-defined]
+    steps_side_by_side(eager, functional, STEPS)
+    assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
+    grow_library((eager, functional), batch=2)
+    steps_side_by_side(eager, functional, STEPS)
+    assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
+
+
+def test_the_compiled_discrete_step_computes_the_eager_update() -> None:
+    eager, compiled = build_discrete(False), build_discrete(True)
+    compiled.compile_update = False  # the library grows eagerly: one program to compile below
+    grow_library((eager, compiled), batch=2)
+    compiled.compile_update = True
+    steps_side_by_side(eager, compiled, STEPS)
+    assert isinstance(compiled._compiled_update, CompiledDiscreteUpdate)
+    assert list(compiled._compiled_update._programs) == [2]
+    assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
+
+
 def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:
     _, compiled = pair
     buffer = io.BytesIO()
@@ -225,6 +261,13 @@ def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]
 def test_what_the_program_cannot_compute_is_refused(kwargs: dict[str, Any], message: str) -> None:
     with pytest.raises(ValueError, match=message):
         CPeSFASAC("MlpPolicy", LineEnv(), **kwargs)
+
+
+def test_what_the_discrete_program_cannot_compute_is_refused() -> None:
+    with pytest.raises(ValueError, match="compile_update cannot be used here: actor_chi_grad"):
+        CPeSFADiscreteSAC("MlpPolicy", Corridor(), compile_update=True, actor_chi_grad=True)
+    with pytest.raises(ValueError, match="compile_update must be True or False"):
+        CPeSFADiscreteSAC("MlpPolicy", Corridor(), compile_update=1)
 
 
 def test_a_pytorch_without_the_guard_filter_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:

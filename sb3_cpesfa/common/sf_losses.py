@@ -115,6 +115,18 @@ def soft_sf_targets(
     )
 
 
+def expected_next(probs: th.Tensor, log_probs: th.Tensor, psi: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """
+    Discrete SAC's exact expectations over the next action a' ~ π(·|s'), for :func:`soft_sf_target`.
+
+    :param probs: π(·|s'), shape (batch, n_actions).
+    :param log_probs: log π(·|s'), shape (batch, n_actions).
+    :param psi: ψ' of every next action (already head-selected), shape (batch, n_actions, d+1).
+    :return: ``Σ_a' π(a'|s') ψ'(a')``, shape (batch, d+1), and ``Σ_a' π(a'|s') log π(a'|s')``, shape (batch,).
+    """
+    return (probs.unsqueeze(-1) * psi).sum(dim=1), (probs * log_probs).sum(dim=1)
+
+
 def clip_phi_part(target: th.Tensor, bounds: th.Tensor | None) -> th.Tensor:
     """
     A TD target of ψ with its φ part clipped to ``bounds`` and its entropy part (the last component)

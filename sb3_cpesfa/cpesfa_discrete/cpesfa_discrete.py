@@ -14,12 +14,26 @@ from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.library import ChiLibraryMixin
-from sb3_cpesfa.common.sf_losses import SFLoss, check_sf_loss, min_head, soft_sf_target
+from sb3_cpesfa.common.sf_losses import (
+    SFLoss,
+    check_sf_loss,
+    expected_next,
+    min_head,
+    soft_sf_target,
+    soft_sf_targets,
+)
 from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin, SoftSFMixin
-from sb3_cpesfa.cpesfa_discrete.policies import CPeSFADiscretePolicy, DiscreteActor, DiscreteSFCritic
+from sb3_cpesfa.cpesfa_discrete.compiled import CompiledDiscreteUpdate
+from sb3_cpesfa.cpesfa_discrete.policies import (
+    CPeSFADiscretePolicy,
+    DiscreteActor,
+    DiscreteSFCritic,
+    taken_actions_psi,
+)
+from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate, CompileUpdateMixin
 
 
-class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
+class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
     """
     CPeSFA on discrete-action SAC (paper §5, "CPeSFA-Discrete"; discrete SAC after Christodoulou 2019,
     "Soft Actor-Critic for Discrete Action Settings").
@@ -55,6 +69,9 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         Grid World; it costs about 1.45x the time per env step once the library is not empty).
     :param library_batch: Library policies fitted per gradient step.
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI.
+    :param compile_update: Run each gradient step as one ``torch.compile`` program
+        (:mod:`sb3_cpesfa.cpesfa_discrete.compiled`, as CPeSFA-SAC's option): the same update up to
+        float rounding; off by default. It needs Adam optimizers and no ``actor_chi_grad``.
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param ent_coef: Entropy coefficient α, or ``"auto"`` / ``"auto_<init>"`` to learn it (as SAC).
@@ -71,6 +88,7 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
     critic_target: DiscreteSFCritic  # type: ignore[assignment]
     replay_buffer: PhiReplayBuffer
     action_space: spaces.Discrete
+    compiled_update_class: ClassVar[type[CompiledUpdate]] = CompiledDiscreteUpdate
 
     def __init__(
         self,
@@ -85,6 +103,7 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         library_training: bool = True,
         library_batch: int = 1,
         gpi_collect_steps: int = 0,
+        compile_update: bool = False,
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         ent_coef: str | float = "auto",
@@ -119,10 +138,13 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
         self.sf_loss = sf_loss
         self.actor_chi_grad = actor_chi_grad
         self.target_entropy_ratio = float(target_entropy_ratio)
+        self._init_compile_update(compile_update)
         self._init_library(
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
         )
         self._finish_init(task, _init_setup_model)
+        if _init_setup_model and self.compile_update:
+            self._check_compile_update()
 
     def _setup_model(self) -> None:
         if self.target_entropy == "auto":
@@ -150,8 +172,7 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
             chi_target = self.critic_target.represent(self._actor_layers, rows=actor_rows)
             next_psi = self.critic_target.all_actions(data.next_observations, chi_target)
             next_psi = min_head(next_psi, self._task_bar)  # (batch, |A|, d+1)
-            expected_psi = (next_probs.unsqueeze(-1) * next_psi).sum(dim=1)  # (batch, d+1)
-            expected_log_prob = (next_probs * next_log_probs).sum(dim=1)  # (batch,)
+            expected_psi, expected_log_prob = expected_next(next_probs, next_log_probs, next_psi)
             return soft_sf_target(
                 data.phis, data.dones, self.gamma, expected_psi, expected_log_prob, ent_coef
             )
@@ -159,6 +180,9 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
     ) -> tuple[float, float, float]:
+        done = self._compiled_gradient_step(data, ent_coef_losses)
+        if done is not None:
+            return done
         probs, log_probs = self.actor.action_probs(data.observations)  # (batch, |A|)
         # E_π[log π(·|s)] = minus the entropy: what SAC's temperature loss compares to the target.
         expected_log_prob = (probs * log_probs).sum(dim=1, keepdim=True)  # (batch, 1)
@@ -203,26 +227,21 @@ class CPeSFADiscreteSAC(ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
                 ),
                 index,
             )  # (k, batch, |A|, d+1)
-            targets = []
-            for j, i in enumerate(index.tolist()):
-                probs, log_probs = self._library_actor_call(i, "action_probs", data.next_observations)
-                expected_psi = (probs.unsqueeze(-1) * next_psi[j]).sum(dim=1)
-                expected_log_prob = (probs * log_probs).sum(dim=1)
-                targets.append(
-                    soft_sf_target(
-                        data.phis, data.dones, self.gamma, expected_psi, expected_log_prob, ent_coef
-                    )
-                )
-            return th.stack(targets)
+            drawn = [
+                self._library_actor_call(i, "action_probs", data.next_observations) for i in index.tolist()
+            ]
+            expected = [
+                expected_next(probs, log_probs, psi)
+                for (probs, log_probs), psi in zip(drawn, next_psi, strict=True)
+            ]
+            expected_psi = th.stack([psi for psi, _ in expected])
+            log_probs = [log_prob for _, log_prob in expected]
+            return soft_sf_targets(data.phis, data.dones, self.gamma, expected_psi, log_probs, ent_coef)
 
     def _pairs_psi(self, data: PhiReplayBufferSamples, chi: th.Tensor | None) -> th.Tensor:
         if chi is None or chi.dim() == 1:
             return super()._pairs_psi(data, chi)
-        psi_all = self.critic.all_actions(data.observations, chi)  # (P, batch, n_critics, |A|, d+1)
-        actions = data.actions.long().reshape(1, -1, 1, 1, 1)
-        return psi_all.gather(3, actions.expand(len(chi), -1, psi_all.shape[2], 1, psi_all.shape[4])).squeeze(
-            3
-        )
+        return taken_actions_psi(self.critic.all_actions(data.observations, chi), data.actions)
 
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
         return self.critic.all_actions(obs, self._policy_chis(self.critic, current=current))

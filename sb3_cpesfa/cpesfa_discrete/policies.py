@@ -116,7 +116,7 @@ class DiscreteSFCritic(SFCritic):
         :param chi: χπ from :meth:`represent` (``None`` without a policy representation).
         :return: ψ, shape (batch, n_critics, n_actions, feature_dim + 1).
         """
-        return self._heads(obs, None, chi).unflatten(-1, (int(self.action_space.n), self.feature_dim + 1))
+        return self._heads(obs, None, chi).unflatten(-1, (-1, self.feature_dim + 1))  # (-1: n_actions)
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor, chi: th.Tensor | None) -> th.Tensor:
         """
@@ -155,3 +155,17 @@ class CPeSFADiscretePolicy(CPeSFAPolicy):
 MlpPolicy = CPeSFADiscretePolicy
 
 __all__ = ["CPeSFADiscretePolicy", "DiscreteActor", "DiscreteSFCritic", "MlpPolicy"]
+
+
+def taken_actions_psi(psi_all: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    """
+    ψ of the taken actions from ψ of every action, under P policies at once.
+
+    :param psi_all: Shape (P, batch, n_critics, n_actions, d+1) (:meth:`DiscreteSFCritic.all_actions`
+        with P policies' χ).
+    :param actions: The taken action indices, shape (batch, 1) or (batch,).
+    :return: Shape (P, batch, n_critics, d+1).
+    """
+    index = actions.long().reshape(1, -1, 1, 1, 1)
+    expanded = index.expand(len(psi_all), -1, psi_all.shape[2], 1, psi_all.shape[4])
+    return psi_all.gather(3, expanded).squeeze(3)

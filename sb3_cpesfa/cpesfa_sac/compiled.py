@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import types
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import torch as th
 from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
@@ -42,6 +42,7 @@ from sb3_cpesfa.common.sf_losses import (
     soft_sf_target,
     soft_sf_targets,
 )
+from sb3_cpesfa.common.utils import check_flag
 from sb3_cpesfa.cpesfa_sac.policies import SFCritic
 
 Params = dict[str, th.Tensor]
@@ -50,7 +51,7 @@ Params = dict[str, th.Tensor]
 GUARD_FILTER = "skip_guard_on_all_nn_modules_unsafe"
 #: The library policies a step fits: each one's actor parameters (named as in :class:`_Losses`), the
 #: standard normal draws of its next actions, their encoder rows and their tasks w̄.
-LibraryInputs = tuple[list[Params], list[th.Tensor], th.Tensor, th.Tensor]
+LibraryInputs = tuple[list[Params], list[th.Tensor | None], th.Tensor, th.Tensor]
 
 
 def squashed_gaussian(actor: Actor, obs: th.Tensor, noise: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -121,9 +122,13 @@ class _Losses(nn.Module):
             return sf_td_loss(self.critic(obs, actions, chi), target, metric), (() if chi is None else (chi,))
         assert rows is not None  # a critic with an encoder reads the actor's rows
         chis = encoder.encode_many(th.cat([library_rows, rows.unsqueeze(0)]))
-        psi = self.critic(obs, actions, chis)  # (k + 1, batch, n_critics, d+1), the current actor last
+        psi = self.pairs_psi(obs, actions, chis)  # (k + 1, batch, n_critics, d+1), the current actor last
         loss = sf_td_loss(psi[-1], target, metric) + library_td_loss(psi[:-1], library_targets)
         return loss, (chis[-1],)
+
+    def pairs_psi(self, obs: th.Tensor, actions: th.Tensor, chis: th.Tensor) -> th.Tensor:
+        """ψ of the sampled pairs under P policies' χ, shape (P, batch, n_critics, d+1)."""
+        return self.critic(obs, actions, chis)
 
     def actor_loss(
         self,
@@ -155,9 +160,12 @@ class CompiledUpdate:
     :param model: The model (a ``CPeSFASAC``).
     """
 
+    #: The module of the losses the program differentiates.
+    losses_class: ClassVar[type[_Losses]] = _Losses
+
     def __init__(self, model: Any) -> None:
         self.model = model
-        self.losses = _Losses(model.actor, model.critic)
+        self.losses = self.losses_class(model.actor, model.critic)
         self._parameters: Params = dict(self.losses.named_parameters())
         names = {id(p): name for name, p in self._parameters.items()}
         actor_trained = [p for group in model.actor.optimizer.param_groups for p in group["params"]]
@@ -196,7 +204,7 @@ class CompiledUpdate:
         model of a process could not be compiled; with its own, each program is compiled once and
         freed with its model.
         """
-        step = CompiledUpdate._step
+        step = type(self)._step
         function = types.FunctionType(step.__code__.replace(), step.__globals__, step.__name__)
         return types.MethodType(function, self)
 
@@ -219,7 +227,7 @@ class CompiledUpdate:
                 f"this PyTorch ({th.__version__}) has no torch.compiler.{GUARD_FILTER}, which the program "
                 "needs; install a newer PyTorch"
             )
-        if model.use_sde:
+        if getattr(model, "use_sde", False):
             return "gSDE (use_sde) draws its noise inside the actor"
         if model.actor_chi_grad:
             return "actor_chi_grad differentiates the actor through its own representation"
@@ -268,6 +276,90 @@ class CompiledUpdate:
             for state, step in zip(states, steps, strict=True):
                 state["step"].copy_(step)
 
+    def _entropy_step(self, log_prob: th.Tensor, rate: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The entropy coefficient's update (when α is learned) from this step's log π (SAC's, or its
+        expectation for discrete actions): α of this step is the one before its update, as in the
+        eager step.
+
+        :return: α and its loss (0 when α is fixed).
+        """
+        model = self.model
+        if model.ent_coef_optimizer is None:
+            return model.ent_coef_tensor, th.zeros(())
+        log_ent_coef = model.log_ent_coef
+        ent_coef = th.exp(log_ent_coef)
+        target_entropy = model.target_entropy
+        ent_grad, ent_loss = grad_and_value(lambda x: entropy_coef_loss(x, log_prob, target_entropy))(
+            log_ent_coef
+        )
+        self._adam(model.ent_coef_optimizer, rate, [log_ent_coef], [ent_grad])
+        return ent_coef, ent_loss
+
+    def _library_policies(self, library: LibraryInputs, next_obs: th.Tensor) -> tuple[list[Any], th.Tensor]:
+        """
+        The library policies' own output at the next observations (their actions and log π, or their
+        action probabilities) and their χ through the target encoder.
+
+        :return: One ``_Losses("policy", ...)`` output per policy, and χ, shape (k, repr_dim).
+        """
+        library_params, library_noise, library_rows, _ = library
+        outputs = [
+            functional_call(
+                self.losses, params, ("policy", next_obs, *([] if draws is None else [draws])), strict=False
+            )
+            for params, draws in zip(library_params, library_noise, strict=True)
+        ]
+        return outputs, self.model.critic_target.encoder.encode_many(library_rows)
+
+    def _critic_step(
+        self,
+        rows: th.Tensor | None,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        target: th.Tensor,
+        metric: th.Tensor,
+        library_rows: th.Tensor | None,
+        library_targets: th.Tensor | None,
+        rate: th.Tensor,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """
+        The critic's and its encoder's update (:meth:`_Losses.critic_loss`).
+
+        :return: The loss and this step's χπ (before the update; ``None`` without an encoder).
+        """
+        critic_params: Params = {name: self._parameters[name] for name in self._critic_names}
+        arguments = ("critic", rows, obs, actions, target, metric, library_rows, library_targets)
+
+        def critic_objective(params: Params) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
+            return functional_call(self.losses, params, arguments, strict=False)
+
+        grads, (loss, chis) = grad_and_value(critic_objective, has_aux=True)(critic_params)
+        self._adam(
+            self.model.critic.optimizer, rate, list(critic_params.values()), [grads[n] for n in critic_params]
+        )
+        return loss, (chis[0] if chis else None)
+
+    def _actor_step(self, arguments: tuple[Any, ...], rate: th.Tensor) -> th.Tensor:
+        """
+        The actor's update on ``_Losses("actor", *arguments)``, with the critic as it is after its update.
+
+        :return: The actor's loss.
+        """
+        actor_params: Params = {name: self._parameters[name] for name in self._actor_names}
+
+        def actor_objective(params: Params) -> th.Tensor:
+            return functional_call(self.losses, params, ("actor", *arguments), strict=False)
+
+        actor_grads, policy_loss = grad_and_value(actor_objective)(actor_params)
+        self._adam(
+            self.model.actor.optimizer,
+            rate,
+            list(actor_params.values()),
+            [actor_grads[n] for n in actor_params],
+        )
+        return policy_loss
+
     def _step(
         self,
         obs: th.Tensor,
@@ -276,32 +368,23 @@ class CompiledUpdate:
         phis: th.Tensor,
         dones: th.Tensor,
         discount: th.Tensor | float,
-        noise: th.Tensor,
+        noise: th.Tensor | None,
         task_bar: th.Tensor,
         metric: th.Tensor,
         bounds: th.Tensor | None,
         rates: list[th.Tensor],
         library: LibraryInputs | None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """CPeSFASAC's gradient step; returns α, the critic's, the actor's and α's losses."""
         model = self.model
         actor, critic, target_critic = model.actor, model.critic, model.critic_target
         batch = len(obs)
         both_obs = th.cat([obs, next_obs])
+        assert noise is not None  # _policy_noise's draws
         both_actions, both_log_prob = squashed_gaussian(actor, both_obs, noise)
         log_prob = both_log_prob[:batch].reshape(-1, 1)
         next_actions, next_log_prob = both_actions[batch:], both_log_prob[batch:]
-
-        # Entropy coefficient: α of this step is the one before its update, as in the eager step.
-        if model.ent_coef_optimizer is not None:
-            log_ent_coef = model.log_ent_coef
-            ent_coef = th.exp(log_ent_coef)
-            target_entropy = model.target_entropy
-            ent_grad, ent_loss = grad_and_value(lambda x: entropy_coef_loss(x, log_prob, target_entropy))(
-                log_ent_coef
-            )
-            self._adam(model.ent_coef_optimizer, rates[2], [log_ent_coef], [ent_grad])
-        else:
-            ent_coef, ent_loss = model.ent_coef_tensor, th.zeros(())
+        ent_coef, ent_loss = self._entropy_step(log_prob, rates[2])
 
         # Critic and its encoder (the target encodes the same actor rows).
         rows = None if critic.encoder is None else critic.encoder.actor_rows(model._actor_layers)
@@ -310,15 +393,10 @@ class CompiledUpdate:
         target = clip_phi_part(
             soft_sf_target(phis, dones, discount, next_psi, next_log_prob, ent_coef), bounds
         )
-        losses = self.losses
         library_rows = library_targets = None
         if library is not None:  # CPeSFASAC.library_targets
-            library_params, library_noise, library_rows, library_tasks = library
-            drawn = [
-                functional_call(losses, params, ("policy", next_obs, draws), strict=False)
-                for params, draws in zip(library_params, library_noise, strict=True)
-            ]
-            chi_library = target_critic.encoder.encode_many(library_rows)
+            drawn, chi_library = self._library_policies(library, next_obs)
+            library_rows, library_tasks = library[2], library[3]
             next_library_actions = th.stack([actions for actions, _ in drawn])  # (k, batch, action_dim)
             next_library_psi = min_head_per_policy(
                 target_critic(next_obs, next_library_actions, chi_library), library_tasks
@@ -327,39 +405,25 @@ class CompiledUpdate:
             library_targets = clip_phi_part(
                 soft_sf_targets(phis, dones, discount, next_library_psi, library_log_probs, ent_coef), bounds
             )
-
-        critic_params: Params = {name: self._parameters[name] for name in self._critic_names}
-
-        def critic_objective(params: Params) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
-            return functional_call(
-                losses,
-                params,
-                ("critic", rows, obs, actions, target, metric, library_rows, library_targets),
-                strict=False,
-            )
-
-        grads, (loss, chis) = grad_and_value(critic_objective, has_aux=True)(critic_params)
-        chi = chis[0] if chis else None
-        self._adam(
-            model.critic.optimizer, rates[1], list(critic_params.values()), [grads[n] for n in critic_params]
+        loss, chi = self._critic_step(
+            rows, obs, actions, target, metric, library_rows, library_targets, rates[1]
         )
-
         # Actor (eq. 8) with the updated ψ heads and this step's χπ as a constant.
-        actor_params: Params = {name: self._parameters[name] for name in self._actor_names}
-
-        def actor_objective(params: Params) -> th.Tensor:
-            return functional_call(
-                losses, params, ("actor", both_obs, noise, chi, ent_coef, task_bar), strict=False
-            )
-
-        actor_grads, policy_loss = grad_and_value(actor_objective)(actor_params)
-        self._adam(
-            model.actor.optimizer,
-            rates[0],
-            list(actor_params.values()),
-            [actor_grads[n] for n in actor_params],
-        )
+        policy_loss = self._actor_step((both_obs, noise, chi, ent_coef, task_bar), rates[0])
         return ent_coef, loss, policy_loss, ent_loss
+
+    def _target_bounds(self) -> th.Tensor | None:
+        """What the φ part of the TD targets is clipped to (``clip_psi_targets``), or ``None``."""
+        return self.model._psi_target_bounds_now(self.model.device, th.float32)
+
+    def _policy_noise(self, rows: int) -> th.Tensor | None:
+        """
+        The standard normal draws of ``rows`` actions of the squashed Gaussian, as ``Normal.rsample``
+        draws them in the eager step (the same numbers); ``None`` for a policy that draws nothing.
+        """
+        model = self.model
+        noise = th.empty(rows, model.actor.action_dist.action_dim, device=model.device)
+        return noise.normal_()
 
     def _library_inputs(self, batch: int) -> LibraryInputs | None:
         """
@@ -377,8 +441,7 @@ class CompiledUpdate:
             named = [{f"actor.{name}": tensor for name, tensor in policy.items()} for policy in tensors]
             self._library_params = (tensors, named)
         positions = index.tolist()
-        action_dim = model.actor.action_dist.action_dim
-        noise = [th.empty(batch, action_dim, device=model.device).normal_() for _ in positions]
+        noise = [self._policy_noise(batch) for _ in positions]
         params = [self._library_params[1][i] for i in positions]
         return params, noise, model._library_rows()[index], model._library_tasks_bar()[index]
 
@@ -402,8 +465,7 @@ class CompiledUpdate:
             )
             if not self._has_state:
                 return None
-        noise = th.empty(2 * len(data.observations), model.actor.action_dist.action_dim, device=model.device)
-        noise.normal_()  # Normal.rsample's draw in the eager step: the same numbers
+        noise = self._policy_noise(2 * len(data.observations))
         library = self._library_inputs(len(data.observations))
         optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
         rates = [  # tensors, so that a new learning rate does not recompile the program
@@ -411,7 +473,7 @@ class CompiledUpdate:
             for opt in optimizers
         ]
         metric = model._loss_metric()
-        bounds = model._psi_target_bounds_now(model.device, th.float32)
+        bounds = self._target_bounds()
         validate = th.distributions.Distribution._validate_args
         th.distributions.Distribution.set_default_validate_args(False)
         try:
@@ -438,3 +500,49 @@ class CompiledUpdate:
             ent_coef_losses.append(float(ent_loss))
         check_finite(float(critic_loss), "critic loss", step)
         return float(ent_coef), float(critic_loss), float(actor_loss)
+
+
+class CompileUpdateMixin:
+    """
+    The ``compile_update`` option of an algorithm: its gradient steps through a :class:`CompiledUpdate`
+    of the class in :attr:`compiled_update_class`, built at the first step and again when the model's
+    networks or optimizers are replaced (e.g. by ``load``).
+    """
+
+    #: The program's class for this algorithm.
+    compiled_update_class: ClassVar[type[CompiledUpdate]] = CompiledUpdate
+    compile_update: bool
+    _compiled_update: CompiledUpdate | None
+
+    def _init_compile_update(self, compile_update: bool) -> None:
+        """:raises ValueError: for a ``compile_update`` that is not ``True`` or ``False``."""
+        self.compile_update = check_flag("compile_update", compile_update)
+        self._compiled_update = None  # built at the first step that uses it
+
+    def _check_compile_update(self) -> None:
+        """:raises ValueError: if ``compile_update`` cannot compute this model's update."""
+        reason = self.compiled_update_class.reason_not_supported(self)
+        if reason is not None:
+            raise ValueError(
+                f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
+            )
+
+    def _compiled_gradient_step(
+        self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
+    ) -> tuple[float, float, float] | None:
+        """
+        The gradient step by the program, with ``compile_update``.
+
+        :return: α, the critic loss and the actor loss; ``None`` when the caller takes the step eagerly
+            (``compile_update`` off, or the optimizers have no Adam state yet).
+        """
+        if not self.compile_update:
+            return None
+        compiled = self._compiled_update
+        if compiled is None or not compiled.serves(self):
+            self._check_compile_update()
+            compiled = self._compiled_update = self.compiled_update_class(self)
+        return compiled(data, ent_coef_losses)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_compiled_update"]  # type: ignore[misc]

@@ -22,13 +22,13 @@ from sb3_cpesfa.common.sf_losses import (
 )
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
 from sb3_cpesfa.common.utils import check_flag, frozen
-from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
+from sb3_cpesfa.cpesfa_sac.compiled import CompileUpdateMixin
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss"]
 
 
-class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
+class CPeSFASAC(CompileUpdateMixin, ChiLibraryMixin, SoftSFMixin, SAC):
     """
     Continuous Policy-extended Successor Feature Approximator on SAC (Li et al., paper §4.4).
 
@@ -118,25 +118,13 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
         self.sf_loss = sf_loss
         self.actor_chi_grad = actor_chi_grad
         self.clip_psi_targets = check_flag("clip_psi_targets", clip_psi_targets)
-        self.compile_update = check_flag("compile_update", compile_update)
-        self._compiled_update: CompiledUpdate | None = None  # built at the first step that uses it
+        self._init_compile_update(compile_update)
         self._init_library(
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
         )
         self._finish_init(task, _init_setup_model)
         if _init_setup_model and self.compile_update:
             self._check_compile_update()
-
-    def _check_compile_update(self) -> None:
-        """:raises ValueError: if ``compile_update`` cannot compute this model's update."""
-        reason = CompiledUpdate.reason_not_supported(self)
-        if reason is not None:
-            raise ValueError(
-                f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
-            )
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_compiled_update"]
 
     # --- training -------------------------------------------------------------------------------
 
@@ -191,14 +179,9 @@ class CPeSFASAC(ChiLibraryMixin, SoftSFMixin, SAC):
     def _gradient_step(
         self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
     ) -> tuple[float, float, float]:
-        if self.compile_update:
-            compiled = self._compiled_update
-            if compiled is None or not compiled.serves(self):
-                self._check_compile_update()
-                compiled = self._compiled_update = CompiledUpdate(self)
-            done = compiled(data, ent_coef_losses)
-            if done is not None:
-                return done
+        done = self._compiled_gradient_step(data, ent_coef_losses)
+        if done is not None:
+            return done
         if self.use_sde:
             self.actor.reset_noise()
         actions_pi, log_prob, next_pi = self._policy_samples(data)
