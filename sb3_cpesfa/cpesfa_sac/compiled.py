@@ -15,6 +15,10 @@ It computes the step of CPeSFASAC's ``_gradient_step``, with the policy library'
 (``library_training``): the library policies to fit are drawn outside, as the eager step draws them,
 and their actors are the live actor's code on their snapshots' parameters. One program is compiled per
 number of policies fitted in a step (0 without a library; ``min(library_batch, library size)``).
+:class:`CompiledUpdate` holds what every algorithm's program shares (the entropy-coefficient, critic
+and actor updates, Adam, the library inputs, compiling and calling); CPeSFA-Discrete's program
+(:mod:`sb3_cpesfa.cpesfa_discrete.compiled`) is a subclass with its losses, and
+:class:`CompileUpdateMixin` gives an algorithm the option.
 """
 
 from __future__ import annotations
