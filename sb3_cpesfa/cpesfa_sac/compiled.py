@@ -157,7 +157,8 @@ class CompileUpdateError(RuntimeError):
 
 class CompiledUpdate:
     """
-    A CPeSFASAC model's gradient step as one ``torch.compile`` program (the ``compile_update`` option).
+    A CPeSFASAC model's gradient step as one ``torch.compile`` program (the ``compile_update`` option),
+    and what other algorithms' programs share (their subclasses give their ``_step`` and losses).
     Compilation happens at the first call (tens of seconds), at the first step that fits library
     policies, and again when a shape, a dtype or a task's size changes.
 
