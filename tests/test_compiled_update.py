@@ -66,6 +66,12 @@ def steps_side_by_side(eager: CPeSFASAC, other: CPeSFASAC, steps: int) -> list[t
     return returns
 
 
+def run_uncompiled(model: Any, program: CompiledUpdate, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Give ``model`` ``program`` with its step function in place of the compiled one."""
+    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
+    model._compiled_update = program
+
+
 @pytest.fixture(scope="module")
 def pair() -> Iterator[tuple[CPeSFASAC, CPeSFASAC]]:
     """An eager and a compiled model from the same start, after ``STEPS`` side-by-side updates."""
@@ -94,9 +100,7 @@ def test_the_compiled_step_computes_the_eager_update_up_to_rounding(
 def test_the_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
     """Run uncompiled, the program differs from the eager step only by Adam's foreach-vs-fused rounding."""
     eager, functional = build(False), build(True)
-    program = CompiledUpdate(functional)
-    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
-    functional._compiled_update = program  # type: ignore[attr-defined]
+    run_uncompiled(functional, CompiledUpdate(functional), monkeypatch)
     steps_side_by_side(eager, functional, STEPS)
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
 
@@ -173,9 +177,7 @@ def grow_library(models: tuple[CPeSFASAC, ...], batch: int) -> None:
 def test_the_program_itself_fits_library_policies_as_the_eager_step(monkeypatch: pytest.MonkeyPatch) -> None:
     """Two of three library policies per step (drawn at random, as the eager step draws them)."""
     eager, functional = build(False), build(True)
-    program = CompiledUpdate(functional)
-    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
-    functional._compiled_update = program  # type: ignore[attr-defined]
+    run_uncompiled(functional, CompiledUpdate(functional), monkeypatch)
     grow_library((eager, functional), batch=2)
     steps_side_by_side(eager, functional, STEPS)
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
@@ -211,9 +213,7 @@ def build_discrete(compile_update: bool) -> CPeSFADiscreteSAC:
 def test_the_discrete_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
     """CPeSFA-Discrete's program run uncompiled, without and then with library policies."""
     eager, functional = build_discrete(False), build_discrete(True)
-    program = CompiledDiscreteUpdate(functional)
-    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
-    functional._compiled_update = program  # type: ignore[attr-defined]
+    run_uncompiled(functional, CompiledDiscreteUpdate(functional), monkeypatch)
     steps_side_by_side(eager, functional, STEPS)
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
     grow_library((eager, functional), batch=2)
