@@ -20,9 +20,10 @@ from typer.testing import CliRunner
 
 from sb3_cpesfa import CPeSFADiscreteSAC, CPeSFASAC
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.common.compiled_program import GUARD_FILTER, CompileUpdateError
 from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE
 from sb3_cpesfa.cpesfa_discrete.compiled import CompiledDiscreteUpdate
-from sb3_cpesfa.cpesfa_sac.compiled import GUARD_FILTER, CompiledUpdate, CompileUpdateError
+from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
 
 SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
 SMALL_DISCRETE = {"net_arch": [32], "repr_dim": 4, "encoder_arch": [8]}

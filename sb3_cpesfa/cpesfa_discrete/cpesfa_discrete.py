@@ -13,6 +13,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.compiled_program import CompiledProgram, CompileUpdateMixin
 from sb3_cpesfa.common.library import ChiLibraryMixin
 from sb3_cpesfa.common.sf_losses import (
     SFLoss,
@@ -30,7 +31,6 @@ from sb3_cpesfa.cpesfa_discrete.policies import (
     DiscreteSFCritic,
     taken_actions_psi,
 )
-from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate, CompileUpdateMixin
 
 
 class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
@@ -88,7 +88,7 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
     critic_target: DiscreteSFCritic  # type: ignore[assignment]
     replay_buffer: PhiReplayBuffer
     action_space: spaces.Discrete
-    compiled_update_class: ClassVar[type[CompiledUpdate]] = CompiledDiscreteUpdate
+    compiled_update_class: ClassVar[type[CompiledProgram]] = CompiledDiscreteUpdate
 
     def __init__(
         self,

@@ -15,16 +15,14 @@ It computes the step of CPeSFASAC's ``_gradient_step``, with the policy library'
 (``library_training``): the library policies to fit are drawn outside, as the eager step draws them,
 and their actors are the live actor's code on their snapshots' parameters. One program is compiled per
 number of policies fitted in a step (0 without a library; ``min(library_batch, library size)``).
-:class:`CompiledUpdate` holds what every algorithm's program shares (the entropy-coefficient, critic
-and actor updates, Adam, the library inputs, compiling and calling); CPeSFA-Discrete's program
-(:mod:`sb3_cpesfa.cpesfa_discrete.compiled`) is a subclass with its losses, and
-:class:`CompileUpdateMixin` gives an algorithm the option.
+Compiling, calling and Adam are :mod:`sb3_cpesfa.common.compiled_program`'s (shared with SF-DQN's
+program); :class:`CompiledUpdate` adds what the soft actor-critics' programs share (the
+entropy-coefficient, critic and actor updates, the library inputs), and CPeSFA-Discrete's program
+(:mod:`sb3_cpesfa.cpesfa_discrete.compiled`) is a subclass with its losses.
 """
 
 from __future__ import annotations
 
-import types
-from collections.abc import Callable
 from typing import Any, ClassVar
 
 import torch as th
@@ -32,9 +30,9 @@ from stable_baselines3.common.distributions import SquashedDiagGaussianDistribut
 from stable_baselines3.sac.policies import Actor
 from torch import nn
 from torch.func import functional_call, grad_and_value
-from torch.optim.adam import adam
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.common.compiled_program import CompiledProgram, adam_step, refusal
 from sb3_cpesfa.common.safety import check_finite
 from sb3_cpesfa.common.sf_losses import (
     clip_phi_part,
@@ -46,13 +44,9 @@ from sb3_cpesfa.common.sf_losses import (
     soft_sf_target,
     soft_sf_targets,
 )
-from sb3_cpesfa.common.utils import check_flag
 from sb3_cpesfa.cpesfa_sac.policies import SFCritic
 
 Params = dict[str, th.Tensor]
-#: The ``torch.compiler`` function that drops dynamo's guards on the networks' modules (recent PyTorch
-#: versions have it; without it the option is refused).
-GUARD_FILTER = "skip_guard_on_all_nn_modules_unsafe"
 #: The library policies a step fits: each one's actor parameters (named as in :class:`_Losses`), the
 #: standard normal draws of its next actions, their encoder rows and their tasks w̄.
 LibraryInputs = tuple[list[Params], list[th.Tensor | None], th.Tensor, th.Tensor]
@@ -150,12 +144,7 @@ class _Losses(nn.Module):
         return (ent_coef * both_log_prob[:batch].reshape(-1, 1) - min_q_pi).mean()
 
 
-class CompileUpdateError(RuntimeError):
-    """``torch.compile`` could not build the ``compile_update`` program (e.g. no C++ compiler for
-    inductor); the message says what failed and to train without the option."""
-
-
-class CompiledUpdate:
+class CompiledUpdate(CompiledProgram):
     """
     A CPeSFASAC model's gradient step as one ``torch.compile`` program (the ``compile_update`` option),
     and what other algorithms' programs share (their subclasses give their ``_step`` and losses).
@@ -169,57 +158,19 @@ class CompiledUpdate:
     losses_class: ClassVar[type[_Losses]] = _Losses
 
     def __init__(self, model: Any) -> None:
-        self.model = model
         self.losses = self.losses_class(model.actor, model.critic)
         self._parameters: Params = dict(self.losses.named_parameters())
         names = {id(p): name for name, p in self._parameters.items()}
         actor_trained = [p for group in model.actor.optimizer.param_groups for p in group["params"]]
         self._actor_names = [names[id(p)] for p in actor_trained]
         self._critic_names = [names[id(p)] for p in model._critic_trained_params]
-        self._built_for = self._parts(model)
         self._has_state = False  # whether every optimizer has Adam's state (see __call__)
-        # Dynamo's guards on the networks' modules cost more per call than the rest of the program's
-        # Python: they are skipped, and serves() checks instead that the networks are the same objects
-        # (their code and structure do not change while a model trains).
-        self._compile_options: dict[str, str | int | bool | Callable[..., Any]] = {
-            "guard_filter_fn": getattr(th.compiler, GUARD_FILTER)
-        }
-        self._programs: dict[int, Callable[..., Any]] = {}
         self._library_params: tuple[object, list[Params]] = (None, [])
-
-    def _program(self, n_library: int) -> Callable[..., Any]:
-        """
-        The program of a step that fits ``n_library`` library policies (0: none), compiled at its
-        first call: one per number, each with a code object of its own (:meth:`_own_step`), so that a
-        library that grows to ``library_batch`` policies does not count against torch.compile's limit
-        of recompilations.
-        """
-        program = self._programs.get(n_library)
-        if program is None:
-            options = self._compile_options
-            program = th.compile(self._own_step(), fullgraph=True, dynamic=False, options=options)
-            self._programs[n_library] = program
-        return program
-
-    def _own_step(self) -> Callable[..., Any]:
-        """
-        :meth:`_step` bound to this instance with a code object of its own: torch.compile keeps its
-        programs, and its limit of recompilations (8), per code object, and every model's program is
-        another (its guards name the model's objects). With one code object for all, the ninth
-        model of a process could not be compiled; with its own, each program is compiled once and
-        freed with its model.
-        """
-        step = type(self)._step
-        function = types.FunctionType(step.__code__.replace(), step.__globals__, step.__name__)
-        return types.MethodType(function, self)
+        super().__init__(model)
 
     def _parts(self, model: Any) -> tuple[Any, ...]:
         optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
         return (model, model.actor, model.critic, model.critic_target, *optimizers)
-
-    def serves(self, model: Any) -> bool:
-        """Whether this program was built for ``model`` as it is now (its networks and optimizers)."""
-        return all(a is b for a, b in zip(self._built_for, self._parts(model), strict=True))
 
     @staticmethod
     def reason_not_supported(model: Any) -> str | None:
@@ -227,59 +178,18 @@ class CompiledUpdate:
         :param model: A CPeSFASAC model.
         :return: Why its update cannot be compiled, or ``None`` when it can.
         """
-        if not hasattr(th.compiler, GUARD_FILTER):
-            return (
-                f"this PyTorch ({th.__version__}) has no torch.compiler.{GUARD_FILTER}, which the program "
-                "needs; install a newer PyTorch"
-            )
         if getattr(model, "use_sde", False):
             return "gSDE (use_sde) draws its noise inside the actor"
         if model.actor_chi_grad:
             return "actor_chi_grad differentiates the actor through its own representation"
-        for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer):
-            if optimizer is None:
-                continue
-            if type(optimizer) is not th.optim.Adam:
-                return f"the compiled step computes Adam, and an optimizer is {type(optimizer).__name__}"
-            if len(optimizer.param_groups) != 1:
-                return "the compiled step computes Adam over one parameter group per optimizer"
-            for group in optimizer.param_groups:
-                if group["amsgrad"] or group["maximize"] or group["weight_decay"] != 0.0:
-                    return "the compiled step computes Adam without amsgrad, maximize or weight decay"
-        return None
+        return refusal((model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer))
 
     @staticmethod
     def _adam(
         optimizer: th.optim.Optimizer, lr: th.Tensor, params: list[th.Tensor], grads: list[th.Tensor]
     ) -> None:
-        """
-        PyTorch's functional Adam on ``params`` with ``optimizer``'s hyperparameters and state; compiled,
-        as ``capturable`` (bias corrections from the step tensors: the program needs no ``.item()``),
-        which eager PyTorch allows on a GPU only.
-
-        Capturable, Adam computes its bias corrections ``1 - β**t`` in the step tensors' dtype, where
-        the eager step computes them in double precision; in float32 ``1 - 0.999**t`` loses four to
-        five digits in a model's first steps, and a fresh model's compiled run then parted from the
-        eager one by 7e-3 of the largest parameter after 100 updates (7e-6 in double). So the steps
-        are taken as float64 copies (float32 where the device has no float64) and written back.
-        """
-        (group,) = optimizer.param_groups
-        states = [optimizer.state[p] for p in params]
-        capturable = th.compiler.is_compiling()
-        beta1, beta2 = group["betas"]
-        steps = [s["step"] for s in states]
-        if capturable:
-            precise = th.float32 if steps[0].device.type == "mps" else th.float64
-            steps = [step.to(precise) for step in steps]
-        adam(
-            params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
-            steps, foreach=True, capturable=capturable, amsgrad=False,
-            beta1=beta1, beta2=beta2, lr=lr if capturable else float(lr), weight_decay=0.0,
-            eps=group["eps"], maximize=False,
-        )  # fmt: skip
-        if capturable:
-            for state, step in zip(states, steps, strict=True):
-                state["step"].copy_(step)
+        """:func:`~sb3_cpesfa.common.compiled_program.adam_step` of an optimizer of one group."""
+        adam_step(optimizer, 0, lr, params, grads)
 
     def _entropy_step(self, log_prob: th.Tensor, rate: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """
@@ -479,75 +389,14 @@ class CompiledUpdate:
         ]
         metric = model._loss_metric()
         bounds = self._target_bounds()
-        validate = th.distributions.Distribution._validate_args
-        th.distributions.Distribution.set_default_validate_args(False)
-        try:
-            with th.no_grad():
-                ent_coef, critic_loss, actor_loss, ent_loss = self._program(
-                    0 if library is None else len(library[0])
-                )(
-                    data.observations, data.actions, data.next_observations, data.phis, data.dones,
-                    model._bootstrap_discount(data), noise, model._task_bar, metric, bounds, rates,
-                    library,
-                )  # fmt: skip
-        except th._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler for inductor
-            first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise CompileUpdateError(
-                f"compile_update: torch.compile could not build the gradient step ({first_line}). "
-                "Train without it (compile_update=False), or see PyTorch's torch.compile requirements "
-                "(inductor needs a C++ compiler on the CPU)."
-            ) from err
-        finally:
-            th.distributions.Distribution.set_default_validate_args(validate)
+        ent_coef, critic_loss, actor_loss, ent_loss = self._run(
+            0 if library is None else len(library[0]),
+            data.observations, data.actions, data.next_observations, data.phis, data.dones,
+            model._bootstrap_discount(data), noise, model._task_bar, metric, bounds, rates, library,
+        )  # fmt: skip
         step = int(model.num_timesteps)
         if model.ent_coef_optimizer is not None:
             check_finite(float(ent_loss), "entropy coefficient loss", step)
             ent_coef_losses.append(float(ent_loss))
         check_finite(float(critic_loss), "critic loss", step)
         return float(ent_coef), float(critic_loss), float(actor_loss)
-
-
-class CompileUpdateMixin:
-    """
-    The ``compile_update`` option of an algorithm: its gradient steps through a :class:`CompiledUpdate`
-    of the class in :attr:`compiled_update_class`, built at the first step and again when the model's
-    networks or optimizers are replaced (e.g. by ``load``).
-    """
-
-    #: The program's class for this algorithm.
-    compiled_update_class: ClassVar[type[CompiledUpdate]] = CompiledUpdate
-    compile_update: bool
-    _compiled_update: CompiledUpdate | None
-
-    def _init_compile_update(self, compile_update: bool) -> None:
-        """:raises ValueError: for a ``compile_update`` that is not ``True`` or ``False``."""
-        self.compile_update = check_flag("compile_update", compile_update)
-        self._compiled_update = None  # built at the first step that uses it
-
-    def _check_compile_update(self) -> None:
-        """:raises ValueError: if ``compile_update`` cannot compute this model's update."""
-        reason = self.compiled_update_class.reason_not_supported(self)
-        if reason is not None:
-            raise ValueError(
-                f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
-            )
-
-    def _compiled_gradient_step(
-        self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
-    ) -> tuple[float, float, float] | None:
-        """
-        The gradient step by the program, with ``compile_update``.
-
-        :return: α, the critic loss and the actor loss; ``None`` when the caller takes the step eagerly
-            (``compile_update`` off, or the optimizers have no Adam state yet).
-        """
-        if not self.compile_update:
-            return None
-        compiled = self._compiled_update
-        if compiled is None or not compiled.serves(self):
-            self._check_compile_update()
-            compiled = self._compiled_update = self.compiled_update_class(self)
-        return compiled(data, ent_coef_losses)
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_compiled_update"]  # type: ignore[misc]

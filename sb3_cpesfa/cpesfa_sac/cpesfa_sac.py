@@ -11,6 +11,7 @@ from stable_baselines3.common.base_class import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.compiled_program import CompiledProgram, CompileUpdateMixin
 from sb3_cpesfa.common.library import ChiLibraryMixin
 from sb3_cpesfa.common.sf_losses import (
     SF_LOSSES,
@@ -22,7 +23,7 @@ from sb3_cpesfa.common.sf_losses import (
 )
 from sb3_cpesfa.common.sf_mixins import SoftSFMixin
 from sb3_cpesfa.common.utils import check_flag, frozen
-from sb3_cpesfa.cpesfa_sac.compiled import CompileUpdateMixin
+from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss"]
@@ -82,6 +83,7 @@ class CPeSFASAC(CompileUpdateMixin, ChiLibraryMixin, SoftSFMixin, SAC):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CPeSFAPolicy}
     supports_n_steps: ClassVar[bool] = True
+    compiled_update_class: ClassVar[type[CompiledProgram]] = CompiledUpdate
     policy: CPeSFAPolicy
     critic: SFCritic  # type: ignore[assignment]
     critic_target: SFCritic  # type: ignore[assignment]
