@@ -18,12 +18,13 @@ from sb3_cpesfa_cli.main import app
 from toy_envs import Corridor, LineEnv
 from typer.testing import CliRunner
 
-from sb3_cpesfa import CPeSFADiscreteSAC, CPeSFASAC
+from sb3_cpesfa import SFDQN, CPeSFADiscreteSAC, CPeSFASAC
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.compiled_program import GUARD_FILTER, CompileUpdateError
 from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE
 from sb3_cpesfa.cpesfa_discrete.compiled import CompiledDiscreteUpdate
 from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
+from sb3_cpesfa.sfdqn.compiled import CompiledSFDQNUpdate
 
 SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
 SMALL_DISCRETE = {"net_arch": [32], "repr_dim": 4, "encoder_arch": [8]}
@@ -231,6 +232,62 @@ def test_the_compiled_discrete_step_computes_the_eager_update() -> None:
     assert isinstance(compiled._compiled_update, CompiledDiscreteUpdate)
     assert list(compiled._compiled_update._programs) == [2]
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
+
+
+def build_sfdqn(compile_update: bool) -> SFDQN:
+    """An SF-DQN on the corridor, its buffer filled by ``learning_starts`` random steps; its gradient
+    clipped at 0.01, so that the clipping acts in every step."""
+    model = SFDQN(
+        "MlpPolicy", Corridor(), policy_kwargs={"net_arch": [32, 32]}, learning_starts=64, batch_size=32,
+        seed=0, max_grad_norm=0.01, compile_update=compile_update,
+    )  # fmt: skip
+    model.learn(64)
+    return model
+
+
+def sfdqn_steps(eager: SFDQN, other: SFDQN, tasks: list[list[float]]) -> None:
+    """``STEPS`` gradient steps of both on the same samples in each task (a new head each)."""
+    for task in tasks:
+        for model in (eager, other):
+            model.set_task(task)
+        for _ in range(STEPS):
+            data = eager.replay_buffer.sample(eager.batch_size)
+            assert isinstance(data, PhiReplayBufferSamples)
+            eager._gradient_step(data)
+            other._gradient_step(data)
+
+
+def q_parameters(model: SFDQN) -> th.Tensor:
+    return th.cat([p.detach().flatten() for p in model.q_net.parameters()])
+
+
+def test_the_sfdqn_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
+    """SF-DQN's program run uncompiled over three tasks (three heads), its gradient clipped."""
+    eager, functional = build_sfdqn(False), build_sfdqn(True)
+    run_uncompiled(functional, CompiledSFDQNUpdate(functional), monkeypatch)
+    sfdqn_steps(eager, functional, [[-1.0, 1.0], [0.0, 1.0], [1.0, -1.0]])
+    assert functional.n_heads == 3
+    assert relative_difference(q_parameters(eager), q_parameters(functional)) < 1e-6
+
+
+def test_the_compiled_sfdqn_step_computes_the_eager_update() -> None:
+    eager, compiled = build_sfdqn(False), build_sfdqn(True)
+    sfdqn_steps(eager, compiled, [[-1.0, 1.0], [0.0, 1.0]])
+    assert isinstance(compiled._compiled_update, CompiledSFDQNUpdate)
+    assert list(compiled._compiled_update._programs) == [0, 1]  # one program per head
+    assert relative_difference(q_parameters(eager), q_parameters(compiled)) < TOLERANCE
+    buffer = io.BytesIO()
+    compiled.save(buffer)
+    buffer.seek(0)
+    loaded = SFDQN.load(buffer)
+    assert loaded.compile_update is True and getattr(loaded, "_compiled_update", None) is None
+
+
+def test_what_the_sfdqn_program_cannot_compute_is_refused() -> None:
+    with pytest.raises(ValueError, match=r"compile_update cannot be used here: .*an optimizer is SGD"):
+        SFDQN("MlpPolicy", Corridor(), compile_update=True, policy_kwargs={"optimizer_class": th.optim.SGD})
+    with pytest.raises(ValueError, match="compile_update must be True or False"):
+        SFDQN("MlpPolicy", Corridor(), compile_update="on")
 
 
 def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]) -> None:

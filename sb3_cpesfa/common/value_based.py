@@ -256,6 +256,21 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
         """
         raise NotImplementedError
 
+    def _gradient_step(self, data: PhiReplayBufferSamples) -> dict[str, float]:
+        """
+        One update of the network on a minibatch: :meth:`_loss`, its gradient clipped to
+        ``max_grad_norm`` (as SB3's DQN), an optimizer step.
+
+        :param data: A replay sample.
+        :return: The values to log (``train/<key>``).
+        """
+        loss, values = self._loss(data)
+        self.policy.optimizer.zero_grad()
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+        self.policy.optimizer.step()
+        return values
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
@@ -263,11 +278,7 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             assert isinstance(data, PhiReplayBufferSamples)
-            loss, values = self._loss(data)
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
+            values = self._gradient_step(data)
             for key, value in values.items():
                 logs.setdefault(key, []).append(value)
         self._n_updates += gradient_steps

@@ -10,15 +10,17 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.common.compiled_program import CompiledProgram, CompileUpdateMixin
 from sb3_cpesfa.common.sf_losses import sf_td_loss
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
+from sb3_cpesfa.sfdqn.compiled import CompiledSFDQNUpdate
 from sb3_cpesfa.sfdqn.policies import GPISFNetwork, SFDQNPolicy
 
 TargetAction = Literal["gpi", "greedy"]
 TARGET_ACTIONS: tuple[str, ...] = ("gpi", "greedy")
 
 
-class SFDQN(SFValueAlgorithm):
+class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
     """
     Successor-feature DQN with GPI (Barreto et al. 2017, "Successor Features for Transfer in
     Reinforcement Learning", SFQL with deep networks; the paper's "SFs" baseline, Table 4).
@@ -44,6 +46,10 @@ class SFDQN(SFValueAlgorithm):
     :param env: An SF task env with a ``Discrete`` action space, or its id.
     :param task: First task weights (default: the env's current task).
     :param target_action: ``"gpi"`` or ``"greedy"``, see above.
+    :param compile_update: Run each gradient step as one ``torch.compile`` program
+        (:mod:`sb3_cpesfa.sfdqn.compiled`): the same update up to float rounding; off by default. It
+        needs Adam (any number of parameter groups; no amsgrad, maximize or weight decay). The first
+        step of every head compiles that head's program (seconds to tens of seconds).
     :param learning_rate: Learning rate (paper Table 4).
     :param batch_size: Minibatch size (paper Table 4).
     :param kwargs: Passed to :class:`~sb3_cpesfa.common.value_based.SFValueAlgorithm`
@@ -56,6 +62,7 @@ class SFDQN(SFValueAlgorithm):
     policy: SFDQNPolicy
     q_net: GPISFNetwork
     q_net_target: GPISFNetwork
+    compiled_update_class: ClassVar[type[CompiledProgram]] = CompiledSFDQNUpdate
 
     def __init__(
         self,
@@ -63,6 +70,7 @@ class SFDQN(SFValueAlgorithm):
         env: GymEnv | str | None,
         task: object | None = None,
         target_action: TargetAction = "gpi",
+        compile_update: bool = False,
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         _init_setup_model: bool = True,
@@ -82,12 +90,15 @@ class SFDQN(SFValueAlgorithm):
             **kwargs,
         )
         self.target_action = target_action
+        self._init_compile_update(compile_update)
         #: The task of each ψ head, shape (n_heads, feature_dim); ``None`` before the first task.
         self.sf_tasks: np.ndarray | None = None
         #: The head of the current task.
         self.head = 0
         if _init_setup_model:
             self._setup_model()
+            if self.compile_update:
+                self._check_compile_update()
 
     def _setup_model(self) -> None:
         # A loaded model rebuilds one head per stored task before its weights are loaded.
@@ -123,19 +134,49 @@ class SFDQN(SFValueAlgorithm):
         """Number of ψ heads (tasks seen)."""
         return self.q_net.n_heads
 
-    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, float]]:
-        w = self.q_net.task
-        rows = th.arange(len(data.phis), device=self.device)
+    def td_loss(
+        self,
+        obs: th.Tensor,
+        actions: th.Tensor,
+        next_obs: th.Tensor,
+        phis: th.Tensor,
+        dones: th.Tensor,
+        w: th.Tensor,
+        head: int,
+    ) -> th.Tensor:
+        """
+        The per-component TD loss of head ``head`` on a minibatch (see the class docstring).
+
+        :param obs: Observations, shape (batch, ...).
+        :param actions: Action indices, shape (batch, 1).
+        :param next_obs: Next observations.
+        :param phis: φ, shape (batch, d).
+        :param dones: Episode-end flags, shape (batch, 1).
+        :param w: The task the target action is chosen for, shape (d,).
+        :param head: The head trained.
+        :return: The scalar loss.
+        """
+        rows = th.arange(len(phis), device=phis.device)
         with th.no_grad():
             if self.target_action == "gpi":
-                next_psi = self.q_net_target.psi_all(data.next_observations)  # (batch, n_heads, |A|, d)
+                next_psi = self.q_net_target.psi_all(next_obs)  # (batch, n_heads, |A|, d)
                 next_actions = (next_psi @ w).max(dim=1).values.argmax(dim=1)  # (batch,)
-                next_psi = next_psi[rows, self.head, next_actions]  # (batch, d)
+                next_psi = next_psi[rows, head, next_actions]  # (batch, d)
             else:
-                next_psi = self.q_net_target.psi_head(data.next_observations, self.head)  # (batch, |A|, d)
+                next_psi = self.q_net_target.psi_head(next_obs, head)  # (batch, |A|, d)
                 next_psi = next_psi[rows, (next_psi @ w).argmax(dim=1)]  # (batch, d)
-            target = data.phis + self.gamma * (1.0 - data.dones) * next_psi
-        psi = self.q_net.psi_head(data.observations, self.head)  # (batch, |A|, d)
-        psi = psi[rows, data.actions.long().reshape(-1)]  # (batch, d)
-        loss = sf_td_loss(psi.unsqueeze(1), target)  # the vector loss
+            target = phis + self.gamma * (1.0 - dones) * next_psi
+        psi = self.q_net.psi_head(obs, head)  # (batch, |A|, d)
+        psi = psi[rows, actions.long().reshape(-1)]  # (batch, d)
+        return sf_td_loss(psi.unsqueeze(1), target)  # the vector loss
+
+    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, float]]:
+        loss = self.td_loss(
+            data.observations, data.actions, data.next_observations, data.phis, data.dones,
+            self.q_net.task, self.head,
+        )  # fmt: skip
         return loss, {"loss": loss.item()}
+
+    def _gradient_step(self, data: PhiReplayBufferSamples) -> dict[str, float]:
+        done = self._compiled_gradient_step(data)
+        return super()._gradient_step(data) if done is None else done
