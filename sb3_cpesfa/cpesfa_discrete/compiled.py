@@ -110,7 +110,7 @@ class CompiledDiscreteUpdate(CompiledUpdate):
                 ent_coef,
             )
         loss, chi = self._critic_step(
-            rows, obs, actions, target, metric, library_rows, library_targets, rates[1]
+            (rows, obs, actions, target, metric, library_rows, library_targets), rates[1]
         )
         # Actor with the updated ψ heads and this step's χπ as a constant.
         policy_loss = self._actor_step((obs, chi, ent_coef, task_bar), rates[0])

@@ -227,27 +227,17 @@ class CompiledUpdate(CompiledProgram):
         ]
         return outputs, self.model.critic_target.encoder.encode_many(library_rows)
 
-    def _critic_step(
-        self,
-        rows: th.Tensor | None,
-        obs: th.Tensor,
-        actions: th.Tensor,
-        target: th.Tensor,
-        metric: th.Tensor,
-        library_rows: th.Tensor | None,
-        library_targets: th.Tensor | None,
-        rate: th.Tensor,
-    ) -> tuple[th.Tensor, th.Tensor | None]:
+    def _critic_step(self, arguments: tuple[Any, ...], rate: th.Tensor) -> tuple[th.Tensor, th.Tensor | None]:
         """
-        The critic's and its encoder's update (:meth:`_Losses.critic_loss`).
+        The critic's and its encoder's update on ``_Losses("critic", *arguments)``
+        (:meth:`_Losses.critic_loss`).
 
         :return: The loss and this step's χπ (before the update; ``None`` without an encoder).
         """
         critic_params: Params = {name: self._parameters[name] for name in self._critic_names}
-        arguments = ("critic", rows, obs, actions, target, metric, library_rows, library_targets)
 
         def critic_objective(params: Params) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
-            return functional_call(self.losses, params, arguments, strict=False)
+            return functional_call(self.losses, params, ("critic", *arguments), strict=False)
 
         grads, (loss, chis) = grad_and_value(critic_objective, has_aux=True)(critic_params)
         self._adam(
@@ -321,7 +311,7 @@ class CompiledUpdate(CompiledProgram):
                 soft_sf_targets(phis, dones, discount, next_library_psi, library_log_probs, ent_coef), bounds
             )
         loss, chi = self._critic_step(
-            rows, obs, actions, target, metric, library_rows, library_targets, rates[1]
+            (rows, obs, actions, target, metric, library_rows, library_targets), rates[1]
         )
         # Actor (eq. 8) with the updated ψ heads and this step's χπ as a constant.
         policy_loss = self._actor_step((both_obs, noise, chi, ent_coef, task_bar), rates[0])
