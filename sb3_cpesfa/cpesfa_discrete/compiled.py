@@ -12,6 +12,7 @@ from typing import Any, ClassVar
 
 import torch as th
 
+from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.sf_losses import (
     expected_next,
     min_head,
@@ -63,12 +64,7 @@ class CompiledDiscreteUpdate(CompiledUpdate):
 
     def _step(
         self,
-        obs: th.Tensor,
-        actions: th.Tensor,
-        next_obs: th.Tensor,
-        phis: th.Tensor,
-        dones: th.Tensor,
-        discount: th.Tensor | float,
+        data: PhiReplayBufferSamples,
         noise: th.Tensor | None,
         task_bar: th.Tensor,
         metric: th.Tensor,
@@ -78,6 +74,8 @@ class CompiledDiscreteUpdate(CompiledUpdate):
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """CPeSFADiscreteSAC's gradient step; returns α, the critic's, the actor's and α's losses."""
         model = self.model
+        obs, actions, next_obs = data.observations, data.actions, data.next_observations
+        phis, dones, discount = data.phis, data.dones, model._bootstrap_discount(data)
         actor, critic, target_critic = model.actor, model.critic, model.critic_target
         probs, log_probs = actor.action_probs(obs)
         # E_π[log π(·|s)] = minus the entropy: what SAC's temperature loss compares to the target.

@@ -267,12 +267,7 @@ class CompiledUpdate(CompiledProgram):
 
     def _step(
         self,
-        obs: th.Tensor,
-        actions: th.Tensor,
-        next_obs: th.Tensor,
-        phis: th.Tensor,
-        dones: th.Tensor,
-        discount: th.Tensor | float,
+        data: PhiReplayBufferSamples,
         noise: th.Tensor | None,
         task_bar: th.Tensor,
         metric: th.Tensor,
@@ -282,6 +277,8 @@ class CompiledUpdate(CompiledProgram):
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         """CPeSFASAC's gradient step; returns α, the critic's, the actor's and α's losses."""
         model = self.model
+        obs, actions, next_obs = data.observations, data.actions, data.next_observations
+        phis, dones, discount = data.phis, data.dones, model._bootstrap_discount(data)
         actor, critic, target_critic = model.actor, model.critic, model.critic_target
         batch = len(obs)
         both_obs = th.cat([obs, next_obs])
@@ -381,8 +378,7 @@ class CompiledUpdate(CompiledProgram):
         bounds = self._target_bounds()
         ent_coef, critic_loss, actor_loss, ent_loss = self._run(
             0 if library is None else len(library[0]),
-            data.observations, data.actions, data.next_observations, data.phis, data.dones,
-            model._bootstrap_discount(data), noise, model._task_bar, metric, bounds, rates, library,
+            data, noise, model._task_bar, metric, bounds, rates, library,
         )  # fmt: skip
         step = int(model.num_timesteps)
         if model.ent_coef_optimizer is not None:

@@ -46,7 +46,7 @@ class CompiledSFDQNUpdate(CompiledProgram):
 
     def __init__(self, model: Any) -> None:
         self.losses = _TDLoss(model)
-        self._trained: dict[int, list[tuple[str, int]]] = {}  # per head: (name, optimizer group)
+        self._trained_of: dict[int, list[tuple[str, int, th.Tensor]]] = {}  # per head (see _trained)
         super().__init__(model)
 
     def _parts(self, model: Any) -> tuple[Any, ...]:
@@ -60,47 +60,35 @@ class CompiledSFDQNUpdate(CompiledProgram):
         """
         return refusal([model.policy.optimizer], one_group=False)
 
-    def _trained_names(self, head: int) -> list[tuple[str, int]]:
-        """The parameters a step of ``head`` trains, by name in :class:`_TDLoss`, with their group."""
-        names = self._trained.get(head)
-        if names is None:
+    def _trained(self, head: int) -> list[tuple[str, int, th.Tensor]]:
+        """
+        The parameters a step of ``head`` trains: name in :class:`_TDLoss`, optimizer group, tensor
+        (cached per head; a new head adds parameters, it replaces none).
+        """
+        trained = self._trained_of.get(head)
+        if trained is None:
             q_net = self.model.q_net
-            trained = {id(p) for m in (q_net.features_extractor, q_net.heads[head]) for p in m.parameters()}
-            group_of = {
-                id(p): g
-                for g, group in enumerate(self.model.policy.optimizer.param_groups)
-                for p in group["params"]
-            }
-            names = [
-                (name, group_of[id(p)]) for name, p in self.losses.named_parameters() if id(p) in trained
+            ids = {id(p) for m in (q_net.features_extractor, q_net.heads[head]) for p in m.parameters()}
+            groups = self.model.policy.optimizer.param_groups
+            group_of = {id(p): g for g, group in enumerate(groups) for p in group["params"]}
+            trained = [
+                (name, group_of[id(p)], p) for name, p in self.losses.named_parameters() if id(p) in ids
             ]
-            self._trained[head] = names
-        return names
+            self._trained_of[head] = trained
+        return trained
 
     def _step(
-        self,
-        head: int,
-        obs: th.Tensor,
-        actions: th.Tensor,
-        next_obs: th.Tensor,
-        phis: th.Tensor,
-        dones: th.Tensor,
-        w: th.Tensor,
-        rates: list[th.Tensor],
-        max_norm: float,
+        self, head: int, data: PhiReplayBufferSamples, w: th.Tensor, rates: list[th.Tensor], max_norm: float
     ) -> th.Tensor:
         """SFDQN's gradient step on head ``head``; returns the loss."""
-        names = self._trained_names(head)
-        all_params = dict(self.losses.named_parameters())
-        params: Params = {name: all_params[name] for name, _ in names}
+        trained = self._trained(head)
+        params: Params = {name: p for name, _, p in trained}
 
-        def objective(trained: Params) -> th.Tensor:
-            return functional_call(
-                self.losses, trained, (obs, actions, next_obs, phis, dones, w, head), strict=False
-            )
+        def objective(values: Params) -> th.Tensor:
+            return functional_call(self.losses, values, (data, w, head), strict=False)
 
         grads, loss = grad_and_value(objective)(params)
-        gradients = [grads[name] for name, _ in names]
+        gradients = [grads[name] for name, _, _ in trained]
         # torch.nn.utils.clip_grad_norm_: the 2-norm of all gradients, every gradient scaled by
         # min(1, max_norm / (norm + 1e-6)).
         total = th.linalg.vector_norm(th.stack([th.linalg.vector_norm(g) for g in gradients]))
@@ -108,14 +96,10 @@ class CompiledSFDQNUpdate(CompiledProgram):
         gradients = [g * scale for g in gradients]
         optimizer = self.model.policy.optimizer
         for group, rate in enumerate(rates):
-            members = [k for k, (_, g) in enumerate(names) if g == group]
+            members = [k for k, (_, g, _) in enumerate(trained) if g == group]
             if members:
                 adam_step(
-                    optimizer,
-                    group,
-                    rate,
-                    [params[names[k][0]] for k in members],
-                    [gradients[k] for k in members],
+                    optimizer, group, rate, [trained[k][2] for k in members], [gradients[k] for k in members]
                 )
         return loss
 
@@ -130,13 +114,8 @@ class CompiledSFDQNUpdate(CompiledProgram):
         model = self.model
         head = int(model.head)
         optimizer = model.policy.optimizer
-        all_params = dict(self.losses.named_parameters())
-        if not all(all_params[name] in optimizer.state for name, _ in self._trained_names(head)):
+        if not all(p in optimizer.state for _, _, p in self._trained(head)):
             return None
         rates = [th.as_tensor(group["lr"], device=model.device) for group in optimizer.param_groups]
-        loss = self._run(
-            head,
-            head, data.observations, data.actions, data.next_observations, data.phis, data.dones,
-            model.q_net.task, rates, float(model.max_grad_norm),
-        )  # fmt: skip
+        loss = self._run(head, head, data, model.q_net.task, rates, float(model.max_grad_norm))
         return {"loss": float(loss)}

@@ -134,47 +134,31 @@ class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
         """Number of ψ heads (tasks seen)."""
         return self.q_net.n_heads
 
-    def td_loss(
-        self,
-        obs: th.Tensor,
-        actions: th.Tensor,
-        next_obs: th.Tensor,
-        phis: th.Tensor,
-        dones: th.Tensor,
-        w: th.Tensor,
-        head: int,
-    ) -> th.Tensor:
+    def td_loss(self, data: PhiReplayBufferSamples, w: th.Tensor, head: int) -> th.Tensor:
         """
         The per-component TD loss of head ``head`` on a minibatch (see the class docstring).
 
-        :param obs: Observations, shape (batch, ...).
-        :param actions: Action indices, shape (batch, 1).
-        :param next_obs: Next observations.
-        :param phis: φ, shape (batch, d).
-        :param dones: Episode-end flags, shape (batch, 1).
+        :param data: A replay sample.
         :param w: The task the target action is chosen for, shape (d,).
         :param head: The head trained.
         :return: The scalar loss.
         """
-        rows = th.arange(len(phis), device=phis.device)
+        rows = th.arange(len(data.phis), device=data.phis.device)
         with th.no_grad():
             if self.target_action == "gpi":
-                next_psi = self.q_net_target.psi_all(next_obs)  # (batch, n_heads, |A|, d)
+                next_psi = self.q_net_target.psi_all(data.next_observations)  # (batch, n_heads, |A|, d)
                 next_actions = (next_psi @ w).max(dim=1).values.argmax(dim=1)  # (batch,)
                 next_psi = next_psi[rows, head, next_actions]  # (batch, d)
             else:
-                next_psi = self.q_net_target.psi_head(next_obs, head)  # (batch, |A|, d)
+                next_psi = self.q_net_target.psi_head(data.next_observations, head)  # (batch, |A|, d)
                 next_psi = next_psi[rows, (next_psi @ w).argmax(dim=1)]  # (batch, d)
-            target = phis + self.gamma * (1.0 - dones) * next_psi
-        psi = self.q_net.psi_head(obs, head)  # (batch, |A|, d)
-        psi = psi[rows, actions.long().reshape(-1)]  # (batch, d)
+            target = data.phis + self.gamma * (1.0 - data.dones) * next_psi
+        psi = self.q_net.psi_head(data.observations, head)  # (batch, |A|, d)
+        psi = psi[rows, data.actions.long().reshape(-1)]  # (batch, d)
         return sf_td_loss(psi.unsqueeze(1), target)  # the vector loss
 
     def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, float]]:
-        loss = self.td_loss(
-            data.observations, data.actions, data.next_observations, data.phis, data.dones,
-            self.q_net.task, self.head,
-        )  # fmt: skip
+        loss = self.td_loss(data, self.q_net.task, self.head)
         return loss, {"loss": loss.item()}
 
     def _gradient_step(self, data: PhiReplayBufferSamples) -> dict[str, float]:
