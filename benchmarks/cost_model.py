@@ -36,6 +36,7 @@ from throughput import (
     parse_variant_timing,
     use_one_xla_thread,
     variant_timing_parser,
+    with_library,
 )
 
 
@@ -43,16 +44,6 @@ def sb3_mode_switch(model: Any) -> Any:
     """The model with its policy's mode switch replaced by SB3's own (``SACPolicy.set_training_mode``)."""
     policy = model.policy
     policy.set_training_mode = lambda mode: SACPolicy.set_training_mode(policy, mode)
-    return model
-
-
-def with_library(model: Any, size: int = 8) -> Any:
-    """The model with ``size`` actors in its library (snapshots 1 step apart, under distinct tasks)."""
-    for k in range(size):
-        model.num_timesteps += 1  # one snapshot per step and task
-        model.set_task([1.0 if i == k % model.feature_dim else 0.0 for i in range(model.feature_dim)])
-        model.snapshot_policy()
-    model.set_task([1.0] + [0.0] * (model.feature_dim - 1))
     return model
 
 

@@ -22,8 +22,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch as th
-from cost_model import with_library
-from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser
+from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser, with_library
 
 from sb3_cpesfa.experiment.options import TrainOptions
 from sb3_cpesfa.experiment.run import prepare

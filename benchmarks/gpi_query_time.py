@@ -3,7 +3,7 @@
 ``cpesfa_sac`` values every library policy with its one critic fed each policy's χ; ``sf_sac_gpi``
 keeps a frozen copy of its critic per stored policy and runs each. Both models are built as
 ``cpesfa train`` builds them (the package's config for ``--env``), with ``--policies`` actors in the
-library (:func:`cost_model.with_library`; the weights are untrained, which does not change the
+library (:func:`throughput.with_library`; the weights are untrained, which does not change the
 arithmetic). Timed, in one run with alternating blocks (``throughput.interleaved_seconds``), one thread:
 
 * ``gpi_predict`` of one observation (what acting by GPI costs per env step);
@@ -24,9 +24,8 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from cost_model import with_library
 from outputs import add_force_argument, refuse_existing
-from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser
+from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser, with_library
 
 from sb3_cpesfa.experiment.options import TrainOptions
 from sb3_cpesfa.experiment.run import prepare

@@ -21,8 +21,7 @@ import argparse
 from typing import Any
 
 import torch as th
-from cost_model import with_library
-from throughput import interleaved_seconds, make
+from throughput import interleaved_seconds, make, with_library
 
 
 def separate_critic_step(self: Any, data: Any, ent_coef: th.Tensor, target_of: Any) -> tuple[th.Tensor, Any]:

@@ -19,8 +19,7 @@ from __future__ import annotations
 import argparse
 
 import torch as th
-from cost_model import with_library
-from throughput import ONEDNN, make
+from throughput import ONEDNN, make, with_library
 from torch.profiler import ProfilerActivity, profile
 
 #: The operators that compute matrix products.

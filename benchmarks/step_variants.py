@@ -15,7 +15,7 @@ The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one threa
   128 through oneDNN's float32 kernel (``torch.ops.mkldnn._linear_pointwise``) and every other
   product as shipped; unlike the process-wide setting above it never allows bfloat16;
 * ``cpesfa_sac with 8 library policies`` and ``… + onednn_products``: the same two with a library of 8
-  actors (``cost_model.with_library``), as from the ninth task of a schedule on, library training on;
+  actors (``throughput.with_library``), as from the ninth task of a schedule on, library training on;
 * ``cpesfa_sac + compiled modules``: ``torch.compile`` (default mode) of the critic's, the target
   critic's and the actor's ``action_log_prob`` forward passes;
 * ``cpesfa_sac + compiled step``: ``torch.compile`` of the whole ``_gradient_step`` (graph breaks at
@@ -39,9 +39,8 @@ from contextlib import contextmanager
 from typing import Any
 
 import torch as th
-from cost_model import with_library
 from throughput import ONEDNN as ONEDNN_PRODUCTS
-from throughput import interleaved_seconds, make, use_one_xla_thread
+from throughput import interleaved_seconds, make, use_one_xla_thread, with_library
 
 #: The setting that routes float32 products to oneDNN.
 ONEDNN = "bf16"

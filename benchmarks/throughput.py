@@ -20,7 +20,7 @@ in the same turns as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with its opt
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
 ``--library N`` measures a later task of a multi-task job instead: before timing, every CPeSFASAC
-model takes N snapshots into its policy library (a few env steps apart, in the warm-up), so each of
+model takes N snapshots into its policy library (:func:`with_library`, in the warm-up), so each of
 its gradient steps also fits one library policy (``library_training``, ``library_batch=1``, the
 defaults); SB3 SAC and SBX are as before.
 
@@ -147,20 +147,14 @@ def interleaved_seconds(
     return elapsed
 
 
-def fill_library(model: Any, policies: int) -> None:
-    """
-    Snapshot ``policies`` actors into a CPeSFASAC model's library, ten env steps (and gradient steps)
-    apart, and train a further 100 steps: a compiled model compiles its program of a library step
-    here, untimed.
-
-    :param model: A CPeSFASAC model after its warm-up.
-    :param policies: How many snapshots.
-    """
-    for _ in range(policies):
-        model.learn(10, reset_num_timesteps=False)
-        if not model.snapshot_policy():
-            raise RuntimeError(f"{type(model).__name__} took no snapshot: it keeps no policy library")
-    model.learn(100, reset_num_timesteps=False)
+def with_library(model: Any, size: int = 8) -> Any:
+    """The model with ``size`` actors in its library (snapshots 1 step apart, under distinct tasks)."""
+    for k in range(size):
+        model.num_timesteps += 1  # one snapshot per step and task
+        model.set_task([1.0 if i == k % model.feature_dim else 0.0 for i in range(model.feature_dim)])
+        model.snapshot_policy()
+    model.set_task([1.0] + [0.0] * (model.feature_dim - 1))
+    return model
 
 
 def steps_per_second(
@@ -180,14 +174,15 @@ def steps_per_second(
     :param block: Env steps per turn.
     :param seed: The models' seed.
     :param sac_optimizer_kwargs: SB3 SAC's optimizer arguments (default: PyTorch's Adam defaults).
-    :param library: Policies in each CPeSFASAC model's library (:func:`fill_library`; 0: none).
+    :param library: Policies in each CPeSFASAC model's library (:func:`with_library`, then 100 more
+        steps, in which a compiled model compiles its program of a library step; 0: none).
     :return: Steps/s per algorithm.
     """
     models = {algo: make(algo, seed, sac_optimizer_kwargs if algo == "sac" else None) for algo in algos}
     for model in models.values():
         model.learn(500)
         if library and isinstance(model, CPeSFASAC):
-            fill_library(model, library)
+            with_library(model, library).learn(100, reset_num_timesteps=False)
     elapsed = interleaved_seconds(
         models, lambda model, n: model.learn(n, reset_num_timesteps=False), steps, block
     )
