@@ -76,7 +76,7 @@ class TaskQNetwork(BasePolicy):
         """
         :param w: The (validated) task weights, shape (feature_dim,).
         """
-        self.task.copy_(th.as_tensor(w, dtype=th.float32))
+        self.task.copy_(th.as_tensor(w, dtype=th.float32, device=self.task.device))
 
     def psi_all(self, obs: PyTorchObs) -> th.Tensor:
         """

@@ -201,7 +201,7 @@ class CompiledUpdate(CompiledProgram):
         """
         model = self.model
         if model.ent_coef_optimizer is None:
-            return model.ent_coef_tensor, th.zeros(())
+            return model.ent_coef_tensor, th.zeros((), device=model.device)
         log_ent_coef = model.log_ent_coef
         ent_coef = th.exp(log_ent_coef)
         target_entropy = model.target_entropy
