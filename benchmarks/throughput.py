@@ -24,6 +24,12 @@ model takes N snapshots into its policy library (:func:`with_library`, in the wa
 its gradient steps also fits one library policy (``library_training``, ``library_batch=1``, the
 defaults); SB3 SAC and SBX are as before.
 
+``--device cuda`` runs SB3 SAC and CPeSFASAC (and the ``--onednn``/``--compile`` variants) on CUDA;
+SBX is then left out (JAX picks its own device). Every timed block ends with a CUDA synchronisation,
+so no queued GPU work is left out of a block's time.
+
+    python benchmarks/throughput.py --device cuda --steps 2000 --repeats 3 --compile --json cuda.json
+
 ``--json`` writes the measurement for ``cpesfa report --throughput`` (its figure and table).
 """
 
@@ -48,6 +54,8 @@ from stable_baselines3 import SAC
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import CPeSFASAC
+from sb3_cpesfa.experiment.errors import ConfigError
+from sb3_cpesfa.experiment.options import check_device
 
 SIZES = {"net_arch": {"pi": [64, 64], "qf": [256, 256]}}
 COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.95, "learning_starts": 200}
@@ -70,7 +78,7 @@ def use_one_xla_thread() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {ONE_XLA_THREAD}".strip()
 
 
-def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -> Any:
+def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None, device: str = "cpu") -> Any:
     """
     Build a model with the identical sizes.
 
@@ -79,6 +87,7 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -
         ``compile_update``), ``cpesfa_sac_compiled_onednn`` (with both) or ``sbx_sac``.
     :param seed: The seed.
     :param optimizer_kwargs: The torch optimizer's arguments (default: each package's own).
+    :param device: The PyTorch device of the SB3 and CPeSFASAC models (SBX: JAX's own choice).
     :return: The model.
     """
     env = gym.make("cpesfa/Reacher-v0")
@@ -90,15 +99,16 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None) -
 
         return SBXSAC("MlpPolicy", env, policy_kwargs=SIZES, seed=seed, **COMMON)
     if algo == "sac":
-        return SAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **COMMON)
+        return SAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, device=device, **COMMON)
     if algo == "sf_sac":  # the ablation without a policy representation
         policy_kwargs["repr_dim"] = 0
     if algo in (ONEDNN, COMPILED_ONEDNN):
         policy_kwargs["onednn_products"] = True
     compile_update = algo in (COMPILED, COMPILED_ONEDNN)
     return CPeSFASAC(
-        "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, compile_update=compile_update, **COMMON
-    )
+        "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, compile_update=compile_update,
+        device=device, **COMMON,
+    )  # fmt: skip
 
 
 def variant_timing_parser(description: str | None) -> argparse.ArgumentParser:
@@ -164,6 +174,7 @@ def steps_per_second(
     seed: int,
     sac_optimizer_kwargs: dict[str, Any] | None,
     library: int = 0,
+    device: str = "cpu",
 ) -> dict[str, float]:
     """
     One repeat: the models warmed up untimed, then ``steps`` env steps (each with one gradient step)
@@ -176,17 +187,36 @@ def steps_per_second(
     :param sac_optimizer_kwargs: SB3 SAC's optimizer arguments (default: PyTorch's Adam defaults).
     :param library: Policies in each CPeSFASAC model's library (:func:`with_library`, then 100 more
         steps, in which a compiled model compiles its program of a library step; 0: none).
+    :param device: The models' PyTorch device.
     :return: Steps/s per algorithm.
     """
-    models = {algo: make(algo, seed, sac_optimizer_kwargs if algo == "sac" else None) for algo in algos}
+    models = {
+        algo: make(algo, seed, sac_optimizer_kwargs if algo == "sac" else None, device) for algo in algos
+    }
     for model in models.values():
         model.learn(500)
         if library and isinstance(model, CPeSFASAC):
             with_library(model, library).learn(100, reset_num_timesteps=False)
-    elapsed = interleaved_seconds(
-        models, lambda model, n: model.learn(n, reset_num_timesteps=False), steps, block
-    )
+    on_cuda = resolve_device(device).type == "cuda"
+
+    def run(model: Any, n: int) -> None:
+        model.learn(n, reset_num_timesteps=False)
+        if on_cuda:
+            th.cuda.synchronize()
+
+    elapsed = interleaved_seconds(models, run, steps, block)
     return {algo: steps / seconds for algo, seconds in elapsed.items()}
+
+
+def resolve_device(device: str) -> th.device:
+    """``device`` as SB3 resolves it (``auto``: CUDA when there is one)."""
+    return th.device(("cuda" if th.cuda.is_available() else "cpu") if device == "auto" else device)
+
+
+def device_name(device: str) -> str:
+    """``device`` as recorded: for CUDA with the GPU's name, e.g. ``cuda (NVIDIA H100 80GB HBM3)``."""
+    resolved = resolve_device(device)
+    return f"{resolved} ({th.cuda.get_device_name(resolved)})" if resolved.type == "cuda" else str(resolved)
 
 
 def main() -> None:
@@ -204,9 +234,14 @@ def main() -> None:
     parser.add_argument(
         "--library", type=int, default=0, help="policies in CPeSFASAC's library while timed (a later task)"
     )
+    parser.add_argument("--device", default="cpu", help="PyTorch device of SB3 SAC and CPeSFASAC (e.g. cuda)")
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
     add_force_argument(parser)
     args = parser.parse_args()
+    try:
+        check_device(args.device)
+    except ConfigError as err:
+        parser.error(str(err))
     refuse_existing(parser, args.force, args.json)
     if args.steps < 1 or args.repeats < 1 or args.block < 1 or args.threads < 1:
         parser.error("--steps, --repeats, --block and --threads must be positive")
@@ -216,7 +251,8 @@ def main() -> None:
     algos = ["sac", "cpesfa_sac", *([ONEDNN] if args.onednn else []), *([COMPILED] if args.compile else [])]
     if args.onednn and args.compile:
         algos.append(COMPILED_ONEDNN)
-    if not args.no_sbx and importlib.util.find_spec("sbx") is not None:
+    sbx_here = resolve_device(args.device).type == "cpu" and importlib.util.find_spec("sbx") is not None
+    if not args.no_sbx and sbx_here:
         if args.threads == 1:
             use_one_xla_thread()
         algos.append(SBX)
@@ -224,7 +260,7 @@ def main() -> None:
     results: dict[str, list[float]] = {algo: [] for algo in algos}
     ratios: dict[str, list[float]] = {algo: [] for algo in algos if algo != "sac"}
     for repeat in range(args.repeats):
-        run = steps_per_second(algos, args.steps, args.block, repeat, sac_kwargs, args.library)
+        run = steps_per_second(algos, args.steps, args.block, repeat, sac_kwargs, args.library, args.device)
         for algo in algos:
             results[algo].append(run[algo])
         for algo in ratios:
@@ -238,7 +274,7 @@ def main() -> None:
     library = f", CPeSFASAC with {args.library} library policies" if args.library else ""
     print(
         f"\nmedian over {args.repeats} runs of {args.steps} steps in blocks of {args.block}, "
-        f"{args.threads} thread(s), SB3 SAC with {adam}{library}:"
+        f"{args.threads} thread(s), device {device_name(args.device)}, SB3 SAC with {adam}{library}:"
     )
     for algo in algos:
         ratio = f"  ratio to SB3 SAC {median_ratios[algo]:.3f}" if algo in median_ratios else ""
@@ -256,6 +292,7 @@ def main() -> None:
             "repeats": args.repeats,
             "fused_adam": args.fused_adam,
             "library": args.library,
+            "device": device_name(args.device),
             "command": shlex.join(["python", "benchmarks/throughput.py", *sys.argv[1:]]),
             "machine": f"{platform.processor() or platform.machine()}, torch {th.__version__}",
         }

@@ -250,6 +250,9 @@ def test_throughput_file_is_checked(tmp_path: Path) -> None:
     good = tmp_path / "good.json"
     good.write_text(json.dumps(THROUGHPUT))
     assert load_throughput(good).median == THROUGHPUT["median"]
+    assert load_throughput(good).device == "cpu"  # a file from before the device was recorded
+    good.write_text(json.dumps({**THROUGHPUT, "device": "cuda (NVIDIA H100 80GB HBM3)"}))
+    assert load_throughput(good).device == "cuda (NVIDIA H100 80GB HBM3)"
     bad = tmp_path / "bad.json"
     bad.write_text(
         json.dumps({key: value for key, value in THROUGHPUT.items() if key not in ("ratio", "steps")})
@@ -261,6 +264,9 @@ def test_throughput_file_is_checked(tmp_path: Path) -> None:
         load_throughput(bad)
     bad.write_text(json.dumps({**THROUGHPUT, "median": {"sac": 1.0}}))
     with pytest.raises(ConfigError, match="'median' must give one number for each algorithm"):
+        load_throughput(bad)
+    bad.write_text(json.dumps({**THROUGHPUT, "device": 0}))
+    with pytest.raises(ConfigError, match="'device' must be a string"):
         load_throughput(bad)
     bad.write_text("{")
     with pytest.raises(ConfigError, match="not valid JSON"):

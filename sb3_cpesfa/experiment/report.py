@@ -183,7 +183,8 @@ def _throughput_markdown(throughput: Throughput, figure: Path, output: Path) -> 
     lines += [
         "",
         f"Ratio: {throughput.ratio:.{DECIMALS}f}. {throughput.steps} env steps per repeat, "
-        f"{throughput.repeats} repeats, {throughput.threads} PyTorch thread(s), {adam}.",
+        f"{throughput.repeats} repeats, {throughput.threads} PyTorch thread(s), {adam}, device "
+        f"{throughput.device}.",
         "",
         f"Command: `{throughput.command}`",
         "",

@@ -42,6 +42,8 @@ class Throughput:
     :param repeats: Repeats per algorithm.
     :param fused_adam: Whether the fused Adam was used.
     :param command: The command that measured it.
+    :param device: The PyTorch device of the SB3 and CPeSFA-SAC models (files from before it was
+        recorded: ``cpu``, the only device measured then).
     """
 
     path: Path
@@ -53,6 +55,7 @@ class Throughput:
     repeats: int
     fused_adam: bool
     command: str
+    device: str = "cpu"
 
     def to_dict(self) -> dict[str, Any]:
         """:return: The measurement as JSON-ready data."""
@@ -66,6 +69,7 @@ class Throughput:
             "repeats": self.repeats,
             "fused_adam": self.fused_adam,
             "command": self.command,
+            "device": self.device,
         }
 
 
@@ -84,6 +88,8 @@ def _check_throughput_types(path: Path, data: dict[str, Any]) -> None:
         raise ConfigError(f"{path} is corrupt: 'runs' must map each algorithm to a list of steps/s.")
     if set(median) != set(runs) or not all(map(_is_number, median.values())):
         raise ConfigError(f"{path} is corrupt: 'median' must give one number for each algorithm of 'runs'.")
+    if not isinstance(data.get("device", "cpu"), str):
+        raise ConfigError(f"{path} is corrupt: 'device' must be a string, got {data['device']!r}.")
 
 
 def _type_name(kind: type | tuple[type, ...]) -> str:
@@ -124,6 +130,7 @@ def load_throughput(path: str | os.PathLike[str]) -> Throughput:
         data["repeats"],
         data["fused_adam"],
         data["command"],
+        data.get("device", "cpu"),
     )
 
 
@@ -146,7 +153,7 @@ def throughput_figure(throughput: Throughput, path: Path) -> Path:
     ax.set_xticks(x, algos)
     ax.set_ylabel("env steps / s")
     ax.set_title(
-        f"throughput (median of {throughput.repeats}, {throughput.threads} thread(s)): "
+        f"throughput (median of {throughput.repeats}, {throughput.threads} thread(s), {throughput.device}): "
         f"ratio {throughput.ratio:.{DECIMALS}f}",
         fontsize=10,
     )
