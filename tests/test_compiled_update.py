@@ -7,7 +7,9 @@ CLI test compiles one more.
 from __future__ import annotations
 
 import io
+import logging
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -335,11 +337,12 @@ def test_a_pytorch_without_the_guard_filter_is_refused(monkeypatch: pytest.Monke
 
 
 def test_the_cli_trains_with_compile_update_and_refuses_a_bad_value(tmp_path: Path) -> None:
-    """SF-SAC (no policy representation: the program's other path) through ``cpesfa train``."""
+    """SF-SAC (no policy representation: the program's other path) through ``cpesfa train``; its
+    progress display (plain lines: no terminal here) says when the program compiles."""
     runner = CliRunner()
     common = [
         "train", "--algo", "sf_sac", "--env", "reacher", "--tasks", "1", "--steps-per-task", "120",
-        "--eval-episodes", "1", "--no-progress", "-f", os.fspath(tmp_path),
+        "--eval-episodes", "1", "-f", os.fspath(tmp_path),
     ]  # fmt: skip
     small = "policy_kwargs:{net_arch:{pi:[16,16],qf:[32,32]}}"
     bad = runner.invoke(app, [*common, "-params", "compile_update:maybe"])
@@ -348,6 +351,10 @@ def test_the_cli_trains_with_compile_update_and_refuses_a_bad_value(tmp_path: Pa
         app, [*common, "-params", "compile_update:true", "learning_starts:100", "batch_size:16", small]
     )
     assert result.exit_code == 0, result.output
+    compiling = "compile_update: compiling CPeSFASAC's gradient step without library policies"
+    assert result.stderr.count(compiling) == 1, result.stderr
+    assert re.search(r"compile_update: compiled CPeSFASAC's gradient step .* in \d+ s", result.stderr)
+    assert not logging.getLogger("sb3_cpesfa").handlers  # the display's handler is gone after training
     (run,) = (tmp_path / "sf_sac").iterdir()
     model = CPeSFASAC.load(run / "cpesfa-Reacher-v0.zip")
     assert model.compile_update is True and model.num_timesteps == 120

@@ -5,10 +5,17 @@ tensors, with its gradients traced in by ``torch.func`` and its optimizers' Adam
 :func:`adam_step` on their own state; this module compiles it (one program per key the subclass
 chooses, each with a code object of its own), runs it, and turns a failure to compile into one
 :class:`CompileUpdateError`. :class:`CompileUpdateMixin` gives an algorithm the option.
+
+Compiling a program takes tens of seconds, at the first step that needs it (a model's first gradient
+step; in a later task, the first step that fits a library policy): the module's logger (``logging``,
+``sb3_cpesfa.common.compiled_program``) says so at ``INFO`` when it starts and when it is done, and
+``cpesfa train``'s progress display shows those lines.
 """
 
 from __future__ import annotations
 
+import logging
+import time
 import types
 from collections.abc import Callable, Hashable, Iterable
 from typing import Any, ClassVar
@@ -17,6 +24,8 @@ import torch as th
 from torch.optim.adam import adam
 
 from sb3_cpesfa.common.utils import check_flag
+
+logger = logging.getLogger(__name__)
 
 #: The ``torch.compiler`` function that drops dynamo's guards on the networks' modules (recent PyTorch
 #: versions have it; without it the option is refused).
@@ -143,6 +152,10 @@ class CompiledProgram:
             self._programs[key] = program
         return program
 
+    def _describe(self, key: Hashable) -> str:
+        """What the program of ``key`` computes, for the log line of its compilation."""
+        return f"{type(self.model).__name__}'s gradient step ({key})"
+
     def _own_step(self) -> Callable[..., Any]:
         """
         :meth:`_step` bound to this instance with a code object of its own: torch.compile keeps its
@@ -164,9 +177,18 @@ class CompiledProgram:
         """
         validate = th.distributions.Distribution._validate_args
         th.distributions.Distribution.set_default_validate_args(False)
+        compiling = key not in self._programs
+        if compiling:
+            what = self._describe(key)
+            logger.info("compile_update: compiling %s (once; it can take tens of seconds)", what)
+        start = time.perf_counter()
         try:
             with th.no_grad():
-                return self._program(key)(*args)
+                result = self._program(key)(*args)
+            if compiling:
+                seconds = time.perf_counter() - start
+                logger.info("compile_update: compiled %s in %.0f s", what, seconds)
+            return result
         except th._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler for inductor
             first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise CompileUpdateError(

@@ -23,6 +23,7 @@ entropy-coefficient, critic and actor updates, the library inputs), and CPeSFA-D
 
 from __future__ import annotations
 
+from collections.abc import Hashable
 from typing import Any, ClassVar
 
 import torch as th
@@ -167,6 +168,11 @@ class CompiledUpdate(CompiledProgram):
         self._has_state = False  # whether every optimizer has Adam's state (see __call__)
         self._library_params: tuple[object, list[Params]] = (None, [])
         super().__init__(model)
+
+    def _describe(self, key: Hashable) -> str:
+        policies = f"{key} library polic{'y' if key == 1 else 'ies'}"
+        fits = f"fitting {policies}" if key else "without library policies"
+        return f"{type(self.model).__name__}'s gradient step {fits}"
 
     def _parts(self, model: Any) -> tuple[Any, ...]:
         optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)

@@ -69,9 +69,10 @@ class CPeSFASAC(CompileUpdateMixin, ChiLibraryMixin, SoftSFMixin, SAC):
     :param compile_update: Run each gradient step as one ``torch.compile`` program
         (:mod:`sb3_cpesfa.cpesfa_sac.compiled`): the same update up to float rounding, faster on the CPU
         (docs/benchmarks.md); the first step compiles it (tens of seconds), and the first step that
-        fits library policies (``library_training`` with a library) compiles their program. Off by
-        default: it changes float rounding, and it needs Adam optimizers, no gSDE and no
-        ``actor_chi_grad``. With ``policy_kwargs=dict(onednn_products=True)`` the program computes the
+        fits library policies (``library_training`` with a library) compiles their program (each
+        logged at ``INFO``, logger ``sb3_cpesfa.common.compiled_program``). Off by default: it changes
+        float rounding, and it needs Adam optimizers, no gSDE and no ``actor_chi_grad``. With
+        ``policy_kwargs=dict(onednn_products=True)`` the program computes the
         heads' wide products with oneDNN too (the fastest combination on an AMD EPYC,
         docs/benchmarks.md).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).

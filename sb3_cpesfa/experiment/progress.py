@@ -1,12 +1,15 @@
 """A live rich progress display of a task schedule: task k/n and its w, steps, speed, ETA, last evaluation.
 
 Without a terminal (output to a log file or a pipe) it prints plain progress lines instead: one every
-:data:`LINE_FRACTION` of the run and one at each task switch.
+:data:`LINE_FRACTION` of the run and one at each task switch. While it runs, the package's ``INFO`` log
+lines (e.g. that ``compile_update`` is compiling, which stalls training for tens of seconds) are shown
+above the display.
 """
 
 from __future__ import annotations
 
 import datetime
+import logging
 import time
 
 from rich.console import Console
@@ -40,6 +43,21 @@ class _SpeedColumn(ProgressColumn):
     def render(self, task: object) -> Text:
         speed = getattr(task, "speed", None)
         return Text("-- steps/s" if speed is None else f"{speed:,.0f} steps/s", style="progress.data.speed")
+
+
+#: The logger whose ``INFO`` lines the display shows: the package's.
+PACKAGE_LOGGER = "sb3_cpesfa"
+
+
+class _ConsoleHandler(logging.Handler):
+    """Log records as lines of a rich console (above its live display, when one is running)."""
+
+    def __init__(self, console: Console) -> None:
+        super().__init__(logging.INFO)
+        self.console = console
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.console.print(self.format(record), highlight=False, markup=False, soft_wrap=True)
 
 
 class RichProgressCallback(BaseCallback):
@@ -76,6 +94,27 @@ class RichProgressCallback(BaseCallback):
         self._printed_done = -1
         self._start_time = 0.0
         self._start_done = 0
+        self._log_handler: _ConsoleHandler | None = None
+        self._logger_level = logging.NOTSET
+
+    def _show_package_log(self) -> None:
+        """Show the package's ``INFO`` lines on the console until :meth:`_hide_package_log`."""
+        if self._log_handler is not None:
+            return
+        logger = logging.getLogger(PACKAGE_LOGGER)
+        self._logger_level = logger.level
+        if logger.getEffectiveLevel() > logging.INFO:
+            logger.setLevel(logging.INFO)
+        self._log_handler = _ConsoleHandler(self.console)
+        logger.addHandler(self._log_handler)
+
+    def _hide_package_log(self) -> None:
+        if self._log_handler is None:
+            return
+        logger = logging.getLogger(PACKAGE_LOGGER)
+        logger.removeHandler(self._log_handler)
+        logger.setLevel(self._logger_level)
+        self._log_handler = None
 
     def _description(self) -> str:
         k = self.schedule.task_index
@@ -108,6 +147,7 @@ class RichProgressCallback(BaseCallback):
     def _on_training_start(self) -> None:
         self._start_time = time.perf_counter()
         self._start_done = self._done()
+        self._show_package_log()
         if not self.console.is_terminal:
             self._plain = True
             step = max(1, round(self.schedule.total_timesteps * LINE_FRACTION))
@@ -157,6 +197,7 @@ class RichProgressCallback(BaseCallback):
         return True
 
     def _on_training_end(self) -> None:
+        self._hide_package_log()
         if self._plain:
             if self._done() != self._printed_done:
                 self._print_line()  # the last step (once, however often training end is signalled)

@@ -11,6 +11,7 @@ them. One program per head (a task switch compiles the new head's at its first s
 
 from __future__ import annotations
 
+from collections.abc import Hashable
 from typing import Any
 
 import torch as th
@@ -48,6 +49,9 @@ class CompiledSFDQNUpdate(CompiledProgram):
         self.losses = _TDLoss(model)
         self._trained_of: dict[int, list[tuple[str, int, th.Tensor]]] = {}  # per head (see _trained)
         super().__init__(model)
+
+    def _describe(self, key: Hashable) -> str:
+        return f"SFDQN's gradient step of ψ head {key}"
 
     def _parts(self, model: Any) -> tuple[Any, ...]:
         return (model, model.q_net, model.q_net_target, model.policy.optimizer)
