@@ -53,7 +53,9 @@ def adam_step(
     the eager step computes them in double precision; in float32 ``1 - 0.999**t`` loses four to
     five digits in a model's first steps, and a fresh model's compiled run then parted from the
     eager one by 7e-3 of the largest parameter after 100 updates (7e-6 in double). So the steps
-    are taken as float64 copies (float32 where the device has no float64) and written back.
+    are taken as float64 copies (float32 where the device has no float64) and written back. The
+    copies are made on the parameters' device, as capturable Adam needs: a plain ``Adam`` (SB3's
+    entropy-coefficient optimizer) keeps its step counts on the CPU whatever the parameters' device.
     """
     group = optimizer.param_groups[group_index]
     states = [optimizer.state[p] for p in params]
@@ -61,8 +63,9 @@ def adam_step(
     beta1, beta2 = group["betas"]
     steps = [s["step"] for s in states]
     if capturable:
-        precise = th.float32 if steps[0].device.type == "mps" else th.float64
-        steps = [step.to(precise) for step in steps]
+        device = params[0].device
+        precise = th.float32 if device.type == "mps" else th.float64
+        steps = [step.to(device=device, dtype=precise) for step in steps]
     adam(
         params, grads, [s["exp_avg"] for s in states], [s["exp_avg_sq"] for s in states], [],
         steps, foreach=True, capturable=capturable, amsgrad=False,
