@@ -141,32 +141,52 @@ MODELS: dict[str, tuple[type[Any], Callable[[], Any], dict[str, Any]]] = {
 }
 
 
+#: The algorithms with ``compile_update``: class, env and arguments.
+PROGRAM_CASES = [
+    (CPeSFASAC, LineEnv, {"policy_kwargs": SMALL}),
+    (CPeSFASAC, LineEnv, {"policy_kwargs": SMALL, "ent_coef": 0.1}),
+    (CPeSFADiscreteSAC, Corridor, {"policy_kwargs": SMALL_DISCRETE}),
+    (SFDQN, Corridor, {"policy_kwargs": {"net_arch": [32]}}),
+]
+PROGRAM_IDS = ["cpesfa_sac", "cpesfa_sac_fixed_alpha", "cpesfa_discrete", "sfdqn"]
+
+#: The tests marked with it run where PyTorch sees a CUDA device (on a GPU machine: ``pytest
+#: tests/test_devices.py``), and are skipped elsewhere.
+ON_CUDA = pytest.mark.skipif(not th.cuda.is_available(), reason="no CUDA device: run on a GPU machine")
+DEVICES = ["cpu", pytest.param("cuda", marks=ON_CUDA)]
+
+
+def model_tensors(model: Any) -> list[th.Tensor]:
+    """Every parameter and buffer of the model's policy, and the entropy coefficient where there is one."""
+    tensors = [*model.policy.parameters(), *model.policy.buffers()]
+    return [
+        *tensors,
+        *([model.log_ent_coef] if isinstance(getattr(model, "log_ent_coef", None), th.Tensor) else []),
+    ]
+
+
+@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("name", list(MODELS))
 def test_training_and_acting_make_no_tensor_off_the_models_device(
-    name: str, unnamed_on_meta: UnnamedOnMeta, tmp_path: Path
+    name: str, device: str, unnamed_on_meta: UnnamedOnMeta, tmp_path: Path
 ) -> None:
+    """On ``cuda``, also a real run there: the model stays on the GPU, and a model trained on a GPU
+    loads on the CPU."""
     cls, make_env, kwargs = MODELS[name]
     env = make_env()
-    model = cls("MlpPolicy", env, learning_starts=32, batch_size=16, seed=0, device="cpu", **kwargs)
+    model = cls("MlpPolicy", env, learning_starts=32, batch_size=16, seed=0, device=device, **kwargs)
     train_through_tasks(model)
     act_and_value(model, env)
+    assert {t.device.type for t in model_tensors(model)} == {th.device(device).type}
     model.save(tmp_path / "model.zip")
     loaded = cls.load(tmp_path / "model.zip", env=env, device="cpu")
+    assert {t.device.type for t in model_tensors(loaded)} == {"cpu"}
     loaded.learn(40, reset_num_timesteps=False)  # training goes on after a load
     act_and_value(loaded, env)
     assert not unnamed_on_meta.seen, unnamed_on_meta.seen  # only ever reached when nothing raised
 
 
-@pytest.mark.parametrize(
-    ("cls", "env", "kwargs"),
-    [
-        (CPeSFASAC, LineEnv, {"policy_kwargs": SMALL}),
-        (CPeSFASAC, LineEnv, {"policy_kwargs": SMALL, "ent_coef": 0.1}),
-        (CPeSFADiscreteSAC, Corridor, {"policy_kwargs": SMALL_DISCRETE}),
-        (SFDQN, Corridor, {"policy_kwargs": {"net_arch": [32]}}),
-    ],
-    ids=["cpesfa_sac", "cpesfa_sac_fixed_alpha", "cpesfa_discrete", "sfdqn"],
-)
+@pytest.mark.parametrize(("cls", "env", "kwargs"), PROGRAM_CASES, ids=PROGRAM_IDS)
 def test_the_compile_update_programs_make_no_tensor_off_the_models_device(
     cls: Any,
     env: Callable[[], Any],
@@ -188,6 +208,72 @@ def test_the_compile_update_programs_make_no_tensor_off_the_models_device(
     train_through_tasks(model)
     assert len(set(keys)) == 3, keys  # three programs ran: three heads, or 0, 1 and 2 library policies
     assert not unnamed_on_meta.seen, unnamed_on_meta.seen
+
+
+def gradient_steps_side_by_side(eager: Any, other: Any, steps: int) -> None:
+    """``steps`` gradient steps of both models on the same samples and the same random draws (on the
+    CPU and on CUDA)."""
+    cuda = [eager.device.index or 0] if eager.device.type == "cuda" else []
+    for _ in range(steps):
+        data = eager.replay_buffer.sample(eager.batch_size)
+        extra: tuple[Any, ...] = () if isinstance(eager, SFDQN) else ([],)
+        with th.random.fork_rng(devices=cuda):  # the second model draws what the first drew
+            eager._gradient_step(data, *extra)
+        other._gradient_step(data, *extra)
+
+
+def flat_parameters(model: Any) -> th.Tensor:
+    return th.cat(
+        [t.detach().flatten().double().cpu() for t in model_tensors(model) if t.is_floating_point()]
+    )
+
+
+def compare_compiled_with_eager(
+    cls: Any, env: Callable[[], Any], kwargs: dict[str, Any], device: str
+) -> float:
+    """
+    An eager and a ``compile_update`` model from the same start, 10 gradient steps side by side in a
+    first task and 10 in a second (fitting the first task's library policy, or training a second ψ
+    head for SF-DQN).
+
+    :return: The largest difference of their parameters, relative to the largest parameter.
+    """
+    models = [
+        cls(
+            "MlpPolicy",
+            env(),
+            learning_starts=32,
+            batch_size=16,
+            seed=0,
+            device=device,
+            compile_update=flag,
+            **kwargs,
+        )
+        for flag in (False, True)
+    ]
+    for model in models:
+        model.learn(32)  # the buffer filled, no gradient step yet
+    for w in TASKS[:2]:
+        for model in models:
+            apply_task(model, w)
+        if isinstance(models[0], SFDQN):
+            gradient_steps_side_by_side(*models, 1)  # a new head's first step is eager (Adam's state)
+        gradient_steps_side_by_side(*models, 10)
+        for model in models:
+            if callable(getattr(model, "snapshot_policy", None)):
+                assert model.snapshot_policy()
+    assert models[1]._compiled_update is not None  # the program did run
+    eager, compiled = (flat_parameters(model) for model in models)
+    return float((eager - compiled).abs().max() / eager.abs().max())
+
+
+@ON_CUDA
+@pytest.mark.parametrize(("cls", "env", "kwargs"), PROGRAM_CASES, ids=PROGRAM_IDS)
+def test_compile_update_on_cuda_computes_the_eager_update(
+    cls: Any, env: Callable[[], Any], kwargs: dict[str, Any]
+) -> None:
+    """The compiled programs on a GPU (inductor's Triton kernels): the eager update up to rounding."""
+    assert compare_compiled_with_eager(cls, env, kwargs, "cuda") < 1e-4
 
 
 NUMPY_CALL = re.compile(r"\.numpy\(\)")
