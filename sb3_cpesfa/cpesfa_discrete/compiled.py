@@ -13,15 +13,9 @@ from typing import Any, ClassVar
 import torch as th
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
-from sb3_cpesfa.common.sf_losses import (
-    expected_next,
-    min_head,
-    min_head_per_policy,
-    soft_sf_target,
-    soft_sf_targets,
-)
+from sb3_cpesfa.common.sf_losses import expected_next, min_head, min_head_per_policy
 from sb3_cpesfa.cpesfa_discrete.policies import DiscreteActor, DiscreteSFCritic, taken_actions_psi
-from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate, LibraryInputs, _Losses
+from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate, PolicyAt, _Losses
 
 
 class _DiscreteLosses(_Losses):
@@ -62,54 +56,33 @@ class CompiledDiscreteUpdate(CompiledUpdate):
     def _policy_noise(self, rows: int) -> th.Tensor | None:
         return None  # the expectations are exact: nothing is drawn
 
-    def _step(
-        self,
-        data: PhiReplayBufferSamples,
-        noise: th.Tensor | None,
-        task_bar: th.Tensor,
-        metric: th.Tensor,
-        bounds: th.Tensor | None,
-        rates: list[th.Tensor],
-        library: LibraryInputs | None,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """CPeSFADiscreteSAC's gradient step; returns α, the critic's, the actor's and α's losses."""
-        model = self.model
-        obs, actions, next_obs = data.observations, data.actions, data.next_observations
-        phis, dones, discount = data.phis, data.dones, model._bootstrap_discount(data)
-        actor, critic, target_critic = model.actor, model.critic, model.critic_target
-        probs, log_probs = actor.action_probs(obs)
-        # E_π[log π(·|s)] = minus the entropy: what SAC's temperature loss compares to the target.
-        ent_coef, ent_loss = self._entropy_step((probs * log_probs).sum(dim=1, keepdim=True), rates[2])
+    def _policy_step(
+        self, data: PhiReplayBufferSamples, noise: th.Tensor | None, rate: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, PolicyAt, tuple[th.Tensor, ...]]:
+        """π(·|s) and log π(·|s) at the sample's observations and next observations, and α's update
+        from E_π[log π(·|s)] (minus the entropy: what SAC's temperature loss compares to the target)."""
+        actor = self.model.actor
+        probs, log_probs = actor.action_probs(data.observations)
+        ent_coef, ent_loss = self._entropy_step((probs * log_probs).sum(dim=1, keepdim=True), rate)
+        return ent_coef, ent_loss, actor.action_probs(data.next_observations), (data.observations,)
 
-        # Critic and its encoder: CPeSFADiscreteSAC.sf_target (and library_targets).
-        rows = None if critic.encoder is None else critic.encoder.actor_rows(model._actor_layers)
-        next_probs, next_log_probs = actor.action_probs(next_obs)
-        chi_target = target_critic.represent([], rows=rows)
-        next_psi = min_head(target_critic.all_actions(next_obs, chi_target), task_bar)
-        expected_psi, expected_log_prob = expected_next(next_probs, next_log_probs, next_psi)
-        target = soft_sf_target(phis, dones, discount, expected_psi, expected_log_prob, ent_coef)
-        library_rows = library_targets = None
-        if library is not None:
-            drawn, chi_library = self._library_policies(library, next_obs)
-            library_rows, library_tasks = library[2], library[3]
-            next_library_psi = min_head_per_policy(
-                target_critic.all_actions(next_obs, chi_library), library_tasks
-            )  # (k, batch, |A|, d+1)
-            expected = [
-                expected_next(policy_probs, policy_log_probs, psi)
-                for (policy_probs, policy_log_probs), psi in zip(drawn, next_library_psi, strict=True)
-            ]
-            library_targets = soft_sf_targets(
-                phis,
-                dones,
-                discount,
-                th.stack([psi for psi, _ in expected]),
-                [lp for _, lp in expected],
-                ent_coef,
-            )
-        loss, chi = self._critic_step(
-            (rows, obs, actions, target, metric, library_rows, library_targets), rates[1]
-        )
-        # Actor with the updated ψ heads and this step's χπ as a constant.
-        policy_loss = self._actor_step((obs, chi, ent_coef, task_bar), rates[0])
-        return ent_coef, loss, policy_loss, ent_loss
+    def _next_psi(
+        self, next_obs: th.Tensor, next_policy: PolicyAt, chi: th.Tensor | None, task_bar: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """The π(·|s')-weighted sums of ψ' (per next action the head with the smallest ψ'ᵀw̄) and of
+        log π: ``CPeSFADiscreteSAC.sf_target``'s exact expectations."""
+        next_probs, next_log_probs = next_policy
+        next_psi = min_head(self.model.critic_target.all_actions(next_obs, chi), task_bar)
+        return expected_next(next_probs, next_log_probs, next_psi)
+
+    def _library_next_psi(
+        self, next_obs: th.Tensor, drawn: list[Any], chi_library: th.Tensor, tasks: th.Tensor
+    ) -> tuple[th.Tensor, list[th.Tensor]]:
+        """The same for the fitted library policies, each under its own π_i(·|s') and task
+        (``CPeSFADiscreteSAC.library_targets``)."""
+        psi = min_head_per_policy(self.model.critic_target.all_actions(next_obs, chi_library), tasks)
+        expected = [
+            expected_next(policy_probs, policy_log_probs, policy_psi)
+            for (policy_probs, policy_log_probs), policy_psi in zip(drawn, psi, strict=True)
+        ]
+        return th.stack([psi for psi, _ in expected]), [log_prob for _, log_prob in expected]

@@ -51,6 +51,9 @@ Params = dict[str, th.Tensor]
 #: The library policies a step fits: each one's actor parameters (named as in :class:`_Losses`), the
 #: standard normal draws of its next actions, their encoder rows and their tasks w̄.
 LibraryInputs = tuple[list[Params], list[th.Tensor | None], th.Tensor, th.Tensor]
+#: A policy at a batch of observations: its actions (the squashed Gaussian's) or action probabilities
+#: (discrete), and their log π.
+PolicyAt = tuple[th.Tensor, th.Tensor]
 
 
 def squashed_gaussian(actor: Actor, obs: th.Tensor, noise: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -148,7 +151,8 @@ class _Losses(nn.Module):
 class CompiledUpdate(CompiledProgram):
     """
     A CPeSFASAC model's gradient step as one ``torch.compile`` program (the ``compile_update`` option),
-    and what other algorithms' programs share (their subclasses give their ``_step`` and losses).
+    and what other algorithms' programs share: a subclass gives its losses (``losses_class``), its
+    policy's terms (:meth:`_policy_step`) and its next ψ (:meth:`_next_psi`, :meth:`_library_next_psi`).
     Compilation happens at the first call (tens of seconds), at the first step that fits library
     policies, and again when a shape, a dtype or a task's size changes.
 
@@ -281,44 +285,104 @@ class CompiledUpdate(CompiledProgram):
         rates: list[th.Tensor],
         library: LibraryInputs | None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
-        """CPeSFASAC's gradient step; returns α, the critic's, the actor's and α's losses."""
-        model = self.model
-        obs, actions, next_obs = data.observations, data.actions, data.next_observations
-        phis, dones, discount = data.phis, data.dones, model._bootstrap_discount(data)
-        actor, critic, target_critic = model.actor, model.critic, model.critic_target
-        batch = len(obs)
-        both_obs = th.cat([obs, next_obs])
-        assert noise is not None  # _policy_noise's draws
-        both_actions, both_log_prob = squashed_gaussian(actor, both_obs, noise)
-        log_prob = both_log_prob[:batch].reshape(-1, 1)
-        next_actions, next_log_prob = both_actions[batch:], both_log_prob[batch:]
-        ent_coef, ent_loss = self._entropy_step(log_prob, rates[2])
+        """
+        The gradient step: the policy on the sample and α's update (:meth:`_policy_step`), the TD
+        targets (:meth:`_sf_targets`), the critic's and its encoder's update, then the actor's with the
+        updated ψ heads and this step's χπ as a constant (eq. 8).
 
-        # Critic and its encoder (the target encodes the same actor rows).
+        :return: α, the critic's, the actor's and α's losses.
+        """
+        model = self.model
+        critic = model.critic
+        ent_coef, ent_loss, next_policy, actor_inputs = self._policy_step(data, noise, rates[2])
+        # The target encoder encodes the same actor rows as the online one.
         rows = None if critic.encoder is None else critic.encoder.actor_rows(model._actor_layers)
-        chi_target = target_critic.represent([], rows=rows)
-        next_psi = min_head(target_critic(next_obs, next_actions, chi_target), task_bar)
+        target, library_rows, library_targets = self._sf_targets(
+            data, next_policy, rows, task_bar, bounds, ent_coef, library
+        )
+        loss, chi = self._critic_step(
+            (rows, data.observations, data.actions, target, metric, library_rows, library_targets), rates[1]
+        )
+        policy_loss = self._actor_step((*actor_inputs, chi, ent_coef, task_bar), rates[0])
+        return ent_coef, loss, policy_loss, ent_loss
+
+    def _policy_step(
+        self, data: PhiReplayBufferSamples, noise: th.Tensor | None, rate: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, PolicyAt, tuple[th.Tensor, ...]]:
+        """
+        The current policy at the sample's observations and next observations (one squashed-Gaussian
+        pass over both, on ``noise``), and α's update from its log π.
+
+        :return: α, α's loss, the policy at the next observations (next actions and their log π: what
+            the targets take), and the actor loss's arguments before χπ.
+        """
+        obs = data.observations
+        batch = len(obs)
+        both_obs = th.cat([obs, data.next_observations])
+        assert noise is not None  # _policy_noise's draws
+        both_actions, both_log_prob = squashed_gaussian(self.model.actor, both_obs, noise)
+        ent_coef, ent_loss = self._entropy_step(both_log_prob[:batch].reshape(-1, 1), rate)
+        return ent_coef, ent_loss, (both_actions[batch:], both_log_prob[batch:]), (both_obs, noise)
+
+    def _sf_targets(
+        self,
+        data: PhiReplayBufferSamples,
+        next_policy: PolicyAt,
+        rows: th.Tensor | None,
+        task_bar: th.Tensor,
+        bounds: th.Tensor | None,
+        ent_coef: th.Tensor,
+        library: LibraryInputs | None,
+    ) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
+        """
+        The soft SF TD targets of the current policy (``sf_target``) and of the fitted library
+        policies (``library_targets``), their φ parts clipped to ``bounds``; the next ψ under each
+        policy by :meth:`_next_psi` and :meth:`_library_next_psi`.
+
+        :return: The target, and the library policies' rows and targets (``None`` without a library fit).
+        """
+        model = self.model
+        next_obs, phis, dones = data.next_observations, data.phis, data.dones
+        discount = model._bootstrap_discount(data)
+        chi_target = model.critic_target.represent([], rows=rows)
+        next_psi, next_log_prob = self._next_psi(next_obs, next_policy, chi_target, task_bar)
         target = clip_phi_part(
             soft_sf_target(phis, dones, discount, next_psi, next_log_prob, ent_coef), bounds
         )
-        library_rows = library_targets = None
-        if library is not None:  # CPeSFASAC.library_targets
-            drawn, chi_library = self._library_policies(library, next_obs)
-            library_rows, library_tasks = library[2], library[3]
-            next_library_actions = th.stack([actions for actions, _ in drawn])  # (k, batch, action_dim)
-            next_library_psi = min_head_per_policy(
-                target_critic(next_obs, next_library_actions, chi_library), library_tasks
-            )
-            library_log_probs = [log_prob for _, log_prob in drawn]
-            library_targets = clip_phi_part(
-                soft_sf_targets(phis, dones, discount, next_library_psi, library_log_probs, ent_coef), bounds
-            )
-        loss, chi = self._critic_step(
-            (rows, obs, actions, target, metric, library_rows, library_targets), rates[1]
+        if library is None:
+            return target, None, None
+        drawn, chi_library = self._library_policies(library, next_obs)
+        library_psi, library_log_probs = self._library_next_psi(next_obs, drawn, chi_library, library[3])
+        library_targets = clip_phi_part(
+            soft_sf_targets(phis, dones, discount, library_psi, library_log_probs, ent_coef), bounds
         )
-        # Actor (eq. 8) with the updated ψ heads and this step's χπ as a constant.
-        policy_loss = self._actor_step((both_obs, noise, chi, ent_coef, task_bar), rates[0])
-        return ent_coef, loss, policy_loss, ent_loss
+        return target, library[2], library_targets
+
+    def _next_psi(
+        self, next_obs: th.Tensor, next_policy: PolicyAt, chi: th.Tensor | None, task_bar: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """
+        The target critic's ψ at the next observations and the policy's next actions (the head with
+        the smallest ψ'ᵀw̄), and their log π.
+
+        :return: Shapes (batch, d+1) and (batch,).
+        """
+        next_actions, next_log_prob = next_policy
+        return min_head(self.model.critic_target(next_obs, next_actions, chi), task_bar), next_log_prob
+
+    def _library_next_psi(
+        self, next_obs: th.Tensor, drawn: list[Any], chi_library: th.Tensor, tasks: th.Tensor
+    ) -> tuple[th.Tensor, list[th.Tensor]]:
+        """
+        :meth:`_next_psi` for the fitted library policies at once, each at its own next actions and
+        with the head chosen by its own task.
+
+        :param drawn: Each policy's next actions and their log π.
+        :return: Shape (k, batch, d+1), and the k log π.
+        """
+        next_library_actions = th.stack([actions for actions, _ in drawn])  # (k, batch, action_dim)
+        psi = self.model.critic_target(next_obs, next_library_actions, chi_library)
+        return min_head_per_policy(psi, tasks), [log_prob for _, log_prob in drawn]
 
     def _target_bounds(self) -> th.Tensor | None:
         """What the φ part of the TD targets is clipped to (``clip_psi_targets``), or ``None``."""
