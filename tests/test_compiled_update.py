@@ -109,6 +109,24 @@ def test_the_program_itself_computes_the_eager_update(monkeypatch: pytest.Monkey
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
 
 
+def test_the_program_follows_a_new_learning_rate(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The program keeps its learning-rate tensors while the rates stay, and takes new ones when they
+    change (as a schedule changes them)."""
+    eager, functional = build(False), build(True)
+    program = CompiledUpdate(functional)
+    run_uncompiled(functional, program, monkeypatch)
+    steps_side_by_side(eager, functional, 2)
+    kept = list(program._rates[1])
+    steps_side_by_side(eager, functional, 1)
+    assert all(a is b for a, b in zip(program._rates[1], kept, strict=True))
+    for model in (eager, functional):
+        for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer):
+            optimizer.param_groups[0]["lr"] = 0.5 * optimizer.param_groups[0]["lr"]
+    steps_side_by_side(eager, functional, STEPS)
+    assert [float(rate) for rate in program._rates[1]] == pytest.approx([5e-4] * 3)  # 1e-3, halved
+    assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
+
+
 @pytest.mark.skipif(not ONEDNN_AVAILABLE, reason="this PyTorch build has no oneDNN")
 def test_with_onednn_products_the_program_computes_their_eager_update() -> None:
     """The ψ heads' hidden products through oneDNN inside the program, as in the eager step."""

@@ -121,6 +121,7 @@ class CompiledProgram:
             "guard_filter_fn": getattr(th.compiler, GUARD_FILTER)
         }
         self._programs: dict[Hashable, Callable[..., Any]] = {}
+        self._rates: tuple[tuple[float, ...], list[th.Tensor]] = ((), [])
 
     def _parts(self, model: Any) -> tuple[Any, ...]:
         """The model's objects the program reads (its networks and optimizers)."""
@@ -154,6 +155,16 @@ class CompiledProgram:
             program = th.compile(self._own_step(), fullgraph=True, dynamic=False, options=options)
             self._programs[key] = program
         return program
+
+    def _rate_tensors(self, rates: tuple[float, ...]) -> list[th.Tensor]:
+        """
+        The learning rates as tensors on the model's device, inputs of the program (so that a new rate
+        does not recompile it); the same tensors while the rates stay the same, so that a step makes
+        none (on a GPU each would be a copy from the host).
+        """
+        if rates != self._rates[0]:
+            self._rates = (rates, [th.as_tensor(rate, device=self.model.device) for rate in rates])
+        return self._rates[1]
 
     def _describe(self, key: Hashable) -> str:
         """What the program of ``key`` computes, for the log line of its compilation."""

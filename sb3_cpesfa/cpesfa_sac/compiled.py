@@ -440,10 +440,9 @@ class CompiledUpdate(CompiledProgram):
         noise = self._policy_noise(2 * len(data.observations))
         library = self._library_inputs(len(data.observations))
         optimizers = (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer)
-        rates = [  # tensors, so that a new learning rate does not recompile the program
-            th.as_tensor(0.0 if opt is None else opt.param_groups[0]["lr"], device=model.device)
-            for opt in optimizers
-        ]
+        rates = self._rate_tensors(
+            tuple(0.0 if opt is None else float(opt.param_groups[0]["lr"]) for opt in optimizers)
+        )
         metric = model._loss_metric()
         bounds = self._target_bounds()
         ent_coef, critic_loss, actor_loss, ent_loss = self._run(

@@ -120,6 +120,6 @@ class CompiledSFDQNUpdate(CompiledProgram):
         optimizer = model.policy.optimizer
         if not all(p in optimizer.state for _, _, p in self._trained(head)):
             return None
-        rates = [th.as_tensor(group["lr"], device=model.device) for group in optimizer.param_groups]
+        rates = self._rate_tensors(tuple(float(group["lr"]) for group in optimizer.param_groups))
         loss = self._run(head, head, data, model.q_net.task, rates, float(model.max_grad_norm))
         return {"loss": float(loss)}
