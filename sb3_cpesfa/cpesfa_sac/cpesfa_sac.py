@@ -72,9 +72,8 @@ class CPeSFASAC(CompileUpdateMixin, ChiLibraryMixin, SoftSFMixin, SAC):
         fits library policies (``library_training`` with a library) compiles their program (each
         logged at ``INFO``, logger ``sb3_cpesfa.common.compiled_program``). Off by default: it changes
         float rounding, and it needs Adam optimizers, no gSDE and no ``actor_chi_grad``. With
-        ``policy_kwargs=dict(onednn_products=True)`` the program computes the
-        heads' wide products with oneDNN too (the fastest combination on an AMD EPYC,
-        docs/benchmarks.md).
+        ``policy_kwargs=dict(onednn_products=True)`` the program computes the heads' wide products
+        with oneDNN too (the fastest combination on an AMD EPYC, docs/benchmarks.md).
     :param learning_rate: Learning rate of every optimizer (paper Table 2).
     :param batch_size: Minibatch size (paper Table 2).
     :param kwargs: Passed to :class:`stable_baselines3.SAC`; its ``n_steps`` > 1 gives n-step TD
