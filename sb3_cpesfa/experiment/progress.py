@@ -60,12 +60,29 @@ class _ConsoleHandler(logging.Handler):
         self.console.print(self.format(record), highlight=False, markup=False, soft_wrap=True)
 
 
+def _shown_by_logging(logger: logging.Logger) -> bool:
+    """
+    Whether the logging configuration already prints ``logger``'s ``INFO`` records: the logger lets
+    them through and a handler on it or on an ancestor it propagates to takes them (as
+    :meth:`logging.Logger.callHandlers` walks them).
+    """
+    if not logger.isEnabledFor(logging.INFO):
+        return False
+    current: logging.Logger | None = logger
+    while current is not None:
+        if any(handler.level <= logging.INFO for handler in current.handlers):
+            return True
+        current = current.parent if current.propagate else None
+    return False
+
+
 class RichProgressCallback(BaseCallback):
     """
     Show the progress of a :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback` run as a rich
     progress bar, or, where the console is not a terminal, as plain lines (every
     :data:`LINE_FRACTION` of the run and at each task switch). Put it after the schedule callback in the
-    callback list.
+    callback list. While it trains, the package's ``INFO`` log lines (``compile_update`` compiling)
+    appear above the display, unless the program's logging configuration prints them already.
 
     :param schedule: The schedule being trained.
     :param tasks: The task list (for the task labels).
@@ -102,6 +119,8 @@ class RichProgressCallback(BaseCallback):
         if self._log_handler is not None:
             return
         logger = logging.getLogger(PACKAGE_LOGGER)
+        if _shown_by_logging(logger):
+            return  # the program's own logging configuration prints them already: once is enough
         self._logger_level = logger.level
         if logger.getEffectiveLevel() > logging.INFO:
             logger.setLevel(logging.INFO)
