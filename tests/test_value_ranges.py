@@ -1,12 +1,14 @@
 """Every algorithm of the package refuses a hyperparameter out of its range (a ``batch_size`` of 0, a
 ``gamma`` above 1, a layer of width 0) with a ``ValueError`` naming it, when the model is built — not
-a NaN loss or SB3's assertion later — and still loads its own saved models."""
+a NaN loss or SB3's assertion later — and a value of the wrong kind (``batch_size="32"``) with a
+``TypeError``, and still loads its own saved models."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from stable_baselines3.common.base_class import BaseAlgorithm
 from toy_envs import Corridor, LineEnv
@@ -44,6 +46,34 @@ def test_a_value_out_of_range_is_a_value_error_naming_it(
 
 
 @pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"batch_size": "32"}, "batch_size must be an integer, got '32'."),
+        ({"buffer_size": 500.5}, "buffer_size must be an integer, got 500.5."),
+        ({"learning_starts": True}, "learning_starts must be an integer, got True."),
+        ({"gamma": "0.9"}, "gamma must be a number, got '0.9'."),
+        ({"learning_rate": "0.001"}, r"learning_rate must be a number or a schedule \(a callable\)"),
+        ({"policy_kwargs": {"net_arch": [32.0, 32]}}, "policy_kwargs.net_arch must be a list of integer"),
+        ({"policy_kwargs": {"net_arch": "64,64"}}, "policy_kwargs.net_arch must be a list of integer"),
+        ({"policy_kwargs": {"n_critics": "2"}}, "policy_kwargs.n_critics must be an integer, got '2'."),
+    ],
+)  # fmt: skip
+def test_a_value_of_the_wrong_kind_is_a_type_error_naming_it(
+    algo: type[BaseAlgorithm], change: dict[str, Any], message: str
+) -> None:
+    with pytest.raises(TypeError, match=rf"^{algo.__name__}: {message}"):
+        algo("MlpPolicy", env_for(algo), **{**SMALL, **change})
+
+
+def test_numpy_numbers_are_numbers() -> None:
+    model = CPeSFASAC(
+        "MlpPolicy", LineEnv(), **{**SMALL, "batch_size": np.int64(16), "gamma": np.float32(0.9)}
+    )
+    assert model.batch_size == 16
+
+
+@pytest.mark.parametrize("algo", ALGOS)
 def test_a_saved_model_loads_through_the_check(algo: type[BaseAlgorithm], tmp_path: Path) -> None:
     model = algo("MlpPolicy", env_for(algo), **SMALL)
     model.save(tmp_path / "model")
@@ -70,3 +100,14 @@ def test_the_ranges_let_the_edges_through() -> None:
     assert range_violation("policy_kwargs.net_arch", {"pi": [64], "qf": [1]}) is None
     assert range_violation("not_a_key", -5) is None
     assert set(RANGES) >= {"batch_size", "buffer_size", "gamma", "tau", "learning_rate", "train_freq"}
+
+
+@pytest.mark.parametrize("algo", [CPeSFASAC, CPeSFADiscreteSAC])
+def test_an_option_that_is_only_truthy_is_refused_built_or_loaded(
+    algo: type[BaseAlgorithm], tmp_path: Path
+) -> None:
+    with pytest.raises(ValueError, match="^actor_chi_grad must be True or False, got 'no'."):
+        algo("MlpPolicy", env_for(algo), **SMALL, actor_chi_grad="no")
+    algo("MlpPolicy", env_for(algo), **SMALL).save(tmp_path / "model")
+    with pytest.raises(ValueError, match="^actor_chi_grad must be True or False, got 0.0."):
+        algo.load(tmp_path / "model", actor_chi_grad=0.0)

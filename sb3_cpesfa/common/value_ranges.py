@@ -1,7 +1,9 @@
 """The ranges of hyperparameter values that a type cannot state (a ``batch_size`` of at least 1, a
-``gamma`` in [0, 1], layer widths of at least 1, ...), and their check in the package's algorithms:
-:func:`check_value_ranges` runs when a model is set up, so that ``CPeSFASAC(..., batch_size=0)`` is a
-``ValueError`` naming the value instead of a NaN loss or an assertion many steps later. The CLI checks
+``gamma`` in [0, 1], layer widths of at least 1, ...), the kinds of the numeric ones (an integer
+``batch_size``), and their check in the package's algorithms: :func:`check_value_ranges` runs when a
+model is set up, so that ``CPeSFASAC(..., batch_size=0)`` is a ``ValueError`` and
+``CPeSFASAC(..., batch_size="32")`` a ``TypeError`` naming the value, instead of a NaN loss or an
+error deep in NumPy or SB3 many steps later. The CLI checks
 the same ranges (and the types) before anything is built (:mod:`sb3_cpesfa.experiment.values`).
 """
 
@@ -11,6 +13,8 @@ import math
 import numbers
 from collections.abc import Callable, Mapping
 from typing import Any
+
+from sb3_cpesfa.common.utils import check_flag
 
 _Range = tuple[Callable[[Any], bool], str]
 
@@ -74,6 +78,55 @@ def _train_freq(value: Any) -> bool:
     return not is_number(first) or first >= 1
 
 
+def is_integer(value: Any) -> bool:
+    """Whether a value is an integer (Python's or NumPy's, not a boolean)."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _integer_widths(value: Any) -> bool:
+    """A (nested) layer list or dict holds integers only."""
+    if isinstance(value, Mapping):
+        return all(_integer_widths(v) for v in value.values())
+    if isinstance(value, (list, tuple)):
+        return all(_integer_widths(v) for v in value)
+    return is_integer(value)
+
+
+_INTEGER: _Range = (is_integer, "an integer")
+_NUMBER: _Range = (is_number, "a number")
+#: The kinds of the numeric hyperparameters (checked before their ranges): key -> (test, kind).
+KINDS: dict[str, _Range] = {
+    **dict.fromkeys(
+        ["batch_size", "buffer_size", "learning_starts", "gradient_steps", "target_update_interval"],
+        _INTEGER,
+    ),
+    "sde_sample_freq": _INTEGER,
+    **dict.fromkeys(
+        ["gamma", "tau", "exploration_fraction", "exploration_initial_eps", "exploration_final_eps"],
+        _NUMBER,
+    ),
+    "max_grad_norm": _NUMBER,
+    "target_entropy_ratio": _NUMBER,
+    "learning_rate": ((lambda v: is_number(v) or callable(v)), "a number or a schedule (a callable)"),
+    "ent_coef": ((lambda v: is_number(v) or isinstance(v, str)), "a number or 'auto'"),
+}
+#: The kinds of ``policy_kwargs`` entries; every key ending in ``arch`` holds integer layer widths.
+POLICY_KINDS: dict[str, _Range] = {"n_critics": _INTEGER, "repr_dim": _INTEGER}
+#: The kind of every ``policy_kwargs`` entry whose name ends in ``arch``.
+ARCH_KIND: _Range = (
+    (lambda v: isinstance(v, (list, tuple, Mapping)) and _integer_widths(v)),
+    "a list of integer layer widths (or a dict of such lists, e.g. {'pi': [64, 64], 'qf': [256, 256]})",
+)
+
+#: The package's on/off options (``True`` or ``False``, nothing else that is truthy).
+FLAGS: tuple[str, ...] = (
+    "actor_chi_grad",
+    "clip_psi_targets",
+    "compile_update",
+    "library_training",
+    "exploration_restart",
+)
+
 #: Ranges of algorithm hyperparameters: key -> (test, what the value must be).
 RANGES: dict[str, _Range] = {
     "batch_size": _at_least(1),
@@ -103,6 +156,21 @@ POLICY_RANGES: dict[str, _Range] = {
 ARCH_RANGE: _Range = (_widths, "a list of layer widths >= 1")
 
 
+def kind_violation(key: str, value: Any) -> str | None:
+    """
+    :param key: A hyperparameter name; ``policy_kwargs.<name>`` for a policy's.
+    :param value: Its value.
+    :return: What kind of value it must be (e.g. ``"an integer"``) when it is of another kind, else
+        ``None`` (also for keys whose kind is not checked here).
+    """
+    name = key.removeprefix("policy_kwargs.")
+    if name != key:
+        kind = ARCH_KIND if name.endswith("arch") else POLICY_KINDS.get(name)
+    else:
+        kind = KINDS.get(key)
+    return None if kind is None or kind[0](value) else kind[1]
+
+
 def range_violation(key: str, value: Any) -> str | None:
     """
     :param key: A hyperparameter name; ``policy_kwargs.<name>`` for a policy's.
@@ -119,18 +187,28 @@ def range_violation(key: str, value: Any) -> str | None:
 
 def check_value_ranges(model: Any) -> None:
     """
-    Check the hyperparameters a model holds (those of :data:`RANGES` it has but the learning rate, and
-    its ``policy_kwargs``); the package's algorithms call it first thing in ``_setup_model``.
+    Check the hyperparameters a model holds (those of :data:`KINDS` and :data:`RANGES` it has, and its
+    ``policy_kwargs``): first their kind, then their range (not the learning rate's); the package's
+    algorithms call it first thing in ``_setup_model``.
 
     :param model: An SB3 algorithm, its attributes set.
-    :raises ValueError: naming the first value out of range and what it must be.
+    :raises TypeError: naming the first value of the wrong kind (``batch_size="32"``) and its kind.
+    :raises ValueError: for an option of :data:`FLAGS` that is not ``True`` or ``False``, and naming the
+        first value out of range and what it must be.
     """
-    # Not the learning rate: rl-zoo3's enjoy loads models with 0 (no training), and PyTorch's
-    # optimizers refuse a negative one themselves.
-    values = {key: getattr(model, key) for key in RANGES if key != "learning_rate" and hasattr(model, key)}
+    for flag in FLAGS:
+        if hasattr(model, flag):  # again here: SB3's load sets attributes without the constructor
+            check_flag(flag, getattr(model, flag))
+    values = {key: getattr(model, key) for key in {**KINDS, **RANGES} if hasattr(model, key)}
     policy_kwargs = getattr(model, "policy_kwargs", None) or {}
     values.update({f"policy_kwargs.{k}": v for k, v in policy_kwargs.items()})
     for key, value in values.items():
-        must = range_violation(key, value)
+        kind = kind_violation(key, value)
+        if kind is not None:
+            raise TypeError(f"{type(model).__name__}: {key} must be {kind}, got {value!r}.")
+    for key, value in values.items():
+        # Not the learning rate's range: rl-zoo3's enjoy loads models with 0 (no training), and
+        # PyTorch's optimizers refuse a negative one themselves.
+        must = None if key == "learning_rate" else range_violation(key, value)
         if must is not None:
             raise ValueError(f"{type(model).__name__}: {key} must be {must}, got {value!r}.")

@@ -24,6 +24,7 @@ from sb3_cpesfa.common.sf_losses import (
     soft_sf_targets,
 )
 from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin, SoftSFMixin
+from sb3_cpesfa.common.utils import check_flag
 from sb3_cpesfa.cpesfa_discrete.compiled import CompiledDiscreteUpdate
 from sb3_cpesfa.cpesfa_discrete.policies import (
     CPeSFADiscretePolicy,
@@ -136,7 +137,7 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
         self.target_update_interval = target_update_interval
         self.ent_coef_optimizer = None
         self.sf_loss = sf_loss
-        self.actor_chi_grad = actor_chi_grad
+        self.actor_chi_grad = check_flag("actor_chi_grad", actor_chi_grad)
         self.target_entropy_ratio = float(target_entropy_ratio)
         self._init_compile_update(compile_update)
         self._init_library(

@@ -118,7 +118,7 @@ class CPeSFASAC(CompileUpdateMixin, ChiLibraryMixin, SoftSFMixin, SAC):
             **self._sb3_kwargs(kwargs),
         )
         self.sf_loss = sf_loss
-        self.actor_chi_grad = actor_chi_grad
+        self.actor_chi_grad = check_flag("actor_chi_grad", actor_chi_grad)
         self.clip_psi_targets = check_flag("clip_psi_targets", clip_psi_targets)
         self._init_compile_update(compile_update)
         self._init_library(
