@@ -10,22 +10,26 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_cpesfa.common.action_spaces import ActionSpaceCheckMixin
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
-from sb3_cpesfa.common.task_models import env_feature_dim
+from sb3_cpesfa.common.task_models import SFTaskModelMixin, env_feature_dim
 from sb3_cpesfa.common.value_ranges import check_value_ranges
 
 
-class SACRelabel(ActionSpaceCheckMixin, SAC):
+class SACRelabel(SFTaskModelMixin, SAC):
     """
     SB3's SAC whose replay buffer is a :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer`: it stores
-    φ(s, a, s') instead of rewards and samples r = φᵀw for the task the env has now, so that after a
-    task switch the old transitions are valued for the new task. The buffer's ``feature_dim`` is read
-    from the env; with ``n_steps > 1`` the buffer is the n-step
+    φ(s, a, s') instead of rewards and samples r = φᵀw for the model's task, so that after a task
+    switch the old transitions are valued for the new task. As the package's other algorithms it has
+    ``model.task`` (the env's task at first, or ``task``) and :meth:`set_task`, which switches the
+    buffer and every training env together; switch tasks through it (or
+    :func:`~sb3_cpesfa.common.task_models.apply_task`, or a
+    :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback`), not through the envs alone. The
+    buffer's ``feature_dim`` is read from the env; with ``n_steps > 1`` the buffer is the n-step
     :class:`~sb3_cpesfa.common.buffers.NStepPhiReplayBuffer` (φ summed over SB3's n-step window).
 
     :param policy: The policy, as SAC's.
     :param env: An SF task env (its ``feature_dim`` sizes the buffer), its id, or ``None`` (loading).
+    :param task: First task weights (default: the env's current task).
     :param replay_buffer_class: A :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` subclass
         (default: that class).
     :param replay_buffer_kwargs: Extra buffer arguments (``feature_dim`` is filled in from the env).
@@ -39,9 +43,11 @@ class SACRelabel(ActionSpaceCheckMixin, SAC):
         env: GymEnv | str | None,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
+        task: object | None = None,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        self._initial_task = task  # before SB3's constructor, which sets the model up
         buffer_class = PhiReplayBuffer if replay_buffer_class is None else replay_buffer_class
         if not (isinstance(buffer_class, type) and issubclass(buffer_class, PhiReplayBuffer)):
             raise TypeError(
@@ -73,3 +79,14 @@ class SACRelabel(ActionSpaceCheckMixin, SAC):
         )
         with n_step_buffer_set_up():
             super()._setup_model()
+        if not hasattr(self, "feature_dim") and "feature_dim" in self.replay_buffer_kwargs:
+            self.feature_dim = int(self.replay_buffer_kwargs["feature_dim"])  # a zip saved before `task`
+        self._setup_feature_dim()
+        initial_task, self._initial_task = self._initial_task, None
+        if initial_task is not None or getattr(self, "task", None) is not None or self.env is not None:
+            self._setup_task(initial_task)  # (a zip saved before `task`, loaded without env: none yet)
+        # Saved in the zip's data, so that a reader can tell the algorithm without unpickling.
+        self.algorithm_class = f"{type(self).__module__}.{type(self).__name__}"
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_initial_task"]

@@ -106,8 +106,8 @@ def test_the_ranges_let_the_edges_through() -> None:
 def test_an_option_that_is_only_truthy_is_refused_built_or_loaded(
     algo: type[BaseAlgorithm], tmp_path: Path
 ) -> None:
-    with pytest.raises(ValueError, match="^actor_chi_grad must be True or False, got 'no'."):
+    with pytest.raises(ValueError, match=r"^actor_chi_grad must be True or False, got 'no'\."):
         algo("MlpPolicy", env_for(algo), **SMALL, actor_chi_grad="no")
     algo("MlpPolicy", env_for(algo), **SMALL).save(tmp_path / "model")
-    with pytest.raises(ValueError, match="^actor_chi_grad must be True or False, got 0.0."):
+    with pytest.raises(ValueError, match=r"^actor_chi_grad must be True or False, got 0\.0\."):
         algo.load(tmp_path / "model", actor_chi_grad=0.0)

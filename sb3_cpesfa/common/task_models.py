@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_cpesfa.common.action_spaces import ActionSpaceCheckMixin
 from sb3_cpesfa.common.buffers import PhiReplayBuffer
+from sb3_cpesfa.common.saved_class import check_saved_class
 from sb3_cpesfa.tasks import validate_task
 
 
@@ -63,6 +65,9 @@ def _broadcast_task(weights: np.ndarray, buffer: object, env: VecEnv | None) -> 
         env.env_method("set_task", weights)
 
 
+SelfTaskModel = TypeVar("SelfTaskModel", bound="SFTaskModelMixin")
+
+
 class SFTaskModelMixin(ActionSpaceCheckMixin):
     """
     Task handling for the package's algorithms: ``model.task``, ``model.feature_dim`` and
@@ -72,7 +77,9 @@ class SFTaskModelMixin(ActionSpaceCheckMixin):
     resumed run keeps it): per-task schedules (ε restarts, GPI collection) count from it.
 
     The host class is an SB3 algorithm; it calls :meth:`_setup_task` from ``_setup_model``. Its envs'
-    action spaces are checked (:class:`~sb3_cpesfa.common.action_spaces.ActionSpaceCheckMixin`).
+    action spaces are checked (:class:`~sb3_cpesfa.common.action_spaces.ActionSpaceCheckMixin`), an
+    env given by ``set_env`` gets the model's task, and ``load`` refuses a zip saved by another
+    algorithm (:func:`~sb3_cpesfa.common.saved_class.check_saved_class`).
     """
 
     feature_dim: int
@@ -91,7 +98,7 @@ class SFTaskModelMixin(ActionSpaceCheckMixin):
                 )
             self.feature_dim = dim
         if not hasattr(self, "feature_dim"):
-            raise ValueError("The model needs an SF task env to work out feature_dim.")
+            raise ValueError("The model needs an SF task env to work out feature_dim: give one (env=...).")
 
     def _setup_task(self, task: object | None) -> None:
         """
@@ -122,6 +129,32 @@ class SFTaskModelMixin(ActionSpaceCheckMixin):
             self.task_start_timestep = int(getattr(self, "num_timesteps", 0))
             self._started_task = self.task.copy()
         self._on_task_changed()
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """
+        SB3's ``set_env``, and the new env takes on the model's task (as at construction and ``load``).
+
+        :param env: The new environment.
+        :param force_reset: See SB3's ``set_env``.
+        """
+        super().set_env(env, force_reset)  # type: ignore[misc]
+        task = getattr(self, "task", None)
+        if task is not None:
+            _broadcast_task(task, None, self.env)
+
+    @classmethod
+    def load(cls: type[SelfTaskModel], path: Any, *args: Any, **kwargs: Any) -> SelfTaskModel:
+        """
+        SB3's ``load`` (same arguments), after checking that ``path`` holds a model of this class.
+
+        :param path: The saved model (a path, with or without ``.zip``, or a file object).
+        :param args: SB3's ``load`` arguments (``env``, ``device``, ...).
+        :param kwargs: SB3's ``load`` keyword arguments (attributes to set on the model).
+        :return: The loaded model.
+        :raises ValueError: if the zip was saved by another algorithm (naming it).
+        """
+        check_saved_class(cls, path)
+        return super().load(path, *args, **kwargs)  # type: ignore[misc]
 
     def _on_task_changed(self) -> None:
         """Hook called after every :meth:`set_task` (e.g. to refresh cached tensors)."""
