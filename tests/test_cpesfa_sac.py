@@ -358,6 +358,45 @@ def test_save_load_round_trip(tmp_path) -> None:
     assert loaded.num_timesteps == 200 and resumed.task_index == 1
 
 
+def _tiny_model() -> CPeSFASAC:
+    return CPeSFASAC(
+        "MlpPolicy", LineEnv(), learning_starts=5, buffer_size=200, policy_kwargs={"net_arch": [8]}
+    )
+
+
+def test_a_schedule_after_learn_reset_the_step_count_starts_from_its_first_task() -> None:
+    model = _tiny_model()
+    tasks = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]
+    model.learn(20)
+    model.learn(60, callback=TaskScheduleCallback(tasks, 20), reset_num_timesteps=False)  # starts at 20
+    again = TaskScheduleCallback(tasks, 20)
+    seen = []
+
+    class Record(BaseCallback):
+        def _on_step(self) -> bool:
+            seen.append(again.task_index)
+            return True
+
+    model.learn(60, callback=CallbackList([Record(), again]))  # SB3's default: the count starts at 0
+    assert model.task_schedule["start"] == 0
+    assert seen == [0] * 20 + [1] * 20 + [2] * 20
+
+
+def test_a_finished_schedule_is_refused() -> None:
+    model = _tiny_model()
+    tasks = [[1.0, 0.0], [0.0, 1.0]]
+    model.learn(40, callback=TaskScheduleCallback(tasks, 20))
+    with pytest.raises(ValueError, match=r"The model has finished this schedule .*nothing is left to train"):
+        model.learn(1_000, callback=TaskScheduleCallback(tasks, 20), reset_num_timesteps=False)
+    assert model.num_timesteps == 40 and len(model.policy_library) == 2
+
+
+def test_an_eval_env_without_tasks_is_refused() -> None:
+    schedule = TaskScheduleCallback([[1.0, 0.0]], 20, eval_env=gym.make("Pendulum-v1"), eval_freq=10)
+    with pytest.raises(ValueError, match="eval_env is not an SF task env"):
+        _tiny_model().learn(20, callback=schedule)
+
+
 def test_learns_a_tiny_sf_task_clearly_above_random() -> None:
     task = [0.0, 1.0]  # go to the target at -0.8
     model = CPeSFASAC(

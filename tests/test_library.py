@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch as th
 from sb3_cpesfa_cli.main import app
+from stable_baselines3.common.evaluation import evaluate_policy
 from toy_envs import LineEnv
 from typer.testing import CliRunner
 
@@ -252,6 +253,17 @@ def test_gpi_predict_batch_and_single_observation() -> None:
     single, _ = model.gpi_predict(obs[0])
     np.testing.assert_allclose(single, batch[0], rtol=1e-5, atol=1e-6)
     assert np.all(np.abs(batch) <= 1.0)  # in the env's units, inside its bounds
+
+
+def test_gpi_predict_takes_predicts_keywords_in_sb3s_evaluation() -> None:
+    model = trained()
+
+    class ByGPI:
+        def predict(self, observation: np.ndarray, **kwargs: Any) -> tuple[np.ndarray, None]:
+            return model.gpi_predict(observation, **kwargs)
+
+    returns, _ = evaluate_policy(ByGPI(), LineEnv(), n_eval_episodes=2, deterministic=True)  # type: ignore[arg-type]
+    assert np.isfinite(returns)
 
 
 def test_building_the_library_actors_draws_no_random_numbers() -> None:

@@ -339,6 +339,16 @@ def test_upper_bound_one_hot_tasks_is_50(env, task_id):
     assert env.get_wrapper_attr("upper_bound")() == pytest.approx(50.0, abs=1e-9)
 
 
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [([1, 0, 0], r"shape \(4,\)"), ([np.nan, 0, 0, 0], "must be finite"), ("abc", "must be 4 numbers")],
+)
+def test_upper_bound_refuses_bad_weights(env, bad, message):
+    for bound in (reacher_upper_bound, env.unwrapped.upper_bound):
+        with pytest.raises(ValueError, match=message):
+            bound(bad)
+
+
 def test_upper_bound_method_defaults_to_current_task(env):
     for task_id in (5, 9):
         env.get_wrapper_attr("set_task")(TASKS[task_id - 1])

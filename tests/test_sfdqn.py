@@ -78,7 +78,10 @@ def test_new_tasks_add_heads_and_known_tasks_reuse_them() -> None:
     for bad in ([1.0, 2.0], [np.inf, 0, 0, 0], "abcd"):
         with pytest.raises(ValueError, match="Task weights"):
             model.set_task(bad)
+        with pytest.raises(ValueError, match="Task weights"):
+            model.task_index(bad)
     assert (model.n_heads, model.head) == (2, 1)
+    assert (model.task_index(OBJECTS[0]), model.task_index(OBJECTS[2])) == (0, None)
     with pytest.raises(ValueError, match="target_action"):
         make_model("cpesfa/GridWorld-v0", target_action="max")
 

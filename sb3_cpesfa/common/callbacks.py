@@ -48,7 +48,10 @@ class TaskScheduleCallback(BaseCallback):
     is in the callback list: one placed after it is switched only once the step's callbacks have run.
 
     The schedule position is stored on the model (``model.task_schedule``), so a saved model that is
-    loaded and given the same schedule continues where it stopped.
+    loaded and given the same schedule continues where it stopped (with ``reset_num_timesteps=False``;
+    ``learn()``'s default resets the step count and so starts the schedule again). A model that has
+    finished the schedule is refused (``ValueError``) by a ``learn()`` that would train on: nothing is
+    left to train (``learn(0, ...)`` still runs its callbacks' start and end).
 
     :param tasks: Task weights, shape (n_tasks, feature_dim), in schedule order.
     :param steps_per_task: Env steps per task (a multiple of the number of training envs).
@@ -164,16 +167,30 @@ class TaskScheduleCallback(BaseCallback):
             raise ValueError(
                 f"The tasks have {self.tasks.shape[1]} weights but the env has {feature_dim} features."
             )
+        if self.eval_env is not None and not _is_task_env(self.eval_env):
+            raise ValueError(
+                "eval_env is not an SF task env (it has no `set_task`), so it cannot follow the "
+                "schedule: give one of the training env's kind (e.g. gym.make('cpesfa/Reacher-v0'))."
+            )
         saved = getattr(self.model, "task_schedule", None)
         if (
             isinstance(saved, dict)
             and saved.get("tasks") == self.tasks.tolist()
             and saved.get("steps_per_task") == self.steps_per_task
+            and self.model.num_timesteps >= int(saved["start"])  # not after learn() reset the count
         ):
             self.start_timestep = int(saved["start"])  # continue a loaded model's schedule
         else:
             self.start_timestep = self.model.num_timesteps
         elapsed = self.model.num_timesteps - self.start_timestep
+        # (learn() set the step count it trains to before it set up its callbacks)
+        if elapsed >= self.total_timesteps and self.model._total_timesteps > self.model.num_timesteps:
+            raise ValueError(
+                f"The model has finished this schedule ({self.n_tasks} tasks x {self.steps_per_task} "
+                f"steps from step {self.start_timestep}; it is at step {self.model.num_timesteps}): "
+                "nothing is left to train. Give another schedule, or learn() with "
+                "reset_num_timesteps=True to train it again."
+            )
         self.task_index = min(elapsed // self.steps_per_task, self.n_tasks - 1)
         self.model.task_schedule = self._schedule_state()  # type: ignore[attr-defined]
         self._switch_to(self.task_index)
@@ -231,7 +248,8 @@ class TaskScheduleCallback(BaseCallback):
         self._set_followers(weights, [callback for callback, before in self.followers if before])
         self._pending_followers = weights if any(not before for _, before in self.followers) else None
         if self.verbose >= 1:
-            print(f"Task {index + 1}/{self.n_tasks}: w = {format_task(weights)} at step {self.num_timesteps}")
+            step = self.model.num_timesteps  # (the callback's own count is set from the first step on)
+            print(f"Task {index + 1}/{self.n_tasks}: w = {format_task(weights)} at step {step}")
 
     def _on_rollout_end(self) -> None:
         self._apply_pending_followers()
@@ -353,8 +371,11 @@ def _walk_callbacks(callback: object) -> Iterator[BaseCallback]:
 def _follows_tasks(callback: BaseCallback) -> bool:
     """Whether a callback holds an eval env of SF task envs (it has ``set_task``)."""
     env = getattr(callback, "eval_env", None)
-    if not isinstance(env, VecEnv):
-        return False
+    return isinstance(env, VecEnv) and _is_task_env(env)
+
+
+def _is_task_env(env: VecEnv) -> bool:
+    """Whether a vectorised env's envs are SF task envs (they have ``set_task``)."""
     try:
         env.get_attr("set_task")
     except AttributeError:

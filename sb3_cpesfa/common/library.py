@@ -369,11 +369,20 @@ class PolicyLibraryMixin:
         return q.cpu().numpy()
 
     def gpi_predict(
-        self, observation: np.ndarray, w: object | None = None, deterministic: bool = True
+        self,
+        observation: np.ndarray,
+        w: object | None = None,
+        deterministic: bool = True,
+        *,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
     ) -> tuple[np.ndarray, None]:
         """
-        Act by GPI over the library and the current actor (see the class docstring). The same
-        signature and return as SB3's ``predict`` (so it drops into evaluation code).
+        Act by GPI over the library and the current actor (see the class docstring). It returns what
+        SB3's ``predict`` returns and takes its keywords, so that a ``predict`` that forwards its
+        arguments by keyword (``state=``, ``episode_start=``, ``deterministic=``) drops it into
+        evaluation code such as SB3's ``evaluate_policy``. Unlike ``predict``, its second positional
+        parameter is ``w`` and ``deterministic`` defaults to ``True``.
 
         Box actions: the candidates are each actor's action at s (its mean with ``deterministic``,
         else a sample). Discrete actions: with ``deterministic`` every action is a candidate (GPI as
@@ -382,6 +391,8 @@ class PolicyLibraryMixin:
         :param observation: One observation or a batch.
         :param w: Task weights (default: the current task).
         :param deterministic: See above.
+        :param state: SB3's recurrent state: ignored (the policies have none).
+        :param episode_start: SB3's episode starts: ignored (no recurrent state to reset).
         :return: The actions in the env's units, and ``None`` (no recurrent state).
         """
         self._require_library("GPI")
@@ -432,7 +443,8 @@ class PolicyLibraryMixin:
         n = len(self._library_records)
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= index < n:
             raise ValueError(
-                f"index must be an integer in 0..{n - 1} (the library has {n} policies), got {index!r}."
+                f"index must be an integer in 0..{n - 1}, or -{n}..-1 counting from the end (the library "
+                f"has {n} policies), got {index!r}."
             )
         obs_tensor, vectorized = self.policy.obs_to_tensor(observation)
         with th.no_grad():

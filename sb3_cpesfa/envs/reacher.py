@@ -11,7 +11,7 @@ from gymnasium.envs.mujoco.reacher_v5 import ReacherEnv
 from gymnasium.utils import EzPickle
 
 from sb3_cpesfa.envs.core import SFTaskMixin
-from sb3_cpesfa.tasks import task_table
+from sb3_cpesfa.tasks import task_table, validate_task
 
 #: The four fixed targets (x, y) in metres, relative to the arm's base.
 TARGETS = np.array([[0.0, 0.14], [0.14, 0.0], [-0.14, 0.0], [0.0, -0.14]])
@@ -47,7 +47,7 @@ def _reachable_points(n_radii: int, n_angles: int, r_low: float, r_high: float) 
     return np.stack([rr * np.cos(aa), rr * np.sin(aa)], axis=-1).reshape(-1, 2)
 
 
-def reacher_step_bound(w: np.ndarray) -> float:
+def reacher_step_bound(w: object) -> float:
     """
     Best per-step reward ``max_p phi(p) @ w`` over the fingertip's reachable annulus.
 
@@ -57,8 +57,9 @@ def reacher_step_bound(w: np.ndarray) -> float:
 
     :param w: Task weights, shape (4,).
     :return: The per-step maximum of the reward.
+    :raises ValueError: for weights of another shape, non-numbers or non-finite values.
     """
-    w = np.asarray(w, dtype=np.float64)
+    w = validate_task(w, len(TARGETS))
     r_high = LINK_LENGTHS[0] + LINK_LENGTHS[1]
     # The elbow limit is soft in MuJoCo (the arm passes it under torque), so take every elbow angle:
     # the fingertip's distance from the base is then anywhere in [|l1 - l2|, l1 + l2].
@@ -78,7 +79,7 @@ def reacher_step_bound(w: np.ndarray) -> float:
     return float(reacher_features(best) @ w)
 
 
-def reacher_upper_bound(w: np.ndarray, horizon: int = REACHER_HORIZON) -> float:
+def reacher_upper_bound(w: object, horizon: int = REACHER_HORIZON) -> float:
     """
     Upper bound on the return of one Reacher episode under task ``w``: ``horizon`` times the per-step
     optimum of ``phi @ w`` over the reachable disc (docs/tasks.md). It ignores the time needed to reach the
@@ -198,7 +199,7 @@ class SFReacherEnv(ReacherEnv, SFTaskMixin):
         :param w: Task weights (default: the current task).
         :return: The bound.
         """
-        return reacher_upper_bound(self._task if w is None else np.asarray(w, dtype=np.float64))
+        return reacher_upper_bound(self._task if w is None else validate_task(w, self.feature_dim))
 
 
 class SFReacherDiscreteEnv(SFReacherEnv):

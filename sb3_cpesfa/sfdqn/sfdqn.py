@@ -15,6 +15,7 @@ from sb3_cpesfa.common.sf_losses import sf_td_loss
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
 from sb3_cpesfa.sfdqn.compiled import CompiledSFDQNUpdate
 from sb3_cpesfa.sfdqn.policies import GPISFNetwork, SFDQNPolicy
+from sb3_cpesfa.tasks import validate_task
 
 TargetAction = Literal["gpi", "greedy"]
 TARGET_ACTIONS: tuple[str, ...] = ("gpi", "greedy")
@@ -110,12 +111,13 @@ class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
         """
         The head trained for a task.
 
-        :param w: Task weights.
+        :param w: Task weights, shape (feature_dim,).
         :return: The index of its head, or ``None`` for a task not seen yet.
+        :raises ValueError: for weights of another shape, non-numbers or non-finite values.
         """
+        weights = validate_task(w, self.feature_dim)
         if self.sf_tasks is None:
             return None
-        weights = np.asarray(w, dtype=np.float64)
         matches = np.flatnonzero(np.isclose(self.sf_tasks, weights, rtol=1e-6, atol=1e-9).all(axis=1))
         return int(matches[0]) if len(matches) else None
 
