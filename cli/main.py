@@ -246,7 +246,13 @@ def _check_resume_options(ctx: typer.Context) -> None:
 def _run_training(experiment: Experiment, progress: bool) -> RunResult:
     """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
     from sb3_cpesfa.common.compiled_program import CompileUpdateError
-    from sb3_cpesfa.experiment.errors import EXIT_DIVERGED, EXIT_INTERRUPTED, TrainingDiverged, WriteFailed
+    from sb3_cpesfa.experiment.errors import (
+        EXIT_DIVERGED,
+        EXIT_INTERRUPTED,
+        StoppedBeforeTraining,
+        TrainingDiverged,
+        WriteFailed,
+    )
     from sb3_cpesfa.experiment.run import last_good_model, run
 
     try:
@@ -272,6 +278,9 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
         )
         typer.echo(f"Last good checkpoint: {last}", err=True)
         raise typer.Exit(EXIT_DIVERGED) from None
+    except StoppedBeforeTraining as err:
+        typer.echo(f"Stopped: {err}.", err=True)
+        raise typer.Exit(err.exit_status) from None
     except KeyboardInterrupt:
         typer.echo("Stopped at once (second Ctrl-C): nothing more is saved.", err=True)
         if experiment.run_folder is not None:

@@ -138,6 +138,18 @@ def test_eval_table_literal_task_and_video(run_folder: Path, tmp_path: Path) -> 
     assert iio.imread(video, index=None).shape[0] == 51  # the reset frame and 50 steps
 
 
+def test_eval_writes_an_mp4_video(run_folder: Path, tmp_path: Path) -> None:
+    """ffmpeg picks the format by the file name: the temporary file of the atomic write ends in .mp4."""
+    pytest.importorskip("imageio_ffmpeg")
+    video = tmp_path / "in a folder" / "episode.mp4"
+    result = invoke(
+        "eval", run_folder / f"{ENV}.zip", "--w", "1,0,0,0", "--n-episodes", "1", "--video", video
+    )
+    assert result.exit_code == 0, result.output
+    assert video.stat().st_size > 0 and list(video.parent.iterdir()) == [video]
+    assert "Q(s0, a0)" in result.stdout
+
+
 def test_plot_writes_a_png(run_folder: Path, tmp_path: Path) -> None:
     out = tmp_path / "curves.png"
     result = invoke("plot", run_folder, "-o", out)
@@ -234,6 +246,17 @@ def test_n_timesteps_splits_the_schedule(tmp_path: Path) -> None:
     for bad, message in ((301, "multiple of the number of tasks"), (2, ">= the number of tasks")):
         with pytest.raises(ConfigError, match=message):
             prepare(TrainOptions(env="reacher", tasks="1-3", n_timesteps=bad, log_folder=tmp_path))
+    # with three envs: 402 steps over 2 tasks is 201 per task, a multiple of 3 (the default 5000 is not)
+    split = TrainOptions(
+        env="reacher", tasks="1,2", n_timesteps=402, n_envs=3, eval_freq=201, log_folder=tmp_path
+    )
+    assert prepare(split).steps_per_task == 201
+    with pytest.raises(ConfigError, match="steps_per_task=200 must be a multiple of n_envs=3"):
+        prepare(
+            TrainOptions(
+                env="reacher", tasks="1,2", n_timesteps=400, n_envs=3, eval_freq=201, log_folder=tmp_path
+            )
+        )
     with pytest.raises(ConfigError, match="either `n_timesteps` or `steps_per_task`"):
         prepare(
             TrainOptions(env="reacher", tasks="1-3", n_timesteps=300, steps_per_task=5, log_folder=tmp_path)
@@ -268,6 +291,7 @@ def test_bad_eval_input_exits_2(run_folder: Path, tmp_path: Path) -> None:
         archive.writestr("data", json.dumps({"policy_class": {"__module__": "somewhere.else"}}))
     assert_bad_input(invoke("eval", tmp_path / "other.zip", "--env", "reacher"), "not saved by a supported")
     assert_bad_input(invoke("eval", model, "--algo", "sac"), "holds a cpesfa_sac model, not sac")
+    assert_bad_input(invoke("eval", model, "--seed", "-1"), "The seed must be an integer >= 0, got -1.")
     assert_bad_input(invoke("eval", model, "--tasks", "1", "--w", "1,0,0,0"), "not both")
     assert_bad_input(invoke("eval", model, "--w", "1,0"), "--w must be 4")
     assert_bad_input(invoke("eval", model, "--n-episodes", "0"), "--n-episodes must be")

@@ -572,6 +572,38 @@ def test_resume_of_a_run_stopped_after_its_last_step_finishes_it(checkpointed: P
     assert_one_error(result, 2, "is finished")
 
 
+def test_a_signal_while_the_run_is_set_up_stops_it_and_keeps_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A Ctrl-C after the run folder exists and before the first step (here: while the training envs
+    are wrapped) is the first signal, not a second one: the run stops, its new folder is removed (an
+    empty ``--run-folder`` given by the user is kept, empty), exit 130."""
+    run_module = importlib.import_module("sb3_cpesfa.experiment.run")  # (the package's `run` is a function)
+    original = run_module._monitor
+
+    def interrupted(exp: object, folder: Path) -> object:
+        signal.raise_signal(signal.SIGINT)
+        return original(exp, folder)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(run_module, "_monitor", interrupted)
+    given = tmp_path / "given"
+    given.mkdir()
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal
+    try:
+        new = CliRunner().invoke(app, ["train", "--env", LINE, *TINY, "-f", os.fspath(tmp_path / "logs")])
+        into_given = CliRunner().invoke(
+            app, ["train", "--env", LINE, *TINY, "--run-folder", os.fspath(given)]
+        )
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    for result in (new, into_given):
+        assert result.exit_code == 130, result.output
+        assert "Stopped: stopped by SIGINT before training started: nothing was kept." in result.stderr
+        assert "second Ctrl-C" not in result.stderr
+    assert list((tmp_path / "logs" / "cpesfa_sac").iterdir()) == []
+    assert given.is_dir() and list(given.iterdir()) == []
+
+
 def test_ctrl_c_in_the_final_evaluation_writes_the_final_model(tmp_path: Path) -> None:
     folder = tmp_path / "logs" / "cpesfa_sac" / "SlowEndLine-v0_1"
     proc = start("train", "--env", SLOW_END, *TINY, cwd=tmp_path)

@@ -55,17 +55,22 @@ def signals_deferred() -> Iterator[None]:
             signal.raise_signal(number)
 
 
-def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], Any]) -> None:
+def atomic_write(
+    path: str | os.PathLike[str], write: Callable[[Path], Any], keep_suffix: bool = False
+) -> None:
     """
-    Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it onto ``path``; SIGINT
-    and SIGTERM wait until that is done (:func:`signals_deferred`).
+    Call ``write(tmp_path)`` on a temporary file beside ``path`` (``.<name>.<random>.tmp``), then
+    rename it onto ``path``; SIGINT and SIGTERM wait until that is done (:func:`signals_deferred`).
 
     :param path: The final file.
     :param write: Writes the content to the path it is given (it may not add a suffix).
+    :param keep_suffix: End the temporary file's name in ``path``'s suffix too
+        (``.<name>.<random>.tmp.mp4``), for writers that choose the format by the name (ffmpeg).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    suffix = f".tmp{target.suffix}" if keep_suffix else ".tmp"
+    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
     os.close(fd)
     tmp = Path(tmp_name)
     try:

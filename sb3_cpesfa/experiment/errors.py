@@ -8,6 +8,7 @@ A message names the parameters of the library's functions in single backquotes, 
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 #: Exit status for bad input (:class:`ConfigError`, as click's usage errors).
@@ -63,3 +64,21 @@ class WriteFailed(RuntimeError):
         self.last_good = last_good
         where = f" {error.filename}" if error.filename else ""
         super().__init__(f"cannot write{where}: {error.strerror or error}")
+
+
+class StoppedBeforeTraining(RuntimeError):
+    """
+    A SIGINT or SIGTERM came while the run was being set up, before its first env step: the run
+    stopped there. A new run's folder is removed again (nothing was trained); a resumed run is left as
+    it was. The CLI prints the message and exits with 130 (SIGINT) or 143 (SIGTERM).
+
+    :param signum: The signal.
+    :param run_folder: The run folder (``None`` when it was removed).
+    """
+
+    def __init__(self, signum: int, run_folder: Path | None) -> None:
+        self.signum = signum
+        self.run_folder = run_folder
+        self.exit_status = EXIT_TERMINATED if signum == signal.SIGTERM else EXIT_INTERRUPTED
+        kept = f"{run_folder} is as it was" if run_folder is not None else "nothing was kept"
+        super().__init__(f"stopped by {signal.Signals(signum).name} before training started: {kept}")

@@ -47,6 +47,7 @@ from sb3_cpesfa.experiment.folders import (
 from sb3_cpesfa.experiment.options import check_device
 from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
+from sb3_cpesfa.experiment.values import check_seed
 from sb3_cpesfa.sfdqn import SFDQN
 
 #: What :attr:`TaskEvaluation.value_estimates` holds, for reports.
@@ -324,7 +325,7 @@ def record_video(
             path, lambda tmp: iio.imwrite(tmp, kept, extension=".gif", duration=1000.0 / fps, loop=0)
         )
     else:
-        atomic_write(path, lambda tmp: iio.imwrite(tmp, kept, extension=suffix, fps=fps))
+        atomic_write(path, lambda tmp: iio.imwrite(tmp, kept, extension=suffix, fps=fps), keep_suffix=True)
     return path
 
 
@@ -386,6 +387,8 @@ def evaluate_model(
     check_device(device)
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
         raise ConfigError(f"`n_episodes` must be an integer >= 1, got {n_episodes!r}.")
+    if seed is not None:
+        check_seed(seed)
     if tasks is not None and w is not None:
         raise ConfigError("Give either `tasks` or `w`, not both.")
     args_file = find_args_file(path) if path.is_file() else None

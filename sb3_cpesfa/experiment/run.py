@@ -83,6 +83,7 @@ from sb3_cpesfa.experiment.errors import (
     EXIT_INTERRUPTED,
     EXIT_TERMINATED,
     ConfigError,
+    StoppedBeforeTraining,
     TrainingDiverged,
     WriteFailed,
 )
@@ -111,7 +112,7 @@ from sb3_cpesfa.experiment.options import (
 )
 from sb3_cpesfa.experiment.progress import RichProgressCallback
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
-from sb3_cpesfa.experiment.values import check_values
+from sb3_cpesfa.experiment.values import check_seed, check_values
 
 
 @dataclass
@@ -231,11 +232,14 @@ def _check_cli_settings(options: TrainOptions) -> dict[str, int]:
     return settings
 
 
-def _check_divisible(config: ResolvedConfig) -> None:
+def _check_divisible(config: ResolvedConfig, keys: tuple[str, ...] = ("steps_per_task", "eval_freq")) -> None:
     n_envs = config.run_setting("n_envs")
-    for key in ("steps_per_task", "eval_freq"):
+    for key in keys:
         if config.run_setting(key) % n_envs:
-            raise ConfigError(f"{key}={config.run_setting(key)} must be a multiple of n_envs={n_envs}.")
+            raise ConfigError(
+                f"{key}={config.run_setting(key)} must be a multiple of n_envs={n_envs}: "
+                f"give `{key}` as one (or another `n_envs`)."
+            )
 
 
 def _check_options(options: TrainOptions) -> None:
@@ -311,9 +315,7 @@ def _seed(options: TrainOptions, config: ResolvedConfig) -> int:
     seed = options.seed if options.seed is not None else config.hyperparams.get("seed")
     if seed is None:
         return int(np.random.default_rng().integers(2**31 - 1))
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigError(f"The seed must be an integer >= 0, got {seed!r}.")
-    return int(seed)
+    return check_seed(seed)
 
 
 def constructor_default(cls: type, name: str) -> Any:
@@ -395,7 +397,10 @@ def prepare(options: TrainOptions) -> Experiment:
     _check_options(options)
     overrides = deep_merge(parse_hyperparams(options.hyperparams), _check_cli_settings(options))
     config = resolve_config(algo, env.env_id, options.conf_file, overrides)
-    _check_divisible(config)
+    # (with n_timesteps, steps_per_task is known and checked once the tasks are)
+    _check_divisible(
+        config, ("eval_freq",) if options.n_timesteps is not None else ("steps_per_task", "eval_freq")
+    )
     seed = _seed(options, config)
     if options.num_threads is not None:
         th.set_num_threads(options.num_threads)
@@ -596,8 +601,10 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
     The first SIGINT or SIGTERM stops training at the next env step and saves a checkpoint (model,
     replay buffer, schedule position) at that step; a second one acts at once (SIGINT raises
     ``KeyboardInterrupt`` and nothing more is saved). A signal that comes after the last step (during
-    the final evaluation) lets the run finish: the final model is written. A non-finite number stops
-    training without saving anything more; so does a failed write.
+    the final evaluation) lets the run finish: the final model is written. One that comes while the run
+    is being set up (its folder created, its envs wrapped) stops it before its first step
+    (:class:`~sb3_cpesfa.experiment.errors.StoppedBeforeTraining`; a new run's folder is removed again).
+    A non-finite number stops training without saving anything more; so does a failed write.
 
     :param exp: A prepared experiment (:func:`prepare` or :func:`prepare_resume`).
     :param console: Where the live progress display draws (default: stderr).
@@ -606,22 +613,36 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
     :raises ConfigError: if the run folder cannot be created or another process holds it (nothing kept).
     :raises TrainingDiverged: at a non-finite loss, φ, reward, gradient or parameter.
     :raises WriteFailed: when a file of the run cannot be written (e.g. a full disk).
+    :raises StoppedBeforeTraining: at a signal before the first step.
     """
-    try:
-        if exp.resume_from is None:
-            folder = _create_folder(exp)
-        else:
-            assert exp.run_folder is not None, "a resumed experiment knows its run folder"
-            folder = exp.run_folder
-            _truncate_monitor(exp, folder)
-    except BaseException:
-        _release(exp)
-        _close_envs(exp)
-        raise
-    try:
-        return _train_in(exp, folder, console, progress)
-    finally:
-        _release(exp)
+    # From here on the first signal only sets a flag: one during the set-up stops the run before its
+    # first step (a new run's folder removed again), one during the final saves lets them finish.
+    signals = StopSignals()
+    given = exp.options.run_folder
+    existed = given is not None and Path(given).exists()  # an empty --run-folder: kept, emptied again
+    with signals:
+        try:
+            if exp.resume_from is None:
+                folder = _create_folder(exp)
+            else:
+                assert exp.run_folder is not None, "a resumed experiment knows its run folder"
+                folder = exp.run_folder
+                _truncate_monitor(exp, folder)
+        except BaseException:
+            _release(exp)
+            _close_envs(exp)
+            raise
+        try:
+            return _train_in(exp, folder, console, progress, signals)
+        except StoppedBeforeTraining:
+            _release(exp)
+            if exp.resume_from is None:
+                for entry in folder.iterdir() if existed else [folder]:
+                    shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
+                exp.run_folder = None
+            raise
+        finally:
+            _release(exp)
 
 
 def _close_envs(exp: Experiment) -> None:
@@ -629,7 +650,9 @@ def _close_envs(exp: Experiment) -> None:
     exp.eval_env.close()
 
 
-def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: bool) -> RunResult:
+def _train_in(
+    exp: Experiment, folder: Path, console: Console | None, progress: bool, signals: StopSignals
+) -> RunResult:
     model = exp.model
     try:
         model.set_env(_monitor(exp, folder))  # force_reset: the first step resets the envs (resumed too)
@@ -650,7 +673,6 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
         on_task_end=on_task_end,
     )
     schedule_ref.append(schedule)
-    signals = StopSignals()
     # The finite check first: a non-finite step must not reach a task-end save or a checkpoint.
     finite_check = FiniteCheckCallback()
     callbacks: list[BaseCallback] = [finite_check, schedule, StopOnSignalCallback(signals)]
@@ -662,17 +684,19 @@ def _train_in(exp: Experiment, folder: Path, console: Console | None, progress: 
     if display is not None:
         callbacks.append(display)
     remaining = exp.total_timesteps - model.num_timesteps
+    if signals.signum is not None:
+        _close(exp)
+        raise StoppedBeforeTraining(signals.signum, folder if exp.resume_from is not None else None)
     start = time.perf_counter()
     wall_time = 0.0
     try:
         try:
-            with signals:
-                model.learn(
-                    remaining,
-                    callback=CallbackList(callbacks),
-                    tb_log_name=exp.algo.name,
-                    reset_num_timesteps=exp.resume_from is None,
-                )
+            model.learn(
+                remaining,
+                callback=CallbackList(callbacks),
+                tb_log_name=exp.algo.name,
+                reset_num_timesteps=exp.resume_from is None,
+            )
         finally:
             wall_time = time.perf_counter() - start
             finite_check.on_training_end()  # unhooks the optimizers, also when learn raised

@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping
 from functools import cache
 from typing import Any
 
+import numpy as np
 import stable_baselines3.common.vec_env as sb3_vec_env
 
 from sb3_cpesfa.common.value_ranges import is_number, range_violation
@@ -158,3 +159,14 @@ def check_values(algo_class: type, policy_class: type, kwargs: Mapping[str, Any]
         policy_hints = constructor_annotations(policy_class)
         for key, value in policy_kwargs.items():
             _check(f"policy_kwargs.{key}", value, policy_hints.get(key))
+
+
+def check_seed(seed: object) -> int:
+    """
+    :param seed: A seed given by the user.
+    :return: It as an ``int``.
+    :raises ConfigError: unless it is an integer >= 0 (what Gymnasium and NumPy seed with).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigError(f"The seed must be an integer >= 0, got {seed!r}.")
+    return int(seed)
