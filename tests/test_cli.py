@@ -195,6 +195,8 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["-conf", "missing.yml"], "Config file not found"),
         (["--n-envs", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
         (["-params", "buffer_size:many"], "Bad value for hyperparameter buffer_size"),
+        (["-params", "device:nonsense"], "Bad hyperparameter device 'nonsense'"),
+        (["-params", "device:3"], "hyperparameter device: expected a string, got 3"),
         (["-params", "target_entropy:nan"], "target_entropy: it must be a finite number or 'auto'"),
         (["-params", "target_entropy:abc"], "target_entropy: it must be a finite number or 'auto'"),
         (["-params", "ent_coef:auto_x"], "ent_coef: it must be > 0 and finite, 'auto' or"),
@@ -312,6 +314,7 @@ def test_eval_rejects_a_model_of_another_algorithm_than_args_yml(run_folder: Pat
 def test_bad_plot_input_exits_2(run_folder: Path, tmp_path: Path) -> None:
     assert_bad_input(invoke("plot", tmp_path / "missing"), "Run folder not found")
     assert_bad_input(invoke("plot", tmp_path), "not a run folder")
+    assert_bad_input(invoke("plot", run_folder / f"{ENV}.zip"), "is a file, not a run folder")
     assert_bad_input(invoke("plot", run_folder, "-o", tmp_path / "plot.pdf"), "must end in .png")
     assert not (tmp_path / "plot.pdf").exists()
 
@@ -371,3 +374,11 @@ def test_version_names_the_package_and_its_libraries() -> None:
     assert result.exit_code == 0, result.output
     assert result.output.startswith(f"sb3-cpesfa {sb3_cpesfa.__version__}, stable-baselines3 ")
     assert "torch " in result.output and "gymnasium " in result.output
+
+
+def test_a_run_given_twice_is_one_run(run_folder: Path) -> None:
+    from sb3_cpesfa.experiment.folders import find_run_folders
+
+    assert find_run_folders([run_folder, run_folder]) == [run_folder]
+    found = find_run_folders([run_folder.parent, run_folder, run_folder / ".." / run_folder.name])
+    assert [path.resolve() for path in found].count(run_folder.resolve()) == 1

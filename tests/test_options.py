@@ -198,6 +198,12 @@ def test_a_device_that_is_not_there_is_an_error_before_anything_is_built(
     with pytest.raises(ConfigError, match="CUDA is not available"):
         prepare(TrainOptions(env="reacher", tasks="1", steps_per_task=10, log_folder=logs, device="cuda:0"))
     assert not logs.exists()
+    as_param = TrainOptions(
+        env="reacher", tasks="1", steps_per_task=10, log_folder=logs, hyperparams=["device:cuda"]
+    )
+    with pytest.raises(ConfigError, match="hyperparameter device 'cuda': CUDA is not available"):
+        prepare(as_param)  # else the run trains on the CPU while its config.yml says cuda
+    assert not logs.exists()
     with pytest.raises(ConfigError, match="CUDA is not available"):
         evaluate_model(tmp_path / "missing.zip", env="reacher", device="cuda")
     monkeypatch.setattr(th.cuda, "is_available", lambda: True)

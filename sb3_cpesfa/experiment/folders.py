@@ -310,12 +310,15 @@ def find_run_folders(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     or ``<log_folder>/<algo>``) gives the runs in it.
 
     :param paths: Run folders or folders holding them.
-    :return: The run folders, in the order given (sorted within an expanded folder).
-    :raises ConfigError: for a missing path or one without any run.
+    :return: The run folders, in the order given (sorted within an expanded folder), each once (a run
+        given twice, or also through a folder holding it, is counted once).
+    :raises ConfigError: for a missing path, a file, or a folder without any run.
     """
     runs: list[Path] = []
     for item in paths:
         path = Path(item)
+        if path.exists() and not path.is_dir():
+            raise ConfigError(f"{path} is a file, not a run folder: give the folder of a run (or of runs).")
         if not path.is_dir():
             raise ConfigError(f"Run folder not found: {path}")
         if run_args_file(path) is not None:
@@ -326,7 +329,10 @@ def find_run_folders(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
         if not found:
             raise ConfigError(f"{path} is not a run folder (no <EnvName>/{ARGS_FILE}) and holds none.")
         runs.extend(found)
-    return runs
+    unique: dict[Path, Path] = {}
+    for path in runs:
+        unique.setdefault(path.resolve(), path)
+    return list(unique.values())
 
 
 @dataclass(frozen=True)

@@ -102,13 +102,15 @@ REQUIRED_IN_RECORD: tuple[str, ...] = (
 )
 
 
-def check_device(device: str) -> None:
+def check_device(device: str, name: str = "`device`") -> None:
     """
     Check a PyTorch device name before anything is built: a malformed name, or CUDA asked for on a
     machine without it (or MPS), is an error (SB3 would silently fall back to the CPU for ``"cuda"``, and the
     run's records would say ``cuda``). ``"auto"`` is always valid: SB3 picks CUDA when there is one.
 
     :param device: E.g. ``"auto"``, ``"cpu"``, ``"cuda"``, ``"cuda:1"``.
+    :param name: What the device was given as, for the message (``-params device:cuda``: the
+        hyperparameter).
     :raises ConfigError: naming the problem and what to give instead.
     """
     if device == "auto":
@@ -118,19 +120,19 @@ def check_device(device: str) -> None:
     try:
         parsed = th.device(device)
     except (RuntimeError, TypeError) as err:
-        raise ConfigError(f"Bad `device` {device!r}: {err}") from err
+        raise ConfigError(f"Bad {name} {device!r}: {err}") from err
     if parsed.type == "mps" and not th.backends.mps.is_available():
-        raise ConfigError(f"`device` {device!r}: MPS is not available here. Give 'cpu' or 'auto'.")
+        raise ConfigError(f"{name} {device!r}: MPS is not available here. Give 'cpu' or 'auto'.")
     if parsed.type == "cuda":
         if not th.cuda.is_available():
             raise ConfigError(
-                f"`device` {device!r}: CUDA is not available here (PyTorch {th.__version__}, "
+                f"{name} {device!r}: CUDA is not available here (PyTorch {th.__version__}, "
                 f"built for CUDA: {th.version.cuda or 'no'}). Give 'cpu' or 'auto', or install a CUDA "
                 "build of PyTorch."
             )
         if parsed.index is not None and parsed.index >= th.cuda.device_count():
             raise ConfigError(
-                f"`device` {device!r}: this machine has {th.cuda.device_count()} CUDA device(s) "
+                f"{name} {device!r}: this machine has {th.cuda.device_count()} CUDA device(s) "
                 f"(cuda:0 to cuda:{th.cuda.device_count() - 1})."
             )
 

@@ -402,6 +402,11 @@ def prepare(options: TrainOptions) -> Experiment:
         config, ("eval_freq",) if options.n_timesteps is not None else ("steps_per_task", "eval_freq")
     )
     seed = _seed(options, config)
+    device = config.hyperparams.get("device")
+    if device is not None and options.device is None:  # (the option, checked above, wins)
+        if not isinstance(device, str):
+            raise ConfigError(f"Bad value for hyperparameter device: expected a string, got {device!r}.")
+        check_device(device, "hyperparameter device")
     if options.num_threads is not None:
         th.set_num_threads(options.num_threads)
     train_env = DummyVecEnv([env.make for _ in range(config.run_setting("n_envs"))])

@@ -198,7 +198,7 @@ def load_finished_runs(
     :return: The scored runs, and the runs left out with the reason (unfinished, no upper bound, ...).
     :raises ConfigError: for a missing path, one without runs, corrupt files, or no finished run at all.
     """
-    folders = list({path.resolve(): path for path in find_run_folders(paths)}.values())
+    folders = find_run_folders(paths)
     scored: list[RunScores] = []
     skipped: list[SkippedRun] = []
     bounds = _Bounds()
