@@ -566,6 +566,12 @@ def benchmark(
     tasks: Annotated[
         str | None, typer.Option("--tasks", help="Task ids, e.g. 1-9.", show_default="all")
     ] = None,
+    w: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for a task sequence."
+        ),
+    ] = None,
     steps_per_task: Annotated[
         int | None,
         typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the configs"),
@@ -627,6 +633,7 @@ def benchmark(
         algos=[name.strip() for name in algos.split(",") if name.strip()],
         seeds=seeds,
         tasks=tasks,
+        w=w or None,
         steps_per_task=steps_per_task,
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,

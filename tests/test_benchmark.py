@@ -228,6 +228,23 @@ def test_a_dry_runs_plan_is_not_run(tmp_path: Path) -> None:
     assert not (tmp_path / "b").exists()
 
 
+def test_literal_tasks_reach_every_job(tmp_path: Path) -> None:
+    """``--w`` (an env without a task table needs it): every job trains the literal tasks."""
+    plan = plan_benchmark(tiny_options(tmp_path, tasks=None, w=["1,0,0,0", "0,0,1,0"]), dry_run=True)
+    assert plan.n_tasks == 2
+    for job in plan.jobs:
+        assert job.train.options.w == ["1,0,0,0", "0,0,1,0"] and job.train.options.tasks is None
+    result = invoke(
+        "benchmark", "--env", "mo-reacher-v5", "--algos", "cpesfa_discrete", "-f", tmp_path, "--dry-run"
+    )
+    assert result.exit_code == 2 and "give one task with --w" in result.output
+    result = invoke(
+        "benchmark", "--env", "mo-reacher-v5", "--algos", "cpesfa_discrete", "--w", "1,0,0,0", "-f", tmp_path,
+        "--dry-run",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+
+
 def test_a_run_another_process_is_training_is_refused_not_moved_aside(tmp_path: Path) -> None:
     """A second benchmark of the same folder while the first trains: the running job's folder has no
     checkpoint yet, like a dead run's, but its lock is held, so the plan stops with the holder named

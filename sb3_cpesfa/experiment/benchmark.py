@@ -67,6 +67,8 @@ class BenchmarkOptions:
     :param algos: Algorithm names.
     :param seeds: Number of seeds per algorithm (seeds ``0 .. seeds - 1``).
     :param tasks: Task spec (default: the env's whole table).
+    :param w: Literal tasks instead of ``tasks`` (``"1,0,0,0"`` each, in order), e.g. for an env
+        without a task table.
     :param steps_per_task: Env steps per task (default: each algorithm's config).
     :param eval_freq: Evaluate every N steps (default: a tenth of a task when that divides it, else the
         config's).
@@ -86,6 +88,7 @@ class BenchmarkOptions:
     algos: Sequence[str]
     seeds: int = 3
     tasks: str | None = None
+    w: Sequence[str] | None = None
     steps_per_task: int | None = None
     eval_freq: int | None = None
     eval_episodes: int | None = None
@@ -526,6 +529,7 @@ def _write_summary(
         "algos": list(options.algos),
         "seeds": options.seeds,
         "tasks": options.tasks,
+        "w": None if options.w is None else list(options.w),
         "steps_per_task": plan.steps_per_task,
         "jobs_at_once": None if options.ray_address else options.jobs or os.cpu_count(),
         "ray_address": options.ray_address,

@@ -124,9 +124,10 @@ def resolve_tasks(
             raise ConfigError("`w` needs at least one task.")
         return TaskList((None,) * len(rows), np.stack(rows))
     if env.family is None:
+        why = "so `tasks` cannot name its tasks" if tasks is not None else "so its tasks must be given"
         raise ConfigError(
-            f"{env.env_id} has no task table, so `tasks` cannot name its tasks: give one task with `w` "
-            f"(e.g. `w` {','.join([f'{1 / feature_dim:g}'] * feature_dim)})."
+            f"{env.env_id} has no task table, {why}: give one task with `w` "
+            f"(e.g. `w` {','.join([f'{1 / feature_dim:g}'] * feature_dim)}), or several with `w` repeated."
         )
     if tasks is None:
         tasks = f"1-{len(task_table(env.family))}"
