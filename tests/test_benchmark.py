@@ -228,6 +228,14 @@ def test_a_dry_runs_plan_is_not_run(tmp_path: Path) -> None:
     assert not (tmp_path / "b").exists()
 
 
+def test_a_key_one_algorithm_lacks_names_that_algorithm(tmp_path: Path) -> None:
+    result = invoke("benchmark", *TINY, "-params", "library_size:3", "-f", tmp_path, "--dry-run")
+    assert result.exit_code == 2
+    assert (
+        "For sac, one of the benchmark's algorithms: Unknown hyperparameter 'library_size'" in result.output
+    )
+
+
 def test_literal_tasks_reach_every_job(tmp_path: Path) -> None:
     """``--w`` (an env without a task table needs it): every job trains the literal tasks."""
     plan = plan_benchmark(tiny_options(tmp_path, tasks=None, w=["1,0,0,0", "0,0,1,0"]), dry_run=True)

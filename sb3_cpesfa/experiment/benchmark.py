@@ -281,7 +281,13 @@ def plan_benchmark(options: BenchmarkOptions, dry_run: bool = False) -> Benchmar
     gpi_algos: set[str] = set()  # the algorithms evaluated by GPI too (``eval_gpi``)
     env_id = env_name = ""
     for algo in options.algos:
-        exp = prepare(dataclasses.replace(_train_options(options, algo, 0, None), eval_gpi=False))
+        try:
+            exp = prepare(dataclasses.replace(_train_options(options, algo, 0, None), eval_gpi=False))
+        except ConfigError as err:
+            if len(options.algos) == 1:
+                raise
+            # (`hyperparams` apply to every algorithm: one may not know a key another takes)
+            raise ConfigError(f"For {algo}, one of the benchmark's algorithms: {err}") from err
         try:
             steps = exp.steps_per_task
             eval_freq = exp.config.run_setting("eval_freq")
