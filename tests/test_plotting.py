@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -79,3 +80,21 @@ def test_runs_of_other_schedules_are_refused_with_what_differs() -> None:
     with pytest.raises(ConfigError, match=r"\(2 tasks x 100 steps\) and run \(1 task x 100 steps\)\."):
         _check_comparable([one, single])
     _check_comparable([one, _run(env, (1, 2), [[5, 6], [7, 8]])])
+
+
+def test_the_cumulative_line_stops_where_a_runs_episodes_stop() -> None:
+    """A run stopped early (4 episodes of 50 steps: at step 200 of 300) draws no line past its last
+    episode, and a run without episodes says so instead of an empty legend."""
+    run = _run("cpesfa/Reacher-v0", (1, 4, 5), [[5.0, 6.0]] * 3)
+    short = RunData(run.args, run.eval_steps, run.eval_means, run.eval_tasks, np.full(4, 50), np.ones(4))
+    fig = plot_figure([short])
+    ax = fig.axes[-1]
+    (line,) = ax.get_lines()[:1]
+    x, y = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+    assert np.all(np.isnan(y[x > 200])) and np.all(np.isfinite(y[(x >= 50) & (x <= 200)]))
+    empty = RunData(run.args, run.eval_steps, run.eval_means, run.eval_tasks, np.zeros(0), np.zeros(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib's "No artists with labels found to put in legend"
+        fig = plot_figure([empty])
+    texts = [text.get_text() for text in fig.axes[-1].texts]
+    assert texts == ["no finished training episode yet"] and fig.axes[-1].get_legend() is None

@@ -63,6 +63,10 @@ def save_png(fig: Figure, path: str | Path) -> Path:
     return Path(path)
 
 
+#: What an axes of training episodes says when no run has finished one.
+NO_EPISODES = "no finished training episode yet"
+
+
 def band(
     ax: Axes,
     x: np.ndarray,
@@ -124,9 +128,24 @@ def cumulative_curves(
             if len(values) == 0:
                 continue
             ends, means = running_average(lengths, values)
-            ys.append(np.interp(grid, ends, means, left=np.nan, right=means[-1]))
+            # NaN outside the run's episodes: a run stopped early draws no line past its last episode
+            ys.append(np.interp(grid, ends, means, left=np.nan, right=np.nan))
         if ys:
             band(ax, grid, ys, f"{algo} ({len(runs)})", colors[algo], spread=spread)
+
+
+def legend(ax: Axes, empty: str) -> None:
+    """
+    The legend of the axes' curves, or where there is none (no run has data yet), ``empty`` written
+    across the axes.
+
+    :param ax: The axes.
+    :param empty: What to write instead of a legend, e.g. ``"no finished training episode yet"``.
+    """
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best", fontsize=9)
+    else:
+        ax.text(0.5, 0.5, empty, transform=ax.transAxes, ha="center", va="center", color="0.4")
 
 
 def task_switches(ax: Axes, steps_per_task: int, n_tasks: int) -> None:
@@ -271,7 +290,7 @@ def plot_figure(runs: Sequence[RunData]) -> Figure:
     ax.set_title("cumulative average episode reward\n(dashed: task switches)", fontsize=10)
     ax.set_xlabel("env steps")
     ax.set_ylabel("average episode reward")
-    ax.legend(loc="best", fontsize=9)
+    legend(ax, NO_EPISODES)
     fig.suptitle(f"{args.env_id}: {', '.join(f'{a} ({len(r)} runs)' for a, r in groups.items())}")
     return fig
 
@@ -306,7 +325,7 @@ def scores_figure(group: GroupResult, path: Path) -> Path:
     _report_axes(ax, group)
     ax.set_ylabel("normalised evaluation score")
     ax.set_title(f"{group.title}\nmean over seeds, band: min-max", fontsize=10)
-    ax.legend(loc="best", fontsize=9)
+    legend(ax, "no evaluation yet")
     return save_png(fig, path)
 
 
@@ -329,5 +348,5 @@ def cumulative_figure(group: GroupResult, path: Path) -> Path:
     _report_axes(ax, group)
     ax.set_ylabel("cumulative average normalised reward")
     ax.set_title(f"{group.title}\nmean over seeds, band: min-max", fontsize=10)
-    ax.legend(loc="best", fontsize=9)
+    legend(ax, NO_EPISODES)
     return save_png(fig, path)
