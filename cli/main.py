@@ -366,7 +366,7 @@ def train(
         int,
         typer.Option(
             "--save-freq",
-            help="Save a checkpoint (model, replay buffer, schedule) every N env steps (-1: off).",
+            help="Save a checkpoint (model, replay buffer, schedule) every N env steps (0 or less: off).",
         ),
     ] = -1,
     keep_checkpoints: Annotated[

@@ -193,6 +193,7 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["--algo", "sac", "--env", "grid-world"], "does not support the Discrete action space"),
         (["--env", "CartPole-v1"], "not a successor-feature task env"),
         (["-conf", "missing.yml"], "Config file not found"),
+        (["-conf", "."], "-conf . is a folder: give a YAML file"),
         (["--n-envs", "3", "--steps-per-task", "100"], "multiple of n_envs=3"),
         (["-params", "buffer_size:many"], "Bad value for hyperparameter buffer_size"),
         (["-params", "device:nonsense"], "Bad hyperparameter device 'nonsense'"),

@@ -467,7 +467,13 @@ def test_eval_gpi_refuses_an_empty_library(logs: Path, tmp_path: Path) -> None:
     target = path.parent / "empty-library.zip"
     model.save(target)
     result = invoke("eval", target, "--gpi")
-    assert result.exit_code == 2 and "empty policy library" in result.stderr
+    assert result.exit_code == 2 and "empty policy library (saved before any task" in result.stderr
+    model.library_size = 0
+    model.save(target)
+    result = invoke("eval", target, "--gpi")
+    assert (
+        result.exit_code == 2 and "empty policy library (it was trained with library_size 0)" in result.stderr
+    )
 
 
 def test_models_of_float64_observation_envs_evaluate_on_float32_envs() -> None:

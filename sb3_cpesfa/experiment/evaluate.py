@@ -460,7 +460,12 @@ def _check_library(model: BaseAlgorithm, spec: AlgoSpec, path: Path) -> None:
             "without one (repr_dim 0). Evaluate it without `gpi`, or train cpesfa_sac or sf_sac_gpi."
         )
     if not model.policy_library:  # type: ignore[attr-defined]
+        why = (
+            "it was trained with library_size 0"
+            if getattr(model, "library_size", None) == 0
+            else "saved before any task of a schedule ended, or by a version without libraries"
+        )
         raise ConfigError(
-            f"{path} has an empty policy library (saved before any task of a schedule ended, or by a "
-            "version without libraries), so GPI has nothing to choose from: evaluate it without `gpi`."
+            f"{path} has an empty policy library ({why}), so GPI has nothing to choose from: evaluate it "
+            "without `gpi`."
         )

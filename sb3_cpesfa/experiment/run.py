@@ -267,6 +267,8 @@ def _check_options(options: TrainOptions) -> None:
             raise ConfigError(
                 f"`run_folder` {run_folder} exists and is not an empty folder: choose a new one."
             )
+    if options.conf_file is not None and Path(options.conf_file).is_dir():
+        raise ConfigError(f"`conf_file` {options.conf_file} is a folder: give a YAML file.")
     if options.conf_file is not None and not Path(options.conf_file).is_file():
         raise ConfigError(f"Config file not found: {options.conf_file}")
 
