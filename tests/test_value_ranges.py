@@ -56,7 +56,6 @@ def test_a_value_out_of_range_is_a_value_error_naming_it(
         ({"learning_rate": "0.001"}, r"learning_rate must be a number or a schedule \(a callable\)"),
         ({"policy_kwargs": {"net_arch": [32.0, 32]}}, "policy_kwargs.net_arch must be a list of integer"),
         ({"policy_kwargs": {"net_arch": "64,64"}}, "policy_kwargs.net_arch must be a list of integer"),
-        ({"policy_kwargs": {"n_critics": "2"}}, "policy_kwargs.n_critics must be an integer, got '2'."),
     ],
 )  # fmt: skip
 def test_a_value_of_the_wrong_kind_is_a_type_error_naming_it(
@@ -64,6 +63,20 @@ def test_a_value_of_the_wrong_kind_is_a_type_error_naming_it(
 ) -> None:
     with pytest.raises(TypeError, match=rf"^{algo.__name__}: {message}"):
         algo("MlpPolicy", env_for(algo), **{**SMALL, **change})
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_a_policy_kwargs_key_the_policy_does_not_take_is_a_type_error(algo: type[BaseAlgorithm]) -> None:
+    with pytest.raises(
+        TypeError, match=rf"^{algo.__name__}: policy_kwargs has 'net_arc', .*Did you mean 'net_arch'\?"
+    ):
+        algo("MlpPolicy", env_for(algo), **{**SMALL, "policy_kwargs": {"net_arc": [8]}})
+
+
+def test_a_critic_count_of_the_wrong_kind_is_a_type_error() -> None:
+    message = r"^CPeSFASAC: policy_kwargs\.n_critics must be an integer, got '2'\."
+    with pytest.raises(TypeError, match=message):
+        CPeSFASAC("MlpPolicy", LineEnv(), **{**SMALL, "policy_kwargs": {"n_critics": "2"}})
 
 
 def test_numpy_numbers_are_numbers() -> None:

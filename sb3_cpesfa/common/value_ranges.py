@@ -9,11 +9,13 @@ the same ranges (and the types) before anything is built (:mod:`sb3_cpesfa.exper
 
 from __future__ import annotations
 
+import difflib
 import math
 import numbers
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from sb3_cpesfa.common.signatures import constructor_parameters, takes_any_keyword
 from sb3_cpesfa.common.utils import check_flag
 
 _Range = tuple[Callable[[Any], bool], str]
@@ -192,7 +194,8 @@ def check_value_ranges(model: Any) -> None:
     algorithms call it first thing in ``_setup_model``.
 
     :param model: An SB3 algorithm, its attributes set.
-    :raises TypeError: naming the first value of the wrong kind (``batch_size="32"``) and its kind.
+    :raises TypeError: naming the first value of the wrong kind (``batch_size="32"``) and its kind, or a
+        ``policy_kwargs`` key the policy does not take (with the closest one it does).
     :raises ValueError: for an option of :data:`FLAGS` that is not ``True`` or ``False``, and naming the
         first value out of range and what it must be.
     """
@@ -201,6 +204,7 @@ def check_value_ranges(model: Any) -> None:
             check_flag(flag, getattr(model, flag))
     values = {key: getattr(model, key) for key in {**KINDS, **RANGES} if hasattr(model, key)}
     policy_kwargs = getattr(model, "policy_kwargs", None) or {}
+    _check_policy_keys(model, policy_kwargs)
     values.update({f"policy_kwargs.{k}": v for k, v in policy_kwargs.items()})
     for key, value in values.items():
         kind = kind_violation(key, value)
@@ -212,3 +216,24 @@ def check_value_ranges(model: Any) -> None:
         must = None if key == "learning_rate" else range_violation(key, value)
         if must is not None:
             raise ValueError(f"{type(model).__name__}: {key} must be {must}, got {value!r}.")
+
+
+#: Policy arguments that the algorithm itself gives (left out of the keys a message offers).
+_GIVEN_BY_THE_ALGORITHM = frozenset({"observation_space", "action_space", "lr_schedule", "feature_dim"})
+
+
+def _check_policy_keys(model: Any, policy_kwargs: Mapping[str, Any]) -> None:
+    """:raises TypeError: for a ``policy_kwargs`` key that the model's policy class does not take."""
+    policy_class = getattr(model, "policy_class", None)
+    if not isinstance(policy_class, type) or takes_any_keyword(policy_class):
+        return
+    known = constructor_parameters(policy_class)
+    ours = known.keys() - _GIVEN_BY_THE_ALGORITHM
+    for key in policy_kwargs:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), ours, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise TypeError(
+                f"{type(model).__name__}: policy_kwargs has {key!r}, which {policy_class.__name__} does not "
+                f"take.{hint} It takes: {', '.join(sorted(ours))}."
+            )

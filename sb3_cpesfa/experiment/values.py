@@ -9,7 +9,6 @@ both and still make SB3 or PyTorch refuse are caught where the model is built.
 
 from __future__ import annotations
 
-import inspect
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -19,10 +18,12 @@ from typing import Any
 import numpy as np
 import stable_baselines3.common.vec_env as sb3_vec_env
 
+from sb3_cpesfa.common.signatures import constructor_parameters
 from sb3_cpesfa.common.value_ranges import is_number, range_violation
 from sb3_cpesfa.experiment.errors import ConfigError
 
 
+@cache
 def _resolved_hints(klass: type) -> dict[str, Any]:
     init = vars(klass)["__init__"]
     try:
@@ -42,16 +43,10 @@ def constructor_annotations(cls: type) -> dict[str, Any]:
         declares it, following ``**kwargs`` through the base classes (unresolvable ones left out).
     """
     found: dict[str, Any] = {}
-    for klass in cls.__mro__:
-        if "__init__" not in vars(klass) or klass is object:
-            continue
+    for name, klass in constructor_parameters(cls).items():
         hints = _resolved_hints(klass)
-        params = inspect.signature(vars(klass)["__init__"]).parameters.values()
-        for param in params:
-            if param.kind not in (param.VAR_POSITIONAL, param.VAR_KEYWORD) and param.name in hints:
-                found.setdefault(param.name, hints[param.name])
-        if not any(p.kind is p.VAR_KEYWORD for p in params):
-            break
+        if name in hints:
+            found[name] = hints[name]
     return found
 
 
