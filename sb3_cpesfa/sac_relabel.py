@@ -72,6 +72,8 @@ class SACRelabel(SFTaskModelMixin, SAC):
         )
 
     def _setup_model(self) -> None:
+        if self.env is None and not hasattr(self, "observation_space"):  # built without env, not loaded
+            raise ValueError("SACRelabel needs an SF task env to build its model: give one (env=...).")
         check_value_ranges(self)
         # Here, not in __init__: SB3's load calls _setup_model again on the saved n_steps and buffer.
         self.replay_buffer_class, self.replay_buffer_kwargs = phi_buffer_setup(

@@ -211,3 +211,8 @@ def test_a_device_that_is_not_there_is_an_error_before_anything_is_built(
     check_device("cuda:0")
     with pytest.raises(ConfigError, match=r"has 1 CUDA device\(s\) \(cuda:0 to cuda:0\)"):
         check_device("cuda:2")
+
+
+def test_hyperparams_given_as_one_string_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"a list of key:value strings, got one string 'gamma:0\.9'"):
+        prepare(TrainOptions(env="reacher", hyperparams="gamma:0.9", log_folder=tmp_path))  # type: ignore[arg-type]

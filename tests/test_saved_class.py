@@ -89,3 +89,10 @@ def test_sac_relabel_samples_rewards_of_its_task_from_the_start(tmp_path: Path) 
     np.testing.assert_array_equal(SACRelabel.load(tmp_path / "model").task, [1.0, 0.0])
     on_env = SACRelabel.load(tmp_path / "model", env=LineEnv())
     np.testing.assert_array_equal(on_env.get_env().get_attr("task")[0], [1.0, 0.0])
+
+
+def test_sac_relabel_without_an_env_is_refused_with_what_to_give() -> None:
+    with pytest.raises(
+        ValueError, match=r"SACRelabel needs an SF task env to build its model: give one \(env=\.\.\.\)"
+    ):
+        SACRelabel("MlpPolicy", None)

@@ -243,6 +243,10 @@ def parse_hyperparams(items: Iterable[str]) -> dict[str, Any]:
     :return: The hyperparameters.
     :raises ConfigError: for an item without ``key:`` or a value that is not valid YAML.
     """
+    if isinstance(items, str):
+        raise ConfigError(
+            f"`hyperparams` is a list of key:value strings, got one string {items!r}: give [{items!r}]."
+        )
     result: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition(":")
