@@ -127,6 +127,18 @@ def test_save_load_round_trip(tmp_path: Path) -> None:
     np.testing.assert_array_equal(loaded.gpi_predict(obs)[0], model.gpi_predict(obs)[0])
 
 
+def test_a_smaller_library_size_at_load_evicts_by_the_rule(tmp_path: Path) -> None:
+    model = trained(n_tasks=3)
+    model.save(tmp_path / "model")
+    assert len(model.policy_library) == 3
+    kept = CPeSFASAC.load(tmp_path / "model", library_size=2)
+    expected = [
+        record["timestep"] for i, record in enumerate(model._library_records) if i != model._eviction_index()
+    ]
+    assert [record["timestep"] for record in kept._library_records] == expected
+    assert len(CPeSFASAC.load(tmp_path / "model", library_size=0).policy_library) == 0
+
+
 def test_zip_without_library_still_loads(tmp_path: Path) -> None:
     model = trained()
     model.save(tmp_path / "m.zip")

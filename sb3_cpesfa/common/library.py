@@ -508,6 +508,10 @@ class PolicyLibraryMixin:
         self._library_cache = {}
         self._acting_by_gpi = False
         super()._setup_model()  # type: ignore[misc]
+        # A model loaded with a smaller library_size keeps at most that many (by the eviction rule).
+        records = getattr(self, "_library_records", [])
+        while len(records) > self.library_size:
+            records.pop(self._eviction_index())
 
 
 class ChiLibraryMixin(PolicyLibraryMixin):
