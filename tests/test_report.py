@@ -374,3 +374,18 @@ def test_bad_report_input_exits_2(logs: Path, tmp_path: Path) -> None:
     (corrupt / "evaluations.npz").write_text("not an npz")
     assert_bad_input(invoke("report", corrupt, "-o", out), "evaluations.npz is corrupt")
     assert not out.exists()
+
+
+def test_a_group_of_literal_tasks_is_titled_by_their_weights() -> None:
+    from sb3_cpesfa.experiment.run_scores import GroupResult
+
+    group = GroupResult(
+        "cpesfa/Reacher-v0",
+        (None, 2),
+        ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 0.0)),
+        200,
+        (50.0, 50.0),
+        [],
+        "x",
+    )
+    assert group.title == "cpesfa/Reacher-v0 — tasks w = [1, 0, 0, 0], 2, 200 steps per task"

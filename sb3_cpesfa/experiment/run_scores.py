@@ -365,8 +365,11 @@ class GroupResult:
 
     @property
     def title(self) -> str:
-        """The env and its schedule."""
-        ids = ", ".join("w" if i is None else str(i) for i in self.task_ids)
+        """The env and its schedule (a literal task by its weights)."""
+        ids = ", ".join(
+            f"w = {format_task(w)}" if i is None else str(i)
+            for i, w in zip(self.task_ids, self.task_weights, strict=True)
+        )
         return f"{self.env_id} — tasks {ids}, {self.steps_per_task} steps per task"
 
 
