@@ -212,6 +212,23 @@ def test_bad_train_input_exits_2_and_writes_nothing(args: list[str], message: st
     assert not logs.exists()
 
 
+def test_bad_yaml_is_one_line_saying_what_and_where(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    result = invoke("train", "-f", logs, "-params", "policy_kwargs:{net_arch:[16}")
+    assert_bad_input(
+        result, "Bad value for hyperparameter 'policy_kwargs' ('{net_arch:[16}'): expected ',' or ']'"
+    )
+    assert len(result.stderr.strip().splitlines()) == 1
+    config = tmp_path / "bad.yml"
+    config.write_text("cpesfa/Reacher-v0:\n  gamma: [1,\n  tau: 0.1\n")
+    result = invoke("train", "-f", logs, "-conf", config)
+    assert_bad_input(
+        result, "bad.yml is not valid YAML: expected ',' or ']', but got '<stream end>' (line 4, column 1)."
+    )
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not logs.exists()
+
+
 def test_mo_env_with_tasks_is_a_clear_error(tmp_path: Path) -> None:
     pytest.importorskip("mo_gymnasium")
     logs = tmp_path / "logs"

@@ -125,6 +125,25 @@ def load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: safe
 
 
+def yaml_problem(err: Exception, where: bool = True) -> str:
+    """
+    A YAML error in one line: what is wrong and where (PyYAML's own text spans several lines, with the
+    offending line drawn under a caret).
+
+    :param err: A ``yaml.YAMLError`` (or a ``UnicodeDecodeError`` of the file).
+    :param where: Say the line and column (for a file; a ``-params`` value is parsed after spacing,
+        so its columns would not be the user's).
+    :return: E.g. ``"expected ',' or ']', but got '}' (line 3, column 15)"``.
+    """
+    if not isinstance(err, yaml.MarkedYAMLError):
+        return str(err).splitlines()[0] if str(err) else type(err).__name__
+    problem = err.problem or err.context or "invalid YAML"
+    mark = err.problem_mark or err.context_mark
+    if mark is None or not where:
+        return problem
+    return f"{problem} (line {mark.line + 1}, column {mark.column + 1})"
+
+
 def default_config_dir() -> Path:
     """The package's ``zoo_configs/`` folder (package data: installed with the package)."""
     return Path(__file__).resolve().parents[1] / "zoo_configs"
@@ -181,7 +200,7 @@ def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     try:
         data = load_yaml(file.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{file} is not valid YAML: {err}") from err
+        raise ConfigError(f"{file} is not valid YAML: {yaml_problem(err)}.") from err
     if data is None:
         return {}
     if not isinstance(data, dict) or not all(isinstance(entry, dict) for entry in data.values()):
@@ -256,7 +275,8 @@ def parse_hyperparams(items: Iterable[str]) -> dict[str, Any]:
         try:
             result[key] = load_yaml(_space_flow_colons(value.strip())) if value.strip() else None
         except yaml.YAMLError as err:
-            raise ConfigError(f"Bad value for hyperparameter {key!r} ({value!r}): {err}") from err
+            problem = yaml_problem(err, where=False)
+            raise ConfigError(f"Bad value for hyperparameter {key!r} ({value!r}): {problem}.") from err
     return result
 
 

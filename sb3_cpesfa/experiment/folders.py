@@ -25,7 +25,7 @@ import yaml
 
 from sb3_cpesfa.common.io import atomic_write
 from sb3_cpesfa.envs import ENV_FAMILIES
-from sb3_cpesfa.experiment.config import load_yaml
+from sb3_cpesfa.experiment.config import load_yaml, yaml_problem
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.tasks import task_table, tasks_from_spec
 
@@ -140,7 +140,7 @@ def read_yaml_mapping(path: Path) -> dict[str, Any]:
     except FileNotFoundError as err:
         raise ConfigError(f"File not found: {path}") from err
     except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{path} is not valid YAML: {err}") from err
+        raise ConfigError(f"{path} is not valid YAML: {yaml_problem(err)}.") from err
     if not isinstance(data, dict):
         raise ConfigError(f"{path} must hold a mapping.")
     return data
