@@ -30,38 +30,26 @@ def env_for(algo: type[BaseAlgorithm]) -> LineEnv | Corridor:
 
 @pytest.mark.parametrize("algo", ALGOS)
 @pytest.mark.parametrize(
-    ("change", "message"),
+    ("change", "error", "message"),
     [
-        ({"batch_size": 0}, "batch_size must be >= 1, got 0."),
-        ({"gamma": 1.5}, r"gamma must be in \[0, 1\], got 1.5."),
-        ({"train_freq": 0}, "train_freq must be >= 1"),
-        ({"policy_kwargs": {"net_arch": [0]}}, r"policy_kwargs.net_arch must be a list of layer widths >= 1"),
+        ({"batch_size": 0}, ValueError, "batch_size must be >= 1, got 0."),
+        ({"gamma": 1.5}, ValueError, r"gamma must be in \[0, 1\], got 1.5."),
+        ({"train_freq": 0}, ValueError, "train_freq must be >= 1"),
+        ({"policy_kwargs": {"net_arch": [0]}}, ValueError, "policy_kwargs.net_arch must be a list of layer"),
+        ({"batch_size": "32"}, TypeError, "batch_size must be an integer, got '32'."),
+        ({"buffer_size": 500.5}, TypeError, "buffer_size must be an integer, got 500.5."),
+        ({"learning_starts": True}, TypeError, "learning_starts must be an integer, got True."),
+        ({"gamma": "0.9"}, TypeError, "gamma must be a number, got '0.9'."),
+        ({"learning_rate": "0.001"}, TypeError, "learning_rate must be a number or a schedule"),
+        ({"policy_kwargs": {"net_arch": [32.0]}}, TypeError, "policy_kwargs.net_arch must be a list of int"),
+        ({"policy_kwargs": {"net_arch": "64,64"}}, TypeError, "policy_kwargs.net_arch must be a list of int"),
     ],
 )  # fmt: skip
-def test_a_value_out_of_range_is_a_value_error_naming_it(
-    algo: type[BaseAlgorithm], change: dict[str, Any], message: str
+def test_a_bad_value_is_an_error_naming_it(
+    algo: type[BaseAlgorithm], change: dict[str, Any], error: type[Exception], message: str
 ) -> None:
-    with pytest.raises(ValueError, match=rf"^{algo.__name__}: {message}"):
-        algo("MlpPolicy", env_for(algo), **{**SMALL, **change})
-
-
-@pytest.mark.parametrize("algo", ALGOS)
-@pytest.mark.parametrize(
-    ("change", "message"),
-    [
-        ({"batch_size": "32"}, "batch_size must be an integer, got '32'."),
-        ({"buffer_size": 500.5}, "buffer_size must be an integer, got 500.5."),
-        ({"learning_starts": True}, "learning_starts must be an integer, got True."),
-        ({"gamma": "0.9"}, "gamma must be a number, got '0.9'."),
-        ({"learning_rate": "0.001"}, r"learning_rate must be a number or a schedule \(a callable\)"),
-        ({"policy_kwargs": {"net_arch": [32.0, 32]}}, "policy_kwargs.net_arch must be a list of integer"),
-        ({"policy_kwargs": {"net_arch": "64,64"}}, "policy_kwargs.net_arch must be a list of integer"),
-    ],
-)  # fmt: skip
-def test_a_value_of_the_wrong_kind_is_a_type_error_naming_it(
-    algo: type[BaseAlgorithm], change: dict[str, Any], message: str
-) -> None:
-    with pytest.raises(TypeError, match=rf"^{algo.__name__}: {message}"):
+    """Out of range: ``ValueError``; of the wrong kind: ``TypeError``."""
+    with pytest.raises(error, match=rf"^{algo.__name__}: {message}"):
         algo("MlpPolicy", env_for(algo), **{**SMALL, **change})
 
 

@@ -158,6 +158,18 @@ POLICY_RANGES: dict[str, _Range] = {
 ARCH_RANGE: _Range = (_widths, "a list of layer widths >= 1")
 
 
+def _violation(
+    key: str, value: Any, algorithm: Mapping[str, _Range], policy: Mapping[str, _Range], arch: _Range
+) -> str | None:
+    """The description of the test in ``algorithm``/``policy``/``arch`` (by ``key``) that fails, if any."""
+    name = key.removeprefix("policy_kwargs.")
+    if name != key:
+        test = arch if name.endswith("arch") else policy.get(name)
+    else:
+        test = algorithm.get(key)
+    return None if test is None or test[0](value) else test[1]
+
+
 def kind_violation(key: str, value: Any) -> str | None:
     """
     :param key: A hyperparameter name; ``policy_kwargs.<name>`` for a policy's.
@@ -165,12 +177,7 @@ def kind_violation(key: str, value: Any) -> str | None:
     :return: What kind of value it must be (e.g. ``"an integer"``) when it is of another kind, else
         ``None`` (also for keys whose kind is not checked here).
     """
-    name = key.removeprefix("policy_kwargs.")
-    if name != key:
-        kind = ARCH_KIND if name.endswith("arch") else POLICY_KINDS.get(name)
-    else:
-        kind = KINDS.get(key)
-    return None if kind is None or kind[0](value) else kind[1]
+    return _violation(key, value, KINDS, POLICY_KINDS, ARCH_KIND)
 
 
 def range_violation(key: str, value: Any) -> str | None:
@@ -179,12 +186,7 @@ def range_violation(key: str, value: Any) -> str | None:
     :param value: Its value.
     :return: What it must be (e.g. ``">= 1"``) when the value is out of its range, else ``None``.
     """
-    name = key.removeprefix("policy_kwargs.")
-    if name != key:
-        limit = ARCH_RANGE if name.endswith("arch") else POLICY_RANGES.get(name)
-    else:
-        limit = RANGES.get(key)
-    return None if limit is None or limit[0](value) else limit[1]
+    return _violation(key, value, RANGES, POLICY_RANGES, ARCH_RANGE)
 
 
 def check_value_ranges(model: Any) -> None:
