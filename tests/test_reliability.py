@@ -237,6 +237,21 @@ def test_same_seed_gives_identical_evaluations(reference: Path) -> None:
             np.testing.assert_array_equal(a["results"], b["results"])
 
 
+def test_eval_finds_an_env_given_as_module_and_id(reference: Path, tmp_path: Path) -> None:
+    """A run on ``module:EnvId`` is evaluated from its folder (the module recorded in args.yml) or with
+    ``--env module:EnvId``; a module beside the command is found without PYTHONPATH."""
+    folder = reference / "ReliableLine-v0_1"
+    result = cpesfa("eval", folder, "--n-episodes", "1", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    model = folder / "ReliableLine-v0.zip"
+    result = cpesfa("eval", model, "--env", LINE, "--w", "0,1", "--n-episodes", "1", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    bare = {key: value for key, value in _env().items() if key != "PYTHONPATH"}
+    command = [CLI, "eval", os.fspath(model), "--env", LINE, "--n-episodes", "1"]
+    result = subprocess.run(command, cwd=TESTS, env=bare, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+
+
 def test_sigint_saves_a_checkpoint_and_resume_finishes_the_run(tmp_path: Path, reference: Path) -> None:
     folder = tmp_path / "logs" / "cpesfa_sac" / "ReliableLine-v0_1"
     proc = start("train", "--env", LINE, *TINY, cwd=tmp_path)

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import difflib
+import importlib
 import importlib.util
+import os
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -160,6 +163,33 @@ def _unknown_env(name: str) -> ConfigError:
         f"Unknown environment {name!r}.{hint} Known: {aliases}, or any registered Gymnasium id of an SF "
         "task env, or an MO-Gymnasium id such as 'mo-reacher-v5' (see `cpesfa list`)."
     )
+
+
+def import_env_module(name: str) -> str:
+    """
+    Gymnasium's ``module:EnvId``: import ``module`` (which registers the id) and return ``EnvId``; a
+    name without ``:`` is returned as it is. A module not found on the import path is looked for in
+    the current folder too (as ``python`` itself does for a script's folder), so that
+    ``--env myenvs:MyTask-v0`` works beside ``myenvs.py``.
+
+    :param name: An env name as the user gave it.
+    :return: The env id.
+    :raises ConfigError: if the module cannot be imported.
+    """
+    if ":" not in name:
+        return name
+    module, env_id = name.split(":", 1)
+    try:
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as err:
+            if err.name != module.split(".")[0] or os.getcwd() in sys.path:
+                raise
+            sys.path.append(os.getcwd())
+            importlib.import_module(module)
+    except ImportError as err:
+        raise ConfigError(f"Cannot import {module!r} for the env {name!r}: {err}") from err
+    return env_id
 
 
 def resolve_env(name: str) -> EnvSpec:

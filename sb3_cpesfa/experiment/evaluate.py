@@ -30,6 +30,7 @@ from sb3_cpesfa.experiment.algos import AlgoSpec, algo_of_saved_model, get_algo,
 from sb3_cpesfa.experiment.env_specs import (
     EnvSpec,
     feature_dim,
+    import_env_module,
     normalised_score,
     resolve_env,
     same_space,
@@ -43,6 +44,7 @@ from sb3_cpesfa.experiment.folders import (
     final_model_file,
     find_args_file,
     read_run_args,
+    read_yaml_mapping,
 )
 from sb3_cpesfa.experiment.options import check_device
 from sb3_cpesfa.experiment.saved_models import read_saved_model
@@ -252,6 +254,18 @@ def _episode(
     return total, discounted, value
 
 
+def _env_id(env: str | None, run_args: RunArgs | None) -> str:
+    """The env to evaluate on: ``env`` or the run's, its ``module:`` (Gymnasium's ``module:EnvId``,
+    as the run was given it) imported."""
+    if env is not None:
+        return import_env_module(env)
+    assert run_args is not None, "checked by the caller"
+    recorded = read_yaml_mapping(run_args.path).get("env_arg")
+    if isinstance(recorded, str) and ":" in recorded:
+        import_env_module(recorded)
+    return run_args.env_id
+
+
 def _all_or_none(values: list[float | None]) -> list[float] | None:
     kept = [float(value) for value in values if value is not None]
     return kept if len(kept) == len(values) else None
@@ -401,7 +415,7 @@ def evaluate_model(
         )
     if env is None and run_args is None:
         raise ConfigError(f"No args.yml found next to {path}: give the env with `env`.")
-    env_spec = resolve_env(env if env is not None else run_args.env_id)  # type: ignore[union-attr]
+    env_spec = resolve_env(_env_id(env, run_args))
     video_path = _check_video_path(video, env_spec)
     eval_env = env_spec.make()
     try:

@@ -74,6 +74,7 @@ from sb3_cpesfa.experiment.config import (
 from sb3_cpesfa.experiment.env_specs import (
     EnvSpec,
     feature_dim,
+    import_env_module,
     normalised_score,
     resolve_env,
     same_space,
@@ -372,18 +373,6 @@ def _build_model(
         raise ConfigError(f"Cannot build {algo.name} with these hyperparameters: {err}") from err
 
 
-def _import_env_module(name: str) -> str:
-    """Gymnasium's ``module:EnvId``: import ``module`` (which registers the id); return ``EnvId``."""
-    if ":" not in name:
-        return name
-    module, env_id = name.split(":", 1)
-    try:
-        importlib.import_module(module)
-    except ImportError as err:
-        raise ConfigError(f"Cannot import {module!r} for the env {name!r}: {err}") from err
-    return env_id
-
-
 def prepare(options: TrainOptions) -> Experiment:
     """
     Check every input and build the envs and the model; write nothing.
@@ -393,7 +382,7 @@ def prepare(options: TrainOptions) -> Experiment:
     :raises ConfigError: for any invalid input.
     """
     algo = get_algo(options.algo)
-    env = resolve_env(_import_env_module(options.env))
+    env = resolve_env(import_env_module(options.env))
     if options.tasks is not None and options.w is not None:
         raise ConfigError("Give either `tasks` or `w`, not both.")
     _check_options(options)

@@ -19,7 +19,6 @@ Every score is normalised: a mean return divided by the env's upper bound of the
 
 from __future__ import annotations
 
-import importlib
 import math
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -31,7 +30,13 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_cpesfa.experiment.config import EVALUATION_SETTINGS
-from sb3_cpesfa.experiment.env_specs import env_name, normalised_score, resolve_env, upper_bound
+from sb3_cpesfa.experiment.env_specs import (
+    env_name,
+    import_env_module,
+    normalised_score,
+    resolve_env,
+    upper_bound,
+)
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import (
     final_model_path,
@@ -144,11 +149,8 @@ class _Bounds:
         env_id = data.args.env_id
         if env_id not in self._envs:
             env_arg = read_yaml_mapping(data.args.path).get("env_arg")
-            if isinstance(env_arg, str) and ":" in env_arg:
-                try:  # Gymnasium's module:EnvId: the module registers the env
-                    importlib.import_module(env_arg.split(":", 1)[0])
-                except ImportError as err:
-                    raise ConfigError(f"cannot import the module of the env {env_arg!r}: {err}") from err
+            if isinstance(env_arg, str):
+                import_env_module(env_arg)  # Gymnasium's module:EnvId: the module registers the env
             try:
                 self._envs[env_id] = resolve_env(env_id).make()
             except ConfigError:
