@@ -65,6 +65,9 @@ def test_add_without_phi_is_a_clear_error() -> None:
         buffer.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
     with pytest.raises(ValueError, match=r"shape \(2,\)"):
         buffer.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{"phi": np.zeros(3)}])
+    with pytest.raises(ValueError, match=r"non-finite info\['phi'\] \(env 0: \[0.0, nan\]\)"):
+        buffer.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{"phi": [0.0, np.nan]}])
+    assert buffer.size() == 0  # nothing of a bad step is kept
 
 
 @pytest.mark.parametrize("bad", [[1.0], [1.0, np.nan], "ab"])

@@ -12,6 +12,7 @@ import pytest
 from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 from toy_envs import Corridor, LineEnv
 
 from sb3_cpesfa import PeSFA, SACRelabel
@@ -96,3 +97,13 @@ def test_sac_relabel_without_an_env_is_refused_with_what_to_give() -> None:
         ValueError, match=r"SACRelabel needs an SF task env to build its model: give one \(env=\.\.\.\)"
     ):
         SACRelabel("MlpPolicy", None)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_a_vec_normalize_that_normalises_rewards_is_refused(algo: type[BaseAlgorithm]) -> None:
+    """The φ buffer computes rewards from φ: a normalised reward would be ignored silently."""
+    with pytest.raises(ValueError, match=r"VecNormalize\(norm_reward=True\) cannot normalise the rewards"):
+        algo("MlpPolicy", VecNormalize(DummyVecEnv([lambda: env_for(algo)])), **SMALL)
+    model = algo("MlpPolicy", VecNormalize(DummyVecEnv([lambda: env_for(algo)]), norm_reward=False), **SMALL)
+    with pytest.raises(ValueError, match=r"VecNormalize\(norm_reward=True\) cannot normalise the rewards"):
+        model.set_env(VecNormalize(DummyVecEnv([lambda: env_for(algo)])))

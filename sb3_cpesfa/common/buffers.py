@@ -34,7 +34,9 @@ class PhiReplayBuffer(ReplayBuffer):
     every transition and, at sampling time, recomputes the rewards as ``phi @ w`` for its *current*
     task ``w``: after a task switch all old data serves the new task (docs/algorithm.md).
 
-    Rewards are not normalised by a ``VecNormalize`` env (they are recomputed from φ).
+    Rewards are not normalised by a ``VecNormalize`` env (they are recomputed from φ; the package's
+    algorithms refuse a ``VecNormalize`` with ``norm_reward=True``). A non-finite φ is refused when it
+    is added (``ValueError``), before anything of that step is stored.
 
     :param buffer_size: Max number of transitions.
     :param observation_space: Observation space.
@@ -95,6 +97,13 @@ class PhiReplayBuffer(ReplayBuffer):
             ) from err
         if phi.shape != (self.n_envs, self.feature_dim):
             raise ValueError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
+        finite = np.isfinite(phi).all(axis=1)
+        if not finite.all():
+            k = int(np.flatnonzero(~finite)[0])
+            raise ValueError(
+                f"The env reported a non-finite info['phi'] (env {k}: {phi[k].tolist()}): successor "
+                "features must be finite numbers; check how the env computes them."
+            )
         self.phis[self.pos] = phi  # written before super().add() advances self.pos
         low, high = self.phi_range()
         phi_low, phi_high = phi.min(axis=0), phi.max(axis=0)

@@ -112,6 +112,7 @@ class SFTaskModelMixin(ActionSpaceCheckMixin):
             task = self.env.get_attr("task", indices=0)[0]
         if task is None:
             raise ValueError("No task given and the env has none: pass task=[...] to the model.")
+        self._check_reward_normalization()
         self.set_task(task)
 
     def set_task(self, w: object) -> None:
@@ -138,9 +139,20 @@ class SFTaskModelMixin(ActionSpaceCheckMixin):
         :param force_reset: See SB3's ``set_env``.
         """
         super().set_env(env, force_reset)  # type: ignore[misc]
+        self._check_reward_normalization()
         task = getattr(self, "task", None)
         if task is not None:
             _broadcast_task(task, None, self.env)
+
+    def _check_reward_normalization(self) -> None:
+        """:raises ValueError: for a ``VecNormalize`` env that normalises rewards (they would be ignored)."""
+        normalize = self.get_vec_normalize_env()  # type: ignore[attr-defined]  # the host's (SB3's)
+        if normalize is not None and normalize.norm_reward:
+            raise ValueError(
+                f"VecNormalize(norm_reward=True) cannot normalise the rewards of {type(self).__name__}: its "
+                "replay buffer computes every reward from φ for the current task (and an SF critic learns "
+                "from φ itself). Use VecNormalize(norm_reward=False); observations may still be normalised."
+            )
 
     @classmethod
     def load(cls: type[SelfTaskModel], path: Any, *args: Any, **kwargs: Any) -> SelfTaskModel:
