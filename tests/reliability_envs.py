@@ -6,6 +6,8 @@ import gymnasium as gym
 
 #: LineEnv whose φ is NaN at global env step 120.
 NAN_LINE = "NaNLine-v0"
+#: LineEnv whose φ has one entry too few from global env step 30 on.
+SHORT_PHI_LINE = "ShortPhiLine-v0"
 #: LineEnv without failures.
 LINE = "ReliableLine-v0"
 #: LineEnv whose steps 101-120 of each instance take 0.1 s: for a 600-step run with evaluations of
@@ -17,6 +19,7 @@ GATE_VARIABLE = "CPESFA_TEST_GATE"
 
 _LINES: tuple[tuple[str, dict[str, object]], ...] = (
     (NAN_LINE, {"nan_phi_at": 120}),
+    (SHORT_PHI_LINE, {"short_phi_at": 30}),
     (LINE, {}),
     (SLOW_END_LINE, {"slow_steps": (101, 120, 0.1)}),
     (GATED_LINE, {"gate_variable": GATE_VARIABLE}),

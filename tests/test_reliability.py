@@ -619,6 +619,16 @@ def test_a_signal_while_the_run_is_set_up_stops_it_and_keeps_nothing(
     assert given.is_dir() and list(given.iterdir()) == []
 
 
+def test_an_env_that_breaks_the_contract_in_training_is_one_error_and_keeps_nothing(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    env = "reliability_envs:ShortPhiLine-v0"
+    result = CliRunner().invoke(app, ["train", "--env", env, *TINY, "-f", os.fspath(logs)])
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    assert "Error: info['phi'] must have shape (2,), got (1,). (at step 30)" in result.stderr
+    assert list((logs / "cpesfa_sac").iterdir()) == []
+
+
 def test_ctrl_c_in_the_final_evaluation_writes_the_final_model(tmp_path: Path) -> None:
     folder = tmp_path / "logs" / "cpesfa_sac" / "SlowEndLine-v0_1"
     proc = start("train", "--env", SLOW_END, *TINY, cwd=tmp_path)

@@ -20,6 +20,8 @@ class LineEnv(gym.Env, SFTaskMixin):
 
     :param task: Initial task (default [1, 0]: go right).
     :param nan_phi_at: If set, ``info["phi"]`` is NaN at this global step (to test failure handling).
+    :param short_phi_at: If set, ``info["phi"]`` has one entry too few from this global step on (an env
+        that breaks the SF task contract).
     :param slow_steps: ``(first, last, seconds)``: sleep this long in each of this instance's steps
         ``first..last`` (to interrupt a run at a known moment, e.g. in its final evaluation).
     :param gate_variable: If set, the name of an environment variable holding a file path: each step
@@ -37,6 +39,7 @@ class LineEnv(gym.Env, SFTaskMixin):
         self,
         task: object | None = None,
         nan_phi_at: int | None = None,
+        short_phi_at: int | None = None,
         slow_steps: tuple[int, int, float] | None = None,
         gate_variable: str | None = None,
     ) -> None:
@@ -44,6 +47,7 @@ class LineEnv(gym.Env, SFTaskMixin):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._init_task(task, np.array([1.0, 0.0]))
         self.nan_phi_at = nan_phi_at
+        self.short_phi_at = short_phi_at
         self.slow_steps = slow_steps
         self.gate = os.environ.get(gate_variable) if gate_variable is not None else None
         self.total_steps = 0
@@ -72,7 +76,10 @@ class LineEnv(gym.Env, SFTaskMixin):
         if self.nan_phi_at is not None and self.total_steps == self.nan_phi_at:
             phi = np.full(2, np.nan)
         obs = np.array([self._x], dtype=np.float32)
-        return obs, self.sf_reward(phi), False, self._t >= self.horizon, {"phi": phi}
+        reward = self.sf_reward(phi)
+        if self.short_phi_at is not None and self.total_steps >= self.short_phi_at:
+            phi = phi[:1]
+        return obs, reward, False, self._t >= self.horizon, {"phi": phi}
 
 
 class EchoPhiEnv(gym.Env, SFTaskMixin):

@@ -16,6 +16,11 @@ from stable_baselines3.common.vec_env import VecNormalize
 from sb3_cpesfa.tasks import validate_task
 
 
+class EnvContractError(ValueError):
+    """An env broke the SF task contract while training: no ``info["phi"]``, or one of the wrong shape
+    or not finite."""
+
+
 class PhiReplayBufferSamples(NamedTuple):
     """SB3's replay samples plus the features: ``rewards == phis @ w`` for the buffer's current task."""
 
@@ -91,16 +96,18 @@ class PhiReplayBuffer(ReplayBuffer):
         try:
             phi = np.stack([np.asarray(info["phi"], dtype=np.float32) for info in infos])
         except KeyError as err:
-            raise ValueError(
+            raise EnvContractError(
                 "The env reports no info['phi']: PhiReplayBuffer needs a successor-feature task env "
                 "(see sb3_cpesfa.envs.core), or wrap an MO-Gymnasium env with MOTaskWrapper."
             ) from err
         if phi.shape != (self.n_envs, self.feature_dim):
-            raise ValueError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
+            raise EnvContractError(
+                f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}."
+            )
         finite = np.isfinite(phi).all(axis=1)
         if not finite.all():
             k = int(np.flatnonzero(~finite)[0])
-            raise ValueError(
+            raise EnvContractError(
                 f"The env reported a non-finite info['phi'] (env {k}: {phi[k].tolist()}): successor "
                 "features must be finite numbers; check how the env computes them."
             )

@@ -39,6 +39,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor
 
 import sb3_cpesfa
+from sb3_cpesfa.common.buffers import EnvContractError
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
 from sb3_cpesfa.envs import ENV_FAMILIES
@@ -606,7 +607,9 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
     :param console: Where the live progress display draws (default: stderr).
     :param progress: Show the live progress display.
     :return: The run's result.
-    :raises ConfigError: if the run folder cannot be created or another process holds it (nothing kept).
+    :raises ConfigError: if the run folder cannot be created or another process holds it (nothing kept),
+        or the env breaks the SF task contract while training (no valid ``info["phi"]``; a new run's
+        folder is removed unless a model was saved before).
     :raises TrainingDiverged: at a non-finite loss, φ, reward, gradient or parameter.
     :raises WriteFailed: when a file of the run cannot be written (e.g. a full disk).
     :raises StoppedBeforeTraining: at a signal before the first step.
@@ -632,13 +635,26 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
             return _train_in(exp, folder, console, progress, signals)
         except StoppedBeforeTraining:
             _release(exp)
-            if exp.resume_from is None:
-                for entry in folder.iterdir() if existed else [folder]:
-                    shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
-                exp.run_folder = None
+            _discard_new_run(exp, folder, existed)
             raise
+        except EnvContractError as err:
+            _release(exp)
+            kept = list(folder.glob("*.zip"))  # a model saved before the env broke the contract stays
+            if not kept:
+                _discard_new_run(exp, folder, existed)
+            where = f"; the run folder {folder} keeps what was saved before" if kept else ""
+            raise ConfigError(f"{err} (at step {exp.model.num_timesteps}{where})") from err
         finally:
             _release(exp)
+
+
+def _discard_new_run(exp: Experiment, folder: Path, existed: bool) -> None:
+    """Remove what a new run wrote in its folder (the folder too, unless the user gave it, empty)."""
+    if exp.resume_from is not None:
+        return
+    for entry in folder.iterdir() if existed else [folder]:
+        shutil.rmtree(entry) if entry.is_dir() else entry.unlink()
+    exp.run_folder = None
 
 
 def _close_envs(exp: Experiment) -> None:
