@@ -11,6 +11,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
+from sb3_cpesfa.common.signatures import check_keywords
 from sb3_cpesfa.common.task_models import SFTaskModelMixin, env_feature_dim
 from sb3_cpesfa.common.value_ranges import check_value_ranges
 
@@ -47,6 +48,7 @@ class SACRelabel(SFTaskModelMixin, SAC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
+        check_keywords(type(self), kwargs)
         self._initial_task = task  # before SB3's constructor, which sets the model up
         buffer_class = PhiReplayBuffer if replay_buffer_class is None else replay_buffer_class
         if not (isinstance(buffer_class, type) and issubclass(buffer_class, PhiReplayBuffer)):

@@ -61,6 +61,13 @@ def test_a_policy_kwargs_key_the_policy_does_not_take_is_a_type_error(algo: type
         algo("MlpPolicy", env_for(algo), **{**SMALL, "policy_kwargs": {"net_arc": [8]}})
 
 
+@pytest.mark.parametrize("algo", ALGOS)
+def test_an_unknown_keyword_names_the_algorithm_and_the_closest_keyword(algo: type[BaseAlgorithm]) -> None:
+    message = rf"^{algo.__name__} got an unexpected keyword argument 'lerning_rate'\. Did you mean 'learn"
+    with pytest.raises(TypeError, match=message):
+        algo("MlpPolicy", env_for(algo), **SMALL, lerning_rate=1e-3)
+
+
 def test_a_critic_count_of_the_wrong_kind_is_a_type_error() -> None:
     message = r"^CPeSFASAC: policy_kwargs\.n_critics must be an integer, got '2'\."
     with pytest.raises(TypeError, match=message):

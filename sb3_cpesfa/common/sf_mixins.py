@@ -29,6 +29,7 @@ from sb3_cpesfa.common.sf_losses import (
     sf_loss_metric,
     sf_td_loss,
 )
+from sb3_cpesfa.common.signatures import check_keywords
 from sb3_cpesfa.common.task_models import SFTaskModelMixin
 from sb3_cpesfa.common.utils import polyak_update
 from sb3_cpesfa.common.value_ranges import check_value_ranges
@@ -58,8 +59,7 @@ class SFOffPolicyMixin(SFTaskModelMixin):
     #: each sample's ``discounts``).
     supports_n_steps: ClassVar[bool] = False
 
-    @staticmethod
-    def _sb3_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    def _sb3_kwargs(self, kwargs: dict[str, Any]) -> dict[str, Any]:
         """
         The SB3 constructor's arguments of a package algorithm: the caller's, with a
         :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` unless another buffer class is given
@@ -69,7 +69,10 @@ class SFOffPolicyMixin(SFTaskModelMixin):
         :param kwargs: The caller's keyword arguments for the SB3 algorithm. Its ``policy_kwargs`` is
             copied: SB3's SAC writes ``use_sde`` into the dict it is given, which would then reach
             another model built from the same dict.
+        :raises TypeError: for a keyword that neither the algorithm nor SB3's takes (naming the
+            algorithm, not SB3's class).
         """
+        check_keywords(type(self), kwargs)
         policy_kwargs = kwargs.get("policy_kwargs")
         copied = {} if policy_kwargs is None else {"policy_kwargs": dict(policy_kwargs)}
         return {"replay_buffer_class": PhiReplayBuffer, **kwargs, **copied}

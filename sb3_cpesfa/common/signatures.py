@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import inspect
 from functools import cache
 
@@ -36,3 +37,22 @@ def takes_any_keyword(cls: type) -> bool:
     return all(
         any(p.kind is p.VAR_KEYWORD for p in inspect.signature(init).parameters.values()) for init in inits
     )
+
+
+def check_keywords(cls: type, kwargs: dict[str, object]) -> None:
+    """
+    Refuse keyword arguments that no constructor of ``cls``'s MRO takes, naming ``cls`` (Python would
+    name the SB3 base class that finally refuses them) and the closest keyword it does take.
+
+    :param cls: The class being built.
+    :param kwargs: The keyword arguments its constructor passes on.
+    :raises TypeError: for the first unknown keyword.
+    """
+    if takes_any_keyword(cls):
+        return
+    known = constructor_parameters(cls)
+    for key in kwargs:
+        if key not in known:
+            close = difflib.get_close_matches(key, [k for k in known if not k.startswith("_")], n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise TypeError(f"{cls.__name__} got an unexpected keyword argument {key!r}.{hint}")
