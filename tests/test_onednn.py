@@ -142,7 +142,7 @@ def test_off_is_f_linear_bit_for_bit(products: list[tuple[int, ...]]) -> None:
 
 
 def test_the_option_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
-    with pytest.raises(TypeError, match="onednn_products must be True or False"):
+    with pytest.raises(ValueError, match="onednn_products must be True or False"):
         check_onednn_products("yes")
     monkeypatch.setattr(onednn, "ONEDNN_AVAILABLE", False)
     with pytest.raises(ValueError, match="needs a PyTorch build with oneDNN"):

@@ -26,6 +26,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_cpesfa.common.utils import check_flag
+
 #: Whether this PyTorch build has oneDNN and its dense linear operator.
 ONEDNN_AVAILABLE: bool = th.backends.mkldnn.is_available() and hasattr(th.ops.mkldnn, "_linear_pointwise")
 #: The smallest weight side (inputs and outputs) whose products go through oneDNN.
@@ -38,11 +40,10 @@ def check_onednn_products(value: object) -> bool:
 
     :param value: The option's value.
     :return: The value.
-    :raises TypeError: When it is not a bool.
-    :raises ValueError: When it is ``True`` and this PyTorch build has no oneDNN.
+    :raises ValueError: When it is not ``True`` or ``False`` (as the package's other on/off options), or
+        ``True`` and this PyTorch build has no oneDNN.
     """
-    if not isinstance(value, bool):
-        raise TypeError(f"onednn_products must be True or False, got {value!r}.")
+    value = check_flag("onednn_products", value)
     if value and not ONEDNN_AVAILABLE:
         raise ValueError(
             "onednn_products=True needs a PyTorch build with oneDNN "
