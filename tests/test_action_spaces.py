@@ -56,6 +56,16 @@ def test_infinite_action_bounds_are_a_value_error(algo: type[BaseAlgorithm]) -> 
         algo("MlpPolicy", unbounded_line(), **SMALL)
 
 
+@pytest.mark.parametrize("algo", [*CONTINUOUS, *DISCRETE])
+def test_dict_observations_are_a_type_error_saying_how_to_flatten_them(algo: type[BaseAlgorithm]) -> None:
+    env = LineEnv() if algo in CONTINUOUS else Corridor()
+    env.observation_space = spaces.Dict({"x": env.observation_space})
+    with pytest.raises(
+        TypeError, match=r"takes array observations .*gymnasium\.wrappers\.FlattenObservation"
+    ):
+        algo("MlpPolicy", env, **SMALL)
+
+
 def test_set_env_and_load_check_the_action_space_too(tmp_path: Path) -> None:
     model = CPeSFASAC("MlpPolicy", LineEnv(), **SMALL)
     with pytest.raises(TypeError, match="acts in Box action spaces"):

@@ -48,9 +48,10 @@ def check_action_space(
 class ActionSpaceCheckMixin:
     """
     For an SB3 algorithm (listed before it among the bases): an env of another kind of action space is
-    refused with a ``TypeError`` naming the algorithm to use instead, and a ``Box`` without finite
-    bounds with a ``ValueError``, wherever SB3 takes an env (the constructor, ``set_env``, ``load``),
-    instead of SB3's bare assertion.
+    refused with a ``TypeError`` naming the algorithm to use instead, a ``Box`` without finite
+    bounds with a ``ValueError``, and ``Dict`` or ``Tuple`` observations (which the package's policies
+    and GPI do not take) with a ``TypeError``, wherever SB3 takes an env (the constructor,
+    ``set_env``, ``load``), instead of SB3's bare assertion.
     """
 
     #: The action space types the algorithm acts in.
@@ -59,5 +60,10 @@ class ActionSpaceCheckMixin:
     @classmethod
     def _wrap_env(cls, env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
         vec_env = BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
+        if isinstance(vec_env.observation_space, (spaces.Dict, spaces.Tuple)):
+            raise TypeError(
+                f"{cls.__name__} takes array observations (a Box or Discrete space), but the env's is "
+                f"{vec_env.observation_space}: flatten them with gymnasium.wrappers.FlattenObservation."
+            )
         check_action_space(cls.__name__, vec_env.action_space, cls.action_space_types)
         return vec_env
