@@ -107,3 +107,19 @@ def test_a_vec_normalize_that_normalises_rewards_is_refused(algo: type[BaseAlgor
     model = algo("MlpPolicy", VecNormalize(DummyVecEnv([lambda: env_for(algo)]), norm_reward=False), **SMALL)
     with pytest.raises(ValueError, match=r"VecNormalize\(norm_reward=True\) cannot normalise the rewards"):
         model.set_env(VecNormalize(DummyVecEnv([lambda: env_for(algo)])))
+
+
+class _DeafLine(LineEnv):
+    """An env whose set_task does nothing after its first task."""
+
+    def set_task(self, w: object) -> None:
+        if not hasattr(self, "_task"):
+            super().set_task(w)
+
+
+def test_an_env_whose_set_task_does_not_take_the_task_is_refused() -> None:
+    model = CPeSFASAC("MlpPolicy", _DeafLine(), **SMALL)  # its own task: nothing to change
+    with pytest.raises(
+        ValueError, match=r"env 0 did not take the task its set_task was given: its task is \[1\.0, 0\.0\]"
+    ):
+        model.set_task([0.0, 1.0])

@@ -13,7 +13,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
 from sb3_cpesfa.common.io import atomic_savez
-from sb3_cpesfa.common.task_models import apply_task, env_feature_dim
+from sb3_cpesfa.common.task_models import apply_task, check_env_task, env_feature_dim
 from sb3_cpesfa.tasks import format_task, validate_task
 
 #: Name of the evaluation log inside ``log_path`` (rl-zoo3's).
@@ -243,6 +243,7 @@ class TaskScheduleCallback(BaseCallback):
         weights = apply_task(self.model, self.tasks[index])
         if self.eval_env is not None:
             self.eval_env.env_method("set_task", weights)
+            check_env_task(self.eval_env, weights)
         # Callbacks before this one have run for this step; those after it still evaluate the task that
         # ends here, and switch when the step's callbacks are done.
         self._set_followers(weights, [callback for callback, before in self.followers if before])

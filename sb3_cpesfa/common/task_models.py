@@ -63,6 +63,29 @@ def _broadcast_task(weights: np.ndarray, buffer: object, env: VecEnv | None) -> 
         buffer.set_task(weights)
     if env is not None:
         env.env_method("set_task", weights)
+        check_env_task(env, weights)
+
+
+def check_env_task(env: VecEnv, weights: np.ndarray) -> None:
+    """
+    Check that every env took the task its ``set_task`` was given (read back from its ``task``).
+
+    :param env: The envs.
+    :param weights: The task they were given.
+    :raises ValueError: naming the first env whose ``task`` is another one.
+    """
+    try:
+        tasks = env.get_attr("task")
+    except AttributeError:
+        return  # an env without `task` to read back
+    for k, task in enumerate(tasks):
+        task = np.asarray(task, dtype=np.float64)
+        if task.shape != weights.shape or not np.allclose(task, weights):
+            raise ValueError(
+                f"env {k} did not take the task its set_task was given: its task is "
+                f"{np.asarray(task).tolist()}, not {weights.tolist()}. An SF task env's set_task(w) must "
+                "set its task (and so its reward φᵀw) to w."
+            )
 
 
 SelfTaskModel = TypeVar("SelfTaskModel", bound="SFTaskModelMixin")
