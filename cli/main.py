@@ -760,10 +760,13 @@ def report(
     ],
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Folder of report.md, summary.json and the figures.")
-    ] = Path("docs/results"),
+    ] = Path("report"),
     throughput: Annotated[
         Path | None,
-        typer.Option("--throughput", help="JSON of benchmarks/throughput.py: adds a throughput section."),
+        typer.Option(
+            "--throughput",
+            help="JSON of the repository's benchmarks/throughput.py: adds a throughput section.",
+        ),
     ] = None,
     force: Annotated[
         bool,

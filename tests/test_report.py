@@ -341,7 +341,7 @@ def test_a_report_of_other_runs_is_not_written_over(logs: Path, tmp_path: Path) 
     assert invoke("report", logs, "-o", out, "--throughput", throughput).exit_code == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     fewer = invoke("report", logs / "cpesfa_sac", "-o", out, "--throughput", throughput)
-    assert_bad_input(fewer, "holds the report of other runs: 1 of its run folders are not in this report")
+    assert_bad_input(fewer, "holds the report of other runs: 1 of its run folders is not in this report")
     assert "--force" in fewer.stderr and "-o" in fewer.stderr
     assert_bad_input(invoke("report", logs, "-o", out), "holds a report with a throughput section")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing written

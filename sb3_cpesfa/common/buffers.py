@@ -101,9 +101,7 @@ class PhiReplayBuffer(ReplayBuffer):
                 "(see sb3_cpesfa.envs.core), or wrap an MO-Gymnasium env with MOTaskWrapper."
             ) from err
         if phi.shape != (self.n_envs, self.feature_dim):
-            raise EnvContractError(
-                f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}."
-            )
+            raise EnvContractError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
         finite = np.isfinite(phi).all(axis=1)
         if not finite.all():
             k = int(np.flatnonzero(~finite)[0])

@@ -291,7 +291,8 @@ def plot_figure(runs: Sequence[RunData]) -> Figure:
     ax.set_xlabel("env steps")
     ax.set_ylabel("average episode reward")
     legend(ax, NO_EPISODES)
-    fig.suptitle(f"{args.env_id}: {', '.join(f'{a} ({len(r)} runs)' for a, r in groups.items())}")
+    counts = ", ".join(f"{a} ({len(r)} run{'' if len(r) == 1 else 's'})" for a, r in groups.items())
+    fig.suptitle(f"{args.env_id}: {counts}")
     return fig
 
 

@@ -43,7 +43,7 @@ from sb3_cpesfa.experiment.throughput import Throughput, load_throughput, throug
 from sb3_cpesfa.tasks import format_task
 
 #: Where ``cpesfa report`` writes by default.
-DEFAULT_OUTPUT = Path("docs/results")
+DEFAULT_OUTPUT = Path("report")
 REPORT_FILE = "report.md"
 SUMMARY_FILE = "summary.json"
 THROUGHPUT_FIGURE = "throughput.png"
@@ -332,8 +332,8 @@ def check_replaceable(out: Path, groups: Sequence[GroupResult], with_throughput:
     lost = sorted(folders - new)
     if lost:
         raise ConfigError(
-            f"`output` {out} holds the report of other runs: {len(lost)} of its run folders are not in "
-            f"this report (e.g. {lost[0]}); {then}"
+            f"`output` {out} holds the report of other runs: {len(lost)} of its run folders "
+            f"{'is' if len(lost) == 1 else 'are'} not in this report (e.g. {lost[0]}); {then}"
         )
     if had_throughput and not with_throughput:
         raise ConfigError(

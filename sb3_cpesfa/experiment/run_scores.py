@@ -173,8 +173,9 @@ class _Bounds:
             bound = self._bounds[key]
             if normalised_score(1.0, bound) is None:
                 raise ConfigError(
-                    f"{data.args.env_id} has no positive upper bound for w = {format_task(w)}, "
-                    "so its returns cannot be normalised"
+                    f"{data.args.env_id} has no positive upper bound for w = {format_task(w)}, so the "
+                    "report, which scores returns against that bound, cannot score this run "
+                    "(`cpesfa plot` draws its returns)"
                 )
             assert bound is not None
             out.append(bound)
