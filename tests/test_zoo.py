@@ -191,3 +191,23 @@ def test_a_schedule_that_does_not_fit_is_one_error_line(tmp_path: Path) -> None:
         "Error: n_timesteps 300 is not a multiple of the 9 tasks of the schedule: give -n 306 or 297, "
         "or the callback's steps_per_task."
     )
+
+
+def test_a_zoo_run_with_a_bad_schedule_names_the_folder_to_leave_out(tmp_path: Path) -> None:
+    """A zoo run that failed at its start (its TaskSchedule's tasks out of range) leaves its folder."""
+    import yaml
+
+    from sb3_cpesfa.experiment.errors import ConfigError
+
+    config_folder = tmp_path / "cpesfa_sac" / "cpesfa-Reacher-v0_3" / "cpesfa-Reacher-v0"
+    config_folder.mkdir(parents=True)
+    args = {"algo": "cpesfa_sac", "env": "cpesfa/Reacher-v0", "n_timesteps": 300, "seed": 0}
+    (config_folder / "args.yml").write_text(yaml.safe_dump(args))
+    config = {"callback": [{"sb3_cpesfa.zoo.TaskSchedule": {"tasks": "1-30"}}]}
+    (config_folder / "config.yml").write_text(yaml.safe_dump(config))
+    with pytest.raises(
+        ConfigError, match=r"of a schedule \(Task 30 .*out of range.*\): a run that failed"
+    ) as info:
+        read_run_args(config_folder / "args.yml")
+    assert f"leave {config_folder.parent} out, or remove it" in str(info.value)
+    assert "ValueError(" not in str(info.value)

@@ -407,8 +407,11 @@ def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
         steps = int(schedule.get("steps_per_task") or total // len(ids))
         seed = None if data.get("seed") is None else int(data["seed"])
     except (KeyError, TypeError, ValueError) as err:
+        what = f"no {err}" if isinstance(err, KeyError) else str(err)
+        run = path.parent.parent
         raise ConfigError(
-            f"{path} is not a complete rl-zoo3 args.yml/config.yml of a schedule: {err!r}"
+            f"{path} is not a complete rl-zoo3 args.yml/config.yml of a schedule ({what}): a run that "
+            f"failed at its start leaves such a folder; leave {run} out, or remove it."
         ) from err
     return RunArgs(path, str(data["algo"]).replace("-", "_"), env_id, ids, weights, steps, seed)
 
