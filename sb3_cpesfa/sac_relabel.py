@@ -89,8 +89,7 @@ class SACRelabel(SFTaskModelMixin, SAC):
         initial_task, self._initial_task = self._initial_task, None
         if initial_task is not None or getattr(self, "task", None) is not None or self.env is not None:
             self._setup_task(initial_task)  # (a zip saved before `task`, loaded without env: none yet)
-        # Saved in the zip's data, so that a reader can tell the algorithm without unpickling.
-        self.algorithm_class = f"{type(self).__module__}.{type(self).__name__}"
+        self._record_algorithm_class()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_initial_task"]

@@ -102,9 +102,8 @@ class PhiReplayBuffer(ReplayBuffer):
             ) from err
         if phi.shape != (self.n_envs, self.feature_dim):
             raise EnvContractError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
-        finite = np.isfinite(phi).all(axis=1)
-        if not finite.all():
-            k = int(np.flatnonzero(~finite)[0])
+        if not np.isfinite(phi).all():  # (once per env step: the env index only when it fails)
+            k = int(np.flatnonzero(~np.isfinite(phi).all(axis=1))[0])
             raise EnvContractError(
                 f"The env reported a non-finite info['phi'] (env {k}: {phi[k].tolist()}): successor "
                 "features must be finite numbers; check how the env computes them."

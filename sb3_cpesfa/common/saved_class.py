@@ -40,7 +40,12 @@ def _zip_data(path: str | os.PathLike[str] | io.BufferedIOBase) -> dict[str, Any
     return data if isinstance(data, dict) else None
 
 
-def _class_name(cls: type) -> str:
+def class_path(cls: type) -> str:
+    """
+    :param cls: A class.
+    :return: ``module.Name``, as the package's algorithms record themselves in a zip
+        (``algorithm_class``).
+    """
     return f"{cls.__module__}.{cls.__name__}"
 
 
@@ -58,7 +63,7 @@ def check_saved_class(cls: type, path: str | os.PathLike[str] | io.BufferedIOBas
     where = path if isinstance(path, (str, os.PathLike)) else "The file"
     saved = data.get("algorithm_class")
     if isinstance(saved, str):
-        if saved != _class_name(cls):
+        if saved != class_path(cls):
             name = saved.rpartition(".")[2]
             raise ValueError(
                 f"{where} holds a {name} model ({saved}), not a {cls.__name__} one: load it with {name}.load."

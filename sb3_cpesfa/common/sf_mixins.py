@@ -109,8 +109,7 @@ class SFOffPolicyMixin(SFTaskModelMixin):
             super()._setup_model()  # type: ignore[misc]
         self._setup_task(initial_task)
         self._initial_task = None
-        # Saved in the zip's data, so that a reader can tell the algorithm without unpickling.
-        self.algorithm_class = f"{type(self).__module__}.{type(self).__name__}"
+        self._record_algorithm_class()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_initial_task"]  # type: ignore[misc]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 import inspect
+from collections.abc import Iterable
 from functools import cache
 
 
@@ -39,6 +40,28 @@ def takes_any_keyword(cls: type) -> bool:
     )
 
 
+def unknown_keyword(cls: type, keys: Iterable[str], offered: Iterable[str] = ()) -> tuple[str, str] | None:
+    """
+    The first of ``keys`` that no constructor of ``cls``'s MRO takes, with a hint at the closest one
+    it does take.
+
+    :param cls: The class.
+    :param keys: Keyword names to be passed to its constructor.
+    :param offered: Keywords it takes that the hint never names (e.g. those its caller passes itself).
+    :return: ``(key, hint)`` (the hint ``""`` or `` Did you mean 'x'?``), or ``None`` when it takes
+        them all.
+    """
+    if takes_any_keyword(cls):
+        return None
+    known = constructor_parameters(cls)
+    names = [k for k in known if not k.startswith("_") and k not in set(offered)]
+    for key in keys:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), names, n=1)
+            return key, f" Did you mean {close[0]!r}?" if close else ""
+    return None
+
+
 def check_keywords(cls: type, kwargs: dict[str, object]) -> None:
     """
     Refuse keyword arguments that no constructor of ``cls``'s MRO takes, naming ``cls`` (Python would
@@ -48,11 +71,6 @@ def check_keywords(cls: type, kwargs: dict[str, object]) -> None:
     :param kwargs: The keyword arguments its constructor passes on.
     :raises TypeError: for the first unknown keyword.
     """
-    if takes_any_keyword(cls):
-        return
-    known = constructor_parameters(cls)
-    for key in kwargs:
-        if key not in known:
-            close = difflib.get_close_matches(key, [k for k in known if not k.startswith("_")], n=1)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise TypeError(f"{cls.__name__} got an unexpected keyword argument {key!r}.{hint}")
+    unknown = unknown_keyword(cls, kwargs)
+    if unknown is not None:
+        raise TypeError(f"{cls.__name__} got an unexpected keyword argument {unknown[0]!r}.{unknown[1]}")

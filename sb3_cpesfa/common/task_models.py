@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_cpesfa.common.action_spaces import ActionSpaceCheckMixin
 from sb3_cpesfa.common.buffers import PhiReplayBuffer
-from sb3_cpesfa.common.saved_class import check_saved_class
+from sb3_cpesfa.common.saved_class import check_saved_class, class_path
 from sb3_cpesfa.tasks import validate_task
 
 
@@ -190,6 +190,11 @@ class SFTaskModelMixin(ActionSpaceCheckMixin):
         """
         check_saved_class(cls, path)
         return super().load(path, *args, **kwargs)  # type: ignore[misc]
+
+    def _record_algorithm_class(self) -> None:
+        """Record the class in the zip's data (``algorithm_class``), so that a reader (``load``'s check,
+        ``cpesfa eval``) tells the algorithm without unpickling."""
+        self.algorithm_class = class_path(type(self))
 
     def _on_task_changed(self) -> None:
         """Hook called after every :meth:`set_task` (e.g. to refresh cached tensors)."""

@@ -9,13 +9,12 @@ the same ranges (and the types) before anything is built (:mod:`sb3_cpesfa.exper
 
 from __future__ import annotations
 
-import difflib
 import math
 import numbers
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from sb3_cpesfa.common.signatures import constructor_parameters, takes_any_keyword
+from sb3_cpesfa.common.signatures import constructor_parameters, unknown_keyword
 from sb3_cpesfa.common.utils import check_flag
 
 _Range = tuple[Callable[[Any], bool], str]
@@ -227,15 +226,12 @@ _GIVEN_BY_THE_ALGORITHM = frozenset({"observation_space", "action_space", "lr_sc
 def _check_policy_keys(model: Any, policy_kwargs: Mapping[str, Any]) -> None:
     """:raises TypeError: for a ``policy_kwargs`` key that the model's policy class does not take."""
     policy_class = getattr(model, "policy_class", None)
-    if not isinstance(policy_class, type) or takes_any_keyword(policy_class):
+    if not isinstance(policy_class, type):
         return
-    known = constructor_parameters(policy_class)
-    ours = known.keys() - _GIVEN_BY_THE_ALGORITHM
-    for key in policy_kwargs:
-        if key not in known:
-            close = difflib.get_close_matches(str(key), ours, n=1)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise TypeError(
-                f"{type(model).__name__}: policy_kwargs has {key!r}, which {policy_class.__name__} does not "
-                f"take.{hint} It takes: {', '.join(sorted(ours))}."
-            )
+    unknown = unknown_keyword(policy_class, policy_kwargs, offered=_GIVEN_BY_THE_ALGORITHM)
+    if unknown is not None:
+        ours = sorted(constructor_parameters(policy_class).keys() - _GIVEN_BY_THE_ALGORITHM)
+        raise TypeError(
+            f"{type(model).__name__}: policy_kwargs has {unknown[0]!r}, which {policy_class.__name__} does "
+            f"not take.{unknown[1]} It takes: {', '.join(ours)}."
+        )

@@ -15,6 +15,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer
+from sb3_cpesfa.common.saved_class import class_path
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFASAC
 from sb3_cpesfa.cpesfa_sac.policies import DEFAULT_NET_ARCH
@@ -109,7 +110,7 @@ class AlgoSpec:
         """
         if saved.algorithm_class is not None:
             algo = self.algo_class
-            if saved.algorithm_class != f"{algo.__module__}.{algo.__name__}":
+            if saved.algorithm_class != class_path(algo):
                 return False
             return self.saved_check is None or self.saved_check(saved)
         policy = self.policy_class

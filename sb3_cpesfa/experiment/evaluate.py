@@ -44,7 +44,6 @@ from sb3_cpesfa.experiment.folders import (
     final_model_file,
     find_args_file,
     read_run_args,
-    read_yaml_mapping,
 )
 from sb3_cpesfa.experiment.options import check_device
 from sb3_cpesfa.experiment.saved_models import read_saved_model
@@ -260,9 +259,8 @@ def _env_id(env: str | None, run_args: RunArgs | None) -> str:
     if env is not None:
         return import_env_module(env)
     assert run_args is not None, "checked by the caller"
-    recorded = read_yaml_mapping(run_args.path).get("env_arg")
-    if isinstance(recorded, str) and ":" in recorded:
-        import_env_module(recorded)
+    if run_args.env_arg is not None:
+        import_env_module(run_args.env_arg)
     return run_args.env_id
 
 

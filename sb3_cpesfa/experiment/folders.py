@@ -348,6 +348,8 @@ class RunArgs:
     :param steps_per_task: Env steps per task.
     :param seed: The run's seed.
     :param hyperparams: The ``-params`` overrides it was trained with, as given (``key:value``).
+    :param env_arg: The env as it was given (``env_arg``; e.g. Gymnasium's ``module:EnvId``), ``None``
+        where the file does not record it (rl-zoo3's, earlier versions').
     """
 
     path: Path
@@ -358,6 +360,7 @@ class RunArgs:
     steps_per_task: int
     seed: int | None
     hyperparams: tuple[str, ...] = ()
+    env_arg: str | None = None
 
     @property
     def run_folder(self) -> Path:
@@ -442,4 +445,15 @@ def read_run_args(path: Path) -> RunArgs:
         raise ConfigError(f"{path} is corrupt: hyperparams is not a list.")
     # "cpesfa-sac" in the runs of earlier versions is "cpesfa_sac"
     algo = str(data["algo"]).replace("-", "_")
-    return RunArgs(path, algo, str(data["env"]), ids, weights, steps, seed, tuple(str(h) for h in overrides))
+    env_arg = data.get("env_arg")
+    return RunArgs(
+        path,
+        algo,
+        str(data["env"]),
+        ids,
+        weights,
+        steps,
+        seed,
+        tuple(str(h) for h in overrides),
+        env_arg if isinstance(env_arg, str) else None,
+    )

@@ -43,7 +43,6 @@ from sb3_cpesfa.experiment.folders import (
     find_run_folders,
     flow_text,
     plain_config,
-    read_yaml_mapping,
 )
 from sb3_cpesfa.experiment.run_data import BenchmarkRecord, RunData, load_run
 from sb3_cpesfa.experiment.scores import (
@@ -148,9 +147,8 @@ class _Bounds:
     def _env(self, data: RunData) -> gym.Env:
         env_id = data.args.env_id
         if env_id not in self._envs:
-            env_arg = read_yaml_mapping(data.args.path).get("env_arg")
-            if isinstance(env_arg, str):
-                import_env_module(env_arg)  # Gymnasium's module:EnvId: the module registers the env
+            if data.args.env_arg is not None:  # Gymnasium's module:EnvId: the module registers the env
+                import_env_module(data.args.env_arg)
             try:
                 self._envs[env_id] = resolve_env(env_id).make()
             except ConfigError:
