@@ -245,7 +245,7 @@ def _check_resume_options(ctx: typer.Context) -> None:
 
 def _run_training(experiment: Experiment, progress: bool) -> RunResult:
     """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
-    from sb3_cpesfa.common.compiled_program import CompileUpdateError
+    from sb3_cpesfa.common.gradient_step import CompileUpdateError
     from sb3_cpesfa.experiment.errors import (
         EXIT_DIVERGED,
         EXIT_INTERRUPTED,

@@ -11,12 +11,13 @@ from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
+from sb3_cpesfa.common.sf_model import SFModel
 from sb3_cpesfa.common.signatures import check_keywords
-from sb3_cpesfa.common.task_models import SFTaskModelMixin, env_feature_dim
+from sb3_cpesfa.common.task_models import env_feature_dim
 from sb3_cpesfa.common.value_ranges import check_value_ranges
 
 
-class SACRelabel(SFTaskModelMixin, SAC):
+class SACRelabel(SFModel, SAC):
     """
     SB3's SAC whose replay buffer is a :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer`: it stores
     φ(s, a, s') instead of rewards and samples r = φᵀw for the model's task, so that after a task
@@ -82,7 +83,7 @@ class SACRelabel(SFTaskModelMixin, SAC):
             self.replay_buffer_class, dict(self.replay_buffer_kwargs), self.n_steps, self.gamma
         )
         with n_step_buffer_set_up():
-            super()._setup_model()
+            SAC._setup_model(self)  # SB3's, not SFModel's: the policy is SAC's (no feature_dim)
         if not hasattr(self, "feature_dim") and "feature_dim" in self.replay_buffer_kwargs:
             self.feature_dim = int(self.replay_buffer_kwargs["feature_dim"])  # a zip saved before `task`
         self._setup_feature_dim()
@@ -90,6 +91,3 @@ class SACRelabel(SFTaskModelMixin, SAC):
         if initial_task is not None or getattr(self, "task", None) is not None or self.env is not None:
             self._setup_task(initial_task)  # (a zip saved before `task`, loaded without env: none yet)
         self._record_algorithm_class()
-
-    def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_initial_task"]

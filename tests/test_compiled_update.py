@@ -22,11 +22,8 @@ from typer.testing import CliRunner
 
 from sb3_cpesfa import SFDQN, CPeSFADiscreteSAC, CPeSFASAC
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
-from sb3_cpesfa.common.compiled_program import GUARD_FILTER, CompileUpdateError
+from sb3_cpesfa.common.gradient_step import GUARD_FILTER, CompileUpdateError, GradientStep, adam_step
 from sb3_cpesfa.common.onednn import MIN_WIDTH, ONEDNN_AVAILABLE
-from sb3_cpesfa.cpesfa_discrete.compiled import CompiledDiscreteUpdate
-from sb3_cpesfa.cpesfa_sac.compiled import CompiledUpdate
-from sb3_cpesfa.sfdqn.compiled import CompiledSFDQNUpdate
 
 SMALL = {"net_arch": {"pi": [16, 16], "qf": [32, 32]}, "repr_dim": 4, "encoder_arch": [8]}
 SMALL_DISCRETE = {"net_arch": [32], "repr_dim": 4, "encoder_arch": [8]}
@@ -64,16 +61,21 @@ def steps_side_by_side(eager: CPeSFASAC, other: CPeSFASAC, steps: int) -> list[t
         data = eager.replay_buffer.sample(eager.batch_size)
         assert isinstance(data, PhiReplayBufferSamples)
         rng = th.get_rng_state()
-        first = eager._gradient_step(data, [])
+        first = eager._train_step(data)
         th.set_rng_state(rng)
-        returns.append((first, other._gradient_step(data, [])))
+        returns.append((first, other._train_step(data)))
     return returns
 
 
-def run_uncompiled(model: Any, program: CompiledUpdate, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Give ``model`` ``program`` with its step function in place of the compiled one."""
-    monkeypatch.setattr(program, "_program", lambda n_library: program._step)  # not compiled
-    model._compiled_update = program
+def run_uncompiled(model: Any, monkeypatch: pytest.MonkeyPatch) -> GradientStep:
+    """Run ``model``'s compiled path with its step function uncompiled in place of the program."""
+    program = model._step
+    monkeypatch.setattr(program, "_program", lambda key: program.function)  # not compiled
+    return program
+
+
+def rate_tensors(program: GradientStep) -> list[th.Tensor]:
+    return [rate for _, rates in program._rates[1] for rate in rates]
 
 
 @pytest.fixture(scope="module")
@@ -90,7 +92,7 @@ def test_the_compiled_step_computes_the_eager_update_up_to_rounding(
     pair: tuple[CPeSFASAC, CPeSFASAC],
 ) -> None:
     eager, compiled = pair
-    assert isinstance(compiled._compiled_update, CompiledUpdate)  # the program did run
+    assert compiled._step._programs  # the program did run
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
     for first, second in compiled.side_by_side_returns:  # type: ignore[attr-defined]
         assert first == pytest.approx(second, rel=TOLERANCE, abs=TOLERANCE)
@@ -104,7 +106,7 @@ def test_the_compiled_step_computes_the_eager_update_up_to_rounding(
 def test_the_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
     """Run uncompiled, the program differs from the eager step only by Adam's foreach-vs-fused rounding."""
     eager, functional = build(False), build(True)
-    run_uncompiled(functional, CompiledUpdate(functional), monkeypatch)
+    run_uncompiled(functional, monkeypatch)
     steps_side_by_side(eager, functional, STEPS)
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
 
@@ -113,17 +115,16 @@ def test_the_program_follows_a_new_learning_rate(monkeypatch: pytest.MonkeyPatch
     """The program keeps its learning-rate tensors while the rates stay, and takes new ones when they
     change (as a schedule changes them)."""
     eager, functional = build(False), build(True)
-    program = CompiledUpdate(functional)
-    run_uncompiled(functional, program, monkeypatch)
+    program = run_uncompiled(functional, monkeypatch)
     steps_side_by_side(eager, functional, 2)
-    kept = list(program._rates[1])
+    kept = rate_tensors(program)
     steps_side_by_side(eager, functional, 1)
-    assert all(a is b for a, b in zip(program._rates[1], kept, strict=True))
+    assert all(a is b for a, b in zip(rate_tensors(program), kept, strict=True))
     for model in (eager, functional):
         for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer):
             optimizer.param_groups[0]["lr"] = 0.5 * optimizer.param_groups[0]["lr"]
     steps_side_by_side(eager, functional, STEPS)
-    assert [float(rate) for rate in program._rates[1]] == pytest.approx([5e-4] * 3)  # 1e-3, halved
+    assert [float(rate) for rate in rate_tensors(program)] == pytest.approx([5e-4] * 3)  # 1e-3, halved
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
 
 
@@ -135,7 +136,7 @@ def test_with_onednn_products_the_program_computes_their_eager_update() -> None:
     steps_side_by_side(eager, compiled, 1)  # eager in both: Adam creates its state
     with th.profiler.profile() as profile:
         steps_side_by_side(eager, compiled, STEPS)
-    assert isinstance(compiled._compiled_update, CompiledUpdate)
+    assert compiled._step._programs
     # the eager step calls oneDNN directly, the program through this operator
     assert any(event.name == "sb3_cpesfa::onednn_linear" for event in profile.events())
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
@@ -155,7 +156,7 @@ def test_the_programs_adam_steps_as_the_eager_adam() -> None:
         adam.step()  # Adam creates its state, as the eager first step of a model does
 
     def step(lr: th.Tensor, grad: th.Tensor) -> None:
-        CompiledUpdate._adam(optimizer, lr, [program_param], [grad])
+        adam_step(optimizer, 0, lr, [program_param], [grad])
 
     program = th.compile(step, fullgraph=True)
     for grad in grads[1:]:
@@ -177,8 +178,8 @@ def test_every_model_compiles_a_program_of_its_own() -> None:
             model = build(True, seed=seed)
             for _ in range(3):  # eager (Adam's state), then the program
                 data = model.replay_buffer.sample(model.batch_size)
-                model._gradient_step(data, [])  # type: ignore[arg-type]
-            assert isinstance(model._compiled_update, CompiledUpdate)
+                model._train_step(data)
+            assert model._step._programs
 
 
 def grow_library(models: tuple[CPeSFASAC, ...], batch: int) -> None:
@@ -193,13 +194,13 @@ def grow_library(models: tuple[CPeSFASAC, ...], batch: int) -> None:
             model.library_batch = batch
     for model in models:
         model.set_task([1.0, 1.0])
-    assert all(model._fits_library() for model in models)
+    assert all(model.library_training and len(model.library) for model in models)
 
 
 def test_the_program_itself_fits_library_policies_as_the_eager_step(monkeypatch: pytest.MonkeyPatch) -> None:
     """Two of three library policies per step (drawn at random, as the eager step draws them)."""
     eager, functional = build(False), build(True)
-    run_uncompiled(functional, CompiledUpdate(functional), monkeypatch)
+    run_uncompiled(functional, monkeypatch)
     grow_library((eager, functional), batch=2)
     steps_side_by_side(eager, functional, STEPS)
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
@@ -209,14 +210,14 @@ def test_the_compiled_step_fits_library_policies(pair: tuple[CPeSFASAC, CPeSFASA
     eager, compiled = pair
     grow_library(pair, batch=2)
     calls: list[int] = []
-    original = CompiledUpdate._program
+    original = GradientStep._program
 
-    def counted(self: CompiledUpdate, n_library: int) -> Any:
+    def counted(self: GradientStep, n_library: int) -> Any:
         calls.append(n_library)
         return original(self, n_library)
 
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(CompiledUpdate, "_program", counted)
+        patch.setattr(GradientStep, "_program", counted)
         steps_side_by_side(eager, compiled, STEPS)
     assert calls == [2] * STEPS  # every step the program of two library policies
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
@@ -235,7 +236,7 @@ def build_discrete(compile_update: bool) -> CPeSFADiscreteSAC:
 def test_the_discrete_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
     """CPeSFA-Discrete's program run uncompiled, without and then with library policies."""
     eager, functional = build_discrete(False), build_discrete(True)
-    run_uncompiled(functional, CompiledDiscreteUpdate(functional), monkeypatch)
+    run_uncompiled(functional, monkeypatch)
     steps_side_by_side(eager, functional, STEPS)
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
     grow_library((eager, functional), batch=2)
@@ -249,8 +250,8 @@ def test_the_compiled_discrete_step_computes_the_eager_update() -> None:
     grow_library((eager, compiled), batch=2)
     compiled.compile_update = True
     steps_side_by_side(eager, compiled, STEPS)
-    assert isinstance(compiled._compiled_update, CompiledDiscreteUpdate)
-    assert list(compiled._compiled_update._programs) == [2]
+    assert compiled._step._programs
+    assert list(compiled._step._programs) == [2]
     assert relative_difference(parameters(eager), parameters(compiled)) < TOLERANCE
 
 
@@ -273,8 +274,8 @@ def sfdqn_steps(eager: SFDQN, other: SFDQN, tasks: list[list[float]]) -> None:
         for _ in range(STEPS):
             data = eager.replay_buffer.sample(eager.batch_size)
             assert isinstance(data, PhiReplayBufferSamples)
-            eager._gradient_step(data)
-            other._gradient_step(data)
+            eager._train_step(data)
+            other._train_step(data)
 
 
 def q_parameters(model: SFDQN) -> th.Tensor:
@@ -284,7 +285,7 @@ def q_parameters(model: SFDQN) -> th.Tensor:
 def test_the_sfdqn_program_itself_computes_the_eager_update(monkeypatch: pytest.MonkeyPatch) -> None:
     """SF-DQN's program run uncompiled over three tasks (three heads), its gradient clipped."""
     eager, functional = build_sfdqn(False), build_sfdqn(True)
-    run_uncompiled(functional, CompiledSFDQNUpdate(functional), monkeypatch)
+    run_uncompiled(functional, monkeypatch)
     sfdqn_steps(eager, functional, [[-1.0, 1.0], [0.0, 1.0], [1.0, -1.0]])
     assert functional.n_heads == 3
     assert relative_difference(q_parameters(eager), q_parameters(functional)) < 1e-6
@@ -293,14 +294,14 @@ def test_the_sfdqn_program_itself_computes_the_eager_update(monkeypatch: pytest.
 def test_the_compiled_sfdqn_step_computes_the_eager_update() -> None:
     eager, compiled = build_sfdqn(False), build_sfdqn(True)
     sfdqn_steps(eager, compiled, [[-1.0, 1.0], [0.0, 1.0]])
-    assert isinstance(compiled._compiled_update, CompiledSFDQNUpdate)
-    assert list(compiled._compiled_update._programs) == [0, 1]  # one program per head
+    assert compiled._step._programs
+    assert list(compiled._step._programs) == [0, 1]  # one program per head
     assert relative_difference(q_parameters(eager), q_parameters(compiled)) < TOLERANCE
     buffer = io.BytesIO()
     compiled.save(buffer)
     buffer.seek(0)
     loaded = SFDQN.load(buffer)
-    assert loaded.compile_update is True and getattr(loaded, "_compiled_update", None) is None
+    assert loaded.compile_update is True and loaded._step._programs == {}
 
 
 def test_what_the_sfdqn_program_cannot_compute_is_refused() -> None:
@@ -317,7 +318,7 @@ def test_compile_update_survives_save_and_load(pair: tuple[CPeSFASAC, CPeSFASAC]
     buffer.seek(0)
     loaded = CPeSFASAC.load(buffer)
     assert loaded.compile_update is True
-    assert getattr(loaded, "_compiled_update", None) is None  # built again at its first step
+    assert loaded._step._programs == {}  # built again at its first step
 
 
 @pytest.mark.parametrize(
@@ -405,16 +406,14 @@ def test_the_cli_reports_a_compile_failure_in_one_line(
 
 def test_a_program_that_cannot_be_compiled_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     model = build(True)
-    program = CompiledUpdate(model)
 
     def fails(*args: Any) -> Any:
         raise th._dynamo.exc.TorchDynamoException("InvalidCxxCompiler: No working C++ compiler found")
 
-    monkeypatch.setattr(program, "_program", lambda n_library: fails)
-    model._compiled_update = program  # type: ignore[attr-defined]
+    monkeypatch.setattr(model._step, "_program", lambda key: fails)
     data = model.replay_buffer.sample(model.batch_size)
-    model._gradient_step(data, [])  # type: ignore[arg-type]  # eager: Adam creates its state
+    model._train_step(data)  # eager: Adam creates its state
     with pytest.raises(
         CompileUpdateError, match=r"compile_update: torch.compile could not build .*No working C\+\+"
     ):
-        model._gradient_step(data, [])  # type: ignore[arg-type]
+        model._train_step(data)

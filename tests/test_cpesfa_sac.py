@@ -17,6 +17,7 @@ from toy_envs import LineEnv
 from sb3_cpesfa import CPeSFAPolicy, CPeSFASAC, PhiReplayBuffer, TaskScheduleCallback, apply_task
 from sb3_cpesfa.common.sf_losses import sf_loss_metric, sf_td_loss
 from sb3_cpesfa.common.utils import frozen
+from sb3_cpesfa.cpesfa_sac.cpesfa_sac import squashed_gaussian
 
 TINY = {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
 
@@ -38,9 +39,9 @@ def test_is_an_sb3_sac_with_sacs_actor() -> None:
     np.testing.assert_array_equal(model.task, [1.0, 0.0])
 
 
-def test_paper_table_2_defaults() -> None:
+def test_the_defaults_are_the_recommended_settings() -> None:
     model = CPeSFASAC("MlpPolicy", gym.make("cpesfa/Reacher-v0"))
-    assert model.learning_rate == 1e-3 and model.batch_size == 128
+    assert model.learning_rate == 3e-4 and model.batch_size == 256  # the shipped Reacher settings
     assert model.policy.net_arch == {"pi": [64, 64], "qf": [256, 256]}
     assert model.policy.repr_dim == 16 and model.policy.encoder_arch == [32, 32]
     assert model.sf_loss == "both" and not model.actor_chi_grad
@@ -423,16 +424,18 @@ def test_learns_a_tiny_sf_task_clearly_above_random() -> None:
 def test_one_actor_pass_draws_what_two_passes_draw() -> None:
     model = tiny_model()
     data = sampled_batch(model)  # 32 one-dimensional actions: torch draws normals 16 at a time
+    batch = len(data.observations)
     th.manual_seed(5)
-    actions, log_prob, next_pi = model._policy_samples(data)
+    noise = model._policy_noise(2 * batch)
+    both = th.cat([data.observations, data.next_observations])
+    actions, log_prob = squashed_gaussian(model.actor, both, noise)
     th.manual_seed(5)
     expected_actions, expected_log_prob = model.actor.action_log_prob(data.observations)
     expected_next = model.actor.action_log_prob(data.next_observations)
-    assert next_pi is not None and not next_pi[0].requires_grad and actions.requires_grad
-    th.testing.assert_close(actions, expected_actions)
-    th.testing.assert_close(log_prob, expected_log_prob.reshape(-1, 1))
-    th.testing.assert_close(next_pi[0], expected_next[0])
-    th.testing.assert_close(next_pi[1], expected_next[1])
+    th.testing.assert_close(actions[:batch], expected_actions)
+    th.testing.assert_close(log_prob[:batch], expected_log_prob)
+    th.testing.assert_close(actions[batch:], expected_next[0])
+    th.testing.assert_close(log_prob[batch:], expected_next[1])
 
 
 def test_frozen_parameters_pass_gradients_on_and_get_none() -> None:
@@ -458,6 +461,6 @@ def test_gradient_step_leaves_the_critics_parameters_trainable(actor_chi_grad: b
     model = tiny_model(actor_chi_grad=actor_chi_grad)
     model.learn(120)
     # The actor update froze what the critic's optimizer trains; it is trainable again afterwards.
-    assert model._critic_trained_params == list(model.critic.optimizer.param_groups[0]["params"])
+    assert list(model._critic_trained.values()) == list(model.critic.optimizer.param_groups[0]["params"])
     assert all(p.requires_grad for p in model.critic.parameters())
     assert all(p.grad is not None for p in model.actor.parameters())

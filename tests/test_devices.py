@@ -34,7 +34,7 @@ from typer.testing import CliRunner
 
 import sb3_cpesfa
 from sb3_cpesfa import SFDQN, SFGPISAC, CPeSFADiscreteSAC, CPeSFASAC, PeSFA, SACRelabel, apply_task
-from sb3_cpesfa.common.compiled_program import CompiledProgram
+from sb3_cpesfa.common.gradient_step import GradientStep
 from sb3_cpesfa.experiment.evaluate import gpi_value_estimate, value_estimate
 
 PACKAGE = Path(sb3_cpesfa.__file__).parent
@@ -197,11 +197,11 @@ def test_the_compile_update_programs_make_no_tensor_off_the_models_device(
     """The programs' arithmetic, run as plain PyTorch (uncompiled), through tasks and library policies."""
     keys: list[Any] = []
 
-    def uncompiled(self: CompiledProgram, key: Any) -> Callable[..., Any]:
+    def uncompiled(self: GradientStep, key: Any) -> Callable[..., Any]:
         keys.append(key)
-        return self._step
+        return self.function
 
-    monkeypatch.setattr(CompiledProgram, "_program", uncompiled)
+    monkeypatch.setattr(GradientStep, "_program", uncompiled)
     model = cls("MlpPolicy", env(), learning_starts=32, batch_size=16, seed=0, compile_update=True, **kwargs)
     if not isinstance(model, SFDQN):
         model.library_batch = 2
@@ -216,10 +216,9 @@ def gradient_steps_side_by_side(eager: Any, other: Any, steps: int) -> None:
     cuda = [eager.device.index or 0] if eager.device.type == "cuda" else []
     for _ in range(steps):
         data = eager.replay_buffer.sample(eager.batch_size)
-        extra: tuple[Any, ...] = () if isinstance(eager, SFDQN) else ([],)
         with th.random.fork_rng(devices=cuda):  # the second model draws what the first drew
-            eager._gradient_step(data, *extra)
-        other._gradient_step(data, *extra)
+            eager._train_step(data)
+        other._train_step(data)
 
 
 def flat_parameters(model: Any) -> th.Tensor:
@@ -262,7 +261,7 @@ def compare_compiled_with_eager(
         for model in models:
             if callable(getattr(model, "snapshot_policy", None)):
                 assert model.snapshot_policy()
-    assert models[1]._compiled_update is not None  # the program did run
+    assert models[1]._step._programs  # the program did run
     eager, compiled = (flat_parameters(model) for model in models)
     return float((eager - compiled).abs().max() / eager.abs().max())
 

@@ -20,7 +20,8 @@ from typer.testing import CliRunner
 
 from sb3_cpesfa import SFGPISAC, CPeSFADiscreteSAC, CPeSFASAC, TaskScheduleCallback
 from sb3_cpesfa.common.encoders import linear_layers
-from sb3_cpesfa.common.sf_losses import library_td_loss
+from sb3_cpesfa.common.gradient_step import Steps
+from sb3_cpesfa.common.soft_sf import critic_loss
 
 TINY = {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
 TASKS = [[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]]
@@ -133,7 +134,9 @@ def test_a_smaller_library_size_at_load_evicts_by_the_rule(tmp_path: Path) -> No
     assert len(model.policy_library) == 3
     kept = CPeSFASAC.load(tmp_path / "model", library_size=2)
     expected = [
-        record["timestep"] for i, record in enumerate(model._library_records) if i != model._eviction_index()
+        record["timestep"]
+        for i, record in enumerate(model._library_records)
+        if i != model.library._eviction_index()
     ]
     assert [record["timestep"] for record in kept._library_records] == expected
     assert len(CPeSFASAC.load(tmp_path / "model", library_size=0).policy_library) == 0
@@ -196,7 +199,7 @@ def test_current_actor_in_the_library_values_as_q_values() -> None:
 
 def test_batched_chi_equals_one_policy_at_a_time() -> None:
     model = trained()
-    rows = model._library_rows()
+    rows = model.library.rows()
     chis = model.critic.encoder.encode_many(rows)
     for i in range(len(rows)):
         th.testing.assert_close(chis[i], model.critic.encoder.encode(rows[i]), rtol=1e-5, atol=1e-6)
@@ -239,7 +242,7 @@ def test_gpi_acts_with_the_best_valued_candidate(winner: str, monkeypatch: pytes
     assert not np.allclose(library_action, current_action)
     best = library_action if winner == "library" else current_action
     target = th.as_tensor(model.policy.scale_action(best), dtype=th.float32)
-    monkeypatch.setattr(model, "_psi_at", _values_peaking_at(model, target))
+    monkeypatch.setattr(model.library, "psi_at", _values_peaking_at(model, target))
     np.testing.assert_allclose(model.gpi_predict(obs)[0], best, rtol=1e-6)
 
 
@@ -282,9 +285,9 @@ def test_building_the_library_actors_draws_no_random_numbers() -> None:
     """The library's actor copies are built (weights initialised, then overwritten) outside the
     global RNG's stream: the first library-training step of a task draws what it would draw anyway."""
     model = trained()
-    model._library_cache.clear()
+    model.library._cache.clear()
     state = th.random.get_rng_state()
-    actors = model._library_actors()
+    actors = model.library.actors()
     assert len(actors) == len(model.policy_library) > 0
     assert th.equal(th.random.get_rng_state(), state)
 
@@ -312,7 +315,7 @@ def test_gpi_collection_acts_by_gpi_for_the_first_steps_of_a_task(monkeypatch: p
 def test_library_training_fits_library_chi_through_the_encoder() -> None:
     model = trained(library_training=True, library_batch=2)
     data = model.replay_buffer.sample(16)
-    index = model._sample_library()
+    index = model.library.sample(model.library_batch)
     assert index is not None and sorted(index.tolist()) == [0, 1]
     model.critic.optimizer.zero_grad()
     model.actor.optimizer.zero_grad()
@@ -331,7 +334,7 @@ def test_library_training_changes_the_update_only_when_on() -> None:
         on.library_training
         and tiny(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0")).library_training
     )
-    assert off._sample_library() is None and on._sample_library() is not None
+    assert off._library_batch(16) is None and on._library_batch(16) is not None
     same = [th.equal(a, b) for a, b in zip(off.critic.parameters(), on.critic.parameters(), strict=True)]
     assert not all(same)  # task 2's updates also fitted the task-1 snapshot
 
@@ -359,21 +362,31 @@ def test_the_joint_library_pass_computes_the_separate_losses_gradient(discrete: 
     data = model.replay_buffer.sample(16)
     ent_coef = th.tensor(0.1)
     rows = model.critic.actor_rows(model._actor_layers)
-    target = model.sf_target(data, ent_coef, rows)
-    model._library_actors()  # built (and their initialisation drawn) before the seeded draws
+    target = model.sf_target(data, ent_coef)
+    model.library.actors()  # built (and their initialisation drawn) before the seeded draws
     th.manual_seed(3)  # the same library draw and next actions on both paths
-    chis, targets = model._library_fit(data, ent_coef, rows)
-    psi = model._pairs_psi(data, chis)
-    joint = model.sf_critic_loss(psi[-1], target) + library_td_loss(psi[:-1], targets)
+    library = model._library_batch_at(model.library.sample(2), len(data.observations))
+    with th.no_grad():
+        targets = type(model).library_target_function(
+            Steps(model._step.module, functional=False),
+            model,
+            data,
+            library,
+            ent_coef,
+            model._target_bounds(),
+        )
+    joint, _ = critic_loss(
+        model.actor, model.critic, type(model).pairs_psi, rows, data.observations, data.actions, target,
+        model._loss_metric, library, targets,
+    )  # fmt: skip
     joint_grads = _critic_gradients(model, joint)
     th.manual_seed(3)
-    index = model._sample_library()
+    index = model.library.sample(2)
     chi = model.critic.represent(model._actor_layers)
-    separate = model.sf_critic_loss(model._pairs_psi(data, chi), target) + model.library_loss(
-        data, ent_coef, index
-    )
+    pairs = type(model).pairs_psi(model.critic, data.observations, data.actions, chi)
+    separate = model.sf_critic_loss(pairs, target) + model.library_loss(data, ent_coef, index)
     separate_grads = _critic_gradients(model, separate)
-    assert len(chis) == len(index) + 1 == 3
+    assert index is not None and len(index) == 2
     assert joint.item() == pytest.approx(separate.item(), rel=1e-5)
     assert len(joint_grads) == len(separate_grads)
     for a, b in zip(joint_grads, separate_grads, strict=True):

@@ -2,13 +2,8 @@
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.type_aliases import GymEnv
-from stable_baselines3.common.vec_env import VecEnv
 
 #: The package's algorithms for each kind of action space, named in the message for the other kind.
 ALGORITHMS_FOR: dict[type[spaces.Space], str] = {
@@ -43,27 +38,3 @@ def check_action_space(
             f"{algorithm} needs finite action bounds (its actions are squashed into them), but the env's "
             f"action space is {action_space}: give the env a Box with finite low and high."
         )
-
-
-class ActionSpaceCheckMixin:
-    """
-    For an SB3 algorithm (listed before it among the bases): an env of another kind of action space is
-    refused with a ``TypeError`` naming the algorithm to use instead, a ``Box`` without finite
-    bounds with a ``ValueError``, and ``Dict`` or ``Tuple`` observations (which the package's policies
-    and GPI do not take) with a ``TypeError``, wherever SB3 takes an env (the constructor,
-    ``set_env``, ``load``), instead of SB3's bare assertion.
-    """
-
-    #: The action space types the algorithm acts in.
-    action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Box,)
-
-    @classmethod
-    def _wrap_env(cls, env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
-        vec_env = BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
-        if isinstance(vec_env.observation_space, (spaces.Dict, spaces.Tuple)):
-            raise TypeError(
-                f"{cls.__name__} takes array observations (a Box or Discrete space), but the env's is "
-                f"{vec_env.observation_space}: flatten them with gymnasium.wrappers.FlattenObservation."
-            )
-        check_action_space(cls.__name__, vec_env.action_space, cls.action_space_types)
-        return vec_env

@@ -15,8 +15,10 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch import nn
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
+from sb3_cpesfa.common.discrete_queries import discrete_successor_features
+from sb3_cpesfa.common.gradient_step import GradientStep, Params, Steps
 from sb3_cpesfa.common.onednn import check_onednn_products
-from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin
+from sb3_cpesfa.common.sf_model import SFModel
 from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
 from sb3_cpesfa.common.utils import check_flag
 
@@ -184,12 +186,11 @@ class SFValuePolicy(DQNPolicy):
         return data
 
 
-class SFValueAlgorithm(DiscreteSFMixin, DQN):
+class SFValueAlgorithm(SFModel, DQN):
     """
     SB3's :class:`~stable_baselines3.DQN` (ε-greedy exploration, target network, replay) for a
     successor-feature network: the :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` gives φ, the
-    task reaches the network, and :meth:`train` minimises :meth:`_loss`. Defaults that differ from
-    DQN's follow the paper's Tables 3-4 (learning rate, minibatch size).
+    task reaches the network, and :meth:`train` minimises :meth:`_loss` by :func:`value_step`.
 
     :param policy: The policy class or alias.
     :param env: An SF task env with a ``Discrete`` action space, or its id.
@@ -201,8 +202,8 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
         task of the sequence anew (its SF baseline, Barreto et al.'s SFQL, explores ε-greedily in
         every task). ``False``: SB3's DQN, one decay over the whole ``learn`` call, so that after the
         first switches ε stays at its final value.
-    :param learning_rate: Learning rate (paper Tables 3-4).
-    :param batch_size: Minibatch size (paper Tables 3-4).
+    :param learning_rate: Learning rate.
+    :param batch_size: Minibatch size.
     :param kwargs: Passed to :class:`stable_baselines3.DQN`.
     """
 
@@ -211,6 +212,9 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
     q_net_target: TaskQNetwork  # type: ignore[assignment]
     replay_buffer: PhiReplayBuffer
     action_space: spaces.Discrete
+    action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Discrete,)
+    #: Compile the gradient step (an algorithm's ``compile_update`` option; off where it has none).
+    compile_update: bool = False
 
     def __init__(
         self,
@@ -247,29 +251,69 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
     def _psi_all_actions(self, obs: PyTorchObs) -> th.Tensor:
         return self.q_net.psi_all(obs)  # (n, n_heads, |A|, d)
 
-    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, float]]:
+    def successor_features(self, obs: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
+        """
+        ψ of the model at the given states, for all actions or the given ones.
+
+        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param actions: Action indices, shape (n,) (or ``None`` for all actions).
+        :return: ψ, shape (n, n_heads, n_actions, d), or (n, n_heads, d) at ``actions``.
+        """
+        return discrete_successor_features(self, self._psi_all_actions, obs, actions)
+
+    def q_values(
+        self, obs: np.ndarray, actions: np.ndarray | None = None, w: object | None = None
+    ) -> np.ndarray:
+        """
+        Q-values ψᵀw of every head.
+
+        :param obs: Observations, shape (n, *obs_shape).
+        :param actions: Action indices, shape (n,), or ``None`` for all actions.
+        :param w: Task weights (default: the current task).
+        :return: Q, shape (n, n_heads, n_actions), or (n, n_heads) at ``actions``.
+        """
+        return self.successor_features(obs, actions) @ self._q_weights(w)
+
+    def _create_aliases(self) -> None:
+        super()._create_aliases()
+        self._losses = LossModule(self.q_net, self._loss)
+        name = f"{type(self).__name__}'s gradient step"
+        self._step = GradientStep(
+            value_step, self._losses, [self.policy.optimizer], self.compile_update, name
+        )
+        self._trained_of: dict[int, Params] = {}
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_losses", "_step", "_trained_of"]
+
+    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         """
         The training loss of one minibatch.
 
         :param data: A replay sample.
-        :return: The loss and the values to log (``train/<key>``).
+        :return: The loss and the values to log (``train/<key>``), as tensors.
         """
         raise NotImplementedError
 
-    def _gradient_step(self, data: PhiReplayBufferSamples) -> dict[str, float]:
+    def _trained(self) -> tuple[int, Params]:
         """
-        One update of the network on a minibatch: :meth:`_loss`, its gradient clipped to
-        ``max_grad_norm`` (as SB3's DQN), an optimizer step.
+        The tensors a step trains now (by name in the loss module) and the step's program key; by
+        default all of the Q-network's.
+        """
+        trained = self._trained_of.get(0)
+        if trained is None:
+            trained = self._trained_of[0] = dict(self._losses.named_parameters())
+        return 0, trained
 
-        :param data: A replay sample.
+    def _train_step(self, data: PhiReplayBufferSamples) -> dict[str, float]:
+        """
+        One gradient step on a replay sample (:func:`value_step`, eager or compiled).
+
         :return: The values to log (``train/<key>``).
         """
-        loss, values = self._loss(data)
-        self.policy.optimizer.zero_grad()
-        loss.backward()
-        th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-        self.policy.optimizer.step()
-        return values
+        key, trained = self._trained()
+        values = self._step(key, self, data, trained, trained=trained.values())
+        return {name: float(value) for name, value in values.items()}
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
@@ -278,10 +322,43 @@ class SFValueAlgorithm(DiscreteSFMixin, DQN):
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             assert isinstance(data, PhiReplayBufferSamples)
-            values = self._gradient_step(data)
-            for key, value in values.items():
-                logs.setdefault(key, []).append(value)
+            for name, value in self._train_step(data).items():
+                logs.setdefault(name, []).append(value)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, values_of_key in logs.items():
-            self.logger.record(f"train/{key}", np.mean(values_of_key))
+        for name, values_of_name in logs.items():
+            self.logger.record(f"train/{name}", np.mean(values_of_name))
+
+
+class LossModule(nn.Module):
+    """
+    A value-based model's loss as a module over its Q-network (shared, not copied), so that a
+    compiled step can put the tensors being differentiated in place of the network's parameters.
+
+    :param q_net: The Q-network.
+    :param loss: The model's ``_loss`` (it reads the same ``q_net``).
+    """
+
+    def __init__(self, q_net: nn.Module, loss: Any) -> None:
+        super().__init__()
+        self.q_net = q_net
+        self._loss = loss
+
+    def forward(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, th.Tensor]]:
+        """:return: The model's loss on ``data`` and its values to log."""
+        return self._loss(data)  # type: ignore[no-any-return]
+
+
+def value_step(
+    steps: Steps, model: SFValueAlgorithm, data: PhiReplayBufferSamples, trained: Params
+) -> dict[str, th.Tensor]:
+    """
+    One gradient step of a value-based SF model, eager or compiled: its loss, the gradient clipped to
+    ``max_grad_norm`` (as SB3's DQN), an Adam step of the tensors it trains.
+
+    :return: The values to log.
+    """
+    _, values = steps.minimize(
+        model.policy.optimizer, trained, lambda params: steps.call(params, data), model.max_grad_norm
+    )
+    return values  # type: ignore[no-any-return]

@@ -7,34 +7,167 @@ from typing import Any, ClassVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BasePolicy
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
-from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
-from sb3_cpesfa.common.compiled_program import CompiledProgram, CompileUpdateMixin
-from sb3_cpesfa.common.library import ChiLibraryMixin
+from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
+from sb3_cpesfa.common.discrete_queries import discrete_successor_features
+from sb3_cpesfa.common.encoders import linear_layers
+from sb3_cpesfa.common.gradient_step import Steps, refusal
 from sb3_cpesfa.common.sf_losses import (
     SFLoss,
     check_sf_loss,
+    clip_phi_part,
     expected_next,
     min_head,
+    min_head_per_policy,
     soft_sf_target,
     soft_sf_targets,
 )
-from sb3_cpesfa.common.sf_mixins import DiscreteSFMixin, SoftSFMixin
-from sb3_cpesfa.common.utils import check_flag
-from sb3_cpesfa.cpesfa_discrete.compiled import CompiledDiscreteUpdate
+from sb3_cpesfa.common.soft_sf import LibraryBatch, critic_step, entropy_step, library_outputs
 from sb3_cpesfa.cpesfa_discrete.policies import (
     CPeSFADiscretePolicy,
     DiscreteActor,
     DiscreteSFCritic,
     taken_actions_psi,
 )
+from sb3_cpesfa.cpesfa_sac.cpesfa_sac import CPeSFASAC, StepLosses
 
 
-class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, SoftSFMixin, SAC):
+def _policy(actor: DiscreteActor, critic: DiscreteSFCritic, obs: th.Tensor) -> Any:
+    return actor.action_probs(obs)
+
+
+def _pairs_psi(
+    critic: DiscreteSFCritic, obs: th.Tensor, actions: th.Tensor, chi: th.Tensor | None
+) -> th.Tensor:
+    if chi is None or chi.dim() == 1:
+        return critic(obs, actions, chi)
+    return taken_actions_psi(critic.all_actions(obs, chi), actions)
+
+
+def _actor_loss(
+    actor: DiscreteActor,
+    critic: DiscreteSFCritic,
+    obs: th.Tensor,
+    chi: th.Tensor | None,
+    ent_coef: th.Tensor,
+    task_bar: th.Tensor,
+    chi_grad: bool,
+) -> tuple[th.Tensor, None]:
+    """Discrete SAC's actor loss ``Σ_a π(a|s)(α log π(a|s) - min_heads Q(s, a))``; Q is a constant
+    except through χπ with ``chi_grad``."""
+    probs, log_probs = actor.action_probs(obs)
+    if chi_grad:
+        chi = critic.represent(linear_layers(actor), detach_actor=False)
+        q = critic.all_actions(obs, chi) @ task_bar
+    else:
+        with th.no_grad():
+            q = critic.all_actions(obs, chi) @ task_bar
+    min_q = q.min(dim=1).values  # (batch, |A|): clipped double Q per action
+    return (probs * (ent_coef * log_probs - min_q)).sum(dim=1).mean(), None
+
+
+def discrete_sf_target(
+    model: CPeSFADiscreteSAC,
+    data: PhiReplayBufferSamples,
+    next_policy: tuple[th.Tensor, th.Tensor],
+    ent_coef: th.Tensor,
+    task_bar: th.Tensor,
+    bounds: th.Tensor | None,
+    rows: th.Tensor | None,
+) -> th.Tensor:
+    """
+    The TD target of ψ with exact expectations over the next action: per next action the target head
+    with the smallest ψ'ᵀw̄, then the π(·|s')-weighted sums of ψ' and log π (Christodoulou 2019), so
+    that ``yᵀw̄`` is discrete SAC's soft TD target.
+
+    :param next_policy: π(·|s') and log π(·|s'), shape (batch, |A|) each.
+    :return: y, shape (batch, d+1).
+    """
+    next_probs, next_log_probs = next_policy
+    critic_target = model.critic_target
+    chi_target = critic_target.represent([], rows=rows)
+    next_psi = min_head(
+        critic_target.all_actions(data.next_observations, chi_target), task_bar
+    )  # (batch, |A|, d+1)
+    expected_psi, expected_log_prob = expected_next(next_probs, next_log_probs, next_psi)
+    target = soft_sf_target(data.phis, data.dones, model.gamma, expected_psi, expected_log_prob, ent_coef)
+    return clip_phi_part(target, bounds)
+
+
+def discrete_library_sf_targets(
+    steps: Steps,
+    model: CPeSFADiscreteSAC,
+    data: PhiReplayBufferSamples,
+    library: LibraryBatch,
+    ent_coef: th.Tensor,
+    bounds: th.Tensor | None,
+) -> th.Tensor:
+    """The library policies' targets: :func:`discrete_sf_target` under each policy's own π_i(·|s')
+    and task. Shape (k, batch, d+1)."""
+    critic_target, next_obs = model.critic_target, data.next_observations
+    drawn = library_outputs(steps, _policy, library, next_obs)
+    psi = min_head_per_policy(
+        critic_target.all_actions(next_obs, critic_target.encoder.encode_many(library.rows)),
+        library.tasks_bar,
+    )  # (k, batch, |A|, d+1)
+    expected = [
+        expected_next(policy_probs, policy_log_probs, policy_psi)
+        for (policy_probs, policy_log_probs), policy_psi in zip(drawn, psi, strict=True)
+    ]
+    targets = soft_sf_targets(
+        data.phis, data.dones, model.gamma, th.stack([psi for psi, _ in expected]),
+        [log_prob for _, log_prob in expected], ent_coef,
+    )  # fmt: skip
+    return clip_phi_part(targets, bounds)
+
+
+def discrete_soft_sf_step(
+    steps: Steps,
+    model: CPeSFADiscreteSAC,
+    data: PhiReplayBufferSamples,
+    noise: th.Tensor | None,
+    task_bar: th.Tensor,
+    metric: th.Tensor,
+    bounds: th.Tensor | None,
+    library: LibraryBatch | None,
+) -> StepLosses:
+    """
+    One gradient step of CPeSFA-Discrete, eager or compiled, with the exact expectations over actions
+    that the full distribution π(·|s) allows (nothing is drawn; ``noise`` is unused):
+
+    1. π(·|s) and π(·|s'); α's update from E_π[log π(·|s)] (minus the entropy);
+    2. the TD targets (:func:`discrete_sf_target`, :func:`discrete_library_sf_targets`);
+    3. the critic's and its policy encoder's update;
+    4. the actor's update with the updated ψ heads.
+    """
+    obs = data.observations
+    with th.no_grad():
+        probs, log_probs = model.actor.action_probs(obs)
+        next_policy = model.actor.action_probs(data.next_observations)
+    ent_coef, ent_loss = entropy_step(steps, model, (probs * log_probs).sum(dim=1, keepdim=True))
+    with th.no_grad():
+        rows = model.critic.actor_rows(model._actor_layers)
+        target = discrete_sf_target(model, data, next_policy, ent_coef, task_bar, bounds, rows)
+        library_targets = (
+            None
+            if library is None
+            else discrete_library_sf_targets(steps, model, data, library, ent_coef, bounds)
+        )
+    critic_loss, chi = critic_step(
+        steps, model, _pairs_psi, rows, target, metric, library, library_targets, data
+    )
+
+    def actor_objective(params: dict[str, th.Tensor] | None) -> tuple[th.Tensor, None]:
+        return steps.call(params, _actor_loss, obs, chi, ent_coef, task_bar, model.actor_chi_grad)  # type: ignore[no-any-return]
+
+    actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
+    return ent_coef, critic_loss, actor_loss, ent_loss
+
+
+class CPeSFADiscreteSAC(CPeSFASAC):
     """
     CPeSFA on discrete-action SAC (paper §5, "CPeSFA-Discrete"; discrete SAC after Christodoulou 2019,
     "Soft Actor-Critic for Discrete Action Settings").
@@ -50,10 +183,9 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
     * temperature: SAC's loss with the expected log-probability, towards the target entropy
       ``target_entropy_ratio · log|A|``.
 
-    Everything else (entropy-coefficient set-up, target updates, saving) is SB3's SAC, which this class
-    subclasses; its constructor is bypassed only because it fixes the action space to ``Box``. The loss
-    options, the replay buffer and the task handling are shared with
-    :class:`~sb3_cpesfa.cpesfa_sac.CPeSFASAC`.
+    It is :class:`~sb3_cpesfa.cpesfa_sac.CPeSFASAC` (the training loop, the options, the policy
+    library, the task handling) with discrete SAC's gradient step (:func:`discrete_soft_sf_step`);
+    SAC's constructor is bypassed only because it fixes the action space to ``Box``.
 
     :param policy: ``"MlpPolicy"`` or a :class:`CPeSFADiscretePolicy` subclass.
     :param env: An SF task env with a ``Discrete`` action space, or its id.
@@ -65,16 +197,13 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
         end of an episode (Grid World's goal): a large entropy bonus for staying alive outweighs it.
     :param library_size: Most actor snapshots the policy library keeps (as :class:`CPeSFASAC`).
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: task ends only).
-    :param library_training: Also fit ψ(s, ·, χ_i) of library policies every gradient step (on by
-        default, as for CPeSFA-SAC: without it GPI over the library fell below the current actor on
-        Grid World; it costs about 1.45x the time per env step once the library is not empty).
+    :param library_training: Also fit ψ(s, ·, χ_i) of library policies every gradient step.
     :param library_batch: Library policies fitted per gradient step.
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI.
-    :param compile_update: Run each gradient step as one ``torch.compile`` program
-        (:mod:`sb3_cpesfa.cpesfa_discrete.compiled`, as CPeSFA-SAC's option): the same update up to
-        float rounding; off by default. It needs Adam optimizers and no ``actor_chi_grad``.
-    :param learning_rate: Learning rate of every optimizer (paper Table 2).
-    :param batch_size: Minibatch size (paper Table 2).
+    :param compile_update: Run each gradient step as ``torch.compile`` programs (as CPeSFA-SAC's
+        option). It needs Adam optimizers and no ``actor_chi_grad``.
+    :param learning_rate: Learning rate of every optimizer.
+    :param batch_size: Minibatch size.
     :param ent_coef: Entropy coefficient α, or ``"auto"`` / ``"auto_<init>"`` to learn it (as SAC).
     :param target_entropy: Target entropy of the learned α, or ``"auto"`` (see ``target_entropy_ratio``).
     :param target_update_interval: Gradient steps between two target updates (as SAC).
@@ -83,13 +212,17 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CPeSFADiscretePolicy}
-    policy: CPeSFADiscretePolicy
+    action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Discrete,)
+    supports_n_steps: ClassVar[bool] = False
+    policy: CPeSFADiscretePolicy  # type: ignore[assignment]
     actor: DiscreteActor  # type: ignore[assignment]
     critic: DiscreteSFCritic  # type: ignore[assignment]
     critic_target: DiscreteSFCritic  # type: ignore[assignment]
-    replay_buffer: PhiReplayBuffer
     action_space: spaces.Discrete
-    compiled_update_class: ClassVar[type[CompiledProgram]] = CompiledDiscreteUpdate
+    step_function = staticmethod(discrete_soft_sf_step)
+    target_function = staticmethod(discrete_sf_target)
+    library_target_function = staticmethod(discrete_library_sf_targets)
+    pairs_psi = staticmethod(_pairs_psi)
 
     def __init__(
         self,
@@ -117,9 +250,7 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
         if not 0.0 < float(target_entropy_ratio) <= 1.0:
             raise ValueError(f"target_entropy_ratio must be in (0, 1], got {target_entropy_ratio!r}.")
         # Not SAC.__init__: it passes supported_action_spaces=(spaces.Box,) to OffPolicyAlgorithm,
-        # which then refuses a Discrete action space (SB3 2.9), and it only adds the five attributes
-        # set below on top of OffPolicyAlgorithm's. So the base is called directly, and SAC's
-        # attributes are set here; everything after (_setup_model, train's helpers, saving) is SAC's.
+        # which then refuses a Discrete action space, and it only adds the attributes set below.
         OffPolicyAlgorithm.__init__(
             self,
             policy,
@@ -136,16 +267,12 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
         self.ent_coef = ent_coef
         self.target_update_interval = target_update_interval
         self.ent_coef_optimizer = None
-        self.sf_loss = sf_loss
-        self.actor_chi_grad = check_flag("actor_chi_grad", actor_chi_grad)
         self.target_entropy_ratio = float(target_entropy_ratio)
-        self._init_compile_update(compile_update)
-        self._init_library(
-            library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps
-        )
+        self._init_options(
+            sf_loss, actor_chi_grad, False, compile_update,
+            library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps,
+        )  # fmt: skip
         self._finish_init(task, _init_setup_model)
-        if _init_setup_model and self.compile_update:
-            self._check_compile_update()
 
     def _setup_model(self) -> None:
         if self.target_entropy == "auto":
@@ -153,116 +280,56 @@ class CPeSFADiscreteSAC(CompileUpdateMixin, ChiLibraryMixin, DiscreteSFMixin, So
             self.target_entropy = self.target_entropy_ratio * float(np.log(self.action_space.n))
         super()._setup_model()
 
-    # --- training -------------------------------------------------------------------------------
-
-    def sf_target(
-        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, actor_rows: th.Tensor | None = None
-    ) -> th.Tensor:
-        """
-        TD target of ψ with exact expectations over the next action: per next action the target head
-        with the smallest ψ'ᵀw̄, then the π(·|s')-weighted sums of ψ' and log π (Christodoulou 2019),
-        so that ``yᵀw̄`` is discrete SAC's soft TD target.
-
-        :param data: A replay sample.
-        :param ent_coef: The entropy coefficient α.
-        :param actor_rows: The actor's encoder input (``SFCritic.actor_rows``), if already built.
-        :return: y, shape (batch, feature_dim + 1).
-        """
-        with th.no_grad():
-            next_probs, next_log_probs = self.actor.action_probs(data.next_observations)  # (batch, |A|)
-            chi_target = self.critic_target.represent(self._actor_layers, rows=actor_rows)
-            next_psi = self.critic_target.all_actions(data.next_observations, chi_target)
-            next_psi = min_head(next_psi, self._task_bar)  # (batch, |A|, d+1)
-            expected_psi, expected_log_prob = expected_next(next_probs, next_log_probs, next_psi)
-            return soft_sf_target(
-                data.phis, data.dones, self.gamma, expected_psi, expected_log_prob, ent_coef
-            )
-
-    def _gradient_step(
-        self, data: PhiReplayBufferSamples, ent_coef_losses: list[float]
-    ) -> tuple[float, float, float]:
-        done = self._compiled_gradient_step(data, ent_coef_losses)
-        if done is not None:
-            return done
-        probs, log_probs = self.actor.action_probs(data.observations)  # (batch, |A|)
-        # E_π[log π(·|s)] = minus the entropy: what SAC's temperature loss compares to the target.
-        expected_log_prob = (probs * log_probs).sum(dim=1, keepdim=True)  # (batch, 1)
-        ent_coef = self._entropy_coef(expected_log_prob, ent_coef_losses)
-
-        critic_loss, chi = self._critic_step(
-            data, ent_coef, lambda rows: self.sf_target(data, ent_coef, rows)
-        )
-
-        # Actor with the updated ψ heads: the expectation over actions needs no gradient through Q,
-        # except through χπ with actor_chi_grad.
+    def _compile_refusal(self) -> str | None:
         if self.actor_chi_grad:
-            chi = self.critic.represent(self._actor_layers, detach_actor=False)
-            q = self.critic.all_actions(data.observations, chi) @ self._task_bar
-        else:
-            with th.no_grad():
-                q = self.critic.all_actions(data.observations, chi) @ self._task_bar
-        min_q = q.min(dim=1).values  # (batch, |A|): clipped double Q per action
-        actor_loss = (probs * (ent_coef * log_probs - min_q)).sum(dim=1).mean()
-        self.actor.optimizer.zero_grad()
-        actor_loss.backward()
-        self.actor.optimizer.step()
-        return ent_coef.item(), critic_loss.item(), actor_loss.item()
+            return "actor_chi_grad differentiates the actor through its own representation"
+        return refusal((self.actor.optimizer, self.critic.optimizer, self.ent_coef_optimizer))
 
-    def library_targets(
-        self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor
-    ) -> th.Tensor:
-        """
-        The targets of the vector SF loss of library policies, with exact expectations over each
-        policy's own next action distribution π_i(·|s') (as :meth:`sf_target`, with π_i and the head
-        chosen by ψ'ᵀw̄_i).
+    def _policy_noise(self, rows: int) -> th.Tensor | None:
+        return None  # the expectations over actions are exact: nothing is drawn
 
-        :param data: A replay sample.
-        :param ent_coef: The entropy coefficient α.
-        :param index: The library positions to fit (k of them).
-        :return: Shape (k, batch, d+1).
-        """
-        with th.no_grad():
-            next_psi = self._selected_target(
-                self.critic_target.all_actions(
-                    data.next_observations, self._policy_chis(self.critic_target, index)
-                ),
-                index,
-            )  # (k, batch, |A|, d+1)
-            drawn = [
-                self._library_actor_call(i, "action_probs", data.next_observations) for i in index.tolist()
-            ]
-            expected = [
-                expected_next(probs, log_probs, psi)
-                for (probs, log_probs), psi in zip(drawn, next_psi, strict=True)
-            ]
-            expected_psi = th.stack([psi for psi, _ in expected])
-            log_probs = [log_prob for _, log_prob in expected]
-            return soft_sf_targets(data.phis, data.dones, self.gamma, expected_psi, log_probs, ent_coef)
+    def _next_policy(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        return self.actor.action_probs(obs)
 
-    def _pairs_psi(self, data: PhiReplayBufferSamples, chi: th.Tensor | None) -> th.Tensor:
-        if chi is None or chi.dim() == 1:
-            return super()._pairs_psi(data, chi)
-        return taken_actions_psi(self.critic.all_actions(data.observations, chi), data.actions)
+    # --- the policy library ----------------------------------------------------------------------
 
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
-        return self.critic.all_actions(obs, self._policy_chis(self.critic, current=current))
+        """ψ of every library policy (and the current one), all actions: (P, batch, heads, |A|, d+1)."""
+        return self.critic.all_actions(obs, self.library.chis(self.critic, current=current))
 
     def _gpi_actions(self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool) -> th.Tensor:
         if deterministic:  # every action is a candidate: argmax_a max_j Q_j(s, a)
             q = self._policies_psi(obs, None, current=True) @ w_bar  # (J, n, heads, |A|)
             return q.min(dim=2).values.max(dim=0).values.argmax(dim=1)
-        candidates = [
-            self._library_actor_call(i, "forward", obs, deterministic=False)
-            for i in range(len(self._library_records))
-        ]
-        candidates.append(self.actor(obs, deterministic=False))
-        return self._gpi_choose(obs, th.stack(candidates), w_bar)
+        return self.library.gpi_choose(obs, self.library.candidates(obs, deterministic=False), w_bar)
 
     # --- diagnostics ----------------------------------------------------------------------------
 
     def _psi_all_actions(self, obs: PyTorchObs) -> th.Tensor:
-        chi = self.critic.represent(self._actor_layers)
-        return self.critic.all_actions(obs, chi)  # (n, n_critics, |A|, d+1)
+        return self.critic.all_actions(obs, self.critic.represent(self._actor_layers))  # (n, heads, |A|, d+1)
+
+    def successor_features(self, obs: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:  # type: ignore[override]
+        """
+        ψ of the model at the given states, for all actions or the given ones.
+
+        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param actions: Action indices, shape (n,) (or ``None`` for all actions).
+        :return: ψ, shape (n, n_critics, n_actions, d+1), or (n, n_critics, d+1) at ``actions``.
+        """
+        return discrete_successor_features(self, self._psi_all_actions, obs, actions)
+
+    def q_values(  # type: ignore[override]
+        self, obs: np.ndarray, actions: np.ndarray | None = None, w: object | None = None
+    ) -> np.ndarray:
+        """
+        Soft Q-values ψᵀ[w, 1] of every head.
+
+        :param obs: Observations, shape (n, *obs_shape).
+        :param actions: Action indices, shape (n,), or ``None`` for all actions.
+        :param w: Task weights (default: the current task).
+        :return: Q, shape (n, n_critics, n_actions), or (n, n_critics) at ``actions``.
+        """
+        return self.successor_features(obs, actions) @ self._q_weights(w)
 
     def action_probabilities(self, obs: np.ndarray) -> np.ndarray:
         """

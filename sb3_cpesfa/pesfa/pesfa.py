@@ -82,7 +82,7 @@ class PeSFA(SFValueAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
-    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, float]]:
+    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         w, k = self.q_net.task, self.repr_batch_size
         states = self.replay_buffer.sample(2 * k, env=self._vec_normalize_env).observations
         with th.no_grad():
@@ -99,4 +99,4 @@ class PeSFA(SFValueAlgorithm):
         aux_loss = F.cross_entropy(self.q_net.decode(states[k:], chi), greedy[k:])
         self.q_net.set_chi(chi)
         loss = sf_loss + self.aux_coef * aux_loss
-        return loss, {"loss": loss.item(), "sf_loss": sf_loss.item(), "aux_loss": aux_loss.item()}
+        return loss, {"loss": loss.detach(), "sf_loss": sf_loss.detach(), "aux_loss": aux_loss.detach()}

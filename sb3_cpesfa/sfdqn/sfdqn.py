@@ -10,10 +10,10 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
-from sb3_cpesfa.common.compiled_program import CompiledProgram, CompileUpdateMixin
+from sb3_cpesfa.common.gradient_step import Params, refusal
 from sb3_cpesfa.common.sf_losses import sf_td_loss
+from sb3_cpesfa.common.utils import check_flag
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
-from sb3_cpesfa.sfdqn.compiled import CompiledSFDQNUpdate
 from sb3_cpesfa.sfdqn.policies import GPISFNetwork, SFDQNPolicy
 from sb3_cpesfa.tasks import validate_task
 
@@ -21,7 +21,7 @@ TargetAction = Literal["gpi", "greedy"]
 TARGET_ACTIONS: tuple[str, ...] = ("gpi", "greedy")
 
 
-class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
+class SFDQN(SFValueAlgorithm):
     """
     Successor-feature DQN with GPI (Barreto et al. 2017, "Successor Features for Transfer in
     Reinforcement Learning", SFQL with deep networks; the paper's "SFs" baseline, Table 4).
@@ -47,8 +47,8 @@ class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
     :param env: An SF task env with a ``Discrete`` action space, or its id.
     :param task: First task weights (default: the env's current task).
     :param target_action: ``"gpi"`` or ``"greedy"``, see above.
-    :param compile_update: Run each gradient step as one ``torch.compile`` program
-        (:mod:`sb3_cpesfa.sfdqn.compiled`): the same update up to float rounding; off by default. It
+    :param compile_update: Run each gradient step as a ``torch.compile`` program
+        (:mod:`sb3_cpesfa.common.gradient_step`): the same update up to float rounding. It
         needs Adam (any number of parameter groups; no amsgrad, maximize or weight decay). The first
         step of every head compiles that head's program (seconds to tens of seconds).
     :param learning_rate: Learning rate (paper Table 4).
@@ -63,7 +63,6 @@ class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
     policy: SFDQNPolicy
     q_net: GPISFNetwork
     q_net_target: GPISFNetwork
-    compiled_update_class: ClassVar[type[CompiledProgram]] = CompiledSFDQNUpdate
 
     def __init__(
         self,
@@ -91,21 +90,24 @@ class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
             **kwargs,
         )
         self.target_action = target_action
-        self._init_compile_update(compile_update)
+        self.compile_update = check_flag("compile_update", compile_update)
         #: The task of each ψ head, shape (n_heads, feature_dim); ``None`` before the first task.
         self.sf_tasks: np.ndarray | None = None
         #: The head of the current task.
         self.head = 0
         if _init_setup_model:
             self._setup_model()
-            if self.compile_update:
-                self._check_compile_update()
 
     def _setup_model(self) -> None:
         # A loaded model rebuilds one head per stored task before its weights are loaded.
         n_heads = 1 if self.sf_tasks is None else len(self.sf_tasks)
         self.policy_kwargs = {**self.policy_kwargs, "n_heads": n_heads}
         super()._setup_model()
+        reason = refusal([self.policy.optimizer]) if self.compile_update else None
+        if reason is not None:
+            raise ValueError(
+                f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
+            )
 
     def task_index(self, w: object) -> int | None:
         """
@@ -159,10 +161,17 @@ class SFDQN(CompileUpdateMixin, SFValueAlgorithm):
         psi = psi[rows, data.actions.long().reshape(-1)]  # (batch, d)
         return sf_td_loss(psi.unsqueeze(1), target)  # the vector loss
 
-    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, float]]:
+    def _loss(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         loss = self.td_loss(data, self.q_net.task, self.head)
-        return loss, {"loss": loss.item()}
+        return loss, {"loss": loss.detach()}
 
-    def _gradient_step(self, data: PhiReplayBufferSamples) -> dict[str, float]:
-        done = self._compiled_gradient_step(data)
-        return super()._gradient_step(data) if done is None else done
+    def _trained(self) -> tuple[int, Params]:
+        """The current head's step trains the features extractor and that head (one program per head)."""
+        head = int(self.head)
+        trained = self._trained_of.get(head)
+        if trained is None:
+            q_net = self.q_net
+            ids = {id(p) for m in (q_net.features_extractor, q_net.heads[head]) for p in m.parameters()}
+            trained = {name: p for name, p in self._losses.named_parameters() if id(p) in ids}
+            self._trained_of[head] = trained
+        return head, trained

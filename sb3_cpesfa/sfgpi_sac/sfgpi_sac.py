@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import torch as th
 from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 
-from sb3_cpesfa.common.library import module_arrays
 from sb3_cpesfa.cpesfa_sac import CPeSFASAC
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy
 
@@ -18,11 +17,10 @@ class SFGPISAC(CPeSFASAC):
     task it leaves, a snapshot of its actor *and* its critic, and acts by GPI over them (Barreto et al.
     2017, as SF-DQN does with one ψ per task, here with one actor per task for continuous actions).
 
-    It answers the same library API as :class:`~sb3_cpesfa.cpesfa_sac.CPeSFASAC`
-    (``policy_library``, ``library_q_values``, ``gpi_predict``, ``gpi_collect_steps``), but values
-    library policy i with its own stored network ψ_i, so its memory and its cost per GPI query grow with
-    one critic per policy, where CPeSFA-SAC's one critic takes χ_i. The stored ψ_i are frozen (as
-    SF-DQN's heads of past tasks); the current critic trains as SF-SAC's.
+    It answers the same library API as :class:`~sb3_cpesfa.cpesfa_sac.CPeSFASAC` (``model.library``,
+    ``gpi_predict``, ``gpi_collect_steps``), but values library policy i with its own stored network
+    ψ_i, so its memory and its cost per GPI query grow with one critic per policy, where CPeSFA-SAC's
+    one critic takes χ_i. The stored ψ_i are frozen; the current critic trains as SF-SAC's.
 
     :param policy: ``"MlpPolicy"`` or a :class:`~sb3_cpesfa.cpesfa_sac.policies.CPeSFAPolicy` subclass
         (built with ``repr_dim=0``).
@@ -30,6 +28,8 @@ class SFGPISAC(CPeSFASAC):
     :param kwargs: Passed to :class:`~sb3_cpesfa.cpesfa_sac.CPeSFASAC` (``library_size``,
         ``library_snapshot_freq``, ``gpi_collect_steps``, ...); ``library_training`` is not available.
     """
+
+    library_stores_critics: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -55,17 +55,10 @@ class SFGPISAC(CPeSFASAC):
             policy, env, policy_kwargs=policy_kwargs, _init_setup_model=_init_setup_model, **kwargs
         )
 
-    @property
-    def keeps_library(self) -> bool:
-        return True
-
-    def _snapshot_critic(self) -> dict[str, Any]:
-        return module_arrays(self.critic)
-
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
         psi = [
             th.func.functional_call(self.critic, params, (obs, actions, None))
-            for params in self._library_tensors("critic")
+            for params in self.library.tensors("critic")
         ]
         if current:
             psi.append(self.critic(obs, actions, None))
