@@ -124,7 +124,7 @@ def test_the_program_follows_a_new_learning_rate(monkeypatch: pytest.MonkeyPatch
         for optimizer in (model.actor.optimizer, model.critic.optimizer, model.ent_coef_optimizer):
             optimizer.param_groups[0]["lr"] = 0.5 * optimizer.param_groups[0]["lr"]
     steps_side_by_side(eager, functional, STEPS)
-    assert [float(rate) for rate in rate_tensors(program)] == pytest.approx([5e-4] * 3)  # 1e-3, halved
+    assert [float(rate) for rate in rate_tensors(program)] == pytest.approx([1.5e-4] * 3)  # 3e-4, halved
     assert relative_difference(parameters(eager), parameters(functional)) < 1e-6
 
 

@@ -174,7 +174,10 @@ class Steps:
         if max_grad_norm is not None:
             gradients = clip_by_total_norm(gradients, max_grad_norm)
         # Found by identity, not id(): inside a compiled program these run once, while tracing it.
-        rates = self.rates[[opt for opt, _ in self.rates].index(optimizer)][1]
+        rates: list[th.Tensor] = []
+        for opt, opt_rates in self.rates:
+            if opt is optimizer:
+                rates = opt_rates
         groups = []
         for p in tensors:
             for g, group in enumerate(optimizer.param_groups):
@@ -203,6 +206,7 @@ class GradientStep:
     :param optimizers: The optimizers the step uses.
     :param compiled: Compile the step.
     :param name: What the step is, for the log lines of its compilation.
+    :param describe: What the program of a key computes, for the same lines (default: the key).
     """
 
     def __init__(
@@ -212,12 +216,14 @@ class GradientStep:
         optimizers: Sequence[th.optim.Optimizer | None],
         compiled: bool,
         name: str,
+        describe: Callable[[Hashable], str] | None = None,
     ) -> None:
         self.function = function
         self.module = module
         self.optimizers = [opt for opt in optimizers if opt is not None]
         self.compiled = compiled
         self.name = name
+        self.describe = describe or (lambda key: f"({key})")
         self._eager = Steps(module, functional=False)
         self._programs: dict[Hashable, Callable[..., Any]] = {}
         self._rates: tuple[tuple[float, ...], list[tuple[th.optim.Optimizer, list[th.Tensor]]]] = ((), [])
@@ -249,12 +255,10 @@ class GradientStep:
         nothing new); the same tensors while the rates stay the same."""
         rates = tuple(float(g["lr"]) for opt in self.optimizers for g in opt.param_groups)
         if rates != self._rates[0]:
-            tensors = {
-                id(opt): [
-                    th.as_tensor(float(g["lr"]), device=g["params"][0].device) for g in opt.param_groups
-                ]
+            tensors = [
+                (opt, [th.as_tensor(float(g["lr"]), device=g["params"][0].device) for g in opt.param_groups])
                 for opt in self.optimizers
-            }
+            ]
             self._rates = (rates, tensors)
         return self._rates[1]
 
@@ -278,7 +282,7 @@ class GradientStep:
         validate = th.distributions.Distribution._validate_args
         th.distributions.Distribution.set_default_validate_args(False)
         compiling = key not in self._programs
-        what = f"{self.name} ({key})"
+        what = f"{self.name} {self.describe(key)}"
         if compiling:
             logger.info("compile_update: compiling %s (once; it can take tens of seconds)", what)
         start = time.perf_counter()

@@ -279,7 +279,7 @@ class SFValueAlgorithm(SFModel, DQN):
         self._losses = LossModule(self.q_net, self._loss)
         name = f"{type(self).__name__}'s gradient step"
         self._step = GradientStep(
-            value_step, self._losses, [self.policy.optimizer], self.compile_update, name
+            value_step, self._losses, [self.policy.optimizer], self.compile_update, name, self._describe_key
         )
         self._trained_of: dict[int, Params] = {}
 
@@ -294,6 +294,10 @@ class SFValueAlgorithm(SFModel, DQN):
         :return: The loss and the values to log (``train/<key>``), as tensors.
         """
         raise NotImplementedError
+
+    def _describe_key(self, key: object) -> str:
+        """What the program of a key computes (for the log line of its compilation)."""
+        return f"({key})"
 
     def _trained(self) -> tuple[int, Params]:
         """
@@ -312,6 +316,7 @@ class SFValueAlgorithm(SFModel, DQN):
         :return: The values to log (``train/<key>``).
         """
         key, trained = self._trained()
+        self._step.compiled = self.compile_update
         values = self._step(key, self, data, trained, trained=trained.values())
         return {name: float(value) for name, value in values.items()}
 

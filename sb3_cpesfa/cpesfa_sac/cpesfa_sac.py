@@ -196,6 +196,11 @@ def soft_sf_step(
     return ent_coef, critic_loss, actor_loss, ent_loss
 
 
+def _describe_key(key: object) -> str:
+    """What the program of a key (the number of library policies a step fits) computes."""
+    return f"fitting {key} library polic{'y' if key == 1 else 'ies'}" if key else "without library policies"
+
+
 class CPeSFASAC(SFModel, SAC):
     """
     Continuous Policy-extended Successor Feature Approximator on SAC (Li et al., paper §4.4).
@@ -317,7 +322,9 @@ class CPeSFASAC(SFModel, SAC):
         # After SAC's set-up, which makes the entropy coefficient's optimizer after the aliases.
         optimizers = (self.actor.optimizer, self.critic.optimizer, self.ent_coef_optimizer)
         name = f"{type(self).__name__}'s gradient step"
-        self._step = GradientStep(type(self).step_function, self._networks, optimizers, self.compile_update, name)
+        self._step = GradientStep(
+            type(self).step_function, self._networks, optimizers, self.compile_update, name, _describe_key
+        )
         if self.compile_update:
             reason = self._compile_refusal()
             if reason is not None:
@@ -485,6 +492,7 @@ class CPeSFASAC(SFModel, SAC):
 
         :return: α, the critic loss and the actor loss.
         """
+        self._step.compiled = self.compile_update
         noise = self._policy_noise(2 * len(data.observations))  # a ~ π(s), a' ~ π(s')
         library = self._library_batch(len(data.observations))
         losses = self._step(

@@ -165,6 +165,9 @@ class SFDQN(SFValueAlgorithm):
         loss = self.td_loss(data, self.q_net.task, self.head)
         return loss, {"loss": loss.detach()}
 
+    def _describe_key(self, key: object) -> str:
+        return f"of ψ head {key}"
+
     def _trained(self) -> tuple[int, Params]:
         """The current head's step trains the features extractor and that head (one program per head)."""
         head = int(self.head)
