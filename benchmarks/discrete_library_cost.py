@@ -24,8 +24,8 @@ from typing import Any
 import torch as th
 from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser, with_library
 
+from sb3_cpesfa.experiment.build import prepare
 from sb3_cpesfa.experiment.options import TrainOptions
-from sb3_cpesfa.experiment.run import prepare
 
 
 def build(env: str, library_training: bool, policies: int, compile_update: bool = False) -> Any:

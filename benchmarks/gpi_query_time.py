@@ -27,8 +27,8 @@ import torch as th
 from outputs import add_force_argument, refuse_existing
 from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser, with_library
 
+from sb3_cpesfa.experiment.build import prepare
 from sb3_cpesfa.experiment.options import TrainOptions
-from sb3_cpesfa.experiment.run import prepare
 
 ALGOS = ("cpesfa_sac", "sf_sac_gpi")
 

@@ -341,16 +341,16 @@ def checkpoint_cases(work: Path) -> Iterator[Case]:
     # a run stopped after its last step: finished with that pruning off, then its final model removed.
     if str(TESTS) not in sys.path:
         sys.path.insert(0, str(TESTS))  # the probe's envs
-    run_module: Any = importlib.import_module("sb3_cpesfa.experiment.run")
-    prune = run_module.prune_checkpoints
-    run_module.prune_checkpoints = lambda folder, keep: None
+    training: Any = importlib.import_module("sb3_cpesfa.experiment.training")
+    prune = training.prune_checkpoints
+    training.prune_checkpoints = lambda folder, keep: None
     try:
         status, stderr, exception = _invoke(
             ["train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3",
              "--run-folder", os.fspath(source), "--no-progress"]
         )  # fmt: skip
     finally:
-        run_module.prune_checkpoints = prune
+        training.prune_checkpoints = prune
     assert status == 0 and exception is None, stderr
     (source / "ReliableLine-v0.zip").unlink()
 

@@ -29,7 +29,8 @@ if TYPE_CHECKING:
 
     from sb3_cpesfa.experiment.benchmark import BenchmarkPlan
     from sb3_cpesfa.experiment.options import TrainOptions
-    from sb3_cpesfa.experiment.run import Experiment, RunResult
+    from sb3_cpesfa.experiment.prepared import Experiment
+    from sb3_cpesfa.experiment.results import RunResult
 
 #: Width of tables and messages written to a file or a pipe (rich's own default there is 80 columns, which
 #: wraps the eval and report tables); ``COLUMNS`` still wins.
@@ -246,6 +247,7 @@ def _check_resume_options(ctx: typer.Context) -> None:
 def _run_training(experiment: Experiment, progress: bool) -> RunResult:
     """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
     from sb3_cpesfa.common.compiled_program import CompileUpdateError
+    from sb3_cpesfa.experiment.checkpoints import last_good_model
     from sb3_cpesfa.experiment.errors import (
         EXIT_DIVERGED,
         EXIT_INTERRUPTED,
@@ -253,7 +255,7 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
         TrainingDiverged,
         WriteFailed,
     )
-    from sb3_cpesfa.experiment.run import last_good_model, run
+    from sb3_cpesfa.experiment.run import run
 
     try:
         with _user_errors():
@@ -402,8 +404,9 @@ def train(
     """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
     # The options but --resume and --progress are the fields of TrainOptions, with its defaults
     # (tests/test_options.py checks it): they are read by name from ctx.params.
+    from sb3_cpesfa.experiment.build import prepare
     from sb3_cpesfa.experiment.options import RESUME_OPTIONS
-    from sb3_cpesfa.experiment.run import prepare, prepare_resume, resume_options
+    from sb3_cpesfa.experiment.resume import prepare_resume, resume_options
     from sb3_cpesfa.tasks import format_task
 
     command = ["cpesfa", ctx.info_name or "train", *ctx.meta.get("cpesfa.argv", [])]

@@ -59,7 +59,7 @@ def test_the_readme_python_builds_the_model_cpesfa_train_would(
     blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S)
     snippet = next(block for block in blocks if "prepare(TrainOptions" in block)
     lines = snippet.splitlines()
-    assert lines[-1].startswith("result = train(TrainOptions(")
+    assert lines[-1].startswith("result = run_experiment(TrainOptions(")
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
     exec("\n".join(lines[:-1]), namespace)  # the repository's own README

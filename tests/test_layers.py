@@ -66,12 +66,39 @@ def _experiment_modules_reached(module: str) -> set[str]:
     return seen - {module}
 
 
+#: The modules of one training run, each with those of them it may import (directly or through others):
+#: the prepared experiment, the result types and the input checks import none of the others; building
+#: the model, a new run's folder, training the schedule and resuming import those; ``run``, the entry
+#: point, imports them all, and none of them imports it.
+RUN_MODULES: dict[str, set[str]] = {
+    "prepared": set(),
+    "results": set(),
+    "input_checks": set(),
+    "build": {"input_checks", "prepared"},
+    "new_run": {"input_checks", "prepared"},
+    "training": {"prepared", "results"},
+    "resume": {"build", "input_checks", "prepared"},
+    "run": {"build", "input_checks", "new_run", "prepared", "results", "resume", "training"},
+}
+
+
 def test_the_report_reads_runs_without_the_training_layer() -> None:
     """report -> run_scores -> run_data, figures: no path to run (and so to every algorithm's class)."""
-    training = {f"sb3_cpesfa.experiment.{m}" for m in ("run", "benchmark", "job", "algos", "evaluate")}
+    names = (*RUN_MODULES, "benchmark", "job", "algos", "evaluate")
+    training = {f"sb3_cpesfa.experiment.{m}" for m in names}
     for module in ("report", "figures", "run_scores", "run_data"):
         assert not _experiment_modules_reached(f"sb3_cpesfa.experiment.{module}") & training, module
-    assert "sb3_cpesfa.experiment.run" in _experiment_modules_reached("sb3_cpesfa.experiment.benchmark")
+    reached = _experiment_modules_reached("sb3_cpesfa.experiment.benchmark")
+    assert {"sb3_cpesfa.experiment.build", "sb3_cpesfa.experiment.run"} <= reached
+
+
+@pytest.mark.parametrize("module", list(RUN_MODULES))
+def test_the_modules_of_a_run_import_in_one_direction(module: str) -> None:
+    reached = {
+        name.rsplit(".", 1)[1] for name in _experiment_modules_reached(f"sb3_cpesfa.experiment.{module}")
+    }
+    assert reached & set(RUN_MODULES) <= RUN_MODULES[module], sorted(reached & set(RUN_MODULES))
+    assert not reached & {"benchmark", "job", "evaluate", "report", "figures"}
 
 
 def _config_error_messages() -> list[tuple[str, str]]:

@@ -26,7 +26,7 @@ from sb3_cpesfa.experiment.options import (
     plain_options,
     record_options,
 )
-from sb3_cpesfa.experiment.run import prepare, resolved_options, resume_options, train
+from sb3_cpesfa.experiment.run import prepare, resolved_options, resume_options, run_experiment
 
 ENV = "cpesfa-Reacher-v0"
 #: ``train``'s parameters that are not train options: the context, and how this process runs it.
@@ -106,7 +106,7 @@ def test_args_yml_records_every_option_and_resume_reads_them_back(tmp_path: Path
     exp = prepare(options)
     resolved = resolved_options(exp)
     assert resolved.algo == "sac_relabel" and resolved.steps_per_task == 20 and resolved.n_timesteps is None
-    result = train(options, progress=False)
+    result = run_experiment(options, progress=False)
     args = yaml.safe_load((result.run_folder / ENV / "args.yml").read_text())
     record = record_options(resolved)
     assert {key: args[key] for key in record} == record
@@ -116,6 +116,24 @@ def test_args_yml_records_every_option_and_resume_reads_them_back(tmp_path: Path
     assert plain_options(back) == {**plain_options(resolved), "command": ["cpesfa", "train", "--resume"]}
     with pytest.raises(ValueError, match=r"takes seed from its args\.yml"):
         resume_options(result.run_folder, changes={"seed": 1})
+
+
+def test_train_is_the_deprecated_name_of_run_experiment(tmp_path: Path) -> None:
+    """``train``, from the package or its ``run`` module, warns and then runs as ``run_experiment``."""
+    import importlib
+
+    import sb3_cpesfa.experiment as experiment
+
+    run_module = importlib.import_module("sb3_cpesfa.experiment.run")  # (the package's `run` is a function)
+    assert experiment.train is run_module.train and experiment.run_experiment is run_experiment
+    options = TrainOptions(tasks="1", keep_checkpoints=0, log_folder=tmp_path / "logs")
+    with pytest.warns(DeprecationWarning, match=r"call sb3_cpesfa\.experiment\.run_experiment") as caught:
+        with pytest.raises(ConfigError, match="`keep_checkpoints` must be an integer >= 1"):
+            experiment.train(options, progress=False)
+    assert [w.filename for w in caught if "run_experiment" in str(w.message)] == [__file__]
+    with pytest.raises(ConfigError, match="`keep_checkpoints` must be an integer >= 1"):
+        run_experiment(options, progress=False)
+    assert not (tmp_path / "logs").exists()
 
 
 def test_a_train_job_travels_as_json_with_every_field() -> None:

@@ -352,7 +352,7 @@ def test_resume_needs_a_checkpoint(tmp_path: Path, reference: Path) -> None:
 
 
 def test_resume_continues_at_the_step_and_task_of_the_checkpoint(tmp_path: Path) -> None:
-    from sb3_cpesfa.experiment.run import TrainOptions, prepare_resume, resume_options, run, train
+    from sb3_cpesfa.experiment.run import TrainOptions, prepare_resume, resume_options, run, run_experiment
 
     options = TrainOptions(
         algo="cpesfa_sac",
@@ -368,7 +368,7 @@ def test_resume_continues_at_the_step_and_task_of_the_checkpoint(tmp_path: Path)
         keep_checkpoints=5,
         num_threads=1,
     )
-    first = train(options, progress=False)
+    first = run_experiment(options, progress=False)
     with np.load(first.run_folder / "evaluations.npz") as data:
         full = {k: data[k].tolist() for k in ("timesteps", "tasks")}
     assert full == {"timesteps": [50, 100, 150, 200], "tasks": [0, 0, 1, 1]}
@@ -425,8 +425,7 @@ def checkpointed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     cwd = tmp_path_factory.mktemp("checkpointed")
     args = ["train", "--env", LINE, *TINY, "--save-freq", "100", "--keep-checkpoints", "3", "--no-progress"]
     with pytest.MonkeyPatch.context() as patch:
-        run_module = importlib.import_module("sb3_cpesfa.experiment.run")  # the package exports a run()
-        patch.setattr(run_module, "prune_checkpoints", lambda folder, keep: None)
+        patch.setattr("sb3_cpesfa.experiment.training.prune_checkpoints", lambda folder, keep: None)
         patch.chdir(cwd)
         result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -593,14 +592,14 @@ def test_a_signal_while_the_run_is_set_up_stops_it_and_keeps_nothing(
     """A Ctrl-C after the run folder exists and before the first step (here: while the training envs
     are wrapped) is the first signal, not a second one: the run stops, its new folder is removed (an
     empty ``--run-folder`` given by the user is kept, empty), exit 130."""
-    run_module = importlib.import_module("sb3_cpesfa.experiment.run")  # (the package's `run` is a function)
-    original = run_module._monitor
+    training = importlib.import_module("sb3_cpesfa.experiment.training")
+    original = training._monitor
 
     def interrupted(exp: object, folder: Path) -> object:
         signal.raise_signal(signal.SIGINT)
         return original(exp, folder)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(run_module, "_monitor", interrupted)
+    monkeypatch.setattr(training, "_monitor", interrupted)
     given = tmp_path / "given"
     given.mkdir()
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal

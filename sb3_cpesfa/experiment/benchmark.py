@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from sb3_cpesfa.experiment.algos import get_algo, keeps_policy_library, library_algo_names
+from sb3_cpesfa.experiment.build import prepare
 from sb3_cpesfa.experiment.checkpoints import latest_checkpoint
 from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ConfigError
 from sb3_cpesfa.experiment.folders import (
@@ -47,7 +48,6 @@ from sb3_cpesfa.experiment.job import TrainJob
 from sb3_cpesfa.experiment.job_processes import JobProcesses, relay_stop_signals
 from sb3_cpesfa.experiment.locks import check_not_in_use, is_locked
 from sb3_cpesfa.experiment.options import TrainOptions, option_names
-from sb3_cpesfa.experiment.run import prepare
 from sb3_cpesfa.experiment.run_data import SUMMARY_FILE, BenchmarkRecord, read_summary
 
 #: Where the jobs' output goes, inside the log folder.

@@ -142,6 +142,18 @@ def latest_checkpoint(folder: Path) -> Checkpoint | None:
     return checkpoints[-1] if checkpoints else None
 
 
+def last_good_model(folder: Path) -> Path | None:
+    """
+    :param folder: A run folder.
+    :return: Its latest checkpoint's model, else its latest task-end model, else ``None``.
+    """
+    checkpoint = latest_checkpoint(folder)
+    if checkpoint is not None:
+        return checkpoint.model_path
+    task_models = sorted(folder.glob("task_*_*.zip"), key=lambda path: path.stat().st_mtime)
+    return task_models[-1] if task_models else None
+
+
 def save_checkpoint(model: BaseAlgorithm, folder: Path, keep: int) -> Checkpoint:
     """
     Save a checkpoint at ``model.num_timesteps`` and delete all but the latest ``keep`` checkpoints.

@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from sb3_cpesfa.experiment.build import prepare
 from sb3_cpesfa.experiment.errors import (
     EXIT_BAD_INPUT,
     EXIT_DIVERGED,
@@ -30,7 +31,9 @@ from sb3_cpesfa.experiment.options import (
     options_from_plain,
     plain_options,
 )
-from sb3_cpesfa.experiment.run import RunResult, prepare, prepare_resume, resume_options, run
+from sb3_cpesfa.experiment.results import RunResult
+from sb3_cpesfa.experiment.resume import prepare_resume, resume_options
+from sb3_cpesfa.experiment.run import run
 from sb3_cpesfa.tasks import format_task
 
 #: The module that runs a job (``python -m``).

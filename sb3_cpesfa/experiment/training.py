@@ -1,0 +1,208 @@
+"""Train a prepared run's task schedule in its run folder: :func:`train_in` monitors the training envs,
+runs one ``learn`` over the schedule with its callbacks (finite checks, the task schedule with its
+evaluations and task-end models, the stop on SIGINT/SIGTERM, checkpoints, the progress display) and
+saves the final model, or a checkpoint when a signal stopped it before the end."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from rich.console import Console
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.monitor import ResultsWriter
+from stable_baselines3.common.vec_env import VecMonitor
+
+from sb3_cpesfa.common.callbacks import TaskScheduleCallback
+from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
+from sb3_cpesfa.experiment.checkpoints import (
+    RunCheckpointCallback,
+    last_good_model,
+    prune_checkpoints,
+    save_checkpoint,
+    save_model,
+    save_model_as,
+)
+from sb3_cpesfa.experiment.errors import StoppedBeforeTraining, TrainingDiverged, WriteFailed
+from sb3_cpesfa.experiment.folders import MONITOR_PREFIX, final_model_path
+from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
+from sb3_cpesfa.experiment.prepared import Experiment, close_envs, close_training
+from sb3_cpesfa.experiment.progress import RichProgressCallback
+from sb3_cpesfa.experiment.results import RunResult, final_results
+
+
+@dataclass
+class _Callbacks:
+    """
+    The callbacks of the ``learn`` of one run, and what its task ends record.
+
+    :param schedule: The task schedule, with its evaluations.
+    :param finite_check: The finite checks.
+    :param stop: The stop at a signal.
+    :param checkpoints: The checkpoints (``None`` without ``save_freq``).
+    :param display: The live progress display (``None`` without it).
+    :param on_task_end: The task-end hook: a final evaluation, then the task's model.
+    :param saved_at: The task-end models this process wrote, with the step of each.
+    """
+
+    schedule: TaskScheduleCallback
+    finite_check: FiniteCheckCallback
+    stop: StopOnSignalCallback
+    checkpoints: RunCheckpointCallback | None
+    display: RichProgressCallback | None
+    on_task_end: Callable[[int], None]
+    saved_at: dict[Path, int]
+
+    def callback_list(self) -> CallbackList:
+        """:return: The callbacks in the order ``learn`` calls them."""
+        # The finite check first: a non-finite step must not reach a task-end save or a checkpoint.
+        callbacks: list[BaseCallback] = [self.finite_check, self.schedule, self.stop]
+        if self.checkpoints is not None:
+            callbacks.append(self.checkpoints)
+        if self.display is not None:
+            callbacks.append(self.display)
+        return CallbackList(callbacks)
+
+
+def _task_end_hook(
+    exp: Experiment, folder: Path, schedule_ref: list[TaskScheduleCallback], saved_at: dict[Path, int]
+) -> Callable[[int], None]:
+    def on_task_end(position: int) -> None:
+        schedule = schedule_ref[0]
+        done = schedule.evaluations_timesteps and schedule.evaluations_timesteps[-1] == schedule.num_timesteps
+        if not done:
+            schedule.evaluate()  # every task gets a final evaluation, whatever eval_freq is
+        path = folder / f"task_{position + 1}_{exp.env.name}.zip"
+        save_model(exp.model, path)
+        saved_at[path] = exp.model.num_timesteps
+
+    return on_task_end
+
+
+def _monitor(exp: Experiment, folder: Path) -> VecMonitor:
+    filename = str(folder / MONITOR_PREFIX)
+    if exp.resume_from is None:
+        return VecMonitor(exp.train_env, filename=filename)
+    monitor = VecMonitor(exp.train_env)  # SB3's VecMonitor always truncates: append to the file ourselves
+    header: dict[str, float | str] = {"t_start": monitor.t_start, "env_id": exp.env.env_id}
+    monitor.results_writer = ResultsWriter(filename, header=header, override_existing=False)
+    return monitor
+
+
+def _callbacks(
+    exp: Experiment, folder: Path, console: Console | None, progress: bool, signals: StopSignals
+) -> _Callbacks:
+    schedule_ref: list[TaskScheduleCallback] = []
+    saved_at: dict[Path, int] = {}  # task-end models written by this process, and their step
+    on_task_end = _task_end_hook(exp, folder, schedule_ref, saved_at)
+    schedule = TaskScheduleCallback(
+        exp.tasks.weights,
+        exp.steps_per_task,
+        eval_env=exp.eval_env,
+        eval_freq=exp.config.run_setting("eval_freq"),
+        n_eval_episodes=exp.config.run_setting("eval_episodes"),
+        log_path=folder,
+        eval_gpi=exp.options.eval_gpi,
+        on_task_end=on_task_end,
+    )
+    schedule_ref.append(schedule)
+    finite_check = FiniteCheckCallback()
+    stop = StopOnSignalCallback(signals)
+    checkpoints = None
+    if exp.options.save_freq > 0:
+        checkpoints = RunCheckpointCallback(exp.options.save_freq, folder, exp.options.keep_checkpoints)
+    display = RichProgressCallback(schedule, exp.tasks, console) if progress else None
+    return _Callbacks(schedule, finite_check, stop, checkpoints, display, on_task_end, saved_at)
+
+
+def _learn(exp: Experiment, callbacks: _Callbacks, remaining: int) -> float:
+    """Train the ``remaining`` steps of the schedule; :return: the seconds it took."""
+    start = time.perf_counter()
+    try:
+        exp.model.learn(
+            remaining,
+            callback=callbacks.callback_list(),
+            tb_log_name=exp.algo.name,
+            reset_num_timesteps=exp.resume_from is None,
+        )
+    finally:
+        wall_time = time.perf_counter() - start
+        callbacks.finite_check.on_training_end()  # unhooks the optimizers, also when learn raised
+        if callbacks.display is not None:
+            callbacks.display.on_training_end()
+    return wall_time
+
+
+def _save_final(exp: Experiment, folder: Path, callbacks: _Callbacks, remaining: int) -> Path:
+    """Save the model of a finished schedule as the final model; :return: its path."""
+    model = exp.model
+    if remaining <= 0:  # resumed at the last step: only the final evaluation and saves were left
+        callbacks.on_task_end(len(exp.tasks) - 1)
+    if callbacks.checkpoints is not None:
+        callbacks.checkpoints.flush()
+    model_path = final_model_path(folder, exp.env.name)
+    last_task = folder / f"task_{len(exp.tasks)}_{exp.env.name}.zip"
+    same = callbacks.saved_at.get(last_task) == model.num_timesteps  # nothing trained since: the same model
+    save_model_as(model, model_path, last_task if same else None)
+    # Finished: earlier checkpoints were fallbacks for an interrupted run; the last one stays.
+    prune_checkpoints(folder, 1)
+    return model_path
+
+
+def train_in(
+    exp: Experiment, folder: Path, console: Console | None, progress: bool, signals: StopSignals
+) -> RunResult:
+    """
+    Train an experiment's schedule (what is left of it, for a resumed run) in its run folder, then
+    close its envs.
+
+    :param exp: A prepared experiment whose folder is created (or, resumed, locked).
+    :param folder: Its run folder.
+    :param console: Where the live progress display draws.
+    :param progress: Show the live progress display.
+    :param signals: The stop signals, installed by the caller.
+    :return: The run's result.
+    :raises StoppedBeforeTraining: at a signal that came before the first step.
+    :raises TrainingDiverged: at a non-finite number (nothing more is saved).
+    :raises WriteFailed: when a file cannot be written.
+    """
+    model = exp.model
+    try:
+        model.set_env(_monitor(exp, folder))  # force_reset: the first step resets the envs (resumed too)
+    except OSError as err:
+        close_envs(exp)
+        raise WriteFailed(err, folder, last_good_model(folder)) from err
+    callbacks = _callbacks(exp, folder, console, progress, signals)
+    remaining = exp.total_timesteps - model.num_timesteps
+    if signals.signum is not None:
+        close_training(exp)
+        raise StoppedBeforeTraining(signals.signum, folder if exp.resume_from is not None else None)
+    try:
+        wall_time = _learn(exp, callbacks, remaining)
+        complete = model.num_timesteps >= exp.total_timesteps
+        if complete:
+            model_path = _save_final(exp, folder, callbacks, remaining)
+        else:  # stopped by a signal before the end
+            model_path = save_checkpoint(model, folder, exp.options.keep_checkpoints).model_path
+    except NonFiniteError as err:
+        close_training(exp)
+        raise TrainingDiverged(str(err), folder, last_good_model(folder)) from err
+    except OSError as err:
+        close_training(exp)
+        raise WriteFailed(err, folder, last_good_model(folder)) from err
+    except BaseException:  # a second Ctrl-C: stop at once, save nothing more
+        close_training(exp)
+        raise
+    close_training(exp)
+    trained = model.num_timesteps - (0 if exp.resume_from is None else exp.resume_from.steps)
+    return RunResult(
+        folder,
+        model_path,
+        final_results(exp, callbacks.schedule),
+        trained,
+        wall_time,
+        not complete,
+        signals.signum,
+    )
