@@ -101,6 +101,48 @@ def test_prepare_builds_each_algorithm_and_writes_nothing(algo: str, tmp_path: P
     assert not logs.exists()
 
 
+def _failing_setup(error: Exception) -> Callable[[object], None]:
+    def setup_model(self: object) -> None:
+        raise error
+
+    return setup_model
+
+
+@pytest.mark.parametrize(
+    "error", [TypeError("a value of the wrong type"), ValueError("a value out of range")]
+)
+def test_a_value_the_constructor_refuses_is_bad_input(
+    error: Exception, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The constructor's TypeError or ValueError is a hyperparameter it refused: a ConfigError."""
+    monkeypatch.setattr(get_algo("sac").algo_class, "_setup_model", _failing_setup(error))
+    options = TrainOptions(algo="sac", tasks="1", seed=0, log_folder=tmp_path / "logs", hyperparams=TINY)
+    with pytest.raises(ConfigError, match=f"Cannot build sac with these hyperparameters: {error}"):
+        prepare(options)
+
+
+def test_another_error_in_the_constructor_is_a_bug_not_bad_input(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An AttributeError while the model is built is raised as it is, not reported as bad
+    hyperparameters; through the CLI it is an exception with exit status 1, not an ``Error:`` line."""
+    from sb3_cpesfa_cli.main import app
+    from typer.testing import CliRunner
+
+    bug = AttributeError("'NoneType' object has no attribute 'shape'")
+    monkeypatch.setattr(get_algo("sac").algo_class, "_setup_model", _failing_setup(bug))
+    options = TrainOptions(algo="sac", tasks="1", seed=0, log_folder=tmp_path / "logs", hyperparams=TINY)
+    with pytest.raises(AttributeError, match="no attribute 'shape'") as raised:
+        prepare(options)
+    assert not isinstance(raised.value, ConfigError)
+    args = ["train", "--algo", "sac", "--tasks", "1", "-f", str(tmp_path / "logs"), "-params", *TINY]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 1, result.output
+    assert result.exception is bug
+    assert "Cannot build" not in result.output and "Error:" not in result.output
+    assert not (tmp_path / "logs").exists()
+
+
 def test_saved_models_are_recognised(tmp_path: Path) -> None:
     for algo in CONTINUOUS_ALGOS:
         exp = prepare(TrainOptions(algo=algo, tasks="1", seed=0, log_folder=tmp_path, hyperparams=TINY))

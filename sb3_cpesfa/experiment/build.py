@@ -86,7 +86,8 @@ def build_model(
     :param name: The env's name.
     :param total_timesteps: Env steps of the whole schedule.
     :return: The model.
-    :raises ConfigError: for a value the checks or the constructor refuse.
+    :raises ConfigError: for a value the checks or the constructor refuse (a ``TypeError`` or
+        ``ValueError`` of the constructor); any other exception of the constructor propagates as it is.
     """
     kwargs = model_kwargs(algo, config, facts)
     policy = kwargs.pop("policy")
@@ -102,15 +103,7 @@ def build_model(
         kwargs["tensorboard_log"] = os.path.join(options.tensorboard_log, name)
     try:
         return algo.algo_class(policy, env, **kwargs)
-    except (
-        TypeError,
-        ValueError,
-        KeyError,
-        AssertionError,
-        AttributeError,
-        RuntimeError,
-        ArithmeticError,
-    ) as err:
+    except (TypeError, ValueError) as err:
         raise ConfigError(f"Cannot build {algo.name} with these hyperparameters: {err}") from err
 
 
