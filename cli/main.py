@@ -23,11 +23,23 @@ from rich.console import Console
 from rich.table import Table
 from typer.core import TyperCommand, TyperGroup
 
+from .options import (
+    ConfFileOption,
+    EnvOption,
+    EvalEpisodesOption,
+    HyperparamsOption,
+    LogFolderOption,
+    NumThreadsOption,
+    StepsPerTaskOption,
+    TasksOption,
+    WOption,
+)
+
 if TYPE_CHECKING:
     # The context type of click's Command.parse_args (Typer vendors click; typer.Context subclasses it).
     from typer._click import Context as ClickContext
 
-    from sb3_cpesfa.experiment.benchmark import BenchmarkPlan
+    from sb3_cpesfa.experiment.benchmark import BenchmarkPlan, JobResult
     from sb3_cpesfa.experiment.options import TrainOptions
     from sb3_cpesfa.experiment.prepared import Experiment
     from sb3_cpesfa.experiment.results import RunResult
@@ -295,21 +307,10 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
 def train(
     ctx: typer.Context,
     algo: Annotated[str, typer.Option("--algo", help="Algorithm (see `cpesfa list`).")] = "cpesfa_sac",
-    env: Annotated[str, typer.Option("--env", help="Env alias or Gymnasium/MO-Gymnasium id.")] = "reacher",
-    tasks: Annotated[
-        str | None,
-        typer.Option("--tasks", help="Task ids of the env's table, e.g. 1-9 or 2,4-6.", show_default="all"),
-    ] = None,
-    w: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for a task sequence."
-        ),
-    ] = None,
-    steps_per_task: Annotated[
-        int | None,
-        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from run_settings.yml"),
-    ] = None,
+    env: EnvOption = "reacher",
+    tasks: TasksOption = None,
+    w: WOption = None,
+    steps_per_task: StepsPerTaskOption = None,
     n_timesteps: Annotated[
         int | None,
         typer.Option(
@@ -321,9 +322,7 @@ def train(
     seed: Annotated[
         int | None, typer.Option("--seed", help="Seed.", show_default="random, saved in args.yml")
     ] = None,
-    log_folder: Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")] = Path(
-        "logs"
-    ),
+    log_folder: LogFolderOption = Path("logs"),
     run_folder: Annotated[
         Path | None,
         typer.Option(
@@ -335,9 +334,7 @@ def train(
     eval_freq: Annotated[
         int | None, typer.Option("--eval-freq", help="Evaluate every N env steps; 0: only at task ends.")
     ] = None,
-    eval_episodes: Annotated[
-        int | None, typer.Option("--eval-episodes", help="Episodes per evaluation.")
-    ] = None,
+    eval_episodes: EvalEpisodesOption = None,
     eval_gpi: Annotated[
         bool,
         typer.Option(
@@ -346,18 +343,8 @@ def train(
             "evaluations.npz; `cpesfa report` shows them as '<algo> (GPI)'). Training is unchanged.",
         ),
     ] = False,
-    conf_file: Annotated[
-        Path | None,
-        typer.Option(
-            "-conf", "--conf-file", help="Config YAML instead of the package's zoo_configs/<algo>.yml."
-        ),
-    ] = None,
-    hyperparams: Annotated[
-        list[str] | None,
-        typer.Option(
-            "-params", "--hyperparams", help="Overrides key:value ... (YAML values).", metavar="KEY:VALUE"
-        ),
-    ] = None,
+    conf_file: ConfFileOption = None,
+    hyperparams: HyperparamsOption = None,
     tensorboard_log: Annotated[
         str | None, typer.Option("-tb", "--tensorboard-log", help="TensorBoard log folder.")
     ] = None,
@@ -393,13 +380,7 @@ def train(
     verbose: Annotated[
         int | None, typer.Option("--verbose", help="SB3 verbosity (1: SB3's log tables).")
     ] = None,
-    num_threads: Annotated[
-        int,
-        typer.Option(
-            "--num-threads",
-            help="PyTorch CPU threads. The networks are small: one thread is fastest on a small machine.",
-        ),
-    ] = 1,
+    num_threads: NumThreadsOption = 1,
 ) -> None:
     """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
     # The options but --resume and --progress are the fields of TrainOptions, with its defaults
@@ -563,33 +544,18 @@ def evaluate(
 @app.command(cls=ZooCommand)
 def benchmark(
     ctx: typer.Context,
-    env: Annotated[str, typer.Option("--env", help="Env alias or id.")],
+    env: EnvOption,
     algos: Annotated[str, typer.Option("--algos", help="Comma-separated algorithms, e.g. cpesfa_sac,sac.")],
     seeds: Annotated[int, typer.Option("--seeds", help="Seeds per algorithm (0 .. N-1).")] = 3,
-    tasks: Annotated[
-        str | None, typer.Option("--tasks", help="Task ids, e.g. 1-9.", show_default="all")
-    ] = None,
-    w: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for a task sequence."
-        ),
-    ] = None,
-    steps_per_task: Annotated[
-        int | None,
-        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the configs"),
-    ] = None,
-    log_folder: Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")] = Path(
-        "logs"
-    ),
+    tasks: TasksOption = None,
+    w: WOption = None,
+    steps_per_task: StepsPerTaskOption = None,
+    log_folder: LogFolderOption = Path("logs"),
     eval_freq: Annotated[
         int | None,
         typer.Option("--eval-freq", help="Evaluate every N env steps.", show_default="a tenth of a task"),
     ] = None,
-    eval_episodes: Annotated[
-        int | None,
-        typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default="from the configs"),
-    ] = None,
+    eval_episodes: EvalEpisodesOption = None,
     eval_gpi: Annotated[
         bool,
         typer.Option(
@@ -600,14 +566,9 @@ def benchmark(
     jobs: Annotated[
         int | None, typer.Option("-j", "--jobs", help="Jobs at once on this machine.", show_default="cores")
     ] = None,
-    num_threads: Annotated[int, typer.Option("--num-threads", help="PyTorch threads per job.")] = 1,
-    conf_file: Annotated[
-        Path | None, typer.Option("-conf", "--conf-file", help="Config YAML for every job.")
-    ] = None,
-    hyperparams: Annotated[
-        list[str] | None,
-        typer.Option("-params", "--hyperparams", help="Overrides for every job.", metavar="KEY:VALUE"),
-    ] = None,
+    num_threads: NumThreadsOption = 1,
+    conf_file: ConfFileOption = None,
+    hyperparams: HyperparamsOption = None,
     ray_address: Annotated[
         str | None,
         typer.Option(
@@ -624,12 +585,11 @@ def benchmark(
         ),
     ] = False,
 ) -> None:
-    """Train every (algorithm, seed) on one env and schedule, in parallel; finished runs are skipped."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    """Train every (algorithm, seed) on one env and schedule, in parallel; finished runs are skipped.
 
-    from sb3_cpesfa.experiment.benchmark import BenchmarkOptions, JobResult, plan_benchmark, run_benchmark
-    from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED
-    from sb3_cpesfa.experiment.job_processes import BenchmarkTerminated
+    The run options (--tasks, --steps-per-task, -conf, -params, --num-threads, ...) apply to every run.
+    """
+    from sb3_cpesfa.experiment.benchmark import BenchmarkOptions, plan_benchmark
 
     options = BenchmarkOptions(
         env=env,
@@ -665,6 +625,26 @@ def benchmark(
         f"{plan.n_tasks} tasks x {plan.steps_per_task} steps each.",
         highlight=False,
     )
+    results = _run_benchmark_jobs(plan, command, err_console)
+    _print_benchmark_results(plan, results)
+
+
+def _run_benchmark_jobs(plan: BenchmarkPlan, command: list[str], err_console: Console) -> list[JobResult]:
+    """
+    Run a benchmark's jobs under a progress bar, with a line as each run ends. At a Ctrl-C or SIGTERM,
+    say how to resume and exit with 130 or 143 (each running job has saved a checkpoint).
+
+    :param plan: The benchmark's plan.
+    :param command: Its command line.
+    :param err_console: Where the progress goes.
+    :return: Each run's result.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sb3_cpesfa.experiment.benchmark import run_benchmark
+    from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED, EXIT_TERMINATED
+    from sb3_cpesfa.experiment.job_processes import BenchmarkTerminated
+
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=err_console) as progress:
         bar = progress.add_task("runs", total=len(plan.jobs))
@@ -693,6 +673,19 @@ def benchmark(
                 highlight=False,
             )
             raise typer.Exit(EXIT_INTERRUPTED if what == "Interrupted" else EXIT_TERMINATED) from None
+    return results
+
+
+def _print_benchmark_results(plan: BenchmarkPlan, results: list[JobResult]) -> None:
+    """
+    Print the table of a benchmark's runs; exit with 1 if a run failed, else with 130 if one was
+    interrupted.
+
+    :param plan: The benchmark's plan.
+    :param results: Each run's result.
+    """
+    from sb3_cpesfa.experiment.errors import EXIT_INTERRUPTED
+
     table = Table(title=f"Benchmark on {plan.env_id}")
     for column in ("algo", "seed", "outcome", "wall time (s)", "run folder / log"):
         table.add_column(column, overflow="fold")

@@ -1,0 +1,63 @@
+"""The options that ``cpesfa train`` and ``cpesfa benchmark`` share, declared once as ``Annotated``
+types: a command's parameter ``env: EnvOption = "reacher"`` is its ``--env`` option with that default.
+
+Each is a field of :class:`~sb3_cpesfa.experiment.options.TrainOptions`, the one definition of a
+run's options, whose defaults the commands' are (a test checks that they agree); ``benchmark`` hands
+them to each of its runs. The options whose default or meaning differs between the
+two commands (``--eval-freq``, ``--eval-gpi``) are declared by each command.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+#: ``--env``.
+EnvOption = Annotated[str, typer.Option("--env", help="Env alias or Gymnasium/MO-Gymnasium id.")]
+#: ``--tasks``.
+TasksOption = Annotated[
+    str | None,
+    typer.Option("--tasks", help="Task ids of the env's table, e.g. 1-9 or 2,4-6.", show_default="all"),
+]
+#: ``--w``, repeatable.
+WOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for a task sequence."
+    ),
+]
+#: ``--steps-per-task``.
+StepsPerTaskOption = Annotated[
+    int | None,
+    typer.Option("--steps-per-task", help="Env steps per task.", show_default="from run_settings.yml"),
+]
+#: ``-f/--log-folder``.
+LogFolderOption = Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")]
+#: ``--eval-episodes``.
+EvalEpisodesOption = Annotated[
+    int | None,
+    typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default="from run_settings.yml"),
+]
+#: ``-conf/--conf-file``.
+ConfFileOption = Annotated[
+    Path | None,
+    typer.Option("-conf", "--conf-file", help="Config YAML instead of the package's zoo_configs/<algo>.yml."),
+]
+#: ``-params/--hyperparams``, repeatable (and, as rl-zoo3's, with several values after one flag).
+HyperparamsOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "-params", "--hyperparams", help="Overrides key:value ... (YAML values).", metavar="KEY:VALUE"
+    ),
+]
+#: ``--num-threads``.
+NumThreadsOption = Annotated[
+    int,
+    typer.Option(
+        "--num-threads",
+        help="PyTorch CPU threads of each run. The networks are small: one thread is fastest on a small "
+        "machine.",
+    ),
+]
