@@ -306,7 +306,7 @@ def train(
     ] = None,
     steps_per_task: Annotated[
         int | None,
-        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from run_settings.yml"),
+        typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the env's record"),
     ] = None,
     n_timesteps: Annotated[
         int | None,
@@ -421,7 +421,7 @@ def train(
         typer.echo(f"Note: {note}", err=True)
     if experiment.resume_from is not None:
         typer.echo(f"Resuming {resume} at step {experiment.resume_from.steps}.", err=True)
-    elif experiment.config.source is None:
+    elif experiment.config.defaults_only:
         typer.echo(f"No {algo} config for {experiment.env.env_id}: using the algorithm's defaults.", err=True)
     shown = len(experiment.notes)
     result = _run_training(experiment, progress)
@@ -817,14 +817,26 @@ def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) ->
 
 
 @app.command("list")
-def list_all() -> None:
+def list_all(
+    gym_packages: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--gym-packages",
+            help="Modules to import first, which register envs of their own (e.g. with register_env).",
+        ),
+    ] = None,
+) -> None:
     """List the environments, algorithms and task tables."""
     from sb3_cpesfa.experiment.algos import ALGOS
-    from sb3_cpesfa.experiment.env_specs import list_envs, mo_gymnasium_available
+    from sb3_cpesfa.experiment.env_specs import import_env_package, list_envs, mo_gymnasium_available
     from sb3_cpesfa.tasks import TASK_TABLES, format_task
 
     console = _console()
-    envs = [(e.env_id, e.alias, e.action_space, e.feature_dim, e.family) for e in list_envs()]
+    with _user_errors():
+        for module in gym_packages or []:
+            import_env_package(module)
+        found = list_envs()
+    envs = [(e.env_id, e.alias, e.action_space, e.feature_dim, e.family) for e in found]
     console.print(_table("Environments", ("id", "alias", "action space", "feature_dim", "task table"), envs))
     if mo_gymnasium_available():
         console.print(

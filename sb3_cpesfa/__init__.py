@@ -1,6 +1,7 @@
 """sb3-cpesfa: successor features for continuous-action RL, as a Stable-Baselines3 extension.
 
-Importing the package registers its environments with Gymnasium (``cpesfa/Reacher-v0``, ...).
+Importing the package registers its environments with Gymnasium (``cpesfa/Reacher-v0``, ...); an env
+of your own is added the same way, with one :class:`EnvRecord` given to :func:`register_env`.
 """
 
 import os
@@ -17,6 +18,7 @@ from sb3_cpesfa.common.library import LibraryPolicy
 from sb3_cpesfa.common.task_models import apply_task
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFAPolicy, CPeSFASAC
+from sb3_cpesfa.env_records import EnvRecord, register_env
 from sb3_cpesfa.pesfa import PeSFA
 from sb3_cpesfa.sac_relabel import SACRelabel
 from sb3_cpesfa.sfdqn import SFDQN
@@ -31,6 +33,7 @@ __all__ = [
     "CPeSFADiscreteSAC",
     "CPeSFAPolicy",
     "CPeSFASAC",
+    "EnvRecord",
     "LibraryPolicy",
     "NStepPhiReplayBuffer",
     "OPREncoder",
@@ -42,6 +45,7 @@ __all__ = [
     "__version__",
     "apply_task",
     "parse_task_spec",
+    "register_env",
     "task_table",
     "tasks_from_spec",
     "validate_task",

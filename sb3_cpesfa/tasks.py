@@ -1,42 +1,48 @@
 """Task weights (paper Table 1), task-spec parsing and task validation.
 
 A *task* of a successor-feature environment is a weight vector ``w`` with ``reward = phi @ w``.
-The paper's task tables are data here: one table per environment family, tasks numbered 1..9.
+The paper's task tables (nine tasks each) are data here; each env's record
+(:class:`~sb3_cpesfa.env_records.EnvRecord`) holds its table, and :data:`TASK_TABLES` lists the tables of
+the registered records, task ``k`` in row ``k - 1``.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-#: Paper Table 1, one table per environment family; row ``k - 1`` is task ``k``.
-TASK_TABLES: dict[str, tuple[tuple[float, ...], ...]] = {
-    "reacher": (
-        (1.0, 0.0, 0.0, 0.0),
-        (0.0, 1.0, 0.0, 0.0),
-        (0.0, 0.0, 1.0, 0.0),
-        (0.0, 0.0, 0.0, 1.0),
-        (0.25, 0.25, 0.25, 0.25),
-        (-0.25, 0.25, 0.25, 0.25),
-        (0.25, -0.25, 0.25, 0.25),
-        (0.25, 0.25, -0.25, 0.25),
-        (0.25, 0.25, 0.25, -0.25),
-    ),
-    # Grid World and Point Maze share one table: three object types and the goal (w_4 = 10).
-    "objects": (
-        (1.0, 0.0, 0.0, 10.0),
-        (0.0, 1.0, 0.0, 10.0),
-        (1.0, 0.0, 1.0, 10.0),
-        (1.0, 1.0, 1.0, 10.0),
-        (-1.0, 1.0, 1.0, 10.0),
-        (1.0, -1.0, 1.0, 10.0),
-        (1.0, 1.0, -1.0, 10.0),
-        (1.0, -1.0, -1.0, 10.0),
-        (-1.0, 1.0, -1.0, 10.0),
-    ),
-}
+from sb3_cpesfa.env_records import TASK_TABLES as _TASK_TABLES
+from sb3_cpesfa.env_records import TaskRows
+
+#: Paper Table 1, the Reacher envs' tasks (four targets); row ``k - 1`` is task ``k``.
+REACHER_TASKS: TaskRows = (
+    (1.0, 0.0, 0.0, 0.0),
+    (0.0, 1.0, 0.0, 0.0),
+    (0.0, 0.0, 1.0, 0.0),
+    (0.0, 0.0, 0.0, 1.0),
+    (0.25, 0.25, 0.25, 0.25),
+    (-0.25, 0.25, 0.25, 0.25),
+    (0.25, -0.25, 0.25, 0.25),
+    (0.25, 0.25, -0.25, 0.25),
+    (0.25, 0.25, 0.25, -0.25),
+)
+#: Paper Table 1, the tasks Grid World and Point Maze share: three object types and the goal (w_4 = 10).
+OBJECT_TASKS: TaskRows = (
+    (1.0, 0.0, 0.0, 10.0),
+    (0.0, 1.0, 0.0, 10.0),
+    (1.0, 0.0, 1.0, 10.0),
+    (1.0, 1.0, 1.0, 10.0),
+    (-1.0, 1.0, 1.0, 10.0),
+    (1.0, -1.0, 1.0, 10.0),
+    (1.0, 1.0, -1.0, 10.0),
+    (1.0, -1.0, -1.0, 10.0),
+    (-1.0, 1.0, -1.0, 10.0),
+)
+#: Task family -> task table of the registered env records (a read-only view of the records; the
+#: package's are ``"reacher"`` and ``"objects"``); row ``k - 1`` is task ``k``.
+TASK_TABLES: Mapping[str, TaskRows] = _TASK_TABLES
 
 _SPEC_ITEM = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+)\s*)?$")
 
@@ -45,12 +51,14 @@ def task_table(family: str) -> np.ndarray:
     """
     Return the task table of an environment family as an array.
 
-    :param family: A key of :data:`TASK_TABLES` (``"reacher"`` or ``"objects"``).
+    :param family: A key of :data:`TASK_TABLES` (the package's are ``"reacher"`` and ``"objects"``).
     :return: Array of shape (n_tasks, feature_dim); row ``k - 1`` holds task ``k``.
+    :raises ValueError: for a family no registered env record has.
     """
-    if family not in TASK_TABLES:
-        raise ValueError(f"Unknown task family {family!r}; valid families: {', '.join(sorted(TASK_TABLES))}.")
-    return np.array(TASK_TABLES[family], dtype=np.float64)
+    tables = dict(TASK_TABLES)
+    if family not in tables:
+        raise ValueError(f"Unknown task family {family!r}; valid families: {', '.join(sorted(tables))}.")
+    return np.array(tables[family], dtype=np.float64)
 
 
 def parse_task_spec(spec: str, n_tasks: int) -> list[int]:

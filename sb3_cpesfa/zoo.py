@@ -3,8 +3,10 @@
 ``SCRIPT`` is one of rl_zoo3's ``train``, ``enjoy``, ``plot_train``, ``plot_from_file``, ``all_plots``, with
 rl_zoo3's own options. Before running it, this module adds the package's algorithms to rl_zoo3's
 ``ALGOS`` (:data:`ZOO_ALGOS`), registers the package's envs (and MO-Gymnasium's, if installed), and for
-``train`` of one of them (or on one of the package's envs) without ``-conf`` gives rl_zoo3 the package's
-hyperparameter file ``zoo_configs/<algo>.yml``. Those files name :class:`TaskSchedule` as their
+``train`` of one of them (or on an env with an env record) without ``-conf`` gives rl_zoo3 the package's
+hyperparameter file ``zoo_configs/<algo>.yml``; for an env record that the file does not name (an env
+of ``--gym-packages`` added with :func:`~sb3_cpesfa.env_records.register_env`), a copy of the file with
+an entry for it, as ``cpesfa train`` would resolve it. Those files name :class:`TaskSchedule` as their
 ``callback``, so an rl_zoo3 run trains the env's task table in sequence, ``n_timesteps / n_tasks`` steps
 per task, and rl_zoo3's ``EvalCallback`` follows the task. Needs the ``zoo`` extra (rl_zoo3).
 
@@ -18,7 +20,10 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+import tempfile
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -26,7 +31,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFASAC
-from sb3_cpesfa.envs import ENV_FAMILIES
+from sb3_cpesfa.env_records import ENV_RECORDS, env_task_family
 from sb3_cpesfa.pesfa import PeSFA
 from sb3_cpesfa.sac_relabel import SACRelabel
 from sb3_cpesfa.sfdqn import SFDQN
@@ -109,7 +114,7 @@ class TaskSchedule(TaskScheduleCallback):
         if self.literal_tasks is not None:
             weights = [np.asarray(w, dtype=np.float64) for w in self.literal_tasks]
             return np.stack([validate_task(w, len(weights[0])) for w in weights])
-        family = ENV_FAMILIES.get(env_id)
+        family = env_task_family(env_id)
         if family is None:
             raise ValueError(f"{env_id} has no task table: give the tasks as w (one weight list per task).")
         spec = self.task_spec if self.task_spec is not None else f"1-{len(task_table(family))}"
@@ -141,25 +146,79 @@ def _option(args: Sequence[str], *names: str) -> str | None:
     return None
 
 
-def zoo_arguments(args: Sequence[str]) -> list[str]:
+def _gym_packages(args: Sequence[str]) -> list[str]:
+    """The modules after rl_zoo3's ``--gym-packages`` (its values run to the next option)."""
+    for i, arg in enumerate(args):
+        if arg == "--gym-packages":
+            rest = args[i + 1 :]
+            end = next((j for j, value in enumerate(rest) if value.startswith("-")), len(rest))
+            return list(rest[:end])
+    return []
+
+
+def record_zoo_entry(algo: str, env_id: str) -> dict[str, Any]:
+    """
+    An rl-zoo3 hyperparameter entry for an env record that the algorithm's packaged file does not
+    name: the hyperparameters ``cpesfa train`` resolves for it (the record's for the algorithm, else the
+    algorithm's defaults, with its fixed values), ``policy``, and the record's whole task table as the
+    :class:`TaskSchedule` of ``n_timesteps`` (its tasks x its ``steps_per_task``).
+
+    :param algo: The algorithm's name.
+    :param env_id: The env record's id.
+    :return: The entry.
+    :raises ConfigError: for an unknown algorithm or invalid hyperparameters.
+    """
+    from sb3_cpesfa.env_records import get_env_record
+    from sb3_cpesfa.experiment.algos import check_record_algorithms, get_algo
+    from sb3_cpesfa.experiment.config import RUN_DEFAULTS, resolve_config
+    from sb3_cpesfa.experiment.folders import ZOO_SCHEDULE_CALLBACK
+
+    spec = get_algo(algo)
+    record = get_env_record(env_id)
+    check_record_algorithms(record.env_id)
+    config = resolve_config(spec, record.env_id).hyperparams
+    n_tasks = 1 if record.tasks is None else len(record.tasks)
+    entry: dict[str, Any] = {"n_timesteps": n_tasks * int(config["steps_per_task"]), "policy": spec.policy}
+    if record.tasks is not None:
+        entry["callback"] = ZOO_SCHEDULE_CALLBACK
+    entry.update({key: value for key, value in config.items() if key not in RUN_DEFAULTS})
+    return entry
+
+
+def zoo_arguments(args: Sequence[str], conf_folder: Path | None = None) -> list[str]:
     """
     rl_zoo3 ``train`` arguments with the package's hyperparameter file added as ``-conf`` where rl_zoo3
-    would not find one: for the package's algorithms, and for any algorithm on the package's envs.
+    would not find one: for the package's algorithms, and for any algorithm on an env record. The
+    modules of ``--gym-packages`` are imported first (they may register records). For a record that
+    the file does not name, the file is copied into ``conf_folder`` with the entry of
+    :func:`record_zoo_entry` added (without ``conf_folder``, the file is given as it is).
 
     :param args: The arguments after ``train``.
+    :param conf_folder: A folder for such a copy.
     :return: The arguments for rl_zoo3.
+    :raises ConfigError: if a module cannot be imported, or the entry of a record is invalid.
     """
-    from sb3_cpesfa.experiment.config import default_config_dir
+    from sb3_cpesfa.experiment.config import default_config_dir, read_config_file
+    from sb3_cpesfa.experiment.env_specs import import_env_package
 
     args = list(args)
     if _option(args, "-conf", "--conf-file") is not None:
         return args
+    for module in _gym_packages(args):
+        import_env_package(module)
     algo = _option(args, "--algo") or "ppo"
     env = _option(args, "--env") or ""
     file = default_config_dir() / f"{algo}.yml"
-    if (algo in ZOO_ALGOS or env in ENV_FAMILIES) and file.is_file():
-        args += ["-conf", str(file)]
-    return args
+    if not ((algo in ZOO_ALGOS or env in ENV_RECORDS) and file.is_file()):
+        return args
+    data = read_config_file(file)
+    if env in ENV_RECORDS and env not in data and conf_folder is not None:
+        import yaml
+
+        data[env] = record_zoo_entry(algo, env)
+        file = conf_folder / file.name
+        file.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return [*args, "-conf", str(file)]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -175,15 +234,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     register()
     from rl_zoo3 import cli
 
+    from sb3_cpesfa.experiment.errors import EXIT_BAD_INPUT, ConfigError
+
     script, rest = args[0], args[1:]
-    if script == "train":
-        rest = zoo_arguments(rest)
-    sys.argv = [f"sb3_cpesfa.zoo {script}", script, *rest]
-    try:
-        cli.main()
-    except ScheduleError as err:
-        print(f"Error: {err}", file=sys.stderr)
-        sys.exit(2)
+    with tempfile.TemporaryDirectory(prefix="sb3_cpesfa_zoo_") as conf_folder:
+        try:
+            if script == "train":
+                rest = zoo_arguments(rest, Path(conf_folder))
+            sys.argv = [f"sb3_cpesfa.zoo {script}", script, *rest]
+            cli.main()
+        except (ScheduleError, ConfigError) as err:
+            print(f"Error: {err}", file=sys.stderr)
+            sys.exit(EXIT_BAD_INPUT)
 
 
 if __name__ == "__main__":

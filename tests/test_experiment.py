@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import zipfile
 from collections.abc import Callable
 from dataclasses import replace
@@ -462,24 +461,42 @@ def test_reacher_ships_the_higher_entropy_target_and_the_sac_baselines_three_hea
             exp.eval_env.close()
 
 
-def test_a_known_env_without_packaged_hyperparameters_is_an_error(
+def test_an_env_its_algorithms_file_does_not_name_trains_with_the_algorithms_defaults(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """No silent fallback to the algorithm's defaults for the package's own envs."""
+    """A missing hyperparameter file is an incomplete installation; an env that the algorithm's file
+    does not name (the package's own envs included) gets the algorithm's defaults, said by the CLI."""
+    from sb3_cpesfa_cli.main import app
+    from typer.testing import CliRunner
+
     import sb3_cpesfa.experiment.config as config_module
     from sb3_cpesfa.experiment.run import TrainOptions, prepare
 
     folder = tmp_path / "zoo_configs"
     folder.mkdir()
-    shutil.copy(default_config_dir() / "run_settings.yml", folder)
     monkeypatch.setattr(config_module, "default_config_dir", lambda: folder)
     options = TrainOptions(env="reacher", tasks="1", steps_per_task=10, log_folder=tmp_path / "logs")
     with pytest.raises(ConfigError, match=r"cpesfa_sac\.yml is missing: the installation .* is incomplete"):
         prepare(options)
     (folder / "cpesfa_sac.yml").write_text("cpesfa/PointMaze-v0:\n  gamma: 0.9\n")
-    with pytest.raises(ConfigError, match=r"No cpesfa_sac hyperparameters for cpesfa/Reacher-v0"):
-        prepare(options)
+    exp = prepare(options)
+    try:
+        assert exp.config.source is None and exp.config.defaults_only
+        defaults = get_algo("cpesfa_sac").constructor_defaults()
+        assert exp.model.gamma == defaults["gamma"] and exp.model.learning_rate == defaults["learning_rate"]
+        assert exp.config.run_setting("eval_episodes") == 5  # the record's run settings still apply
+    finally:
+        exp.train_env.close()
+        exp.eval_env.close()
     assert not (tmp_path / "logs").exists()
+    tiny = ["learning_starts:5", "batch_size:4", "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}"]
+    result = CliRunner().invoke(
+        app,
+        ["train", "--env", "reacher", "--tasks", "1", "--steps-per-task", "10", "--eval-freq", "0",
+         "--eval-episodes", "1", "--no-progress", "-f", str(tmp_path / "logs"), "-params", *tiny],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "No cpesfa_sac config for cpesfa/Reacher-v0: using the algorithm's defaults." in result.stderr
 
 
 def test_rl_zoo_files_work_with_cpesfa_train(tmp_path: Path) -> None:

@@ -83,7 +83,7 @@ def test_installed_wheel_trains_with_the_packaged_hyperparameters(tmp_path: Path
     (wheel,) = wheels.glob("sb3_cpesfa-*.whl")
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
-    assert {"sb3_cpesfa/zoo_configs/cpesfa_sac.yml", "sb3_cpesfa/zoo_configs/run_settings.yml"} <= names
+    assert {"sb3_cpesfa/zoo_configs/cpesfa_sac.yml", "sb3_cpesfa/env_records.py"} <= names
     target = tmp_path / "site"
     install = [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)]
     subprocess.run(install, check=True, capture_output=True, text=True, timeout=300)

@@ -15,7 +15,8 @@ from sb3_cpesfa_cli.main import app
 from typer.testing import CliRunner
 
 from sb3_cpesfa import CPeSFASAC
-from sb3_cpesfa.experiment.config import RUN_DEFAULTS, default_config_dir, read_config_file, run_settings
+from sb3_cpesfa.env_records import ENV_RECORDS
+from sb3_cpesfa.experiment.config import RUN_DEFAULTS, default_config_dir, read_config_file
 from sb3_cpesfa.experiment.folders import read_run_args
 from sb3_cpesfa.tasks import task_table
 
@@ -47,19 +48,17 @@ def zoo(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_hyperparameter_files_are_rl_zoo_files_without_run_settings() -> None:
-    files = sorted(p for p in default_config_dir().glob("*.yml") if p.name != "run_settings.yml")
+    files = sorted(default_config_dir().glob("*.yml"))
     assert {p.stem for p in files} >= set(ZOO_ALGOS)
     for file in files:
         for env_id, entry in read_config_file(file).items():
             assert not set(entry) & set(RUN_DEFAULTS) - {"n_envs"}, (file, env_id)
             assert entry["policy"] == "MlpPolicy"
             assert entry["callback"] == "sb3_cpesfa.zoo.TaskSchedule"
-            # rl_zoo3's length: the env's whole task table at cpesfa train's steps per task
-            family_size = len(task_table("reacher" if "Reacher" in env_id else "objects"))
-            assert entry["n_timesteps"] == family_size * run_settings(env_id)["steps_per_task"], (
-                file,
-                env_id,
-            )
+            # rl_zoo3's length: the env's whole task table at cpesfa train's steps per task (its record)
+            record = ENV_RECORDS[env_id]
+            assert record.tasks is not None and record.steps_per_task is not None
+            assert entry["n_timesteps"] == len(record.tasks) * record.steps_per_task, (file, env_id)
 
 
 def test_register_and_conf_file() -> None:
@@ -135,6 +134,30 @@ def test_rl_zoo_enjoy_and_plots_read_both_runs(logs: Path) -> None:
         logs.parent, "all_plots", "-a", "cpesfa_sac", "-e", ENV, "-f", "logs", "--no-display", "-o", "all"
     )
     assert f"|{ENV}|" in result.stdout and (logs.parent / "all.pkl").is_file()  # both runs, one row
+
+
+def test_zoo_trains_an_env_added_with_one_record(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, scratch_records: list[str]
+) -> None:
+    """An env of ``--gym-packages`` declared by one record (docs/tasks.md's recipe), named by no
+    hyperparameter file: rl_zoo3 trains its task table with the record's hyperparameters, and the
+    run's args.yml is read with the module it names imported."""
+    from test_env_records import recipe
+
+    (tmp_path / "mytasks.py").write_text(recipe(), encoding="utf-8")
+    zoo(
+        tmp_path, "train", "--algo", "cpesfa_sac", "--env", "TwoTargetLine-v0", "--gym-packages",
+        "mytasks", "-n", "80", "--eval-freq", "40", "--eval-episodes", "1", "--seed", "0", "--verbose", "0",
+        "-f", "logs", "-params", "learning_starts:10", "batch_size:8",
+    )  # fmt: skip
+    folder = tmp_path / "logs" / "cpesfa_sac" / "TwoTargetLine-v0_1"
+    model = CPeSFASAC.load(folder / "TwoTargetLine-v0.zip")
+    assert model.num_timesteps == 80 and model.gamma == 0.9 and model.policy.repr_dim == 8
+    np.testing.assert_array_equal(model.task, [1.0, -1.0])  # 4 tasks of 20 steps: ends on task 4
+    monkeypatch.syspath_prepend(tmp_path)
+    scratch_records.append("mytasks")
+    args = read_run_args(folder / "TwoTargetLine-v0" / "args.yml")
+    assert (args.env_id, args.steps_per_task, args.task_ids) == ("TwoTargetLine-v0", 20, (1, 2, 3, 4))
 
 
 def test_mo_env_as_rl_zoo_env_wrapper() -> None:

@@ -1,10 +1,21 @@
-"""Successor-feature task environments, registered with Gymnasium under the ``cpesfa/`` namespace."""
+"""Successor-feature task environments, registered with Gymnasium under the ``cpesfa/`` namespace.
+
+Each env is one :class:`~sb3_cpesfa.env_records.EnvRecord` given to
+:func:`~sb3_cpesfa.env_records.register_env`: its id, entry point, time limit, task table, CLI alias,
+run settings and upper bound. Point Maze's module (and so gymnasium-robotics, which is slow to import)
+is imported only when the env is first made or one of its names is first read.
+"""
 
 import importlib
 from typing import Any
 
-from gymnasium.envs.registration import register, registry
-
+from sb3_cpesfa.env_records import (
+    ENV_FAMILIES,
+    ENV_RECORDS,
+    EnvRecord,
+    register_env,
+    register_recorded_envs,
+)
 from sb3_cpesfa.envs.core import SFTaskMixin
 from sb3_cpesfa.envs.grid_world import (
     GRID_WORLD_HORIZON,
@@ -14,28 +25,86 @@ from sb3_cpesfa.envs.grid_world import (
 )
 from sb3_cpesfa.envs.mo_adapter import MOTaskWrapper, make_mo_env
 from sb3_cpesfa.envs.reacher import (
+    REACHER_HORIZON,
     SFReacherDiscreteEnv,
     SFReacherEnv,
     reacher_features,
     reacher_upper_bound,
 )
+from sb3_cpesfa.tasks import OBJECT_TASKS, REACHER_TASKS
 
-#: Environment ids registered by this package, with the task family of each.
-ENV_FAMILIES: dict[str, str] = {
-    "cpesfa/Reacher-v0": "reacher",
-    "cpesfa/ReacherDiscrete-v0": "reacher",
-    "cpesfa/GridWorld-v0": "objects",
-    "cpesfa/PointMaze-v0": "objects",
-}
-
-_ENTRY_POINTS = {
-    "cpesfa/Reacher-v0": ("sb3_cpesfa.envs.reacher:SFReacherEnv", 50),
-    "cpesfa/ReacherDiscrete-v0": ("sb3_cpesfa.envs.reacher:SFReacherDiscreteEnv", 50),
-    "cpesfa/GridWorld-v0": ("sb3_cpesfa.envs.grid_world:SFGridWorldEnv", GRID_WORLD_HORIZON),
-    # point_maze.POINT_MAZE_HORIZON; the module is imported lazily (importing gymnasium-robotics takes
-    # about 0.7 s here), tests/test_point_maze.py checks the two agree.
-    "cpesfa/PointMaze-v0": ("sb3_cpesfa.envs.point_maze:SFPointMazeEnv", 800),
-}
+# The run settings of `cpesfa train` (steps per task, evaluations) are settings of the run, not of the
+# model, and the same for every algorithm, so that runs of different algorithms compare step for step;
+# `--steps-per-task`, `--eval-freq`, `--eval-episodes` (or the same keys in `-conf` or `-params`)
+# override them. None of these numbers is from the paper (it gives no step counts):
+# - Reacher: 5000 steps per task (100 episodes of 50 steps), from the measured learning curve of task 1
+#   (benchmarks/learning_curve.py, seed 0, docs/benchmarks.md): score 0.65 at 1000 steps, 0.95 at 2000,
+#   level (0.95-0.98) from 4000 on; 5000 leaves margin for the harder tasks 5-9. An evaluation every
+#   20 episodes.
+# - Point Maze: 20000, a starting value sized from the measured speed (64 env steps/s with
+#   --num-threads 1): at least 25 episodes (800-step time limit) per task.
+# - Grid World: 30000; the env and the deterministic policy are deterministic, so one evaluation
+#   episode says it all.
+# The hyperparameter files' n_timesteps (for rl_zoo3) are the env's 9 tasks x steps_per_task;
+# tests/test_zoo.py checks that the two agree.
+REACHER = register_env(
+    EnvRecord(
+        env_id="cpesfa/Reacher-v0",
+        entry_point="sb3_cpesfa.envs.reacher:SFReacherEnv",
+        max_episode_steps=REACHER_HORIZON,
+        tasks=REACHER_TASKS,
+        task_family="reacher",
+        alias="reacher",
+        steps_per_task=5000,
+        eval_freq=1000,
+        eval_episodes=5,
+        upper_bound="sb3_cpesfa.envs.reacher:reacher_upper_bound",
+    )
+)
+REACHER_DISCRETE = register_env(
+    EnvRecord(
+        env_id="cpesfa/ReacherDiscrete-v0",
+        entry_point="sb3_cpesfa.envs.reacher:SFReacherDiscreteEnv",
+        max_episode_steps=REACHER_HORIZON,
+        tasks=REACHER_TASKS,
+        task_family="reacher",
+        alias="reacher-discrete",
+        steps_per_task=5000,
+        eval_freq=1000,
+        eval_episodes=5,
+        upper_bound="sb3_cpesfa.envs.reacher:reacher_upper_bound",
+    )
+)
+GRID_WORLD = register_env(
+    EnvRecord(
+        env_id="cpesfa/GridWorld-v0",
+        entry_point="sb3_cpesfa.envs.grid_world:SFGridWorldEnv",
+        max_episode_steps=GRID_WORLD_HORIZON,
+        tasks=OBJECT_TASKS,
+        task_family="objects",
+        alias="grid-world",
+        steps_per_task=30000,
+        eval_freq=3000,
+        eval_episodes=1,
+        upper_bound="sb3_cpesfa.envs.grid_world:grid_world_upper_bound",
+    )
+)
+POINT_MAZE = register_env(
+    EnvRecord(
+        env_id="cpesfa/PointMaze-v0",
+        entry_point="sb3_cpesfa.envs.point_maze:SFPointMazeEnv",
+        # point_maze.POINT_MAZE_HORIZON, written out so that the module is not imported here;
+        # tests/test_point_maze.py checks that the two agree.
+        max_episode_steps=800,
+        tasks=OBJECT_TASKS,
+        task_family="objects",
+        alias="point-maze",
+        steps_per_task=20000,
+        eval_freq=2000,
+        eval_episodes=5,
+        upper_bound="sb3_cpesfa.envs.point_maze:point_maze_upper_bound",
+    )
+)
 
 _LAZY = {"POINT_MAZE_HORIZON", "SFPointMazeEnv", "point_maze_upper_bound"}
 
@@ -48,17 +117,19 @@ def __getattr__(name: str) -> Any:
 
 
 def register_envs() -> None:
-    """Register the package's envs with Gymnasium (idempotent)."""
-    for env_id, (entry_point, max_steps) in _ENTRY_POINTS.items():
-        if env_id not in registry:
-            register(id=env_id, entry_point=entry_point, max_episode_steps=max_steps)
+    """Register every env record with Gymnasium where Gymnasium's registry lacks it (idempotent)."""
+    register_recorded_envs()
 
-
-register_envs()
 
 __all__ = [
     "ENV_FAMILIES",
+    "ENV_RECORDS",
+    "GRID_WORLD",
+    "POINT_MAZE",
     "POINT_MAZE_HORIZON",
+    "REACHER",
+    "REACHER_DISCRETE",
+    "EnvRecord",
     "MOTaskWrapper",
     "SFGridWorldEnv",
     "SFPointMazeEnv",
@@ -71,5 +142,6 @@ __all__ = [
     "point_maze_upper_bound",
     "reacher_features",
     "reacher_upper_bound",
+    "register_env",
     "register_envs",
 ]

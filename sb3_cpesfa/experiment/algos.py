@@ -19,6 +19,7 @@ from sb3_cpesfa.common.saved_class import class_path
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFASAC
 from sb3_cpesfa.cpesfa_sac.policies import DEFAULT_NET_ARCH
+from sb3_cpesfa.env_records import find_env_record
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.saved_models import SavedModel
 from sb3_cpesfa.pesfa import PeSFA
@@ -202,6 +203,21 @@ def check_action_space(spec: AlgoSpec, env_id: str, action_space: spaces.Space) 
         f"{spec.name} does not support the {kind} action space of {env_id} "
         f"(it needs {spec.action_space_names()}); {which}."
     )
+
+
+def check_record_algorithms(env_id: str) -> None:
+    """
+    :param env_id: An env id.
+    :raises ConfigError: if the env's record gives hyperparameters for an algorithm that is not
+        registered (a misspelt name would leave them unused).
+    """
+    record = find_env_record(env_id)
+    unknown = [] if record is None else sorted(set(record.hyperparams) - set(ALGOS))
+    if unknown:
+        raise ConfigError(
+            f"The env record of {env_id} gives hyperparameters for {', '.join(map(repr, unknown))}, which "
+            f"is not a registered algorithm; the algorithms: {', '.join(ALGOS)}."
+        )
 
 
 def keeps_policy_library(model: object) -> bool:

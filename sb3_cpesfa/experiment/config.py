@@ -2,9 +2,11 @@
 
 The hyperparameter files are package data (``sb3_cpesfa/zoo_configs/``; the checkout's top-level
 ``zoo_configs/`` links to the same folder), in rl-baselines3-zoo's format: rl_zoo3 reads them as they are
-(``n_timesteps``, ``policy``, ``callback`` and constructor arguments). The run settings of ``cpesfa train``
-(``steps_per_task``, ``eval_freq``, ``eval_episodes``) are kept apart, in ``zoo_configs/run_settings.yml``,
-so that nothing rl_zoo3 passes to a constructor is a run setting.
+(``n_timesteps``, ``policy``, ``callback`` and constructor arguments). An env that an algorithm's file
+does not name trains with that algorithm's defaults, or with the hyperparameters its env record gives
+for the algorithm (:attr:`~sb3_cpesfa.env_records.EnvRecord.hyperparams`). The run settings of
+``cpesfa train`` (``steps_per_task``, ``eval_freq``, ``eval_episodes``) are kept apart, in the env's
+record, so that nothing rl_zoo3 passes to a constructor is a run setting.
 
 Everything is data: YAML is read with a safe loader, values given on the command line are YAML scalars
 or flow mappings (``policy_kwargs:{net_arch:[16],repr_dim:4}``); nothing is ``eval``'d. Every key is
@@ -27,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 from torch import nn
 
+from sb3_cpesfa.env_records import find_env_record
 from sb3_cpesfa.experiment.action_noise import NOISE_KEYS, build_action_noise, check_noise_keys
 from sb3_cpesfa.experiment.errors import ConfigError
 
@@ -38,8 +41,6 @@ RUN_DEFAULTS: dict[str, int] = {"steps_per_task": 10_000, "eval_freq": 1_000, "e
 RUN_MINIMUMS: dict[str, int] = {"steps_per_task": 1, "eval_freq": 0, "eval_episodes": 1, "n_envs": 1}
 #: The run settings that change only how a run is evaluated, not how it trains.
 EVALUATION_SETTINGS: tuple[str, ...] = ("eval_freq", "eval_episodes")
-#: The file of the run settings per env id, beside the hyperparameter files.
-RUN_SETTINGS_FILE = "run_settings.yml"
 #: rl-zoo3 keys of a hyperparameter file that are not constructor arguments and that ``cpesfa train``
 #: accepts: ``n_timesteps`` and ``callback`` are rl_zoo3's (``cpesfa train`` runs its own schedule, of
 #: ``steps_per_task`` per task), ``n_envs`` is a run setting.
@@ -166,24 +167,14 @@ def default_config_file(algo: AlgoSpec) -> Path:
 
 def run_settings(env_id: str) -> dict[str, Any]:
     """
-    The run settings of an env from the package's ``zoo_configs/run_settings.yml``.
+    The run settings of an env, from its env record.
 
     :param env_id: The env id.
-    :return: Its ``steps_per_task``, ``eval_freq``, ``eval_episodes`` (``{}`` for an env not in it).
-    :raises ConfigError: if the package lacks the file or it is invalid.
+    :return: The ``steps_per_task``, ``eval_freq``, ``eval_episodes`` its record gives (``{}`` for an
+        env without a record).
     """
-    file = default_config_dir() / RUN_SETTINGS_FILE
-    if not file.is_file():
-        raise ConfigError(
-            f"The package's run settings {file} are missing: the installation of sb3-cpesfa is incomplete."
-        )
-    entry = read_config_file(file).get(env_id, {})
-    unknown = set(entry) - set(RUN_DEFAULTS)
-    if unknown:
-        raise ConfigError(
-            f"{file} may hold only run settings ({', '.join(RUN_DEFAULTS)}), not {sorted(unknown)}."
-        )
-    return copy.deepcopy(entry)
+    record = find_env_record(env_id)
+    return {} if record is None else dict(record.run_settings())
 
 
 def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -213,8 +204,7 @@ def zoo_entry(
 ) -> tuple[dict[str, Any], Path | None]:
     """
     The hyperparameters of an env in a zoo config: ``conf_file`` if given (the env must be in it),
-    else the package's ``zoo_configs/<algo>.yml`` (an env not in it gets the algorithm's defaults only;
-    :func:`~sb3_cpesfa.experiment.run.prepare` refuses that for the package's own envs).
+    else the package's ``zoo_configs/<algo>.yml`` (an env not in it: see :func:`record_entry`).
 
     :param algo: The algorithm.
     :param env_id: The env id (the key in the file).
@@ -232,6 +222,29 @@ def zoo_entry(
     file = default_config_file(algo)
     data = read_config_file(file)
     return (copy.deepcopy(data[env_id]), file) if env_id in data else ({}, None)
+
+
+def record_entry(algo: AlgoSpec, env_id: str) -> dict[str, Any]:
+    """
+    The hyperparameters of an algorithm on an env that its packaged file does not name: those of the
+    env's record for the algorithm (:attr:`~sb3_cpesfa.env_records.EnvRecord.hyperparams`), or none (the
+    algorithm's defaults).
+
+    :param algo: The algorithm.
+    :param env_id: The env id.
+    :return: The entry (``{}`` if none).
+    """
+    record = find_env_record(env_id)
+    if record is None:
+        return {}
+    return copy.deepcopy({key: _plain(value) for key, value in record.hyperparams.get(algo.name, {}).items()})
+
+
+def _plain(value: Any) -> Any:
+    """A record's (read-only) mappings as dicts, so that an entry is plain YAML-level data."""
+    if isinstance(value, Mapping):
+        return {key: _plain(item) for key, item in value.items()}
+    return value
 
 
 def _space_flow_colons(text: str) -> str:
@@ -423,11 +436,18 @@ class ResolvedConfig:
     The hyperparameters of a run after merging and checking.
 
     :param hyperparams: YAML-level hyperparameters, run settings included (what ``config.yml`` holds).
-    :param source: The zoo config file the env's entry came from (``None``: algorithm defaults only).
+    :param source: The zoo config file the env's entry came from (``None``: none).
+    :param from_record: Whether the env's entry came from its env record (:func:`record_entry`).
     """
 
     hyperparams: dict[str, Any]
     source: Path | None
+    from_record: bool = False
+
+    @property
+    def defaults_only(self) -> bool:
+        """Whether no entry gave hyperparameters for the env: the algorithm trains with its defaults."""
+        return self.source is None and not self.from_record
 
     def run_setting(self, key: str) -> int:
         """
@@ -444,8 +464,9 @@ def resolve_config(
     overrides: Mapping[str, Any] | Sequence[str] = (),
 ) -> ResolvedConfig:
     """
-    Merge (lowest first) the run defaults, the env's run settings (``run_settings.yml``), the algorithm's
-    defaults, the zoo config entry of the env and the overrides; check every key; apply the algorithm's
+    Merge (lowest first) the run defaults, the env's run settings (its env record), the algorithm's
+    defaults, the zoo config entry of the env (or, for an env the packaged file does not name, its
+    record's entry, :func:`record_entry`) and the overrides; check every key; apply the algorithm's
     fixed hyperparameters. rl_zoo3's ``n_timesteps`` and ``callback`` are dropped: ``cpesfa train``
     runs ``steps_per_task`` steps per task with its own schedule.
 
@@ -457,7 +478,11 @@ def resolve_config(
     :raises ConfigError: for any invalid input.
     """
     entry, source = zoo_entry(algo, env_id, conf_file)
-    validate_hyperparams(algo, entry, str(source))
+    from_record = False
+    if conf_file is None and source is None:
+        entry = record_entry(algo, env_id)
+        from_record = bool(entry)
+    validate_hyperparams(algo, entry, f"the env record of {env_id}" if from_record else str(source))
     extra = parse_hyperparams(overrides) if not isinstance(overrides, Mapping) else dict(overrides)
     validate_hyperparams(algo, extra, "`hyperparams`")
     base = deep_merge(RUN_DEFAULTS, run_settings(env_id))
@@ -468,7 +493,7 @@ def resolve_config(
     merged = deep_merge(merged, algo.fixed)
     validate_hyperparams(algo, merged, "the merged config")
     check_noise_keys(merged, "the merged config")
-    return ResolvedConfig(merged, source)
+    return ResolvedConfig(merged, source, from_record)
 
 
 def model_kwargs(algo: AlgoSpec, config: ResolvedConfig, env: EnvFacts) -> dict[str, Any]:

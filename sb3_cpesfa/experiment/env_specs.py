@@ -1,4 +1,5 @@
-"""Which environments the experiment layer can run: CLI aliases, SF task envs and MO-Gymnasium envs."""
+"""Which environments the experiment layer can run: the env records (by id or CLI alias), other SF task
+envs and MO-Gymnasium envs."""
 
 from __future__ import annotations
 
@@ -14,16 +15,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import registry
 
-from sb3_cpesfa.envs import ENV_FAMILIES, make_mo_env
+from sb3_cpesfa.env_records import (
+    ENV_ALIASES,
+    ENV_RECORDS,
+    EnvRecordError,
+    find_env_record,
+    known_env_names,
+)
+from sb3_cpesfa.envs import make_mo_env
 from sb3_cpesfa.experiment.errors import ConfigError
-
-#: Short CLI names of the package's environments.
-ENV_ALIASES: dict[str, str] = {
-    "reacher": "cpesfa/Reacher-v0",
-    "reacher-discrete": "cpesfa/ReacherDiscrete-v0",
-    "grid-world": "cpesfa/GridWorld-v0",
-    "point-maze": "cpesfa/PointMaze-v0",
-}
 
 
 def env_name(env_id: str) -> str:
@@ -42,7 +42,8 @@ class EnvSpec:
     An environment the experiment layer can build.
 
     :param env_id: The Gymnasium id.
-    :param family: The task family of its task table (:data:`sb3_cpesfa.tasks.TASK_TABLES`), or
+    :param family: The task family of its task table (:data:`sb3_cpesfa.tasks.TASK_TABLES`, from its
+        record), or
         ``None`` for an env without one (only literal task weights make sense there).
     :param multi_objective: Build it with :func:`~sb3_cpesfa.envs.make_mo_env` (an MO-Gymnasium env
         whose vector reward becomes φ).
@@ -97,16 +98,24 @@ def set_env_task(env: gym.Env, w: np.ndarray) -> None:
 
 def upper_bound(env: gym.Env, w: np.ndarray) -> float | None:
     """
-    The env's bound on an episode's return under task ``w`` (``upper_bound(w)`` of the SF contract).
+    The env's bound on an episode's return under task ``w``: its ``upper_bound(w)`` (of the SF
+    contract), else the ``upper_bound`` function of its env record.
 
     :param env: The env.
     :param w: The task weights.
-    :return: The bound, or ``None`` if the env has none.
+    :return: The bound, or ``None`` if neither gives one.
+    :raises ConfigError: if the record's function cannot be loaded.
     """
     try:
         bound = env.get_wrapper_attr("upper_bound")
     except AttributeError:
-        return None
+        record = None if env.spec is None else find_env_record(env.spec.id)
+        try:
+            bound = None if record is None else record.bound_function()
+        except ValueError as err:
+            raise ConfigError(str(err)) from err
+        if bound is None:
+            return None
     return float(bound(w))
 
 
@@ -155,30 +164,26 @@ def _mo_gymnasium_installed() -> bool:
 
 
 def _unknown_env(name: str) -> ConfigError:
-    candidates = [*ENV_ALIASES, *ENV_FAMILIES, *registry]
+    candidates = [*ENV_ALIASES, *ENV_RECORDS, *registry]
     close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.6)
     hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-    aliases = ", ".join(f"{alias} ({env_id})" for alias, env_id in ENV_ALIASES.items())
     return ConfigError(
-        f"Unknown environment {name!r}.{hint} Known: {aliases}, or any registered Gymnasium id of an SF "
-        "task env, or an MO-Gymnasium id such as 'mo-reacher-v5' (see `cpesfa list`)."
+        f"Unknown environment {name!r}.{hint} Known: {known_env_names()}, or any registered Gymnasium "
+        "id of an SF task env, or an MO-Gymnasium id such as 'mo-reacher-v5' (see `cpesfa list`)."
     )
 
 
-def import_env_module(name: str) -> str:
+def import_env_package(module: str, for_env: str | None = None) -> None:
     """
-    Gymnasium's ``module:EnvId``: import ``module`` (which registers the id) and return ``EnvId``; a
-    name without ``:`` is returned as it is. A module not found on the import path is looked for in
-    the current folder too (as ``python`` itself does for a script's folder), so that
-    ``--env myenvs:MyTask-v0`` works beside ``myenvs.py``.
+    Import a module that registers envs (with :func:`~sb3_cpesfa.env_records.register_env` or
+    Gymnasium's ``register``), as rl-zoo3's ``--gym-packages`` does. A module not found on the import
+    path is looked for in the current folder too (as ``python`` itself does for a script's folder).
 
-    :param name: An env name as the user gave it.
-    :return: The env id.
-    :raises ConfigError: if the module cannot be imported.
+    :param module: The module's name, e.g. ``"myenvs"``.
+    :param for_env: The env name that named the module (for messages).
+    :raises ConfigError: if the module cannot be imported, or an env record it registers is invalid.
     """
-    if ":" not in name:
-        return name
-    module, env_id = name.split(":", 1)
+    where = "" if for_env is None else f" for the env {for_env!r}"
     try:
         try:
             importlib.import_module(module)
@@ -188,23 +193,42 @@ def import_env_module(name: str) -> str:
             sys.path.append(os.getcwd())
             importlib.import_module(module)
     except ImportError as err:
-        raise ConfigError(f"Cannot import {module!r} for the env {name!r}: {err}") from err
+        raise ConfigError(f"Cannot import {module!r}{where}: {err}") from err
+    except EnvRecordError as err:  # an invalid EnvRecord, or register_env refusing it
+        raise ConfigError(f"Importing {module!r}{where} failed: {err}") from err
+
+
+def import_env_module(name: str) -> str:
+    """
+    Gymnasium's ``module:EnvId``: import ``module`` (which registers the id, see
+    :func:`import_env_package`) and return ``EnvId``; a name without ``:`` is returned as it is, so
+    that ``--env myenvs:MyTask-v0`` works beside ``myenvs.py``. ``EnvId`` may be a record's alias.
+
+    :param name: An env name as the user gave it.
+    :return: The env id.
+    :raises ConfigError: if the module cannot be imported.
+    """
+    if ":" not in name:
+        return name
+    module, env_id = name.split(":", 1)
+    import_env_package(module, name)
     return env_id
 
 
 def resolve_env(name: str) -> EnvSpec:
     """
-    Find the environment a CLI name means: an alias (``reacher``, ``point-maze``, ...), an id of the
-    package (``cpesfa/Reacher-v0``), an MO-Gymnasium id (``mo-reacher-v5``, with the ``mo`` extra), or
-    any registered Gymnasium id of an env that honours the SF task contract.
+    Find the environment a CLI name means: an env record's alias (``reacher``, ``point-maze``, ...) or
+    id (``cpesfa/Reacher-v0``), an MO-Gymnasium id (``mo-reacher-v5``, with the ``mo`` extra), or any
+    registered Gymnasium id of an env that honours the SF task contract.
 
     :param name: The name given by the user.
     :return: The env spec.
     :raises ConfigError: for an unknown env, or one that is not an SF task env.
     """
-    env_id = ENV_ALIASES.get(name, name)
-    if env_id in ENV_FAMILIES:
-        return EnvSpec(env_id, ENV_FAMILIES[env_id])
+    record = find_env_record(name)
+    if record is not None:
+        return EnvSpec(record.env_id, record.task_family)
+    env_id = name
     if env_id not in registry and name.startswith("mo-") and not _mo_gymnasium_installed():
         raise ConfigError(f"{name!r} looks like an MO-Gymnasium id: install the `mo` extra (mo-gymnasium).")
     if env_id not in registry:
@@ -251,20 +275,18 @@ class EnvSummary:
 
 def list_envs() -> list[EnvSummary]:
     """
-    Describe the package's environments (each is built once to read its spaces).
+    Describe the env records: the package's envs and those registered with
+    :func:`~sb3_cpesfa.env_records.register_env` (each is built once to read its spaces).
 
-    :return: One summary per registered env of the package.
+    :return: One summary per env record.
+    :raises ConfigError: if an env cannot be built here.
     """
-    aliases = {env_id: alias for alias, env_id in ENV_ALIASES.items()}
     rows = []
-    for env_id, family in ENV_FAMILIES.items():
-        env = EnvSpec(env_id, family).make()
+    for record in list(ENV_RECORDS.values()):
+        env = EnvSpec(record.env_id, record.task_family).make()
         try:
-            rows.append(
-                EnvSummary(
-                    env_id, aliases.get(env_id), describe_space(env.action_space), feature_dim(env), family
-                )
-            )
+            space = describe_space(env.action_space)
+            rows.append(EnvSummary(record.env_id, record.alias, space, feature_dim(env), record.task_family))
         finally:
             env.close()
     return rows

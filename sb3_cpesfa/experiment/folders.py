@@ -24,8 +24,9 @@ from typing import Any
 import yaml
 
 from sb3_cpesfa.common.io import atomic_write
-from sb3_cpesfa.envs import ENV_FAMILIES
+from sb3_cpesfa.env_records import env_task_family
 from sb3_cpesfa.experiment.config import load_yaml, yaml_problem
+from sb3_cpesfa.experiment.env_specs import import_env_package
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.tasks import task_table, tasks_from_spec
 
@@ -383,7 +384,10 @@ def _zoo_schedule(callback: object) -> dict[str, Any] | None:
 
 
 def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
-    """An rl-zoo3 run's ``args.yml`` and ``config.yml`` as :class:`RunArgs`."""
+    """An rl-zoo3 run's ``args.yml`` and ``config.yml`` as :class:`RunArgs`; the modules of its
+    ``gym_packages`` are imported (as rl_zoo3's scripts do), for the env records they register."""
+    for module in data.get("gym_packages") or []:
+        import_env_package(str(module))
     config_file = path.parent / CONFIG_FILE
     config = read_yaml_mapping(config_file) if config_file.is_file() else {}
     env_id = str(data["env"])
@@ -401,7 +405,7 @@ def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
             weights = tuple(tuple(float(x) for x in row) for row in schedule["w"])
             ids: tuple[int | None, ...] = (None,) * len(weights)
         else:
-            family = ENV_FAMILIES.get(env_id)
+            family = env_task_family(env_id)
             if family is None:
                 raise ConfigError(f"{path}: {env_id} has no task table and the schedule gives no w.")
             spec = schedule.get("tasks") or f"1-{len(task_table(family))}"

@@ -42,11 +42,11 @@ import sb3_cpesfa
 from sb3_cpesfa.common.buffers import EnvContractError
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.safety import FiniteCheckCallback, NonFiniteError
-from sb3_cpesfa.envs import ENV_FAMILIES
 from sb3_cpesfa.experiment.algos import (
     AlgoSpec,
     EnvFacts,
     check_action_space,
+    check_record_algorithms,
     get_algo,
     keeps_policy_library,
     library_algo_names,
@@ -66,7 +66,6 @@ from sb3_cpesfa.experiment.config import (
     RUN_MINIMUMS,
     ResolvedConfig,
     deep_merge,
-    default_config_file,
     merge_hyperparams,
     model_kwargs,
     parse_hyperparams,
@@ -288,19 +287,11 @@ def _split_timesteps(options: TrainOptions, config: ResolvedConfig, n_tasks: int
         )
     if total % n_tasks:
         raise ConfigError(f"`n_timesteps` {total} must be a multiple of the number of tasks ({n_tasks}).")
-    config = ResolvedConfig({**config.hyperparams, "steps_per_task": int(total) // n_tasks}, config.source)
+    config = dataclasses.replace(
+        config, hyperparams={**config.hyperparams, "steps_per_task": int(total) // n_tasks}
+    )
     _check_divisible(config)
     return config
-
-
-def _check_config_found(algo: AlgoSpec, env: EnvSpec, config: ResolvedConfig) -> None:
-    """The package's own envs have hyperparameters in the package: running without them is an error."""
-    if config.source is None and env.env_id in ENV_FAMILIES:
-        raise ConfigError(
-            f"No {algo.name} hyperparameters for {env.env_id} in {default_config_file(algo)}: the package "
-            "ships an entry for each of its envs an algorithm supports, so the installation is incomplete "
-            "or the file was edited; give a config with `conf_file`."
-        )
 
 
 def _holder(folder: Path) -> str:
@@ -405,7 +396,7 @@ def prepare(options: TrainOptions) -> Experiment:
     try:
         facts = EnvFacts(feature_dim(train_env.envs[0]), train_env.observation_space, train_env.action_space)
         check_action_space(algo, env.env_id, facts.action_space)
-        _check_config_found(algo, env, config)
+        check_record_algorithms(env.env_id)
         tasks = resolve_tasks(env, facts.feature_dim, options.tasks, options.w)
         config = _split_timesteps(options, config, len(tasks))
         total = config.run_setting("steps_per_task") * len(tasks)

@@ -7,10 +7,12 @@
 # that many steps again from every task's first step (docs/algorithm.md).
 # rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sfdqn`):
 # n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
-# The run settings (steps_per_task, eval_freq, eval_episodes) are in run_settings.yml, not here.
+# The run settings (steps_per_task, eval_freq, eval_episodes) are in the env records (sb3_cpesfa.envs),
+# not here. An env this file does not name trains with the hyperparameters its record gives this
+# algorithm, else with the algorithm's defaults.
 
 cpesfa/ReacherDiscrete-v0:
-  n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (run_settings.yml)
+  n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (the env record)
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95
@@ -25,7 +27,7 @@ cpesfa/ReacherDiscrete-v0:
   exploration_final_eps: 0.05
 
 cpesfa/GridWorld-v0:
-  n_timesteps: 270000  # tasks 1-9 x steps_per_task 30000 (run_settings.yml)
+  n_timesteps: 270000  # tasks 1-9 x steps_per_task 30000 (the env record)
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.9
