@@ -5,6 +5,7 @@ of your own is added the same way, with one :class:`EnvRecord` given to :func:`r
 """
 
 import os
+from typing import TYPE_CHECKING, Any
 
 if not os.environ.get("DISPLAY"):
     # Headless machine: render MuJoCo scenes off-screen through EGL unless the user chose a backend.
@@ -25,7 +26,20 @@ from sb3_cpesfa.sfdqn import SFDQN
 from sb3_cpesfa.sfgpi_sac import SFGPISAC
 from sb3_cpesfa.tasks import parse_task_spec, task_table, tasks_from_spec, validate_task
 
+if TYPE_CHECKING:
+    from sb3_cpesfa.experiment.shipped import shipped_hyperparameters
+
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str) -> Any:
+    # The experiment layer (behind shipped_hyperparameters) is imported on first use.
+    if name == "shipped_hyperparameters":
+        from sb3_cpesfa.experiment.shipped import shipped_hyperparameters
+
+        return shipped_hyperparameters
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "SFDQN",
@@ -46,6 +60,7 @@ __all__ = [
     "apply_task",
     "parse_task_spec",
     "register_env",
+    "shipped_hyperparameters",
     "task_table",
     "tasks_from_spec",
     "validate_task",

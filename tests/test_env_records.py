@@ -156,12 +156,14 @@ def test_register_env_refuses_conflicts(scratch_records: list[str]) -> None:
 def test_hyperparameters_for_an_unknown_algorithm_are_an_error(
     scratch_records: list[str], tmp_path: Path
 ) -> None:
-    from sb3_cpesfa.experiment import TrainOptions, prepare
+    from sb3_cpesfa.experiment import TrainOptions, prepare, shipped_hyperparameters
 
     register_env(_line(hyperparams={"cpesfa_sacc": {"gamma": 0.5}}))
     message = "'cpesfa_sacc', which is not a registered algorithm; the algorithms: cpesfa_sac, "
     with pytest.raises(ConfigError, match=message):
         prepare(TrainOptions(env="record-line", tasks="1", log_folder=tmp_path))
+    with pytest.raises(ConfigError, match=message):
+        shipped_hyperparameters("cpesfa_sac", "record-line")
 
 
 # --- the recipe, through the CLI -------------------------------------------------------------------

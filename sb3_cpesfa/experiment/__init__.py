@@ -1,7 +1,8 @@
-"""The experiment layer behind the ``cpesfa`` CLI, as a library: algorithms and envs by name, zoo configs,
-run folders, training with task schedules (:class:`TrainOptions`, :func:`train`), evaluation of saved
-models; benchmarks (:mod:`.benchmark`), figures (:mod:`.figures`) and reports (:mod:`.report`) are
-imported on use. Its messages name the parameters of its functions; it does not depend on the CLI."""
+"""The experiment layer behind the ``cpesfa`` CLI, as a library: algorithms and envs by name, zoo configs
+and the hyperparameters the package ships (:func:`shipped_hyperparameters`), run folders, training with
+task schedules (:class:`TrainOptions`, :func:`train`), evaluation of saved models; benchmarks
+(:mod:`.benchmark`), figures (:mod:`.figures`) and reports (:mod:`.report`) are imported on use.
+Its messages name the parameters of its functions; it does not depend on the CLI."""
 
 from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, EnvFacts, get_algo, register_algo
 from sb3_cpesfa.experiment.config import ResolvedConfig, parse_hyperparams, resolve_config
@@ -20,6 +21,7 @@ from sb3_cpesfa.experiment.run import (
     train,
 )
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
+from sb3_cpesfa.experiment.shipped import shipped_hyperparameters
 
 __all__ = [
     "ALGOS",
@@ -50,5 +52,6 @@ __all__ = [
     "resolve_tasks",
     "resume_options",
     "run",
+    "shipped_hyperparameters",
     "train",
 ]
