@@ -153,6 +153,18 @@ def test_register_env_refuses_conflicts(scratch_records: list[str]) -> None:
     assert "Other-v0" not in ENV_RECORDS and "Other-v0" not in registry
 
 
+def test_a_record_of_an_env_without_the_sf_contract_is_a_config_error(
+    scratch_records: list[str], tmp_path: Path
+) -> None:
+    from sb3_cpesfa.experiment import TrainOptions, prepare
+
+    register_env(EnvRecord("NotSF-v0", "gymnasium.envs.classic_control.cartpole:CartPoleEnv"))
+    with pytest.raises(ConfigError, match="'NotSF-v0' is not a successor-feature task env"):
+        prepare(TrainOptions(env="NotSF-v0", w=["1"], log_folder=tmp_path))
+    with pytest.raises(ConfigError, match="'NotSF-v0' is not a successor-feature task env"):
+        list_envs()
+
+
 def test_hyperparameters_for_an_unknown_algorithm_are_an_error(
     scratch_records: list[str], tmp_path: Path
 ) -> None:

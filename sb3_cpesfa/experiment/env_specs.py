@@ -82,8 +82,17 @@ def feature_dim(env: gym.Env) -> int:
 
     :param env: The env.
     :return: ``feature_dim``.
+    :raises ConfigError: for an env without ``feature_dim`` (e.g. an env record whose env does not
+        honour the SF task contract).
     """
-    return int(env.get_wrapper_attr("feature_dim"))
+    try:
+        return int(env.get_wrapper_attr("feature_dim"))
+    except AttributeError as err:
+        name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
+        raise ConfigError(
+            f"{name!r} is not a successor-feature task env: it has no `feature_dim` (an SF task env has "
+            "`feature_dim` and `set_task` and returns info['phi'], e.g. with sb3_cpesfa.envs.SFTaskMixin)."
+        ) from err
 
 
 def set_env_task(env: gym.Env, w: np.ndarray) -> None:
