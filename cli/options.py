@@ -31,14 +31,14 @@ WOption = Annotated[
 #: ``--steps-per-task``.
 StepsPerTaskOption = Annotated[
     int | None,
-    typer.Option("--steps-per-task", help="Env steps per task.", show_default="from run_settings.yml"),
+    typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the env's record"),
 ]
 #: ``-f/--log-folder``.
 LogFolderOption = Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")]
 #: ``--eval-episodes``.
 EvalEpisodesOption = Annotated[
     int | None,
-    typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default="from run_settings.yml"),
+    typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default="from the env's record"),
 ]
 #: ``-conf/--conf-file``.
 ConfFileOption = Annotated[

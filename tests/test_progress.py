@@ -40,7 +40,7 @@ def _shown_on_console(logger: logging.Logger) -> str:
     callback = RichProgressCallback(schedule=None, tasks=None, console=Console(file=out))  # type: ignore[arg-type]
     handlers = list(logger.handlers)
     callback._show_package_log()
-    logging.getLogger(f"{PACKAGE_LOGGER}.common.compiled_program").info(LINE)
+    logging.getLogger(f"{PACKAGE_LOGGER}.common.gradient_step").info(LINE)
     callback._hide_package_log()
     assert logger.handlers == handlers  # nothing of the display's is left on the logger
     return out.getvalue()

@@ -1,7 +1,8 @@
-"""The experiment layer behind the ``cpesfa`` CLI, as a library: algorithms and envs by name, zoo configs,
-run folders, training with task schedules (:class:`TrainOptions`, :func:`run_experiment`), evaluation
-of saved models; benchmarks (:mod:`.benchmark`), figures (:mod:`.figures`) and reports (:mod:`.report`) are
-imported on use. Its messages name the parameters of its functions; it does not depend on the CLI."""
+"""The experiment layer behind the ``cpesfa`` CLI, as a library: algorithms and envs by name, zoo configs
+and the hyperparameters the package ships (:func:`shipped_hyperparameters`), run folders, training with
+task schedules (:class:`TrainOptions`, :func:`run_experiment`), evaluation of saved models; benchmarks
+(:mod:`.benchmark`), figures (:mod:`.figures`) and reports (:mod:`.report`) are imported on use.
+Its messages name the parameters of its functions; it does not depend on the CLI."""
 
 from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, EnvFacts, get_algo, register_algo
 from sb3_cpesfa.experiment.build import prepare
@@ -15,6 +16,7 @@ from sb3_cpesfa.experiment.results import RunResult, TaskResult
 from sb3_cpesfa.experiment.resume import prepare_resume, resume_options
 from sb3_cpesfa.experiment.run import run, run_experiment, train
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
+from sb3_cpesfa.experiment.shipped import shipped_hyperparameters
 
 __all__ = [
     "ALGOS",
@@ -46,5 +48,6 @@ __all__ = [
     "resume_options",
     "run",
     "run_experiment",
+    "shipped_hyperparameters",
     "train",
 ]

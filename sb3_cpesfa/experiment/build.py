@@ -17,6 +17,7 @@ from sb3_cpesfa.experiment.algos import (
     AlgoSpec,
     EnvFacts,
     check_action_space,
+    check_record_algorithms,
     get_algo,
     keeps_policy_library,
     library_algo_names,
@@ -31,7 +32,6 @@ from sb3_cpesfa.experiment.config import (
 from sb3_cpesfa.experiment.env_specs import feature_dim, import_env_module, resolve_env
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.input_checks import (
-    check_config_found,
     check_divisible,
     check_options,
     check_run_settings,
@@ -138,7 +138,7 @@ def prepare(options: TrainOptions) -> Experiment:
     try:
         facts = EnvFacts(feature_dim(train_env.envs[0]), train_env.observation_space, train_env.action_space)
         check_action_space(algo, env.env_id, facts.action_space)
-        check_config_found(algo, env, config)
+        check_record_algorithms(env.env_id)
         tasks = resolve_tasks(env, facts.feature_dim, options.tasks, options.w)
         config = split_timesteps(options, config, len(tasks))
         total = config.run_setting("steps_per_task") * len(tasks)

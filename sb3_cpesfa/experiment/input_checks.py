@@ -4,6 +4,7 @@ output folders, the config file, the schedule's length and the seed. Each failur
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import os
 from pathlib import Path
@@ -11,8 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sb3_cpesfa.envs import ENV_FAMILIES
-from sb3_cpesfa.experiment.config import RUN_MINIMUMS, ResolvedConfig, default_config_file
+from sb3_cpesfa.experiment.config import RUN_MINIMUMS, ResolvedConfig
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.locks import LOCK_FILE, is_locked, read_holder
 from sb3_cpesfa.experiment.options import TrainOptions, check_device
@@ -115,26 +115,11 @@ def split_timesteps(options: TrainOptions, config: ResolvedConfig, n_tasks: int)
         )
     if total % n_tasks:
         raise ConfigError(f"`n_timesteps` {total} must be a multiple of the number of tasks ({n_tasks}).")
-    config = ResolvedConfig({**config.hyperparams, "steps_per_task": int(total) // n_tasks}, config.source)
+    config = dataclasses.replace(
+        config, hyperparams={**config.hyperparams, "steps_per_task": int(total) // n_tasks}
+    )
     check_divisible(config)
     return config
-
-
-def check_config_found(algo: AlgoSpec, env: EnvSpec, config: ResolvedConfig) -> None:
-    """
-    The package's own envs have hyperparameters in the package: running without them is an error.
-
-    :param algo: The algorithm.
-    :param env: The env.
-    :param config: The resolved config.
-    :raises ConfigError: for one of the package's envs without a config entry.
-    """
-    if config.source is None and env.env_id in ENV_FAMILIES:
-        raise ConfigError(
-            f"No {algo.name} hyperparameters for {env.env_id} in {default_config_file(algo)}: the package "
-            "ships an entry for each of its envs an algorithm supports, so the installation is incomplete "
-            "or the file was edited; give a config with `conf_file`."
-        )
 
 
 def resolve_seed(options: TrainOptions, config: ResolvedConfig) -> int:
