@@ -37,4 +37,4 @@ def discrete_successor_features(
     acts = acts.reshape(-1)
     if acts.min() < 0 or acts.max() >= n_actions:
         raise ValueError(f"Actions must lie in 0..{n_actions - 1}, got {acts.tolist()}.")
-    return psi[np.arange(len(psi)), :, acts]  # type: ignore[no-any-return]
+    return psi[np.arange(len(psi)), :, acts]

@@ -178,16 +178,16 @@ class Steps:
         for opt, opt_rates in self.rates:
             if opt is optimizer:
                 rates = opt_rates
-        groups = []
+        groups: list[int] = []
         for p in tensors:
-            for g, group in enumerate(optimizer.param_groups):
-                for q in group["params"]:
+            for index, param_group in enumerate(optimizer.param_groups):
+                for q in param_group["params"]:
                     if p is q:
-                        groups.append(g)
-        for group in sorted(set(groups)):
-            members = [k for k, g in enumerate(groups) if g == group]
+                        groups.append(index)
+        for index in sorted(set(groups)):
+            members = [k for k, g in enumerate(groups) if g == index]
             adam_step(
-                optimizer, group, rates[group], [tensors[k] for k in members], [gradients[k] for k in members]
+                optimizer, index, rates[index], [tensors[k] for k in members], [gradients[k] for k in members]
             )
         return loss, aux
 

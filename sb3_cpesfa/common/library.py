@@ -85,7 +85,7 @@ class PolicyLibrary:
     @property
     def records(self) -> list[dict[str, Any]]:
         """The snapshots as stored (dicts of ``task``, ``timestep``, ``actor``, ``critic``), oldest first."""
-        return self.model._library_records  # type: ignore[no-any-return]
+        return self.model._library_records
 
     def __len__(self) -> int:
         return len(self.records)
@@ -164,14 +164,14 @@ class PolicyLibrary:
     def tensors(self, key: str) -> list[dict[str, th.Tensor]]:
         """Each record's ``actor`` or ``critic`` parameters as tensors on the model's device."""
         device = self.model.device
-        return self._cached(  # type: ignore[no-any-return]
+        return self._cached(
             key,
             lambda: [{k: th.as_tensor(v, device=device) for k, v in r[key].items()} for r in self.records],
         )
 
     def actor_params(self) -> list[dict[str, th.Tensor]]:
         """Each record's actor parameters named as in ``SoftSFNetworks`` (``actor.<name>``)."""
-        return self._cached(  # type: ignore[no-any-return]
+        return self._cached(
             "actor_params", lambda: [{f"actor.{k}": t for k, t in p.items()} for p in self.tensors("actor")]
         )
 
@@ -182,7 +182,7 @@ class PolicyLibrary:
             tasks = np.array([np.append(r["task"], 1.0) for r in self.records], dtype=np.float32)
             return th.as_tensor(tasks.reshape(-1, self.model.feature_dim + 1), device=self.model.device)
 
-        return self._cached("tasks", build)  # type: ignore[no-any-return]
+        return self._cached("tasks", build)
 
     def rows(self) -> th.Tensor:
         """The critic encoder's input of every library actor, shape (n_policies, n_layers, rows, width)."""
@@ -199,7 +199,7 @@ class PolicyLibrary:
                 ]
             )
 
-        return self._cached("rows", build)  # type: ignore[no-any-return]
+        return self._cached("rows", build)
 
     def actors(self) -> list[nn.Module]:
         """A copy of the actor per record (the policy's ``make_actor``), without gradient, for acting."""
@@ -218,7 +218,7 @@ class PolicyLibrary:
                     built.append(actor)
             return built
 
-        return self._cached("actors", build)  # type: ignore[no-any-return]
+        return self._cached("actors", build)
 
     def chis(self, critic: Any, index: th.Tensor | None = None, current: bool = False) -> th.Tensor:
         """
@@ -248,7 +248,8 @@ class PolicyLibrary:
         if not self.usable:
             raise ValueError(
                 f"{type(self.model).__name__} without a policy representation (repr_dim 0) cannot tell "
-                f"policies apart, so it has no {what}; use cpesfa_sac (repr_dim > 0) or SFGPISAC (a critic each)."
+                f"policies apart, so it has no {what}; use cpesfa_sac (repr_dim > 0) or SFGPISAC (a critic "
+                "each)."
             )
 
     def _weights_bar(self, w: object | None) -> th.Tensor:
@@ -262,7 +263,8 @@ class PolicyLibrary:
             acts = np.asarray(actions, dtype=np.float32)
             if acts.size != n_obs * action_dim:
                 raise ValueError(
-                    f"Got {acts.size} action values for {n_obs} observations; expected shape (n, {action_dim})."
+                    f"Got {acts.size} action values for {n_obs} observations; "
+                    f"expected shape (n, {action_dim})."
                 )
             return th.as_tensor(model.policy.scale_action(acts.reshape(-1, action_dim)), device=model.device)
         n_actions = int(model.action_space.n)
@@ -278,10 +280,10 @@ class PolicyLibrary:
         (n_policies, batch, n_heads, d+1)."""
         model = self.model
         if isinstance(model.action_space, spaces.Box):
-            return model._policies_psi(obs, actions, current)  # type: ignore[no-any-return]
+            return model._policies_psi(obs, actions, current)
         psi = model._policies_psi(obs, None, current)  # (P, batch, heads, |A|, d+1)
         index = actions.reshape(1, -1, 1, 1, 1).expand(psi.shape[0], -1, psi.shape[2], 1, psi.shape[4])
-        return psi.gather(3, index).squeeze(3)  # type: ignore[no-any-return]
+        return psi.gather(3, index).squeeze(3)
 
     def _psi(self, obs: np.ndarray, actions: np.ndarray) -> th.Tensor:
         obs_tensor, _ = self.model.policy.obs_to_tensor(obs)

@@ -238,7 +238,7 @@ class SFModel:
         :raises ValueError: if the zip was saved by another algorithm (naming it).
         """
         check_saved_class(cls, path)
-        return super().load(path, *args, **kwargs)  # type: ignore[misc, no-any-return]
+        return super().load(path, *args, **kwargs)  # type: ignore[misc]
 
     def learn(
         self: SelfSFModel,
@@ -260,7 +260,7 @@ class SFModel:
         :param progress_bar: Show a progress bar.
         :return: The trained model.
         """
-        return super().learn(  # type: ignore[misc, no-any-return]
+        return super().learn(  # type: ignore[misc]
             total_timesteps=total_timesteps,
             callback=callback,
             log_interval=log_interval,

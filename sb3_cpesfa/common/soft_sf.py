@@ -68,7 +68,8 @@ def entropy_step(steps: Steps, model: Any, log_prob: th.Tensor) -> tuple[th.Tens
     SAC's entropy coefficient for this step, optimised first when it is learned.
 
     :param steps: How the step minimises its losses.
-    :param model: The model (``ent_coef_optimizer``, ``log_ent_coef``, ``target_entropy``, ``ent_coef_tensor``).
+    :param model: The model (its ``ent_coef_optimizer``, ``log_ent_coef``, ``target_entropy`` and
+        ``ent_coef_tensor``).
     :param log_prob: log π(a|s) of the sampled states, shape (batch, 1) (discrete SAC: its expectation).
     :return: α (the one before its update) and its loss (0 when α is fixed).
     """

@@ -351,7 +351,7 @@ class LossModule(nn.Module):
 
     def forward(self, data: PhiReplayBufferSamples) -> tuple[th.Tensor, dict[str, th.Tensor]]:
         """:return: The model's loss on ``data`` and its values to log."""
-        return self._loss(data)  # type: ignore[no-any-return]
+        return self._loss(data)
 
 
 def value_step(
@@ -366,4 +366,4 @@ def value_step(
     _, values = steps.minimize(
         model.policy.optimizer, trained, lambda params: steps.call(params, data), model.max_grad_norm
     )
-    return values  # type: ignore[no-any-return]
+    return values

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -108,6 +109,7 @@ def discrete_library_sf_targets(
     """The library policies' targets: :func:`discrete_sf_target` under each policy's own π_i(·|s')
     and task. Shape (k, batch, d+1)."""
     critic_target, next_obs = model.critic_target, data.next_observations
+    assert critic_target.encoder is not None  # only a critic with χ fits library policies
     drawn = library_outputs(steps, _policy, library, next_obs)
     psi = min_head_per_policy(
         critic_target.all_actions(next_obs, critic_target.encoder.encode_many(library.rows)),
@@ -161,7 +163,7 @@ def discrete_soft_sf_step(
     )
 
     def actor_objective(params: dict[str, th.Tensor] | None) -> tuple[th.Tensor, None]:
-        return steps.call(params, _actor_loss, obs, chi, ent_coef, task_bar, model.actor_chi_grad)  # type: ignore[no-any-return]
+        return steps.call(params, _actor_loss, obs, chi, ent_coef, task_bar, model.actor_chi_grad)
 
     actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
     return ent_coef, critic_loss, actor_loss, ent_loss
@@ -214,15 +216,15 @@ class CPeSFADiscreteSAC(CPeSFASAC):
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": CPeSFADiscretePolicy}
     action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Discrete,)
     supports_n_steps: ClassVar[bool] = False
-    policy: CPeSFADiscretePolicy  # type: ignore[assignment]
+    policy: CPeSFADiscretePolicy
     actor: DiscreteActor  # type: ignore[assignment]
-    critic: DiscreteSFCritic  # type: ignore[assignment]
-    critic_target: DiscreteSFCritic  # type: ignore[assignment]
+    critic: DiscreteSFCritic
+    critic_target: DiscreteSFCritic
     action_space: spaces.Discrete
-    step_function = staticmethod(discrete_soft_sf_step)
-    target_function = staticmethod(discrete_sf_target)
-    library_target_function = staticmethod(discrete_library_sf_targets)
-    pairs_psi = staticmethod(_pairs_psi)
+    step_function: ClassVar[Callable[..., StepLosses]] = staticmethod(discrete_soft_sf_step)
+    target_function: ClassVar[Callable[..., th.Tensor]] = staticmethod(discrete_sf_target)
+    library_target_function: ClassVar[Callable[..., th.Tensor]] = staticmethod(discrete_library_sf_targets)
+    pairs_psi: ClassVar[Callable[..., th.Tensor]] = staticmethod(_pairs_psi)
 
     def __init__(
         self,
@@ -308,7 +310,7 @@ class CPeSFADiscreteSAC(CPeSFASAC):
     def _psi_all_actions(self, obs: PyTorchObs) -> th.Tensor:
         return self.critic.all_actions(obs, self.critic.represent(self._actor_layers))  # (n, heads, |A|, d+1)
 
-    def successor_features(self, obs: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:  # type: ignore[override]
+    def successor_features(self, obs: np.ndarray, actions: np.ndarray | None = None) -> np.ndarray:
         """
         ψ of the model at the given states, for all actions or the given ones.
 
@@ -318,7 +320,7 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         """
         return discrete_successor_features(self, self._psi_all_actions, obs, actions)
 
-    def q_values(  # type: ignore[override]
+    def q_values(
         self, obs: np.ndarray, actions: np.ndarray | None = None, w: object | None = None
     ) -> np.ndarray:
         """

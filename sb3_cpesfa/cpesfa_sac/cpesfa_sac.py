@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -59,7 +60,7 @@ def squashed_gaussian(actor: Actor, obs: th.Tensor, noise: th.Tensor | None) -> 
     :return: Actions in [-1, 1] and log π, shapes (batch, action_dim) and (batch,).
     """
     if noise is None:
-        return actor.action_log_prob(obs)  # type: ignore[no-any-return]
+        return actor.action_log_prob(obs)
     mean, log_std, _ = actor.get_action_dist_params(obs)
     shared = actor.action_dist
     assert isinstance(shared, SquashedDiagGaussianDistribution)
@@ -141,6 +142,7 @@ def library_sf_targets(
     :return: Shape (k, batch, d+1).
     """
     critic_target = model.critic_target
+    assert critic_target.encoder is not None  # only a critic with χ fits library policies
     drawn = library_outputs(steps, _policy, library, data.next_observations)
     next_actions = th.stack([actions for actions, _ in drawn])  # (k, batch, action_dim)
     psi = critic_target(data.next_observations, next_actions, critic_target.encoder.encode_many(library.rows))
@@ -166,7 +168,8 @@ def soft_sf_step(
 
     1. a ~ π(s) and a' ~ π(s') in one pass of the actor on ``noise`` (the same draws as SAC's two calls);
     2. α's update from log π(a|s);
-    3. the TD targets of ψ (:func:`sf_target`) and of the fitted library policies (:func:`library_sf_targets`);
+    3. the TD targets of ψ (:func:`sf_target`) and of the fitted library policies
+       (:func:`library_sf_targets`);
     4. the critic's and its policy encoder's update (``sf_loss``, plus the library's vector loss);
     5. the actor's update with the updated ψ heads and this step's χπ as a constant.
     """
@@ -190,7 +193,7 @@ def soft_sf_step(
 
     def actor_objective(params: dict[str, th.Tensor] | None) -> tuple[th.Tensor, None]:
         args = (obs, actor_noise, chi, ent_coef, task_bar, model.actor_chi_grad)
-        return steps.call(params, _actor_loss, *args)  # type: ignore[no-any-return]
+        return steps.call(params, _actor_loss, *args)
 
     actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
     return ent_coef, critic_loss, actor_loss, ent_loss
@@ -381,12 +384,13 @@ class CPeSFASAC(SFModel, SAC):
 
     # --- training ---------------------------------------------------------------------------------
 
-    #: The algorithm's gradient step (eager or compiled, see :class:`~sb3_cpesfa.common.gradient_step.GradientStep`).
-    step_function = staticmethod(soft_sf_step)
+    #: The algorithm's gradient step, run eagerly or compiled
+    #: (:class:`~sb3_cpesfa.common.gradient_step.GradientStep`).
+    step_function: ClassVar[Callable[..., StepLosses]] = staticmethod(soft_sf_step)
     #: Its TD target of ψ and of the library policies, and ψ of the sampled pairs under χ.
-    target_function = staticmethod(sf_target)
-    library_target_function = staticmethod(library_sf_targets)
-    pairs_psi = staticmethod(_pairs_psi)
+    target_function: ClassVar[Callable[..., th.Tensor]] = staticmethod(sf_target)
+    library_target_function: ClassVar[Callable[..., th.Tensor]] = staticmethod(library_sf_targets)
+    pairs_psi: ClassVar[Callable[..., th.Tensor]] = staticmethod(_pairs_psi)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)
@@ -440,7 +444,7 @@ class CPeSFASAC(SFModel, SAC):
 
     def _next_policy(self, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """The current policy at ``obs`` as the targets take it: ``a ~ π(s)`` and ``log π(a|s)``."""
-        return self.actor.action_log_prob(obs)  # type: ignore[no-any-return]
+        return self.actor.action_log_prob(obs)
 
     def library_targets(
         self, data: PhiReplayBufferSamples, ent_coef: th.Tensor, index: th.Tensor
@@ -541,8 +545,9 @@ class CPeSFASAC(SFModel, SAC):
     # --- the policy library: values, GPI, and SB3's hooks --------------------------------------------------
 
     def _policies_psi(self, obs: PyTorchObs, actions: th.Tensor | None, current: bool) -> th.Tensor:
-        """ψ of every library policy (and the current one last, with ``current``), shape (P, batch, heads, d+1)."""
-        return self.critic(obs, actions, self.library.chis(self.critic, current=current))  # type: ignore[arg-type]
+        """ψ of every library policy (and the current one last, with ``current``), shape
+        (P, batch, heads, d+1)."""
+        return self.critic(obs, actions, self.library.chis(self.critic, current=current))
 
     def _gpi_actions(self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool) -> th.Tensor:
         """The GPI action at each observation, among every actor's action there."""
@@ -573,7 +578,8 @@ class CPeSFASAC(SFModel, SAC):
         return self.library.q_values(obs, actions, w)
 
     def library_psi(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """ψ of every library policy, shape (n, n_policies, n_heads, d+1) (:meth:`PolicyLibrary.successor_features`)."""
+        """ψ of every library policy, shape (n, n_policies, n_heads, d+1)
+        (:meth:`PolicyLibrary.successor_features`)."""
         return self.library.successor_features(obs, actions)
 
     def gpi_q_values(self, obs: np.ndarray, actions: np.ndarray, w: object | None = None) -> np.ndarray:

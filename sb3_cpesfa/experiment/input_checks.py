@@ -19,8 +19,7 @@ from sb3_cpesfa.experiment.options import TrainOptions, check_device
 from sb3_cpesfa.experiment.values import check_seed
 
 if TYPE_CHECKING:
-    from sb3_cpesfa.experiment.algos import AlgoSpec
-    from sb3_cpesfa.experiment.env_specs import EnvSpec
+    pass
 
 
 def check_run_settings(options: TrainOptions) -> dict[str, int]:
