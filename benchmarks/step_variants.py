@@ -18,7 +18,7 @@ The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one threa
   actors (``throughput.with_library``), as from the ninth task of a schedule on, library training on;
 * ``cpesfa_sac + compiled modules``: ``torch.compile`` (default mode) of the critic's, the target
   critic's and the actor's ``action_log_prob`` forward passes;
-* ``cpesfa_sac + compiled step``: ``torch.compile`` of the whole ``_gradient_step`` (graph breaks at
+* ``cpesfa_sac + compiled step``: ``torch.compile`` of the whole ``_train_step`` (graph breaks at
   the optimizers' steps, ``.item()`` and the backward passes).
 
 Compilation happens in the warm-up (untimed; its seconds are printed). Before the timing, one
@@ -129,7 +129,7 @@ class Variant:
                 critic.forward = th.compile(critic.forward)
             self.model.actor.action_log_prob = th.compile(self.model.actor.action_log_prob)
         elif self.compile_parts == "step":
-            self.model._gradient_step = th.compile(self.model._gradient_step)
+            self.model._train_step = th.compile(self.model._train_step)
         start = time.perf_counter()
         self.train(20)  # the first calls compile (and recompile for the shapes seen)
         return time.perf_counter() - start if self.compile_parts else 0.0

@@ -216,20 +216,20 @@ class _RecordView(Mapping[_K, _V]):
     """A read-only mapping computed from the records each time it is read."""
 
     def __init__(self, build: Callable[[], dict[_K, _V]], what: str) -> None:
-        self._build = build
+        self._make = build
         self._what = what
 
     def __getitem__(self, key: _K) -> _V:
-        return self._build()[key]
+        return self._make()[key]
 
     def __iter__(self) -> Iterator[_K]:
-        return iter(self._build())
+        return iter(self._make())
 
     def __len__(self) -> int:
-        return len(self._build())
+        return len(self._make())
 
     def __repr__(self) -> str:
-        return f"<{self._what} of the env records: {self._build()!r}>"
+        return f"<{self._what} of the env records: {self._make()!r}>"
 
 
 #: Env id -> task family, for the registered records that have a task table.

@@ -11,7 +11,7 @@ Two layers, both for any SB3 algorithm:
   ``learn``.
 
 The package's SAC-family algorithms also check their losses in each gradient step
-(:class:`~sb3_cpesfa.common.sf_mixins.SoftSFMixin`), so the message names the loss rather than the
+(``CPeSFASAC._train_step``), so the message names the loss rather than the
 gradient it leads to.
 """
 

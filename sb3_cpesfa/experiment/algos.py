@@ -58,7 +58,7 @@ class AlgoSpec:
     :param algo_class: The SB3 algorithm class.
     :param summary: One line for ``cpesfa list``.
     :param action_spaces: The action space types it supports; left out, those the class checks for
-        (``action_space_types`` of :class:`~sb3_cpesfa.common.action_spaces.ActionSpaceCheckMixin`).
+        (``action_space_types`` of :class:`~sb3_cpesfa.common.sf_model.SFModel`).
     :param defaults: Config-level hyperparameters (YAML values) under the zoo_configs entry, used
         in full for an env the file has no entry for.
     :param fixed: Hyperparameters (YAML values) that make this algorithm what it is (e.g. ``sf_sac``

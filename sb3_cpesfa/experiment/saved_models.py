@@ -1,7 +1,7 @@
 """What a saved SB3 model is, read from its zip's ``data`` JSON without unpickling anything.
 
 The package's algorithms record their class in the zip (``algorithm_class``, set by
-:class:`~sb3_cpesfa.common.sf_mixins.SFOffPolicyMixin`): that name tells the algorithm. A zip without it
+:class:`~sb3_cpesfa.common.sf_model.SFModel`): that name tells the algorithm. A zip without it
 (SB3's own algorithms, and the package's zips saved before it was recorded) is told by its policy
 class: its module, recorded as JSON, and its name, guessed from the text of its methods that SB3 stores
 beside the cloudpickle (the fallback: :func:`sniff_class_name`).
