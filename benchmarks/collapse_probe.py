@@ -159,7 +159,7 @@ def main() -> None:
         "seed": args.seed,
         "target_entropy": "auto" if args.target_entropy == "auto" else float(args.target_entropy),
         "replay_buffer_class": PhiReplayBuffer,
-        "replay_buffer_kwargs": {"feature_dim": len(w), "task": w},
+        "replay_buffer_kwargs": {"phi_dim": len(w), "task": w},
     }
     env = gym.make(env_id)
     env.unwrapped.set_task(w)  # type: ignore[attr-defined]

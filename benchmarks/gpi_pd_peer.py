@@ -91,12 +91,12 @@ class VectorRewardWrapper(gym.Wrapper):
     morl-baselines reads ``env.unwrapped.reward_space``, so the wrapper sets it on the wrapped env
     as well as on itself. The scalar reward of the current task stays in ``info["scalar_reward"]``.
 
-    :param env: An env of this package (it returns ``info["phi"]`` and has ``feature_dim``).
+    :param env: An env of this package (it returns ``info["phi"]`` and has ``phi_dim``).
     """
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        dim = int(env.unwrapped.feature_dim)  # type: ignore[attr-defined]
+        dim = int(env.unwrapped.phi_dim)  # type: ignore[attr-defined]
         self.reward_space = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(dim,), dtype=np.float32)
         env.unwrapped.reward_space = self.reward_space  # type: ignore[attr-defined]
 

@@ -29,7 +29,7 @@ from sb3_cpesfa import TaskScheduleCallback, task_table
 from sb3_cpesfa.envs.point_maze import POINT_MAZE_HORIZON
 from sb3_cpesfa.experiment.algos import EnvFacts, get_algo
 from sb3_cpesfa.experiment.config import model_kwargs, resolve_config
-from sb3_cpesfa.experiment.env_specs import feature_dim
+from sb3_cpesfa.experiment.env_specs import phi_dim
 
 ENV_ID = "cpesfa/PointMaze-v0"
 
@@ -53,7 +53,7 @@ def main() -> None:
     algo = get_algo(args.algo)
     config = resolve_config(algo, ENV_ID, overrides=args.hyperparams)
     env = gym.make(ENV_ID)
-    kwargs = model_kwargs(algo, config, EnvFacts(feature_dim(env), env.observation_space, env.action_space))
+    kwargs = model_kwargs(algo, config, EnvFacts(phi_dim(env), env.observation_space, env.action_space))
     policy = kwargs.pop("policy")
     model = algo.algo_class(policy, Monitor(env), seed=args.seed, **kwargs)
     weights = [task_table("objects")[int(k) - 1] for k in args.tasks.split(",")]

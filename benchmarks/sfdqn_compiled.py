@@ -32,7 +32,7 @@ def build(env: str, compile_update: bool, heads: int) -> Any:
     exp.eval_env.close()
     model: Any = exp.model
     model.set_env(exp.train_env)
-    d = model.feature_dim
+    d = model.phi_dim
     for k in range(1, heads):  # distinct tasks: a head each
         model.set_task([float(1 + k // d) if i == k % d else 0.0 for i in range(d)])
     assert model.n_heads == heads

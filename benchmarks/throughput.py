@@ -161,9 +161,9 @@ def with_library(model: Any, size: int = 8) -> Any:
     """The model with ``size`` actors in its library (snapshots 1 step apart, under distinct tasks)."""
     for k in range(size):
         model.num_timesteps += 1  # one snapshot per step and task
-        model.set_task([1.0 if i == k % model.feature_dim else 0.0 for i in range(model.feature_dim)])
+        model.set_task([1.0 if i == k % model.phi_dim else 0.0 for i in range(model.phi_dim)])
         model.snapshot_policy()
-    model.set_task([1.0] + [0.0] * (model.feature_dim - 1))
+    model.set_task([1.0] + [0.0] * (model.phi_dim - 1))
     return model
 
 

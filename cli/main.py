@@ -832,8 +832,8 @@ def list_all(
         for module in gym_packages or []:
             import_env_package(module)
         found = list_envs()
-    envs = [(e.env_id, e.alias, e.action_space, e.feature_dim, e.family) for e in found]
-    console.print(_table("Environments", ("id", "alias", "action space", "feature_dim", "task table"), envs))
+    envs = [(e.env_id, e.alias, e.action_space, e.phi_dim, e.family) for e in found]
+    console.print(_table("Environments", ("id", "alias", "action space", "phi_dim", "task table"), envs))
     if mo_gymnasium_available():
         console.print(
             "MO-Gymnasium ids (e.g. mo-reacher-v5) also work, with --w (repeat it for a task sequence; they "

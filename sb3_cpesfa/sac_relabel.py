@@ -13,7 +13,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi_buffer_setup
 from sb3_cpesfa.common.sf_model import SFModel
 from sb3_cpesfa.common.signatures import check_keywords
-from sb3_cpesfa.common.task_models import env_feature_dim
+from sb3_cpesfa.common.task_models import env_phi_dim
 from sb3_cpesfa.common.value_ranges import check_value_ranges
 
 
@@ -26,15 +26,15 @@ class SACRelabel(SFModel, SAC):
     buffer and every training env together; switch tasks through it (or
     :func:`~sb3_cpesfa.common.task_models.apply_task`, or a
     :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback`), not through the envs alone. The
-    buffer's ``feature_dim`` is read from the env; with ``n_steps > 1`` the buffer is the n-step
+    buffer's ``phi_dim`` is read from the env; with ``n_steps > 1`` the buffer is the n-step
     :class:`~sb3_cpesfa.common.buffers.NStepPhiReplayBuffer` (φ summed over SB3's n-step window).
 
     :param policy: The policy, as SAC's.
-    :param env: An SF task env (its ``feature_dim`` sizes the buffer), its id, or ``None`` (loading).
+    :param env: An SF task env (its ``phi_dim`` sizes the buffer), its id, or ``None`` (loading).
     :param task: First task weights (default: the env's current task).
     :param replay_buffer_class: A :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` subclass
         (default: that class).
-    :param replay_buffer_kwargs: Extra buffer arguments (``feature_dim`` is filled in from the env).
+    :param replay_buffer_kwargs: Extra buffer arguments (``phi_dim`` is filled in from the env).
     :param kwargs: Passed to :class:`stable_baselines3.SAC`.
     :raises TypeError: if ``replay_buffer_class`` is not a φ buffer.
     """
@@ -58,11 +58,11 @@ class SACRelabel(SFModel, SAC):
                 "leave it out for the default."
             )
         buffer_kwargs = dict(replay_buffer_kwargs or {})
-        if env is not None and "feature_dim" not in buffer_kwargs:
+        if env is not None and "phi_dim" not in buffer_kwargs:
             env = gym.make(env) if isinstance(env, str) else env
             made = env
             vec = made if isinstance(made, VecEnv) else DummyVecEnv([lambda: made])
-            buffer_kwargs["feature_dim"] = env_feature_dim(vec)
+            buffer_kwargs["phi_dim"] = env_phi_dim(vec)
         if kwargs.get("policy_kwargs") is not None:  # SB3's SAC writes use_sde into the dict it gets
             kwargs["policy_kwargs"] = dict(kwargs["policy_kwargs"])
         super().__init__(
@@ -77,16 +77,17 @@ class SACRelabel(SFModel, SAC):
     def _setup_model(self) -> None:
         if self.env is None and not hasattr(self, "observation_space"):  # built without env, not loaded
             raise ValueError("SACRelabel needs an SF task env to build its model: give one (env=...).")
+        self._rename_saved_names()
         check_value_ranges(self)
         # Here, not in __init__: SB3's load calls _setup_model again on the saved n_steps and buffer.
         self.replay_buffer_class, self.replay_buffer_kwargs = phi_buffer_setup(
             self.replay_buffer_class, dict(self.replay_buffer_kwargs), self.n_steps, self.gamma
         )
         with n_step_buffer_set_up():
-            SAC._setup_model(self)  # SB3's, not SFModel's: the policy is SAC's (no feature_dim)
-        if not hasattr(self, "feature_dim") and "feature_dim" in self.replay_buffer_kwargs:
-            self.feature_dim = int(self.replay_buffer_kwargs["feature_dim"])  # a zip saved before `task`
-        self._setup_feature_dim()
+            SAC._setup_model(self)  # SB3's, not SFModel's: the policy is SAC's (no phi_dim)
+        if not hasattr(self, "phi_dim") and "phi_dim" in self.replay_buffer_kwargs:
+            self.phi_dim = int(self.replay_buffer_kwargs["phi_dim"])  # a zip saved before `task`
+        self._setup_phi_dim()
         initial_task, self._initial_task = self._initial_task, None
         if initial_task is not None or getattr(self, "task", None) is not None or self.env is not None:
             self._setup_task(initial_task)  # (a zip saved before `task`, loaded without env: none yet)

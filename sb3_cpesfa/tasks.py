@@ -52,7 +52,7 @@ def task_table(family: str) -> np.ndarray:
     Return the task table of an environment family as an array.
 
     :param family: A key of :data:`TASK_TABLES` (the package's are ``"reacher"`` and ``"objects"``).
-    :return: Array of shape (n_tasks, feature_dim); row ``k - 1`` holds task ``k``.
+    :return: Array of shape (n_tasks, phi_dim); row ``k - 1`` holds task ``k``.
     :raises ValueError: for a family no registered env record has.
     """
     tables = dict(TASK_TABLES)
@@ -95,36 +95,32 @@ def tasks_from_spec(family: str, spec: str) -> tuple[list[int], np.ndarray]:
 
     :param family: A key of :data:`TASK_TABLES`.
     :param spec: A task spec, see :func:`parse_task_spec`.
-    :return: The task ids and their weights, shape (len(ids), feature_dim), in spec order.
+    :return: The task ids and their weights, shape (len(ids), phi_dim), in spec order.
     """
     table = task_table(family)
     ids = parse_task_spec(spec, len(table))
     return ids, table[np.array(ids) - 1]
 
 
-def validate_task(w: object, feature_dim: int) -> np.ndarray:
+def validate_task(w: object, phi_dim: int) -> np.ndarray:
     """
     Check a task weight vector and return it as a float64 array.
 
     :param w: The candidate weights (array-like of numbers).
-    :param feature_dim: The expected length d of ``w``.
-    :return: A new float64 array of shape (feature_dim,).
+    :param phi_dim: The expected length d of ``w``.
+    :return: A new float64 array of shape (phi_dim,).
     :raises ValueError: if ``w`` is not numeric, has the wrong shape or holds a non-finite value.
     """
     if isinstance(w, (str, bytes)):
-        raise ValueError(f"Task weights must be {feature_dim} numbers (shape ({feature_dim},)), got {w!r}.")
+        raise ValueError(f"Task weights must be {phi_dim} numbers (shape ({phi_dim},)), got {w!r}.")
     try:
         arr = np.array(w, dtype=np.float64)
     except (TypeError, ValueError) as err:
-        raise ValueError(
-            f"Task weights must be {feature_dim} numbers (shape ({feature_dim},)), got {w!r}."
-        ) from err
-    if arr.shape != (feature_dim,):
-        raise ValueError(f"Task weights must have shape ({feature_dim},), got shape {arr.shape}.")
+        raise ValueError(f"Task weights must be {phi_dim} numbers (shape ({phi_dim},)), got {w!r}.") from err
+    if arr.shape != (phi_dim,):
+        raise ValueError(f"Task weights must have shape ({phi_dim},), got shape {arr.shape}.")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(
-            f"Task weights must be finite, got {arr.tolist()} (expected shape ({feature_dim},))."
-        )
+        raise ValueError(f"Task weights must be finite, got {arr.tolist()} (expected shape ({phi_dim},)).")
     return arr
 
 

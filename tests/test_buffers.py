@@ -28,7 +28,7 @@ def fill(buffer: PhiReplayBuffer, venv: DummyVecEnv, n_steps: int) -> None:
 def test_phi_lines_up_with_each_sample_and_rewards_are_relabelled(n_envs: int) -> None:
     venv = DummyVecEnv([lambda: EchoPhiEnv(3) for _ in range(n_envs)])
     venv.seed(0)
-    buffer = PhiReplayBuffer(300, venv.observation_space, venv.action_space, feature_dim=3, n_envs=n_envs)
+    buffer = PhiReplayBuffer(300, venv.observation_space, venv.action_space, phi_dim=3, n_envs=n_envs)
     assert isinstance(buffer, ReplayBuffer)
     fill(buffer, venv, 40)
     w = np.array([0.5, -2.0, 1.0])
@@ -47,7 +47,7 @@ def test_phi_lines_up_with_each_sample_and_rewards_are_relabelled(n_envs: int) -
 def test_sampling_draws_the_same_random_numbers_as_sb3() -> None:
     # The φ lookup replays SB3's env-index draw; the global RNG must end where SB3 alone leaves it.
     venv = DummyVecEnv([lambda: EchoPhiEnv(2) for _ in range(2)])
-    buffer = PhiReplayBuffer(100, venv.observation_space, venv.action_space, feature_dim=2, n_envs=2)
+    buffer = PhiReplayBuffer(100, venv.observation_space, venv.action_space, phi_dim=2, n_envs=2)
     fill(buffer, venv, 20)
     np.random.seed(5)
     ReplayBuffer.sample(buffer, 16)
@@ -59,7 +59,7 @@ def test_sampling_draws_the_same_random_numbers_as_sb3() -> None:
 
 def test_add_without_phi_is_a_clear_error() -> None:
     venv = DummyVecEnv([lambda: EchoPhiEnv(2)])
-    buffer = PhiReplayBuffer(10, venv.observation_space, venv.action_space, feature_dim=2)
+    buffer = PhiReplayBuffer(10, venv.observation_space, venv.action_space, phi_dim=2)
     obs = venv.reset()
     with pytest.raises(ValueError, match=r"info\['phi'\]"):
         buffer.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{}])
@@ -73,7 +73,7 @@ def test_add_without_phi_is_a_clear_error() -> None:
 @pytest.mark.parametrize("bad", [[1.0], [1.0, np.nan], "ab"])
 def test_set_task_validates(bad: object) -> None:
     venv = DummyVecEnv([lambda: EchoPhiEnv(2)])
-    buffer = PhiReplayBuffer(10, venv.observation_space, venv.action_space, feature_dim=2)
+    buffer = PhiReplayBuffer(10, venv.observation_space, venv.action_space, phi_dim=2)
     with pytest.raises(ValueError, match=r"\(2,\)"):
         buffer.set_task(bad)
 
@@ -117,7 +117,7 @@ def test_compact_buffer_files_hold_the_filled_part_and_load_back_exactly(
         "handle_timeout_termination": not optimize_memory_usage,
     }
     buffer = PhiReplayBuffer(
-        200, venv.observation_space, venv.action_space, feature_dim=3, n_envs=n_envs, **kwargs
+        200, venv.observation_space, venv.action_space, phi_dim=3, n_envs=n_envs, **kwargs
     )
     fill(buffer, venv, n_steps)
     if not optimize_memory_usage:  # as at episode ends: next observations other than the next row's
@@ -149,6 +149,6 @@ def test_compact_buffer_files_hold_the_filled_part_and_load_back_exactly(
 
 def test_a_full_buffer_is_stored_whole() -> None:
     venv = DummyVecEnv([lambda: EchoPhiEnv(3)])
-    buffer = PhiReplayBuffer(50, venv.observation_space, venv.action_space, feature_dim=3)
+    buffer = PhiReplayBuffer(50, venv.observation_space, venv.action_space, phi_dim=3)
     fill(buffer, venv, 73)
     assert buffer.full and filled_size(buffer) == 50

@@ -32,7 +32,7 @@ def test_smoke(env_id: str, family: str) -> None:
     model.learn(200)
     assert isinstance(model.actor, DiscreteActor) and isinstance(model.critic, DiscreteSFCritic)
     assert isinstance(model.replay_buffer, PhiReplayBuffer)
-    n_actions, d = int(model.action_space.n), model.feature_dim
+    n_actions, d = int(model.action_space.n), model.phi_dim
     obs = sample_obs(model)
     actions, _ = model.predict(obs, deterministic=True)
     assert actions.shape == (6,) and ((actions >= 0) & (actions < n_actions)).all()

@@ -35,7 +35,7 @@ def test_is_an_sb3_sac_with_sacs_actor() -> None:
     assert isinstance(model.policy, CPeSFAPolicy) and isinstance(model.policy, SACPolicy)
     assert type(model.actor) is Actor
     assert CPeSFASAC.policy_aliases["MlpPolicy"] is CPeSFAPolicy
-    assert model.feature_dim == 2
+    assert model.phi_dim == 2
     np.testing.assert_array_equal(model.task, [1.0, 0.0])
 
 
@@ -74,9 +74,7 @@ def test_sf_sac_variant_has_no_policy_representation() -> None:
 
 def test_sac_relabel_is_plain_sac_on_the_phi_buffer() -> None:
     env = make_vec_env(LineEnv, n_envs=1, seed=0)
-    model = SAC(
-        "MlpPolicy", env, replay_buffer_class=PhiReplayBuffer, replay_buffer_kwargs={"feature_dim": 2}
-    )
+    model = SAC("MlpPolicy", env, replay_buffer_class=PhiReplayBuffer, replay_buffer_kwargs={"phi_dim": 2})
     model.learn(60)
     apply_task(model, [0.0, 1.0])
     assert env.get_attr("task")[0].tolist() == [0.0, 1.0]
@@ -187,7 +185,7 @@ def test_chi_as_a_bias_equals_one_first_layer_on_the_concatenated_input() -> Non
             first.weight.copy_(th.cat([head[0].weight, chi_layer.weight], dim=1))
             first.bias.copy_(head[0].bias)
         expected.append(head[1:](first(x)))
-    assert psi.shape == (len(x), 2, model.feature_dim + 1)
+    assert psi.shape == (len(x), 2, model.phi_dim + 1)
     assert th.allclose(psi, th.stack(expected, dim=1), atol=1e-6)
     # The encoder in the target step and the online step may share the actor's rows.
     rows = model.critic.actor_rows(model._actor_layers)
@@ -317,7 +315,7 @@ def test_bad_configuration_errors() -> None:
         tiny_model(clip_psi_targets="yes")
     with pytest.raises(ValueError, match="n_steps must be a positive int"):
         tiny_model(n_steps=0)
-    with pytest.raises(ValueError, match="feature_dim"):
+    with pytest.raises(ValueError, match="phi_dim"):
         CPeSFASAC("MlpPolicy", gym.make("Pendulum-v1"))
     with pytest.raises(ValueError, match="repr_dim"):
         tiny_model(policy_kwargs={"repr_dim": -1})

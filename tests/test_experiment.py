@@ -94,7 +94,7 @@ def test_prepare_builds_each_algorithm_and_writes_nothing(algo: str, tmp_path: P
         assert isinstance(model, CPeSFASAC)
         assert model.policy.repr_dim == (0 if algo == "sf_sac" else 16)
     elif algo == "sac_relabel":
-        assert isinstance(model.replay_buffer, PhiReplayBuffer) and model.replay_buffer.feature_dim == 4
+        assert isinstance(model.replay_buffer, PhiReplayBuffer) and model.replay_buffer.phi_dim == 4
     else:
         assert type(model.replay_buffer) is ReplayBuffer
     assert not logs.exists()

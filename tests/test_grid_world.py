@@ -48,7 +48,7 @@ def test_registration():
     assert env.unwrapped.max_steps == GRID_WORLD_HORIZON
     assert env.observation_space.shape == (43,)
     assert env.action_space == gym.spaces.Discrete(4)
-    assert env.get_wrapper_attr("feature_dim") == 4
+    assert env.get_wrapper_attr("phi_dim") == 4
     np.testing.assert_array_equal(env.get_wrapper_attr("task"), TASKS[0])
     env.get_wrapper_attr("set_task")(TASKS[4])
     np.testing.assert_array_equal(env.get_wrapper_attr("task"), TASKS[4])

@@ -22,7 +22,7 @@ LIBRARY = sorted((ROOT / "sb3_cpesfa").rglob("*.py"))
 #: A parameter name in a library message.
 PARAMETER = re.compile(r"(?<!`)`(\w+)`(?!`)")
 #: Backquoted names in library messages that are code, not parameters (the CLI prints them as they are).
-CODE_NAMES = {"mo", "feature_dim", "set_task"}
+CODE_NAMES = {"mo", "phi_dim", "set_task"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -38,7 +38,7 @@ def tiny(cls: type = CPeSFASAC, env: Any = None, **kwargs: Any) -> Any:
 
 def trained(cls: type = CPeSFASAC, n_tasks: int = 2, steps: int = 40, **kwargs: Any) -> Any:
     model = tiny(cls, **kwargs)
-    tasks = TASKS if model.feature_dim == 2 else REACHER_TASKS
+    tasks = TASKS if model.phi_dim == 2 else REACHER_TASKS
     schedule = TaskScheduleCallback(tasks[:n_tasks], steps_per_task=steps)
     model.learn(schedule.total_timesteps, callback=schedule)
     return model
@@ -226,7 +226,7 @@ def _values_peaking_at(model: Any, target: th.Tensor) -> Any:
     def psi_at(obs: th.Tensor, actions: th.Tensor, current: bool) -> th.Tensor:
         n_policies = len(model.policy_library) + int(current)
         value = -((actions - target) ** 2).sum(dim=-1)  # (batch,)
-        psi = th.zeros(n_policies, len(actions), 2, model.feature_dim + 1)
+        psi = th.zeros(n_policies, len(actions), 2, model.phi_dim + 1)
         psi[..., -1] = value[:, None]  # w̄'s last entry is 1: Q = value for every policy and head
         return psi
 
@@ -249,7 +249,7 @@ def test_gpi_acts_with_the_best_valued_candidate(winner: str, monkeypatch: pytes
 def test_gpi_takes_the_max_over_policies_of_each_action() -> None:
     model = trained(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0"), policy_kwargs=TINY)
     n_policies = len(model.policy_library) + 1
-    q = th.zeros(n_policies, 1, 2, 9, model.feature_dim + 1)
+    q = th.zeros(n_policies, 1, 2, 9, model.phi_dim + 1)
     q[0, :, :, 3, -1] = 5.0  # policy 0 values action 3 at 5
     q[1, :, :, 7, -1] = 9.0  # policy 1 values action 7 at 9: the GPI action
     q[1, :, 1, 7, -1] = 8.0  # min over heads: 8

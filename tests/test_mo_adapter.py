@@ -31,9 +31,9 @@ def env():
     env.close()
 
 
-def test_feature_dim_and_default_task(env):
+def test_phi_dim_and_default_task(env):
     assert isinstance(env, MOTaskWrapper)
-    assert env.feature_dim == 4
+    assert env.phi_dim == 4
     np.testing.assert_array_equal(env.task, np.full(4, 0.25))
 
 
@@ -87,14 +87,14 @@ def test_bad_set_task_is_rejected_and_task_kept(env, bad):
 
 
 def test_wrapper_attr_access(env):
-    assert env.get_wrapper_attr("feature_dim") == 4
+    assert env.get_wrapper_attr("phi_dim") == 4
     env.get_wrapper_attr("set_task")(W)
     np.testing.assert_array_equal(env.get_wrapper_attr("task"), W)
 
 
 def test_wrapper_attr_access_under_another_wrapper():
     env = gym.wrappers.RecordEpisodeStatistics(make_mo_env(MO_ID))
-    assert env.get_wrapper_attr("feature_dim") == 4
+    assert env.get_wrapper_attr("phi_dim") == 4
     env.get_wrapper_attr("set_task")(W)
     np.testing.assert_array_equal(env.get_wrapper_attr("task"), W)
     env.reset(seed=0)
@@ -109,7 +109,7 @@ def test_dummy_vec_env():
     tasks = vec_env.get_attr("task")
     np.testing.assert_array_equal(tasks[0], np.full(4, 0.25))
     np.testing.assert_array_equal(tasks[1], W)
-    assert vec_env.get_attr("feature_dim") == [4, 4]
+    assert vec_env.get_attr("phi_dim") == [4, 4]
     vec_env.seed(0)
     vec_env.reset()
     _, rewards, _, infos = vec_env.step(np.array([vec_env.action_space.sample() for _ in range(2)]))

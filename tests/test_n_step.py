@@ -28,7 +28,7 @@ W = np.array([0.5, -2.0, 1.0])
 def _filled(n_envs: int, n_steps: int) -> tuple[NStepPhiReplayBuffer, NStepReplayBuffer]:
     """The same random transitions (episode ends and time-limit truncations included) in both buffers,
     SB3's with the reward phi @ W."""
-    ours = NStepPhiReplayBuffer(50, OBS, ACT, feature_dim=3, n_envs=n_envs, n_steps=n_steps, gamma=GAMMA)
+    ours = NStepPhiReplayBuffer(50, OBS, ACT, phi_dim=3, n_envs=n_envs, n_steps=n_steps, gamma=GAMMA)
     ours.set_task(W)
     sb3 = NStepReplayBuffer(50, OBS, ACT, n_envs=n_envs, n_steps=n_steps, gamma=GAMMA)
     rng = np.random.default_rng(0)
@@ -65,7 +65,7 @@ def test_n_step_phi_sums_match_sb3s_n_step_rewards(n_envs: int, n_steps: int) ->
 
 
 def test_n_step_phi_of_a_known_sequence() -> None:
-    buffer = NStepPhiReplayBuffer(10, OBS, ACT, feature_dim=1, n_steps=3, gamma=0.5)
+    buffer = NStepPhiReplayBuffer(10, OBS, ACT, phi_dim=1, n_steps=3, gamma=0.5)
     for t, done in enumerate([False, False, False, True, False]):
         buffer.add(np.zeros(3), np.zeros(3), np.zeros(1), np.zeros(1), np.array([done]), [{"phi": [t + 1.0]}])
     sample = buffer._get_samples(np.array([0, 2, 3]))
@@ -76,9 +76,9 @@ def test_n_step_phi_of_a_known_sequence() -> None:
 
 def test_bad_n_step_buffers() -> None:
     with pytest.raises(ValueError, match="gamma in \\(0, 1\\)"):
-        NStepPhiReplayBuffer(10, OBS, ACT, feature_dim=1, n_steps=3, gamma=1.0)
+        NStepPhiReplayBuffer(10, OBS, ACT, phi_dim=1, n_steps=3, gamma=1.0)
     with pytest.raises(ValueError, match="n_steps must be a positive int"):
-        NStepPhiReplayBuffer(10, OBS, ACT, feature_dim=1, n_steps=0, gamma=0.9)
+        NStepPhiReplayBuffer(10, OBS, ACT, phi_dim=1, n_steps=0, gamma=0.9)
 
     class OneStep(PhiReplayBuffer):
         pass

@@ -40,7 +40,7 @@ def test_smoke(env_id: str, family: str) -> None:
     model = make_model(env_id)
     model.learn(150)
     assert isinstance(model.q_net, PeSFANetwork) and isinstance(model.replay_buffer, PhiReplayBuffer)
-    n_actions, d = int(model.action_space.n), model.feature_dim
+    n_actions, d = int(model.action_space.n), model.phi_dim
     obs = sample_obs(model)
     psi, q = model.successor_features(obs), model.q_values(obs)
     assert psi.shape == (6, 1, n_actions, d) and q.shape == (6, 1, n_actions)

@@ -60,7 +60,7 @@ def test_registration_and_wrapper_attributes():
     assert env.unwrapped.max_steps == POINT_MAZE_HORIZON
     assert env.observation_space.shape == (17,)
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-    assert env.get_wrapper_attr("feature_dim") == 4
+    assert env.get_wrapper_attr("phi_dim") == 4
     np.testing.assert_array_equal(env.get_wrapper_attr("task"), TASKS[0])
     env.get_wrapper_attr("set_task")(TASKS[5])
     np.testing.assert_array_equal(env.get_wrapper_attr("task"), TASKS[5])

@@ -261,7 +261,7 @@ def test_different_seeds_different_initial_obs(env):
 
 
 def test_wrapper_attr_access(env):
-    assert env.get_wrapper_attr("feature_dim") == 4
+    assert env.get_wrapper_attr("phi_dim") == 4
     w = TASKS[6]
     env.get_wrapper_attr("set_task")(w)
     np.testing.assert_array_equal(env.get_wrapper_attr("task"), w)
@@ -278,7 +278,7 @@ def test_dummy_vec_env_set_task(env_id):
     w = TASKS[4]
     vec_env.env_method("set_task", w)
     np.testing.assert_array_equal(vec_env.get_attr("task")[0], w)
-    assert vec_env.get_attr("feature_dim") == [4]
+    assert vec_env.get_attr("phi_dim") == [4]
     vec_env.seed(0)
     vec_env.reset()
     for _ in range(3):

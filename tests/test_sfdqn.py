@@ -47,7 +47,7 @@ def test_smoke(env_id: str, family: str, target_action: str) -> None:
     model = make_model(env_id, target_action=target_action)
     model.learn(150)
     assert isinstance(model.q_net, GPISFNetwork) and isinstance(model.replay_buffer, PhiReplayBuffer)
-    n_actions, d = int(model.action_space.n), model.feature_dim
+    n_actions, d = int(model.action_space.n), model.phi_dim
     obs = sample_obs(model)
     model.set_task(task_table(family)[1])  # a second head
     psi, q = model.successor_features(obs), model.q_values(obs)

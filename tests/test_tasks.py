@@ -156,7 +156,7 @@ def test_validate_task_rejects(w):
         validate_task(w, 4)
 
 
-def test_validate_task_other_feature_dim():
+def test_validate_task_other_phi_dim():
     assert validate_task([1, 2], 2).shape == (2,)
     with pytest.raises(ValueError, match=r"\(2,\)"):
         validate_task([1, 2, 3, 4], 2)

@@ -193,7 +193,7 @@ def test_zoo_trains_sac_relabel_with_the_phi_buffer(tmp_path: Path) -> None:
     assert isinstance(model, SAC) and model.replay_buffer_class is PhiReplayBuffer
     model.load_replay_buffer(folder / "replay_buffer.pkl")
     buffer = model.replay_buffer
-    assert isinstance(buffer, PhiReplayBuffer) and buffer.feature_dim == 4
+    assert isinstance(buffer, PhiReplayBuffer) and buffer.phi_dim == 4
     # 9 tasks of 10 steps: sampled rewards are phi . w of the last task, whatever task they were seen in
     np.testing.assert_allclose(buffer.task, task_table("reacher")[8])
     sample = buffer.sample(16)

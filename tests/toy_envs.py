@@ -30,7 +30,7 @@ class LineEnv(gym.Env, SFTaskMixin):
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
-    feature_dim = 2
+    phi_dim = 2
     targets = np.array([0.8, -0.8])
     horizon = 20
     gate_timeout = 120.0
@@ -87,25 +87,25 @@ class EchoPhiEnv(gym.Env, SFTaskMixin):
     Observations are the features of the step that led to them (``obs' == phi``), drawn at random:
     lets buffer tests check that sampled φ line up with sampled next observations.
 
-    :param feature_dim: Number of features.
+    :param phi_dim: Number of features.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
-    def __init__(self, feature_dim: int = 3) -> None:
-        self.feature_dim = feature_dim
-        self.observation_space = spaces.Box(-10.0, 10.0, shape=(feature_dim,), dtype=np.float32)
+    def __init__(self, phi_dim: int = 3) -> None:
+        self.phi_dim = phi_dim
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(phi_dim,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self._init_task(None, np.ones(feature_dim))
+        self._init_task(None, np.ones(phi_dim))
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        return self.np_random.uniform(-1, 1, self.feature_dim).astype(np.float32), {}
+        return self.np_random.uniform(-1, 1, self.phi_dim).astype(np.float32), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        phi = self.np_random.uniform(-1, 1, self.feature_dim).astype(np.float32)
+        phi = self.np_random.uniform(-1, 1, self.phi_dim).astype(np.float32)
         return phi.copy(), self.sf_reward(phi), False, False, {"phi": phi.astype(np.float64)}
 
 
@@ -116,7 +116,7 @@ class Corridor(gym.Env, SFTaskMixin):
     :param max_steps: Episode length.
     """
 
-    feature_dim = 2
+    phi_dim = 2
 
     def __init__(self, task: object = (-1.0, 1.0), max_steps: int = 10) -> None:
         self.observation_space = spaces.Box(0.0, 1.0, (5,), np.float32)

@@ -13,6 +13,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
+from sb3_cpesfa.common.utils import warn_renamed
 from sb3_cpesfa.tasks import validate_task
 
 
@@ -29,7 +30,7 @@ class PhiReplayBufferSamples(NamedTuple):
     next_observations: th.Tensor
     dones: th.Tensor
     rewards: th.Tensor  # (batch, 1)
-    phis: th.Tensor  # (batch, feature_dim)
+    phis: th.Tensor  # (batch, phi_dim)
     discounts: th.Tensor | None = None
 
 
@@ -46,7 +47,7 @@ class PhiReplayBuffer(ReplayBuffer):
     :param buffer_size: Max number of transitions.
     :param observation_space: Observation space.
     :param action_space: Action space.
-    :param feature_dim: Length d of φ and of the task weights.
+    :param phi_dim: Length d of φ and of the task weights.
     :param task: Initial task weights (default: zeros, set later with :meth:`set_task`).
     :param device: PyTorch device of the sampled tensors.
     :param n_envs: Number of parallel envs.
@@ -58,31 +59,40 @@ class PhiReplayBuffer(ReplayBuffer):
         buffer_size: int,
         observation_space: spaces.Space,
         action_space: spaces.Space,
-        feature_dim: int,
+        phi_dim: int | None = None,
         task: object | None = None,
         device: th.device | str = "auto",
         n_envs: int = 1,
         **kwargs: Any,
     ) -> None:
+        if "feature_dim" in kwargs:  # its former name
+            warn_renamed("feature_dim", "phi_dim")
+            phi_dim = kwargs.pop("feature_dim") if phi_dim is None else phi_dim
         super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs, **kwargs)
-        if not isinstance(feature_dim, int) or feature_dim < 1:
-            raise ValueError(f"feature_dim must be a positive int, got {feature_dim!r}.")
-        self.feature_dim = feature_dim
-        self.phis = np.zeros((self.buffer_size, self.n_envs, feature_dim), dtype=np.float32)
-        self.phi_low = np.full(feature_dim, np.inf, dtype=np.float32)
-        self.phi_high = np.full(feature_dim, -np.inf, dtype=np.float32)
+        if not isinstance(phi_dim, int) or phi_dim < 1:
+            raise ValueError(f"phi_dim must be a positive int, got {phi_dim!r}.")
+        self.phi_dim = phi_dim
+        self.phis = np.zeros((self.buffer_size, self.n_envs, phi_dim), dtype=np.float32)
+        self.phi_low = np.full(phi_dim, np.inf, dtype=np.float32)
+        self.phi_high = np.full(phi_dim, -np.inf, dtype=np.float32)
         self.phi_range_version = 0
-        self.task = np.zeros(feature_dim, dtype=np.float32)
+        self.task = np.zeros(phi_dim, dtype=np.float32)
         if task is not None:
             self.set_task(task)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # A buffer pickled while d was named ``feature_dim`` loads with today's name.
+        if "feature_dim" in state and "phi_dim" not in state:
+            state["phi_dim"] = state.pop("feature_dim")
+        self.__dict__.update(state)
 
     def set_task(self, w: object) -> None:
         """
         Set the task used to relabel sampled rewards.
 
-        :param w: Task weights, shape (feature_dim,).
+        :param w: Task weights, shape (phi_dim,).
         """
-        self.task = validate_task(w, self.feature_dim).astype(np.float32)
+        self.task = validate_task(w, self.phi_dim).astype(np.float32)
 
     def add(
         self,
@@ -100,8 +110,8 @@ class PhiReplayBuffer(ReplayBuffer):
                 "The env reports no info['phi']: PhiReplayBuffer needs a successor-feature task env "
                 "(see sb3_cpesfa.envs.core), or wrap an MO-Gymnasium env with MOTaskWrapper."
             ) from err
-        if phi.shape != (self.n_envs, self.feature_dim):
-            raise EnvContractError(f"info['phi'] must have shape ({self.feature_dim},), got {phi.shape[1:]}.")
+        if phi.shape != (self.n_envs, self.phi_dim):
+            raise EnvContractError(f"info['phi'] must have shape ({self.phi_dim},), got {phi.shape[1:]}.")
         if not np.isfinite(phi).all():  # (once per env step: the env index only when it fails)
             k = int(np.flatnonzero(~np.isfinite(phi).all(axis=1))[0])
             raise EnvContractError(
@@ -122,14 +132,14 @@ class PhiReplayBuffer(ReplayBuffer):
         The smallest and the largest value of each φ component added so far (``inf`` and ``-inf``
         before the first transition); overwritten transitions still count.
 
-        :return: ``(low, high)``, each of shape (feature_dim,), updated in place by :meth:`add`, which
+        :return: ``(low, high)``, each of shape (phi_dim,), updated in place by :meth:`add`, which
             counts the changes in ``phi_range_version``.
         """
         if not hasattr(self, "phi_low"):  # a buffer saved before the range was kept: from what it holds
-            filled = self.phis[: self.buffer_size if self.full else self.pos].reshape(-1, self.feature_dim)
+            filled = self.phis[: self.buffer_size if self.full else self.pos].reshape(-1, self.phi_dim)
             empty = len(filled) == 0
-            self.phi_low = np.full(self.feature_dim, np.inf, np.float32) if empty else filled.min(axis=0)
-            self.phi_high = np.full(self.feature_dim, -np.inf, np.float32) if empty else filled.max(axis=0)
+            self.phi_low = np.full(self.phi_dim, np.inf, np.float32) if empty else filled.min(axis=0)
+            self.phi_high = np.full(self.phi_dim, -np.inf, np.float32) if empty else filled.max(axis=0)
             self.phi_range_version = 0
         return self.phi_low, self.phi_high
 
@@ -142,7 +152,7 @@ class PhiReplayBuffer(ReplayBuffer):
         :param batch_inds: The sampled buffer positions.
         :param env_indices: Their env indices.
         :param discounts: The bootstrap discounts of SB3's sample (``None`` for one-step samples).
-        :return: φ, shape (batch, feature_dim).
+        :return: φ, shape (batch, phi_dim).
         """
         return self.phis[batch_inds, env_indices]
 
@@ -209,7 +219,7 @@ class NStepPhiReplayBuffer(PhiReplayBuffer, NStepReplayBuffer):  # type: ignore[
         positions = (batch_inds[:, None] + steps) % self.buffer_size  # (batch, n_steps)
         envs = env_indices if isinstance(env_indices, int) else env_indices[:, None]
         weights = (self.gamma**steps)[None, :] * (steps[None, :] < lengths[:, None])
-        phis = self.phis[positions, envs]  # (batch, n_steps, feature_dim)
+        phis = self.phis[positions, envs]  # (batch, n_steps, phi_dim)
         return np.einsum("bk,bkd->bd", weights, phis).astype(np.float32)
 
 

@@ -13,7 +13,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_normalization
 
 from sb3_cpesfa.common.io import atomic_savez
-from sb3_cpesfa.common.task_models import apply_task, check_env_task, env_feature_dim
+from sb3_cpesfa.common.task_models import apply_task, check_env_task, env_phi_dim
 from sb3_cpesfa.tasks import format_task, validate_task
 
 #: Name of the evaluation log inside ``log_path`` (rl-zoo3's).
@@ -53,7 +53,7 @@ class TaskScheduleCallback(BaseCallback):
     finished the schedule is refused (``ValueError``) by a ``learn()`` that would train on: nothing is
     left to train (``learn(0, ...)`` still runs its callbacks' start and end).
 
-    :param tasks: Task weights, shape (n_tasks, feature_dim), in schedule order.
+    :param tasks: Task weights, shape (n_tasks, phi_dim), in schedule order.
     :param steps_per_task: Env steps per task (a multiple of the number of training envs).
     :param eval_env: Env to evaluate on (kept on the current task), or ``None`` for no evaluation.
     :param eval_freq: Evaluate every this many env steps (0: never).
@@ -117,7 +117,7 @@ class TaskScheduleCallback(BaseCallback):
         )
         if weights.ndim != 2 or len(weights) == 0:
             raise ValueError(
-                f"tasks must have shape (n_tasks, feature_dim) with n_tasks >= 1, got {weights.shape}."
+                f"tasks must have shape (n_tasks, phi_dim) with n_tasks >= 1, got {weights.shape}."
             )
         if (
             isinstance(steps_per_task, bool)
@@ -162,10 +162,10 @@ class TaskScheduleCallback(BaseCallback):
                 f"eval_gpi needs a model that acts by GPI (gpi_predict); "
                 f"{type(self.model).__name__} has none."
             )
-        feature_dim = env_feature_dim(self.training_env)
-        if self.tasks.shape[1] != feature_dim:
+        phi_dim = env_phi_dim(self.training_env)
+        if self.tasks.shape[1] != phi_dim:
             raise ValueError(
-                f"The tasks have {self.tasks.shape[1]} weights but the env has {feature_dim} features."
+                f"The tasks have {self.tasks.shape[1]} weights but the env has {phi_dim} features."
             )
         if self.eval_env is not None and not _is_task_env(self.eval_env):
             raise ValueError(

@@ -180,7 +180,7 @@ class PolicyLibrary:
 
         def build() -> th.Tensor:
             tasks = np.array([np.append(r["task"], 1.0) for r in self.records], dtype=np.float32)
-            return th.as_tensor(tasks.reshape(-1, self.model.feature_dim + 1), device=self.model.device)
+            return th.as_tensor(tasks.reshape(-1, self.model.phi_dim + 1), device=self.model.device)
 
         return self._cached("tasks", build)
 

@@ -20,7 +20,8 @@ from sb3_cpesfa.common.buffers import (
 )
 from sb3_cpesfa.common.saved_class import check_saved_class, class_path
 from sb3_cpesfa.common.signatures import check_keywords
-from sb3_cpesfa.common.task_models import broadcast_task, env_feature_dim
+from sb3_cpesfa.common.task_models import broadcast_task, env_phi_dim
+from sb3_cpesfa.common.utils import warn_renamed
 from sb3_cpesfa.common.value_ranges import check_value_ranges
 from sb3_cpesfa.tasks import validate_task
 
@@ -31,7 +32,7 @@ class SFModel:
     """
     What every algorithm of the package adds to its SB3 algorithm (it comes first among the bases):
 
-    * **tasks**: ``model.task``, ``model.feature_dim`` (d, read from the env) and :meth:`set_task`,
+    * **tasks**: ``model.task``, ``model.phi_dim`` (d, read from the env) and :meth:`set_task`,
       which switches the model, its φ replay buffer and every training env together;
       ``model.task_start_timestep`` is the env step at which the current task began (saved);
     * **the φ replay buffer**: a :class:`~sb3_cpesfa.common.buffers.PhiReplayBuffer` (n-step with
@@ -50,7 +51,7 @@ class SFModel:
     #: Whether the algorithm's TD targets take n-step samples (SB3's ``n_steps`` > 1).
     supports_n_steps: ClassVar[bool] = False
 
-    feature_dim: int
+    phi_dim: int
     task: np.ndarray
     task_start_timestep: int
     env: VecEnv | None
@@ -97,22 +98,41 @@ class SFModel:
         check_action_space(cls.__name__, vec_env.action_space, cls.action_space_types)
         return vec_env
 
+    @property
+    def feature_dim(self) -> int:
+        """Deprecated name of ``phi_dim``."""
+        warn_renamed("feature_dim", "phi_dim")
+        return self.phi_dim
+
+    def _rename_saved_names(self) -> None:
+        """A zip saved while d was named ``feature_dim`` (the model's, its policy's and its buffer's
+        argument): the names of now."""
+        saved = self.__dict__.pop("feature_dim", None)
+        if saved is not None and not hasattr(self, "phi_dim"):
+            self.phi_dim = int(saved)
+        for name in ("policy_kwargs", "replay_buffer_kwargs"):
+            kwargs = getattr(self, name, None)
+            if kwargs and "feature_dim" in kwargs:
+                renamed = {k: v for k, v in kwargs.items() if k != "feature_dim"}
+                setattr(self, name, {"phi_dim": kwargs["feature_dim"], **renamed})
+
     def _setup_model(self) -> None:
+        self._rename_saved_names()
         check_value_ranges(self)
         n_steps = getattr(self, "n_steps", 1)
         if n_steps != 1 and not self.supports_n_steps:
             raise ValueError(f"{type(self).__name__} does not support n-step returns (n_steps must be 1).")
         initial_task = getattr(self, "_initial_task", None)
-        self._setup_feature_dim()
+        self._setup_phi_dim()
         buffer_class = self.replay_buffer_class
         if buffer_class is None or not issubclass(buffer_class, PhiReplayBuffer):
             raise ValueError(
                 f"{type(self).__name__} needs a PhiReplayBuffer as replay_buffer_class, got {buffer_class}."
             )
         # Copies: SB3 keeps the caller's dicts by reference, and we must not write into them.
-        self.policy_kwargs = {**self.policy_kwargs, "feature_dim": self.feature_dim}
+        self.policy_kwargs = {**self.policy_kwargs, "phi_dim": self.phi_dim}
         self.replay_buffer_class, self.replay_buffer_kwargs = phi_buffer_setup(
-            buffer_class, {**self.replay_buffer_kwargs, "feature_dim": self.feature_dim}, n_steps, self.gamma
+            buffer_class, {**self.replay_buffer_kwargs, "phi_dim": self.phi_dim}, n_steps, self.gamma
         )
         with n_step_buffer_set_up():
             super()._setup_model()  # type: ignore[misc]
@@ -120,17 +140,17 @@ class SFModel:
         self._initial_task = None
         self._record_algorithm_class()
 
-    def _setup_feature_dim(self) -> None:
-        """Work out ``feature_dim`` from the env, or keep the loaded one (checked against the env)."""
+    def _setup_phi_dim(self) -> None:
+        """Work out ``phi_dim`` from the env, or keep the loaded one (checked against the env)."""
         if self.env is not None:
-            dim = env_feature_dim(self.env)
-            if getattr(self, "feature_dim", dim) != dim:
+            dim = env_phi_dim(self.env)
+            if getattr(self, "phi_dim", dim) != dim:
                 raise ValueError(
-                    f"The env has {dim} successor features but the model was built for {self.feature_dim}."
+                    f"The env has {dim} successor features but the model was built for {self.phi_dim}."
                 )
-            self.feature_dim = dim
-        if not hasattr(self, "feature_dim"):
-            raise ValueError("The model needs an SF task env to work out feature_dim: give one (env=...).")
+            self.phi_dim = dim
+        if not hasattr(self, "phi_dim"):
+            raise ValueError("The model needs an SF task env to work out phi_dim: give one (env=...).")
 
     def _record_algorithm_class(self) -> None:
         """Record the class in the zip's data (``algorithm_class``), so that a reader (``load``'s check,
@@ -144,7 +164,7 @@ class SFModel:
 
     def _setup_task(self, task: object | None) -> None:
         """
-        Set the first task, after :meth:`_setup_feature_dim`.
+        Set the first task, after :meth:`_setup_phi_dim`.
 
         :param task: Task weights given by the user; ``None`` keeps a loaded task or takes the env's.
         """
@@ -162,10 +182,10 @@ class SFModel:
         Switch to task ``w``: the model's value estimates, the replay buffer's rewards and every
         training env's reward all use ``w`` from now on.
 
-        :param w: Task weights, shape (feature_dim,), finite.
+        :param w: Task weights, shape (phi_dim,), finite.
         :raises ValueError: for a wrong shape, a non-number or a non-finite value.
         """
-        self.task = validate_task(w, self.feature_dim)
+        self.task = validate_task(w, self.phi_dim)
         broadcast_task(self.task, self.replay_buffer, self.env)
         started = getattr(self, "_started_task", None)
         if started is None or not np.array_equal(started, self.task):  # a new task, not a reload
@@ -181,9 +201,9 @@ class SFModel:
         The vector that ψ is dotted with to give Q under a task.
 
         :param w: Task weights (default: the current task).
-        :return: w, shape (feature_dim,).
+        :return: w, shape (phi_dim,).
         """
-        return self.task if w is None else validate_task(w, self.feature_dim)
+        return self.task if w is None else validate_task(w, self.phi_dim)
 
     def _bootstrap_discount(self, data: PhiReplayBufferSamples) -> th.Tensor | float:
         """The factor of a sample's bootstrapped term: ``gamma``, or each n-step sample's ``discounts``."""

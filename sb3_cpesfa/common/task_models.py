@@ -7,26 +7,27 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer
+from sb3_cpesfa.common.utils import read_phi_dim
 from sb3_cpesfa.tasks import validate_task
 
 
-def env_feature_dim(env: VecEnv) -> int:
+def env_phi_dim(env: VecEnv) -> int:
     """
     The number of successor features d of a vectorised SF task env.
 
     :param env: The env.
-    :return: Its ``feature_dim``.
+    :return: Its ``phi_dim``.
     :raises ValueError: if the env is not an SF task env or its sub-envs disagree.
     """
     try:
-        dims = set(env.get_attr("feature_dim"))
+        dims = set(read_phi_dim(env.get_attr))
     except AttributeError as err:
         raise ValueError(
-            "The env has no `feature_dim`: successor-feature algorithms need an SF task env "
+            "The env has no `phi_dim`: successor-feature algorithms need an SF task env "
             "(e.g. gym.make('cpesfa/Reacher-v0'), or an MO-Gymnasium env wrapped in MOTaskWrapper)."
         ) from err
     if len(dims) != 1:
-        raise ValueError(f"The sub-envs disagree on feature_dim: {sorted(dims)}.")
+        raise ValueError(f"The sub-envs disagree on phi_dim: {sorted(dims)}.")
     return int(dims.pop())
 
 
@@ -47,7 +48,7 @@ def apply_task(model: BaseAlgorithm, w: object) -> np.ndarray:
     env = model.get_env()
     if env is None:
         raise ValueError("The model has no env to set the task of; pass one with model.set_env(env).")
-    weights = validate_task(w, env_feature_dim(env))
+    weights = validate_task(w, env_phi_dim(env))
     broadcast_task(weights, getattr(model, "replay_buffer", None), env)
     return weights
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+import warnings
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -56,3 +58,30 @@ def frozen(params: Sequence[th.Tensor]) -> Iterator[None]:
     finally:
         for p, state in zip(params, states, strict=True):
             p.requires_grad_(state)
+
+
+def warn_renamed(old: str, new: str, stacklevel: int = 3) -> None:
+    """
+    Warn that a name of the package's API was renamed (``DeprecationWarning``; the old name still works).
+
+    :param old: The old name.
+    :param new: The name to use.
+    :param stacklevel: Which caller the warning points at (as ``warnings.warn``'s).
+    """
+    warnings.warn(f"`{old}` is deprecated: it is now `{new}`.", DeprecationWarning, stacklevel=stacklevel)
+
+
+def read_phi_dim(get: Callable[[str], Any]) -> Any:
+    """
+    The SF dimension d of an env through an attribute getter (``get(name)``: a Gymnasium env's
+    ``get_wrapper_attr``, a VecEnv's ``get_attr``): ``phi_dim``, else the former ``feature_dim`` with a
+    ``DeprecationWarning``.
+
+    :raises AttributeError: if the env has neither.
+    """
+    try:
+        return get("phi_dim")
+    except AttributeError:
+        value = get("feature_dim")
+        warn_renamed("feature_dim", "phi_dim", stacklevel=4)
+        return value

@@ -37,7 +37,7 @@ class TaskQNetwork(BasePolicy):
     :param action_space: A ``Discrete`` action space.
     :param features_extractor: Network turning observations into features.
     :param features_dim: Size of the extractor's output.
-    :param feature_dim: Number d of successor features.
+    :param phi_dim: Number d of successor features.
     :param net_arch: Hidden sizes of the ψ network.
     :param activation_fn: Activation of the hidden layers.
     :param normalize_images: Whether to divide images by 255.
@@ -54,7 +54,7 @@ class TaskQNetwork(BasePolicy):
         action_space: spaces.Discrete,
         features_extractor: BaseFeaturesExtractor,
         features_dim: int,
-        feature_dim: int,
+        phi_dim: int,
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
@@ -68,22 +68,22 @@ class TaskQNetwork(BasePolicy):
         )
         self.onednn_products = check_onednn_products(onednn_products)
         self.features_dim = features_dim
-        self.feature_dim = feature_dim
+        self.phi_dim = phi_dim
         self.net_arch = list(DEFAULT_PSI_ARCH if net_arch is None else net_arch)
         self.activation_fn = activation_fn
         self.n_actions = int(action_space.n)
-        self.register_buffer("task", th.zeros(feature_dim))  # (d,)
+        self.register_buffer("task", th.zeros(phi_dim))  # (d,)
 
     def set_task(self, w: np.ndarray) -> None:
         """
-        :param w: The (validated) task weights, shape (feature_dim,).
+        :param w: The (validated) task weights, shape (phi_dim,).
         """
         self.task.copy_(th.as_tensor(w, dtype=th.float32, device=self.task.device))
 
     def psi_all(self, obs: PyTorchObs) -> th.Tensor:
         """
         :param obs: Observations, batch first.
-        :return: ψ of every head and action, shape (batch, n_heads, n_actions, feature_dim).
+        :return: ψ of every head and action, shape (batch, n_heads, n_actions, phi_dim).
         """
         raise NotImplementedError
 
@@ -102,7 +102,7 @@ class TaskQNetwork(BasePolicy):
         data.update(
             net_arch=self.net_arch,
             features_dim=self.features_dim,
-            feature_dim=self.feature_dim,
+            phi_dim=self.phi_dim,
             activation_fn=self.activation_fn,
             features_extractor=self.features_extractor,
             onednn_products=self.onednn_products,
@@ -118,7 +118,7 @@ class SFValuePolicy(DQNPolicy):
     :param observation_space: Observation space.
     :param action_space: A ``Discrete`` action space.
     :param lr_schedule: Learning-rate schedule.
-    :param feature_dim: Number d of successor features.
+    :param phi_dim: Number d of successor features.
     :param net_arch: Hidden sizes of the ψ network (default: paper Tables 3-4, [256, 256]).
     :param onednn_products: Compute the network's hidden-to-hidden products on the CPU with oneDNN's float32
         kernel (see :mod:`sb3_cpesfa.common.onednn`; off by default: it changes float rounding).
@@ -136,12 +136,12 @@ class SFValuePolicy(DQNPolicy):
         observation_space: spaces.Space,
         action_space: spaces.Discrete,
         lr_schedule: Schedule,
-        feature_dim: int,
+        phi_dim: int,
         net_arch: list[int] | None = None,
         onednn_products: bool = False,
         **kwargs: Any,
     ) -> None:
-        self.feature_dim = feature_dim
+        self.phi_dim = phi_dim
         self.onednn_products = check_onednn_products(onednn_products)
         optimizer_class = kwargs.get("optimizer_class", th.optim.Adam)
         kwargs["optimizer_kwargs"] = fast_optimizer_kwargs(optimizer_class, kwargs.get("optimizer_kwargs"))
@@ -165,7 +165,7 @@ class SFValuePolicy(DQNPolicy):
 
     def _network_kwargs(self) -> dict[str, Any]:
         """Constructor arguments of the network beyond DQN's."""
-        return {"feature_dim": self.feature_dim, "onednn_products": self.onednn_products}
+        return {"phi_dim": self.phi_dim, "onednn_products": self.onednn_products}
 
     def make_q_net(self) -> TaskQNetwork:  # type: ignore[override]
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
@@ -175,7 +175,7 @@ class SFValuePolicy(DQNPolicy):
         """
         Give the task to the network and its target (for the greedy action).
 
-        :param w: The (validated) task weights, shape (feature_dim,).
+        :param w: The (validated) task weights, shape (phi_dim,).
         """
         self.q_net.set_task(w)
         self.q_net_target.set_task(w)

@@ -220,7 +220,7 @@ def check_value_ranges(model: Any) -> None:
 
 
 #: Policy arguments that the algorithm itself gives (left out of the keys a message offers).
-_GIVEN_BY_THE_ALGORITHM = frozenset({"observation_space", "action_space", "lr_schedule", "feature_dim"})
+_GIVEN_BY_THE_ALGORITHM = frozenset({"observation_space", "action_space", "lr_schedule", "phi_dim"})
 
 
 def _check_policy_keys(model: Any, policy_kwargs: Mapping[str, Any]) -> None:

@@ -106,7 +106,7 @@ class DiscreteSFCritic(SFCritic):
     action_space: spaces.Discrete
 
     def _head_sizes(self, features_dim: int, chi_dim: int) -> tuple[int, int]:
-        return features_dim + chi_dim, int(self.action_space.n) * (self.feature_dim + 1)
+        return features_dim + chi_dim, int(self.action_space.n) * (self.phi_dim + 1)
 
     def all_actions(self, obs: PyTorchObs, chi: th.Tensor | None) -> th.Tensor:
         """
@@ -114,9 +114,9 @@ class DiscreteSFCritic(SFCritic):
 
         :param obs: Observations, batch first.
         :param chi: χπ from :meth:`represent` (``None`` without a policy representation).
-        :return: ψ, shape (batch, n_critics, n_actions, feature_dim + 1).
+        :return: ψ, shape (batch, n_critics, n_actions, phi_dim + 1).
         """
-        return self._heads(obs, None, chi).unflatten(-1, (-1, self.feature_dim + 1))  # (-1: n_actions)
+        return self._heads(obs, None, chi).unflatten(-1, (-1, self.phi_dim + 1))  # (-1: n_actions)
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor, chi: th.Tensor | None) -> th.Tensor:
         """
@@ -125,7 +125,7 @@ class DiscreteSFCritic(SFCritic):
         :param obs: Observations, batch first.
         :param actions: Action indices, shape (batch, 1) or (batch,).
         :param chi: χπ from :meth:`represent`.
-        :return: ψ, shape (batch, n_critics, feature_dim + 1).
+        :return: ψ, shape (batch, n_critics, phi_dim + 1).
         """
         psi = self.all_actions(obs, chi)  # (batch, n_critics, n_actions, d+1)
         index = actions.long().reshape(-1, 1, 1, 1).expand(-1, psi.shape[1], 1, psi.shape[3])

@@ -217,7 +217,7 @@ class CPeSFASAC(SFModel, SAC):
     measured in docs/benchmarks.md.
 
     :param policy: ``"MlpPolicy"`` or a :class:`CPeSFAPolicy` subclass.
-    :param env: An SF task env (``feature_dim``, ``task``, ``set_task``, ``info["phi"]``) or its id.
+    :param env: An SF task env (``phi_dim``, ``task``, ``set_task``, ``info["phi"]``) or its id.
     :param task: First task weights (default: the env's current task).
     :param sf_loss: ``"vector"``: per-component TD loss on ψ (valid for every w, what transfer needs);
         ``"scalar"``: the paper's eq. 10, (ψᵀw̄ - yᵀw̄)²; ``"both"``: their sum.
@@ -433,7 +433,7 @@ class CPeSFASAC(SFModel, SAC):
 
         :param data: A replay sample.
         :param ent_coef: The entropy coefficient α.
-        :return: y, shape (batch, feature_dim + 1).
+        :return: y, shape (batch, phi_dim + 1).
         """
         with th.no_grad():
             next_policy = self._next_policy(data.next_observations)
@@ -643,7 +643,7 @@ class CPeSFASAC(SFModel, SAC):
 
         :param obs: Observations, shape (n, *obs_shape) (or one observation).
         :param actions: Actions in the env's units, shape (n, action_dim) (or one action).
-        :return: ψ, shape (n, n_critics, feature_dim + 1); the last component is the entropy part.
+        :return: ψ, shape (n, n_critics, phi_dim + 1); the last component is the entropy part.
         """
         obs_tensor, _ = self.policy.obs_to_tensor(obs)
         scaled = self.library._prepare_actions(actions, len(obs_tensor))

@@ -38,7 +38,7 @@ class SFCritic(BaseModel):
     :param net_arch: Hidden sizes of each ψ head.
     :param features_extractor: Network turning observations into features.
     :param features_dim: Size of the extractor's output.
-    :param feature_dim: Number d of successor features (the task dimension).
+    :param phi_dim: Number d of successor features (the task dimension).
     :param encoder: The policy encoder, or ``None`` for no policy representation (SF-SAC).
     :param activation_fn: Activation of the heads.
     :param normalize_images: Whether to divide images by 255.
@@ -57,7 +57,7 @@ class SFCritic(BaseModel):
         net_arch: list[int],
         features_extractor: BaseFeaturesExtractor,
         features_dim: int,
-        feature_dim: int,
+        phi_dim: int,
         encoder: OPREncoder | None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
@@ -72,7 +72,7 @@ class SFCritic(BaseModel):
             normalize_images=normalize_images,
         )
         self.onednn_products = check_onednn_products(onednn_products)
-        self.feature_dim = feature_dim
+        self.phi_dim = phi_dim
         self.encoder = encoder
         self.n_critics = n_critics
         self.share_features_extractor = share_features_extractor
@@ -101,7 +101,7 @@ class SFCritic(BaseModel):
 
     def _head_sizes(self, features_dim: int, chi_dim: int) -> tuple[int, int]:
         """Input and output sizes of each ψ head: ``[features(s), a, χ] -> d + 1``."""
-        return features_dim + get_action_dim(self.action_space) + chi_dim, self.feature_dim + 1
+        return features_dim + get_action_dim(self.action_space) + chi_dim, self.phi_dim + 1
 
     def represent(
         self, actor_layers: list[nn.Linear], detach_actor: bool = True, rows: th.Tensor | None = None
@@ -172,8 +172,8 @@ class SFCritic(BaseModel):
         :param actions: Actions scaled to [-1, 1], shape (batch, action_dim).
         :param chi: χπ from :meth:`represent` (``None`` without a policy representation), or the χ of
             P policies, shape (P, repr_dim), to evaluate all of them at once.
-        :return: ψ, shape (batch, n_critics, feature_dim + 1); with P policies (P, batch, n_critics,
-            feature_dim + 1). ``actions`` may then also be one batch per policy, shape (P, batch, action_dim).
+        :return: ψ, shape (batch, n_critics, phi_dim + 1); with P policies (P, batch, n_critics,
+            phi_dim + 1). ``actions`` may then also be one batch per policy, shape (P, batch, action_dim).
         """
         return self._heads(obs, actions, chi)
 
@@ -186,7 +186,7 @@ class CPeSFAPolicy(SACPolicy):
     :param observation_space: Observation space.
     :param action_space: Action space.
     :param lr_schedule: Learning-rate schedule.
-    :param feature_dim: Number d of successor features.
+    :param phi_dim: Number d of successor features.
     :param net_arch: Actor and critic sizes, ``dict(pi=[...], qf=[...])`` or one list for both
         (default: paper Table 2).
     :param repr_dim: Size of χπ (paper Table 2: Reacher 16, Point Maze 32, Grid World 48);
@@ -211,7 +211,7 @@ class CPeSFAPolicy(SACPolicy):
         observation_space: spaces.Space,
         action_space: spaces.Box,
         lr_schedule: Schedule,
-        feature_dim: int,
+        phi_dim: int,
         net_arch: list[int] | dict[str, list[int]] | None = None,
         repr_dim: int = 16,
         encoder_arch: list[int] | None = None,
@@ -221,7 +221,7 @@ class CPeSFAPolicy(SACPolicy):
         self.onednn_products = check_onednn_products(onednn_products)
         if not isinstance(repr_dim, int) or repr_dim < 0:
             raise ValueError(f"repr_dim must be an int >= 0 (0: no policy representation), got {repr_dim!r}.")
-        self.feature_dim = feature_dim
+        self.phi_dim = phi_dim
         self.repr_dim = repr_dim
         self.encoder_arch = list(DEFAULT_ENCODER_ARCH if encoder_arch is None else encoder_arch)
         optimizer_class = kwargs.get("optimizer_class", th.optim.Adam)
@@ -256,7 +256,7 @@ class CPeSFAPolicy(SACPolicy):
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
         critic = self.critic_class(
             **critic_kwargs,
-            feature_dim=self.feature_dim,
+            phi_dim=self.phi_dim,
             encoder=self.make_encoder(),
             onednn_products=self.onednn_products,
         )
@@ -265,7 +265,7 @@ class CPeSFAPolicy(SACPolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
-            feature_dim=self.feature_dim,
+            phi_dim=self.phi_dim,
             repr_dim=self.repr_dim,
             encoder_arch=self.encoder_arch,
             onednn_products=self.onednn_products,

@@ -2,33 +2,46 @@
 
 An SF task env is a :class:`gymnasium.Env` that also
 
-* has ``feature_dim`` (d) and ``task`` (w, shape (d,));
+* has ``phi_dim`` (d) and ``task`` (w, shape (d,));
 * has ``set_task(w)``, which validates w and changes nothing but the reward;
 * returns ``info["phi"]`` (shape (d,)) on every step and the reward ``float(phi @ w)``;
 * keeps all its randomness in ``self.np_random``.
 
 Optionally it has ``upper_bound(w=None)``, an upper bound on the return of one episode under a task,
-used to normalise scores.
+used to normalise scores. An env that still names d ``feature_dim`` (the contract's former name) is
+read with a ``DeprecationWarning``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from sb3_cpesfa.common.utils import warn_renamed
 from sb3_cpesfa.tasks import validate_task
 
 
 class SFTaskMixin:
     """
-    Mixin adding the task part of the SF contract (``feature_dim``, ``task``, ``set_task``, the reward).
+    Mixin adding the task part of the SF contract (``phi_dim``, ``task``, ``set_task``, the reward).
 
-    A subclass sets :attr:`feature_dim` and calls :meth:`_init_task` in its constructor, then computes
+    A subclass sets :attr:`phi_dim` and calls :meth:`_init_task` in its constructor, then computes
     its reward with :meth:`sf_reward`. :meth:`_on_task_changed` is a hook (for example to recolour the
     targets of a rendering); it must not touch dynamics, spaces or state.
     """
 
-    feature_dim: int
+    phi_dim: int
     _task: np.ndarray
+
+    @property
+    def feature_dim(self) -> int:
+        """Deprecated name of :attr:`phi_dim`."""
+        warn_renamed("feature_dim", "phi_dim")
+        return self.phi_dim
+
+    @feature_dim.setter
+    def feature_dim(self, value: int) -> None:
+        warn_renamed("feature_dim", "phi_dim")
+        self.phi_dim = value
 
     def _init_task(self, task: object | None, default: np.ndarray) -> None:
         """
@@ -41,17 +54,17 @@ class SFTaskMixin:
 
     @property
     def task(self) -> np.ndarray:
-        """The current task weights w (a copy), shape (feature_dim,)."""
+        """The current task weights w (a copy), shape (phi_dim,)."""
         return self._task.copy()
 
     def set_task(self, w: object) -> None:
         """
         Change the task: from now on the reward is ``phi @ w``.
 
-        :param w: The new weights, shape (feature_dim,), finite numbers.
+        :param w: The new weights, shape (phi_dim,), finite numbers.
         :raises ValueError: if ``w`` has the wrong shape or holds a non-number or non-finite value.
         """
-        self._task = validate_task(w, self.feature_dim)
+        self._task = validate_task(w, self.phi_dim)
         self._on_task_changed()
 
     def _on_task_changed(self) -> None:
@@ -61,7 +74,7 @@ class SFTaskMixin:
         """
         Reward of features ``phi`` under the current task.
 
-        :param phi: The features of one transition, shape (feature_dim,).
+        :param phi: The features of one transition, shape (phi_dim,).
         :return: ``float(phi @ w)``.
         """
         return float(phi @ self._task)

@@ -175,7 +175,7 @@ class SFGridWorldEnv(MiniGridEnv, SFTaskMixin):
     :param kwargs: Passed to ``MiniGridEnv`` (``render_mode``, ``tile_size``, ``highlight``, ...).
     """
 
-    feature_dim = N_OBJECT_TYPES + 1
+    phi_dim = N_OBJECT_TYPES + 1
 
     def __init__(
         self,
@@ -251,7 +251,7 @@ class SFGridWorldEnv(MiniGridEnv, SFTaskMixin):
         content = self.grid.get(*target)
         if content is None or content.type != "wall":
             self.agent_pos = target
-        phi = np.zeros(self.feature_dim)
+        phi = np.zeros(self.phi_dim)
         j = self._object_index.get(self.agent_cell)
         if j is not None and not self._picked[j]:  # pick up: the object leaves the grid
             self._picked[j] = True

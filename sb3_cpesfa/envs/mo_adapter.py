@@ -39,20 +39,20 @@ class MOTaskWrapper(gym.Wrapper, SFTaskMixin):
                 "MOTaskWrapper needs a multi-objective env with a 1-D `reward_space`; "
                 f"{env} has {reward_space!r}."
             )
-        self.feature_dim = int(shape[0])
+        self.phi_dim = int(shape[0])
         #: The wrapper beneath a Monitor that converts the reward (``None``: this one does).
         self._inner: MOTaskWrapper | None = None
         monitor = _innermost_monitor(env)
         if monitor is not None:
             self._inner = MOTaskWrapper(monitor.env, task)
             monitor.env = self._inner
-        self._init_task(task, np.full(self.feature_dim, 1.0 / self.feature_dim))
+        self._init_task(task, np.full(self.phi_dim, 1.0 / self.phi_dim))
 
     def set_task(self, w: object) -> None:
         """
         Change the task: from now on the reward is ``phi @ w``.
 
-        :param w: The new weights, shape (feature_dim,), finite numbers.
+        :param w: The new weights, shape (phi_dim,), finite numbers.
         :raises ValueError: if ``w`` has the wrong shape or holds a non-number or non-finite value.
         """
         super().set_task(w)
@@ -63,7 +63,7 @@ class MOTaskWrapper(gym.Wrapper, SFTaskMixin):
         if self._inner is not None:
             return self.env.step(action)  # converted beneath the Monitor
         obs, vector_reward, terminated, truncated, info = self.env.step(action)
-        phi = np.asarray(vector_reward, dtype=np.float64).reshape(self.feature_dim)
+        phi = np.asarray(vector_reward, dtype=np.float64).reshape(self.phi_dim)
         info = dict(info)
         info["phi"] = phi
         return obs, self.sf_reward(phi), terminated, truncated, info

@@ -164,7 +164,7 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
     """
 
     metadata = PointEnv.metadata  # render modes, and 100 fps for its 0.01 s step
-    feature_dim = N_OBJECT_TYPES + 1
+    phi_dim = N_OBJECT_TYPES + 1
 
     def __init__(
         self,
@@ -273,7 +273,7 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
         point_obs, _, _, _, _ = self.point_env.step(np.asarray(action, dtype=np.float64))
         self._step_count += 1
         xy = point_obs[:2]
-        phi = np.zeros(self.feature_dim)
+        phi = np.zeros(self.phi_dim)
         new = ~self._picked & (np.linalg.norm(self.object_xy - xy, axis=1) <= OBJECT_RADIUS)
         if new.any():
             self._picked |= new

@@ -126,7 +126,7 @@ class SFReacherEnv(ReacherEnv, SFTaskMixin):
     :param kwargs: Passed to Gymnasium's ``ReacherEnv`` (``render_mode``, ``width``, ``height``, ...).
     """
 
-    feature_dim = 4
+    phi_dim = 4
 
     def __init__(self, task: object | None = None, **kwargs: Any) -> None:
         self._target_geom_ids: list[int] = []
@@ -199,7 +199,7 @@ class SFReacherEnv(ReacherEnv, SFTaskMixin):
         :param w: Task weights (default: the current task).
         :return: The bound.
         """
-        return reacher_upper_bound(self._task if w is None else validate_task(w, self.feature_dim))
+        return reacher_upper_bound(self._task if w is None else validate_task(w, self.phi_dim))
 
 
 class SFReacherDiscreteEnv(SFReacherEnv):

@@ -33,12 +33,12 @@ class EnvFacts:
     """
     What an algorithm entry may derive constructor arguments from.
 
-    :param feature_dim: The env's number of successor features d.
+    :param phi_dim: The env's number of successor features d.
     :param observation_space: The env's observation space.
     :param action_space: The env's action space.
     """
 
-    feature_dim: int
+    phi_dim: int
     observation_space: spaces.Space
     action_space: spaces.Space
 

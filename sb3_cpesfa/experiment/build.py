@@ -29,7 +29,7 @@ from sb3_cpesfa.experiment.config import (
     parse_hyperparams,
     resolve_config,
 )
-from sb3_cpesfa.experiment.env_specs import feature_dim, import_env_module, resolve_env
+from sb3_cpesfa.experiment.env_specs import import_env_module, phi_dim, resolve_env
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.input_checks import (
     check_divisible,
@@ -80,7 +80,7 @@ def build_model(
     :param algo: The algorithm.
     :param config: The resolved config.
     :param env: The training envs.
-    :param facts: What the config's values may depend on (``feature_dim``, the spaces).
+    :param facts: What the config's values may depend on (``phi_dim``, the spaces).
     :param options: The inputs.
     :param seed: The seed.
     :param name: The env's name.
@@ -136,10 +136,10 @@ def prepare(options: TrainOptions) -> Experiment:
         th.set_num_threads(options.num_threads)
     train_env = DummyVecEnv([env.make for _ in range(config.run_setting("n_envs"))])
     try:
-        facts = EnvFacts(feature_dim(train_env.envs[0]), train_env.observation_space, train_env.action_space)
+        facts = EnvFacts(phi_dim(train_env.envs[0]), train_env.observation_space, train_env.action_space)
         check_action_space(algo, env.env_id, facts.action_space)
         check_record_algorithms(env.env_id)
-        tasks = resolve_tasks(env, facts.feature_dim, options.tasks, options.w)
+        tasks = resolve_tasks(env, facts.phi_dim, options.tasks, options.w)
         config = split_timesteps(options, config, len(tasks))
         total = config.run_setting("steps_per_task") * len(tasks)
         model = build_model(algo, config, train_env, facts, options, seed, env.name, total)

@@ -60,7 +60,7 @@ UNSUPPORTED_ZOO_KEYS: frozenset[str] = frozenset(
 RESERVED_KEYS: frozenset[str] = frozenset({"self", "env", "task", "_init_setup_model"})
 #: Policy parameters the algorithm sets itself.
 RESERVED_POLICY_KEYS: frozenset[str] = frozenset(
-    {"self", "observation_space", "action_space", "lr_schedule", "feature_dim"}
+    {"self", "observation_space", "action_space", "lr_schedule", "phi_dim"}
 )
 #: ``policy_kwargs.activation_fn`` by name (configs are data, so classes are named, not imported).
 ACTIVATIONS: dict[str, type[nn.Module]] = {

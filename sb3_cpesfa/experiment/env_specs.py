@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import registry
 
+from sb3_cpesfa.common.utils import read_phi_dim
 from sb3_cpesfa.env_records import (
     ENV_ALIASES,
     ENV_RECORDS,
@@ -76,22 +77,22 @@ class EnvSpec:
             raise ConfigError(f"{self.env_id} cannot be built here: {err}") from err
 
 
-def feature_dim(env: gym.Env) -> int:
+def phi_dim(env: gym.Env) -> int:
     """
     The number d of successor features of an SF task env (through any wrappers).
 
     :param env: The env.
-    :return: ``feature_dim``.
-    :raises ConfigError: for an env without ``feature_dim`` (e.g. an env record whose env does not
+    :return: ``phi_dim``.
+    :raises ConfigError: for an env without ``phi_dim`` (e.g. an env record whose env does not
         honour the SF task contract).
     """
     try:
-        return int(env.get_wrapper_attr("feature_dim"))
+        return int(read_phi_dim(env.get_wrapper_attr))
     except AttributeError as err:
         name = env.spec.id if env.spec is not None else type(env.unwrapped).__name__
         raise ConfigError(
-            f"{name!r} is not a successor-feature task env: it has no `feature_dim` (an SF task env has "
-            "`feature_dim` and `set_task` and returns info['phi'], e.g. with sb3_cpesfa.envs.SFTaskMixin)."
+            f"{name!r} is not a successor-feature task env: it has no `phi_dim` (an SF task env has "
+            "`phi_dim` and `set_task` and returns info['phi'], e.g. with sb3_cpesfa.envs.SFTaskMixin)."
         ) from err
 
 
@@ -157,7 +158,7 @@ def describe_space(space: gym.Space) -> str:
 
 def _is_sf_env(env: gym.Env) -> bool:
     try:
-        env.get_wrapper_attr("feature_dim")
+        read_phi_dim(env.get_wrapper_attr)
         env.get_wrapper_attr("set_task")
     except AttributeError:
         return False
@@ -255,7 +256,7 @@ def resolve_env(name: str) -> EnvSpec:
     try:
         if not _is_sf_env(env):
             raise ConfigError(
-                f"{env_id!r} is not a successor-feature task env (it has no `feature_dim` and `set_task`); "
+                f"{env_id!r} is not a successor-feature task env (it has no `phi_dim` and `set_task`); "
                 "wrap a multi-objective env with sb3_cpesfa.envs.MOTaskWrapper, or see `cpesfa list`."
             )
     finally:
@@ -271,14 +272,14 @@ class EnvSummary:
     :param env_id: The Gymnasium id.
     :param alias: Its CLI alias (``None`` if it has none).
     :param action_space: The action space, as text.
-    :param feature_dim: The number d of successor features.
+    :param phi_dim: The number d of successor features.
     :param family: Its task family.
     """
 
     env_id: str
     alias: str | None
     action_space: str
-    feature_dim: int
+    phi_dim: int
     family: str | None
 
 
@@ -295,7 +296,7 @@ def list_envs() -> list[EnvSummary]:
         env = EnvSpec(record.env_id, record.task_family).make()
         try:
             space = describe_space(env.action_space)
-            rows.append(EnvSummary(record.env_id, record.alias, space, feature_dim(env), record.task_family))
+            rows.append(EnvSummary(record.env_id, record.alias, space, phi_dim(env), record.task_family))
         finally:
             env.close()
     return rows

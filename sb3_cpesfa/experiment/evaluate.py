@@ -29,9 +29,9 @@ from sb3_cpesfa.common.io import atomic_write
 from sb3_cpesfa.experiment.algos import AlgoSpec, algo_of_saved_model, get_algo, library_algo_names
 from sb3_cpesfa.experiment.env_specs import (
     EnvSpec,
-    feature_dim,
     import_env_module,
     normalised_score,
+    phi_dim,
     resolve_env,
     same_space,
     set_env_task,
@@ -429,7 +429,7 @@ def evaluate_model(
             )
         if gpi:
             _check_library(model, spec, path)
-        d = feature_dim(eval_env)
+        d = phi_dim(eval_env)
         if tasks is None and w is None and run_args is not None and env_spec.env_id == run_args.env_id:
             task_list = TaskList(run_args.task_ids, np.array(run_args.task_weights))
         else:

@@ -19,7 +19,7 @@ class TaskList:
     The tasks of a run, in schedule order.
 
     :param ids: Task ids in the env family's table (1-based); ``None`` for a literal weight vector.
-    :param weights: Task weights, shape (n_tasks, feature_dim).
+    :param weights: Task weights, shape (n_tasks, phi_dim).
     """
 
     ids: tuple[int | None, ...]
@@ -48,14 +48,14 @@ class TaskList:
         return f"{self.label(position)} w={format_task(self.weights[position])}"
 
 
-def parse_weights(text: str | Sequence[float], feature_dim: int) -> np.ndarray:
+def parse_weights(text: str | Sequence[float], phi_dim: int) -> np.ndarray:
     """
     Parse literal task weights such as ``"1,0,0,0"`` (commas and/or spaces, brackets allowed).
 
     :param text: The weights as text, or as numbers.
-    :param feature_dim: The env's number of successor features d.
-    :return: The weights, shape (feature_dim,).
-    :raises ConfigError: if they are not ``feature_dim`` finite numbers.
+    :param phi_dim: The env's number of successor features d.
+    :return: The weights, shape (phi_dim,).
+    :raises ConfigError: if they are not ``phi_dim`` finite numbers.
     """
     if isinstance(text, str):
         items = [item for item in text.strip().strip("[]").replace(",", " ").split() if item]
@@ -63,22 +63,21 @@ def parse_weights(text: str | Sequence[float], feature_dim: int) -> np.ndarray:
             values: Sequence[float] = [float(item) for item in items]
         except ValueError as err:
             raise ConfigError(
-                f"`w` must be {feature_dim} comma-separated numbers "
-                f"(e.g. {_example(feature_dim)}), got {text!r}."
+                f"`w` must be {phi_dim} comma-separated numbers (e.g. {_example(phi_dim)}), got {text!r}."
             ) from err
     else:
         values = text
     try:
-        return validate_task(values, feature_dim)
+        return validate_task(values, phi_dim)
     except ValueError as err:
         raise ConfigError(
-            f"`w` must be {feature_dim} finite numbers for this env (e.g. {_example(feature_dim)}), "
+            f"`w` must be {phi_dim} finite numbers for this env (e.g. {_example(phi_dim)}), "
             f"got {text!r}: {err}"
         ) from err
 
 
-def _example(feature_dim: int) -> str:
-    return ",".join(["1"] + ["0"] * (feature_dim - 1))
+def _example(phi_dim: int) -> str:
+    return ",".join(["1"] + ["0"] * (phi_dim - 1))
 
 
 def literal_tasks(w: str | Sequence[str] | Sequence[float]) -> list[str | Sequence[float]]:
@@ -99,7 +98,7 @@ def literal_tasks(w: str | Sequence[str] | Sequence[float]) -> list[str | Sequen
 
 def resolve_tasks(
     env: EnvSpec,
-    feature_dim: int,
+    phi_dim: int,
     tasks: str | Sequence[int] | None = None,
     w: str | Sequence[str] | Sequence[float] | None = None,
 ) -> TaskList:
@@ -109,7 +108,7 @@ def resolve_tasks(
     order (paper Algorithm 1).
 
     :param env: The env.
-    :param feature_dim: Its number of successor features d.
+    :param phi_dim: Its number of successor features d.
     :param tasks: A task spec (``"1-9"``, ``"2,4-6"``) or a list of task ids.
     :param w: Literal task weights: ``"1,0,0,0"``, a sequence of numbers, or a sequence of such strings.
     :return: The task list.
@@ -119,7 +118,7 @@ def resolve_tasks(
     if tasks is not None and w is not None:
         raise ConfigError("Give either `tasks` or `w`, not both.")
     if w is not None:
-        rows = [parse_weights(task, feature_dim) for task in literal_tasks(w)]
+        rows = [parse_weights(task, phi_dim) for task in literal_tasks(w)]
         if not rows:
             raise ConfigError("`w` needs at least one task.")
         return TaskList((None,) * len(rows), np.stack(rows))
@@ -127,7 +126,7 @@ def resolve_tasks(
         why = "so `tasks` cannot name its tasks" if tasks is not None else "so its tasks must be given"
         raise ConfigError(
             f"{env.env_id} has no task table, {why}: give one task with `w` "
-            f"(e.g. `w` {','.join([f'{1 / feature_dim:g}'] * feature_dim)}), or several with `w` repeated."
+            f"(e.g. `w` {','.join([f'{1 / phi_dim:g}'] * phi_dim)}), or several with `w` repeated."
         )
     if tasks is None:
         tasks = f"1-{len(task_table(env.family))}"
@@ -136,9 +135,9 @@ def resolve_tasks(
         ids, weights = tasks_from_spec(env.family, spec)
     except ValueError as err:
         raise ConfigError(f"Bad `tasks` for {env.env_id}: {err}") from err
-    if weights.shape[1] != feature_dim:
+    if weights.shape[1] != phi_dim:
         raise ConfigError(
             f"The {env.family!r} task table has {weights.shape[1]} weights but {env.env_id} has "
-            f"{feature_dim} features."
+            f"{phi_dim} features."
         )
     return TaskList(tuple(ids), weights)

@@ -7,7 +7,7 @@ from typing import Any
 from sb3_cpesfa.env_records import find_env_record, known_env_names
 from sb3_cpesfa.experiment.algos import EnvFacts, check_action_space, check_record_algorithms, get_algo
 from sb3_cpesfa.experiment.config import model_kwargs, resolve_config
-from sb3_cpesfa.experiment.env_specs import EnvSpec, feature_dim
+from sb3_cpesfa.experiment.env_specs import EnvSpec, phi_dim
 from sb3_cpesfa.experiment.errors import ConfigError
 
 
@@ -42,7 +42,7 @@ def shipped_hyperparameters(algo: str, env_id: str) -> dict[str, Any]:
     config = resolve_config(spec, record.env_id)
     env = EnvSpec(record.env_id, record.task_family).make()
     try:
-        facts = EnvFacts(feature_dim(env), env.observation_space, env.action_space)
+        facts = EnvFacts(phi_dim(env), env.observation_space, env.action_space)
     finally:
         env.close()
     check_action_space(spec, record.env_id, facts.action_space)

@@ -37,7 +37,7 @@ class PeSFANetwork(TaskQNetwork):
     :param action_space: A ``Discrete`` action space.
     :param features_extractor: Network turning observations into features.
     :param features_dim: Size of the extractor's output.
-    :param feature_dim: Number d of successor features.
+    :param phi_dim: Number d of successor features.
     :param repr_dim: Size of χπ (paper Table 3: Grid World 32, Reacher 32, Point Maze 24).
     :param net_arch: Hidden sizes of the ψ network.
     :param encoder_arch: Hidden sizes of the SPR encoder.
@@ -55,7 +55,7 @@ class PeSFANetwork(TaskQNetwork):
         action_space: spaces.Discrete,
         features_extractor: BaseFeaturesExtractor,
         features_dim: int,
-        feature_dim: int,
+        phi_dim: int,
         repr_dim: int = 32,
         net_arch: list[int] | None = None,
         encoder_arch: list[int] | None = None,
@@ -69,7 +69,7 @@ class PeSFANetwork(TaskQNetwork):
             action_space,
             features_extractor,
             features_dim,
-            feature_dim,
+            phi_dim,
             net_arch,
             activation_fn,
             normalize_images,
@@ -80,7 +80,7 @@ class PeSFANetwork(TaskQNetwork):
         self.repr_dim = repr_dim
         self.encoder_arch = list(DEFAULT_SPR_ENCODER_ARCH if encoder_arch is None else encoder_arch)
         self.decoder_arch = list(DEFAULT_SPR_DECODER_ARCH if decoder_arch is None else decoder_arch)
-        n, d, act = self.n_actions, feature_dim, activation_fn
+        n, d, act = self.n_actions, phi_dim, activation_fn
         self.psi_net = nn.Sequential(*create_mlp(features_dim + repr_dim, n * d, self.net_arch, act))
         self.encoder = nn.Sequential(*create_mlp(features_dim + n, repr_dim, self.encoder_arch, act))
         self.decoder = nn.Sequential(*create_mlp(features_dim + repr_dim, n, self.decoder_arch, act))
@@ -94,10 +94,10 @@ class PeSFANetwork(TaskQNetwork):
         """
         :param obs: Observations, batch first.
         :param chi: χπ of the policy to evaluate (default: the acting policy's, ``self.chi``).
-        :return: ψ of every action, shape (batch, n_actions, feature_dim).
+        :return: ψ of every action, shape (batch, n_actions, phi_dim).
         """
         x = self._with_chi(obs, self.chi if chi is None else chi)
-        return mlp(self.psi_net, x, self.onednn_products).unflatten(-1, (self.n_actions, self.feature_dim))
+        return mlp(self.psi_net, x, self.onednn_products).unflatten(-1, (self.n_actions, self.phi_dim))
 
     def psi_all(self, obs: PyTorchObs) -> th.Tensor:
         return self.psi(obs).unsqueeze(1)  # (batch, 1, |A|, d): one head
@@ -141,7 +141,7 @@ class PeSFAPolicy(SFValuePolicy):
     :param observation_space: Observation space.
     :param action_space: A ``Discrete`` action space.
     :param lr_schedule: Learning-rate schedule.
-    :param feature_dim: Number d of successor features.
+    :param phi_dim: Number d of successor features.
     :param repr_dim: Size of χπ (paper Table 3: Grid World 32, Reacher 32, Point Maze 24).
     :param net_arch: Hidden sizes of the ψ network (default: paper Table 3, [256, 256]).
     :param encoder_arch: Hidden sizes of the SPR encoder (default: paper Table 3, [64, 64]).
@@ -158,7 +158,7 @@ class PeSFAPolicy(SFValuePolicy):
         observation_space: spaces.Space,
         action_space: spaces.Discrete,
         lr_schedule: Schedule,
-        feature_dim: int,
+        phi_dim: int,
         repr_dim: int = 32,
         net_arch: list[int] | None = None,
         encoder_arch: list[int] | None = None,
@@ -168,7 +168,7 @@ class PeSFAPolicy(SFValuePolicy):
         self.repr_dim = repr_dim
         self.encoder_arch = list(DEFAULT_SPR_ENCODER_ARCH if encoder_arch is None else encoder_arch)
         self.decoder_arch = list(DEFAULT_SPR_DECODER_ARCH if decoder_arch is None else decoder_arch)
-        super().__init__(observation_space, action_space, lr_schedule, feature_dim, net_arch, **kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, phi_dim, net_arch, **kwargs)
 
     def _network_kwargs(self) -> dict[str, Any]:
         return {

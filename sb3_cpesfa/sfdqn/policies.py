@@ -26,7 +26,7 @@ class GPISFNetwork(TaskQNetwork):
     :param action_space: A ``Discrete`` action space.
     :param features_extractor: Network turning observations into features.
     :param features_dim: Size of the extractor's output.
-    :param feature_dim: Number d of successor features.
+    :param phi_dim: Number d of successor features.
     :param n_heads: Number of ψ heads to build.
     :param net_arch: Hidden sizes of each head.
     :param activation_fn: Activation of the hidden layers.
@@ -40,7 +40,7 @@ class GPISFNetwork(TaskQNetwork):
         action_space: spaces.Discrete,
         features_extractor: BaseFeaturesExtractor,
         features_dim: int,
-        feature_dim: int,
+        phi_dim: int,
         n_heads: int = 1,
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
@@ -52,7 +52,7 @@ class GPISFNetwork(TaskQNetwork):
             action_space,
             features_extractor,
             features_dim,
-            feature_dim,
+            phi_dim,
             net_arch,
             activation_fn,
             normalize_images,
@@ -60,7 +60,7 @@ class GPISFNetwork(TaskQNetwork):
         )
         if not isinstance(n_heads, int) or n_heads < 1:
             raise ValueError(f"n_heads must be a positive int, got {n_heads!r}.")
-        out_dim = self.n_actions * feature_dim
+        out_dim = self.n_actions * phi_dim
         self.heads = nn.ModuleList(
             nn.Sequential(*create_mlp(features_dim, out_dim, self.net_arch, activation_fn))
             for _ in range(n_heads)
@@ -86,11 +86,11 @@ class GPISFNetwork(TaskQNetwork):
         """
         :param obs: Observations, batch first.
         :param index: The head.
-        :return: ψ_index of every action, shape (batch, n_actions, feature_dim).
+        :return: ψ_index of every action, shape (batch, n_actions, phi_dim).
         """
         features = self.extract_features(obs, self.features_extractor)
         return mlp(self.heads[index], features, self.onednn_products).unflatten(
-            -1, (self.n_actions, self.feature_dim)
+            -1, (self.n_actions, self.phi_dim)
         )
 
     def psi_all(self, obs: PyTorchObs) -> th.Tensor:
@@ -98,7 +98,7 @@ class GPISFNetwork(TaskQNetwork):
         psi = th.stack(
             [mlp(head, features, self.onednn_products) for head in self.heads], dim=1
         )  # (batch, n_heads, |A| * d)
-        return psi.unflatten(-1, (self.n_actions, self.feature_dim))
+        return psi.unflatten(-1, (self.n_actions, self.phi_dim))
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -115,7 +115,7 @@ class SFDQNPolicy(SFValuePolicy):
     :param observation_space: Observation space.
     :param action_space: A ``Discrete`` action space.
     :param lr_schedule: Learning-rate schedule.
-    :param feature_dim: Number d of successor features.
+    :param phi_dim: Number d of successor features.
     :param n_heads: Number of ψ heads (set by :class:`~sb3_cpesfa.sfdqn.SFDQN`: one per task seen).
     :param net_arch: Hidden sizes of each head (default: paper Table 4, [256, 256]).
     :param kwargs: Passed to :class:`~stable_baselines3.dqn.policies.DQNPolicy`.
@@ -130,13 +130,13 @@ class SFDQNPolicy(SFValuePolicy):
         observation_space: spaces.Space,
         action_space: spaces.Discrete,
         lr_schedule: Schedule,
-        feature_dim: int,
+        phi_dim: int,
         n_heads: int = 1,
         net_arch: list[int] | None = None,
         **kwargs: Any,
     ) -> None:
         self.n_heads = n_heads
-        super().__init__(observation_space, action_space, lr_schedule, feature_dim, net_arch, **kwargs)
+        super().__init__(observation_space, action_space, lr_schedule, phi_dim, net_arch, **kwargs)
 
     def _network_kwargs(self) -> dict[str, Any]:
         return {**super()._network_kwargs(), "n_heads": self.n_heads}

@@ -91,7 +91,7 @@ class SFDQN(SFValueAlgorithm):
         )
         self.target_action = target_action
         self.compile_update = check_flag("compile_update", compile_update)
-        #: The task of each ψ head, shape (n_heads, feature_dim); ``None`` before the first task.
+        #: The task of each ψ head, shape (n_heads, phi_dim); ``None`` before the first task.
         self.sf_tasks: np.ndarray | None = None
         #: The head of the current task.
         self.head = 0
@@ -113,11 +113,11 @@ class SFDQN(SFValueAlgorithm):
         """
         The head trained for a task.
 
-        :param w: Task weights, shape (feature_dim,).
+        :param w: Task weights, shape (phi_dim,).
         :return: The index of its head, or ``None`` for a task not seen yet.
         :raises ValueError: for weights of another shape, non-numbers or non-finite values.
         """
-        weights = validate_task(w, self.feature_dim)
+        weights = validate_task(w, self.phi_dim)
         if self.sf_tasks is None:
             return None
         matches = np.flatnonzero(np.isclose(self.sf_tasks, weights, rtol=1e-6, atol=1e-9).all(axis=1))
