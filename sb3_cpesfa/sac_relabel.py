@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, ClassVar
 
 import gymnasium as gym
 from stable_baselines3 import SAC
@@ -14,7 +15,7 @@ from sb3_cpesfa.common.buffers import PhiReplayBuffer, n_step_buffer_set_up, phi
 from sb3_cpesfa.common.sf_model import SFModel
 from sb3_cpesfa.common.signatures import check_keywords
 from sb3_cpesfa.common.task_models import env_phi_dim
-from sb3_cpesfa.common.value_ranges import check_value_ranges
+from sb3_cpesfa.common.value_ranges import SAC_CHECKS, Check, check_value_ranges
 
 
 class SACRelabel(SFModel, SAC):
@@ -38,6 +39,8 @@ class SACRelabel(SFModel, SAC):
     :param kwargs: Passed to :class:`stable_baselines3.SAC`.
     :raises TypeError: if ``replay_buffer_class`` is not a φ buffer.
     """
+
+    hyperparameter_checks: ClassVar[Mapping[str, Check]] = SAC_CHECKS
 
     def __init__(
         self,

@@ -98,18 +98,18 @@ def test_library_size_zero_keeps_nothing() -> None:
 
 
 @pytest.mark.parametrize(
-    ("option", "value"),
+    ("option", "value", "error"),
     [
-        ("library_size", -1),
-        ("library_size", 2.5),
-        ("library_snapshot_freq", -3),
-        ("library_batch", 0),
-        ("gpi_collect_steps", "10"),
-        ("library_training", "yes"),
+        ("library_size", -1, ValueError),
+        ("library_size", 2.5, TypeError),  # not an integer
+        ("library_snapshot_freq", -3, ValueError),
+        ("library_batch", 0, ValueError),
+        ("gpi_collect_steps", "10", TypeError),
+        ("library_training", "yes", ValueError),
     ],
 )
-def test_bad_library_options(option: str, value: object) -> None:
-    with pytest.raises(ValueError, match=option):
+def test_bad_library_options(option: str, value: object, error: type[Exception]) -> None:
+    with pytest.raises(error, match=option):
         tiny(**{option: value})
 
 

@@ -5,6 +5,7 @@ a NaN loss or SB3's assertion later — and a value of the wrong kind (``batch_s
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from toy_envs import Corridor, LineEnv
 
 from sb3_cpesfa import PeSFA, SACRelabel
-from sb3_cpesfa.common.value_ranges import RANGES, range_violation
+from sb3_cpesfa.common.value_ranges import OFF_POLICY_CHECKS, range_violation
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.cpesfa_sac import CPeSFASAC
 from sb3_cpesfa.sfdqn import SFDQN
@@ -107,15 +108,32 @@ def test_the_ranges_let_the_edges_through() -> None:
     assert range_violation("learning_rate", lambda progress: 1e-3) is None  # a schedule: not a number
     assert range_violation("policy_kwargs.net_arch", {"pi": [64], "qf": [1]}) is None
     assert range_violation("not_a_key", -5) is None
-    assert set(RANGES) >= {"batch_size", "buffer_size", "gamma", "tau", "learning_rate", "train_freq"}
+    assert set(OFF_POLICY_CHECKS) >= {
+        "batch_size",
+        "buffer_size",
+        "gamma",
+        "tau",
+        "learning_rate",
+        "train_freq",
+    }
 
 
 @pytest.mark.parametrize("algo", [CPeSFASAC, CPeSFADiscreteSAC])
 def test_an_option_that_is_only_truthy_is_refused_built_or_loaded(
     algo: type[BaseAlgorithm], tmp_path: Path
 ) -> None:
-    with pytest.raises(ValueError, match=r"^actor_chi_grad must be True or False, got 'no'\."):
+    with pytest.raises(ValueError, match=r"actor_chi_grad must be True or False, got 'no'\."):
         algo("MlpPolicy", env_for(algo), **SMALL, actor_chi_grad="no")
     algo("MlpPolicy", env_for(algo), **SMALL).save(tmp_path / "model")
-    with pytest.raises(ValueError, match=r"^actor_chi_grad must be True or False, got 0\.0\."):
+    with pytest.raises(ValueError, match=r"actor_chi_grad must be True or False, got 0\.0\."):
         algo.load(tmp_path / "model", actor_chi_grad=0.0)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_every_algorithm_declares_what_its_hyperparameters_must_be(algo: type[BaseAlgorithm]) -> None:
+    checks = algo.hyperparameter_checks  # type: ignore[attr-defined]
+    assert {"batch_size", "gamma", "learning_rate"} <= set(checks)
+    structure = {"self", "policy", "env", "task", "kwargs", "replay_buffer_class", "replay_buffer_kwargs"}
+    taken = set(inspect.signature(algo.__init__).parameters) - structure
+    unchecked = {name for name in taken if not name.startswith("_")} - set(checks)
+    assert not unchecked, f"{algo.__name__} takes hyperparameters its table does not check: {unchecked}"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -22,7 +23,7 @@ from sb3_cpesfa.common.saved_class import check_saved_class, class_path
 from sb3_cpesfa.common.signatures import check_keywords
 from sb3_cpesfa.common.task_models import broadcast_task, env_phi_dim
 from sb3_cpesfa.common.utils import warn_renamed
-from sb3_cpesfa.common.value_ranges import check_value_ranges
+from sb3_cpesfa.common.value_ranges import Check, check_value_ranges
 from sb3_cpesfa.tasks import validate_task
 
 SelfSFModel = TypeVar("SelfSFModel", bound="SFModel")
@@ -50,6 +51,8 @@ class SFModel:
     action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Box,)
     #: Whether the algorithm's TD targets take n-step samples (SB3's ``n_steps`` > 1).
     supports_n_steps: ClassVar[bool] = False
+    #: What each hyperparameter must be (:mod:`sb3_cpesfa.common.value_ranges`), checked once at set-up.
+    hyperparameter_checks: ClassVar[Mapping[str, Check]] = {}
 
     phi_dim: int
     task: np.ndarray
@@ -119,6 +122,7 @@ class SFModel:
     def _setup_model(self) -> None:
         self._rename_saved_names()
         check_value_ranges(self)
+        self._resolve_hyperparameters()
         n_steps = getattr(self, "n_steps", 1)
         if n_steps != 1 and not self.supports_n_steps:
             raise ValueError(f"{type(self).__name__} does not support n-step returns (n_steps must be 1).")
@@ -139,6 +143,10 @@ class SFModel:
         self._setup_task(initial_task)
         self._initial_task = None
         self._record_algorithm_class()
+
+    def _resolve_hyperparameters(self) -> None:
+        """Hook after the hyperparameters are checked and before anything is built (e.g. to work out a
+        value given as ``"auto"``); the default does nothing."""
 
     def _setup_phi_dim(self) -> None:
         """Work out ``phi_dim`` from the env, or keep the loaded one (checked against the env)."""

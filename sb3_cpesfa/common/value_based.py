@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -20,7 +21,7 @@ from sb3_cpesfa.common.gradient_step import GradientStep, Params, Steps
 from sb3_cpesfa.common.onednn import check_onednn_products
 from sb3_cpesfa.common.sf_model import SFModel
 from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
-from sb3_cpesfa.common.utils import check_flag
+from sb3_cpesfa.common.value_ranges import DQN_CHECKS, FLAG, Check
 
 #: Paper Tables 3 and 4: the ψ network is MLP([256, 256]).
 DEFAULT_PSI_ARCH: list[int] = [256, 256]
@@ -213,6 +214,7 @@ class SFValueAlgorithm(SFModel, DQN):
     replay_buffer: PhiReplayBuffer
     action_space: spaces.Discrete
     action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Discrete,)
+    hyperparameter_checks: ClassVar[Mapping[str, Check]] = {**DQN_CHECKS, "exploration_restart": FLAG}
     #: Compile the gradient step (an algorithm's ``compile_update`` option; off where it has none).
     compile_update: bool = False
 
@@ -227,7 +229,7 @@ class SFValueAlgorithm(SFModel, DQN):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        self.exploration_restart = check_flag("exploration_restart", exploration_restart)
+        self.exploration_restart = exploration_restart
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -18,7 +18,6 @@ from sb3_cpesfa.common.encoders import linear_layers
 from sb3_cpesfa.common.gradient_step import Steps, refusal
 from sb3_cpesfa.common.sf_losses import (
     SFLoss,
-    check_sf_loss,
     clip_phi_part,
     expected_next,
     min_head,
@@ -27,6 +26,7 @@ from sb3_cpesfa.common.sf_losses import (
     soft_sf_targets,
 )
 from sb3_cpesfa.common.soft_sf import LibraryBatch, critic_step, entropy_step, library_outputs
+from sb3_cpesfa.common.value_ranges import Check, fraction
 from sb3_cpesfa.cpesfa_discrete.policies import (
     CPeSFADiscretePolicy,
     DiscreteActor,
@@ -221,6 +221,10 @@ class CPeSFADiscreteSAC(CPeSFASAC):
     critic: DiscreteSFCritic
     critic_target: DiscreteSFCritic
     action_space: spaces.Discrete
+    hyperparameter_checks: ClassVar[Mapping[str, Check]] = {
+        **CPeSFASAC.hyperparameter_checks,
+        "target_entropy_ratio": fraction(),
+    }
     step_function: ClassVar[Callable[..., StepLosses]] = staticmethod(discrete_soft_sf_step)
     target_function: ClassVar[Callable[..., th.Tensor]] = staticmethod(discrete_sf_target)
     library_target_function: ClassVar[Callable[..., th.Tensor]] = staticmethod(discrete_library_sf_targets)
@@ -248,9 +252,6 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        check_sf_loss(sf_loss)
-        if not 0.0 < float(target_entropy_ratio) <= 1.0:
-            raise ValueError(f"target_entropy_ratio must be in (0, 1], got {target_entropy_ratio!r}.")
         # Not SAC.__init__: it passes supported_action_spaces=(spaces.Box,) to OffPolicyAlgorithm,
         # which then refuses a Discrete action space, and it only adds the attributes set below.
         OffPolicyAlgorithm.__init__(
@@ -269,18 +270,17 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         self.ent_coef = ent_coef
         self.target_update_interval = target_update_interval
         self.ent_coef_optimizer = None
-        self.target_entropy_ratio = float(target_entropy_ratio)
+        self.target_entropy_ratio = target_entropy_ratio
         self._init_options(
             sf_loss, actor_chi_grad, False, compile_update,
             library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps,
         )  # fmt: skip
         self._finish_init(task, _init_setup_model)
 
-    def _setup_model(self) -> None:
+    def _resolve_hyperparameters(self) -> None:
         if self.target_entropy == "auto":
             # A fraction of the maximum entropy log|A| (SAC's "auto" is -dim(A), for Box actions).
-            self.target_entropy = self.target_entropy_ratio * float(np.log(self.action_space.n))
-        super()._setup_model()
+            self.target_entropy = float(self.target_entropy_ratio) * float(np.log(self.action_space.n))
 
     def _compile_refusal(self) -> str | None:
         if self.actor_chi_grad:

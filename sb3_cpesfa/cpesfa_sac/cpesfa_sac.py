@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,7 +22,6 @@ from sb3_cpesfa.common.safety import check_finite
 from sb3_cpesfa.common.sf_losses import (
     SF_LOSSES,
     SFLoss,
-    check_sf_loss,
     clip_phi_part,
     library_td_loss,
     min_head,
@@ -42,7 +41,8 @@ from sb3_cpesfa.common.soft_sf import (
     library_outputs,
     trained_parameters,
 )
-from sb3_cpesfa.common.utils import check_flag, polyak_update
+from sb3_cpesfa.common.utils import polyak_update
+from sb3_cpesfa.common.value_ranges import FLAG, LIBRARY_CHECKS, SAC_CHECKS, Check, one_of
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss", "soft_sf_step"]
@@ -252,6 +252,15 @@ class CPeSFASAC(SFModel, SAC):
     critic_target: SFCritic  # type: ignore[assignment]
     replay_buffer: PhiReplayBuffer
     library: PolicyLibrary
+    #: What each hyperparameter must be (checked once, at set-up: :mod:`sb3_cpesfa.common.value_ranges`).
+    hyperparameter_checks: ClassVar[Mapping[str, Check]] = {
+        **SAC_CHECKS,
+        **LIBRARY_CHECKS,
+        "sf_loss": one_of(SF_LOSSES),
+        "actor_chi_grad": FLAG,
+        "clip_psi_targets": FLAG,
+        "compile_update": FLAG,
+    }
 
     def __init__(
         self,
@@ -272,7 +281,6 @@ class CPeSFASAC(SFModel, SAC):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        check_sf_loss(sf_loss)
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
@@ -299,24 +307,16 @@ class CPeSFASAC(SFModel, SAC):
         library_batch: int,
         gpi_collect_steps: int,
     ) -> None:
-        """Check and set the options of the soft SF critic and of the policy library."""
+        """Set the options of the soft SF critic and of the policy library (checked at set-up)."""
         self.sf_loss = sf_loss
-        self.actor_chi_grad = check_flag("actor_chi_grad", actor_chi_grad)
-        self.clip_psi_targets = check_flag("clip_psi_targets", clip_psi_targets)
-        self.compile_update = check_flag("compile_update", compile_update)
-        self.library_training = check_flag("library_training", library_training)
-        for name, value, minimum in (
-            ("library_size", library_size, 0),
-            ("library_snapshot_freq", library_snapshot_freq, 0),
-            ("library_batch", library_batch, 1),
-            ("gpi_collect_steps", gpi_collect_steps, 0),
-        ):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-                raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}.")
-        self.library_size = int(library_size)
-        self.library_snapshot_freq = int(library_snapshot_freq)
-        self.library_batch = int(library_batch)
-        self.gpi_collect_steps = int(gpi_collect_steps)
+        self.actor_chi_grad = actor_chi_grad
+        self.clip_psi_targets = clip_psi_targets
+        self.compile_update = compile_update
+        self.library_training = library_training
+        self.library_size = library_size
+        self.library_snapshot_freq = library_snapshot_freq
+        self.library_batch = library_batch
+        self.gpi_collect_steps = gpi_collect_steps
         self._library_records: list[dict[str, Any]] = []
         self._acting_by_gpi = False
 

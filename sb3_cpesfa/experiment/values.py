@@ -2,8 +2,9 @@
 
 Two checks, for every key of every algorithm: the value's type against the constructor's annotation
 (the algorithm's, through the SB3 base classes its ``**kwargs`` reach; ``policy_kwargs`` against the
-policy's), and the ranges an annotation cannot state (:mod:`sb3_cpesfa.common.value_ranges`: a
-``batch_size`` of at least 1, a ``gamma`` in [0, 1], layer widths of at least 1, ...). Values that pass
+policy's), and the ranges an annotation cannot state, from the algorithm's own table
+(``hyperparameter_checks``, :mod:`sb3_cpesfa.common.value_ranges`: a ``batch_size`` of at least 1, a
+``gamma`` in [0, 1], layer widths of at least 1, ...). Values that pass
 both and still make SB3 or PyTorch refuse are caught where the model is built.
 """
 
@@ -19,7 +20,7 @@ import numpy as np
 import stable_baselines3.common.vec_env as sb3_vec_env
 
 from sb3_cpesfa.common.signatures import constructor_parameters
-from sb3_cpesfa.common.value_ranges import is_number, range_violation
+from sb3_cpesfa.common.value_ranges import Check, checks_for, is_number, range_violation
 from sb3_cpesfa.experiment.errors import ConfigError
 
 
@@ -124,12 +125,12 @@ def describe(annotation: Any) -> str:
     return getattr(annotation, "__name__", str(annotation))
 
 
-def _check(key: str, value: Any, annotation: Any | None) -> None:
+def _check(key: str, value: Any, annotation: Any | None, checks: Mapping[str, Check]) -> None:
     if annotation is not None and not matches(value, annotation):
         raise ConfigError(
             f"Bad value for hyperparameter {key}: expected {describe(annotation)}, got {value!r}."
         )
-    must = range_violation(key, value)
+    must = range_violation(key, value, checks)
     if must is not None:
         raise ConfigError(f"Bad value for hyperparameter {key}: it must be {must}, got {value!r}.")
 
@@ -145,15 +146,16 @@ def check_values(algo_class: type, policy_class: type, kwargs: Mapping[str, Any]
     :raises ConfigError: naming the first bad value and what it must be.
     """
     hints = constructor_annotations(algo_class)
+    checks = checks_for(algo_class)
     for key, value in kwargs.items():
         if key == "policy":
             continue
-        _check(key, value, hints.get(key))
+        _check(key, value, hints.get(key), checks)
     policy_kwargs = kwargs.get("policy_kwargs")
     if isinstance(policy_kwargs, Mapping):
         policy_hints = constructor_annotations(policy_class)
         for key, value in policy_kwargs.items():
-            _check(f"policy_kwargs.{key}", value, policy_hints.get(key))
+            _check(f"policy_kwargs.{key}", value, policy_hints.get(key), checks)
 
 
 def check_seed(seed: object) -> int:

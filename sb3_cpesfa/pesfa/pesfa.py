@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import torch as th
@@ -12,6 +13,7 @@ from torch.nn import functional as F
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.sf_losses import sf_td_loss
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
+from sb3_cpesfa.common.value_ranges import Check, integer, non_negative
 from sb3_cpesfa.pesfa.policies import PeSFANetwork, PeSFAPolicy
 
 
@@ -49,6 +51,11 @@ class PeSFA(SFValueAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": PeSFAPolicy}
     policy: PeSFAPolicy
+    hyperparameter_checks: ClassVar[Mapping[str, Check]] = {
+        **SFValueAlgorithm.hyperparameter_checks,
+        "repr_batch_size": integer(1),
+        "aux_coef": non_negative(),
+    }
     q_net: PeSFANetwork
     q_net_target: PeSFANetwork
 
@@ -64,10 +71,6 @@ class PeSFA(SFValueAlgorithm):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        if not isinstance(repr_batch_size, int) or repr_batch_size < 1:
-            raise ValueError(f"repr_batch_size must be a positive int, got {repr_batch_size!r}.")
-        if not float(aux_coef) >= 0.0:
-            raise ValueError(f"aux_coef must be >= 0, got {aux_coef!r}.")
         super().__init__(
             policy,
             env,
@@ -78,7 +81,7 @@ class PeSFA(SFValueAlgorithm):
             **kwargs,
         )
         self.repr_batch_size = repr_batch_size
-        self.aux_coef = float(aux_coef)
+        self.aux_coef = aux_coef
         if _init_setup_model:
             self._setup_model()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -12,8 +13,8 @@ from stable_baselines3.common.type_aliases import GymEnv
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.gradient_step import Params, refusal
 from sb3_cpesfa.common.sf_losses import sf_td_loss
-from sb3_cpesfa.common.utils import check_flag
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
+from sb3_cpesfa.common.value_ranges import FLAG, Check, one_of
 from sb3_cpesfa.sfdqn.policies import GPISFNetwork, SFDQNPolicy
 from sb3_cpesfa.tasks import validate_task
 
@@ -63,6 +64,11 @@ class SFDQN(SFValueAlgorithm):
     policy: SFDQNPolicy
     q_net: GPISFNetwork
     q_net_target: GPISFNetwork
+    hyperparameter_checks: ClassVar[Mapping[str, Check]] = {
+        **SFValueAlgorithm.hyperparameter_checks,
+        "compile_update": FLAG,
+        "target_action": one_of(TARGET_ACTIONS),
+    }
 
     def __init__(
         self,
@@ -76,10 +82,6 @@ class SFDQN(SFValueAlgorithm):
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        if target_action not in TARGET_ACTIONS:
-            raise ValueError(
-                f"target_action must be one of {', '.join(TARGET_ACTIONS)}; got {target_action!r}."
-            )
         super().__init__(
             policy,
             env,
@@ -90,7 +92,7 @@ class SFDQN(SFValueAlgorithm):
             **kwargs,
         )
         self.target_action = target_action
-        self.compile_update = check_flag("compile_update", compile_update)
+        self.compile_update = compile_update
         #: The task of each ψ head, shape (n_heads, phi_dim); ``None`` before the first task.
         self.sf_tasks: np.ndarray | None = None
         #: The head of the current task.
