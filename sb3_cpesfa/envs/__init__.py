@@ -36,15 +36,10 @@ from sb3_cpesfa.tasks import OBJECT_TASKS, REACHER_TASKS
 # The run settings of `cpesfa train` (steps per task, evaluations) are settings of the run, not of the
 # model, and the same for every algorithm, so that runs of different algorithms compare step for step;
 # `--steps-per-task`, `--eval-freq`, `--eval-episodes` (or the same keys in `-conf` or `-params`)
-# override them. None of these numbers is from the paper (it gives no step counts):
-# - Reacher: 5000 steps per task (100 episodes of 50 steps), from the measured learning curve of task 1
-#   (benchmarks/learning_curve.py, seed 0, docs/benchmarks.md): score 0.65 at 1000 steps, 0.95 at 2000,
-#   level (0.95-0.98) from 4000 on; 5000 leaves margin for the harder tasks 5-9. An evaluation every
-#   20 episodes.
-# - Point Maze: 20000, a starting value sized from the measured speed (64 env steps/s with
-#   --num-threads 1): at least 25 episodes (800-step time limit) per task.
-# - Grid World: 30000; the env and the deterministic policy are deterministic, so one evaluation
-#   episode says it all.
+# override them. The paper gives no step counts. Reacher: task 1's learning curve levels off before
+# 5000 steps (docs/benchmarks.md, "Learning curve behind the Reacher `steps_per_task` default"); Point
+# Maze: at least 25 episodes of its 800-step limit per task; Grid World: 30000 (docs/benchmarks.md, "At
+# the zoo budget"), one evaluation episode, as the env and the deterministic policy are deterministic.
 # The hyperparameter files' n_timesteps (for rl_zoo3) are the env's 9 tasks x steps_per_task;
 # tests/test_zoo.py checks that the two agree.
 REACHER = register_env(
