@@ -317,30 +317,21 @@ def test_deep_merge_merges_mappings_and_replaces_the_rest() -> None:
     assert base["policy_kwargs"]["net_arch"] == {"pi": [64], "qf": [256]}
 
 
-def test_zoo_configs_hold_the_papers_table_2() -> None:
-    """Table 2, but Reacher's learning rate and batch: SB3's SAC defaults there (the paper's collapse)."""
+def test_the_continuous_zoo_configs_name_reacher_and_point_maze_in_rl_zoo_format() -> None:
+    """Each continuous algorithm's file has an entry for both continuous envs, in rl-zoo3's format; the
+    values they train with are pinned in test_shipped_hyperparameters.py."""
     folder = default_config_dir()
     assert folder is not None
-    expected = {"cpesfa/Reacher-v0": (0.95, 16, 3e-4, 256), "cpesfa/PointMaze-v0": (0.99, 32, 0.001, 128)}
     for algo in CONTINUOUS_ALGOS:
         data = read_config_file(folder / f"{algo}.yml")
-        assert set(data) == set(expected)
-        for env_id, (gamma, repr_dim, lr, batch) in expected.items():
+        assert set(data) == {"cpesfa/Reacher-v0", "cpesfa/PointMaze-v0"}
+        for env_id in data:
             config = resolve_config(get_algo(algo), env_id).hyperparams
-            assert (
-                config["gamma"] == gamma and config["learning_rate"] == lr and config["batch_size"] == batch
-            )
-            assert config["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "qf": [256, 256]}
             # rl-zoo3's format: n_timesteps and policy, no run settings (rl_zoo3 would pass them on)
             assert not {"steps_per_task", "eval_freq", "eval_episodes"} & set(data[env_id])
             assert data[env_id]["policy"] == "MlpPolicy"
             assert config["steps_per_task"] == run_settings(env_id)["steps_per_task"]
             assert "n_timesteps" not in config and "callback" not in config
-            if algo == "cpesfa_sac":
-                assert config["policy_kwargs"]["repr_dim"] == repr_dim
-                assert config["policy_kwargs"]["encoder_arch"] == [32, 32]
-            if algo == "sf_sac":
-                assert config["policy_kwargs"]["repr_dim"] == 0
             env = resolve_env(env_id).make()
             assert isinstance(env.action_space, spaces.Box)  # continuous algorithms, continuous envs
             env.close()
@@ -351,7 +342,7 @@ def test_overrides_beat_the_zoo_config() -> None:
         get_algo("cpesfa_sac"), "cpesfa/Reacher-v0", overrides=["gamma:0.5", "steps_per_task:7"]
     )
     assert config.hyperparams["gamma"] == 0.5 and config.run_setting("steps_per_task") == 7
-    assert config.hyperparams["policy_kwargs"]["repr_dim"] == 16
+    assert config.hyperparams["target_entropy"] == 0  # the file's other values stay
 
 
 def test_env_without_entry_gets_the_algorithm_defaults() -> None:

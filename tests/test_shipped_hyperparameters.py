@@ -14,7 +14,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
 import sb3_cpesfa
-from sb3_cpesfa import SFDQN, CPeSFASAC, shipped_hyperparameters
+from sb3_cpesfa import CPeSFASAC, shipped_hyperparameters
 from sb3_cpesfa.experiment import ConfigError
 from sb3_cpesfa.experiment.action_noise import NOISE_KEYS, NOISE_TYPES, build_action_noise
 from sb3_cpesfa.experiment.algos import ALGOS
@@ -179,25 +179,6 @@ def test_the_models_train_with_the_shipped_settings(algo: str, env_id: str, rout
         model.env.close()  # type: ignore[union-attr]
 
 
-def test_the_kwargs_build_a_model_with_the_files_values() -> None:
-    entry = _entry("cpesfa_sac", "cpesfa/Reacher-v0")
-    env = gym.make("cpesfa/Reacher-v0")
-    model = CPeSFASAC(env=env, **shipped_hyperparameters("cpesfa_sac", "reacher"))  # an alias works too
-    for key in ("gamma", "learning_rate", "batch_size", "target_entropy"):
-        assert getattr(model, key) == entry[key], key
-    for key, value in entry["policy_kwargs"].items():
-        assert model.policy_kwargs[key] == value, key
-    assert model.policy.repr_dim == 16
-    env.close()
-    entry = _entry("sfdqn", "cpesfa/GridWorld-v0")
-    env = gym.make("cpesfa/GridWorld-v0")
-    model = SFDQN(env=env, **shipped_hyperparameters("sfdqn", "cpesfa/GridWorld-v0"))
-    for key in ("gamma", "batch_size", "learning_starts", "target_update_interval", "exploration_fraction"):
-        assert getattr(model, key) == entry[key], key
-    assert model.train_freq.frequency == entry["train_freq"]
-    env.close()
-
-
 def test_noise_is_an_object_and_fixed_values_are_the_algorithms() -> None:
     noise = shipped_hyperparameters("sac_relabel", "point-maze")["action_noise"]
     assert isinstance(noise, OrnsteinUhlenbeckActionNoise)
@@ -237,12 +218,10 @@ def test_the_readme_example_builds_the_model_of_the_file() -> None:
     snippet = next(block for block in blocks if "shipped_hyperparameters(" in block)
     namespace: dict[str, Any] = {}
     exec(snippet, namespace)  # the repository's own README
-    assert (namespace["kwargs"]["learning_rate"], namespace["kwargs"]["policy_kwargs"]["repr_dim"]) == (
-        3e-4,
-        16,
-    )
+    assert (namespace["kwargs"]["gamma"], namespace["kwargs"]["target_entropy"]) == (0.95, 0)
     model = namespace["model"]
     assert isinstance(model, CPeSFASAC) and model.learning_rate == 3e-4 and model.gamma == 0.95
+    assert model.policy.repr_dim == 16 and model.target_entropy == 0
     model.env.close()
 
 

@@ -1,53 +1,29 @@
 # SF-SAC with GPI over an actor and a ψ network per task (`cpesfa train --algo sf_sac_gpi`; the algorithm
-# fixes policy_kwargs.repr_dim to 0), keyed by env id. Plain YAML: nothing is eval'd.
+# has no policy representation, repr_dim 0). Hyperparameters keyed by env id, in rl-baselines3-zoo's
+# format (`python -m sb3_cpesfa.zoo train --algo sf_sac_gpi` reads it as it is). Plain YAML: nothing is eval'd.
 #
-# The peer keeps everything else equal to sf_sac.yml and cpesfa_sac.yml, so the values are the paper's Table 2
-# (gamma, learning_rate, batch_size, actor MLP([64, 64]) as net_arch.pi, SF network MLP([256, 256]) as
-# net_arch.qf); Table 4 (the SF baseline: same critic size, learning rate, batch and gamma) agrees.
-# Everything else is SB3 SAC's default.
-# Except on Reacher: learning_rate 3e-4 and batch_size 256, SB3's SAC defaults, and target_entropy 0,
-# for every continuous algorithm (the paper's 1e-3 and 128 and SB3's entropy target collapse in long
-# runs; docs/benchmarks.md, "The late collapse").
-# And on Point Maze: Ornstein-Uhlenbeck action noise (sigma 0.5) and 10-step TD targets, for every
-# continuous algorithm (docs/benchmarks.md, "Point Maze: what it takes").
-#
-# rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sf_sac_gpi`):
-# n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
-# The run settings (steps_per_task, eval_freq, eval_episodes) are in the env records (sb3_cpesfa.envs),
-# not here. An env this file does not name trains with the hyperparameters its record gives this
-# algorithm, else with the algorithm's defaults.
+# An entry lists only what is specific to its env, each value with its reason; everything else is
+# SFGPISAC's default (CPeSFASAC's). The entries are sf_sac.yml's, so that the comparison changes only the
+# critic. An env this file does not name trains with the hyperparameters its env record gives this
+# algorithm, else with the defaults.
+# n_timesteps, policy and callback are rl_zoo3's: the callback trains the env's task table in sequence.
+# The run settings of `cpesfa train` (steps_per_task, eval_freq, eval_episodes) are in the env records.
 
 cpesfa/Reacher-v0:
   n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (the env record)
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
-  gamma: 0.95
-  # SB3's SAC defaults, not the paper's lr 1e-3 / batch 128: those collapse in long runs (docs/benchmarks.md)
-  learning_rate: 0.0003
-  batch_size: 256
-  # Entropy target 0, not SB3's -dim(A) = -2: the policy stays less deterministic, so the replay data
-  # keep a spread around the actor's actions (the late collapse follows a nearly deterministic policy)
-  target_entropy: 0
-  policy_kwargs:
-    net_arch:
-      pi: [64, 64]
-      qf: [256, 256]
-    repr_dim: 0  # fixed by sf_sac_gpi: no policy representation
+  gamma: 0.95  # the paper's Table 2 for Reacher (50-step episodes)
+  # Not SB3's -dim(A) = -2, where the policy turns nearly deterministic and long runs collapse
+  target_entropy: 0  # docs/benchmarks.md, "The late collapse"
 
 cpesfa/PointMaze-v0:
   n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (the env record)
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
-  gamma: 0.99
-  learning_rate: 0.001
-  batch_size: 128
-  # Correlated exploration noise and 10-step targets, for every continuous algorithm: with SAC's own
-  # noise and one-step targets the goal is not learned within the budget (docs/benchmarks.md, "Point Maze")
-  noise_type: ornstein-uhlenbeck
+  learning_rate: 0.001  # the paper's Table 2 for Point Maze
+  batch_size: 128  # the paper's Table 2 for Point Maze
+  # Correlated actions: independent ones barely move the ball; sigma 0.5 reached the goal more often than 0.3
+  noise_type: ornstein-uhlenbeck  # docs/benchmarks.md, "Point Maze: what it takes"
   noise_std: 0.5
-  n_steps: 10
-  policy_kwargs:
-    net_arch:
-      pi: [64, 64]
-      qf: [256, 256]
-    repr_dim: 0  # fixed by sf_sac_gpi: no policy representation
+  n_steps: 10  # one-step TD targets do not carry the goal's reward back along the maze within the budget

@@ -1,42 +1,32 @@
-# SF-DQN with GPI (`cpesfa train --algo sfdqn`), keyed by env id. Plain YAML: nothing is eval'd.
+# SF-DQN with GPI (`cpesfa train --algo sfdqn`): hyperparameters keyed by env id, in rl-baselines3-zoo's
+# format (`python -m sb3_cpesfa.zoo train --algo sfdqn` reads it as it is). Plain YAML: nothing is eval'd.
 #
-# From the paper's Table 4 (SF's hyperparameters): gamma, learning_rate, batch_size and the critic
-# MLP([256, 256]) (net_arch). The DQN exploration/target settings are not in the paper: starting values
-# that learned task 1 in sanity runs (Grid World: 12 of 14 by 15k steps). exploration_fraction is a
-# fraction of the whole schedule's steps; with exploration_restart (the default) epsilon decays over
-# that many steps again from every task's first step (docs/algorithm.md).
-# rl-baselines3-zoo hyperparameter file (`-conf`, or `python -m sb3_cpesfa.zoo train --algo sfdqn`):
-# n_timesteps and policy as rl_zoo3 reads them; the callback trains the env's task table in sequence.
-# The run settings (steps_per_task, eval_freq, eval_episodes) are in the env records (sb3_cpesfa.envs),
-# not here. An env this file does not name trains with the hyperparameters its record gives this
-# algorithm, else with the algorithm's defaults.
+# An entry lists only what is specific to its env, each value with its reason; everything else is SFDQN's
+# default (the package's recommended settings). An env this file does not name trains with the
+# hyperparameters its env record gives this algorithm, else with the defaults.
+# n_timesteps, policy and callback are rl_zoo3's: the callback trains the env's task table in sequence.
+# The run settings of `cpesfa train` (steps_per_task, eval_freq, eval_episodes) are in the env records.
 
 cpesfa/ReacherDiscrete-v0:
   n_timesteps: 45000  # tasks 1-9 x steps_per_task 5000 (the env record)
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
-  gamma: 0.95
-  learning_rate: 0.001
-  batch_size: 128
-  policy_kwargs:
-    net_arch: [256, 256]
-  train_freq: 1
-  learning_starts: 500
-  target_update_interval: 500
+  gamma: 0.95  # the paper's Table 4 (SF's hyperparameters) for Reacher
+  # Not in the paper: DQN settings that learned task 1 in sanity runs (45-47 of 50; docs/benchmarks.md)
+  train_freq: 1  # a gradient step per env step (DQN's default: 4)
+  learning_starts: 500  # (DQN's default: 100)
+  target_update_interval: 500  # (DQN's default: 10000)
+  # 3% of the schedule's steps (1350 of 45000), from every task's first step (exploration_restart)
   exploration_fraction: 0.03
-  exploration_final_eps: 0.05
 
 cpesfa/GridWorld-v0:
   n_timesteps: 270000  # tasks 1-9 x steps_per_task 30000 (the env record)
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
-  gamma: 0.9
-  learning_rate: 0.001
-  batch_size: 128
-  policy_kwargs:
-    net_arch: [256, 256]
-  train_freq: 1
-  learning_starts: 500
-  target_update_interval: 500
+  gamma: 0.9  # the paper's Table 4 (SF's hyperparameters) for Grid World
+  # Not in the paper: DQN settings that learned task 1 in sanity runs (12 of 14 by 15k steps)
+  train_freq: 1  # a gradient step per env step (DQN's default: 4)
+  learning_starts: 500  # (DQN's default: 100)
+  target_update_interval: 500  # (DQN's default: 10000)
+  # 3% of the schedule's steps (8100 of 270000), from every task's first step (exploration_restart)
   exploration_fraction: 0.03
-  exploration_final_eps: 0.05
