@@ -348,7 +348,9 @@ def test_overrides_beat_the_zoo_config() -> None:
 def test_env_without_entry_gets_the_algorithm_defaults() -> None:
     config = resolve_config(get_algo("sac"), "mo-hopper-v5")
     assert config.source is None
-    assert config.hyperparams["learning_rate"] == 0.001 and config.run_setting("steps_per_task") == 10_000
+    assert "learning_rate" not in config.hyperparams  # SB3's SAC default, as CPeSFASAC's
+    assert config.hyperparams["policy_kwargs"]["net_arch"] == {"pi": [64, 64], "qf": [256, 256]}
+    assert config.run_setting("steps_per_task") == 10_000
 
 
 def test_unknown_and_reserved_keys(tmp_path: Path) -> None:

@@ -227,7 +227,7 @@ def test_the_readme_example_builds_the_model_of_the_file() -> None:
 
 def test_an_env_record_gives_its_own_or_the_algorithms_defaults(scratch_records: list[str]) -> None:
     from sb3_cpesfa import EnvRecord, register_env
-    from sb3_cpesfa.experiment.algos import TABLE_2_SAC
+    from sb3_cpesfa.experiment.algos import CPESFA_SAC_SIZES
 
     register_env(
         EnvRecord(
@@ -242,4 +242,4 @@ def test_an_env_record_gives_its_own_or_the_algorithms_defaults(scratch_records:
         "gamma": 0.5,
         "policy_kwargs": {"repr_dim": 4},
     }
-    assert shipped_hyperparameters("sac", "ShippedLine-v0") == {"policy": "MlpPolicy", **TABLE_2_SAC}
+    assert shipped_hyperparameters("sac", "ShippedLine-v0") == {"policy": "MlpPolicy", **CPESFA_SAC_SIZES}

@@ -261,14 +261,11 @@ def _repr_dim_is_zero(saved: SavedModel) -> bool:
     return saved.policy_kwargs.get("repr_dim") == 0
 
 
-#: Paper Table 2's optimiser and network sizes (CPeSFASAC's own defaults), given to the plain-SAC
-#: baselines too, so that an env without a zoo_configs entry still compares like with like.
-TABLE_2_SAC: Mapping[str, Any] = _frozen(
-    {
-        "learning_rate": 1e-3,
-        "batch_size": 128,
-        "policy_kwargs": {"net_arch": {key: list(sizes) for key, sizes in DEFAULT_NET_ARCH.items()}},
-    }
+#: CPeSFASAC's default network sizes, given to the plain-SAC baselines too (their learning rate and
+#: batch size are SB3's SAC defaults, as CPeSFASAC's are), so that an env without a zoo_configs entry
+#: still compares like with like.
+CPESFA_SAC_SIZES: Mapping[str, Any] = _frozen(
+    {"policy_kwargs": {"net_arch": {key: list(sizes) for key, sizes in DEFAULT_NET_ARCH.items()}}}
 )
 
 register_algo(
@@ -304,7 +301,7 @@ register_algo(
         algo_class=SAC,
         action_spaces=(spaces.Box,),
         summary="SB3 SAC as is: its buffer keeps old rewards after a task switch (naive baseline)",
-        defaults=TABLE_2_SAC,
+        defaults=CPESFA_SAC_SIZES,
         saved_check=lambda saved: not _has_phi_buffer(saved),
     )
 )
@@ -313,7 +310,7 @@ register_algo(
         name="sac_relabel",
         algo_class=SACRelabel,
         summary="SB3 SAC with the φ replay buffer: rewards relabelled for the current task",
-        defaults=TABLE_2_SAC,
+        defaults=CPESFA_SAC_SIZES,
         saved_check=_has_phi_buffer,
     )
 )

@@ -13,6 +13,13 @@ cpesfa/ReacherDiscrete-v0:
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95  # the paper's Table 2 for Reacher (50-step episodes)
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 16
+    encoder_arch: [32, 32]
 
 cpesfa/GridWorld-v0:
   n_timesteps: 270000  # tasks 1-9 x steps_per_task 30000 (the env record)
@@ -21,5 +28,10 @@ cpesfa/GridWorld-v0:
   gamma: 0.9  # the paper's Table 2 for Grid World
   # All 5 runs found the goal by task 2 (0.3: one run of 3 never did; the default 0.98: a return of 1 of 14 in task 1)
   target_entropy_ratio: 0.7  # docs/benchmarks.md, "Grid World at 10000 steps per task"
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
   policy_kwargs:
-    repr_dim: 48  # the paper's Table 2 for Grid World
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 48  # the paper's Table 2 for this env
+    encoder_arch: [32, 32]

@@ -14,6 +14,13 @@ cpesfa/Reacher-v0:
   gamma: 0.95  # the paper's Table 2 for Reacher (50-step episodes)
   # Not SB3's -dim(A) = -2, where the policy turns nearly deterministic and long runs collapse
   target_entropy: 0  # docs/benchmarks.md, "The late collapse"
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 16
+    encoder_arch: [32, 32]
 
 cpesfa/PointMaze-v0:
   n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (the env record)
@@ -25,5 +32,10 @@ cpesfa/PointMaze-v0:
   noise_type: ornstein-uhlenbeck  # docs/benchmarks.md, "Point Maze: what it takes"
   noise_std: 0.5
   n_steps: 10  # one-step TD targets do not carry the goal's reward back along the maze within the budget
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
   policy_kwargs:
-    repr_dim: 32  # the paper's Table 2 for Point Maze
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 32  # the paper's Table 2 for this env
+    encoder_arch: [32, 32]

@@ -18,6 +18,12 @@ cpesfa/ReacherDiscrete-v0:
   target_update_interval: 500  # (DQN's default: 10000)
   # 3% of the schedule's steps (1350 of 45000), from every task's first step (exploration_restart)
   exploration_fraction: 0.03
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
+  policy_kwargs:
+    net_arch: [256, 256]
+    repr_dim: 32  # the paper's Table 2 for this env
+    encoder_arch: [64, 64]
+    decoder_arch: [128, 128]
 
 cpesfa/GridWorld-v0:
   n_timesteps: 270000  # tasks 1-9 x steps_per_task 30000 (the env record)
@@ -30,3 +36,9 @@ cpesfa/GridWorld-v0:
   target_update_interval: 500  # (DQN's default: 10000)
   # 3% of the schedule's steps (8100 of 270000), from every task's first step (exploration_restart)
   exploration_fraction: 0.03
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
+  policy_kwargs:
+    net_arch: [256, 256]
+    repr_dim: 32  # the paper's Table 2 for this env
+    encoder_arch: [64, 64]
+    decoder_arch: [128, 128]

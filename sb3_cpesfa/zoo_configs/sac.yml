@@ -22,8 +22,9 @@ cpesfa/Reacher-v0:
   batch_size: 256
   # Not SB3's -dim(A) = -2, where the policy turns nearly deterministic and long runs collapse
   target_entropy: 0  # docs/benchmarks.md, "The late collapse"
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
   policy_kwargs:
-    net_arch:  # CPeSFA-SAC's actor MLP([64, 64]) and critic MLP([256, 256]) (Table 2)
+    net_arch:
       pi: [64, 64]
       qf: [256, 256]
     # Three Q heads, the minimum over them in the targets: SAC's Q has no clip like clip_psi_targets
@@ -39,7 +40,8 @@ cpesfa/PointMaze-v0:
   noise_type: ornstein-uhlenbeck  # docs/benchmarks.md, "Point Maze: what it takes"
   noise_std: 0.5
   n_steps: 10  # one-step TD targets do not carry the goal's reward back along the maze within the budget
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
   policy_kwargs:
-    net_arch:  # CPeSFA-SAC's actor MLP([64, 64]) and critic MLP([256, 256]) (Table 2)
+    net_arch:
       pi: [64, 64]
       qf: [256, 256]
