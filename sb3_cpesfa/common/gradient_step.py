@@ -28,6 +28,8 @@ from torch import nn
 from torch.func import functional_call, grad_and_value
 from torch.optim.adam import adam
 
+from sb3_cpesfa.common.utils import frozen
+
 logger = logging.getLogger(__name__)
 
 Params = dict[str, th.Tensor]
@@ -130,6 +132,17 @@ class Steps:
         self.module = module
         self.functional = functional
         self.rates = rates or []
+        self._others_of: dict[tuple[int, ...], list[th.Tensor]] = {}
+
+    def _others(self, tensors: list[th.Tensor]) -> list[th.Tensor]:
+        """The module's trainable parameters that are not ``tensors`` (cached per set of tensors)."""
+        key = tuple(id(t) for t in tensors)
+        others = self._others_of.get(key)
+        if others is None:
+            trained = set(key)
+            own = [p for p in self.module.parameters() if p.requires_grad]
+            others = self._others_of[key] = [p for p in own if id(p) not in trained]
+        return others
 
     def call(self, params: Params | None, *args: Any) -> Any:
         """The module on ``args``, with ``params`` in place of its parameters of those names."""
@@ -155,7 +168,9 @@ class Steps:
         """
         tensors = list(params.values())
         if not self.functional:
-            with th.enable_grad():
+            # The module's other parameters record no gradient meanwhile (the actor's loss goes through
+            # the critic, whose parameter gradients it does not need).
+            with th.enable_grad(), frozen(self._others(tensors)):
                 loss, aux = objective(None)
             optimizer.zero_grad()
             loss.backward(inputs=tensors)

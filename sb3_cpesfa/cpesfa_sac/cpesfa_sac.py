@@ -85,14 +85,22 @@ def _actor_loss(
     actor: Actor,
     critic: SFCritic,
     obs: th.Tensor,
-    noise: th.Tensor | None,
+    policy: tuple[th.Tensor, th.Tensor] | th.Tensor | None,
     chi: th.Tensor | None,
     ent_coef: th.Tensor,
     task_bar: th.Tensor,
     chi_grad: bool,
 ) -> tuple[th.Tensor, None]:
-    """SAC's actor loss (paper eq. 8) through the ψ heads: ``α log π(a|s) - min_heads ψ(s, a, χπ)ᵀw̄``."""
-    actions, log_prob = squashed_gaussian(actor, obs, noise)
+    """
+    SAC's actor loss (paper eq. 8) through the ψ heads: ``α log π(a|s) - min_heads ψ(s, a, χπ)ᵀw̄``.
+
+    :param policy: ``a ~ π(s)`` and ``log π(a|s)`` already drawn with their graph (the eager step's
+        one pass), or the noise to draw them with here (``None`` with gSDE).
+    """
+    if isinstance(policy, tuple):
+        actions, log_prob = policy
+    else:
+        actions, log_prob = squashed_gaussian(actor, obs, policy)
     if chi_grad:  # the actor's gradient also flows through its own representation
         chi = critic.represent(linear_layers(actor), detach_actor=False)
     min_q = (critic(obs, actions, chi) @ task_bar).min(dim=1, keepdim=True).values
@@ -174,14 +182,16 @@ def soft_sf_step(
     5. the actor's update with the updated ψ heads and this step's χπ as a constant.
     """
     obs, batch = data.observations, len(data.observations)
-    with th.no_grad():
+    # Eagerly the pass keeps its graph and the actor's loss below reuses a ~ π(s); a compiled step
+    # draws it again there, from the same noise, inside the function it differentiates.
+    with th.set_grad_enabled(not steps.functional):
         both_actions, both_log_prob = squashed_gaussian(
             model.actor, th.cat([obs, data.next_observations]), noise
         )
-    ent_coef, ent_loss = entropy_step(steps, model, both_log_prob[:batch].reshape(-1, 1))
+    ent_coef, ent_loss = entropy_step(steps, model, both_log_prob[:batch].detach().reshape(-1, 1))
     with th.no_grad():
         rows = model.critic.actor_rows(model._actor_layers)  # the online and target encoders read these
-        next_policy = (both_actions[batch:], both_log_prob[batch:])
+        next_policy = (both_actions[batch:].detach(), both_log_prob[batch:].detach())
         target = sf_target(model, data, next_policy, ent_coef, task_bar, bounds, rows)
         library_targets = (
             None if library is None else library_sf_targets(steps, model, data, library, ent_coef, bounds)
@@ -189,10 +199,12 @@ def soft_sf_step(
     critic_loss, chi = critic_step(
         steps, model, _pairs_psi, rows, target, metric, library, library_targets, data
     )
+    drawn = (both_actions[:batch], both_log_prob[:batch])
     actor_noise = None if noise is None else noise[:batch]
 
     def actor_objective(params: dict[str, th.Tensor] | None) -> tuple[th.Tensor, None]:
-        args = (obs, actor_noise, chi, ent_coef, task_bar, model.actor_chi_grad)
+        policy = drawn if params is None else actor_noise
+        args = (obs, policy, chi, ent_coef, task_bar, model.actor_chi_grad)
         return steps.call(params, _actor_loss, *args)
 
     actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
