@@ -20,6 +20,7 @@ from sb3_cpesfa import EnvRecord, register_env
 from sb3_cpesfa.env_records import ENV_RECORDS, EnvRecordError, get_env_record
 from sb3_cpesfa.envs import ENV_FAMILIES
 from sb3_cpesfa.experiment import ConfigError, get_algo, resolve_config, resolve_env
+from sb3_cpesfa.experiment.algos import CPESFA_SAC_SIZES
 from sb3_cpesfa.experiment.config import run_settings
 from sb3_cpesfa.experiment.env_specs import ENV_ALIASES, list_envs, upper_bound
 from sb3_cpesfa.tasks import OBJECT_TASKS, REACHER_TASKS, TASK_TABLES, task_table
@@ -107,7 +108,9 @@ def test_a_registered_record_is_known_everywhere(scratch_records: list[str]) -> 
     assert config.hyperparams["gamma"] == 0.5 and config.run_setting("steps_per_task") == 40
     assert config.run_setting("eval_episodes") == 5  # left out of the record: the run default
     sac = resolve_config(get_algo("sac"), "RecordLine-v0")
-    assert sac.defaults_only and sac.hyperparams["learning_rate"] == 1e-3  # sac's defaults
+    # sac's defaults: CPeSFASAC's network sizes, SB3's own learning rate and batch size
+    assert sac.defaults_only and "learning_rate" not in sac.hyperparams
+    assert sac.hyperparams["policy_kwargs"] == CPESFA_SAC_SIZES["policy_kwargs"]
     assert "RecordLine-v0" in [row.env_id for row in list_envs()]
 
 
