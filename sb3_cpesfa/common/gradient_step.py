@@ -132,23 +132,19 @@ class Steps:
         self.module = module
         self.functional = functional
         self.rates = rates or []
-        self._others_of: dict[tuple[int, ...], list[th.Tensor]] = {}
-
-    def _others(self, tensors: list[th.Tensor]) -> list[th.Tensor]:
-        """The module's trainable parameters that are not ``tensors`` (cached per set of tensors)."""
-        key = tuple(id(t) for t in tensors)
-        others = self._others_of.get(key)
-        if others is None:
-            trained = set(key)
-            own = [p for p in self.module.parameters() if p.requires_grad]
-            others = self._others_of[key] = [p for p in own if id(p) not in trained]
-        return others
+        # functional_call's search for tied tensors walks the whole module on every call: only where
+        # the module has any.
+        named = [
+            *module.named_parameters(remove_duplicate=False),
+            *module.named_buffers(remove_duplicate=False),
+        ]
+        self._tied = len({id(t) for _, t in named}) < len(named)
 
     def call(self, params: Params | None, *args: Any) -> Any:
         """The module on ``args``, with ``params`` in place of its parameters of those names."""
         if params is None:
             return self.module(*args)
-        return functional_call(self.module, params, args, strict=False)
+        return functional_call(self.module, params, args, strict=False, tie_weights=self._tied)
 
     def minimize(
         self,
@@ -156,6 +152,7 @@ class Steps:
         params: Params,
         objective: Objective,
         max_grad_norm: float | None = None,
+        through: Params | None = None,
     ) -> tuple[th.Tensor, Any]:
         """
         One optimizer step on ``objective``'s loss over ``params``.
@@ -164,16 +161,22 @@ class Steps:
         :param params: The tensors to train, by name.
         :param objective: The loss (and its auxiliary output) of the tensors.
         :param max_grad_norm: Clip the gradients to this total norm first (as SB3's DQN).
+        :param through: Parameters the loss goes through but does not train (the actor's loss through
+            the critic): eagerly they record no gradient meanwhile.
         :return: The loss (without gradient) and the objective's auxiliary output.
         """
         tensors = list(params.values())
         if not self.functional:
-            # The module's other parameters record no gradient meanwhile (the actor's loss goes through
-            # the critic, whose parameter gradients it does not need).
-            with th.enable_grad(), frozen(self._others(tensors)):
-                loss, aux = objective(None)
+            with th.enable_grad():
+                if through:
+                    with frozen(list(through.values())):
+                        loss, aux = objective(None)
+                else:
+                    loss, aux = objective(None)
             optimizer.zero_grad()
-            loss.backward(inputs=tensors)
+            # The loss reaches no other tensor that records a gradient (``through`` is frozen; the step
+            # functions compute their targets and the other networks' inputs without gradient).
+            loss.backward()
             if max_grad_norm is not None:
                 th.nn.utils.clip_grad_norm_(tensors, max_grad_norm)
             optimizer.step()

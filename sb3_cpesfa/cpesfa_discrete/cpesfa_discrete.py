@@ -165,7 +165,9 @@ def discrete_soft_sf_step(
     def actor_objective(params: dict[str, th.Tensor] | None) -> tuple[th.Tensor, None]:
         return steps.call(params, _actor_loss, obs, chi, ent_coef, task_bar, model.actor_chi_grad)
 
-    actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
+    actor_loss, _ = steps.minimize(
+        model.actor.optimizer, model._actor_trained, actor_objective, through=model._critic_trained
+    )
     return ent_coef, critic_loss, actor_loss, ent_loss
 
 

@@ -207,7 +207,9 @@ def soft_sf_step(
         args = (obs, policy, chi, ent_coef, task_bar, model.actor_chi_grad)
         return steps.call(params, _actor_loss, *args)
 
-    actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
+    actor_loss, _ = steps.minimize(
+        model.actor.optimizer, model._actor_trained, actor_objective, through=model._critic_trained
+    )
     return ent_coef, critic_loss, actor_loss, ent_loss
 
 
