@@ -258,7 +258,6 @@ def _check_resume_options(ctx: typer.Context) -> None:
 
 def _run_training(experiment: Experiment, progress: bool) -> RunResult:
     """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
-    from sb3_cpesfa.common.gradient_step import CompileUpdateError
     from sb3_cpesfa.experiment.checkpoints import last_good_model
     from sb3_cpesfa.experiment.errors import (
         EXIT_DIVERGED,
@@ -272,9 +271,6 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
     try:
         with _user_errors():
             return run(experiment, console=_console(stderr=True), progress=progress)
-    except CompileUpdateError as err:
-        typer.echo(f"Error: {err} (on the command line: -params compile_update:false)", err=True)
-        raise typer.Exit(EXIT_DIVERGED) from None
     except TrainingDiverged as err:
         last = err.last_good if err.last_good is not None else "none (train with --save-freq N)"
         typer.echo(f"Error: training diverged: {err}. Nothing was saved after it.", err=True)

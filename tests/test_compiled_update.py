@@ -379,8 +379,8 @@ def test_the_cli_trains_with_compile_update_and_refuses_a_bad_value(tmp_path: Pa
     assert model.compile_update is True and model.num_timesteps == 120
 
 
-def test_the_cli_reports_a_compile_failure_in_one_line(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+def test_the_cli_trains_on_eagerly_after_a_compile_failure_with_one_warning(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
     def no_compiler(function: Any, **kwargs: Any) -> Any:
         def fails(*args: Any) -> Any:
@@ -398,22 +398,35 @@ def test_the_cli_reports_a_compile_failure_in_one_line(
             "policy_kwargs:{net_arch:{pi:[16,16],qf:[32,32]}}",
         ],
     )  # fmt: skip
-    assert result.exit_code == 1, result.output
-    assert "Error: compile_update: torch.compile could not build" in result.output
-    assert "-params compile_update:false" in result.output
+    assert result.exit_code == 0, result.output
     assert "Traceback" not in result.output
+    # pytest's log capture takes the line that the CLI's display or logging's last resort prints
+    (warning,) = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert "could not build the gradient step" in warning and "goes on with the eager step" in warning
+    (run,) = (tmp_path / "sf_sac").iterdir()
+    assert CPeSFASAC.load(run / "cpesfa-Reacher-v0.zip").num_timesteps == 60
 
 
-def test_a_program_that_cannot_be_compiled_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    model = build(True)
+def test_a_program_that_cannot_be_compiled_warns_once_and_steps_eagerly(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    model, eager = build(True), build(False)
+    calls: list[int] = []
 
     def fails(*args: Any) -> Any:
+        calls.append(1)
         raise th._dynamo.exc.TorchDynamoException("InvalidCxxCompiler: No working C++ compiler found")
 
     monkeypatch.setattr(model._step, "_program", lambda key: fails)
     data = model.replay_buffer.sample(model.batch_size)
-    model._train_step(data)  # eager: Adam creates its state
-    with pytest.raises(
-        CompileUpdateError, match=r"compile_update: torch.compile could not build .*No working C\+\+"
-    ):
-        model._train_step(data)
+    with caplog.at_level(logging.WARNING, logger="sb3_cpesfa"):
+        for _ in range(3):  # the first step is eager (Adam creates its state), then compiling fails once
+            th.manual_seed(0)
+            losses = model._train_step(data)
+            th.manual_seed(0)
+            assert losses == eager._train_step(data)  # the eager update, step by step
+    assert calls == [1]
+    (record,) = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert re.search(r"could not build .*No working C\+\+.*goes on with the eager step", record.getMessage())
+    assert model._step.failed is not None and "No working C++" in model._step.failed
+    assert isinstance(CompileUpdateError("x"), RuntimeError)

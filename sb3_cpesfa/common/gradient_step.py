@@ -44,7 +44,8 @@ GUARD_FILTER = "skip_guard_on_all_nn_modules_unsafe"
 
 class CompileUpdateError(RuntimeError):
     """``torch.compile`` could not build the ``compile_update`` program (e.g. no C++ compiler for
-    inductor); the message says what failed and to train without the option."""
+    inductor); the message says what failed. :class:`GradientStep` logs it as one warning and steps
+    eagerly from then on."""
 
 
 def adam_step(
@@ -242,6 +243,8 @@ class GradientStep:
         self.compiled = compiled
         self.name = name
         self.describe = describe or (lambda key: f"({key})")
+        #: Why ``torch.compile`` could not build a program (then every step runs eagerly), or ``None``.
+        self.failed: str | None = None
         self._eager = Steps(module, functional=False)
         self._programs: dict[Hashable, Callable[..., Any]] = {}
         self._rates: tuple[tuple[float, ...], list[tuple[th.optim.Optimizer, list[th.Tensor]]]] = ((), [])
@@ -262,11 +265,15 @@ class GradientStep:
         :param trained: The tensors this step trains, when not every optimizer's parameter (their
             Adam state decides whether the compiled program can run).
         :return: What the step function returns.
-        :raises CompileUpdateError: if torch.compile cannot build the program.
         """
-        if not self.compiled or not self._has_state(trained):
-            return self.function(self._eager, *inputs)
-        return self._run(key, Steps(self.module, functional=True, rates=self._rate_tensors()), inputs)
+        if self.compiled and self.failed is None and self._has_state(trained):
+            steps = Steps(self.module, functional=True, rates=self._rate_tensors())
+            try:
+                return self._run(key, steps, inputs)
+            except CompileUpdateError as err:
+                self.failed = str(err)
+                logger.warning("%s; training goes on with the eager step (the same update)", err)
+        return self.function(self._eager, *inputs)
 
     def _rate_tensors(self) -> list[tuple[th.optim.Optimizer, list[th.Tensor]]]:
         """The optimizers' learning rates as tensors, inputs of the program (a new rate compiles
@@ -313,9 +320,8 @@ class GradientStep:
         except th._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler for inductor
             first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise CompileUpdateError(
-                f"compile_update: torch.compile could not build the gradient step ({first_line}). "
-                "Train without it (compile_update=False), or see PyTorch's torch.compile requirements "
-                "(inductor needs a C++ compiler on the CPU)."
+                f"compile_update: torch.compile could not build the gradient step ({first_line}; "
+                "inductor needs a C++ compiler on the CPU)"
             ) from err
         finally:
             th.distributions.Distribution.set_default_validate_args(validate)
