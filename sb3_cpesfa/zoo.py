@@ -38,15 +38,17 @@ from sb3_cpesfa.sfdqn import SFDQN
 from sb3_cpesfa.sfgpi_sac import SFGPISAC
 from sb3_cpesfa.tasks import task_table, tasks_from_spec, validate_task
 
-#: The entries this module adds to rl_zoo3's ``ALGOS``. ``sf_sac`` is CPeSFA-SAC whose hyperparameter
-#: file sets ``policy_kwargs.repr_dim: 0``; ``sac`` is rl_zoo3's own (with the package's ``sac.yml`` on
-#: the package's envs); ``sac_relabel`` is :class:`~sb3_cpesfa.sac_relabel.SACRelabel`.
+#: The entries this module adds to rl_zoo3's ``ALGOS``. ``sf_sac`` and ``sf_discrete`` are CPeSFA-SAC
+#: and CPeSFA-Discrete whose hyperparameter files set ``policy_kwargs.repr_dim: 0``; ``sac`` is rl_zoo3's
+#: own (with the package's ``sac.yml`` on the package's envs); ``sac_relabel`` is
+#: :class:`~sb3_cpesfa.sac_relabel.SACRelabel`.
 ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {
     "sac_relabel": SACRelabel,
     "cpesfa_sac": CPeSFASAC,
     "sf_sac": CPeSFASAC,
     "sf_sac_gpi": SFGPISAC,
     "cpesfa_discrete": CPeSFADiscreteSAC,
+    "sf_discrete": CPeSFADiscreteSAC,
     "sfdqn": SFDQN,
     "pesfa": PeSFA,
 }

@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+from sb3_cpesfa_cli.main import app
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from toy_envs import Corridor, random_return, sample_obs
+from typer.testing import CliRunner
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import PhiReplayBuffer, TaskScheduleCallback, task_table
@@ -125,3 +129,23 @@ def test_learns_a_corridor() -> None:
     returns, _ = evaluate_policy(model, Monitor(Corridor()), n_eval_episodes=3, return_episode_rewards=True)
     # Optimum 9 (two steps right, then stay at the right end); a random walk gets about 0.
     assert np.mean(returns) >= 8.0 > random_return(Corridor()) + 5.0
+
+
+def test_sf_discrete_is_the_ablation_without_policy_representation(tmp_path: Path) -> None:
+    runner = CliRunner()
+    train = [
+        "train", "--algo", "sf_discrete", "--env", "reacher-discrete", "--tasks", "1-2",
+        "--steps-per-task", "60", "--eval-episodes", "1", "--no-progress", "-f", os.fspath(tmp_path),
+        "-params", "learning_starts:20", "batch_size:16",
+    ]  # fmt: skip
+    result = runner.invoke(app, train)
+    assert result.exit_code == 0, result.output
+    (run,) = (tmp_path / "sf_discrete").iterdir()
+    model = CPeSFADiscreteSAC.load(run / "cpesfa-ReacherDiscrete-v0.zip")
+    assert model.policy.repr_dim == 0 and model.num_timesteps == 120
+    shown = runner.invoke(
+        app, ["eval", os.fspath(run / "cpesfa-ReacherDiscrete-v0.zip"), "--n-episodes", "1"]
+    )
+    assert shown.exit_code == 0 and "sf_discrete" in shown.output, shown.output
+    fixed = runner.invoke(app, [*train[:-2], "policy_kwargs:{repr_dim:8}"])
+    assert fixed.exit_code == 2 and "fixes policy_kwargs.repr_dim" in fixed.output, fixed.output

@@ -87,6 +87,19 @@ SHIPPED: dict[tuple[str, str], dict[str, Any]] = {
         "target_entropy_ratio": 0.7,
         "policy_kwargs": {**TABLE_2_NETS, "repr_dim": 48, "encoder_arch": [32, 32]},
     },
+    **{
+        ("sf_discrete", env_id): {**values, "policy_kwargs": {**TABLE_2_NETS, "repr_dim": 0}}
+        for env_id, values in (
+            (
+                REACHER_DISCRETE,
+                {"gamma": 0.95, "learning_rate": 1e-3, "batch_size": 128, "target_entropy_ratio": 0.98},
+            ),
+            (
+                GRID_WORLD,
+                {"gamma": 0.9, "learning_rate": 1e-3, "batch_size": 128, "target_entropy_ratio": 0.7},
+            ),
+        )
+    },
     ("sfdqn", REACHER_DISCRETE): {"gamma": 0.95, **DQN_SETTINGS, "policy_kwargs": {"net_arch": [256, 256]}},
     ("sfdqn", GRID_WORLD): {"gamma": 0.9, **DQN_SETTINGS, "policy_kwargs": {"net_arch": [256, 256]}},
     ("pesfa", REACHER_DISCRETE): {"gamma": 0.95, **DQN_SETTINGS, "policy_kwargs": PESFA_NETS},

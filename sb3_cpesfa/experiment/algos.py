@@ -320,6 +320,16 @@ register_algo(
         algo_class=CPeSFADiscreteSAC,
         summary="CPeSFA-Discrete: discrete SAC with the SF critic ψ(s, ·, χπ) and OPR",
         policy_library=True,
+        saved_check=lambda saved: not _repr_dim_is_zero(saved),
+    )
+)
+register_algo(
+    AlgoSpec(
+        name="sf_discrete",
+        algo_class=CPeSFADiscreteSAC,
+        summary="CPeSFA-Discrete without policy representation (repr_dim 0): what OPR adds",
+        fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
+        saved_check=_repr_dim_is_zero,
     )
 )
 register_algo(
