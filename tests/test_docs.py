@@ -49,20 +49,20 @@ def test_docs_links_point_at_files_in_the_repository() -> None:
     assert not broken, "broken links:\n" + "\n".join(broken)
 
 
-def test_the_readme_python_builds_the_model_cpesfa_train_would(
+def test_the_python_guide_builds_the_model_cpesfa_train_would(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The README's experiment-layer snippet runs as written (its last line, the full 45000-step run,
+    """docs/python.md's experiment-layer snippet runs as written (its last line, the full 45000-step run,
     replaced by a check of what it would train) and builds the zoo_configs model, not the paper's defaults."""
     from sb3_cpesfa import CPeSFASAC
 
-    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S)
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / "python.md").read_text(encoding="utf-8"), re.S)
     snippet = next(block for block in blocks if "prepare(TrainOptions" in block)
     lines = snippet.splitlines()
     assert lines[-1].startswith("result = run_experiment(TrainOptions(")
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
-    exec("\n".join(lines[:-1]), namespace)  # the repository's own README
+    exec("\n".join(lines[:-1]), namespace)  # the repository's own user guide
     exp: Any = namespace["exp"]
     model = exp.model
     assert isinstance(model, CPeSFASAC)

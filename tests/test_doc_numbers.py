@@ -1,0 +1,151 @@
+"""The README and docs/ quote their numbers from committed result files, and the README stays short.
+
+A table between ``<!-- numbers-from: PATH -->`` and ``<!-- /numbers-from -->`` (PATH relative to the
+repository's root, a ``summary.json`` of ``cpesfa report``) has one row per algorithm of that file;
+every metric cell must read as the file's value does when rounded to three decimals, and its 95% CI
+likewise.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BLOCK = re.compile(r"<!-- numbers-from: (\S+) -->\n(.*?)<!-- /numbers-from -->", re.S)
+#: Column headers of the tables and the summary.json metric each one quotes.
+METRICS = {
+    "end score": "end_score",
+    "auc": "auc",
+    "jumpstart": "jumpstart",
+    "cumulative avg": "cumulative_average",
+    "largest dip after a switch": "largest_dip_after_a_switch",
+}
+CELL = re.compile(r"^(-?\d+\.\d{3}) \[(-?\d+\.\d{3}), (-?\d+\.\d{3})\]$")
+
+
+def _documents() -> list[Path]:
+    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+def _quoted_tables() -> list[tuple[str, str, str]]:
+    """(document, result file, table text) of every quoted table of the README and docs/."""
+    found = []
+    for doc in _documents():
+        for source, table in BLOCK.findall(doc.read_text(encoding="utf-8")):
+            found.append((str(doc.relative_to(ROOT)), source, table))
+    return found
+
+
+def _cells(line: str) -> list[str]:
+    return [cell.strip() for cell in line.strip().strip("|").split("|")]
+
+
+def _algorithms(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Every algorithm row of a summary.json, by name; a name in two groups would be ambiguous."""
+    rows: dict[str, dict[str, Any]] = {}
+    for group in summary["groups"]:
+        for name, row in group["algorithms"].items():
+            assert name not in rows, f"{name} is in more than one group: name the group's file instead"
+            rows[name] = row
+    return rows
+
+
+def _expected(row: dict[str, Any], metric: str) -> str:
+    stat = row[metric]
+    low, high = stat["ci"]
+    return f"{stat['mean']:.3f} [{low:.3f}, {high:.3f}]"
+
+
+def _check_table(source: str, table: str) -> list[str]:
+    summary = json.loads((ROOT / source).read_text(encoding="utf-8"))
+    rows = _algorithms(summary)
+    lines = [line for line in table.splitlines() if line.startswith("|")]
+    header = [cell.lower() for cell in _cells(lines[0])]
+    wrong = []
+    for line in lines[2:]:
+        cells = _cells(line)
+        name = cells[0].strip("*` ")
+        if name not in rows:
+            wrong.append(f"row {name!r}: no such algorithm in {source} ({', '.join(rows)})")
+            continue
+        for column, cell in zip(header[1:], cells[1:]):
+            if column == "runs":
+                if int(cell) != rows[name]["runs"]:
+                    wrong.append(f"{name} runs: {cell}, the file {rows[name]['runs']}")
+            elif column in METRICS:
+                assert CELL.match(cell), f"{name} {column}: {cell!r} is not 'mean [low, high]'"
+                expected = _expected(rows[name], METRICS[column])
+                if cell != expected:
+                    wrong.append(f"{name} {column}: {cell}, the file {expected}")
+            else:
+                pytest.fail(f"column {column!r} of a table quoting {source} names no metric of the file")
+    return wrong
+
+
+def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
+    sources = [source for doc, source, _ in _quoted_tables() if doc == "README.md"]
+    assert sources == ["docs/results/reacher_zoo/summary.json"]
+
+
+@pytest.mark.parametrize(
+    ("doc", "source", "table"), _quoted_tables(), ids=lambda value: str(value)[:40]
+)
+def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
+    assert (ROOT / source).is_file(), f"{doc} quotes {source}, which is not in the repository"
+    wrong = _check_table(source, table)
+    assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
+
+
+def test_a_changed_number_is_caught() -> None:
+    """The check reads every cell: one digit changed in the README's table fails it."""
+    doc, source, table = next(t for t in _quoted_tables() if t[0] == "README.md")
+    changed = table.replace("0.899 [0.890, 0.908]", "0.898 [0.890, 0.908]", 1)
+    assert changed != table
+    assert any("end score" in line for line in _check_table(source, changed))
+
+
+# --- the README: short, lists and tables rather than long prose -----------------------------------
+
+
+def _prose_paragraphs(text: str) -> list[list[str]]:
+    """Runs of consecutive lines of running prose: outside code blocks, not a table, list, heading,
+    image or comment, and not a list item's continuation."""
+    paragraphs: list[list[str]] = []
+    current: list[str] = []
+    in_code = in_list = False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            in_code = not in_code
+            current = []
+            continue
+        stripped = line.strip()
+        if in_code or not stripped:
+            in_list = False if not stripped else in_list
+            current = []
+            continue
+        if re.match(r"([*-]|\d+\.) ", stripped):
+            in_list = True
+        if in_list or stripped[0] in "|#!<":
+            current = []
+            continue
+        if not current:
+            paragraphs.append(current)
+        current.append(line)
+    return paragraphs
+
+
+def test_the_readme_is_short() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 200
+    long = [p for p in _prose_paragraphs(text) if len(p) > 6]
+    assert not long, "README paragraphs over six lines:\n\n" + "\n\n".join("\n".join(p) for p in long)
+
+
+def test_the_prose_check_sees_a_long_paragraph() -> None:
+    text = "# Title\n\n" + "a line of prose\n" * 7 + "\n* a list\n  continued\n"
+    assert [len(p) for p in _prose_paragraphs(text)] == [7]
