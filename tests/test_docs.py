@@ -69,3 +69,46 @@ def test_the_python_guide_builds_the_model_cpesfa_train_would(
     assert (model.learning_rate, model.batch_size, model.gamma) == (3e-4, 256, 0.95)
     assert exp.steps_per_task == 5000 and len(exp.tasks) == 9
     assert not any(tmp_path.iterdir())  # "nothing written"
+
+
+def _documented_names(page: str) -> set[str]:
+    """The dotted names docs/api.rst documents: autodoc directives' targets and automodule members."""
+    names = set(re.findall(r"^\.\. auto(?:class|function|data|exception):: ([\w.]+)", page, re.M))
+    members = re.findall(r"^\.\. automodule:: ([\w.]+)\n   :members: ([^\n]+(?:\n {13}[^\n]+)*)", page, re.M)
+    for module, listed in members:
+        names.update(f"{module}.{name.strip()}" for name in listed.replace("\n", " ").split(","))
+    return names
+
+
+def _resolve(dotted: str) -> object:
+    """The object a dotted name documented by autodoc names (its longest importable module prefix)."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            target: object = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attribute in parts[cut:]:
+            target = getattr(target, attribute)
+        return target
+    raise ImportError(dotted)
+
+
+def test_the_api_reference_documents_every_public_name() -> None:
+    """Every name of ``sb3_cpesfa.__all__`` and of the public submodules' ``__all__`` is documented in the
+    API reference, under that name or another public name of the same object."""
+    import sb3_cpesfa
+    import sb3_cpesfa.envs
+    import sb3_cpesfa.experiment
+    import sb3_cpesfa.zoo
+
+    documented = [_resolve(name) for name in _documented_names((ROOT / "docs" / "api.rst").read_text())]
+    missing = []
+    for module in (sb3_cpesfa, sb3_cpesfa.envs, sb3_cpesfa.experiment):
+        for name in module.__all__:
+            if name != "__version__" and not any(getattr(module, name) is obj for obj in documented):
+                missing.append(f"{module.__name__}.{name}")
+    assert not missing, "not in docs/api.rst: " + ", ".join(missing)
+    assert sb3_cpesfa.zoo.TaskSchedule in documented

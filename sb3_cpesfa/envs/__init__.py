@@ -42,6 +42,7 @@ from sb3_cpesfa.tasks import OBJECT_TASKS, REACHER_TASKS
 # the zoo budget"), one evaluation episode, as the env and the deterministic policy are deterministic.
 # The hyperparameter files' n_timesteps (for rl_zoo3) are the env's 9 tasks x steps_per_task;
 # tests/test_zoo.py checks that the two agree.
+#: The record of ``cpesfa/Reacher-v0`` (alias ``reacher``): torques, Table 1's Reacher tasks.
 REACHER = register_env(
     EnvRecord(
         env_id="cpesfa/Reacher-v0",
@@ -56,6 +57,7 @@ REACHER = register_env(
         upper_bound="sb3_cpesfa.envs.reacher:reacher_upper_bound",
     )
 )
+#: The record of ``cpesfa/ReacherDiscrete-v0`` (alias ``reacher-discrete``): 9 discrete torque pairs.
 REACHER_DISCRETE = register_env(
     EnvRecord(
         env_id="cpesfa/ReacherDiscrete-v0",
@@ -70,6 +72,7 @@ REACHER_DISCRETE = register_env(
         upper_bound="sb3_cpesfa.envs.reacher:reacher_upper_bound",
     )
 )
+#: The record of ``cpesfa/GridWorld-v0`` (alias ``grid-world``): four moves, the object tasks.
 GRID_WORLD = register_env(
     EnvRecord(
         env_id="cpesfa/GridWorld-v0",
@@ -84,6 +87,7 @@ GRID_WORLD = register_env(
         upper_bound="sb3_cpesfa.envs.grid_world:grid_world_upper_bound",
     )
 )
+#: The record of ``cpesfa/PointMaze-v0`` (alias ``point-maze``): a force on a ball, the object tasks.
 POINT_MAZE = register_env(
     EnvRecord(
         env_id="cpesfa/PointMaze-v0",
