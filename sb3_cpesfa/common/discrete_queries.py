@@ -19,7 +19,7 @@ def discrete_successor_features(
     :param model: The model (its ``policy`` and ``action_space``).
     :param psi_all_actions: ψ of every head and action at observations as a tensor, shape
         (n, n_heads, n_actions, dim).
-    :param obs: Observations, shape (n, *obs_shape) (or one observation).
+    :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
     :param actions: Action indices, shape (n,) (or ``None`` for all actions).
     :return: ψ, shape (n, n_heads, n_actions, dim), or (n, n_heads, dim) at ``actions``.
     :raises ValueError: for actions of the wrong number, type or range.

@@ -296,7 +296,7 @@ class PolicyLibrary:
         """
         Q-values ``ψ(s, a, χ_i)ᵀ[w, 1]`` of every library policy i (min over critic heads).
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param actions: Actions in the env's units, shape (n, action_dim), or indices (n,) for Discrete.
         :param w: Task weights (default: the current task).
         :return: Q, shape (n, n_policies), columns in library order.
@@ -312,7 +312,7 @@ class PolicyLibrary:
         ``ψ(s, a, χ_i)`` of every library policy i and critic head (``ψ[..., :d] @ w`` is the policy's
         expected discounted return on w; the last component the discounted entropy bonus).
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param actions: Actions in the env's units, shape (n, action_dim), or indices (n,) for Discrete.
         :return: ψ, shape (n, n_policies, n_heads, d+1), policies in library order.
         """
@@ -324,7 +324,7 @@ class PolicyLibrary:
         """
         The GPI value ``max_j Q_j(s, a)`` over the library and the current policy (min over heads).
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param actions: Actions in the env's units (Box) or indices (Discrete), one per observation.
         :param w: Task weights (default: the current task).
         :return: Shape (n,).

@@ -58,7 +58,7 @@ def soft_sf_target(
     """
     Soft TD target of ψ ∈ R^(d+1) (docs/algorithm.md):
     ``y = [φ + γ(1-done)ψ'_{1..d}, γ(1-done)(ψ'_{d+1} - α log π(a'|s'))]``, so that ``yᵀ[w, 1]`` is
-    SAC's soft TD target. For discrete SAC pass the expectations over a' ~ π(·|s') of ψ' and log π.
+    SAC's soft TD target. For discrete SAC pass the expectations over ``a' ~ π(·|s')`` of ψ' and log π.
     For n-step samples φ is the discounted n-step sum and γ each sample's ``γ^m`` (the entropy of the
     intermediate steps is left out, as in SB3's n-step SAC).
 
@@ -66,7 +66,7 @@ def soft_sf_target(
     :param dones: Episode-end flags, shape (batch, 1).
     :param gamma: The discount factor, or one per sample, shape (batch, 1).
     :param next_psi: ψ' at the next states (already head-selected), shape (batch, d + 1).
-    :param next_log_prob: log π(a'|s'), shape (batch,) or (batch, 1).
+    :param next_log_prob: ``log π(a'|s')``, shape (batch,) or (batch, 1).
     :param ent_coef: The entropy coefficient α.
     :return: y, shape (batch, d + 1).
     """
@@ -103,7 +103,7 @@ def soft_sf_targets(
     :param dones: Shape (batch, 1).
     :param gamma: The discount (or per-sample discounts, shape (batch, 1)).
     :param next_psi: Each policy's selected target ψ', shape (k, batch, d+1).
-    :param next_log_probs: Each policy's log π_j(a'_j|s'), k tensors of shape (batch,).
+    :param next_log_probs: Each policy's ``log π_j(a'_j|s')``, k tensors of shape (batch,).
     :param ent_coef: The entropy coefficient α.
     :return: y of each policy, shape (k, batch, d+1).
     """
@@ -117,10 +117,10 @@ def soft_sf_targets(
 
 def expected_next(probs: th.Tensor, log_probs: th.Tensor, psi: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
     """
-    Discrete SAC's exact expectations over the next action a' ~ π(·|s'), for :func:`soft_sf_target`.
+    Discrete SAC's exact expectations over the next action ``a' ~ π(·|s')``, for :func:`soft_sf_target`.
 
-    :param probs: π(·|s'), shape (batch, n_actions).
-    :param log_probs: log π(·|s'), shape (batch, n_actions).
+    :param probs: ``π(·|s')``, shape (batch, n_actions).
+    :param log_probs: ``log π(·|s')``, shape (batch, n_actions).
     :param psi: ψ' of every next action (already head-selected), shape (batch, n_actions, d+1).
     :return: ``Σ_a' π(a'|s') ψ'(a')``, shape (batch, d+1), and ``Σ_a' π(a'|s') log π(a'|s')``, shape (batch,).
     """

@@ -257,7 +257,7 @@ class SFValueAlgorithm(SFModel, DQN):
         """
         ψ of the model at the given states, for all actions or the given ones.
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param actions: Action indices, shape (n,) (or ``None`` for all actions).
         :return: ψ, shape (n, n_heads, n_actions, d), or (n, n_heads, d) at ``actions``.
         """
@@ -269,7 +269,7 @@ class SFValueAlgorithm(SFModel, DQN):
         """
         Q-values ψᵀw of every head.
 
-        :param obs: Observations, shape (n, *obs_shape).
+        :param obs: Observations, shape ``(n, *obs_shape)``.
         :param actions: Action indices, shape (n,), or ``None`` for all actions.
         :param w: Task weights (default: the current task).
         :return: Q, shape (n, n_heads, n_actions), or (n, n_heads) at ``actions``.

@@ -81,10 +81,10 @@ def discrete_sf_target(
 ) -> th.Tensor:
     """
     The TD target of ψ with exact expectations over the next action: per next action the target head
-    with the smallest ψ'ᵀw̄, then the π(·|s')-weighted sums of ψ' and log π (Christodoulou 2019), so
+    with the smallest ψ'ᵀw̄, then the ``π(·|s')``-weighted sums of ψ' and log π (Christodoulou 2019), so
     that ``yᵀw̄`` is discrete SAC's soft TD target.
 
-    :param next_policy: π(·|s') and log π(·|s'), shape (batch, |A|) each.
+    :param next_policy: ``π(·|s')`` and ``log π(·|s')``, shape ``(batch, |A|)`` each.
     :return: y, shape (batch, d+1).
     """
     next_probs, next_log_probs = next_policy
@@ -106,7 +106,7 @@ def discrete_library_sf_targets(
     ent_coef: th.Tensor,
     bounds: th.Tensor | None,
 ) -> th.Tensor:
-    """The library policies' targets: :func:`discrete_sf_target` under each policy's own π_i(·|s')
+    """The library policies' targets: :func:`discrete_sf_target` under each policy's own ``π_i(·|s')``
     and task. Shape (k, batch, d+1)."""
     critic_target, next_obs = model.critic_target, data.next_observations
     assert critic_target.encoder is not None  # only a critic with χ fits library policies
@@ -138,9 +138,9 @@ def discrete_soft_sf_step(
 ) -> StepLosses:
     """
     One gradient step of CPeSFA-Discrete, eager or compiled, with the exact expectations over actions
-    that the full distribution π(·|s) allows (nothing is drawn; ``noise`` is unused):
+    that the full distribution ``π(·|s)`` allows (nothing is drawn; ``noise`` is unused):
 
-    1. π(·|s) and π(·|s'); α's update from E_π[log π(·|s)] (minus the entropy);
+    1. ``π(·|s)`` and ``π(·|s')``; α's update from ``E_π[log π(·|s)]`` (minus the entropy);
     2. the TD targets (:func:`discrete_sf_target`, :func:`discrete_library_sf_targets`);
     3. the critic's and its policy encoder's update;
     4. the actor's update with the updated ψ heads.
@@ -174,9 +174,9 @@ class CPeSFADiscreteSAC(CPeSFASAC):
     CPeSFA on discrete-action SAC (paper §5, "CPeSFA-Discrete"; discrete SAC after Christodoulou 2019,
     "Soft Actor-Critic for Discrete Action Settings").
 
-    The actor is categorical; the critic is the successor-feature network ψ(s, ·, χπ) ∈ R^(|A| x (d+1))
+    The actor is categorical; the critic is the successor-feature network ``ψ(s, ·, χπ) ∈ R^(|A| x (d+1))``
     of :class:`~sb3_cpesfa.cpesfa_discrete.policies.DiscreteSFCritic`, χπ the OPR encoding of the
-    actor's linear layers, Q(s, a) = ψ(s, a, χπ)ᵀ[w, 1]. With the full distribution π(·|s) at hand,
+    actor's linear layers, Q(s, a) = ψ(s, a, χπ)ᵀ[w, 1]. With the full distribution ``π(·|s)`` at hand,
     the expectations over actions are exact sums:
 
     * target: per next action the target head with the smallest Q (clipped double Q), then
@@ -314,7 +314,7 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         """
         ψ of the model at the given states, for all actions or the given ones.
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param actions: Action indices, shape (n,) (or ``None`` for all actions).
         :return: ψ, shape (n, n_critics, n_actions, d+1), or (n, n_critics, d+1) at ``actions``.
         """
@@ -326,7 +326,7 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         """
         Soft Q-values ψᵀ[w, 1] of every head.
 
-        :param obs: Observations, shape (n, *obs_shape).
+        :param obs: Observations, shape ``(n, *obs_shape)``.
         :param actions: Action indices, shape (n,), or ``None`` for all actions.
         :param w: Task weights (default: the current task).
         :return: Q, shape (n, n_critics, n_actions), or (n, n_critics) at ``actions``.
@@ -335,9 +335,9 @@ class CPeSFADiscreteSAC(CPeSFASAC):
 
     def action_probabilities(self, obs: np.ndarray) -> np.ndarray:
         """
-        π(·|s) of the actor.
+        ``π(·|s)`` of the actor.
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :return: Probabilities, shape (n, n_actions).
         """
         obs_tensor, _ = self.policy.obs_to_tensor(obs)

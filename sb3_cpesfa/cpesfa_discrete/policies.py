@@ -22,7 +22,7 @@ _GAUSSIAN_ACTOR_KWARGS = ("use_sde", "log_std_init", "use_expln", "clip_mean")
 class DiscreteActor(BasePolicy):
     """
     Categorical actor of discrete SAC (Christodoulou 2019): an MLP over the state's features giving the
-    logits of π(·|s). Its linear layers (hidden layers, then the logits head) are what OPR encodes.
+    logits of ``π(·|s)``. Its linear layers (hidden layers, then the logits head) are what OPR encodes.
 
     :param observation_space: Observation space.
     :param action_space: A ``Discrete`` action space.
@@ -71,14 +71,14 @@ class DiscreteActor(BasePolicy):
     def action_logits(self, obs: PyTorchObs) -> th.Tensor:
         """
         :param obs: Observations, batch first.
-        :return: The logits of π(·|s), shape (batch, n_actions).
+        :return: The logits of ``π(·|s)``, shape (batch, n_actions).
         """
         return self.logits(self.latent_pi(self.extract_features(obs, self.features_extractor)))
 
     def action_probs(self, obs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
         """
         :param obs: Observations, batch first.
-        :return: π(·|s) and log π(·|s), both shape (batch, n_actions).
+        :return: ``π(·|s)`` and ``log π(·|s)``, both shape (batch, n_actions).
         """
         log_probs = F.log_softmax(self.action_logits(obs), dim=1)
         return log_probs.exp(), log_probs

@@ -653,7 +653,7 @@ class CPeSFASAC(SFModel, SAC):
         """
         ψ of the current policy at state-action pairs.
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param actions: Actions in the env's units, shape (n, action_dim) (or one action).
         :return: ψ, shape (n, n_critics, phi_dim + 1); the last component is the entropy part.
         """
@@ -667,7 +667,7 @@ class CPeSFASAC(SFModel, SAC):
         """
         Soft Q-values ψᵀ[w, 1] of every critic head.
 
-        :param obs: Observations, shape (n, *obs_shape).
+        :param obs: Observations, shape ``(n, *obs_shape)``.
         :param actions: Actions in the env's units, shape (n, action_dim).
         :param w: Task weights (default: the current task).
         :return: Q, shape (n, n_critics).

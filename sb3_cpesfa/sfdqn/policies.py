@@ -1,4 +1,4 @@
-"""Policies of SF-DQN: one successor-feature network ψ_i(s) ∈ R^(|A| x d) per task, acting by GPI."""
+"""Policies of SF-DQN: one successor-feature network ``ψ_i(s) ∈ R^(|A| x d)`` per task, acting by GPI."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from sb3_cpesfa.common.value_based import SFValuePolicy, TaskQNetwork
 class GPISFNetwork(TaskQNetwork):
     """
     The successor features of several policies (Barreto et al. 2017, "Successor Features for Transfer
-    in Reinforcement Learning"): head i, an MLP over the state's features, gives ψ_i(s, ·) ∈ R^(|A| x d)
+    in Reinforcement Learning"): head i, an MLP over the state's features, gives ``ψ_i(s, ·) ∈ R^(|A| x d)``
     of the policy learnt for the i-th task. Q-values are GPI's ``max_i ψ_i(s, a)ᵀw`` (see
     :class:`~sb3_cpesfa.common.value_based.TaskQNetwork`). The features extractor is shared by the heads.
 

@@ -27,7 +27,7 @@ class SFDQN(SFValueAlgorithm):
     Successor-feature DQN with GPI (Barreto et al. 2017, "Successor Features for Transfer in
     Reinforcement Learning", SFQL with deep networks; the paper's "SFs" baseline, Table 4).
 
-    The model keeps one ψ network per task seen, ψ_i(s) ∈ R^(|A| x d) (heads of
+    The model keeps one ψ network per task seen, ``ψ_i(s) ∈ R^(|A| x d)`` (heads of
     :class:`~sb3_cpesfa.sfdqn.policies.GPISFNetwork`), and acts ε-greedily (SB3's DQN exploration)
     with respect to GPI: ``argmax_a max_i ψ_i(s, a)ᵀw`` for the current task w.
 
