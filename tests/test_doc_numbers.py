@@ -1,9 +1,9 @@
 """The README and docs/ quote their numbers from committed result files, and the README stays short.
 
 A table between ``<!-- numbers-from: PATH -->`` and ``<!-- /numbers-from -->`` (PATH relative to the
-repository's root, a ``summary.json`` of ``cpesfa report``) has one row per algorithm of that file;
-every metric cell must read as the file's value does when rounded to three decimals, and its 95% CI
-likewise.
+repository's root, a ``summary.json`` of ``cpesfa report``) has one row per algorithm (or report row)
+of that file; every metric cell, ``mean [low, high]`` or a mean alone, must read as the file's value
+does when rounded to the cell's decimals. A cell in parentheses is a note, not a number.
 """
 
 from __future__ import annotations
@@ -24,8 +24,10 @@ METRICS = {
     "jumpstart": "jumpstart",
     "cumulative avg": "cumulative_average",
     "largest dip after a switch": "largest_dip_after_a_switch",
+    "largest dip per run": "largest_dip",
 }
-CELL = re.compile(r"^(-?\d+\.\d{3}) \[(-?\d+\.\d{3}), (-?\d+\.\d{3})\]$")
+CELL = re.compile(r"^(-?\d+\.\d+) \[(-?\d+\.\d+), (-?\d+\.\d+)\]$")
+MEAN = re.compile(r"^-?\d+\.(\d+)$")
 
 
 def _documents() -> list[Path]:
@@ -55,17 +57,34 @@ def _algorithms(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return rows
 
 
-def _expected(row: dict[str, Any], metric: str) -> str:
+def _column(header: str) -> str:
+    """A column header without its CI note or parenthesised detail: ``jumpstart (first 10% ...)``."""
+    return re.sub(r"\s*(\[95% ci\]|\(.*\))", "", header.lower()).strip()
+
+
+def _check_cell(row: dict[str, Any], metric: str, cell: str) -> str | None:
+    """What is wrong with one metric cell, or ``None``."""
     stat = row[metric]
-    low, high = stat["ci"]
-    return f"{stat['mean']:.3f} [{low:.3f}, {high:.3f}]"
+    cell = cell.replace("**", "").strip()
+    if cell.startswith("("):
+        return None  # a note, e.g. "(the same episodes)"
+    full = CELL.match(cell)
+    if full:
+        places = len(full.group(1).split(".")[1])
+        low, high = stat["ci"]
+        expected = f"{stat['mean']:.{places}f} [{low:.{places}f}, {high:.{places}f}]"
+    else:
+        mean = MEAN.match(cell)
+        assert mean, f"{cell!r} is neither 'mean [low, high]' nor a mean"
+        expected = f"{stat['mean']:.{len(mean.group(1))}f}"
+    return None if cell == expected else f"{cell}, the file {expected}"
 
 
 def _check_table(source: str, table: str) -> list[str]:
     summary = json.loads((ROOT / source).read_text(encoding="utf-8"))
     rows = _algorithms(summary)
     lines = [line for line in table.splitlines() if line.startswith("|")]
-    header = [cell.lower() for cell in _cells(lines[0])]
+    header = [_column(cell) for cell in _cells(lines[0])]
     wrong = []
     for line in lines[2:]:
         cells = _cells(line)
@@ -78,10 +97,9 @@ def _check_table(source: str, table: str) -> list[str]:
                 if int(cell) != rows[name]["runs"]:
                     wrong.append(f"{name} runs: {cell}, the file {rows[name]['runs']}")
             elif column in METRICS:
-                assert CELL.match(cell), f"{name} {column}: {cell!r} is not 'mean [low, high]'"
-                expected = _expected(rows[name], METRICS[column])
-                if cell != expected:
-                    wrong.append(f"{name} {column}: {cell}, the file {expected}")
+                problem = _check_cell(rows[name], METRICS[column], cell)
+                if problem:
+                    wrong.append(f"{name} {column}: {problem}")
             else:
                 pytest.fail(f"column {column!r} of a table quoting {source} names no metric of the file")
     return wrong
