@@ -241,6 +241,14 @@ class SFGridWorldEnv(MiniGridEnv, SFTaskMixin):
         return self._get_obs(), {}
 
     def step(self, action: int | np.integer) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
+        """
+        Move one cell (into a wall: stay), picking up the object of the cell entered.
+
+        :param action: 0-3: UP, RIGHT, DOWN, LEFT.
+        :return: Observation, reward ``φᵀw``, terminated (the goal reached), truncated (the time limit)
+            and an info dict with ``"phi"`` (φ).
+        :raises ValueError: for an action outside 0-3.
+        """
         if not self.action_space.contains(action):
             raise ValueError(f"Invalid action {action!r}; expected one of 0-3 (UP, RIGHT, DOWN, LEFT).")
         move = int(action)

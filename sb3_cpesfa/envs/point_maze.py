@@ -270,6 +270,13 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
         return self._get_obs(point_obs), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """
+        Push the ball for one step, picking up every object its centre comes near.
+
+        :param action: The 2-D force, each component in [-1, 1].
+        :return: Observation, reward ``φᵀw``, terminated (the goal reached), truncated (the time limit)
+            and an info dict with ``"phi"`` (φ).
+        """
         point_obs, _, _, _, _ = self.point_env.step(np.asarray(action, dtype=np.float64))
         self._step_count += 1
         xy = point_obs[:2]

@@ -172,6 +172,13 @@ class SFReacherEnv(ReacherEnv, SFTaskMixin):
         return self.get_body_com("fingertip")[:2].copy()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
+        """
+        Apply the torques for one step (the frame skip's simulation steps).
+
+        :param action: The two joint torques, each in [-1, 1].
+        :return: Observation, reward ``φᵀw``, terminated (never), truncated (by the time limit wrapper
+            only) and an info dict with ``"phi"`` (φ) and ``"fingertip"`` (its x, y).
+        """
         self.do_simulation(action, self.frame_skip)
         # mj_step computes positions before integrating, so refresh them for the state after the step.
         mujoco.mj_kinematics(self.model, self.data)
@@ -216,4 +223,10 @@ class SFReacherDiscreteEnv(SFReacherEnv):
         self.action_space = spaces.Discrete(len(DISCRETE_TORQUES))
 
     def step(self, action: np.integer | int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
+        """
+        Apply the torques of discrete action ``action`` for one step.
+
+        :param action: An index into :data:`DISCRETE_TORQUES`.
+        :return: As :meth:`SFReacherEnv.step`.
+        """
         return super().step(DISCRETE_TORQUES[int(action)])
