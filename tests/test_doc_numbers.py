@@ -92,7 +92,7 @@ def _check_table(source: str, table: str) -> list[str]:
         if name not in rows:
             wrong.append(f"row {name!r}: no such algorithm in {source} ({', '.join(rows)})")
             continue
-        for column, cell in zip(header[1:], cells[1:]):
+        for column, cell in zip(header[1:], cells[1:], strict=True):
             if column == "runs":
                 if int(cell) != rows[name]["runs"]:
                     wrong.append(f"{name} runs: {cell}, the file {rows[name]['runs']}")
@@ -110,9 +110,7 @@ def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
     assert sources == ["docs/results/reacher_zoo/summary.json"]
 
 
-@pytest.mark.parametrize(
-    ("doc", "source", "table"), _quoted_tables(), ids=lambda value: str(value)[:40]
-)
+@pytest.mark.parametrize(("doc", "source", "table"), _quoted_tables(), ids=lambda value: str(value)[:40])
 def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
     assert (ROOT / source).is_file(), f"{doc} quotes {source}, which is not in the repository"
     wrong = _check_table(source, table)
@@ -121,7 +119,7 @@ def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str)
 
 def test_a_changed_number_is_caught() -> None:
     """The check reads every cell: one digit changed in the README's table fails it."""
-    doc, source, table = next(t for t in _quoted_tables() if t[0] == "README.md")
+    _, source, table = next(t for t in _quoted_tables() if t[0] == "README.md")
     changed = table.replace("0.899 [0.890, 0.908]", "0.898 [0.890, 0.908]", 1)
     assert changed != table
     assert any("end score" in line for line in _check_table(source, changed))

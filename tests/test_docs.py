@@ -56,7 +56,9 @@ def test_the_python_guide_builds_the_model_cpesfa_train_would(
     replaced by a check of what it would train) and builds the zoo_configs model, not the paper's defaults."""
     from sb3_cpesfa import CPeSFASAC
 
-    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "docs" / "python.md").read_text(encoding="utf-8"), re.S)
+    blocks = re.findall(
+        r"```python\n(.*?)```", (ROOT / "docs" / "python.md").read_text(encoding="utf-8"), re.S
+    )
     snippet = next(block for block in blocks if "prepare(TrainOptions" in block)
     lines = snippet.splitlines()
     assert lines[-1].startswith("result = run_experiment(TrainOptions(")
@@ -81,19 +83,18 @@ def _documented_names(page: str) -> set[str]:
 
 
 def _resolve(dotted: str) -> object:
-    """The object a dotted name documented by autodoc names (its longest importable module prefix)."""
+    """The object a dotted name documented by autodoc names: attributes first, as autodoc reads them
+    (``sb3_cpesfa.experiment.run`` is the function the package exports, not its module ``run``)."""
     import importlib
 
     parts = dotted.split(".")
-    for cut in range(len(parts), 0, -1):
-        try:
-            target: object = importlib.import_module(".".join(parts[:cut]))
-        except ImportError:
-            continue
-        for attribute in parts[cut:]:
-            target = getattr(target, attribute)
-        return target
-    raise ImportError(dotted)
+    target: object = importlib.import_module(parts[0])
+    for cut, part in enumerate(parts[1:], start=2):
+        if hasattr(target, part):
+            target = getattr(target, part)
+        else:
+            target = importlib.import_module(".".join(parts[:cut]))
+    return target
 
 
 def test_the_api_reference_documents_every_public_name() -> None:
