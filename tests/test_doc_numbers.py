@@ -1,9 +1,10 @@
 """The README and docs/ quote their numbers from committed result files, and the README stays short.
 
-A table between ``<!-- numbers-from: PATH -->`` and ``<!-- /numbers-from -->`` (PATH relative to the
-repository's root, a ``summary.json`` of ``cpesfa report``) has one row per algorithm (or report row)
-of that file; every metric cell, ``mean [low, high]`` or a mean alone, must read as the file's value
-does when rounded to the cell's decimals. A cell in parentheses is a note, not a number.
+A table between ``<!-- numbers-from: PATH -->`` and ``<!-- /numbers-from -->`` quotes a ``summary.json``
+of ``cpesfa report`` (PATH relative to the repository's root; several, separated by spaces, for a table
+whose rows come from several reports). It has one row per algorithm (or report row) of those files,
+and every metric cell, ``mean [low, high]`` or a mean alone, must read as the file's value does when
+rounded to the cell's decimals. A cell in parentheses is a note, not a number.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-BLOCK = re.compile(r"<!-- numbers-from: (\S+) -->\n(.*?)<!-- /numbers-from -->", re.S)
+BLOCK = re.compile(r"<!-- numbers-from: ([^>]+?) -->\n(.*?)<!-- /numbers-from -->", re.S)
 #: Column headers of the tables and the summary.json metric each one quotes.
 METRICS = {
     "end score": "end_score",
@@ -49,14 +50,35 @@ def _cells(line: str) -> list[str]:
     return [cell.strip() for cell in line.strip().strip("|").split("|")]
 
 
-def _algorithms(summary: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Every algorithm row of a summary.json, by name; a name in two groups would be ambiguous."""
+#: The env names of a table's ``env`` column (text before any parenthesis) and their ids.
+ENV_NAMES = {
+    "Reacher": "cpesfa/Reacher-v0",
+    "Reacher discrete": "cpesfa/ReacherDiscrete-v0",
+    "Point Maze": "cpesfa/PointMaze-v0",
+    "Grid World": "cpesfa/GridWorld-v0",
+}
+
+
+def _algorithms(summary: dict[str, Any], env_id: str | None) -> dict[str, dict[str, Any]]:
+    """The algorithm rows of a summary.json (of one env's group, if given), by name; without an env a
+    name in two groups would be ambiguous."""
     rows: dict[str, dict[str, Any]] = {}
     for group in summary["groups"]:
+        if env_id is not None and group["env_id"] != env_id:
+            continue
         for name, row in group["algorithms"].items():
-            assert name not in rows, f"{name} is in more than one group: name the group's file instead"
+            assert name not in rows, f"{name} is in more than one group: give the table an env column"
             rows[name] = row
     return rows
+
+
+def _find_row(summaries: list[dict[str, Any]], env_id: str | None, name: str) -> dict[str, Any] | None:
+    """The row of algorithm ``name`` in the first of the files that has one (for the env, if given)."""
+    for summary in summaries:
+        rows = _algorithms(summary, env_id)
+        if name in rows:
+            return rows[name]
+    return None
 
 
 def _column(header: str) -> str:
@@ -82,28 +104,36 @@ def _check_cell(row: dict[str, Any], metric: str, cell: str) -> str | None:
     return None if cell == expected else f"{cell}, the file {expected}"
 
 
-def _check_table(source: str, table: str) -> list[str]:
-    summary = json.loads((ROOT / source).read_text(encoding="utf-8"))
-    rows = _algorithms(summary)
+def _check_table(sources: str, table: str) -> list[str]:
+    """What is wrong in a quoted table; ``sources``: its files, the first file with a row's algorithm
+    giving that row. A first column ``env …`` names each row's env (empty: the row above's)."""
+    summaries = [json.loads((ROOT / source).read_text(encoding="utf-8")) for source in sources.split()]
     lines = [line for line in table.splitlines() if line.startswith("|")]
     header = [_column(cell) for cell in _cells(lines[0])]
+    first = 1 if header[0].startswith("env") else 0
+    env_id = None
     wrong = []
     for line in lines[2:]:
         cells = _cells(line)
-        name = cells[0].strip("*` ")
-        if name not in rows:
-            wrong.append(f"row {name!r}: no such algorithm in {source} ({', '.join(rows)})")
+        if first and cells[0]:
+            env_id = ENV_NAMES[cells[0].split(" (")[0]]
+        name = cells[first].strip("*` ")
+        row = _find_row(summaries, env_id, name)
+        if row is None:
+            wrong.append(
+                f"row {name!r}: no such algorithm in {sources}" + (f" for {env_id}" if env_id else "")
+            )
             continue
-        for column, cell in zip(header[1:], cells[1:], strict=True):
+        for column, cell in zip(header[first + 1 :], cells[first + 1 :], strict=True):
             if column == "runs":
-                if int(cell) != rows[name]["runs"]:
-                    wrong.append(f"{name} runs: {cell}, the file {rows[name]['runs']}")
+                if int(cell) != row["runs"]:
+                    wrong.append(f"{name} runs: {cell}, the file {row['runs']}")
             elif column in METRICS:
-                problem = _check_cell(rows[name], METRICS[column], cell)
+                problem = _check_cell(row, METRICS[column], cell)
                 if problem:
                     wrong.append(f"{name} {column}: {problem}")
             else:
-                pytest.fail(f"column {column!r} of a table quoting {source} names no metric of the file")
+                pytest.fail(f"column {column!r} of a table quoting {sources} names no metric of the files")
     return wrong
 
 
@@ -114,7 +144,8 @@ def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
 
 @pytest.mark.parametrize(("doc", "source", "table"), _quoted_tables(), ids=lambda value: str(value)[:40])
 def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
-    assert (ROOT / source).is_file(), f"{doc} quotes {source}, which is not in the repository"
+    for path in source.split():
+        assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
     wrong = _check_table(source, table)
     assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
 
