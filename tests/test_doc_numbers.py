@@ -243,3 +243,21 @@ def test_the_speed_options_table_is_the_throughput_files() -> None:
     for start, expected in rows.items():
         line = next(line for line in page if line.startswith(start))
         assert f"| {expected}" in line, f"{line!r} should quote {expected}"
+
+
+def test_the_readmes_library_figures_are_the_library_evaluation() -> None:
+    """The README's GPI and current-actor figures: the mean over runs of each run's mean over tasks."""
+    runs = json.loads(
+        (ROOT / "docs" / "results" / "library" / "cpesfa_sac_reacher_eval_gpi.json").read_text(
+            encoding="utf-8"
+        )
+    )["runs"]
+
+    def mean(key: str) -> str:
+        return f"{sum(sum(run[key]) / len(run[key]) for run in runs) / len(runs):.3f}"
+
+    readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    assert (
+        f"keeps the nine tasks at {mean('final_gpi')} where the current actor keeps {mean('final_actor')}"
+        in readme
+    )
