@@ -21,9 +21,10 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.console import Console
 from rich.table import Table
-from typer.core import TyperCommand, TyperGroup
+from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from .options import (
+    BY_ENV,
     ConfFileOption,
     EnvOption,
     EvalEpisodesOption,
@@ -38,6 +39,8 @@ from .options import (
 if TYPE_CHECKING:
     # The context type of click's Command.parse_args (Typer vendors click; typer.Context subclasses it).
     from typer._click import Context as ClickContext
+    from typer._click import HelpFormatter
+    from typer._click import Parameter as ClickParameter
 
     from sb3_cpesfa.experiment.benchmark import BenchmarkPlan, JobResult
     from sb3_cpesfa.experiment.options import TrainOptions
@@ -64,9 +67,79 @@ def _console(stderr: bool = False) -> Console:
 _MULTI_VALUE_OPTIONS = ("-params", "--hyperparams")
 
 
+#: The words a user may give a flag as its value (``--eval-gpi true``), which a flag does not take.
+_BOOLEAN_WORDS = frozenset({"true", "false", "yes", "no", "on", "off", "1", "0"})
+
+
+def _show_flags_as_flags(params: list[ClickParameter]) -> list[ClickParameter]:
+    """
+    :param params: A command's parameters.
+    :return: The same, each flag (``--eval-gpi``, ``--help``) with an empty metavar, so that the help
+        shows it without a value type (Typer's help would label it ``<bool>``, as if it took a value).
+    """
+    for param in params:
+        if getattr(param, "is_flag", False) and param.metavar is None:
+            param.metavar = ""
+    return params
+
+
+def _run_setting_default(name: str) -> str:
+    """
+    :param name: A run setting (``steps_per_task``, ``eval_freq``, ``eval_episodes``, ``n_envs``).
+    :return: Its default in words: each env record's value, and the value of the other envs.
+    """
+    from sb3_cpesfa.experiment.config import RUN_DEFAULTS, run_setting_defaults
+
+    by_env = run_setting_defaults(name)
+    if not by_env:
+        return str(RUN_DEFAULTS[name])
+    envs = ", ".join(f"{env} {value}" for env, value in by_env.items())
+    return f"the env's run setting: {envs}; other envs {RUN_DEFAULTS[name]}"
+
+
+def _fill_run_setting_defaults(params: list[ClickParameter]) -> None:
+    """Put each run setting's defaults (:func:`_run_setting_default`) where an option's ``show_default``
+    holds :data:`~sb3_cpesfa_cli.options.BY_ENV`: when the help is shown, as they are read from the env
+    records, which imports the package."""
+    for param in params:
+        if not isinstance(param, TyperOption) or param.name is None:
+            continue
+        if isinstance(param.show_default, str) and BY_ENV in param.show_default:
+            param.show_default = param.show_default.replace(BY_ENV, _run_setting_default(param.name))
+
+
+def _flag_value_error(params: list[ClickParameter], args: Sequence[str]) -> str | None:
+    """
+    :param params: A command's parameters.
+    :param args: Its command line.
+    :return: What to give instead where a flag is followed by a value (``--eval-gpi true``), else ``None``.
+    """
+    flags = {
+        opt: param
+        for param in params
+        if getattr(param, "is_flag", False)
+        for opt in (*param.opts, *param.secondary_opts)
+    }
+    for flag, value in zip(args, args[1:]):
+        if flag in flags and value.lower() in _BOOLEAN_WORDS:
+            param = flags[flag]
+            what = f"{flag} is a flag and takes no value"
+            if not param.secondary_opts:
+                return f"{what}: give {flag} alone."
+            on, off = param.opts[-1], param.secondary_opts[-1]
+            if off == "--no-" + on.removeprefix("--"):
+                return f"{what}: give {on} to turn it on, {off} to turn it off."
+            return f"{what}: give {on} or {off}."
+    return None
+
+
 class ZooGroup(TyperGroup):
     """The app's group: a usage error (unknown option, missing value, ...) is one ``Error: ...`` line on
-    stderr and exit status 2, like every other bad input, instead of click's usage text."""
+    stderr and exit status 2, like every other bad input, instead of click's usage text; flags are shown
+    as flags."""
+
+    def get_params(self, ctx: ClickContext) -> list[ClickParameter]:
+        return _show_flags_as_flags(super().get_params(ctx))
 
     def main(  # type: ignore[override]
         self,
@@ -168,7 +241,31 @@ def _expand_multi_value(args: Sequence[str]) -> list[str]:
     return out
 
 
-class ZooCommand(TyperCommand):
+class CpesfaCommand(TyperCommand):
+    """A command of the app: its help shows flags as flags and the run settings' defaults per env, and a
+    value given to a flag (``--eval-gpi true``) is an error that says how to give it."""
+
+    def get_params(self, ctx: ClickContext) -> list[ClickParameter]:
+        return _show_flags_as_flags(super().get_params(ctx))
+
+    def format_help(self, ctx: ClickContext, formatter: HelpFormatter) -> None:
+        _fill_run_setting_defaults(self.get_params(ctx))
+        super().format_help(ctx, formatter)
+
+    def parse_args(self, ctx: ClickContext, args: list[str]) -> list[str]:
+        from typer._click.exceptions import UsageError
+
+        given = list(args)  # (click's parser consumes the list)
+        try:
+            return super().parse_args(ctx, args)
+        except UsageError as err:
+            better = _flag_value_error(self.get_params(ctx), given)
+            if better is None:
+                raise
+            raise UsageError(better, ctx) from err
+
+
+class ZooCommand(CpesfaCommand):
     """A command that accepts rl-zoo3's multi-value ``-params`` and records its own command line."""
 
     def parse_args(self, ctx: ClickContext, args: list[str]) -> list[str]:
@@ -320,7 +417,8 @@ def train(
         ),
     ] = None,
     seed: Annotated[
-        int | None, typer.Option("--seed", help="Seed.", show_default="random, saved in args.yml")
+        int | None,
+        typer.Option("--seed", help="Seed.", show_default="the config's seed, else random; saved in args.yml"),
     ] = None,
     log_folder: LogFolderOption = Path("logs"),
     run_folder: Annotated[
@@ -332,13 +430,16 @@ def train(
         ),
     ] = None,
     eval_freq: Annotated[
-        int | None, typer.Option("--eval-freq", help="Evaluate every N env steps; 0: only at task ends.")
+        int | None,
+        typer.Option(
+            "--eval-freq", help="Evaluate every N env steps; 0: only at task ends.", show_default=BY_ENV
+        ),
     ] = None,
     eval_episodes: EvalEpisodesOption = None,
     eval_gpi: Annotated[
         bool,
         typer.Option(
-            "--eval-gpi",
+            "--eval-gpi/--no-eval-gpi",
             help="At every evaluation also act by GPI over the policy library (results_gpi in "
             "evaluations.npz; `cpesfa report` shows them as '<algo> (GPI)'). Training is unchanged.",
         ),
@@ -349,7 +450,7 @@ def train(
         str | None, typer.Option("-tb", "--tensorboard-log", help="TensorBoard log folder.")
     ] = None,
     device: Annotated[
-        str | None, typer.Option("--device", help="PyTorch device.", show_default="auto")
+        str | None, typer.Option("--device", help="PyTorch device.", show_default="the config's, else auto")
     ] = None,
     save_freq: Annotated[
         int,
@@ -375,14 +476,26 @@ def train(
             metavar="RUN_DIR",
         ),
     ] = None,
-    n_envs: Annotated[int | None, typer.Option("--n-envs", help="Number of training envs.")] = None,
+    n_envs: Annotated[
+        int | None, typer.Option("--n-envs", help="Number of training envs.", show_default=BY_ENV)
+    ] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Live progress display.")] = True,
     verbose: Annotated[
-        int | None, typer.Option("--verbose", help="SB3 verbosity (1: SB3's log tables).")
+        int | None,
+        typer.Option(
+            "--verbose",
+            help="SB3 verbosity: 0 no output, 1 info (SB3's log tables), 2 debug.",
+            show_default="the config's, else 0",
+        ),
     ] = None,
     num_threads: NumThreadsOption = 1,
 ) -> None:
-    """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/."""
+    """Train an algorithm on a schedule of tasks; write a run folder logs/<algo>/<EnvName>_<N>/.
+
+    A run setting that is not given as an option (--steps-per-task, --eval-freq, --eval-episodes,
+    --n-envs) comes from -params or the config entry where they give it (the same key), else from the
+    env's record (the defaults shown).
+    """
     # The options but --resume and --progress are the fields of TrainOptions, with its defaults
     # (tests/test_options.py checks it): they are read by name from ctx.params.
     from sb3_cpesfa.experiment.build import prepare
@@ -444,23 +557,31 @@ def train(
     raise typer.Exit(result.exit_status)
 
 
-@app.command("eval")
+@app.command("eval", cls=CpesfaCommand)
 def evaluate(
     model: Annotated[
         Path,
         typer.Argument(
-            help="A model zip (e.g. logs/<algo>/<EnvName>_<N>/<EnvName>.zip) or a run folder (its final one)."
+            help="A model zip (e.g. logs/<algo>/<EnvName>_<N>/<EnvName>.zip) or a run folder (its final one).",
+            metavar="MODEL",
         ),
     ],
     env: Annotated[
-        str | None, typer.Option("--env", help="Env alias or id.", show_default="the run's")
+        str | None,
+        typer.Option(
+            "--env",
+            help="Env alias or id; module:EnvId imports module first (an env of your own that it registers).",
+            show_default="the run's",
+        ),
     ] = None,
     tasks: Annotated[
         str | None, typer.Option("--tasks", help="Task ids, e.g. 1-9.", show_default="the run's")
     ] = None,
     w: Annotated[
         list[str] | None,
-        typer.Option("--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for several."),
+        typer.Option(
+            "--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for several.", metavar="W"
+        ),
     ] = None,
     algo: Annotated[
         str | None, typer.Option("--algo", help="Require the model to be from this algorithm.")
@@ -476,7 +597,8 @@ def evaluate(
     ] = None,
     device: Annotated[str, typer.Option("--device", help="PyTorch device.")] = "auto",
     gpi: Annotated[
-        bool, typer.Option("--gpi", help="Act by GPI over the model's policy library instead of its actor.")
+        bool,
+        typer.Option("--gpi/--no-gpi", help="Act by GPI over the model's policy library instead of its actor."),
     ] = False,
 ) -> None:
     """
@@ -553,13 +675,17 @@ def benchmark(
     log_folder: LogFolderOption = Path("logs"),
     eval_freq: Annotated[
         int | None,
-        typer.Option("--eval-freq", help="Evaluate every N env steps.", show_default="a tenth of a task"),
+        typer.Option(
+            "--eval-freq",
+            help="Evaluate every N env steps.",
+            show_default=f"a tenth of a task when that divides it, else {BY_ENV}",
+        ),
     ] = None,
     eval_episodes: EvalEpisodesOption = None,
     eval_gpi: Annotated[
         bool,
         typer.Option(
-            "--eval-gpi",
+            "--eval-gpi/--no-eval-gpi",
             help="Evaluate by GPI too, for the algorithms with a policy library (see `cpesfa train`).",
         ),
     ] = False,
@@ -573,7 +699,7 @@ def benchmark(
         str | None,
         typer.Option(
             "--ray-address",
-            help="Run the jobs on this Ray cluster ('local': start one here); needs sb3-cpesfa[ray] and a "
+            help="Run the jobs on this Ray cluster ('local': start one here); needs sb3-cpesfa\\[ray] and a "
             "log folder every node sees.",
         ),
     ] = None,
@@ -734,10 +860,11 @@ def _print_plan(plan: BenchmarkPlan) -> None:
     typer.echo("Dry run: nothing was run, moved or written.")
 
 
-@app.command()
+@app.command(cls=CpesfaCommand)
 def plot(
     runs: Annotated[
-        list[Path], typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).")
+        list[Path],
+        typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).", metavar="RUNS..."),
     ],
     output: Annotated[Path, typer.Option("-o", "--output", help="The PNG to write.")] = Path("plot.png"),
 ) -> None:
@@ -749,10 +876,11 @@ def plot(
     _console().print(f"Plot: {path}", highlight=False, soft_wrap=True)
 
 
-@app.command()
+@app.command(cls=CpesfaCommand)
 def report(
     runs: Annotated[
-        list[Path], typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).")
+        list[Path],
+        typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).", metavar="RUNS..."),
     ],
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Folder of report.md, summary.json and the figures.")
@@ -812,13 +940,15 @@ def _table(title: str, columns: Sequence[str], rows: Sequence[Sequence[Any]]) ->
     return table
 
 
-@app.command("list")
+@app.command("list", cls=CpesfaCommand)
 def list_all(
     gym_packages: Annotated[
         list[str] | None,
         typer.Option(
             "--gym-packages",
-            help="Modules to import first, which register envs of their own (e.g. with register_env).",
+            help="Modules to import first, which register envs of their own (e.g. with register_env); "
+            "repeat it for several.",
+            metavar="MODULE",
         ),
     ] = None,
 ) -> None:
@@ -832,8 +962,13 @@ def list_all(
         for module in gym_packages or []:
             import_env_package(module)
         found = list_envs()
-    envs = [(e.env_id, e.alias, e.action_space, e.phi_dim, e.family) for e in found]
-    console.print(_table("Environments", ("id", "alias", "action space", "phi_dim", "task table"), envs))
+    settings = ("steps_per_task", "eval_freq", "eval_episodes")
+    envs = [
+        (e.env_id, e.alias, e.action_space, e.phi_dim, e.family, *(e.run_settings.get(key) for key in settings))
+        for e in found
+    ]
+    columns = ("id", "alias", "action space", "phi_dim", "task table", "steps/task", "eval freq", "eval eps.")
+    console.print(_table("Environments", columns, envs))
     if mo_gymnasium_available():
         console.print(
             "MO-Gymnasium ids (e.g. mo-reacher-v5) also work, with --w (repeat it for a task sequence; they "

@@ -4,7 +4,9 @@ types: a command's parameter ``env: EnvOption = "reacher"`` is its ``--env`` opt
 Each is a field of :class:`~sb3_cpesfa.experiment.options.TrainOptions`, the one definition of a
 run's options, whose defaults the commands' are (a test checks that they agree); ``benchmark`` hands
 them to each of its runs. The options whose default or meaning differs between the
-two commands (``--eval-freq``, ``--eval-gpi``) are declared by each command.
+two commands (``--eval-freq``, ``--eval-gpi``) are declared by each command. The help of a run setting
+whose default comes from the env's record (``--steps-per-task``, ...) shows it for each env
+(:data:`BY_ENV`).
 """
 
 from __future__ import annotations
@@ -14,8 +16,19 @@ from typing import Annotated
 
 import typer
 
+#: Where an option's ``show_default`` gives a run setting's defaults: the help shows the value of each
+#: env record there, and that of the other envs.
+BY_ENV = "{run setting by env}"
+
 #: ``--env``.
-EnvOption = Annotated[str, typer.Option("--env", help="Env alias or Gymnasium/MO-Gymnasium id.")]
+EnvOption = Annotated[
+    str,
+    typer.Option(
+        "--env",
+        help="Env alias or Gymnasium/MO-Gymnasium id; module:EnvId imports module first (an env of your "
+        "own that it registers).",
+    ),
+]
 #: ``--tasks``.
 TasksOption = Annotated[
     str | None,
@@ -25,20 +38,22 @@ TasksOption = Annotated[
 WOption = Annotated[
     list[str] | None,
     typer.Option(
-        "--w", help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for a task sequence."
+        "--w",
+        help="A literal task instead of --tasks, e.g. 1,0,0,0; repeat it for a task sequence.",
+        metavar="W",
     ),
 ]
 #: ``--steps-per-task``.
 StepsPerTaskOption = Annotated[
     int | None,
-    typer.Option("--steps-per-task", help="Env steps per task.", show_default="from the env's record"),
+    typer.Option("--steps-per-task", help="Env steps per task.", show_default=BY_ENV),
 ]
 #: ``-f/--log-folder``.
 LogFolderOption = Annotated[Path, typer.Option("-f", "--log-folder", help="Root of the run folders.")]
 #: ``--eval-episodes``.
 EvalEpisodesOption = Annotated[
     int | None,
-    typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default="from the env's record"),
+    typer.Option("--eval-episodes", help="Episodes per evaluation.", show_default=BY_ENV),
 ]
 #: ``-conf/--conf-file``.
 ConfFileOption = Annotated[

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -16,7 +17,9 @@ import yaml
 from sb3_cpesfa_cli.main import _expand_multi_value, app
 from typer.testing import CliRunner, Result
 
+from sb3_cpesfa.env_records import ENV_RECORDS
 from sb3_cpesfa.experiment import TrainOptions, prepare
+from sb3_cpesfa.experiment.config import RUN_DEFAULTS
 from sb3_cpesfa.experiment.errors import ConfigError
 
 ENV = "cpesfa-Reacher-v0"
@@ -170,6 +173,89 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
     assert result.exit_code == 0, result.output
     for text in ("cpesfa/Reacher-v0", "point-maze", "cpesfa_sac", "sf_sac", "sac_relabel", "[-0.25, 0.25"):
         assert text in result.stdout
+    header = next(line for line in result.stdout.splitlines() if "action space" in line)
+    assert [cell.strip() for cell in header.split("┃")[-4:-1]] == ["steps/task", "eval freq", "eval eps."]
+    for record in ENV_RECORDS.values():  # the run settings each env's runs default to
+        row = next(line for line in result.stdout.splitlines() if f" {record.env_id} " in line)
+        assert [cell.strip() for cell in row.split("│")[-4:-1]] == [
+            str(record.steps_per_task), str(record.eval_freq), str(record.eval_episodes)
+        ], row
+
+
+def help_text(*command: str) -> str:
+    """A command's ``--help``, wide enough that no row wraps."""
+    result = runner.invoke(app, [*command, "--help"], env={"COLUMNS": "400"})
+    assert result.exit_code == 0, result.output
+    return result.stdout
+
+
+def help_row(text: str, option: str) -> str:
+    return next(line for line in text.splitlines() if f"│ {option} " in line)
+
+
+def test_help_shows_the_run_settings_defaults_of_each_env() -> None:
+    """A run setting left out comes from the env's record, else the run default: the help says which."""
+    train = help_text("train")
+    benchmark = help_text("benchmark")
+    for key in ("steps_per_task", "eval_freq", "eval_episodes"):
+        by_env = ", ".join(
+            f"{record.alias or record.env_id} {getattr(record, key)}"
+            for record in ENV_RECORDS.values()
+            if getattr(record, key) is not None
+        )
+        shown = f"the env's run setting: {by_env}; other envs {RUN_DEFAULTS[key]})]"
+        option = "--" + key.replace("_", "-")
+        assert shown in help_row(train, option), help_row(train, option)
+        assert shown in help_row(benchmark, option), help_row(benchmark, option)
+    assert "reacher 5000, " in help_row(train, "--steps-per-task")
+    assert "[default: (a tenth of a task when that divides it, else the env's run setting: reacher 1000" in (
+        help_row(benchmark, "--eval-freq")
+    )
+    assert "[default: (1)]" in help_row(train, "--n-envs")
+    assert "[default: (the config's, else 0)]" in help_row(train, "--verbose")
+    assert "sb3-cpesfa[ray]" in help_row(benchmark, "--ray-address")  # not eaten as markup
+
+
+def test_flags_are_shown_and_parsed_as_flags(tmp_path: Path) -> None:
+    for command in (["train"], ["eval"], ["benchmark"], ["plot"], ["report"], ["list"], []):
+        assert "<bool>" not in help_text(*command), command  # a flag takes no value
+    train = help_text("train")
+    assert "--no-eval-gpi" in help_row(train, "--eval-gpi") and "[default: no-eval-gpi]" in train
+    assert "--no-gpi" in help_row(help_text("eval"), "--gpi")
+    assert_bad_input(
+        invoke("train", "--eval-gpi", "true"),
+        "--eval-gpi is a flag and takes no value: give --eval-gpi to turn it on, --no-eval-gpi to turn it off.",
+    )
+    assert_bad_input(invoke("eval", "model.zip", "--json", "yes"), "--json is a flag and takes no value")
+    assert_bad_input(invoke("eval", "model.zip", "--stochastic", "1"), "give --deterministic or --stochastic")
+    logs = tmp_path / "logs"
+    assert_bad_input(
+        invoke("train", "--algo", "sac", "--eval-gpi", "-f", logs, "--no-progress"),
+        "--eval-gpi needs an algorithm with a policy library",
+    )
+    tiny = ["--tasks", "1", "--steps-per-task", "40", "--eval-freq", "20", "--eval-episodes", "1", "-f", logs]
+    params = ["-params", TINY_NETS, "learning_starts:10", "batch_size:8"]
+    result = invoke("train", *tiny, "--eval-gpi", "--no-progress", "--seed", "0", *params)
+    assert result.exit_code == 0, result.output
+    with np.load(logs / "cpesfa_sac" / f"{ENV}_1" / "evaluations.npz") as data:
+        assert data["results_gpi"].shape == (2, 1)  # each evaluation also acted by GPI
+    result = invoke("train", *tiny, "--no-eval-gpi", "--no-progress", "--seed", "0", *params)
+    assert result.exit_code == 0, result.output
+    with np.load(logs / "cpesfa_sac" / f"{ENV}_2" / "evaluations.npz") as data:
+        assert "results_gpi" not in data
+
+
+def test_an_unknown_env_suggests_each_env_once() -> None:
+    """An env's alias and id, and an id both Gymnasium and the records hold, are one suggestion."""
+    result = invoke("train", "--env", "cpesfa/Reacher-v1", "--no-progress")
+    assert_bad_input(result, "Did you mean 'cpesfa/Reacher-v0' or ")
+    suggested = re.search(r"Did you mean (.*?)\?", result.stderr)
+    assert suggested is not None
+    names = suggested[1].split(" or ")
+    assert len(names) == len(set(names)) and names.count("'cpesfa/Reacher-v0'") == 1, names
+    result = invoke("train", "--env", "reacher-v0", "--no-progress")
+    assert_bad_input(result, "Did you mean 'reacher'")
+    assert "'cpesfa/Reacher-v0'" not in result.stderr.split("Known:")[0]  # the alias names that env
 
 
 @pytest.mark.parametrize(
@@ -203,6 +289,8 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
         (["-params", "ent_coef:auto_x"], "ent_coef: it must be > 0 and finite, 'auto' or"),
         (["-params", "ent_coef:auto_-1"], "ent_coef: it must be > 0 and finite, 'auto' or"),
         (["--num-threads", "0"], "--num-threads must be"),
+        (["--verbose", "-3"], "--verbose must be 0 (no output), 1 (info: SB3's log tables) or 2 (debug), got -3."),
+        (["--verbose", "3"], "--verbose must be 0 (no output), 1 (info: SB3's log tables) or 2 (debug), got 3."),
         (["--device", "gpu0"], "Bad --device"),
     ],
 )
@@ -400,3 +488,76 @@ def test_a_run_given_twice_is_one_run(run_folder: Path) -> None:
     assert find_run_folders([run_folder, run_folder]) == [run_folder]
     found = find_run_folders([run_folder.parent, run_folder, run_folder / ".." / run_folder.name])
     assert [path.resolve() for path in found].count(run_folder.resolve()) == 1
+
+
+#: A module of one's own that registers an SF task env (the toy line of the tests) with Gymnasium.
+OWN_ENV_MODULE = """from gymnasium.envs.registration import register
+
+register(id="OwnLine-v0", entry_point="toy_envs:LineEnv", max_episode_steps=20)
+"""
+
+
+def test_an_own_env_module_not_found_is_named_with_the_folder_the_run_found_it_in(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, scratch_records: list[str]
+) -> None:
+    """A run on ``module:EnvId`` trained beside its module records that folder; eval, report and
+    resume from elsewhere name the module and the folder, and work with it on the import path."""
+    import sys
+
+    from gymnasium.envs.registration import registry
+
+    own = tmp_path / "own"
+    own.mkdir()
+    (own / "ownline.py").write_text(OWN_ENV_MODULE, encoding="utf-8")
+    scratch_records.append("ownline")
+    monkeypatch.setattr(sys, "path", list(sys.path))  # (the folder the import adds goes with the test)
+    monkeypatch.chdir(own)
+    train = ["train", "--env", "ownline:OwnLine-v0", "--w", "1,0", "--steps-per-task", "40", "--eval-freq", "0",
+             "--eval-episodes", "1", "--seed", "0", "--no-progress",
+             "-params", "policy_kwargs:{net_arch:[8],repr_dim:2,encoder_arch:[4]}", "learning_starts:10",
+             "batch_size:8"]  # fmt: skip
+    result = invoke(*train)
+    assert result.exit_code == 0, result.output
+    folder = own / "logs" / "cpesfa_sac" / "OwnLine-v0_1"
+    args = yaml.safe_load((folder / "OwnLine-v0" / "args.yml").read_text())
+    assert args["env_module_folder"] == str(own) and args["env_entry_point"] == "toy_envs:LineEnv"
+    # as a new process in another folder: the module neither imported nor on the import path
+    del registry["OwnLine-v0"], sys.modules["ownline"]
+    sys.path.remove(str(own))
+    monkeypatch.chdir(tmp_path)
+    message = (
+        f"Cannot import 'ownline' for the env 'ownline:OwnLine-v0' of {folder / 'OwnLine-v0' / 'args.yml'}: "
+        f"No module named 'ownline'. The run imported it from {own}: run cpesfa from that folder, or add it "
+        f"to PYTHONPATH (PYTHONPATH={own} cpesfa ...)."
+    )
+    assert_bad_input(invoke("eval", folder, "--n-episodes", "1"), message)
+    assert_bad_input(invoke("train", "--resume", folder), message)
+    report = invoke("report", folder, "-o", tmp_path / "report")
+    assert report.exit_code == 2 and message in report.stderr, report.output
+    assert_bad_input(
+        invoke("eval", folder, "--env", "ownline:OwnLine-v0"),
+        "Cannot import 'ownline' for the env 'ownline:OwnLine-v0': No module named 'ownline'. Run cpesfa "
+        "from the folder that holds ownline.py (or the package ownline/), or add that folder to PYTHONPATH.",
+    )
+    monkeypatch.syspath_prepend(str(own))  # PYTHONPATH=<own>
+    result = invoke("eval", folder, "--n-episodes", "1", "--json")
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["env"] == "OwnLine-v0"
+
+
+def test_an_own_env_id_that_is_not_registered_names_its_code(run_folder: Path, tmp_path: Path) -> None:
+    """A run on an env id that a script registered (through the library) is evaluated elsewhere: the
+    message names the env's code and how to give the module that registers it."""
+    copy = _copy_run(run_folder, tmp_path)
+    args_file = copy / ENV / "args.yml"
+    args = yaml.safe_load(args_file.read_text())
+    args.update(env="Unregistered-v0", env_arg="Unregistered-v0", env_entry_point="myenvs:MyEnv")
+    args.update(env_module_folder="/home/me/project")
+    args_file.write_text(yaml.safe_dump(args))
+    assert_bad_input(
+        invoke("eval", copy / f"{ENV}.zip", "--n-episodes", "1"),
+        f"{args_file} records the env 'Unregistered-v0', which is not registered here (its code: "
+        "myenvs:MyEnv, in /home/me/project): the module that registers it was not imported. Give --env as "
+        "'MODULE:Unregistered-v0', MODULE the module that registers it, from the folder that holds it (or "
+        "with that folder on PYTHONPATH).",
+    )

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 from torch import nn
 
-from sb3_cpesfa.env_records import find_env_record
+from sb3_cpesfa.env_records import ENV_RECORDS, find_env_record
 from sb3_cpesfa.experiment.action_noise import NOISE_KEYS, build_action_noise, check_noise_keys
 from sb3_cpesfa.experiment.errors import ConfigError
 
@@ -175,6 +175,25 @@ def run_settings(env_id: str) -> dict[str, Any]:
     """
     record = find_env_record(env_id)
     return {} if record is None else dict(record.run_settings())
+
+
+def run_setting_defaults(key: str) -> dict[str, int]:
+    """
+    Where a run setting comes from when a run does not give it (as an option, in ``-params`` or in its
+    config entry): the env's record, else :data:`RUN_DEFAULTS`.
+
+    :param key: One of :data:`RUN_DEFAULTS`.
+    :return: The value each registered env record gives, by the env's alias (its id where it has none),
+        in registration order; the envs it leaves out run with ``RUN_DEFAULTS[key]``.
+    :raises KeyError: for a key that is not a run setting.
+    """
+    if key not in RUN_DEFAULTS:
+        raise KeyError(f"{key!r} is not a run setting ({', '.join(RUN_DEFAULTS)})")
+    return {
+        record.alias or record.env_id: int(value)
+        for record in ENV_RECORDS.values()
+        if (value := record.run_settings().get(key)) is not None
+    }
 
 
 def read_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -7,9 +7,12 @@ import difflib
 import importlib
 import importlib.util
 import os
+import shlex
 import sys
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,12 +22,17 @@ from sb3_cpesfa.common.utils import read_phi_dim
 from sb3_cpesfa.env_records import (
     ENV_ALIASES,
     ENV_RECORDS,
+    RECORD_RUN_SETTINGS,
     EnvRecordError,
     find_env_record,
     known_env_names,
 )
 from sb3_cpesfa.envs import make_mo_env
+from sb3_cpesfa.experiment.config import RUN_DEFAULTS
 from sb3_cpesfa.experiment.errors import ConfigError
+
+if TYPE_CHECKING:  # (folders imports this module)
+    from sb3_cpesfa.experiment.folders import RunArgs
 
 
 def env_name(env_id: str) -> str:
@@ -173,27 +181,79 @@ def _mo_gymnasium_installed() -> bool:
     return True
 
 
-def _unknown_env(name: str) -> ConfigError:
-    candidates = [*ENV_ALIASES, *ENV_RECORDS, *registry]
-    close = difflib.get_close_matches(name, candidates, n=3, cutoff=0.6)
+class UnknownEnvError(ConfigError):
+    """An env name that is no record's alias or id and no registered Gymnasium id."""
+
+
+def close_env_names(name: str, n: int = 3) -> list[str]:
+    """
+    The known env names closest to a misspelt one, one name per env: an alias and the id it stands for
+    (or an id that is both a record's and Gymnasium's) are one env, named by its closest name.
+
+    :param name: The name the user gave.
+    :param n: At most this many names.
+    :return: The names, closest first.
+    """
+    env_of = {known: known for known in [*registry, *ENV_RECORDS]} | dict(ENV_ALIASES)
+    close = difflib.get_close_matches(name, list(env_of), n=len(env_of), cutoff=0.6)
+    by_env = {env_of[match]: match for match in reversed(close)}  # each env: its closest name
+    return sorted(by_env.values(), key=close.index)[:n]
+
+
+def _unknown_env(name: str) -> UnknownEnvError:
+    close = close_env_names(name)
     hint = f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
-    return ConfigError(
+    return UnknownEnvError(
         f"Unknown environment {name!r}.{hint} Known: {known_env_names()}, or any registered Gymnasium "
         "id of an SF task env, or an MO-Gymnasium id such as 'mo-reacher-v5' (see `cpesfa list`)."
     )
 
 
-def import_env_package(module: str, for_env: str | None = None) -> None:
+def module_folder(module: str) -> Path | None:
+    """
+    :param module: An imported module's name, e.g. ``"myenvs"`` or ``"mypackage.envs"``.
+    :return: The folder on the import path that holds its top-level module or package (the folder to
+        run from, or to put on ``PYTHONPATH``, for the module to be found), or ``None`` for a module
+        not imported or without a file.
+    """
+    top = sys.modules.get(module.partition(".")[0])
+    file = getattr(top, "__file__", None)
+    if not isinstance(file, str):
+        return None
+    path = Path(os.path.abspath(file))
+    return path.parent.parent if path.stem == "__init__" else path.parent
+
+
+def _not_found_hint(module: str, imported_from: str | os.PathLike[str] | None) -> str:
+    """What to do when ``module`` is not on the import path."""
+    top = module.partition(".")[0]
+    if imported_from is None:
+        return (
+            f" Run cpesfa from the folder that holds {top}.py (or the package {top}/), or add that folder "
+            "to PYTHONPATH."
+        )
+    return (
+        f" The run imported it from {imported_from}: run cpesfa from that folder, or add it to PYTHONPATH "
+        f"(PYTHONPATH={shlex.quote(os.fspath(imported_from))} cpesfa ...)."
+    )
+
+
+def import_env_package(
+    module: str, for_env: str | None = None, imported_from: str | os.PathLike[str] | None = None
+) -> None:
     """
     Import a module that registers envs (with :func:`~sb3_cpesfa.env_records.register_env` or
     Gymnasium's ``register``), as rl-zoo3's ``--gym-packages`` does. A module not found on the import
     path is looked for in the current folder too (as ``python`` itself does for a script's folder).
 
     :param module: The module's name, e.g. ``"myenvs"``.
-    :param for_env: The env name that named the module (for messages).
-    :raises ConfigError: if the module cannot be imported, or an env record it registers is invalid.
+    :param for_env: What named the module, for messages (e.g. ``"the env 'myenvs:MyTask-v0'"``).
+    :param imported_from: The folder a run imported the module from (:func:`module_folder`), which the
+        message names when the module is not found.
+    :raises ConfigError: if the module cannot be imported (one that is not found: with where to run
+        from), or an env record it registers is invalid.
     """
-    where = "" if for_env is None else f" for the env {for_env!r}"
+    where = "" if for_env is None else f" for {for_env}"
     try:
         try:
             importlib.import_module(module)
@@ -202,6 +262,10 @@ def import_env_package(module: str, for_env: str | None = None) -> None:
                 raise
             sys.path.append(os.getcwd())
             importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        missing = err.name == module or module.startswith(f"{err.name}.")  # not one of its dependencies
+        hint = _not_found_hint(module, imported_from) if missing else ""
+        raise ConfigError(f"Cannot import {module!r}{where}: {err}.{hint}") from err
     except ImportError as err:
         raise ConfigError(f"Cannot import {module!r}{where}: {err}") from err
     except EnvRecordError as err:  # an invalid EnvRecord, or register_env refusing it
@@ -221,8 +285,36 @@ def import_env_module(name: str) -> str:
     if ":" not in name:
         return name
     module, env_id = name.split(":", 1)
-    import_env_package(module, name)
+    import_env_package(module, f"the env {name!r}")
     return env_id
+
+
+def _entry_point_text(env_id: str) -> str | None:
+    """The Gymnasium entry point of a registered id as ``module:name`` (``None`` for an unregistered id)."""
+    entry_point = registry[env_id].entry_point if env_id in registry else None
+    if entry_point is None or isinstance(entry_point, str):
+        return entry_point
+    return f"{entry_point.__module__}:{getattr(entry_point, '__qualname__', repr(entry_point))}"
+
+
+def env_source(env_id: str, env_arg: str) -> dict[str, str | None]:
+    """
+    Where the code of a run's env lies, as ``args.yml`` records it for the messages of a later command
+    that cannot find it: ``env_entry_point``, the env's Gymnasium entry point, and ``env_module_folder``,
+    the folder that holds the module that ``env_arg``'s ``module:`` names (the module that registered
+    the env), else that of the entry point's module (:func:`module_folder`).
+
+    :param env_id: The env id.
+    :param env_arg: The env as the user gave it (e.g. ``"myenvs:MyTask-v0"``).
+    :return: The two entries (``None`` where unknown).
+    """
+    entry_point = _entry_point_text(env_id)
+    if ":" in env_arg:
+        module: str | None = env_arg.split(":", 1)[0]
+    else:
+        module = None if entry_point is None else entry_point.partition(":")[0]
+    folder = None if module is None else module_folder(module)
+    return {"env_entry_point": entry_point, "env_module_folder": None if folder is None else str(folder)}
 
 
 def resolve_env(name: str) -> EnvSpec:
@@ -264,6 +356,46 @@ def resolve_env(name: str) -> EnvSpec:
     return spec
 
 
+def import_run_env_module(args: RunArgs) -> None:
+    """
+    Import the module that a run's ``env_arg`` names (Gymnasium's ``module:EnvId``), if it names one.
+
+    :param args: The run's ``args.yml``.
+    :raises ConfigError: if it cannot be imported; one not found: naming the folder the run imported
+        it from, and how to make it found.
+    """
+    if args.env_arg is not None and ":" in args.env_arg:
+        module = args.env_arg.split(":", 1)[0]
+        import_env_package(module, f"the env {args.env_arg!r} of {args.path}", args.env_module_folder)
+
+
+def resolve_run_env(args: RunArgs) -> EnvSpec:
+    """
+    The env a run trained on, from its ``args.yml``: the module that ``env_arg`` names
+    (Gymnasium's ``module:EnvId``) is imported first, and a module or an env that cannot be found is
+    an error that says where the run found it.
+
+    :param args: The run's ``args.yml``.
+    :return: The env spec.
+    :raises ConfigError: if the module cannot be imported (naming the folder the run imported it from),
+        the env is not registered here (naming its entry point, and how to give the module that
+        registers it), or it is not an SF task env.
+    """
+    import_run_env_module(args)
+    try:
+        return resolve_env(args.env_id)
+    except UnknownEnvError as err:
+        code = ""
+        if args.env_entry_point is not None:
+            where = "" if args.env_module_folder is None else f", in {args.env_module_folder}"
+            code = f" (its code: {args.env_entry_point}{where})"
+        raise ConfigError(
+            f"{args.path} records the env {args.env_id!r}, which is not registered here{code}: the module "
+            f"that registers it was not imported. Give `env` as 'MODULE:{args.env_id}', MODULE the module "
+            "that registers it, from the folder that holds it (or with that folder on PYTHONPATH)."
+        ) from err
+
+
 @dataclass(frozen=True)
 class EnvSummary:
     """
@@ -274,6 +406,8 @@ class EnvSummary:
     :param action_space: The action space, as text.
     :param phi_dim: The number d of successor features.
     :param family: Its task family.
+    :param run_settings: The run settings a run on it takes when it gives none (``steps_per_task``,
+        ``eval_freq``, ``eval_episodes``: its record's, else the run defaults).
     """
 
     env_id: str
@@ -281,6 +415,7 @@ class EnvSummary:
     action_space: str
     phi_dim: int
     family: str | None
+    run_settings: Mapping[str, int] = field(default_factory=dict)
 
 
 def list_envs() -> list[EnvSummary]:
@@ -296,7 +431,10 @@ def list_envs() -> list[EnvSummary]:
         env = EnvSpec(record.env_id, record.task_family).make()
         try:
             space = describe_space(env.action_space)
-            rows.append(EnvSummary(record.env_id, record.alias, space, phi_dim(env), record.task_family))
+            settings = {key: record.run_settings().get(key, RUN_DEFAULTS[key]) for key in RECORD_RUN_SETTINGS}
+            rows.append(
+                EnvSummary(record.env_id, record.alias, space, phi_dim(env), record.task_family, settings)
+            )
         finally:
             env.close()
     return rows

@@ -33,6 +33,7 @@ from sb3_cpesfa.experiment.env_specs import (
     normalised_score,
     phi_dim,
     resolve_env,
+    resolve_run_env,
     same_space,
     set_env_task,
     upper_bound,
@@ -253,15 +254,13 @@ def _episode(
     return total, discounted, value
 
 
-def _env_id(env: str | None, run_args: RunArgs | None) -> str:
-    """The env to evaluate on: ``env`` or the run's, its ``module:`` (Gymnasium's ``module:EnvId``,
-    as the run was given it) imported."""
+def _env_spec(env: str | None, run_args: RunArgs | None) -> EnvSpec:
+    """The env to evaluate on: ``env`` (its ``module:`` imported), or the run's
+    (:func:`~sb3_cpesfa.experiment.env_specs.resolve_run_env`)."""
     if env is not None:
-        return import_env_module(env)
+        return resolve_env(import_env_module(env))
     assert run_args is not None, "checked by the caller"
-    if run_args.env_arg is not None:
-        import_env_module(run_args.env_arg)
-    return run_args.env_id
+    return resolve_run_env(run_args)
 
 
 def _all_or_none(values: list[float | None]) -> list[float] | None:
@@ -413,7 +412,7 @@ def evaluate_model(
         )
     if env is None and run_args is None:
         raise ConfigError(f"No args.yml found next to {path}: give the env with `env`.")
-    env_spec = resolve_env(_env_id(env, run_args))
+    env_spec = _env_spec(env, run_args)
     video_path = _check_video_path(video, env_spec)
     eval_env = env_spec.make()
     try:

@@ -351,6 +351,10 @@ class RunArgs:
     :param hyperparams: The ``-params`` overrides it was trained with, as given (``key:value``).
     :param env_arg: The env as it was given (``env_arg``; e.g. Gymnasium's ``module:EnvId``), ``None``
         where the file does not record it (rl-zoo3's, earlier versions').
+    :param env_entry_point: The env's Gymnasium entry point when the run trained (``module:name``;
+        :func:`~sb3_cpesfa.experiment.env_specs.env_source`), ``None`` where not recorded.
+    :param env_module_folder: The folder that held the env's module (the one ``env_arg`` names, else
+        the entry point's), ``None`` where not recorded.
     """
 
     path: Path
@@ -362,6 +366,8 @@ class RunArgs:
     seed: int | None
     hyperparams: tuple[str, ...] = ()
     env_arg: str | None = None
+    env_entry_point: str | None = None
+    env_module_folder: str | None = None
 
     @property
     def run_folder(self) -> Path:
@@ -423,6 +429,10 @@ def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
     return RunArgs(path, str(data["algo"]).replace("-", "_"), env_id, ids, weights, steps, seed)
 
 
+#: The ``args.yml`` entries of where a run's env came from (text each, or absent).
+_ENV_TEXT_KEYS = ("env_arg", "env_entry_point", "env_module_folder")
+
+
 def read_run_args(path: Path) -> RunArgs:
     """
     :param path: An ``args.yml`` written by a training run of ``cpesfa train`` or of rl-zoo3.
@@ -449,7 +459,7 @@ def read_run_args(path: Path) -> RunArgs:
         raise ConfigError(f"{path} is corrupt: hyperparams is not a list.")
     # "cpesfa-sac" in the runs of earlier versions is "cpesfa_sac"
     algo = str(data["algo"]).replace("-", "_")
-    env_arg = data.get("env_arg")
+    text = {key: value if isinstance(value := data.get(key), str) else None for key in _ENV_TEXT_KEYS}
     return RunArgs(
         path,
         algo,
@@ -459,5 +469,7 @@ def read_run_args(path: Path) -> RunArgs:
         steps,
         seed,
         tuple(str(h) for h in overrides),
-        env_arg if isinstance(env_arg, str) else None,
+        text["env_arg"],
+        text["env_entry_point"],
+        text["env_module_folder"],
     )

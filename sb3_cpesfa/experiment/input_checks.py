@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sb3_cpesfa.common.value_ranges import is_integer
 from sb3_cpesfa.experiment.config import RUN_MINIMUMS, ResolvedConfig
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.locks import LOCK_FILE, is_locked, read_holder
@@ -55,6 +56,23 @@ def check_divisible(config: ResolvedConfig, keys: tuple[str, ...] = ("steps_per_
             )
 
 
+#: SB3's verbosity levels: 0 no output, 1 info (its logger's tables), 2 debug.
+VERBOSITY_LEVELS: tuple[int, ...] = (0, 1, 2)
+
+
+def check_verbose(verbose: object) -> None:
+    """
+    :param verbose: An SB3 verbosity given as an option (``None``: the config's).
+    :raises ConfigError: unless it is ``None`` or one of SB3's levels, 0, 1 or 2.
+    """
+    if verbose is None:
+        return
+    if not is_integer(verbose) or verbose not in VERBOSITY_LEVELS:
+        raise ConfigError(
+            f"`verbose` must be 0 (no output), 1 (info: SB3's log tables) or 2 (debug), got {verbose!r}."
+        )
+
+
 def check_options(options: TrainOptions) -> None:
     """
     Check the options that the config does not give: checkpoints, threads, TensorBoard, the device,
@@ -67,6 +85,7 @@ def check_options(options: TrainOptions) -> None:
         raise ConfigError(f"`keep_checkpoints` must be an integer >= 1, got {options.keep_checkpoints!r}.")
     if options.num_threads is not None and (isinstance(options.num_threads, bool) or options.num_threads < 1):
         raise ConfigError(f"`num_threads` must be an integer >= 1, got {options.num_threads!r}.")
+    check_verbose(options.verbose)
     if options.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
         raise ConfigError("`tensorboard_log` needs TensorBoard: pip install tensorboard.")
     if options.device is not None:

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import sb3_cpesfa
+from sb3_cpesfa.experiment.env_specs import env_source
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import (
     ARGS_FILE,
@@ -51,7 +52,9 @@ def args_record(exp: Experiment) -> dict[str, Any]:
     :param exp: A prepared experiment.
     :return: Its ``args.yml``: rl-zoo3's keys (which
         :func:`~sb3_cpesfa.experiment.folders.read_run_args` and rl-zoo3's scripts read) and the
-        resolved options (:func:`~sb3_cpesfa.experiment.options.record_options`, read by a resume).
+        resolved options (:func:`~sb3_cpesfa.experiment.options.record_options`, read by a resume), and
+        where the env's code lies (:func:`~sb3_cpesfa.experiment.env_specs.env_source`, for the
+        messages of a later command that cannot find it).
     """
     record = record_options(resolved_options(exp))
     return {
@@ -64,6 +67,7 @@ def args_record(exp: Experiment) -> dict[str, Any]:
         "total_timesteps": exp.total_timesteps,
         "n_timesteps": exp.total_timesteps,
         "env_kwargs": None,  # rl-zoo3's enjoy reads it
+        **env_source(exp.env.env_id, exp.options.env),
         "sb3_cpesfa_version": sb3_cpesfa.__version__,
     }
 

@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_cpesfa.experiment.build import prepare
 from sb3_cpesfa.experiment.checkpoints import MONITOR_FILE, Checkpoint, list_checkpoints
 from sb3_cpesfa.experiment.config import merge_hyperparams
-from sb3_cpesfa.experiment.env_specs import same_space
+from sb3_cpesfa.experiment.env_specs import import_run_env_module, same_space
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import (
     ARGS_FILE,
@@ -28,6 +28,7 @@ from sb3_cpesfa.experiment.folders import (
     config_change,
     final_model_path,
     plain_config,
+    read_run_args,
     read_yaml_mapping,
     run_args_file,
     write_yaml,
@@ -71,6 +72,7 @@ def resume_options(
         options = options_from_record(data, command)
     except (KeyError, TypeError, ValueError) as err:
         raise ConfigError(f"{args_file} is not a complete args.yml of a cpesfa run: {err!r}") from err
+    import_run_env_module(read_run_args(args_file))  # its own env's module: found, or where it was
     merged = merge_hyperparams(options.hyperparams, hyperparams)
     return dataclasses.replace(options, **changes, hyperparams=merged)
 

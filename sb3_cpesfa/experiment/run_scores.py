@@ -32,9 +32,9 @@ import numpy as np
 from sb3_cpesfa.experiment.config import EVALUATION_SETTINGS
 from sb3_cpesfa.experiment.env_specs import (
     env_name,
-    import_env_module,
     normalised_score,
     resolve_env,
+    resolve_run_env,
     upper_bound,
 )
 from sb3_cpesfa.experiment.errors import ConfigError
@@ -147,10 +147,9 @@ class _Bounds:
     def _env(self, data: RunData) -> gym.Env:
         env_id = data.args.env_id
         if env_id not in self._envs:
-            if data.args.env_arg is not None:  # Gymnasium's module:EnvId: the module registers the env
-                import_env_module(data.args.env_arg)
+            spec = resolve_run_env(data.args)  # (Gymnasium's module:EnvId: the module registers the env)
             try:
-                self._envs[env_id] = resolve_env(env_id).make()
+                self._envs[env_id] = spec.make()
             except ConfigError:
                 raise
             except Exception as err:  # a third-party env may fail in any way
