@@ -7,6 +7,7 @@ exits with 1 when a run failed."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
@@ -120,7 +121,7 @@ def _flag_value_error(params: list[ClickParameter], args: Sequence[str]) -> str 
         if getattr(param, "is_flag", False)
         for opt in (*param.opts, *param.secondary_opts)
     }
-    for flag, value in zip(args, args[1:]):
+    for flag, value in itertools.pairwise(args):
         if flag in flags and value.lower() in _BOOLEAN_WORDS:
             param = flags[flag]
             what = f"{flag} is a flag and takes no value"
@@ -418,7 +419,9 @@ def train(
     ] = None,
     seed: Annotated[
         int | None,
-        typer.Option("--seed", help="Seed.", show_default="the config's seed, else random; saved in args.yml"),
+        typer.Option(
+            "--seed", help="Seed.", show_default="the config's seed, else random; saved in args.yml"
+        ),
     ] = None,
     log_folder: LogFolderOption = Path("logs"),
     run_folder: Annotated[
@@ -562,7 +565,8 @@ def evaluate(
     model: Annotated[
         Path,
         typer.Argument(
-            help="A model zip (e.g. logs/<algo>/<EnvName>_<N>/<EnvName>.zip) or a run folder (its final one).",
+            help="A model zip (e.g. logs/<algo>/<EnvName>_<N>/<EnvName>.zip) or a run folder (its final "
+            "one).",
             metavar="MODEL",
         ),
     ],
@@ -598,7 +602,9 @@ def evaluate(
     device: Annotated[str, typer.Option("--device", help="PyTorch device.")] = "auto",
     gpi: Annotated[
         bool,
-        typer.Option("--gpi/--no-gpi", help="Act by GPI over the model's policy library instead of its actor."),
+        typer.Option(
+            "--gpi/--no-gpi", help="Act by GPI over the model's policy library instead of its actor."
+        ),
     ] = False,
 ) -> None:
     """
@@ -964,7 +970,14 @@ def list_all(
         found = list_envs()
     settings = ("steps_per_task", "eval_freq", "eval_episodes")
     envs = [
-        (e.env_id, e.alias, e.action_space, e.phi_dim, e.family, *(e.run_settings.get(key) for key in settings))
+        (
+            e.env_id,
+            e.alias,
+            e.action_space,
+            e.phi_dim,
+            e.family,
+            *(e.run_settings.get(key) for key in settings),
+        )
         for e in found
     ]
     columns = ("id", "alias", "action space", "phi_dim", "task table", "steps/task", "eval freq", "eval eps.")

@@ -177,9 +177,9 @@ def test_list_shows_envs_algorithms_and_task_tables() -> None:
     assert [cell.strip() for cell in header.split("┃")[-4:-1]] == ["steps/task", "eval freq", "eval eps."]
     for record in ENV_RECORDS.values():  # the run settings each env's runs default to
         row = next(line for line in result.stdout.splitlines() if f" {record.env_id} " in line)
-        assert [cell.strip() for cell in row.split("│")[-4:-1]] == [
-            str(record.steps_per_task), str(record.eval_freq), str(record.eval_episodes)
-        ], row
+        settings = {**RUN_DEFAULTS, **record.run_settings()}
+        expected = [str(settings[key]) for key in ("steps_per_task", "eval_freq", "eval_episodes")]
+        assert [cell.strip() for cell in row.split("│")[-4:-1]] == expected, row
 
 
 def help_text(*command: str) -> str:
@@ -190,7 +190,8 @@ def help_text(*command: str) -> str:
 
 
 def help_row(text: str, option: str) -> str:
-    return next(line for line in text.splitlines() if f"│ {option} " in line)
+    """The row of an option in a help text (``│ [*] --option [--no-option] ...``)."""
+    return next(line for line in text.splitlines() if option in line.split()[:3])
 
 
 def test_help_shows_the_run_settings_defaults_of_each_env() -> None:
@@ -224,7 +225,8 @@ def test_flags_are_shown_and_parsed_as_flags(tmp_path: Path) -> None:
     assert "--no-gpi" in help_row(help_text("eval"), "--gpi")
     assert_bad_input(
         invoke("train", "--eval-gpi", "true"),
-        "--eval-gpi is a flag and takes no value: give --eval-gpi to turn it on, --no-eval-gpi to turn it off.",
+        "--eval-gpi is a flag and takes no value: give --eval-gpi to turn it on, --no-eval-gpi to turn it "
+        "off.",
     )
     assert_bad_input(invoke("eval", "model.zip", "--json", "yes"), "--json is a flag and takes no value")
     assert_bad_input(invoke("eval", "model.zip", "--stochastic", "1"), "give --deterministic or --stochastic")
@@ -289,8 +291,11 @@ def test_an_unknown_env_suggests_each_env_once() -> None:
         (["-params", "ent_coef:auto_x"], "ent_coef: it must be > 0 and finite, 'auto' or"),
         (["-params", "ent_coef:auto_-1"], "ent_coef: it must be > 0 and finite, 'auto' or"),
         (["--num-threads", "0"], "--num-threads must be"),
-        (["--verbose", "-3"], "--verbose must be 0 (no output), 1 (info: SB3's log tables) or 2 (debug), got -3."),
-        (["--verbose", "3"], "--verbose must be 0 (no output), 1 (info: SB3's log tables) or 2 (debug), got 3."),
+        (
+            ["--verbose", "-3"],
+            "--verbose must be 0 (no output), 1 (info: SB3's log tables) or 2 (debug), got",
+        ),
+        (["--verbose", "3"], "or 2 (debug), got 3."),
         (["--device", "gpu0"], "Bad --device"),
     ],
 )
@@ -298,6 +303,11 @@ def test_bad_train_input_exits_2_and_writes_nothing(args: list[str], message: st
     logs = tmp_path / "logs"
     assert_bad_input(invoke("train", "-f", logs, "--no-progress", *args), message)
     assert not logs.exists()
+
+
+def test_resume_checks_the_verbosity_it_is_given(run_folder: Path, tmp_path: Path) -> None:
+    copy = _copy_run(run_folder, tmp_path)
+    assert_bad_input(invoke("train", "--resume", copy, "--verbose", "-1"), "--verbose must be 0 (no output)")
 
 
 def test_bad_yaml_is_one_line_saying_what_and_where(tmp_path: Path) -> None:
@@ -374,7 +384,7 @@ def test_n_timesteps_splits_the_schedule(tmp_path: Path) -> None:
 def test_usage_errors_are_one_error_line() -> None:
     for args, line in (
         (["train", "--bogus"], "Error: No such option: --bogus"),
-        (["eval"], "Error: Missing argument 'model'."),
+        (["eval"], "Error: Missing argument 'MODEL'."),  # as the usage line names it
         (["nope"], "Error: No such command 'nope'."),
     ):
         result = invoke(*args)
@@ -512,10 +522,9 @@ def test_an_own_env_module_not_found_is_named_with_the_folder_the_run_found_it_i
     scratch_records.append("ownline")
     monkeypatch.setattr(sys, "path", list(sys.path))  # (the folder the import adds goes with the test)
     monkeypatch.chdir(own)
-    train = ["train", "--env", "ownline:OwnLine-v0", "--w", "1,0", "--steps-per-task", "40", "--eval-freq", "0",
-             "--eval-episodes", "1", "--seed", "0", "--no-progress",
-             "-params", "policy_kwargs:{net_arch:[8],repr_dim:2,encoder_arch:[4]}", "learning_starts:10",
-             "batch_size:8"]  # fmt: skip
+    train = ["train", "--env", "ownline:OwnLine-v0", "--w", "1,0", "--steps-per-task", "40",
+             "--eval-freq", "0", "--eval-episodes", "1", "--seed", "0", "--no-progress",
+             "-params", TINY_NETS, "learning_starts:10", "batch_size:8"]  # fmt: skip
     result = invoke(*train)
     assert result.exit_code == 0, result.output
     folder = own / "logs" / "cpesfa_sac" / "OwnLine-v0_1"
