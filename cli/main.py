@@ -497,7 +497,7 @@ def train(
 
     A run setting that is not given as an option (--steps-per-task, --eval-freq, --eval-episodes,
     --n-envs) comes from -params or the config entry where they give it (the same key), else from the
-    env's record (the defaults shown).
+    env's record (the defaults shown; `cpesfa list` lists them by env).
     """
     # The options but --resume and --progress are the fields of TrainOptions, with its defaults
     # (tests/test_options.py checks it): they are read by name from ctx.params.
@@ -870,7 +870,7 @@ def _print_plan(plan: BenchmarkPlan) -> None:
 def plot(
     runs: Annotated[
         list[Path],
-        typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).", metavar="RUNS..."),
+        typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).", metavar="RUNS"),
     ],
     output: Annotated[Path, typer.Option("-o", "--output", help="The PNG to write.")] = Path("plot.png"),
 ) -> None:
@@ -886,7 +886,7 @@ def plot(
 def report(
     runs: Annotated[
         list[Path],
-        typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).", metavar="RUNS..."),
+        typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).", metavar="RUNS"),
     ],
     output: Annotated[
         Path, typer.Option("-o", "--output", help="Folder of report.md, summary.json and the figures.")
