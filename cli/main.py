@@ -684,7 +684,8 @@ def benchmark(
         typer.Option(
             "--eval-freq",
             help="Evaluate every N env steps.",
-            show_default=f"a tenth of a task when that divides it, else {BY_ENV}",
+            show_default=f"the eval_freq of -params or the config, else a tenth of a task when that divides "
+            f"it, else {BY_ENV}",
         ),
     ] = None,
     eval_episodes: EvalEpisodesOption = None,

@@ -55,6 +55,16 @@ def tiny_options(log_folder: Path, **changes: object) -> BenchmarkOptions:
     return dataclasses.replace(options, **changes)  # type: ignore[arg-type]
 
 
+def test_an_eval_freq_given_in_params_or_as_option_is_kept(tmp_path: Path) -> None:
+    """A tenth of a task is the benchmark's default, not a value that overrides the user's."""
+    assert [j.train.options.eval_freq for j in plan_benchmark(tiny_options(tmp_path)).jobs] == [6]
+    given = tiny_options(tmp_path, hyperparams=[*tiny_options(tmp_path).hyperparams, "eval_freq:20"])
+    assert [j.train.options.eval_freq for j in plan_benchmark(given).jobs] == [20]
+    assert [j.train.options.eval_freq for j in plan_benchmark(tiny_options(tmp_path, eval_freq=30)).jobs] == [
+        30
+    ]
+
+
 @pytest.fixture(scope="module")
 def benchmark_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     logs = tmp_path_factory.mktemp("bench")

@@ -209,7 +209,7 @@ def test_help_shows_the_run_settings_defaults_of_each_env() -> None:
         assert shown in help_row(train, option), help_row(train, option)
         assert shown in help_row(benchmark, option), help_row(benchmark, option)
     assert "reacher 5000, " in help_row(train, "--steps-per-task")
-    assert "[default: (a tenth of a task when that divides it, else the env's run setting: reacher 1000" in (
+    assert "a tenth of a task when that divides it, else the env's run setting: reacher 1000" in (
         help_row(benchmark, "--eval-freq")
     )
     assert "[default: (1)]" in help_row(train, "--n-envs")

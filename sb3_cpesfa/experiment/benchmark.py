@@ -70,8 +70,8 @@ class BenchmarkOptions:
     :param w: Literal tasks instead of ``tasks`` (``"1,0,0,0"`` each, in order), e.g. for an env
         without a task table.
     :param steps_per_task: Env steps per task (default: each algorithm's config).
-    :param eval_freq: Evaluate every N steps (default: a tenth of a task when that divides it, else the
-        config's).
+    :param eval_freq: Evaluate every N steps (default: the ``eval_freq`` that ``hyperparams`` or the
+        config entry give, else a tenth of a task when that divides it, else the env's run setting).
     :param eval_episodes: Episodes per evaluation (default: the config's).
     :param eval_gpi: Evaluate by GPI too (:class:`~sb3_cpesfa.experiment.options.TrainOptions`'s
         ``eval_gpi``), for every algorithm whose model keeps a policy library; the others are evaluated
@@ -291,7 +291,7 @@ def plan_benchmark(options: BenchmarkOptions, dry_run: bool = False) -> Benchmar
         try:
             steps = exp.steps_per_task
             eval_freq = exp.config.run_setting("eval_freq")
-            if options.eval_freq is None and steps % EVALS_PER_TASK == 0:
+            if "eval_freq" not in exp.config.given and steps % EVALS_PER_TASK == 0:  # (nor -params, ...)
                 eval_freq = steps // EVALS_PER_TASK
             settings[algo] = (steps, eval_freq, exp.tasks.weights.tolist())
             configs[algo] = {**exp.config.hyperparams, "steps_per_task": steps, "eval_freq": eval_freq}

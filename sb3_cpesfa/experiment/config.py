@@ -457,11 +457,14 @@ class ResolvedConfig:
     :param hyperparams: YAML-level hyperparameters, run settings included (what ``config.yml`` holds).
     :param source: The zoo config file the env's entry came from (``None``: none).
     :param from_record: Whether the env's entry came from its env record (:func:`record_entry`).
+    :param given: The keys that the algorithm's defaults, the env's entry or the overrides give (not
+        those that only the run defaults or the env's run settings do).
     """
 
     hyperparams: dict[str, Any]
     source: Path | None
     from_record: bool = False
+    given: frozenset[str] = frozenset()
 
     @property
     def defaults_only(self) -> bool:
@@ -512,7 +515,7 @@ def resolve_config(
     merged = deep_merge(merged, algo.fixed)
     validate_hyperparams(algo, merged, "the merged config")
     check_noise_keys(merged, "the merged config")
-    return ResolvedConfig(merged, source, from_record)
+    return ResolvedConfig(merged, source, from_record, frozenset(algo.defaults) | set(entry) | set(extra))
 
 
 def model_kwargs(algo: AlgoSpec, config: ResolvedConfig, env: EnvFacts) -> dict[str, Any]:
