@@ -64,7 +64,11 @@ ConfFileOption = Annotated[
 HyperparamsOption = Annotated[
     list[str] | None,
     typer.Option(
-        "-params", "--hyperparams", help="Overrides key:value ... (YAML values).", metavar="KEY:VALUE"
+        "-params",
+        "--hyperparams",
+        help="Hyperparameters over the config's: key:value ... with YAML values, e.g. learning_rate:1e-3 "
+        "batch_size:64 (the run settings' keys too, e.g. eval_freq:500).",
+        metavar="KEY:VALUE",
     ),
 ]
 #: ``--num-threads``.
