@@ -1,13 +1,12 @@
 """Outside peer: morl-baselines' GPI-PD (continuous actions) on the sequential Reacher tasks.
 
 The measurement puts a published successor-feature/GPI method beside CPeSFA-SAC on our own tasks.
-morl-baselines is an optional benchmark extra and never a dependency of the package; install it in
-its own virtual environment together with this checkout::
+morl-baselines is an optional extra (``morl``), never a required dependency of the package; the agent,
+its settings and its evaluation are :mod:`sb3_cpesfa.experiment.gpi_pd`'s (which ``cpesfa transfer
+--gpi-pd`` uses too)::
 
-    python3 -m venv ../peer-venv
-    ../peer-venv/bin/pip install torch morl-baselines
-    ../peer-venv/bin/pip install -e .
-    ../peer-venv/bin/python benchmarks/gpi_pd_peer.py --seeds 0,1,2 --tasks 1-9 \\
+    pip install -e ".[morl]"
+    python benchmarks/gpi_pd_peer.py --seeds 0,1,2 --tasks 1-9 \\
         --steps-per-task 5000 --json docs/results/gpi_pd_peer.json
 
 Protocol (see ``PROTOCOL`` below, also written into the JSON):
@@ -40,12 +39,11 @@ import argparse
 import json
 import os
 import platform
-import random
 import sys
 import time
 from importlib import metadata
 from pathlib import Path
-from typing import Any, SupportsFloat
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -54,57 +52,23 @@ from outputs import add_force_argument, refuse_existing
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import tasks_from_spec
+from sb3_cpesfa.experiment.gpi_pd import (
+    AGENT_KWARGS,
+    VectorRewardWrapper,
+    evaluate_gpi_pd,
+    make_agent,
+    morl_baselines_available,
+    train_task,
+)
+from sb3_cpesfa.experiment.gpi_pd import PROTOCOL as GPI_PD_PROTOCOL
 
 ENV_ID = "cpesfa/Reacher-v0"
 
-#: The agent's settings that differ from morl-baselines' defaults (or that the protocol pins).
-AGENT_KWARGS: dict[str, Any] = {
-    "learning_rate": 1e-3,
-    "gamma": 0.95,
-    "batch_size": 128,
-    "net_arch": [256, 256],
-    "gradient_updates": 1,
-    "dyna": False,
-    "use_gpi": True,
-    "log": False,
-}
-
 PROTOCOL = (
-    "morl-baselines GPIPDContinuousAction, dyna=False (no model-based rollouts), gradient_updates=1 "
-    "(one gradient step per env step), gamma=0.95, learning_rate=1e-3, batch_size=128, "
-    "net_arch=[256,256], use_gpi=True (GPI action selection), log=False; other settings at the "
-    "library defaults (per=True, num_q_nets=2, delay_policy_update=2, tau=0.005, learning_starts=100, "
-    "policy_noise=0.2). Tasks trained in order, steps_per_task env steps each with "
-    "train_iteration(weight=w_k, weight_support=[w_1..w_k]); buffer, networks and step counter carry "
-    "over. Evaluation: `episodes` deterministic episodes per task (actor without noise, GPI over the "
-    "weight support, critic dropout off while evaluating), first reset seeded with the eval seed; "
-    "score = mean return / env.unwrapped.upper_bound(w). End score of task k: after training task k, "
-    "GPI over w_1..w_k. Jumpstart of task k+1: before training it, GPI over w_1..w_k. Final: after all "
-    "tasks, GPI over all weights seen. One torch thread."
+    GPI_PD_PROTOCOL
+    + " End score of task k: after training task k, GPI over w_1..w_k. Jumpstart of task k+1: before "
+    "training it, GPI over w_1..w_k. Final: after all tasks, GPI over all weights seen. One torch thread."
 )
-
-
-class VectorRewardWrapper(gym.Wrapper):
-    """
-    MO-Gymnasium view of an SF task env: the reward is the feature vector ``info["phi"]``.
-
-    morl-baselines reads ``env.unwrapped.reward_space``, so the wrapper sets it on the wrapped env
-    as well as on itself. The scalar reward of the current task stays in ``info["scalar_reward"]``.
-
-    :param env: An env of this package (it returns ``info["phi"]`` and has ``phi_dim``).
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        dim = int(env.unwrapped.phi_dim)  # type: ignore[attr-defined]
-        self.reward_space = gym.spaces.Box(low=-np.inf, high=np.inf, shape=(dim,), dtype=np.float32)
-        env.unwrapped.reward_space = self.reward_space  # type: ignore[attr-defined]
-
-    def step(self, action: Any) -> tuple[Any, np.ndarray, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        scalar: SupportsFloat = reward
-        info = dict(info, scalar_reward=float(scalar))
-        return obs, np.asarray(info["phi"], dtype=np.float32), terminated, truncated, info
 
 
 def make_env() -> VectorRewardWrapper:
@@ -112,36 +76,22 @@ def make_env() -> VectorRewardWrapper:
     return VectorRewardWrapper(gym.make(ENV_ID))
 
 
-def evaluate(agent: Any, env: VectorRewardWrapper, w: np.ndarray, episodes: int, seed: int) -> dict[str, Any]:
+def evaluate(
+    agent: Any, env: VectorRewardWrapper, w: np.ndarray, support: list[np.ndarray], episodes: int, seed: int
+) -> dict[str, Any]:
     """
-    Deterministic episodes of ``agent.eval`` on task ``w``.
+    Deterministic episodes of ``agent.eval`` on task ``w``, GPI over ``support``
+    (:func:`~sb3_cpesfa.experiment.gpi_pd.evaluate_gpi_pd`).
 
-    The critics' dropout is switched off while evaluating (GPI reads ``q_nets[0]``) and back on after.
-
-    :param agent: A ``GPIPDContinuousAction`` whose weight support is already set.
+    :param agent: A ``GPIPDContinuousAction``.
     :param env: The evaluation env.
     :param w: The task weights; the return of an episode is the sum of ``phi @ w``.
+    :param support: The weight support GPI acts over.
     :param episodes: Number of episodes.
     :param seed: Seed of the first reset (later resets continue its random stream).
     :return: Mean return, its standard deviation, the upper bound and the score.
     """
-    env.unwrapped.set_task(w)  # type: ignore[attr-defined]
-    for net in agent.q_nets:
-        net.eval()
-    returns = []
-    try:
-        for episode in range(episodes):
-            obs, _ = env.reset(seed=seed if episode == 0 else None)
-            done, total = False, 0.0
-            while not done:
-                action = agent.eval(np.asarray(obs, dtype=np.float32), w.astype(np.float32))
-                obs, _, terminated, truncated, info = env.step(action)
-                total += float(np.asarray(info["phi"], dtype=np.float64) @ w)
-                done = terminated or truncated
-            returns.append(total)
-    finally:
-        for net in agent.q_nets:
-            net.train()
+    returns = evaluate_gpi_pd(agent, env, w, support, episodes, seed)
     bound = float(env.unwrapped.upper_bound(w))  # type: ignore[attr-defined]
     mean = float(np.mean(returns))
     return {
@@ -165,15 +115,8 @@ def run_seed(
     :param episodes: Evaluation episodes per task.
     :return: The JSON record of the seed.
     """
-    from morl_baselines.multi_policy.gpi_pd.gpi_pd_continuous_action import GPIPDContinuousAction
-
-    random.seed(seed)
-    np.random.seed(seed)
-    th.manual_seed(seed)
     env, eval_env = make_env(), make_env()
-    env.reset(seed=seed)
-    env.action_space.seed(seed)
-    agent = GPIPDContinuousAction(env, seed=seed, device="cpu", **AGENT_KWARGS)
+    agent = make_agent(env, seed)
     eval_seed = 10_000 + seed
     seen: list[np.ndarray] = []
     end_scores, jumpstarts, jumpstarts_new_w, task_seconds = [], [], [], []
@@ -181,33 +124,22 @@ def run_seed(
     start = time.perf_counter()
     for index, w in enumerate(weights):
         if index > 0:
-            agent.set_weight_support(list(seen))
-            jumpstarts.append(evaluate(agent, eval_env, w, episodes, eval_seed))
-            agent.set_weight_support([*seen, w])
-            jumpstarts_new_w.append(evaluate(agent, eval_env, w, episodes, eval_seed))
+            jumpstarts.append(evaluate(agent, eval_env, w, list(seen), episodes, eval_seed))
+            jumpstarts_new_w.append(evaluate(agent, eval_env, w, [*seen, w], episodes, eval_seed))
         seen.append(np.asarray(w, dtype=np.float64))
-        env.unwrapped.set_task(w)  # type: ignore[attr-defined]  # the vector reward does not depend on it
         tick = time.perf_counter()
-        agent.train_iteration(
-            total_timesteps=steps_per_task,
-            weight=np.asarray(w, dtype=np.float64),
-            weight_support=list(seen),
-            change_weight_every_episode=False,
-            eval_env=None,
-            reset_num_timesteps=False,
-        )
+        train_task(agent, env, seen[-1], seen, steps_per_task)
         spent = time.perf_counter() - tick
         train_seconds += spent
         task_seconds.append(spent)
-        end_scores.append(evaluate(agent, eval_env, w, episodes, eval_seed))
+        end_scores.append(evaluate(agent, eval_env, w, list(seen), episodes, eval_seed))
         print(
             f"seed {seed} task {task_ids[index]}: end score {end_scores[-1]['score']:.3f}"
             + (f", jumpstart {jumpstarts[-1]['score']:.3f}" if index > 0 else "")
             + f" ({spent:.0f} s, {steps_per_task / spent:.0f} steps/s)",
             flush=True,
         )
-    agent.set_weight_support(list(seen))
-    final = [evaluate(agent, eval_env, w, episodes, eval_seed) for w in weights]
+    final = [evaluate(agent, eval_env, w, list(seen), episodes, eval_seed) for w in weights]
     wall = time.perf_counter() - start
     final_scores = [r["score"] for r in final]
     print(
@@ -273,13 +205,9 @@ def main() -> None:
     add_force_argument(parser)
     args = parser.parse_args()
     refuse_existing(parser, args.force, args.json)
-    try:
-        import morl_baselines  # noqa: F401
-    except ImportError:
+    if not morl_baselines_available():
         sys.exit(
-            "morl-baselines is not installed. It is an optional benchmark extra, never a dependency of "
-            "sb3-cpesfa: pip install morl-baselines into a separate venv (with torch and `pip install -e .` "
-            "of this checkout) and run this script with that venv's python."
+            "morl-baselines is not installed: pip install 'sb3-cpesfa[morl]' (or pip install morl-baselines)."
         )
     os.environ.setdefault("WANDB_MODE", "disabled")
     th.set_num_threads(1)

@@ -177,7 +177,7 @@ class ZooCommand(TyperCommand):
 
 
 #: How the CLI's messages spell the options that are not ``--name-with-dashes`` (rl-zoo3's forms).
-_FLAG_SPELLING = {"output": "-o", "conf_file": "-conf", "hyperparams": "-params"}
+_FLAG_SPELLING = {"output": "-o", "conf_file": "-conf", "hyperparams": "-params", "from_run": "--from"}
 #: A parameter name in a library message (:mod:`sb3_cpesfa.experiment.errors`).
 _PARAMETER = re.compile(r"`(\w+)`")
 
@@ -852,6 +852,11 @@ def list_all(
     for family, table in TASK_TABLES.items():
         rows = [(k, format_task(w)) for k, w in enumerate(table, start=1)]
         console.print(_table(f"Task table {family!r}", ("task", "w"), rows))
+
+
+from .transfer import transfer as _transfer  # noqa: E402  (it imports this module's helpers on use)
+
+app.command("transfer", cls=ZooCommand)(_transfer)
 
 
 def main() -> None:
