@@ -24,6 +24,15 @@ if TYPE_CHECKING:
 
     from sb3_cpesfa.experiment.transfer import EvalWeights, TrainedModel, TransferResult
 
+#: The table's heading of each measure (:data:`~sb3_cpesfa.experiment.transfer.MEASURES` has them in full).
+COLUMNS = {
+    "zero_shot": "zero-shot GPI",
+    "actor_zero_shot": "zero-shot actor",
+    "jumpstart": "jumpstart",
+    "auc": "AUC",
+    "final": "final",
+    "gpi_pd_zero_shot": "GPI-PD zero-shot",
+}
 #: The options that choose what is trained: a transfer from a finished run (``--from``) takes them from it.
 TRAINING_OPTIONS = ("algo", "env", "tasks", "steps_per_task", "conf_file", "hyperparams")
 
@@ -85,7 +94,6 @@ def _print_result(result: TransferResult, console: Console) -> None:
     from rich.table import Table
 
     from sb3_cpesfa.experiment.scores import CONFIDENCE
-    from sb3_cpesfa.experiment.transfer import MEASURES
     from sb3_cpesfa.experiment.transfer_report import summaries
     from sb3_cpesfa.tasks import format_task
 
@@ -98,7 +106,7 @@ def _print_result(result: TransferResult, console: Console) -> None:
         title=f"{trained.algo.name} on {trained.env.env_id}: trained on {len(args.task_weights)} tasks x "
         f"{args.steps_per_task} steps, scores on {len(result.rows)} weights"
     )
-    for column in ("w", "from", "upper bound", *(MEASURES[m] for m in measures)):
+    for column in ("w", "from", "upper bound", *(COLUMNS[m] for m in measures)):
         table.add_column(column, justify="left" if column in ("w", "from") else "right")
     for row in result.rows:
         scores = row.scores()
@@ -116,7 +124,8 @@ def _print_result(result: TransferResult, console: Console) -> None:
     console.print(table)
     console.print(
         f"Score: mean return / the env's upper bound of w; mean [{CONFIDENCE:.0%} bootstrap CI] over the "
-        "weights.",
+        "weights. Zero-shot: before any training on w; jumpstart, AUC, final: the first evaluation after "
+        "the switch to w, the mean of the evaluations and the last one, while it trains on w.",
         highlight=False,
     )
 

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 from sb3_cpesfa_cli.main import app
+from sb3_cpesfa_cli.transfer import COLUMNS
 from typer.testing import CliRunner, Result
 
 from sb3_cpesfa.experiment.env_specs import resolve_env, upper_bound
@@ -205,6 +206,7 @@ def test_bad_transfer_options_are_refused(args: list[str], message: str, tmp_pat
 def test_gpi_algorithms_are_those_that_act_by_gpi() -> None:
     assert gpi_algo_names() == ["cpesfa_sac", "sf_sac_gpi", "cpesfa_discrete", "sfdqn"]
     assert few_shot_eval_freq(1000, None) == 100
+    assert set(COLUMNS) == set(MEASURES)  # the CLI's table heads every measure
 
 
 def test_gpi_pd_without_morl_baselines_names_the_extra(
