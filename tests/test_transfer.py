@@ -186,7 +186,7 @@ def test_bad_weights_are_refused_before_anything_is_trained(w: str, message: str
     ("args", "message"),
     [
         (["--algo", "sf_sac"], "--algo sf_sac does not act by GPI"),
-        (["--algo", "sac"], "give one of cpesfa_sac, sf_sac_gpi, cpesfa_discrete, sfdqn"),
+        (["--algo", "sac"], "transfer needs one of cpesfa_sac, sf_sac_gpi, cpesfa_discrete, sfdqn"),
         (["--random-w", "-1"], "--random-w must be an integer >= 0"),
         (["--w-seed", "3"], "--w-seed seeds the draws of --random-w"),
         (["--random-w", "2", "--w-seed", "-3"], "The seed must be an integer >= 0"),
@@ -259,3 +259,31 @@ def test_gpi_pd_runs_beside_when_installed(tmp_path: Path) -> None:
         row["gpi_pd_zero_shot_returns"][0] / row["upper_bound"]
     )
     assert "gpi_pd_zero_shot" in record["summary"] and set(record["measures"]) <= set(MEASURES)
+
+
+def test_from_a_checkpoint_zip_takes_its_replay_buffer(few_shot_out: Path, tmp_path: Path) -> None:
+    checkpoint = few_shot_out / "run" / "rl_model_200_steps.zip"
+    out = tmp_path / "zip"
+    result = invoke("transfer", "--from", checkpoint, "--w", UNSEEN, "--eval-episodes", "1", "-o", out)
+    assert result.exit_code == 0, result.output
+    trained = _record(out)["trained"]
+    assert trained["model"] == str(checkpoint) and trained["task_ids"] == [1, 2]
+    assert trained["replay_buffer"] == str(few_shot_out / "run" / "rl_model_replay_buffer_200_steps.pkl")
+
+
+def test_from_a_run_that_does_not_act_by_gpi_is_refused(tmp_path: Path) -> None:
+    logs = tmp_path / "logs"
+    tiny = [
+        *TINY[: TINY.index(TINY_NETS)],
+        "policy_kwargs:{net_arch:[16]}",
+        *TINY[TINY.index(TINY_NETS) + 1 :],
+    ]
+    trained = invoke("train", "--algo", "sf_sac", *tiny, "--eval-freq", "100", "-f", logs)
+    assert trained.exit_code == 0, trained.output
+    run = logs / "sf_sac" / "cpesfa-Reacher-v0_1"
+    out = tmp_path / "out"
+    result = invoke("transfer", "--from", run, "--w", UNSEEN, "-o", out)
+    assert_bad_input(
+        result, f"--from {run / 'cpesfa-Reacher-v0.zip'} is a sf_sac model, which does not act by GPI"
+    )
+    assert not out.exists()

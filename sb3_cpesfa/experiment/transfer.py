@@ -78,18 +78,20 @@ def gpi_algo_names() -> list[str]:
     return [name for name, spec in ALGOS.items() if gpi_acting(spec) is not None]
 
 
-def check_transfer_algo(algo: str | AlgoSpec) -> Acting:
+def check_transfer_algo(algo: str | AlgoSpec, model: Path | None = None) -> Acting:
     """
     :param algo: An algorithm or its name.
+    :param model: The model zip it was read from (for the message; ``None``: the algorithm was given).
     :return: How its models act by GPI.
     :raises ConfigError: for an unknown algorithm or one that does not act by GPI.
     """
     spec = get_algo(algo) if isinstance(algo, str) else algo
     acting = gpi_acting(spec)
     if acting is None:
+        what = f"`algo` {spec.name}" if model is None else f"`from_run` {model} is a {spec.name} model, which"
         raise ConfigError(
-            f"`algo` {spec.name} does not act by GPI ({spec.summary}), so it has nothing to transfer "
-            f"with: give one of {', '.join(gpi_algo_names())}."
+            f"{what} does not act by GPI ({spec.summary}), so it has nothing to transfer with: "
+            f"transfer needs one of {', '.join(gpi_algo_names())}."
         )
     return acting
 
@@ -152,7 +154,7 @@ def trained_model(path: str | os.PathLike[str]) -> TrainedModel:
         )
     run_args = read_run_args(args_file)
     algo = algo_of_saved_model(read_saved_model(model_path))
-    acting = check_transfer_algo(algo)
+    acting = check_transfer_algo(algo, model_path)
     if run_args.env_arg is not None:
         import_env_module(run_args.env_arg)
     env = resolve_env(run_args.env_id)
