@@ -287,3 +287,24 @@ def test_from_a_run_that_does_not_act_by_gpi_is_refused(tmp_path: Path) -> None:
         result, f"--from {run / 'cpesfa-Reacher-v0.zip'} is a sf_sac model, which does not act by GPI"
     )
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("algo", "env", "nets"),
+    [
+        ("sf_sac_gpi", "reacher", "policy_kwargs:{net_arch:[16]}"),
+        ("cpesfa_discrete", "reacher-discrete", "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}"),
+    ],
+)
+def test_every_library_algorithm_transfers_by_gpi(algo: str, env: str, nets: str, tmp_path: Path) -> None:
+    out = tmp_path / algo
+    result = invoke(
+        "transfer", "--algo", algo, "--env", env, "--tasks", "1-2", "--steps-per-task", "100",
+        "--eval-episodes", "1", "--seed", "2", "--no-progress", "-params", nets, "learning_starts:50",
+        "batch_size:32", "--w", UNSEEN, "--few-shot-steps", "20", "--few-shot-eval-freq", "10", "-o", out,
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    record = _record(out)
+    assert record["algo"] == algo and record["acting"] == "library"
+    assert list(record["measures"]) == ["zero_shot", "actor_zero_shot", "jumpstart", "auc", "final"]
+    assert record["weights"][0]["few_shot"]["timesteps"] == [10, 20]
