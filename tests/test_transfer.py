@@ -93,6 +93,8 @@ def test_transfer_scores_are_normalised_returns_and_their_summary(few_shot_out: 
         bound = upper_bound(env, np.array(row["w"]))
         zero = row["zero_shot"]
         assert row["upper_bound"] == pytest.approx(bound)
+        nearest = min(np.linalg.norm(np.subtract(row["w"], t)) for t in ([1, 0, 0, 0], [0, 1, 0, 0]))
+        assert row["distance_to_trained"] == pytest.approx(nearest)
         assert row["scores"]["zero_shot"] == pytest.approx(np.mean(zero["returns"]) / bound)
         assert row["scores"]["actor_zero_shot"] == pytest.approx(row["actor_zero_shot"]["score"])
         few = row["few_shot"]

@@ -138,11 +138,21 @@ def _trained_record(result: TransferResult) -> dict[str, Any]:
     }
 
 
+def distance_to_trained(w: Sequence[float], trained: Sequence[Sequence[float]]) -> float:
+    """
+    :param w: A weight.
+    :param trained: The trained tasks' weights.
+    :return: The Euclidean distance from ``w`` to the nearest trained task.
+    """
+    return float(np.min(np.linalg.norm(np.asarray(trained, dtype=np.float64) - np.asarray(w), axis=1)))
+
+
 def _weight_record(result: TransferResult, k: int) -> dict[str, Any]:
     row = result.rows[k]
     return {
         "w": row.w,
         "source": row.source,
+        "distance_to_trained": distance_to_trained(row.w, result.trained.run_args.task_weights),
         "upper_bound": row.upper_bound,
         "scores": row.scores(),
         "zero_shot": row.zero_shot.to_dict(),
