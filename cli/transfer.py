@@ -32,6 +32,9 @@ COLUMNS = {
     "auc": "AUC",
     "final": "final",
     "gpi_pd_zero_shot": "GPI-PD zero-shot",
+    "gpi_pd_jumpstart": "GPI-PD jumpstart",
+    "gpi_pd_auc": "GPI-PD AUC",
+    "gpi_pd_final": "GPI-PD final",
 }
 #: The options that choose what is trained: a transfer from a finished run (``--from``) takes them from it.
 TRAINING_OPTIONS = ("algo", "env", "tasks", "steps_per_task", "conf_file", "hyperparams")
@@ -172,8 +175,8 @@ def transfer(
         bool,
         typer.Option(
             "--gpi-pd",
-            help="Train GPI-PD on the same tasks and steps and evaluate it zero-shot beside (needs the "
-            "morl extra).",
+            help="Train GPI-PD on the same tasks and steps and measure it beside, zero-shot and few-shot "
+            "(needs the morl extra).",
         ),
     ] = False,
     seed: Annotated[

@@ -252,15 +252,21 @@ def test_from_refuses_training_options_and_a_full_output(few_shot_out: Path, tmp
 def test_gpi_pd_runs_beside_when_installed(tmp_path: Path) -> None:
     pytest.importorskip("morl_baselines")
     out = tmp_path / "peer"
-    result = invoke("transfer", *TINY, "--w", UNSEEN, "--gpi-pd", "-o", out)
+    few = ["--few-shot-steps", "20", "--few-shot-eval-freq", "10"]
+    result = invoke("transfer", *TINY, "--w", UNSEEN, "--gpi-pd", *few, "-o", out)
     assert result.exit_code == 0, result.output
     record = _record(out)
     row = record["weights"][0]
     assert len(row["gpi_pd_zero_shot_returns"]) == 1 and record["gpi_pd_seed"] == 0
-    assert row["scores"]["gpi_pd_zero_shot"] == pytest.approx(
-        row["gpi_pd_zero_shot_returns"][0] / row["upper_bound"]
-    )
-    assert "gpi_pd_zero_shot" in record["summary"] and set(record["measures"]) <= set(MEASURES)
+    assert "dyna=False" in record["gpi_pd_protocol"] and "Few-shot" in record["gpi_pd_protocol"]
+    zero = row["gpi_pd_zero_shot_returns"][0] / row["upper_bound"]
+    assert row["scores"]["gpi_pd_zero_shot"] == pytest.approx(zero)
+    peer = row["gpi_pd_few_shot"]
+    assert peer["timesteps"] == [10, 20]
+    assert peer["scores"] == pytest.approx([m / row["upper_bound"] for m in peer["mean_returns"]])
+    assert row["scores"]["gpi_pd_final"] == peer["final"] == peer["scores"][-1]
+    assert list(record["measures"]) == list(MEASURES)  # every measure, the peer's included
+    assert set(record["summary"]) == set(MEASURES)
 
 
 def test_from_a_checkpoint_zip_takes_its_replay_buffer(few_shot_out: Path, tmp_path: Path) -> None:

@@ -14,7 +14,9 @@ from __future__ import annotations
 import importlib.util
 import os
 import random
+import tempfile
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
@@ -50,6 +52,12 @@ PROTOCOL = (
     "over. Evaluation: `episodes` deterministic episodes per task (actor without noise, GPI over the "
     "weight support, critic dropout off while evaluating), first reset seeded with the eval seed; "
     "score = mean return / the env's upper bound of w."
+)
+#: The few-shot phase of :func:`gpi_pd_transfer`, in words.
+FEW_SHOT_PROTOCOL = (
+    "Few-shot: for each new w, the trained agent (networks, optimizers, replay buffer, step count) put back, "
+    "then trained on w with weight_support=[w_1..w_k, w], one train_iteration (a new episode) per "
+    "evaluation interval, evaluated by GPI over [w_1..w_k, w] after each."
 )
 
 
@@ -215,32 +223,89 @@ def train_gpi_pd(env: EnvSpec, weights: np.ndarray, steps_per_task: int, seed: i
     return agent, train_env
 
 
-def gpi_pd_zero_shot(
+@dataclass(frozen=True)
+class PeerTransfer:
+    """
+    GPI-PD's transfer to one weight.
+
+    :param zero_shot: The episode returns of its zero-shot evaluation.
+    :param few_shot_steps: Env steps since the switch of each few-shot evaluation (empty without them).
+    :param few_shot: The episode returns of each few-shot evaluation.
+    """
+
+    zero_shot: list[float]
+    few_shot_steps: list[int]
+    few_shot: list[list[float]]
+
+
+def _few_shot(
+    agent: Any,
+    envs: tuple[gym.Env, gym.Env],
+    snapshot: tuple[str, int, int],
+    w: np.ndarray,
+    support: list[np.ndarray],
+    schedule: tuple[int, int, int],
+    seed: int,
+) -> tuple[list[int], list[list[float]]]:
+    """Put the trained agent back (:meth:`save`'s file and its step and episode counts), then train it
+    on ``w`` in chunks of ``eval_freq`` steps, evaluating it by GPI over the support and ``w`` after each."""
+    path, step, episode = snapshot
+    steps, eval_freq, episodes = schedule
+    train_env, eval_env = envs
+    agent.load(path, load_replay_buffer=True)
+    agent.global_step, agent.num_episodes = step, episode
+    seen = [*support, np.asarray(w, dtype=np.float64)]
+    done: list[int] = []
+    returns: list[list[float]] = []
+    while not done or done[-1] < steps:
+        train_task(agent, train_env, seen[-1], seen, eval_freq)
+        done.append((done[-1] if done else 0) + eval_freq)
+        returns.append(evaluate_gpi_pd(agent, eval_env, w, seen, episodes, seed))
+    return done, returns
+
+
+def gpi_pd_transfer(
     env: EnvSpec,
     trained: np.ndarray,
     steps_per_task: int,
     weights: np.ndarray,
     episodes: int,
     seed: int,
-) -> list[list[float]]:
+    few_shot: tuple[int, int] | None = None,
+) -> list[PeerTransfer]:
     """
     Train GPI-PD on the tasks ``trained`` (:func:`train_gpi_pd`), then evaluate it on each of
-    ``weights`` by GPI over the trained weights (its weight support), without training on them.
+    ``weights`` by GPI over the trained weights, without training on them; with ``few_shot =
+    (steps, eval_freq)``, then train the trained agent (its networks, optimizers and replay buffer put
+    back for each weight) ``steps`` env steps on each weight, evaluating it by GPI over the trained
+    weights and the new one every ``eval_freq`` steps. Each chunk of ``eval_freq`` steps is one
+    ``train_iteration``, which starts a new episode.
 
     :param env: The env.
     :param trained: The trained tasks, shape (n_trained, phi_dim), in training order.
     :param steps_per_task: Env steps per trained task.
     :param weights: The weights to evaluate, shape (n, phi_dim).
-    :param episodes: Deterministic episodes per weight.
-    :param seed: Seed of the training and of each weight's first evaluation reset.
-    :return: The episode returns of each weight.
+    :param episodes: Deterministic episodes per evaluation.
+    :param seed: Seed of the training and of each evaluation's first reset.
+    :param few_shot: ``(steps, eval_freq)`` of the few-shot phase (``None``: none).
+    :return: One result per weight.
     :raises ConfigError: without morl-baselines, or for an env without Box actions.
     """
     agent, train_env = train_gpi_pd(env, trained, steps_per_task, seed)
     eval_env = VectorRewardWrapper(env.make())
     support = [np.asarray(w, dtype=np.float64) for w in trained]
     try:
-        return [evaluate_gpi_pd(agent, eval_env, w, support, episodes, seed) for w in weights]
+        zero = [evaluate_gpi_pd(agent, eval_env, w, support, episodes, seed) for w in weights]
+        if few_shot is None:
+            return [PeerTransfer(returns, [], []) for returns in zero]
+        with tempfile.TemporaryDirectory() as folder:
+            agent.save(save_dir=folder, filename="trained", save_replay_buffer=True)
+            snapshot = (os.path.join(folder, "trained.tar"), agent.global_step, agent.num_episodes)
+            schedule = (few_shot[0], few_shot[1], episodes)
+            curves = [
+                _few_shot(agent, (train_env, eval_env), snapshot, w, support, schedule, seed) for w in weights
+            ]
+        return [PeerTransfer(returns, steps, few) for returns, (steps, few) in zip(zero, curves, strict=True)]
     finally:
         train_env.close()
         eval_env.close()

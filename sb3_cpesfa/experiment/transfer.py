@@ -463,6 +463,9 @@ MEASURES: dict[str, str] = {
     "auc": "few-shot AUC",
     "final": "few-shot final",
     "gpi_pd_zero_shot": "GPI-PD zero-shot",
+    "gpi_pd_jumpstart": "GPI-PD few-shot jumpstart",
+    "gpi_pd_auc": "GPI-PD few-shot AUC",
+    "gpi_pd_final": "GPI-PD few-shot final",
 }
 
 
@@ -478,6 +481,7 @@ class WeightResult:
     :param actor: The evaluation of the current actor alone (models with a policy library; else ``None``).
     :param few_shot: The few-shot phase (``None`` without one).
     :param gpi_pd: GPI-PD's zero-shot episode returns (``None`` without the peer).
+    :param gpi_pd_few_shot: GPI-PD's few-shot phase (``None`` without the peer or without one).
     """
 
     w: list[float]
@@ -487,6 +491,7 @@ class WeightResult:
     actor: TaskEvaluation | None = None
     few_shot: FewShot | None = None
     gpi_pd: list[float] | None = None
+    gpi_pd_few_shot: FewShot | None = None
 
     def scores(self) -> dict[str, float | None]:
         """:return: The score of each measure of :data:`MEASURES` that was measured (``None``: undefined)."""
@@ -497,6 +502,9 @@ class WeightResult:
             out.update(jumpstart=self.few_shot.jumpstart, auc=self.few_shot.auc, final=self.few_shot.final)
         if self.gpi_pd is not None:
             out["gpi_pd_zero_shot"] = normalised_score(float(np.mean(self.gpi_pd)), self.upper_bound)
+        if self.gpi_pd_few_shot is not None:
+            peer = self.gpi_pd_few_shot
+            out.update(gpi_pd_jumpstart=peer.jumpstart, gpi_pd_auc=peer.auc, gpi_pd_final=peer.final)
         return out
 
 
@@ -574,7 +582,8 @@ def measure_transfer(
     Measure the transfer of a trained model to each evaluation weight: zero-shot by GPI (and by the
     current actor alone, for a model with a policy library), then, with ``few_shot_steps``, the
     few-shot phase on each weight (:func:`few_shot`, from the trained model each time); with
-    ``gpi_pd``, GPI-PD trained on the same tasks and steps and evaluated zero-shot beside it.
+    ``gpi_pd``, GPI-PD trained on the same tasks and steps and measured beside it, zero-shot and
+    (with ``few_shot_steps``) few-shot.
 
     :param trained: The model.
     :param weights: The evaluation weights.
@@ -610,7 +619,8 @@ def measure_transfer(
                 f"few-shot {k + 1}/{len(curves)}, w = {format_task(w)}: jumpstart {_text(curve.jumpstart)}, "
                 f"AUC {_text(curve.auc)}, final {_text(curve.final)}"
             )
-    peer = _gpi_pd_returns(trained, weights, episodes, seed, say) if gpi_pd else None
+    few = None if eval_freq is None else (steps, eval_freq)
+    peer = _gpi_pd(trained, weights, episodes, seed, few, say) if gpi_pd else None
     rows = [
         WeightResult(
             w.tolist(),
@@ -619,7 +629,7 @@ def measure_transfer(
             gpi[k],
             None if actor is None else actor[k],
             curves[k],
-            None if peer is None else peer[k],
+            *(peer[k] if peer is not None else (None, None)),
         )
         for k, (w, source) in enumerate(zip(weights.weights, weights.sources, strict=True))
     ]
@@ -644,17 +654,35 @@ def few_shot_eval_freq_or_none(steps: int, eval_freq: int | None) -> int | None:
     return few_shot_eval_freq(steps, eval_freq)
 
 
-def _gpi_pd_returns(
-    trained: TrainedModel, weights: EvalWeights, episodes: int, seed: int, say: Callable[[str], None]
-) -> list[list[float]]:
-    from sb3_cpesfa.experiment.gpi_pd import gpi_pd_zero_shot
+def _gpi_pd(
+    trained: TrainedModel,
+    weights: EvalWeights,
+    episodes: int,
+    seed: int,
+    few: tuple[int, int] | None,
+    say: Callable[[str], None],
+) -> list[tuple[list[float], FewShot | None]]:
+    """GPI-PD's zero-shot returns and few-shot phase on each weight, trained on the model's tasks."""
+    from sb3_cpesfa.experiment.gpi_pd import gpi_pd_transfer
 
     args = trained.run_args
-    returns = gpi_pd_zero_shot(
-        trained.env, np.array(args.task_weights), args.steps_per_task, weights.weights, episodes, seed
+    peers = gpi_pd_transfer(
+        trained.env, np.array(args.task_weights), args.steps_per_task, weights.weights, episodes, seed, few
     )
-    say(f"GPI-PD trained on the same {len(args.task_weights)} tasks and evaluated zero-shot: done")
-    return returns
+    say(f"GPI-PD trained on the same {len(args.task_weights)} tasks and evaluated: done")
+    out: list[tuple[list[float], FewShot | None]] = []
+    for peer, row in zip(peers, weights.weights, strict=True):
+        curve = None
+        if few is not None:
+            probe = trained.env.make()
+            try:
+                bound = upper_bound(probe, row)
+            finally:
+                probe.close()
+            means = [float(np.mean(r)) for r in peer.few_shot]
+            curve = FewShot(peer.few_shot_steps, means, [normalised_score(m, bound) for m in means])
+        out.append((peer.zero_shot, curve))
+    return out
 
 
 def trained_tasks(env: str, tasks: str | None) -> tuple[EnvSpec, np.ndarray]:

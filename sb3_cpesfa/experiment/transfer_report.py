@@ -159,6 +159,7 @@ def _weight_record(result: TransferResult, k: int) -> dict[str, Any]:
         "actor_zero_shot": None if row.actor is None else row.actor.to_dict(),
         "few_shot": None if row.few_shot is None else row.few_shot.to_dict(),
         "gpi_pd_zero_shot_returns": row.gpi_pd,
+        "gpi_pd_few_shot": None if row.gpi_pd_few_shot is None else row.gpi_pd_few_shot.to_dict(),
     }
 
 
@@ -190,12 +191,20 @@ def transfer_record(result: TransferResult, command: Sequence[str]) -> dict[str,
         "few_shot_steps": result.few_shot_steps,
         "few_shot_eval_freq": result.few_shot_eval_freq,
         "gpi_pd_seed": result.gpi_pd_seed,
+        "gpi_pd_protocol": None if result.gpi_pd_seed is None else gpi_pd_protocol(result.few_shot_steps > 0),
         "score": SCORE_DEFINITION,
         "measures": {name: MEASURES[name] for name in result.measures()},
         "confidence": CONFIDENCE,
         "summary": {name: s.to_dict() for name, s in summaries(result).items()},
         "weights": [_weight_record(result, k) for k in range(len(result.rows))],
     }
+
+
+def gpi_pd_protocol(few_shot: bool) -> str:
+    """:return: How GPI-PD was trained and evaluated, in words (with its few-shot phase or without)."""
+    from sb3_cpesfa.experiment.gpi_pd import FEW_SHOT_PROTOCOL, PROTOCOL
+
+    return f"{PROTOCOL} {FEW_SHOT_PROTOCOL}" if few_shot else PROTOCOL
 
 
 def _trained_label(result: TransferResult) -> str:
