@@ -54,8 +54,12 @@ ZOO_ALGOS: dict[str, type[BaseAlgorithm]] = {
 SCRIPTS = ("train", "enjoy", "plot_train", "plot_from_file", "all_plots")
 
 
-class ScheduleError(ValueError):
-    """A :class:`TaskSchedule` that does not fit its run: :func:`main` prints it as one ``Error:`` line."""
+class ScheduleError(Exception):
+    """
+    A :class:`TaskSchedule` that does not fit its run: :func:`main` prints it as one ``Error:`` line.
+    Not a ``ValueError``: rl_zoo3's hyperparameter search prunes a trial that raises one (as a sampled
+    value that diverged), and a schedule that does not fit fails every trial alike.
+    """
 
 
 class TaskSchedule(TaskScheduleCallback):
@@ -90,25 +94,38 @@ class TaskSchedule(TaskScheduleCallback):
 
     def _init_callback(self) -> None:
         env_id = self.training_env.get_attr("spec")[0].id
+        self.fit_schedule(env_id, self.model._total_timesteps - self.model.num_timesteps)
         try:
-            self._set_schedule(self._weights(env_id), 1)
+            super()._init_callback()
+        except ValueError as err:
+            raise ScheduleError(f"The TaskSchedule callback does not fit this run on {env_id}: {err}") from err
+
+    def fit_schedule(self, env_id: str, total: int) -> None:
+        """
+        Set the schedule of a run: the task weights, and the steps per task (given, else ``total`` split
+        evenly over the tasks).
+
+        :param env_id: The env's id.
+        :param total: The run's env steps (rl_zoo3's ``n_timesteps``).
+        :raises ScheduleError: for tasks that do not fit the env, a ``steps_per_task`` below 1, or a length
+            that the tasks do not split evenly (without ``steps_per_task``).
+        """
+        try:
+            weights = self._weights(env_id)
+            self._set_schedule(weights, 1)
         except ValueError as err:
             raise ScheduleError(f"The TaskSchedule callback's tasks do not fit {env_id}: {err}") from err
-        total = self.model._total_timesteps - self.model.num_timesteps
-        steps = self.requested_steps_per_task
-        if steps is None:
-            if total % self.n_tasks:
-                below, above = (
-                    total // self.n_tasks * self.n_tasks,
-                    (total // self.n_tasks + 1) * self.n_tasks,
-                )
-                raise ScheduleError(
-                    f"n_timesteps {total} is not a multiple of the {self.n_tasks} tasks of the schedule: "
-                    f"give -n {above}{f' or {below}' if below else ''}, or the callback's steps_per_task."
-                )
-            steps = total // self.n_tasks
-        self._set_schedule(self.tasks, steps)
-        super()._init_callback()
+        steps, n_tasks = self.requested_steps_per_task, len(weights)
+        if steps is None and total % n_tasks:
+            below, above = total // n_tasks * n_tasks, (total // n_tasks + 1) * n_tasks
+            raise ScheduleError(
+                f"n_timesteps {total} is not a multiple of the {n_tasks} tasks of the schedule: "
+                f"give -n {above}{f' or {below}' if below else ''}, or the callback's steps_per_task."
+            )
+        try:
+            self._set_schedule(weights, total // n_tasks if steps is None else steps)
+        except ValueError as err:
+            raise ScheduleError(f"The TaskSchedule callback's {err}") from err
 
     def _weights(self, env_id: str) -> np.ndarray:
         if self.literal_tasks is not None:
@@ -123,15 +140,23 @@ class TaskSchedule(TaskScheduleCallback):
 
 def register() -> None:
     """
-    Add :data:`ZOO_ALGOS` to rl_zoo3's ``ALGOS`` (idempotent) and register the envs.
+    Add :data:`ZOO_ALGOS` to rl_zoo3's ``ALGOS`` and their hyperparameter samplers
+    (:mod:`sb3_cpesfa.zoo_samplers`; ``sac_relabel``, SB3's SAC with the φ buffer, takes rl_zoo3's
+    ``sac`` sampler) to its ``HYPERPARAMS_SAMPLER`` and ``HYPERPARAMS_CONVERTER`` (idempotent), and
+    register the envs.
 
     :raises ImportError: without rl_zoo3 (the ``zoo`` extra).
     """
     try:
+        from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
         from rl_zoo3.utils import ALGOS
     except ImportError as err:
         raise ImportError("rl-zoo3 support needs the `zoo` extra: pip install 'sb3-cpesfa[zoo]'.") from err
+    from sb3_cpesfa.zoo_samplers import converters, samplers
+
     ALGOS.update(ZOO_ALGOS)
+    HYPERPARAMS_SAMPLER.update({**samplers(), "sac_relabel": HYPERPARAMS_SAMPLER["sac"]})
+    HYPERPARAMS_CONVERTER.update({**converters(), "sac_relabel": HYPERPARAMS_CONVERTER["sac"]})
     if importlib.util.find_spec("mo_gymnasium") is not None:
         import mo_gymnasium  # noqa: F401  (registers the MO-Gymnasium ids)
 
@@ -146,14 +171,27 @@ def _option(args: Sequence[str], *names: str) -> str | None:
     return None
 
 
-def _gym_packages(args: Sequence[str]) -> list[str]:
-    """The modules after rl_zoo3's ``--gym-packages`` (its values run to the next option)."""
+def _values(args: Sequence[str], *names: str) -> list[str]:
+    """The values after an option of rl_zoo3 that takes several (they run to the next option)."""
     for i, arg in enumerate(args):
-        if arg == "--gym-packages":
+        if arg in names:
             rest = args[i + 1 :]
             end = next((j for j, value in enumerate(rest) if value.startswith("-")), len(rest))
             return list(rest[:end])
     return []
+
+
+def _gym_packages(args: Sequence[str]) -> list[str]:
+    """The modules after rl_zoo3's ``--gym-packages``."""
+    return _values(args, "--gym-packages")
+
+
+def _given(args: Sequence[str], name: str, shortest: str) -> bool:
+    """Whether an option is on the command line, by its name or an abbreviation argparse takes for it
+    (at least ``shortest``), alone or as ``name=value``."""
+    return any(
+        name.startswith(arg.split("=", 1)[0]) and arg.split("=", 1)[0].startswith(shortest) for arg in args
+    )
 
 
 def record_zoo_entry(algo: str, env_id: str) -> dict[str, Any]:
@@ -221,9 +259,88 @@ def zoo_arguments(args: Sequence[str], conf_folder: Path | None = None) -> list[
     return [*args, "-conf", str(file)]
 
 
+def thread_arguments(script: str, args: Sequence[str]) -> list[str]:
+    """
+    rl_zoo3 arguments with ``--num-threads 1`` added for ``train`` and ``enjoy`` where the command line
+    gives none, as ``cpesfa train`` trains: PyTorch's default of one thread per core makes the small
+    networks' steps many times slower on a CPU (rl_zoo3's ``-1`` keeps that default).
+
+    :param script: The rl_zoo3 script.
+    :param args: Its arguments.
+    :return: The arguments for rl_zoo3.
+    """
+    args = list(args)
+    if script in ("train", "enjoy") and not _given(args, "--num-threads", "--num"):
+        args += ["--num-threads", "1"]
+    return args
+
+
+def check_optimize(args: Sequence[str]) -> None:
+    """
+    :param args: rl_zoo3 ``train`` arguments (the package's algorithms registered).
+    :raises ConfigError: for ``-optimize`` of an algorithm that has no hyperparameter sampler.
+    """
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+    from sb3_cpesfa.experiment.errors import ConfigError
+
+    optimize = "-optimize" in args or _given(args, "--optimize-hyperparameters", "--optimize")
+    algo = _option(args, "--algo") or "ppo"
+    if optimize and algo not in HYPERPARAMS_SAMPLER:
+        ours = [name for name in ZOO_ALGOS if name in HYPERPARAMS_SAMPLER]
+        theirs = [name for name in HYPERPARAMS_SAMPLER if name not in ZOO_ALGOS]
+        raise ConfigError(
+            f"-optimize has no hyperparameter sampler for {algo}: the package's algorithms with one are "
+            f"{', '.join(ours)}, rl-zoo3's {', '.join(theirs)}. Tune {algo} with runs of your own -params."
+        )
+
+
+def check_schedule(args: Sequence[str]) -> None:
+    """
+    Check the :class:`TaskSchedule` of a ``train`` run before rl_zoo3 makes its run folder: its tasks
+    fit the env and ``n_timesteps`` (``-n``, else the entry's) splits evenly over them. Runs whose
+    hyperparameters come from elsewhere (a ``-conf`` that is not YAML, ``-params`` that set
+    ``callback`` or ``n_timesteps``) are checked when training starts.
+
+    :param args: rl_zoo3 ``train`` arguments, with ``-conf`` (:func:`zoo_arguments`).
+    :raises ScheduleError: for a schedule that does not fit.
+    """
+    from sb3_cpesfa.experiment.config import read_config_file
+    from sb3_cpesfa.experiment.errors import ConfigError
+    from sb3_cpesfa.experiment.folders import zoo_schedule_kwargs
+
+    conf, env = _option(args, "-conf", "--conf-file"), _option(args, "--env")
+    params = _values(args, "-params", "--hyperparams")
+    if conf is None or env is None or not conf.endswith((".yml", ".yaml")):
+        return
+    if any(value.startswith(("callback:", "n_timesteps:")) for value in params):
+        return
+    try:
+        data = read_config_file(conf)
+    except ConfigError:
+        return  # rl_zoo3 reads it its own way, and reports what it cannot read
+    entry = data.get(env, data.get("default"))
+    kwargs = None if entry is None else zoo_schedule_kwargs(entry.get("callback"))
+    try:
+        total = int(_option(args, "-n", "--n-timesteps") or -1)
+        total = total if total > 0 else int((entry or {}).get("n_timesteps") or 0)
+    except (TypeError, ValueError):
+        return  # rl_zoo3 reports a length that is not a number
+    if kwargs is None or total <= 0:
+        return
+    try:
+        schedule = TaskSchedule(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise ScheduleError(f"The TaskSchedule callback of {conf} for {env} is invalid: {err}") from err
+    schedule.fit_schedule(env, total)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """
-    Run an rl_zoo3 script with the package's algorithms registered.
+    Run an rl_zoo3 script with the package's algorithms registered. ``train`` and ``enjoy`` run with one
+    PyTorch thread unless ``--num-threads`` says otherwise (:func:`thread_arguments`); ``train`` checks
+    ``-optimize`` (:func:`check_optimize`) and the task schedule (:func:`check_schedule`) first. What
+    does not fit is one ``Error:`` line, exit status 2.
 
     :param argv: ``SCRIPT`` and its arguments (default: the command line).
     """
@@ -236,11 +353,13 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     from sb3_cpesfa.experiment.errors import EXIT_BAD_INPUT, ConfigError
 
-    script, rest = args[0], args[1:]
+    script, rest = args[0], thread_arguments(args[0], args[1:])
     with tempfile.TemporaryDirectory(prefix="sb3_cpesfa_zoo_") as conf_folder:
         try:
             if script == "train":
                 rest = zoo_arguments(rest, Path(conf_folder))
+                check_optimize(rest)
+                check_schedule(rest)
             sys.argv = [f"sb3_cpesfa.zoo {script}", script, *rest]
             cli.main()
         except (ScheduleError, ConfigError) as err:

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,12 +18,13 @@ from typer.testing import CliRunner
 from sb3_cpesfa import CPeSFASAC
 from sb3_cpesfa.env_records import ENV_RECORDS
 from sb3_cpesfa.experiment.config import RUN_DEFAULTS, default_config_dir, read_config_file
-from sb3_cpesfa.experiment.folders import read_run_args
+from sb3_cpesfa.experiment.folders import read_run_args, read_yaml_mapping
 from sb3_cpesfa.tasks import task_table
 
 pytest.importorskip("rl_zoo3", reason="needs the `zoo` extra: pip install 'sb3-cpesfa[zoo]'")
+import optuna  # noqa: E402  (rl_zoo3's dependency)
 
-from sb3_cpesfa.zoo import ZOO_ALGOS, register, zoo_arguments
+from sb3_cpesfa.zoo import ZOO_ALGOS, register, thread_arguments, zoo_arguments
 
 ENV_ID = "cpesfa/Reacher-v0"
 ENV = "cpesfa-Reacher-v0"
@@ -39,12 +41,19 @@ CPESFA_TINY = [
 ]
 
 
-def zoo(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+def zoo(cwd: Path, *args: str, status: int = 0) -> subprocess.CompletedProcess[str]:
+    """``python -m sb3_cpesfa.zoo ARGS`` in ``cwd``, which must end with exit status ``status``."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
     command = [sys.executable, "-m", "sb3_cpesfa.zoo", *args]
     result = subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert result.returncode == status, result.stdout[-3000:] + result.stderr[-3000:]
     return result
+
+
+def error_line(result: subprocess.CompletedProcess[str]) -> str:
+    """The one ``Error:`` line a refused command ends with (no traceback before it)."""
+    assert "Traceback" not in result.stderr, result.stderr[-3000:]
+    return result.stderr.strip().splitlines()[-1]
 
 
 def test_hyperparameter_files_are_rl_zoo_files_without_run_settings() -> None:
@@ -62,10 +71,15 @@ def test_hyperparameter_files_are_rl_zoo_files_without_run_settings() -> None:
 
 
 def test_register_and_conf_file() -> None:
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
     from rl_zoo3.utils import ALGOS
 
     register()
     assert ALGOS["cpesfa_sac"] is CPeSFASAC and ALGOS["ppo"].__name__ == "PPO"
+    for algo in ("cpesfa_sac", "sf_sac", "cpesfa_discrete", "sac_relabel"):
+        assert algo in HYPERPARAMS_SAMPLER and algo in HYPERPARAMS_CONVERTER, algo
+    assert HYPERPARAMS_SAMPLER["sac_relabel"] is HYPERPARAMS_SAMPLER["sac"]
+    assert "sfdqn" not in HYPERPARAMS_SAMPLER and HYPERPARAMS_SAMPLER["ppo"].__name__ == "sample_ppo_params"
     args = zoo_arguments(["--algo", "cpesfa_sac", "--env", ENV_ID])
     assert args[-2:] == ["-conf", str(default_config_dir() / "cpesfa_sac.yml")]
     assert zoo_arguments(["--algo", "sac", "--env", ENV_ID])[-1].endswith("sac.yml")  # the package's env
@@ -109,6 +123,17 @@ def test_zoo_train_trains_the_task_schedule(logs: Path) -> None:
         20,
         tuple(range(1, 10)),
     )
+    assert args.from_zoo
+    # the command gave no --num-threads: one thread, as cpesfa train
+    assert read_yaml_mapping(folder / ENV / "args.yml")["num_threads"] == 1
+
+
+def test_zoo_scripts_run_with_one_thread_unless_told_otherwise() -> None:
+    assert thread_arguments("train", ["--algo", "sf_sac"]) == ["--algo", "sf_sac", "--num-threads", "1"]
+    assert thread_arguments("enjoy", []) == ["--num-threads", "1"]
+    for given in (["--num-threads", "4"], ["--num-threads=4"], ["--num-thr", "4"], ["--num-threads", "-1"]):
+        assert thread_arguments("train", given) == given
+    assert thread_arguments("plot_train", ["-a", "sf_sac"]) == ["-a", "sf_sac"]  # it has no such option
 
 
 def test_cpesfa_eval_and_plot_read_the_zoo_run(logs: Path, tmp_path: Path) -> None:
@@ -201,19 +226,19 @@ def test_zoo_trains_sac_relabel_with_the_phi_buffer(tmp_path: Path) -> None:
     np.testing.assert_allclose(sample.rewards.numpy()[:, 0], expected, rtol=1e-5, atol=1e-6)
 
 
-def test_a_schedule_that_does_not_fit_is_one_error_line(tmp_path: Path) -> None:
+@pytest.mark.parametrize("search", [[], ["-optimize", "--n-trials", "2"]], ids=["train", "optimize"])
+def test_a_schedule_that_does_not_fit_is_one_error_line(tmp_path: Path, search: list[str]) -> None:
     """``python -m sb3_cpesfa.zoo train`` with n_timesteps not a multiple of the tasks: exit 2, one line
-    naming the lengths that fit, no traceback."""
-    command = [sys.executable, "-m", "sb3_cpesfa.zoo", "train", "--algo", "cpesfa_sac", "--env", ENV_ID,
-               "-n", "300", "--seed", "0", "-f", "logs", "-params", *ZOO_TINY]  # fmt: skip
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    result = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
-    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
-    assert "Traceback" not in result.stderr
-    assert result.stderr.strip().splitlines()[-1] == (
+    naming the lengths that fit, no traceback, and no run folder: it is checked before rl_zoo3 starts."""
+    result = zoo(
+        tmp_path, "train", "--algo", "cpesfa_sac", "--env", ENV_ID, "-n", "300", "--seed", "0", "-f", "logs",
+        *search, "-params", *ZOO_TINY, status=2,
+    )  # fmt: skip
+    assert error_line(result) == (
         "Error: n_timesteps 300 is not a multiple of the 9 tasks of the schedule: give -n 306 or 297, "
         "or the callback's steps_per_task."
     )
+    assert not (tmp_path / "logs").exists()
 
 
 def test_a_zoo_run_with_a_bad_schedule_names_the_folder_to_leave_out(tmp_path: Path) -> None:
@@ -234,3 +259,102 @@ def test_a_zoo_run_with_a_bad_schedule_names_the_folder_to_leave_out(tmp_path: P
         read_run_args(config_folder / "args.yml")
     assert f"leave {config_folder.parent} out, or remove it" in str(info.value)
     assert "ValueError(" not in str(info.value)
+
+
+def sample(algo: str, seed: int) -> tuple[optuna.Trial, dict[str, Any]]:
+    """A trial of a random search and what the algorithm's rl_zoo3 sampler draws on it."""
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+
+    register()
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=seed)).ask()
+    her = {"using_her_replay_buffer": False, "her_kwargs": {}}
+    return trial, HYPERPARAMS_SAMPLER[algo](trial, 2, 1, her)
+
+
+@pytest.mark.parametrize(
+    ("algo", "env_id"),
+    [("cpesfa_sac", ENV_ID), ("sf_sac", ENV_ID), ("cpesfa_discrete", "cpesfa/ReacherDiscrete-v0")],
+)
+def test_a_sampled_trial_builds_its_algorithm_with_the_drawn_values(algo: str, env_id: str) -> None:
+    """Each drawn value lands on the model; the converter gives the same arguments from the trial's
+    params (rl_zoo3's ``--trial-id``); sf_sac keeps repr_dim 0 whatever the search."""
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
+
+    from sb3_cpesfa.zoo_samplers import ENCODER_ARCHS, NET_ARCHS, SEARCH_SPACES
+
+    trial, hyperparams = sample(algo, seed=3)
+    assert set(trial.params) == set(SEARCH_SPACES[algo])
+    assert HYPERPARAMS_CONVERTER[algo](trial.params) == hyperparams
+    hyperparams["buffer_size"] = min(hyperparams["buffer_size"], 10_000)  # a test need not allocate more
+    model = ZOO_ALGOS[algo]("MlpPolicy", env_id, **hyperparams)
+    params = trial.params
+    assert model.gamma == pytest.approx(1 - params["one_minus_gamma"])
+    assert model.batch_size == 2 ** params["batch_size_pow"] == trial.user_attrs["batch_size"]
+    assert (model.tau, model.sf_loss) == (params["tau"], params["sf_loss"])
+    assert model.learning_rate == params["learning_rate"]
+    assert model.policy.net_arch == NET_ARCHS[params["net_arch"]]
+    if algo == "sf_sac":
+        assert model.policy.repr_dim == 0 and "repr_dim" not in params
+    else:
+        assert model.policy.repr_dim == params["repr_dim"]
+        assert model.policy.encoder_arch == ENCODER_ARCHS[params["encoder_arch"]]
+        assert (model.library_size, model.library_batch) == (params["library_size"], params["library_batch"])
+    if algo == "cpesfa_discrete":
+        assert model.target_entropy_ratio == params["target_entropy_ratio"]
+
+
+@pytest.mark.parametrize(
+    ("algo", "env_id"),
+    [("cpesfa_sac", ENV_ID), ("sf_sac", ENV_ID), ("cpesfa_discrete", "cpesfa/ReacherDiscrete-v0")],
+)
+def test_optimize_runs_two_trials_of_the_schedule(tmp_path: Path, algo: str, env_id: str) -> None:
+    """rl-zoo3's hyperparameter search through ``python -m sb3_cpesfa.zoo``: two trials, each the whole
+    task schedule (9 tasks of 10 steps) and an evaluation at its end, in rl-zoo3's report."""
+    import pandas as pd
+
+    zoo(
+        tmp_path, "train", "--algo", algo, "--env", env_id, "-optimize", "--n-trials", "2", "-n", "90",
+        "--n-evaluations", "1", "--eval-episodes", "1", "--sampler", "random", "--pruner", "none",
+        "--no-optim-plots", "--seed", "0", "--verbose", "0", "-f", "logs", "-params", "learning_starts:40",
+    )  # fmt: skip
+    (report,) = (tmp_path / "logs" / algo).glob("report_*_2-trials-90-random-none_*.csv")
+    trials = pd.read_csv(report)
+    assert trials["state"].tolist() == ["COMPLETE", "COMPLETE"]
+    assert np.isfinite(trials["value"]).all()
+    assert ("params_repr_dim" in trials) is (algo != "sf_sac")
+
+
+def test_optimize_without_a_sampler_is_one_error_line(tmp_path: Path) -> None:
+    result = zoo(
+        tmp_path, "train", "--algo", "sfdqn", "--env", "cpesfa/GridWorld-v0", "-optimize", "-f", "logs",
+        status=2,
+    )  # fmt: skip
+    line = error_line(result)
+    assert line.startswith("Error: -optimize has no hyperparameter sampler for sfdqn: the package's algorithms ")
+    assert "cpesfa_sac, sf_sac, cpesfa_discrete" in line and not (tmp_path / "logs").exists()
+
+
+def test_a_zoo_run_that_failed_at_its_start_is_named_as_such(tmp_path: Path) -> None:
+    """A run whose schedule fails when training starts (w of 2 weights on an env of 4 features, given on
+    the command line, so checked only then) leaves rl-zoo3's folder: eval, resume and plot each say what
+    it is in one line."""
+    callback = "callback:[{'sb3_cpesfa.zoo.TaskSchedule': {'w': [[1, 0]]}}]"
+    result = zoo(
+        tmp_path, "train", "--algo", "cpesfa_sac", "--env", ENV_ID, "-n", "60", "--seed", "0", "-f", "logs",
+        "-params", *ZOO_TINY, callback, status=2,
+    )  # fmt: skip
+    assert error_line(result).startswith("Error: The TaskSchedule callback does not fit this run on")
+    folder = tmp_path / "logs" / "cpesfa_sac" / f"{ENV}_1"
+    assert (folder / ENV / "args.yml").is_file()
+    runner = CliRunner()
+    for args, message in (
+        (["eval", str(folder)], f"Error: {folder} is an rl-zoo3 run without its final model {ENV}.zip"),
+        (["train", "--resume", str(folder)], f"Error: {folder} is a run of rl-zoo3 "),
+        (["plot", str(tmp_path / "logs"), "-o", str(tmp_path / "p.png")], f"Error: {folder} is an rl-zoo3 run"),
+    ):
+        out = runner.invoke(app, args)
+        assert out.exit_code == 2, out.output
+        (line,) = out.stderr.strip().splitlines()
+        assert line.startswith(message), line
+        assert "--resume completes it" not in line and "KeyError" not in line
+    assert "it holds no model: leave it out, or remove it" in runner.invoke(app, ["eval", str(folder)]).stderr

@@ -234,7 +234,22 @@ def plot_runs(
         raise ConfigError(f"`output` {out} is a folder; give a file name ending in .png.")
     check_output(out, "output")
     runs = [load_run(folder) for folder in find_run_folders(run_folders)]
+    for run in runs:
+        _check_zoo_run_started(run)
     return save_png(plot_figure(runs), out)
+
+
+def _check_zoo_run_started(run: RunData) -> None:
+    """
+    :param run: A run to plot.
+    :raises ConfigError: for an rl-zoo3 run with nothing to plot and no model: one that stopped at its start.
+    """
+    folder = run.args.run_folder
+    if run.args.from_zoo and not (len(run.eval_steps) or len(run.episode_lengths) or any(folder.glob("*.zip"))):
+        raise ConfigError(
+            f"{folder} is an rl-zoo3 run with no evaluation, no finished episode and no model: it stopped at "
+            "its start (or has only just started). Leave it out of the plot, or remove it."
+        )
 
 
 def plot_figure(runs: Sequence[RunData]) -> Figure:

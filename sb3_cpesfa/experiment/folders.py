@@ -286,7 +286,7 @@ def final_model_file(run_folder: Path) -> Path:
     :param run_folder: A run folder (``<EnvName>/args.yml`` in it).
     :return: Its ``<EnvName>.zip``.
     :raises ConfigError: for a folder that is not a run folder, or a run without a final model (one
-        still training or interrupted), naming the models it has.
+        still training, interrupted or, for an rl-zoo3 run, stopped by an error), naming the models it has.
     """
     args = run_args_file(run_folder)
     if args is None:
@@ -298,6 +298,17 @@ def final_model_file(run_folder: Path) -> Path:
     if model.is_file():
         return model
     others = sorted(path.name for path in run_folder.glob("*.zip"))
+    if is_zoo_record(read_yaml_mapping(args)):
+        found = (
+            f"its models: {', '.join(others)}; give one of them as a zip"
+            if others
+            else "it holds no model: leave it out, or remove it"
+        )
+        raise ConfigError(
+            f"{run_folder} is an rl-zoo3 run without its final model {model.name}, which rl-zoo3 saves when "
+            f"training ends: the run is still training or stopped by an error (a run that failed at its "
+            f"start leaves such a folder); {found}."
+        )
     found = f"its models: {', '.join(others)}" if others else "it holds no model yet"
     raise ConfigError(
         f"{run_folder} has no final model {model.name} (the run is still training or was interrupted; "
@@ -351,6 +362,7 @@ class RunArgs:
     :param hyperparams: The ``-params`` overrides it was trained with, as given (``key:value``).
     :param env_arg: The env as it was given (``env_arg``; e.g. Gymnasium's ``module:EnvId``), ``None``
         where the file does not record it (rl-zoo3's, earlier versions').
+    :param from_zoo: Whether rl-zoo3 wrote the run (``python -m sb3_cpesfa.zoo train``; :func:`is_zoo_record`).
     """
 
     path: Path
@@ -362,6 +374,7 @@ class RunArgs:
     seed: int | None
     hyperparams: tuple[str, ...] = ()
     env_arg: str | None = None
+    from_zoo: bool = False
 
     @property
     def run_folder(self) -> Path:
@@ -373,7 +386,7 @@ class RunArgs:
 ZOO_SCHEDULE_CALLBACK = "sb3_cpesfa.zoo.TaskSchedule"
 
 
-def _zoo_schedule(callback: object) -> dict[str, Any] | None:
+def zoo_schedule_kwargs(callback: object) -> dict[str, Any] | None:
     """The keyword arguments of the TaskSchedule entry of an rl-zoo3 ``callback`` hyperparameter."""
     for entry in callback if isinstance(callback, list) else [callback]:
         if entry == ZOO_SCHEDULE_CALLBACK:
@@ -391,7 +404,7 @@ def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
     config_file = path.parent / CONFIG_FILE
     config = read_yaml_mapping(config_file) if config_file.is_file() else {}
     env_id = str(data["env"])
-    schedule = _zoo_schedule(config.get("callback"))
+    schedule = zoo_schedule_kwargs(config.get("callback"))
     if schedule is None:
         raise ConfigError(
             f"{path} is an rl-zoo3 run without the {ZOO_SCHEDULE_CALLBACK} callback, so its tasks are not "
@@ -420,7 +433,17 @@ def _zoo_run_args(path: Path, data: Mapping[str, Any]) -> RunArgs:
             f"{path} is not a complete rl-zoo3 args.yml/config.yml of a schedule ({what}): a run that "
             f"failed at its start leaves such a folder; leave {run} out, or remove it."
         ) from err
-    return RunArgs(path, str(data["algo"]).replace("-", "_"), env_id, ids, weights, steps, seed)
+    algo = str(data["algo"]).replace("-", "_")
+    return RunArgs(path, algo, env_id, ids, weights, steps, seed, from_zoo=True)
+
+
+def is_zoo_record(data: Mapping[str, Any]) -> bool:
+    """
+    :param data: The content of a run's ``args.yml``.
+    :return: Whether rl-zoo3 wrote it (``python -m sb3_cpesfa.zoo train``: rl_zoo3's options, among them
+        ``n_timesteps``), not ``cpesfa train`` (which records the task weights).
+    """
+    return "task_weights" not in data and {"algo", "env", "n_timesteps"} <= set(data)
 
 
 def read_run_args(path: Path) -> RunArgs:
@@ -430,7 +453,7 @@ def read_run_args(path: Path) -> RunArgs:
     :raises ConfigError: for a missing, invalid or incomplete file.
     """
     data = read_yaml_mapping(path)
-    if "task_weights" not in data and {"algo", "env", "n_timesteps"} <= set(data):
+    if is_zoo_record(data):
         return _zoo_run_args(path, data)
     missing = [key for key in ("algo", "env", "tasks", "task_weights", "steps_per_task") if key not in data]
     if missing:

@@ -27,6 +27,7 @@ from sb3_cpesfa.experiment.folders import (
     CONFIG_FILE,
     config_change,
     final_model_path,
+    is_zoo_record,
     plain_config,
     read_yaml_mapping,
     run_args_file,
@@ -55,7 +56,7 @@ def resume_options(
         (``target_entropy:auto`` for a run from before that default changed): :func:`prepare_resume`
         refuses a config that differs from the run's ``config.yml``.
     :return: The options.
-    :raises ConfigError: if the folder is not a run folder.
+    :raises ConfigError: if the folder is not a run folder of ``cpesfa train`` (an rl-zoo3 run is not).
     :raises ValueError: if ``changes`` names another option.
     """
     changes = dict(changes or {})
@@ -67,6 +68,12 @@ def resume_options(
     if args_file is None:
         raise ConfigError(f"{folder} is not a run folder (no <EnvName>/{ARGS_FILE}).")
     data = read_yaml_mapping(args_file)
+    if is_zoo_record(data):
+        raise ConfigError(
+            f"{folder} is a run of rl-zoo3 (python -m sb3_cpesfa.zoo train), which `resume` does not "
+            "continue: it continues runs of cpesfa train. Train it again with python -m sb3_cpesfa.zoo "
+            "train, or continue one of its models with rl-zoo3's -i MODEL.zip."
+        )
     try:
         options = options_from_record(data, command)
     except (KeyError, TypeError, ValueError) as err:
