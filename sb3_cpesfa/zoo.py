@@ -98,7 +98,7 @@ class TaskSchedule(TaskScheduleCallback):
         try:
             super()._init_callback()
         except ValueError as err:
-            raise ScheduleError(f"The TaskSchedule callback does not fit this run on {env_id}: {err}") from err
+            raise ScheduleError(f"The TaskSchedule callback does not fit the run on {env_id}: {err}") from err
 
     def fit_schedule(self, env_id: str, total: int) -> None:
         """
@@ -281,12 +281,13 @@ def check_optimize(args: Sequence[str]) -> None:
     :raises ConfigError: for ``-optimize`` of an algorithm that has no hyperparameter sampler.
     """
     from rl_zoo3.hyperparams_opt import HYPERPARAMS_SAMPLER
+    from rl_zoo3.utils import ALGOS
 
     from sb3_cpesfa.experiment.errors import ConfigError
 
     optimize = "-optimize" in args or _given(args, "--optimize-hyperparameters", "--optimize")
     algo = _option(args, "--algo") or "ppo"
-    if optimize and algo not in HYPERPARAMS_SAMPLER:
+    if optimize and algo in ALGOS and algo not in HYPERPARAMS_SAMPLER:  # rl_zoo3 names an unknown one
         ours = [name for name in ZOO_ALGOS if name in HYPERPARAMS_SAMPLER]
         theirs = [name for name in HYPERPARAMS_SAMPLER if name not in ZOO_ALGOS]
         raise ConfigError(

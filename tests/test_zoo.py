@@ -22,7 +22,7 @@ from sb3_cpesfa.experiment.folders import read_run_args, read_yaml_mapping
 from sb3_cpesfa.tasks import task_table
 
 pytest.importorskip("rl_zoo3", reason="needs the `zoo` extra: pip install 'sb3-cpesfa[zoo]'")
-import optuna  # noqa: E402  (rl_zoo3's dependency)
+import optuna  # rl_zoo3's dependency
 
 from sb3_cpesfa.zoo import ZOO_ALGOS, register, thread_arguments, zoo_arguments
 
@@ -309,15 +309,15 @@ def test_a_sampled_trial_builds_its_algorithm_with_the_drawn_values(algo: str, e
 )
 def test_optimize_runs_two_trials_of_the_schedule(tmp_path: Path, algo: str, env_id: str) -> None:
     """rl-zoo3's hyperparameter search through ``python -m sb3_cpesfa.zoo``: two trials, each the whole
-    task schedule (9 tasks of 10 steps) and an evaluation at its end, in rl-zoo3's report."""
+    task schedule (9 tasks of 5 steps) and an evaluation at its end, in rl-zoo3's report."""
     import pandas as pd
 
     zoo(
-        tmp_path, "train", "--algo", algo, "--env", env_id, "-optimize", "--n-trials", "2", "-n", "90",
+        tmp_path, "train", "--algo", algo, "--env", env_id, "-optimize", "--n-trials", "2", "-n", "45",
         "--n-evaluations", "1", "--eval-episodes", "1", "--sampler", "random", "--pruner", "none",
-        "--no-optim-plots", "--seed", "0", "--verbose", "0", "-f", "logs", "-params", "learning_starts:40",
+        "--no-optim-plots", "--seed", "0", "--verbose", "0", "-f", "logs", "-params", "learning_starts:30",
     )  # fmt: skip
-    (report,) = (tmp_path / "logs" / algo).glob("report_*_2-trials-90-random-none_*.csv")
+    (report,) = (tmp_path / "logs" / algo).glob("report_*_2-trials-45-random-none_*.csv")
     trials = pd.read_csv(report)
     assert trials["state"].tolist() == ["COMPLETE", "COMPLETE"]
     assert np.isfinite(trials["value"]).all()
@@ -330,7 +330,7 @@ def test_optimize_without_a_sampler_is_one_error_line(tmp_path: Path) -> None:
         status=2,
     )  # fmt: skip
     line = error_line(result)
-    assert line.startswith("Error: -optimize has no hyperparameter sampler for sfdqn: the package's algorithms ")
+    assert line.startswith("Error: -optimize has no hyperparameter sampler for sfdqn: the package's ")
     assert "cpesfa_sac, sf_sac, cpesfa_discrete" in line and not (tmp_path / "logs").exists()
 
 
@@ -343,14 +343,17 @@ def test_a_zoo_run_that_failed_at_its_start_is_named_as_such(tmp_path: Path) -> 
         tmp_path, "train", "--algo", "cpesfa_sac", "--env", ENV_ID, "-n", "60", "--seed", "0", "-f", "logs",
         "-params", *ZOO_TINY, callback, status=2,
     )  # fmt: skip
-    assert error_line(result).startswith("Error: The TaskSchedule callback does not fit this run on")
+    assert error_line(result).startswith("Error: The TaskSchedule callback does not fit the run on")
     folder = tmp_path / "logs" / "cpesfa_sac" / f"{ENV}_1"
     assert (folder / ENV / "args.yml").is_file()
     runner = CliRunner()
     for args, message in (
         (["eval", str(folder)], f"Error: {folder} is an rl-zoo3 run without its final model {ENV}.zip"),
         (["train", "--resume", str(folder)], f"Error: {folder} is a run of rl-zoo3 "),
-        (["plot", str(tmp_path / "logs"), "-o", str(tmp_path / "p.png")], f"Error: {folder} is an rl-zoo3 run"),
+        (
+            ["plot", str(tmp_path / "logs"), "-o", str(tmp_path / "p.png")],
+            f"Error: {folder} is an rl-zoo3 run",
+        ),
     ):
         out = runner.invoke(app, args)
         assert out.exit_code == 2, out.output

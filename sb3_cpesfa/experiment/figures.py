@@ -242,10 +242,11 @@ def plot_runs(
 def _check_zoo_run_started(run: RunData) -> None:
     """
     :param run: A run to plot.
-    :raises ConfigError: for an rl-zoo3 run with nothing to plot and no model: one that stopped at its start.
+    :raises ConfigError: for an rl-zoo3 run with nothing to plot and no model (one stopped at its start).
     """
     folder = run.args.run_folder
-    if run.args.from_zoo and not (len(run.eval_steps) or len(run.episode_lengths) or any(folder.glob("*.zip"))):
+    started = len(run.eval_steps) or len(run.episode_lengths) or any(folder.glob("*.zip"))
+    if run.args.from_zoo and not started:
         raise ConfigError(
             f"{folder} is an rl-zoo3 run with no evaluation, no finished episode and no model: it stopped at "
             "its start (or has only just started). Leave it out of the plot, or remove it."

@@ -362,7 +362,8 @@ class RunArgs:
     :param hyperparams: The ``-params`` overrides it was trained with, as given (``key:value``).
     :param env_arg: The env as it was given (``env_arg``; e.g. Gymnasium's ``module:EnvId``), ``None``
         where the file does not record it (rl-zoo3's, earlier versions').
-    :param from_zoo: Whether rl-zoo3 wrote the run (``python -m sb3_cpesfa.zoo train``; :func:`is_zoo_record`).
+    :param from_zoo: Whether rl-zoo3 wrote the run (``python -m sb3_cpesfa.zoo train``,
+        :func:`is_zoo_record`).
     """
 
     path: Path
