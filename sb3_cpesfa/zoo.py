@@ -19,6 +19,7 @@ Example::
 from __future__ import annotations
 
 import importlib.util
+import logging
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -60,6 +61,14 @@ class ScheduleError(Exception):
     Not a ``ValueError``: rl_zoo3's hyperparameter search prunes a trial that raises one (as a sampled
     value that diverged), and a schedule that does not fit fails every trial alike.
     """
+
+
+class _ScheduleErrorLog(logging.Filter):
+    """Leaves out Optuna's log of a trial that failed on a :class:`ScheduleError` (with its traceback):
+    :func:`main` reports that error as its one line."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (record.exc_info and isinstance(record.exc_info[1], ScheduleError))
 
 
 class TaskSchedule(TaskScheduleCallback):
@@ -361,6 +370,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 rest = zoo_arguments(rest, Path(conf_folder))
                 check_optimize(rest)
                 check_schedule(rest)
+                for handler in logging.getLogger("optuna").handlers:  # rl_zoo3 has imported Optuna
+                    handler.addFilter(_ScheduleErrorLog())
             sys.argv = [f"sb3_cpesfa.zoo {script}", script, *rest]
             cli.main()
         except (ScheduleError, ConfigError) as err:

@@ -324,6 +324,21 @@ def test_optimize_runs_two_trials_of_the_schedule(tmp_path: Path, algo: str, env
     assert ("params_repr_dim" in trials) is (algo != "sf_sac")
 
 
+def test_a_schedule_that_fails_in_a_trial_stops_the_search_with_one_error_line(tmp_path: Path) -> None:
+    """A schedule that only training can check (w of 2 weights on an env of 4 features): the first trial
+    fails, the search stops, and the error is one line, with no traceback (not a pruned trial)."""
+    callback = "callback:[{'sb3_cpesfa.zoo.TaskSchedule': {'w': [[1, 0]]}}]"
+    result = zoo(
+        tmp_path, "train", "--algo", "sf_sac", "--env", ENV_ID, "-optimize", "--n-trials", "2", "-n", "45",
+        "--no-optim-plots", "-f", "logs", "-params", callback, status=2,
+    )  # fmt: skip
+    assert error_line(result) == (
+        "Error: The TaskSchedule callback does not fit the run on cpesfa/Reacher-v0: The tasks have 2 "
+        "weights but the env has 4 features."
+    )
+    assert "Trial 1" not in result.stderr and "pruned" not in result.stdout + result.stderr
+
+
 def test_optimize_without_a_sampler_is_one_error_line(tmp_path: Path) -> None:
     result = zoo(
         tmp_path, "train", "--algo", "sfdqn", "--env", "cpesfa/GridWorld-v0", "-optimize", "-f", "logs",
