@@ -8,12 +8,15 @@ hyperparameter file ``zoo_configs/<algo>.yml``; for an env record that the file 
 of ``--gym-packages`` added with :func:`~sb3_cpesfa.env_records.register_env`), a copy of the file with
 an entry for it, as ``cpesfa train`` would resolve it. Those files name :class:`TaskSchedule` as their
 ``callback``, so an rl_zoo3 run trains the env's task table in sequence, ``n_timesteps / n_tasks`` steps
-per task, and rl_zoo3's ``EvalCallback`` follows the task. Needs the ``zoo`` extra (rl_zoo3).
+per task, and rl_zoo3's ``EvalCallback`` follows the task. ``train -optimize`` searches the package's
+algorithms with the hyperparameter samplers of :mod:`sb3_cpesfa.zoo_samplers`; ``train`` and ``enjoy``
+run with one PyTorch thread unless ``--num-threads`` is given. Needs the ``zoo`` extra (rl_zoo3).
 
 Example::
 
     python -m sb3_cpesfa.zoo train --algo cpesfa_sac --env cpesfa/Reacher-v0 --eval-freq 1000
     python -m sb3_cpesfa.zoo enjoy --algo cpesfa_sac --env cpesfa/Reacher-v0 -f logs --no-render
+    python -m sb3_cpesfa.zoo train --algo cpesfa_sac --env cpesfa/Reacher-v0 -optimize --n-trials 50
 """
 
 from __future__ import annotations
