@@ -349,10 +349,12 @@ def test_console_script_train_eval_and_bad_input(tmp_path: Path) -> None:
     assert train.returncode == 0, train.stderr
     # No terminal: plain progress lines (at the start, every 5% and at the task switch), not nothing.
     lines = [line for line in train.stderr.splitlines() if line.startswith("step ")]
-    assert lines[0].startswith("step 0/200 (0%) | task 1/2 task 1") and lines[-1].startswith(
+    assert lines[0].startswith("step 0/200 (0%) | task 1/2 w=[1, 0, 0, 0]") and lines[-1].startswith(
         "step 200/200 (100%)"
     )
-    assert any("task 2/2 task 2" in line for line in lines) and 10 <= len(lines) <= 25
+    assert any("task 2/2 w=[0, 1, 0, 0]" in line for line in lines) and 10 <= len(lines) <= 25
+    ends = [line for line in train.stderr.splitlines() if " done in " in line]  # each task's wall time
+    assert [line.split(" done in ")[0] for line in ends] == ["task 1/2", "task 2/2"]
     folder = logs / "sac_relabel" / f"{ENV}_1"
     assert (folder / f"{ENV}.zip").is_file() and (folder / ENV / "args.yml").is_file()
     evaluation = subprocess.run(

@@ -1,4 +1,5 @@
-"""The progress display shows the package's INFO lines once: itself, or not when logging prints them."""
+"""The progress display: the package's INFO lines shown once (itself, or not when logging prints them),
+the task names, the current task's evaluation, each task's wall time and an ETA from the learning steps."""
 
 from __future__ import annotations
 
@@ -6,12 +7,17 @@ import io
 import logging
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 from rich.console import Console
+from toy_envs import LineEnv
 
-from sb3_cpesfa.experiment.progress import PACKAGE_LOGGER, RichProgressCallback
+from sb3_cpesfa import CPeSFASAC, TaskScheduleCallback
+from sb3_cpesfa.experiment.progress import PACKAGE_LOGGER, Pace, RichProgressCallback, task_text
+from sb3_cpesfa.experiment.schedule import TaskList
 
 LINE = "compile_update: compiling a test program"
+TINY = {"net_arch": [16], "repr_dim": 4, "encoder_arch": [8]}
 
 
 class _Collect(logging.Handler):
@@ -67,3 +73,55 @@ def test_a_handler_that_drops_info_lines_does_not_count(package_logger: logging.
     package_logger.propagate = False
     assert _shown_on_console(package_logger).count(LINE) == 1
     assert quiet.messages == []
+
+
+# --- what the display shows ----------------------------------------------------------------------------
+
+
+def test_a_task_is_named_by_its_position_its_id_where_that_differs_and_its_w() -> None:
+    literal = TaskList((None,), np.array([[1.0, 0.0]]))
+    assert task_text(literal, 0) == "task 1/1 w=[1, 0]"
+    table = TaskList((1, 2), np.array([[1.0, 0.0], [0.0, 1.0]]))
+    assert task_text(table, 1) == "task 2/2 w=[0, 1]"
+    assert task_text(TaskList((4,), np.array([[0.5, 0.5]])), 0) == "task 1/1 (id 4) w=[0.5, 0.5]"
+
+
+def test_the_pace_is_measured_from_the_first_learning_step() -> None:
+    pace = Pace(learning_starts=100)
+    pace.start(0.0, done=0, timestep=0)
+    pace.step(1.0, done=100, timestep=100)  # collected only: 100 steps/s, but no gradient step yet
+    assert pace.speed(1.0, 100) == pytest.approx(100.0) and pace.eta(1.0, 100, 1100) is None
+    pace.step(1.5, done=101, timestep=101)  # the first step that learns
+    pace.step(2.0, done=102, timestep=102)
+    assert pace.speed(11.5, 201) == pytest.approx(10.0)  # 100 steps in the 10 s since learning started
+    assert pace.eta(11.5, 201, 1101) == pytest.approx(90.0)  # 900 steps left at 10 steps/s
+    resumed = Pace(learning_starts=100)
+    resumed.start(0.0, done=500, timestep=500)  # a resumed run learns from its first step
+    assert resumed.eta(2.0, 520, 600) == pytest.approx(8.0)
+
+
+def test_the_lines_show_the_current_tasks_evaluation_and_each_tasks_wall_time() -> None:
+    model = CPeSFASAC("MlpPolicy", LineEnv(), policy_kwargs=TINY, learning_starts=20, batch_size=16, seed=0)
+    weights = np.array([[1.0, 0.0], [0.0, 1.0]])
+    schedule = TaskScheduleCallback(
+        weights, steps_per_task=40, eval_env=LineEnv(), eval_freq=40, n_eval_episodes=1
+    )
+    out = io.StringIO()
+    display = RichProgressCallback(
+        schedule, TaskList((None, None), weights), console=Console(file=out, width=300)
+    )
+    model.learn(schedule.total_timesteps, callback=[schedule, display])
+    lines = out.getvalue().splitlines()
+    ends = [line for line in lines if " done in " in line]
+    first_eval = float(np.mean(schedule.evaluations_results[0]))
+    last_eval = float(np.mean(schedule.evaluations_results[1]))
+    assert len(ends) == 2
+    assert ends[0].startswith("task 1/2 done in 0:00:") and ends[0].endswith(f"| eval: {first_eval:.2f}")
+    assert ends[1].startswith("task 2/2 done in 0:00:") and ends[1].endswith(f"| eval: {last_eval:.2f}")
+    progress = {int(line.split()[1].split("/")[0]): line for line in lines if line.startswith("step ")}
+    assert progress[0].startswith("step 0/80 (0%) | task 1/2 w=[1, 0] |")
+    # at the switch: the new task, which has no evaluation yet (task 1's is on its task-end line)
+    assert "| task 2/2 w=[0, 1] |" in progress[40] and progress[40].endswith("| eval: --")
+    assert progress[80].endswith(f"| eval: {last_eval:.2f}")
+    assert all("ETA --" in line for step, line in progress.items() if step <= 20)  # no learning step yet
+    assert all("ETA --" not in line for step, line in progress.items() if step >= 28)

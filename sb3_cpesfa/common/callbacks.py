@@ -14,6 +14,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, sync_envs_norm
 
 from sb3_cpesfa.common.io import atomic_savez
 from sb3_cpesfa.common.task_models import apply_task, check_env_task, env_phi_dim
+from sb3_cpesfa.common.value_estimates import EpisodeStarts
 from sb3_cpesfa.tasks import format_task, validate_task
 
 #: Name of the evaluation log inside ``log_path`` (rl-zoo3's).
@@ -40,12 +41,24 @@ class TaskScheduleCallback(BaseCallback):
     At the end of each task a model with a policy library (``snapshot_policy``) stores its actor there,
     before ``on_task_end`` runs.
 
+    Every evaluation is written to SB3's logger (``self.logger.record``) and dumped at its own step, as
+    SB3's :class:`~stable_baselines3.common.callbacks.EvalCallback` does, so TensorBoard (``-tb``) shows
+    each one: ``eval/mean_reward``, ``eval/mean_ep_length``, ``eval/score`` (the mean return over the
+    task's upper bound, where there is one) and ``eval/score_task_<k>`` (the same, one curve per
+    schedule position k = 1, 2, ...), ``eval/discounted_return`` (the mean measured ``Σ_t γ^t r_t``),
+    ``eval/q_s0_a0`` (the model's mean ``Q(s0, a0)`` of the same episodes,
+    :mod:`sb3_cpesfa.common.value_estimates`) and ``eval/q_s0_a0_error`` (the two's difference); with
+    ``eval_gpi`` the same of the GPI episodes with the suffix ``_gpi``. ``task/index`` is the schedule
+    position of each step.
+
     Any other callback of the same ``learn()`` that holds an ``eval_env`` of SF task envs (SB3's
     :class:`~stable_baselines3.common.callbacks.EvalCallback`, rl-zoo3's, ...) follows the schedule too:
     its eval env is switched with the task, and its ``best_mean_reward`` starts again at ``-inf``, so
     its scores and its ``best_model.zip`` are for the task being trained (the best model of the latest
-    task). Such a callback evaluates a task's end before the switch whichever side of this callback it
-    is in the callback list: one placed after it is switched only once the step's callbacks have run.
+    task). Such a callback evaluates when its own ``eval_freq`` says so; where that is a task's last
+    step (its ``eval_freq`` divides ``steps_per_task``), it evaluates the task that ends, before the
+    switch, whichever side of this callback it is in the callback list: one placed after it is
+    switched only once the step's callbacks have run.
 
     The schedule position is stored on the model (``model.task_schedule``), so a saved model that is
     loaded and given the same schedule continues where it stopped (with ``reset_num_timesteps=False``;
@@ -65,6 +78,8 @@ class TaskScheduleCallback(BaseCallback):
     :param on_task_end: Called with the finished task's schedule position just before a switch and
         after the last task (e.g. to save a model at each task boundary).
     :param verbose: 1 prints each switch and evaluation.
+    :param upper_bounds: Each task's bound on an episode's return, for ``eval/score`` (``None`` entries:
+        no bound); by default the eval env's own ``upper_bound(w)``, where it has one.
     """
 
     def __init__(
@@ -79,12 +94,14 @@ class TaskScheduleCallback(BaseCallback):
         on_task_end: Callable[[int], None] | None = None,
         verbose: int = 0,
         eval_gpi: bool = False,
+        upper_bounds: Sequence[float | None] | None = None,
     ) -> None:
         super().__init__(verbose)
         for name, value, minimum in (("eval_freq", eval_freq, 0), ("n_eval_episodes", n_eval_episodes, 1)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
                 raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}.")
         self._set_schedule(tasks, steps_per_task)
+        self.upper_bounds = _check_bounds(upper_bounds, self.n_tasks)
         self.eval_freq = int(eval_freq)
         self.n_eval_episodes = int(n_eval_episodes)
         self.eval_env: VecEnv | None = None
@@ -258,9 +275,9 @@ class TaskScheduleCallback(BaseCallback):
     def _on_step(self) -> bool:
         self._apply_pending_followers()
         elapsed = self.num_timesteps - self.start_timestep
+        self.logger.record("task/index", self.task_index)
         if self.eval_freq > 0 and self.eval_env is not None and elapsed % self.eval_freq == 0:
             self.evaluate()
-        self.logger.record("task/index", self.task_index)
         if elapsed % self.steps_per_task != 0:
             return True
         snapshot = getattr(self.model, "snapshot_policy", None)
@@ -275,36 +292,41 @@ class TaskScheduleCallback(BaseCallback):
 
     def evaluate(self) -> tuple[list[float], list[int]]:
         """
-        Evaluate the model on the current task now and record the result.
+        Evaluate the model on the current task now, record the result and dump the logger's values at
+        this step (so TensorBoard gets every evaluation at its own step).
 
         :return: The episode returns and lengths.
         """
         assert self.eval_env is not None, "evaluate() needs an eval_env"
         if self.model.get_vec_normalize_env() is not None:
             sync_envs_normalization(self.training_env, self.eval_env)
-        returns, lengths = self._episodes(self.model)
+        returns, lengths, starts = self._episodes(self.model)
         self.evaluations_timesteps.append(self.num_timesteps)
         self.evaluations_results.append(returns)
         self.evaluations_length.append(lengths)
         self.evaluations_tasks.append(self.task_index)
         self.last_mean_reward = float(np.mean(returns))
-        self.logger.record("eval/mean_reward", self.last_mean_reward)
         self.logger.record("eval/mean_ep_length", float(np.mean(lengths)))
+        self._record_episodes("", returns, starts)
         if self.eval_gpi:
-            gpi_returns, gpi_lengths = self._episodes(_GPIActing(self.model))
+            gpi_returns, gpi_lengths, gpi_starts = self._episodes(_GPIActing(self.model))
             self.evaluations_results_gpi.append(gpi_returns)
             self.evaluations_length_gpi.append(gpi_lengths)
-            self.logger.record("eval/mean_reward_gpi", float(np.mean(gpi_returns)))
+            self._record_episodes("_gpi", gpi_returns, gpi_starts)
         if self.log_path is not None:
             self.save_evaluations(os.path.join(self.log_path, EVALUATIONS_FILE))
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(self.num_timesteps)
         if self.verbose >= 1:
             step, task = self.num_timesteps, self.task_index + 1
             print(f"Eval at step {step}, task {task}: return {self.last_mean_reward:.2f}")
         return returns, lengths
 
-    def _episodes(self, model: Any) -> tuple[list[float], list[int]]:
-        """The returns and lengths of ``n_eval_episodes`` episodes acted by ``model.predict``."""
+    def _episodes(self, model: Any) -> tuple[list[float], list[int], EpisodeStarts]:
+        """The returns and lengths of ``n_eval_episodes`` episodes acted by ``model.predict``, and
+        their first observations and actions and discounted returns."""
         assert self.eval_env is not None
+        starts = EpisodeStarts(self.eval_env.num_envs, float(getattr(self.model, "gamma", 1.0)))
         returns, lengths = evaluate_policy(
             model,
             self.eval_env,
@@ -312,9 +334,39 @@ class TaskScheduleCallback(BaseCallback):
             deterministic=self.deterministic,
             return_episode_rewards=True,
             warn=False,
+            callback=starts,
         )
         assert isinstance(returns, list) and isinstance(lengths, list)
-        return [float(r) for r in returns], [int(n) for n in lengths]
+        return [float(r) for r in returns], [int(n) for n in lengths], starts
+
+    def _record_episodes(self, suffix: str, returns: list[float], starts: EpisodeStarts) -> None:
+        """
+        Record an evaluation's ``eval/`` values: its mean return and score, its mean discounted return
+        and the model's mean ``Q(s0, a0)`` of the same episodes (with ``suffix``: of the GPI episodes).
+        """
+        mean = float(np.mean(returns))
+        self.logger.record(f"eval/mean_reward{suffix}", mean)
+        bound = self._upper_bound(self.task_index)
+        if bound is not None and bound > 0:
+            self.logger.record(f"eval/score{suffix}", mean / bound)
+            self.logger.record(f"eval/score_task_{self.task_index + 1}{suffix}", mean / bound)
+        measured = float(np.mean(starts.discounted_returns))
+        self.logger.record(f"eval/discounted_return{suffix}", measured)
+        values = starts.value_estimates(self.model, self.tasks[self.task_index], gpi=bool(suffix))
+        if values is not None:
+            estimate = float(np.mean(values))
+            self.logger.record(f"eval/q_s0_a0{suffix}", estimate)
+            self.logger.record(f"eval/q_s0_a0_error{suffix}", estimate - measured)
+
+    def _upper_bound(self, position: int) -> float | None:
+        """The bound on a return of the task at ``position``: given, or the eval env's own, or ``None``."""
+        if self.upper_bounds is not None:
+            return self.upper_bounds[position]
+        assert self.eval_env is not None
+        try:
+            return float(self.eval_env.env_method("upper_bound", self.tasks[position], indices=0)[0])
+        except AttributeError:
+            return None
 
     def save_evaluations(self, path: str | os.PathLike[str]) -> None:
         """
@@ -355,6 +407,16 @@ class _GPIActing:
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         actions, _ = self.model.gpi_predict(observation, deterministic=deterministic)
         return actions, None
+
+
+def _check_bounds(bounds: Sequence[float | None] | None, n_tasks: int) -> list[float | None] | None:
+    """:raises ValueError: unless ``bounds`` is ``None`` or one number (or ``None``) per task."""
+    if bounds is None:
+        return None
+    kept = list(bounds)
+    if len(kept) != n_tasks or not all(b is None or isinstance(b, (int, float, np.number)) for b in kept):
+        raise ValueError(f"upper_bounds must be one number (or None) per task ({n_tasks}), got {bounds!r}.")
+    return [None if b is None else float(b) for b in kept]
 
 
 def _walk_callbacks(callback: object) -> Iterator[BaseCallback]:

@@ -98,12 +98,13 @@ def critic_loss(
     metric: th.Tensor,
     library: LibraryBatch | None,
     library_targets: th.Tensor | None,
-) -> tuple[th.Tensor, th.Tensor | None]:
+) -> tuple[th.Tensor, th.Tensor | tuple[th.Tensor, th.Tensor] | None]:
     """
     The SF TD loss of the sampled pairs under this step's χπ; with library policies, their vector
     loss added, the current actor and the library policies encoded and valued in one batched pass.
 
-    :return: The loss and this step's χπ (``None`` without a policy representation).
+    :return: The loss and this step's χπ (``None`` without a policy representation); with library
+        policies, χπ and the library's part of the loss, without gradient.
     """
     encoder = critic.encoder
     if library is None or library_targets is None or encoder is None:
@@ -112,7 +113,8 @@ def critic_loss(
     assert rows is not None  # a critic with an encoder reads the actor's rows
     chis = encoder.encode_many(th.cat([library.rows, rows.unsqueeze(0)]))
     psi = pairs_psi(critic, obs, actions, chis)  # (k + 1, batch, n_critics, d+1), the current actor last
-    return sf_td_loss(psi[-1], target, metric) + library_td_loss(psi[:-1], library_targets), chis[-1]
+    library_loss = library_td_loss(psi[:-1], library_targets)
+    return sf_td_loss(psi[-1], target, metric) + library_loss, (chis[-1], library_loss.detach())
 
 
 def critic_step(
@@ -125,20 +127,22 @@ def critic_step(
     library: LibraryBatch | None,
     library_targets: th.Tensor | None,
     data: Any,
-) -> tuple[th.Tensor, th.Tensor | None]:
+) -> tuple[th.Tensor, th.Tensor | None, th.Tensor | None]:
     """
     One update of the critic and its policy encoder on :func:`critic_loss` (the encoder learns end to
     end through the critic loss).
 
-    :return: The loss and this step's χπ before the update, without gradient.
+    :return: The loss, this step's χπ before the update, without gradient, and the library policies'
+        part of the loss (``None`` when the step fits none).
     """
 
-    def objective(params: Params | None) -> tuple[th.Tensor, th.Tensor | None]:
+    def objective(params: Params | None) -> tuple[th.Tensor, Any]:
         args = (pairs_psi, rows, data.observations, data.actions, target, metric, library, library_targets)
         return steps.call(params, critic_loss, *args)
 
-    loss, chi = steps.minimize(model.critic.optimizer, model._critic_trained, objective)
-    return loss, None if chi is None else chi.detach()
+    loss, aux = steps.minimize(model.critic.optimizer, model._critic_trained, objective)
+    chi, library_loss = aux if isinstance(aux, tuple) else (aux, None)
+    return loss, None if chi is None else chi.detach(), library_loss
 
 
 def library_outputs(

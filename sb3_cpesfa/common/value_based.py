@@ -217,6 +217,9 @@ class SFValueAlgorithm(SFModel, DQN):
     hyperparameter_checks: ClassVar[Mapping[str, Check]] = {**DQN_CHECKS, "exploration_restart": FLAG}
     #: Compile the gradient step (an algorithm's ``compile_update`` option; off where it has none).
     compile_update: bool = False
+    #: Values of :meth:`_loss` that :meth:`train` also logs under a key of the SF namespace (``sf/``),
+    #: by their ``train/`` name.
+    sf_log_keys: ClassVar[Mapping[str, str]] = {}
 
     def __init__(
         self,
@@ -334,7 +337,10 @@ class SFValueAlgorithm(SFModel, DQN):
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for name, values_of_name in logs.items():
-            self.logger.record(f"train/{name}", np.mean(values_of_name))
+            mean = np.mean(values_of_name)
+            self.logger.record(f"train/{name}", mean)
+            if name in self.sf_log_keys:
+                self.logger.record(self.sf_log_keys[name], mean)
 
 
 class LossModule(nn.Module):

@@ -158,7 +158,7 @@ def discrete_soft_sf_step(
             if library is None
             else discrete_library_sf_targets(steps, model, data, library, ent_coef, bounds)
         )
-    critic_loss, chi = critic_step(
+    critic_loss, chi, library_loss = critic_step(
         steps, model, _pairs_psi, rows, target, metric, library, library_targets, data
     )
 
@@ -166,7 +166,7 @@ def discrete_soft_sf_step(
         return steps.call(params, _actor_loss, obs, chi, ent_coef, task_bar, model.actor_chi_grad)
 
     actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
-    return ent_coef, critic_loss, actor_loss, ent_loss
+    return ent_coef, critic_loss, actor_loss, ent_loss, library_loss
 
 
 class CPeSFADiscreteSAC(CPeSFASAC):

@@ -47,8 +47,18 @@ from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss", "soft_sf_step"]
 
-#: The losses of one gradient step: α, the critic's, the actor's and α's (0 when α is fixed).
-StepLosses = tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]
+#: The values :meth:`CPeSFASAC.train` logs, by logger key: SAC's (``train/``), the critic's ψ TD loss
+#: on the current task (``sf/psi_loss_task``: the critic's loss less the library's part) and the
+#: library policies' vector ψ TD loss (``library/fit_loss``, at steps that fit library policies); each
+#: the mean over the call's gradient steps.
+TRAIN_LOGS = (
+    "train/ent_coef", "train/critic_loss", "train/actor_loss", "train/ent_coef_loss",
+    "sf/psi_loss_task", "library/fit_loss",
+)  # fmt: skip
+
+#: The losses of one gradient step: α, the critic's, the actor's, α's (0 when α is fixed) and the
+#: library policies' part of the critic's (``None`` when the step fits none).
+StepLosses = tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor, th.Tensor | None]
 
 
 def squashed_gaussian(actor: Actor, obs: th.Tensor, noise: th.Tensor | None) -> tuple[th.Tensor, th.Tensor]:
@@ -196,7 +206,7 @@ def soft_sf_step(
         library_targets = (
             None if library is None else library_sf_targets(steps, model, data, library, ent_coef, bounds)
         )
-    critic_loss, chi = critic_step(
+    critic_loss, chi, library_loss = critic_step(
         steps, model, _pairs_psi, rows, target, metric, library, library_targets, data
     )
     drawn = (both_actions[:batch], both_log_prob[:batch])
@@ -208,7 +218,7 @@ def soft_sf_step(
         return steps.call(params, _actor_loss, *args)
 
     actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
-    return ent_coef, critic_loss, actor_loss, ent_loss
+    return ent_coef, critic_loss, actor_loss, ent_loss, library_loss
 
 
 def _describe_key(key: object) -> str:
@@ -405,18 +415,20 @@ class CPeSFASAC(SFModel, SAC):
     pairs_psi: ClassVar[Callable[..., th.Tensor]] = staticmethod(_pairs_psi)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """
+        SAC's training loop over this model's gradient step; it logs :data:`TRAIN_LOGS` and, for a
+        model that keeps a policy library, the library's size (``library/size``).
+
+        :param gradient_steps: Gradient steps to take.
+        :param batch_size: Minibatch size.
+        """
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
             optimizers.append(self.ent_coef_optimizer)
         self._update_learning_rate(optimizers)
 
-        logs: dict[str, list[float]] = {
-            "ent_coef": [],
-            "critic_loss": [],
-            "actor_loss": [],
-            "ent_coef_loss": [],
-        }
+        logs: dict[str, list[float]] = {key: [] for key in TRAIN_LOGS}
         for gradient_step in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             assert isinstance(data, PhiReplayBufferSamples)
@@ -430,7 +442,9 @@ class CPeSFASAC(SFModel, SAC):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             if values:
-                self.logger.record(f"train/{key}", np.mean(values))
+                self.logger.record(key, np.mean(values))
+        if self.library.usable:
+            self.logger.record("library/size", len(self.library))
 
     def _target_bounds(self) -> th.Tensor | None:
         """What the φ part of ψ's TD targets is clipped to (``clip_psi_targets``), or ``None``."""
@@ -504,7 +518,7 @@ class CPeSFASAC(SFModel, SAC):
         """
         One gradient step on a replay sample (:attr:`step_function`, eager or compiled); its losses
         are checked (a NaN or infinity raises :class:`~sb3_cpesfa.common.safety.NonFiniteError`
-        naming it and the env step) and recorded in ``logs``.
+        naming it and the env step) and recorded in ``logs`` (by their logger keys, :data:`TRAIN_LOGS`).
 
         :return: α, the critic loss and the actor loss.
         """
@@ -515,7 +529,8 @@ class CPeSFASAC(SFModel, SAC):
             0 if library is None else len(library.params),
             self, data, noise, self._task_bar, self._loss_metric, self._target_bounds(), library,
         )  # fmt: skip
-        ent_coef, critic_loss, actor_loss, ent_loss = (float(x) for x in losses)
+        ent_coef, critic_loss, actor_loss, ent_loss = (float(x) for x in losses[:4])
+        library_loss = None if losses[4] is None else float(losses[4])
         step = int(self.num_timesteps)
         if self.ent_coef_optimizer is not None:
             check_finite(ent_loss, "entropy coefficient loss", step)
@@ -523,10 +538,13 @@ class CPeSFASAC(SFModel, SAC):
         check_finite(actor_loss, "actor loss", step)
         if logs is not None:
             if self.ent_coef_optimizer is not None:
-                logs["ent_coef_loss"].append(ent_loss)
-            logs["ent_coef"].append(ent_coef)
-            logs["critic_loss"].append(critic_loss)
-            logs["actor_loss"].append(actor_loss)
+                logs["train/ent_coef_loss"].append(ent_loss)
+            logs["train/ent_coef"].append(ent_coef)
+            logs["train/critic_loss"].append(critic_loss)
+            logs["train/actor_loss"].append(actor_loss)
+            logs["sf/psi_loss_task"].append(critic_loss - (library_loss or 0.0))
+            if library_loss is not None:
+                logs["library/fit_loss"].append(library_loss)
         return ent_coef, critic_loss, actor_loss
 
     def _policy_noise(self, rows: int) -> th.Tensor | None:

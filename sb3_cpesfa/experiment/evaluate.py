@@ -21,11 +21,10 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch as th
-from stable_baselines3 import SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.common.value_estimates import gpi_value_estimate, value_estimate
 from sb3_cpesfa.experiment.algos import AlgoSpec, algo_of_saved_model, get_algo, library_algo_names
 from sb3_cpesfa.experiment.env_specs import (
     EnvSpec,
@@ -49,7 +48,6 @@ from sb3_cpesfa.experiment.options import check_device
 from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 from sb3_cpesfa.experiment.values import check_seed
-from sb3_cpesfa.sfdqn import SFDQN
 
 #: What :attr:`TaskEvaluation.value_estimates` holds, for reports.
 VALUE_ESTIMATE = (
@@ -178,46 +176,6 @@ class Evaluation:
             "video": None if self.video is None else str(self.video),
             "tasks": [task.to_dict() for task in self.tasks],
         }
-
-
-def value_estimate(model: BaseAlgorithm, obs: np.ndarray, action: np.ndarray, w: np.ndarray) -> float | None:
-    """
-    The model's estimate of the value of taking ``action`` in ``obs`` under task ``w`` (see the module
-    docstring).
-
-    :param model: The model.
-    :param obs: One observation.
-    :param action: One action, in the env's units.
-    :param w: The task weights.
-    :return: The minimum over critic heads, or ``None`` for a model without a critic.
-    """
-    q_values = getattr(model, "q_values", None)
-    if callable(q_values):
-        heads = q_values(np.asarray(obs)[None], np.asarray(action)[None], w=w)
-        # SF-DQN's heads are the stored policies and it acts by GPI: its value is the max over them.
-        # Every other model's heads are an ensemble of critics of one policy: clipped double Q, the min.
-        return float(np.max(heads) if isinstance(model, SFDQN) else np.min(heads))
-    if isinstance(model, SAC):
-        obs_tensor, _ = model.policy.obs_to_tensor(obs)
-        scaled = model.policy.scale_action(np.asarray(action, dtype=np.float32).reshape(1, -1))
-        with th.no_grad():
-            heads = model.critic(obs_tensor, th.as_tensor(scaled, device=model.device))
-        return float(th.cat(heads, dim=1).min())
-    return None
-
-
-def gpi_value_estimate(model: BaseAlgorithm, obs: np.ndarray, action: np.ndarray, w: np.ndarray) -> float:
-    """
-    The GPI value of taking ``action`` in ``obs``: ``max_j Q_j(s, a)`` over the model's library and
-    current policy (each the min over critic heads), what GPI acts on.
-
-    :param model: A model with a policy library.
-    :param obs: One observation.
-    :param action: One action, in the env's units.
-    :param w: The task weights.
-    :return: The value.
-    """
-    return float(model.gpi_q_values(np.asarray(obs)[None], np.asarray(action)[None], w=w)[0])  # type: ignore[attr-defined]
 
 
 def _episode(

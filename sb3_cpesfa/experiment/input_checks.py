@@ -68,7 +68,10 @@ def check_options(options: TrainOptions) -> None:
     if options.num_threads is not None and (isinstance(options.num_threads, bool) or options.num_threads < 1):
         raise ConfigError(f"`num_threads` must be an integer >= 1, got {options.num_threads!r}.")
     if options.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
-        raise ConfigError("`tensorboard_log` needs TensorBoard: pip install tensorboard.")
+        raise ConfigError(
+            "`tensorboard_log` needs TensorBoard: pip install tensorboard, or the package's `tb` extra "
+            '(pip install "sb3-cpesfa[tb]").'
+        )
     if options.device is not None:
         check_device(options.device)
     log_folder = Path(options.log_folder)

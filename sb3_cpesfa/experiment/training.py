@@ -25,7 +25,8 @@ from sb3_cpesfa.experiment.checkpoints import (
     save_model,
     save_model_as,
 )
-from sb3_cpesfa.experiment.errors import StoppedBeforeTraining, TrainingDiverged, WriteFailed
+from sb3_cpesfa.experiment.env_specs import upper_bound
+from sb3_cpesfa.experiment.errors import ConfigError, StoppedBeforeTraining, TrainingDiverged, WriteFailed
 from sb3_cpesfa.experiment.folders import MONITOR_PREFIX, final_model_path
 from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
 from sb3_cpesfa.experiment.prepared import Experiment, close_envs, close_training
@@ -106,6 +107,7 @@ def _callbacks(
         log_path=folder,
         eval_gpi=exp.options.eval_gpi,
         on_task_end=on_task_end,
+        upper_bounds=[upper_bound(exp.eval_env.envs[0], w) for w in exp.tasks.weights],
     )
     schedule_ref.append(schedule)
     finite_check = FiniteCheckCallback()
@@ -167,6 +169,7 @@ def train_in(
     :raises StoppedBeforeTraining: at a signal that came before the first step.
     :raises TrainingDiverged: at a non-finite number (nothing more is saved).
     :raises WriteFailed: when a file cannot be written.
+    :raises ConfigError: when the env record's upper bound cannot be loaded.
     """
     model = exp.model
     try:
@@ -174,7 +177,11 @@ def train_in(
     except OSError as err:
         close_envs(exp)
         raise WriteFailed(err, folder, last_good_model(folder)) from err
-    callbacks = _callbacks(exp, folder, console, progress, signals)
+    try:
+        callbacks = _callbacks(exp, folder, console, progress, signals)
+    except ConfigError:  # an env record's upper bound that cannot be loaded
+        close_training(exp)
+        raise
     remaining = exp.total_timesteps - model.num_timesteps
     if signals.signum is not None:
         close_training(exp)

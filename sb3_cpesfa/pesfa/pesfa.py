@@ -50,6 +50,11 @@ class PeSFA(SFValueAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": PeSFAPolicy}
+    #: The loss by part: ψ's TD loss and the policy representation's auxiliary (SPR) loss.
+    sf_log_keys: ClassVar[Mapping[str, str]] = {
+        "sf_loss": "sf/psi_loss_task",
+        "aux_loss": "sf/representation_loss",
+    }
     policy: PeSFAPolicy
     hyperparameter_checks: ClassVar[Mapping[str, Check]] = {
         **SFValueAlgorithm.hyperparameter_checks,

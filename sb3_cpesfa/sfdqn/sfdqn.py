@@ -61,6 +61,7 @@ class SFDQN(SFValueAlgorithm):
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpPolicy": SFDQNPolicy}
+    sf_log_keys: ClassVar[Mapping[str, str]] = {"loss": "sf/psi_loss_task"}  # the current head's ψ TD loss
     policy: SFDQNPolicy
     q_net: GPISFNetwork
     q_net_target: GPISFNetwork
