@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import logging
+import re
 from collections.abc import Iterator
 
 import numpy as np
@@ -125,3 +126,23 @@ def test_the_lines_show_the_current_tasks_evaluation_and_each_tasks_wall_time() 
     assert progress[80].endswith(f"| eval: {last_eval:.2f}")
     assert all("ETA --" in line for step, line in progress.items() if step <= 20)  # no learning step yet
     assert all("ETA --" not in line for step, line in progress.items() if step >= 28)
+
+
+def test_on_a_terminal_the_bar_shows_the_same_fields() -> None:
+    model = CPeSFASAC("MlpPolicy", LineEnv(), policy_kwargs=TINY, learning_starts=20, batch_size=16, seed=0)
+    weights = np.array([[1.0, 0.0], [0.0, 1.0]])
+    schedule = TaskScheduleCallback(
+        weights, steps_per_task=40, eval_env=LineEnv(), eval_freq=40, n_eval_episodes=1
+    )
+    out = io.StringIO()
+    console = Console(file=out, width=200, force_terminal=True, color_system=None)
+    display = RichProgressCallback(
+        schedule, TaskList((None, None), weights), console=console, refresh_every=1
+    )
+    model.learn(schedule.total_timesteps, callback=[schedule, display])
+    text = out.getvalue()
+    last_eval = float(np.mean(schedule.evaluations_results[1]))
+    assert text.count(" done in ") == 2 and "task 1/2 done in" in text and "task 2/2 done in" in text
+    final = [frame for frame in re.split(r"[\r\n]", text) if "80/80" in frame][-1]  # the bar at the end
+    assert "task 2/2 w=[0, 1]" in final and f"eval: {last_eval:.2f}" in final
+    assert "ETA 0:00:00" in final and "steps/s" in final

@@ -272,23 +272,32 @@ class RichProgressCallback(BaseCallback):
             console=self.console,
         )
         self._progress.start()
+        speed, eta, last_eval = self._fields()
         self._bar = self._progress.add_task(
-            self._description(), total=self.schedule.total_timesteps, completed=start_done, **self._fields()
+            self._description(),
+            total=self.schedule.total_timesteps,
+            completed=start_done,
+            speed=speed,
+            eta=eta,
+            last_eval=last_eval,
         )
 
-    def _fields(self) -> dict[str, str]:
+    def _fields(self) -> tuple[str, str, str]:
         """The bar's fields that rich does not compute: speed, ETA and the last evaluation."""
         now = time.perf_counter()
-        return {"speed": self._speed_text(now), "eta": self._eta_text(now), "last_eval": self._last_eval()}
+        return self._speed_text(now), self._eta_text(now), self._last_eval()
 
     def _update(self) -> None:
         if self._progress is None or self._bar is None:
             return
+        speed, eta, last_eval = self._fields()
         self._progress.update(
             self._bar,
             completed=self.num_timesteps - self.schedule.start_timestep,
             description=self._description(),
-            **self._fields(),
+            speed=speed,
+            eta=eta,
+            last_eval=last_eval,
         )
 
     def _on_step(self) -> bool:
