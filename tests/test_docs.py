@@ -49,23 +49,67 @@ def test_docs_links_point_at_files_in_the_repository() -> None:
     assert not broken, "broken links:\n" + "\n".join(broken)
 
 
-def test_the_readme_python_builds_the_model_cpesfa_train_would(
+def test_the_python_guide_builds_the_model_cpesfa_train_would(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The README's experiment-layer snippet runs as written (its last line, the full 45000-step run,
+    """docs/python.md's experiment-layer snippet runs as written (its last line, the full 45000-step run,
     replaced by a check of what it would train) and builds the zoo_configs model, not the paper's defaults."""
     from sb3_cpesfa import CPeSFASAC
 
-    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(encoding="utf-8"), re.S)
+    blocks = re.findall(
+        r"```python\n(.*?)```", (ROOT / "docs" / "python.md").read_text(encoding="utf-8"), re.S
+    )
     snippet = next(block for block in blocks if "prepare(TrainOptions" in block)
     lines = snippet.splitlines()
     assert lines[-1].startswith("result = run_experiment(TrainOptions(")
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
-    exec("\n".join(lines[:-1]), namespace)  # the repository's own README
+    exec("\n".join(lines[:-1]), namespace)  # the repository's own user guide
     exp: Any = namespace["exp"]
     model = exp.model
     assert isinstance(model, CPeSFASAC)
     assert (model.learning_rate, model.batch_size, model.gamma) == (3e-4, 256, 0.95)
     assert exp.steps_per_task == 5000 and len(exp.tasks) == 9
     assert not any(tmp_path.iterdir())  # "nothing written"
+
+
+def _documented_names(page: str) -> set[str]:
+    """The dotted names docs/api.rst documents: autodoc directives' targets and automodule members."""
+    names = set(re.findall(r"^\.\. auto(?:class|function|data|exception):: ([\w.]+)", page, re.M))
+    members = re.findall(r"^\.\. automodule:: ([\w.]+)\n   :members: ([^\n]+(?:\n {13}[^\n]+)*)", page, re.M)
+    for module, listed in members:
+        names.update(f"{module}.{name.strip()}" for name in listed.replace("\n", " ").split(","))
+    return names
+
+
+def _resolve(dotted: str) -> object:
+    """The object a dotted name documented by autodoc names: attributes first, as autodoc reads them
+    (``sb3_cpesfa.experiment.run`` is the function the package exports, not its module ``run``)."""
+    import importlib
+
+    parts = dotted.split(".")
+    target: object = importlib.import_module(parts[0])
+    for cut, part in enumerate(parts[1:], start=2):
+        if hasattr(target, part):
+            target = getattr(target, part)
+        else:
+            target = importlib.import_module(".".join(parts[:cut]))
+    return target
+
+
+def test_the_api_reference_documents_every_public_name() -> None:
+    """Every name of ``sb3_cpesfa.__all__`` and of the public submodules' ``__all__`` is documented in the
+    API reference, under that name or another public name of the same object."""
+    import sb3_cpesfa
+    import sb3_cpesfa.envs
+    import sb3_cpesfa.experiment
+    import sb3_cpesfa.zoo
+
+    documented = [_resolve(name) for name in _documented_names((ROOT / "docs" / "api.rst").read_text())]
+    missing = []
+    for module in (sb3_cpesfa, sb3_cpesfa.envs, sb3_cpesfa.experiment):
+        for name in module.__all__:
+            if name != "__version__" and not any(getattr(module, name) is obj for obj in documented):
+                missing.append(f"{module.__name__}.{name}")
+    assert not missing, "not in docs/api.rst: " + ", ".join(missing)
+    assert sb3_cpesfa.zoo.TaskSchedule in documented

@@ -44,7 +44,8 @@ GUARD_FILTER = "skip_guard_on_all_nn_modules_unsafe"
 
 class CompileUpdateError(RuntimeError):
     """``torch.compile`` could not build the ``compile_update`` program (e.g. no C++ compiler for
-    inductor); the message says what failed and to train without the option."""
+    inductor); the message says what failed. :class:`GradientStep` logs it as one warning and steps
+    eagerly from then on."""
 
 
 def adam_step(
@@ -132,23 +133,19 @@ class Steps:
         self.module = module
         self.functional = functional
         self.rates = rates or []
-        self._others_of: dict[tuple[int, ...], list[th.Tensor]] = {}
-
-    def _others(self, tensors: list[th.Tensor]) -> list[th.Tensor]:
-        """The module's trainable parameters that are not ``tensors`` (cached per set of tensors)."""
-        key = tuple(id(t) for t in tensors)
-        others = self._others_of.get(key)
-        if others is None:
-            trained = set(key)
-            own = [p for p in self.module.parameters() if p.requires_grad]
-            others = self._others_of[key] = [p for p in own if id(p) not in trained]
-        return others
+        # functional_call's search for tied tensors walks the whole module on every call: only where
+        # the module has any.
+        named = [
+            *module.named_parameters(remove_duplicate=False),
+            *module.named_buffers(remove_duplicate=False),
+        ]
+        self._tied = len({id(t) for _, t in named}) < len(named)
 
     def call(self, params: Params | None, *args: Any) -> Any:
         """The module on ``args``, with ``params`` in place of its parameters of those names."""
         if params is None:
             return self.module(*args)
-        return functional_call(self.module, params, args, strict=False)
+        return functional_call(self.module, params, args, strict=False, tie_weights=self._tied)
 
     def minimize(
         self,
@@ -156,6 +153,7 @@ class Steps:
         params: Params,
         objective: Objective,
         max_grad_norm: float | None = None,
+        through: Params | None = None,
     ) -> tuple[th.Tensor, Any]:
         """
         One optimizer step on ``objective``'s loss over ``params``.
@@ -164,16 +162,22 @@ class Steps:
         :param params: The tensors to train, by name.
         :param objective: The loss (and its auxiliary output) of the tensors.
         :param max_grad_norm: Clip the gradients to this total norm first (as SB3's DQN).
+        :param through: Parameters the loss goes through but does not train (the actor's loss through
+            the critic): eagerly they record no gradient meanwhile.
         :return: The loss (without gradient) and the objective's auxiliary output.
         """
         tensors = list(params.values())
         if not self.functional:
-            # The module's other parameters record no gradient meanwhile (the actor's loss goes through
-            # the critic, whose parameter gradients it does not need).
-            with th.enable_grad(), frozen(self._others(tensors)):
-                loss, aux = objective(None)
+            with th.enable_grad():
+                if through:
+                    with frozen(list(through.values())):
+                        loss, aux = objective(None)
+                else:
+                    loss, aux = objective(None)
             optimizer.zero_grad()
-            loss.backward(inputs=tensors)
+            # The loss reaches no other tensor that records a gradient (``through`` is frozen; the step
+            # functions compute their targets and the other networks' inputs without gradient).
+            loss.backward()
             if max_grad_norm is not None:
                 th.nn.utils.clip_grad_norm_(tensors, max_grad_norm)
             optimizer.step()
@@ -239,6 +243,8 @@ class GradientStep:
         self.compiled = compiled
         self.name = name
         self.describe = describe or (lambda key: f"({key})")
+        #: Why ``torch.compile`` could not build a program (then every step runs eagerly), or ``None``.
+        self.failed: str | None = None
         self._eager = Steps(module, functional=False)
         self._programs: dict[Hashable, Callable[..., Any]] = {}
         self._rates: tuple[tuple[float, ...], list[tuple[th.optim.Optimizer, list[th.Tensor]]]] = ((), [])
@@ -259,11 +265,15 @@ class GradientStep:
         :param trained: The tensors this step trains, when not every optimizer's parameter (their
             Adam state decides whether the compiled program can run).
         :return: What the step function returns.
-        :raises CompileUpdateError: if torch.compile cannot build the program.
         """
-        if not self.compiled or not self._has_state(trained):
-            return self.function(self._eager, *inputs)
-        return self._run(key, Steps(self.module, functional=True, rates=self._rate_tensors()), inputs)
+        if self.compiled and self.failed is None and self._has_state(trained):
+            steps = Steps(self.module, functional=True, rates=self._rate_tensors())
+            try:
+                return self._run(key, steps, inputs)
+            except CompileUpdateError as err:
+                self.failed = str(err)
+                logger.warning("%s; training goes on with the eager step (the same update)", err)
+        return self.function(self._eager, *inputs)
 
     def _rate_tensors(self) -> list[tuple[th.optim.Optimizer, list[th.Tensor]]]:
         """The optimizers' learning rates as tensors, inputs of the program (a new rate compiles
@@ -310,9 +320,8 @@ class GradientStep:
         except th._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler for inductor
             first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise CompileUpdateError(
-                f"compile_update: torch.compile could not build the gradient step ({first_line}). "
-                "Train without it (compile_update=False), or see PyTorch's torch.compile requirements "
-                "(inductor needs a C++ compiler on the CPU)."
+                f"compile_update: torch.compile could not build the gradient step ({first_line}; "
+                "inductor needs a C++ compiler on the CPU)"
             ) from err
         finally:
             th.distributions.Distribution.set_default_validate_args(validate)

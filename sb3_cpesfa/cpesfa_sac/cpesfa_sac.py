@@ -217,7 +217,9 @@ def soft_sf_step(
         args = (obs, policy, chi, ent_coef, task_bar, model.actor_chi_grad)
         return steps.call(params, _actor_loss, *args)
 
-    actor_loss, _ = steps.minimize(model.actor.optimizer, model._actor_trained, actor_objective)
+    actor_loss, _ = steps.minimize(
+        model.actor.optimizer, model._actor_trained, actor_objective, through=model._critic_trained
+    )
     return ent_coef, critic_loss, actor_loss, ent_loss, library_loss
 
 
@@ -671,7 +673,7 @@ class CPeSFASAC(SFModel, SAC):
         """
         ψ of the current policy at state-action pairs.
 
-        :param obs: Observations, shape (n, *obs_shape) (or one observation).
+        :param obs: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param actions: Actions in the env's units, shape (n, action_dim) (or one action).
         :return: ψ, shape (n, n_critics, phi_dim + 1); the last component is the entropy part.
         """
@@ -685,7 +687,7 @@ class CPeSFASAC(SFModel, SAC):
         """
         Soft Q-values ψᵀ[w, 1] of every critic head.
 
-        :param obs: Observations, shape (n, *obs_shape).
+        :param obs: Observations, shape ``(n, *obs_shape)``.
         :param actions: Actions in the env's units, shape (n, action_dim).
         :param w: Task weights (default: the current task).
         :return: Q, shape (n, n_critics).

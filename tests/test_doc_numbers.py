@@ -1,0 +1,263 @@
+"""The README and docs/ quote their numbers from committed result files, and the README stays short.
+
+A table between ``<!-- numbers-from: PATH -->`` and ``<!-- /numbers-from -->`` quotes a ``summary.json``
+of ``cpesfa report`` (PATH relative to the repository's root; several, separated by spaces, for a table
+whose rows come from several reports). It has one row per algorithm (or report row) of those files,
+and every metric cell, ``mean [low, high]`` or a mean alone, must read as the file's value does when
+rounded to the cell's decimals. A cell in parentheses is a note, not a number.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+BLOCK = re.compile(r"<!-- numbers-from: ([^>]+?) -->\n(.*?)<!-- /numbers-from -->", re.S)
+#: Column headers of the tables and the summary.json metric each one quotes.
+METRICS = {
+    "end score": "end_score",
+    "auc": "auc",
+    "jumpstart": "jumpstart",
+    "cumulative avg": "cumulative_average",
+    "largest dip after a switch": "largest_dip_after_a_switch",
+    "largest dip per run": "largest_dip",
+}
+#: The en dash and the times sign of a range of ratios as the docs write it.
+DASH, TIMES = "\u2013", "\u00d7"
+CELL = re.compile(r"^(-?\d+\.\d+) \[(-?\d+\.\d+), (-?\d+\.\d+)\]$")
+MEAN = re.compile(r"^-?\d+\.(\d+)$")
+
+
+def _documents() -> list[Path]:
+    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+def _quoted_tables() -> list[tuple[str, str, str]]:
+    """(document, result file, table text) of every quoted table of the README and docs/."""
+    found = []
+    for doc in _documents():
+        for source, table in BLOCK.findall(doc.read_text(encoding="utf-8")):
+            found.append((str(doc.relative_to(ROOT)), source, table))
+    return found
+
+
+def _cells(line: str) -> list[str]:
+    return [cell.strip() for cell in line.strip().strip("|").split("|")]
+
+
+#: The env names of a table's ``env`` column (text before any parenthesis) and their ids.
+ENV_NAMES = {
+    "Reacher": "cpesfa/Reacher-v0",
+    "Reacher discrete": "cpesfa/ReacherDiscrete-v0",
+    "Point Maze": "cpesfa/PointMaze-v0",
+    "Grid World": "cpesfa/GridWorld-v0",
+}
+
+
+def _algorithms(summary: dict[str, Any], env_id: str | None) -> dict[str, dict[str, Any]]:
+    """The algorithm rows of a summary.json (of one env's group, if given), by name; without an env a
+    name in two groups would be ambiguous."""
+    rows: dict[str, dict[str, Any]] = {}
+    for group in summary["groups"]:
+        if env_id is not None and group["env_id"] != env_id:
+            continue
+        for name, row in group["algorithms"].items():
+            assert name not in rows, f"{name} is in more than one group: give the table an env column"
+            rows[name] = row
+    return rows
+
+
+def _find_row(summaries: list[dict[str, Any]], env_id: str | None, name: str) -> dict[str, Any] | None:
+    """The row of algorithm ``name`` in the first of the files that has one (for the env, if given)."""
+    for summary in summaries:
+        rows = _algorithms(summary, env_id)
+        if name in rows:
+            return rows[name]
+    return None
+
+
+def _column(header: str) -> str:
+    """A column header without its CI note or parenthesised detail: ``jumpstart (first 10% ...)``."""
+    return re.sub(r"\s*(\[95% ci\]|\(.*\))", "", header.lower()).strip()
+
+
+def _check_cell(row: dict[str, Any], metric: str, cell: str) -> str | None:
+    """What is wrong with one metric cell, or ``None``."""
+    stat = row[metric]
+    cell = cell.replace("**", "").strip()
+    if cell.startswith("("):
+        return None  # a note, e.g. "(the same episodes)"
+    full = CELL.match(cell)
+    if full:
+        places = len(full.group(1).split(".")[1])
+        low, high = stat["ci"]
+        expected = f"{stat['mean']:.{places}f} [{low:.{places}f}, {high:.{places}f}]"
+    else:
+        mean = MEAN.match(cell)
+        assert mean, f"{cell!r} is neither 'mean [low, high]' nor a mean"
+        expected = f"{stat['mean']:.{len(mean.group(1))}f}"
+    return None if cell == expected else f"{cell}, the file {expected}"
+
+
+def _check_table(sources: str, table: str) -> list[str]:
+    """What is wrong in a quoted table; ``sources``: its files, the first file with a row's algorithm
+    giving that row. A first column ``env …`` names each row's env (empty: the row above's)."""
+    summaries = [json.loads((ROOT / source).read_text(encoding="utf-8")) for source in sources.split()]
+    lines = [line for line in table.splitlines() if line.startswith("|")]
+    header = [_column(cell) for cell in _cells(lines[0])]
+    first = 1 if header[0].startswith("env") else 0
+    env_id = None
+    wrong = []
+    for line in lines[2:]:
+        cells = _cells(line)
+        if first and cells[0]:
+            env_id = ENV_NAMES[cells[0].split(" (")[0]]
+        name = cells[first].strip("*` ")
+        row = _find_row(summaries, env_id, name)
+        if row is None:
+            wrong.append(
+                f"row {name!r}: no such algorithm in {sources}" + (f" for {env_id}" if env_id else "")
+            )
+            continue
+        for column, cell in zip(header[first + 1 :], cells[first + 1 :], strict=True):
+            if column == "runs":
+                if int(cell) != row["runs"]:
+                    wrong.append(f"{name} runs: {cell}, the file {row['runs']}")
+            elif column in METRICS:
+                problem = _check_cell(row, METRICS[column], cell)
+                if problem:
+                    wrong.append(f"{name} {column}: {problem}")
+            else:
+                pytest.fail(f"column {column!r} of a table quoting {sources} names no metric of the files")
+    return wrong
+
+
+def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
+    sources = [source for doc, source, _ in _quoted_tables() if doc == "README.md"]
+    assert sources == ["docs/results/reacher_zoo/summary.json"]
+
+
+@pytest.mark.parametrize(("doc", "source", "table"), _quoted_tables(), ids=lambda value: str(value)[:40])
+def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
+    for path in source.split():
+        assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
+    wrong = _check_table(source, table)
+    assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
+
+
+def test_a_changed_number_is_caught() -> None:
+    """The check reads every cell: one digit changed in the README's table fails it."""
+    _, source, table = next(t for t in _quoted_tables() if t[0] == "README.md")
+    changed = table.replace("0.899 [0.890, 0.908]", "0.898 [0.890, 0.908]", 1)
+    assert changed != table
+    assert any("end score" in line for line in _check_table(source, changed))
+
+
+# --- the README: short, lists and tables rather than long prose -----------------------------------
+
+
+def _prose_paragraphs(text: str) -> list[list[str]]:
+    """Runs of consecutive lines of running prose: outside code blocks, not a table, list, heading,
+    image or comment, and not a list item's continuation."""
+    paragraphs: list[list[str]] = []
+    current: list[str] = []
+    in_code = in_list = False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            in_code = not in_code
+            current = []
+            continue
+        stripped = line.strip()
+        if in_code or not stripped:
+            in_list = False if not stripped else in_list
+            current = []
+            continue
+        if re.match(r"([*-]|\d+\.) ", stripped):
+            in_list = True
+        if in_list or stripped[0] in "|#!<":
+            current = []
+            continue
+        if not current:
+            paragraphs.append(current)
+        current.append(line)
+    return paragraphs
+
+
+def test_the_readme_is_short() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text.splitlines()) <= 200
+    long = [p for p in _prose_paragraphs(text) if len(p) > 6]
+    assert not long, "README paragraphs over six lines:\n\n" + "\n\n".join("\n".join(p) for p in long)
+
+
+def test_the_prose_check_sees_a_long_paragraph() -> None:
+    text = "# Title\n\n" + "a line of prose\n" * 7 + "\n* a list\n  continued\n"
+    assert [len(p) for p in _prose_paragraphs(text)] == [7]
+
+
+# --- numbers quoted in prose: the main job and the opt-in speed options ---------------------------
+
+
+def test_the_main_job_figures_are_its_recorded_output() -> None:
+    """The README's and the install page's main-job time and scores are those of its output.txt."""
+    output = (ROOT / "docs" / "results" / "main_job" / "output.txt").read_text(encoding="utf-8")
+    seconds = re.search(r"45000 steps in ([\d.]+) s \(([\d.]+) steps/s\)", output)
+    assert seconds is not None
+    scores = re.findall(r"│ ([\d.]+) │\n", output)
+    assert len(scores) == 9
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert f"took {float(seconds.group(1)):.0f} s" in readme
+    install = " ".join((ROOT / "docs" / "install.md").read_text(encoding="utf-8").split())
+    assert f"45000 steps in {seconds.group(1)} s ({seconds.group(2)} steps/s)" in install
+    assert ", ".join(scores[:-1]) + f" and {scores[-1]}" in install
+
+
+def _ratio_range(key: str, *files: str) -> str:
+    """The range (low, en dash, high, times sign) of one variant's ratio to SB3 SAC over the throughput
+    files, to two decimals, as the docs write it."""
+    ratios = [
+        json.loads((ROOT / "docs" / "benchmarks" / f"{name}.json").read_text())["ratios_to_sac"][key]
+        for name in files
+    ]
+    low, high = f"{min(ratios):.2f}", f"{max(ratios):.2f}"
+    return f"{low}{TIMES}" if low == high else f"{low}{DASH}{high}{TIMES}"
+
+
+def test_the_speed_options_table_is_the_throughput_files() -> None:
+    compiled = ("throughput_compiled", "throughput_compiled_onednn", "throughput_compiled_onednn_rerun")
+    both = ("throughput_compiled_onednn", "throughput_compiled_onednn_rerun")
+    rows = {
+        "| neither |": _ratio_range("cpesfa_sac", *compiled),
+        "| `policy_kwargs=dict(onednn_products=True)` |": _ratio_range(
+            "cpesfa_sac_onednn", "throughput_onednn"
+        ),
+        "| `compile_update=True` |": _ratio_range("cpesfa_sac_compiled", *compiled),
+        "| both |": _ratio_range("cpesfa_sac_compiled_onednn", *both),
+    }
+    page = (ROOT / "docs" / "python.md").read_text(encoding="utf-8").splitlines()
+    for start, expected in rows.items():
+        line = next(line for line in page if line.startswith(start))
+        assert f"| {expected}" in line, f"{line!r} should quote {expected}"
+
+
+def test_the_readmes_library_figures_are_the_library_evaluation() -> None:
+    """The README's GPI and current-actor figures: the mean over runs of each run's mean over tasks."""
+    runs = json.loads(
+        (ROOT / "docs" / "results" / "library" / "cpesfa_sac_reacher_eval_gpi.json").read_text(
+            encoding="utf-8"
+        )
+    )["runs"]
+
+    def mean(key: str) -> str:
+        return f"{sum(sum(run[key]) / len(run[key]) for run in runs) / len(runs):.3f}"
+
+    readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    assert (
+        f"keeps the nine tasks at {mean('final_gpi')} where the current actor keeps {mean('final_actor')}"
+        in readme
+    )
