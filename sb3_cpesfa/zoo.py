@@ -306,7 +306,8 @@ def check_optimize(args: Sequence[str]) -> None:
         theirs = [name for name in HYPERPARAMS_SAMPLER if name not in ZOO_ALGOS]
         raise ConfigError(
             f"-optimize has no hyperparameter sampler for {algo}: the package's algorithms with one are "
-            f"{', '.join(ours)}, rl-zoo3's {', '.join(theirs)}. Tune {algo} with runs of your own -params."
+            f"{', '.join(ours)}, rl-zoo3's {', '.join(theirs)}. Tune {algo} with runs of your own, each "
+            "with the hyperparameters it tries."
         )
 
 

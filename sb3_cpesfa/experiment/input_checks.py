@@ -88,7 +88,7 @@ def check_options(options: TrainOptions) -> None:
     check_verbose(options.verbose)
     if options.tensorboard_log is not None and importlib.util.find_spec("tensorboard") is None:
         raise ConfigError(
-            "`tensorboard_log` needs TensorBoard: pip install tensorboard, or the package's `tb` extra "
+            "`tensorboard_log` needs TensorBoard: pip install tensorboard, or the package's tb extra "
             '(pip install "sb3-cpesfa[tb]").'
         )
     if options.device is not None:
