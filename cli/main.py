@@ -1,8 +1,9 @@
 """``cpesfa``: train, evaluate, plot, benchmark, report and list, rl-zoo style. Parses, calls
 :mod:`sb3_cpesfa.experiment`, prints. Bad input gives one ``Error: ...`` line on stderr and exit status 2
 (the library's messages name its parameters, `keep_checkpoints`; they are printed as the options,
-``--keep-checkpoints``); ``train`` exits with 1 when training diverged (non-finite numbers), 130 after
-SIGINT and 143 after SIGTERM (docs/reliability.md; :mod:`sb3_cpesfa.experiment.errors`); ``benchmark``
+``--keep-checkpoints``); ``train`` exits with 1 when training stopped at a runtime failure (non-finite
+numbers, a file that could not be written, the run folder deleted or replaced), 130 after SIGINT and
+143 after SIGTERM (docs/reliability.md; :mod:`sb3_cpesfa.experiment.errors`); ``benchmark``
 exits with 1 when a run failed."""
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ if TYPE_CHECKING:
     from typer._click import Context as ClickContext
 
     from sb3_cpesfa.experiment.benchmark import BenchmarkPlan, JobResult
+    from sb3_cpesfa.experiment.errors import RunFolderLost, WriteFailed
     from sb3_cpesfa.experiment.options import TrainOptions
     from sb3_cpesfa.experiment.prepared import Experiment
     from sb3_cpesfa.experiment.results import RunResult
@@ -256,13 +258,50 @@ def _check_resume_options(ctx: typer.Context) -> None:
         raise ConfigError(f"`resume` takes the run's options from its args.yml: drop {names}.")
 
 
+def _resume_command(run_folder: Path) -> str:
+    """:return: The command line that resumes a run."""
+    return shlex.join(["cpesfa", "train", "--resume", str(run_folder)])
+
+
+def _stop_for_write(err: WriteFailed) -> None:
+    """Print a failed write of a run (one ``Error:`` line, then the last good checkpoint)."""
+    last = err.last_good if err.last_good is not None else "none"
+    if err.last_good is not None and err.last_good.name.startswith("rl_model_"):
+        then = "resume with: " + _resume_command(err.run_folder)
+    else:
+        then = "train again (with --save-freq N a run can resume)"
+    typer.echo(f"Error: {err}. Training stopped there; {err.remedy}, then {then}", err=True)
+    typer.echo(f"Last good checkpoint: {last}", err=True)
+
+
+def _stop_for_lost_folder(err: RunFolderLost) -> None:
+    """Print that a run's folder was lost while it trained (one ``Error:`` line)."""
+    if err.resumable:
+        then = f"Make sure no other process writes it, then resume with: {_resume_command(err.run_folder)}"
+    else:
+        then = "Start a new run (a run folder that was moved resumes from its new place: cpesfa train --resume DIR)."
+    typer.echo(f"Error: {err}. {then}", err=True)
+
+
 def _run_training(experiment: Experiment, progress: bool) -> RunResult:
-    """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
+    """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status
+    (the notes it made on the way, e.g. about a lock file it could not remove, before it)."""
+    shown = len(experiment.notes)
+    try:
+        return _run_and_report(experiment, progress)
+    except BaseException:
+        for note in experiment.notes[shown:]:
+            typer.echo(f"Note: {note}", err=True)
+        raise
+
+
+def _run_and_report(experiment: Experiment, progress: bool) -> RunResult:
     from sb3_cpesfa.common.gradient_step import CompileUpdateError
     from sb3_cpesfa.experiment.checkpoints import last_good_model
     from sb3_cpesfa.experiment.errors import (
         EXIT_DIVERGED,
         EXIT_INTERRUPTED,
+        RunFolderLost,
         StoppedBeforeTraining,
         TrainingDiverged,
         WriteFailed,
@@ -281,16 +320,10 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
         typer.echo(f"Last good checkpoint: {last}", err=True)
         raise typer.Exit(EXIT_DIVERGED) from None
     except WriteFailed as err:
-        last = err.last_good if err.last_good is not None else "none"
-        if err.last_good is not None and err.last_good.name.startswith("rl_model_"):
-            then = "resume with: " + shlex.join(["cpesfa", "train", "--resume", str(err.run_folder)])
-        else:
-            then = "train again (with --save-freq N a run can resume)"
-        typer.echo(
-            f"Error: training stopped: {err}. Free some space (or fix the folder's permissions), then {then}",
-            err=True,
-        )
-        typer.echo(f"Last good checkpoint: {last}", err=True)
+        _stop_for_write(err)
+        raise typer.Exit(EXIT_DIVERGED) from None
+    except RunFolderLost as err:
+        _stop_for_lost_folder(err)
         raise typer.Exit(EXIT_DIVERGED) from None
     except StoppedBeforeTraining as err:
         typer.echo(f"Stopped: {err}.", err=True)

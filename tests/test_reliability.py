@@ -716,11 +716,11 @@ def _train_in_process(tmp_path: Path, fail_after: int) -> tuple[Result, Path]:
     calls = {"n": 0}
     real = atomic_write
 
-    def full_disk(path: str | os.PathLike[str], write: object) -> None:
+    def full_disk(path: str | os.PathLike[str], write: object, **kwargs: bool) -> None:
         calls["n"] += 1
         if calls["n"] > fail_after:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), os.fspath(path))
-        real(path, write)  # type: ignore[arg-type]
+        real(path, write, **kwargs)  # type: ignore[arg-type]
 
     mp = pytest.MonkeyPatch()
     for module in (
@@ -743,8 +743,14 @@ def test_a_full_disk_during_training_is_one_error_and_keeps_the_checkpoints(tmp_
     assert result.exit_code == 1, result.output
     errors = error_lines(result.stderr)
     assert len(errors) == 1 and "No space left on device" in errors[0], result.stderr
+    # the 6th write: the evaluation at step 200 (the checkpoint of that step comes after it)
+    assert errors[0].startswith(
+        f"Error: could not save the evaluations at step 200 to {folder}/evaluations.npz: "
+        "No space left on device. Training stopped there; free some space"
+    ), errors[0]
     assert "resume with: cpesfa train --resume" in errors[0]
     assert [c.steps for c in list_checkpoints(folder)] == [100]
+    assert not (folder / LOCK_FILE).exists()  # released, whatever stopped the run
     assert_clean(folder)
 
 

@@ -27,6 +27,8 @@ class LineEnv(gym.Env, SFTaskMixin):
     :param gate_variable: If set, the name of an environment variable holding a file path: each step
         waits while that file exists (at most :attr:`gate_timeout` seconds), so that a test can hold a
         run alive for exactly as long as it needs.
+    :param reward_bonus_from: If set, the reward is ``φᵀw + 1`` from this global step on (an env whose
+        reward drifts away from the SF task contract).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
@@ -42,6 +44,7 @@ class LineEnv(gym.Env, SFTaskMixin):
         short_phi_at: int | None = None,
         slow_steps: tuple[int, int, float] | None = None,
         gate_variable: str | None = None,
+        reward_bonus_from: int | None = None,
     ) -> None:
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -50,6 +53,7 @@ class LineEnv(gym.Env, SFTaskMixin):
         self.short_phi_at = short_phi_at
         self.slow_steps = slow_steps
         self.gate = os.environ.get(gate_variable) if gate_variable is not None else None
+        self.reward_bonus_from = reward_bonus_from
         self.total_steps = 0
         self._x = 0.0
         self._t = 0
@@ -77,6 +81,8 @@ class LineEnv(gym.Env, SFTaskMixin):
             phi = np.full(2, np.nan)
         obs = np.array([self._x], dtype=np.float32)
         reward = self.sf_reward(phi)
+        if self.reward_bonus_from is not None and self.total_steps >= self.reward_bonus_from:
+            reward += 1.0
         if self.short_phi_at is not None and self.total_steps >= self.short_phi_at:
             phi = phi[:1]
         return obs, reward, False, self._t >= self.horizon, {"phi": phi}

@@ -14,12 +14,52 @@ from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.vec_env import VecNormalize
 
 from sb3_cpesfa.common.utils import warn_renamed
-from sb3_cpesfa.tasks import validate_task
+from sb3_cpesfa.tasks import format_task, validate_task
 
 
 class EnvContractError(ValueError):
-    """An env broke the SF task contract while training: no ``info["phi"]``, or one of the wrong shape
-    or not finite."""
+    """An env broke the SF task contract while training: no ``info["phi"]``, one of the wrong shape or
+    not finite, or a reward that is not ``φᵀw`` at the first step its buffer stored."""
+
+
+class EnvContractWarning(UserWarning):
+    """An env's reward was not ``φᵀw`` at a step after its first ones matched (the run goes on)."""
+
+
+#: How far a reward may be from ``φᵀw``, relative to ``1 + Σ|φ_i w_i|``: the rounding of float32 φ and
+#: rewards, not another reward.
+REWARD_TOLERANCE = 1e-4
+
+
+def reward_mismatch(
+    rewards: np.ndarray, phi: np.ndarray, task: np.ndarray, previous: np.ndarray | None = None
+) -> tuple[int, float, float] | None:
+    """
+    The first env whose reward is not ``φᵀw`` (beyond :data:`REWARD_TOLERANCE`).
+
+    :param rewards: The rewards of one step, shape (n_envs,).
+    :param phi: Their features, shape (n_envs, phi_dim).
+    :param task: The task w.
+    :param previous: The task before a switch made at this step (its reward is the task's before the
+        switch): a reward that is ``φᵀw`` of either task matches.
+    :return: ``(env index, reward, φᵀw)`` of the first env whose reward matches neither, ``None`` if
+        every one matches.
+    """
+    features = phi.astype(np.float64)
+    expected = np.full(len(features), np.nan)
+    bad = np.ones(len(features), dtype=bool)
+    for w in (task, previous):
+        if w is None:
+            continue
+        weights = np.asarray(w, dtype=np.float64)
+        value = features @ weights
+        matches = np.abs(rewards - value) <= REWARD_TOLERANCE * (1.0 + np.abs(features) @ np.abs(weights))
+        expected = np.where(np.isnan(expected), value, expected)
+        bad &= ~matches
+    if not bad.any():
+        return None
+    k = int(np.flatnonzero(bad)[0])
+    return k, float(rewards[k]), float(expected[k])
 
 
 class PhiReplayBufferSamples(NamedTuple):
@@ -43,6 +83,13 @@ class PhiReplayBuffer(ReplayBuffer):
     Rewards are not normalised by a ``VecNormalize`` env (they are recomputed from φ; the package's
     algorithms refuse a ``VecNormalize`` with ``norm_reward=True``). A non-finite φ is refused when it
     is added (``ValueError``), before anything of that step is stored.
+
+    With :attr:`check_rewards` (set by :func:`~sb3_cpesfa.common.task_models.broadcast_task`, which
+    gives the envs the buffer's task) each added reward must be ``φᵀw``, the SF task contract, since
+    the algorithms learn from ``φᵀw`` alone: a reward that is not, at the first step the buffer stores,
+    is an :class:`EnvContractError` (nothing of that step is stored); at a later step it is an
+    :class:`EnvContractWarning`, once. At the step of a task switch (``set_task`` between the env's
+    step and ``add``) the reward may be ``φᵀw`` of the task before.
 
     :param buffer_size: Max number of transitions.
     :param observation_space: Observation space.
@@ -77,6 +124,11 @@ class PhiReplayBuffer(ReplayBuffer):
         self.phi_high = np.full(phi_dim, -np.inf, dtype=np.float32)
         self.phi_range_version = 0
         self.task = np.zeros(phi_dim, dtype=np.float32)
+        #: Whether :meth:`add` checks the rewards against ``φᵀw`` (the envs are on this buffer's task).
+        self.check_rewards = False
+        self._task_at_last_add: np.ndarray | None = None
+        self._rewards_matched = False  # a step whose rewards matched was stored
+        self._reward_warned = False
         if task is not None:
             self.set_task(task)
 
@@ -118,6 +170,8 @@ class PhiReplayBuffer(ReplayBuffer):
                 f"The env reported a non-finite info['phi'] (env {k}: {phi[k].tolist()}): successor "
                 "features must be finite numbers; check how the env computes them."
             )
+        if getattr(self, "check_rewards", False):
+            self._check_rewards(np.asarray(reward, dtype=np.float64).reshape(-1), phi)
         self.phis[self.pos] = phi  # written before super().add() advances self.pos
         low, high = self.phi_range()
         phi_low, phi_high = phi.min(axis=0), phi.max(axis=0)
@@ -126,6 +180,45 @@ class PhiReplayBuffer(ReplayBuffer):
             np.maximum(high, phi_high, out=high)
             self.phi_range_version += 1
         super().add(obs, next_obs, action, reward, done, infos)
+
+    def _check_rewards(self, rewards: np.ndarray, phi: np.ndarray) -> None:
+        """
+        Check one step's rewards against ``φᵀw`` (:func:`reward_mismatch`).
+
+        :param rewards: The rewards, shape (n_envs,).
+        :param phi: The features, shape (n_envs, phi_dim).
+        :raises EnvContractError: for a mismatch before any step matched.
+        """
+        previous = getattr(self, "_task_at_last_add", None)
+        self._task_at_last_add = self.task
+        if rewards.shape != (self.n_envs,):
+            return
+        found = reward_mismatch(rewards, phi, self.task, None if previous is self.task else previous)
+        if found is None:
+            self._rewards_matched = True
+            return
+        k, reward, expected = found
+        what = (
+            f"env {k} returned {reward:.6g} where φᵀw = {expected:.6g} (off by {reward - expected:+.6g}; "
+            f"w = {format_task(self.task)})"
+        )
+        if not getattr(self, "_rewards_matched", False):
+            raise EnvContractError(
+                f"The env's reward is not φᵀw (the SF task contract of sb3_cpesfa.envs.core): {what}. The "
+                "successor-feature algorithms learn from φᵀw alone, so they would train for another reward "
+                "than the env's: make the reward float(info['phi'] @ w) (SFTaskMixin.sf_reward), or put "
+                "what it adds into φ."
+            )
+        if not getattr(self, "_reward_warned", False):
+            self._reward_warned = True
+            warnings.warn(
+                EnvContractWarning(
+                    f"The env's reward is not φᵀw any more (its first steps' were): {what}. The "
+                    "successor-feature algorithms learn from φᵀw alone, so the rest of the reward is not "
+                    "learnt. Reported once."
+                ),
+                stacklevel=3,
+            )
 
     def phi_range(self) -> tuple[np.ndarray, np.ndarray]:
         """

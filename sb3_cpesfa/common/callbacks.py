@@ -195,6 +195,7 @@ class TaskScheduleCallback(BaseCallback):
         self.model.task_schedule = self._schedule_state()  # type: ignore[attr-defined]
         self._switch_to(self.task_index)
         if self.log_path is not None:
+            os.makedirs(self.log_path, exist_ok=True)  # (here, not at each save: see evaluate)
             self._load_previous_evaluations()
 
     def _load_previous_evaluations(self) -> None:
@@ -295,8 +296,8 @@ class TaskScheduleCallback(BaseCallback):
             self.evaluations_results_gpi.append(gpi_returns)
             self.evaluations_length_gpi.append(gpi_lengths)
             self.logger.record("eval/mean_reward_gpi", float(np.mean(gpi_returns)))
-        if self.log_path is not None:
-            self.save_evaluations(os.path.join(self.log_path, EVALUATIONS_FILE))
+        if self.log_path is not None:  # a log folder gone since the start is an error, not made again
+            self.save_evaluations(os.path.join(self.log_path, EVALUATIONS_FILE), make_parents=False)
         if self.verbose >= 1:
             step, task = self.num_timesteps, self.task_index + 1
             print(f"Eval at step {step}, task {task}: return {self.last_mean_reward:.2f}")
@@ -316,11 +317,12 @@ class TaskScheduleCallback(BaseCallback):
         assert isinstance(returns, list) and isinstance(lengths, list)
         return [float(r) for r in returns], [int(n) for n in lengths]
 
-    def save_evaluations(self, path: str | os.PathLike[str]) -> None:
+    def save_evaluations(self, path: str | os.PathLike[str], make_parents: bool = True) -> None:
         """
         Write the evaluations so far (atomically) in rl-zoo3's format plus ``tasks``/``task_weights``.
 
         :param path: The ``.npz`` file.
+        :param make_parents: Create the missing folders above ``path``.
         """
         tasks = np.asarray(self.evaluations_tasks, dtype=np.int64)
         gpi = {}
@@ -331,6 +333,7 @@ class TaskScheduleCallback(BaseCallback):
             }
         atomic_savez(
             path,
+            make_parents=make_parents,
             timesteps=np.asarray(self.evaluations_timesteps, dtype=np.int64),
             results=np.asarray(self.evaluations_results, dtype=np.float64),
             ep_lengths=np.asarray(self.evaluations_length, dtype=np.int64),

@@ -56,10 +56,13 @@ def apply_task(model: BaseAlgorithm, w: object) -> np.ndarray:
 def broadcast_task(weights: np.ndarray, buffer: object, env: VecEnv | None) -> None:
     """
     Give validated task weights to a φ replay buffer (if that is what ``buffer``
-    is) and to the envs, and check that the envs took them.
+    is) and to the envs, and check that the envs took them. The buffer then checks the envs' rewards
+    against ``φᵀw`` (:attr:`~sb3_cpesfa.common.buffers.PhiReplayBuffer.check_rewards`): they are on
+    its task.
     """
     if isinstance(buffer, PhiReplayBuffer):
         buffer.set_task(weights)
+        buffer.check_rewards = env is not None
     if env is not None:
         env.env_method("set_task", weights)
         check_env_task(env, weights)

@@ -22,6 +22,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_cpesfa.common.buffer_files import save_compact_buffer
+from sb3_cpesfa.common.callbacks import EVALUATIONS_FILE
 from sb3_cpesfa.common.io import atomic_write
 
 #: The monitor log of a run folder (SB3's ``Monitor`` with prefix ``0``).
@@ -29,6 +30,7 @@ MONITOR_FILE = "0.monitor.csv"
 #: File-name prefix of the checkpoints (rl-zoo3's).
 CHECKPOINT_PREFIX = "rl_model"
 _MODEL = re.compile(re.escape(CHECKPOINT_PREFIX) + r"_(\d+)_steps\.zip")
+_BUFFER = re.compile(re.escape(CHECKPOINT_PREFIX) + r"_replay_buffer_(\d+)_steps\.pkl")
 
 
 @dataclass(frozen=True)
@@ -56,13 +58,34 @@ def buffer_file(folder: Path, steps: int) -> Path:
     return folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl"
 
 
+def describe_run_file(path: str | os.PathLike[str], env_name: str) -> str | None:
+    """
+    :param path: A file of a run folder.
+    :param env_name: The run's env name (``cpesfa-Reacher-v0``).
+    :return: What the file is, for messages (``"the checkpoint"``, ``"the model of task 2"``, ...);
+        ``None`` for a file that is none of the run's own.
+    """
+    name = Path(path).name
+    task_model = re.fullmatch(r"task_(\d+)_" + re.escape(env_name) + r"\.zip", name)
+    if _MODEL.fullmatch(name):
+        return "the checkpoint"
+    if _BUFFER.fullmatch(name):
+        return "the replay buffer of the checkpoint"
+    if task_model is not None:
+        return f"the model of task {task_model.group(1)}"
+    known = {f"{env_name}.zip": "the final model", EVALUATIONS_FILE: "the evaluations", MONITOR_FILE: "the monitor log"}
+    return known.get(name)
+
+
 def save_model(model: BaseAlgorithm, path: Path) -> None:
     """
     ``model.save(path)``, atomically (through a temporary file beside ``path`` and ``os.replace``), its
     zip entries compressed (SB3 stores them uncompressed; a quarter smaller, SB3's ``load`` reads both).
+    The folder must exist (a run folder deleted while training is not created again).
 
     :param model: The model.
     :param path: The zip file.
+    :raises OSError: if it cannot be written (naming ``path``).
     """
 
     def write(tmp: Path) -> None:
@@ -73,7 +96,7 @@ def save_model(model: BaseAlgorithm, path: Path) -> None:
             for info in source.infolist():
                 target.writestr(info.filename, source.read(info))
 
-    atomic_write(path, write)
+    atomic_write(path, write, make_parents=False)
 
 
 def save_model_as(model: BaseAlgorithm, path: Path, same_as: Path | None) -> None:
@@ -99,8 +122,8 @@ def save_model_as(model: BaseAlgorithm, path: Path, same_as: Path | None) -> Non
 
 def save_replay_buffer(model: BaseAlgorithm, path: Path) -> bool:
     """
-    Save the model's replay buffer (its filled part only), atomically; SB3's ``load_replay_buffer``
-    reads it.
+    Save the model's replay buffer (its filled part only), atomically, into an existing folder; SB3's
+    ``load_replay_buffer`` reads it.
 
     :param model: The model.
     :param path: The pickle file.
@@ -113,7 +136,7 @@ def save_replay_buffer(model: BaseAlgorithm, path: Path) -> bool:
         with open(tmp, "wb") as handle:
             save_compact_buffer(model.replay_buffer, handle)  # type: ignore[attr-defined]
 
-    atomic_write(path, write)
+    atomic_write(path, write, make_parents=False)
     return True
 
 

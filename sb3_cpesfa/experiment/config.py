@@ -496,6 +496,34 @@ def resolve_config(
     return ResolvedConfig(merged, source, from_record)
 
 
+#: Constructor arguments that a run sets from its options (``args.yml`` records them), which
+#: :func:`recorded_hyperparams` does not fill in.
+RUN_OPTION_KEYS: frozenset[str] = frozenset({"seed", "device", "verbose", "tensorboard_log"})
+
+
+def recorded_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    What a run's ``config.yml`` records: every hyperparameter the run trains with. The resolved
+    config's own values (run settings included) come first, then each other constructor argument that a
+    config may set, at the constructor's default (:meth:`~sb3_cpesfa.experiment.algos.AlgoSpec.constructor_defaults`),
+    so that the file states the run in full whatever env it is (an own env or an MO-Gymnasium env has no
+    entry in the package's files) and a run reads the same after a default changes. Left out: arguments
+    whose default is not plain YAML (a class), those the options set (:data:`RUN_OPTION_KEYS`) and
+    ``action_noise`` (a config gives ``noise_type``/``noise_std``).
+
+    :param algo: The algorithm.
+    :param hyperparams: The resolved config (:attr:`ResolvedConfig.hyperparams`).
+    :return: The record.
+    """
+    settable = valid_keys(algo) - RUN_OPTION_KEYS
+    defaults = {
+        key: value
+        for key, value in sorted(algo.constructor_defaults().items())
+        if key in settable and key not in hyperparams
+    }
+    return {**copy.deepcopy(dict(hyperparams)), **defaults}
+
+
 def model_kwargs(algo: AlgoSpec, config: ResolvedConfig, env: EnvFacts) -> dict[str, Any]:
     """
     The constructor kwargs of the algorithm from a resolved config: run settings removed, named

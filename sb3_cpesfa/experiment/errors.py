@@ -1,5 +1,6 @@
-"""The exception types of the experiment layer (bad user input, diverged training, a failed write),
-reported without a traceback, and the exit status of a process that meets them.
+"""The exception types of the experiment layer (bad user input, diverged training, a failed write, a
+run folder lost while training), reported without a traceback, and the exit status of a process that
+meets them.
 
 A message names the parameters of the library's functions in single backquotes, as in
 "`keep_checkpoints` must be an integer >= 1"; the ``cpesfa`` CLI prints each such name as its option
@@ -8,13 +9,15 @@ A message names the parameters of the library's functions in single backquotes, 
 
 from __future__ import annotations
 
+import errno
+import os
 import signal
 from pathlib import Path
 
 #: Exit status for bad input (:class:`ConfigError`, as click's usage errors).
 EXIT_BAD_INPUT = 2
-#: Exit status when training diverged, a write failed or ``compile_update`` could not be compiled
-#: (nothing more is saved).
+#: Exit status when training diverged, a write failed, the run folder was lost or ``compile_update``
+#: could not be compiled (nothing more is saved).
 EXIT_DIVERGED = 1
 #: Exit status after SIGINT (128 + 2; a checkpoint is saved first unless it came twice).
 EXIT_INTERRUPTED = 130
@@ -47,6 +50,22 @@ class TrainingDiverged(RuntimeError):
         super().__init__(message)
 
 
+#: ``errno`` values of a write that failed for want of space, and for want of permission.
+_NO_SPACE = frozenset({errno.ENOSPC, errno.EDQUOT})
+_NOT_PERMITTED = frozenset({errno.EACCES, errno.EPERM, errno.EROFS})
+
+
+def failed_file(error: OSError) -> str | None:
+    """
+    :param error: An ``OSError``.
+    :return: The file it is about, as text (``None`` if it names none).
+    """
+    name = error.filename
+    if isinstance(name, (str, bytes, os.PathLike)):
+        return os.fsdecode(name)
+    return None
+
+
 class WriteFailed(RuntimeError):
     """
     A file of a run could not be written (e.g. the disk is full): training stopped there. The files
@@ -56,14 +75,67 @@ class WriteFailed(RuntimeError):
     :param error: The ``OSError``.
     :param run_folder: The run folder.
     :param last_good: The latest checkpoint or task-end model saved before (``None`` if none).
+    :param step: The env step training stopped at (``None``: not known).
+    :param what: What the file is (``"the checkpoint"``; ``None``: not one of the run's own files).
     """
 
-    def __init__(self, error: OSError, run_folder: Path, last_good: Path | None) -> None:
+    def __init__(
+        self,
+        error: OSError,
+        run_folder: Path,
+        last_good: Path | None,
+        step: int | None = None,
+        what: str | None = None,
+    ) -> None:
         self.error = error
         self.run_folder = run_folder
         self.last_good = last_good
-        where = f" {error.filename}" if error.filename else ""
-        super().__init__(f"cannot write{where}: {error.strerror or error}")
+        self.step = step
+        at = "" if step is None else f" at step {step}"
+        cause = error.strerror or str(error)
+        file = failed_file(error)
+        if what is not None and file is not None:
+            message = f"could not save {what}{at} to {file}: {cause}"
+        elif file is not None:
+            message = f"could not write {file}{at}: {cause}"
+        else:
+            message = f"a file of the run could not be written{at}: {cause}"
+        super().__init__(message)
+
+    @property
+    def remedy(self) -> str:
+        """What to do before resuming, in words (``"free some space"``)."""
+        if self.error.errno in _NO_SPACE:
+            return "free some space"
+        if self.error.errno in _NOT_PERMITTED:
+            return "make the run folder writable"
+        return "fix the cause"
+
+
+class RunFolderLost(RuntimeError):
+    """
+    The run folder stopped being this run's while it trained: it was deleted, moved or replaced, or its
+    lock file was removed. Training stopped at that step and nothing more was written (and nothing
+    created again). The CLI prints the message and exits with status 1.
+
+    :param reason: What happened to the folder (``"was deleted or moved"``).
+    :param run_folder: The run folder.
+    :param step: The env step training stopped at.
+    """
+
+    def __init__(self, reason: str, run_folder: Path, step: int) -> None:
+        self.reason = reason
+        self.run_folder = run_folder
+        self.step = step
+        super().__init__(
+            f"the run folder {run_folder} {reason} at step {step}: training stopped there, and nothing "
+            "more was written or created again"
+        )
+
+    @property
+    def resumable(self) -> bool:
+        """Whether the folder is still there (with its checkpoints), so that the run can resume."""
+        return self.run_folder.is_dir()
 
 
 class StoppedBeforeTraining(RuntimeError):

@@ -46,7 +46,7 @@ from sb3_cpesfa.experiment.folders import (
     read_run_args,
 )
 from sb3_cpesfa.experiment.options import check_device
-from sb3_cpesfa.experiment.saved_models import read_saved_model
+from sb3_cpesfa.experiment.saved_models import damage_of, damaged_model, read_saved_model
 from sb3_cpesfa.experiment.schedule import TaskList, resolve_tasks
 from sb3_cpesfa.experiment.values import check_seed
 from sb3_cpesfa.sfdqn import SFDQN
@@ -345,7 +345,11 @@ def _load(algo: AlgoSpec, path: Path, device: str) -> BaseAlgorithm:
     try:
         return algo.algo_class.load(path, device=device)
     except Exception as err:  # a damaged zip can fail anywhere inside SB3/PyTorch
-        raise ConfigError(f"Cannot load {path} as a {algo.name} model: {err}") from err
+        damage = damage_of(err)
+        if damage is not None:
+            raise damaged_model(path, damage) from err
+        why = str(err).removeprefix("Error: ") or type(err).__name__
+        raise ConfigError(f"Cannot load {path} as a {algo.name} model: {why}") from err
 
 
 def _resolve_algo(path: Path, algo: str | None, run_args: RunArgs | None) -> AlgoSpec:

@@ -2,8 +2,8 @@
 is a :class:`TrainJob` as JSON. ``cpesfa benchmark`` runs each of its jobs so, and so may any scheduler.
 
 The process prints the run's notes, its final evaluation and its run folder; a failure is one
-``Error: ...`` line. Its exit status is 0 for a complete run, 2 for bad input, 1 when training diverged
-or a write failed, 130 or 143 after SIGINT or SIGTERM (a checkpoint is saved first:
+``Error: ...`` line. Its exit status is 0 for a complete run, 2 for bad input, 1 when training diverged,
+a write failed or the run folder was lost, 130 or 143 after SIGINT or SIGTERM (a checkpoint is saved first:
 :mod:`~sb3_cpesfa.experiment.errors`).
 """
 
@@ -22,6 +22,7 @@ from sb3_cpesfa.experiment.errors import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
     ConfigError,
+    RunFolderLost,
     TrainingDiverged,
     WriteFailed,
 )
@@ -31,6 +32,7 @@ from sb3_cpesfa.experiment.options import (
     options_from_plain,
     plain_options,
 )
+from sb3_cpesfa.experiment.prepared import Experiment
 from sb3_cpesfa.experiment.results import RunResult
 from sb3_cpesfa.experiment.resume import prepare_resume, resume_options
 from sb3_cpesfa.experiment.run import run
@@ -130,16 +132,26 @@ def run_train_job(job: TrainJob) -> int:
         print(f"Error: {where}{err.strerror or err}.", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (TrainingDiverged, WriteFailed) as err:
+        _print_new_notes(exp, shown)
         last = err.last_good if err.last_good is not None else "none"
         print(f"Error: training stopped: {err}. Last good checkpoint: {last}", file=sys.stderr)
+        return EXIT_DIVERGED
+    except RunFolderLost as err:
+        _print_new_notes(exp, shown)
+        print(f"Error: {err}.", file=sys.stderr)
         return EXIT_DIVERGED
     except KeyboardInterrupt:
         print("Stopped at once (second Ctrl-C): nothing more is saved.", file=sys.stderr)
         return EXIT_INTERRUPTED
-    for note in exp.notes[shown:]:
-        print(f"Note: {note}", file=sys.stderr)
+    _print_new_notes(exp, shown)
     _print_result(result)
     return result.exit_status
+
+
+def _print_new_notes(exp: Experiment, shown: int) -> None:
+    """Print the notes a run made after the first ``shown`` (e.g. about a lock file it left)."""
+    for note in exp.notes[shown:]:
+        print(f"Note: {note}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

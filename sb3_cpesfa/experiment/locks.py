@@ -2,7 +2,9 @@
 
 The lock is an exclusive ``flock`` on the file, so it ends with its process however that ends
 (``kill -9`` included); the file's content only names the holder for messages. A lock file left by a
-process that is gone is taken over, with a note saying so.
+process that is gone is taken over, with a note saying so. While it trains, a run checks at every env
+step that its folder still holds the file it locked (:class:`FolderCheckCallback`), and stops when the
+folder was deleted, moved or replaced.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import time
 from pathlib import Path
 from types import TracebackType
 
-from sb3_cpesfa.experiment.errors import ConfigError
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_cpesfa.experiment.errors import ConfigError, RunFolderLost
 
 #: The lock file's name in a run folder.
 LOCK_FILE = "cpesfa.lock"
@@ -139,15 +143,61 @@ class RunLock:
         self._fd = fd
         return self
 
-    def release(self) -> None:
-        """Remove the lock file and let go of the lock (nothing if not held)."""
+    def lost(self) -> str | None:
+        """
+        :return: Why the folder no longer holds this lock, in words (``"was deleted or moved"``), or
+            ``None`` while it does (or while the lock is not held). The folder holds it while its
+            ``cpesfa.lock`` is the file this process locked.
+        """
         if self._fd is None:
-            return
+            return None
         try:
-            self.path.unlink(missing_ok=True)
+            found = os.stat(self.path)
+        except FileNotFoundError:
+            return f"lost its lock file {LOCK_FILE}" if self.folder.is_dir() else "was deleted or moved"
+        except NotADirectoryError:
+            return "was replaced by a file"
+        except OSError as err:
+            return f"cannot be reached ({err.strerror or err})"
+        held = os.fstat(self._fd)
+        if (found.st_dev, found.st_ino) != (held.st_dev, held.st_ino):
+            return f"was replaced (its lock file {LOCK_FILE} is not this run's)"
+        return None
+
+    def release(self) -> str | None:
+        """
+        Remove the lock file and let go of the lock (nothing if not held). It never raises: a lock file
+        that is no longer this process's (the folder was deleted or replaced) is left alone, and one
+        that cannot be removed (a read-only folder) is emptied, so that it names no holder and, once
+        this process lets go, locks nothing.
+
+        :return: A note about a lock file that could not be removed, else ``None``.
+        """
+        if self._fd is None:
+            return None
+        note = None
+        try:
+            if self.lost() is None:
+                self.path.unlink()
+        except OSError as err:
+            note = self._leave_empty(err)
         finally:
             os.close(self._fd)
             self._fd = None
+        return note
+
+    def _leave_empty(self, err: OSError) -> str:
+        """Empty the lock file that could not be removed; :return: a note saying what is left."""
+        assert self._fd is not None
+        why = err.strerror or str(err)
+        try:
+            os.ftruncate(self._fd, 0)
+        except OSError:
+            return f"Could not remove the lock file {self.path} ({why}); remove it once the folder is writable."
+        return (
+            f"Could not remove the lock file {self.path} ({why}); it is empty and locks nothing now "
+            "(remove it once the folder is writable)."
+        )
 
     def __enter__(self) -> RunLock:
         return self.acquire()
@@ -156,3 +206,29 @@ class RunLock:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.release()
+
+
+class FolderCheckCallback(BaseCallback):
+    """
+    Stop training at the first env step at which the run folder no longer holds its lock
+    (:meth:`RunLock.lost`: the folder was deleted, moved or replaced, or its lock file removed), before
+    anything more is written there.
+
+    :param lock: The run folder's lock, held by this process.
+    """
+
+    def __init__(self, lock: RunLock) -> None:
+        super().__init__()
+        self.lock = lock
+
+    def check(self) -> None:
+        """
+        :raises RunFolderLost: if the folder no longer holds the lock.
+        """
+        reason = self.lock.lost()
+        if reason is not None:
+            raise RunFolderLost(reason, self.lock.folder, self.model.num_timesteps)
+
+    def _on_step(self) -> bool:
+        self.check()
+        return True

@@ -1,5 +1,7 @@
 """A new run's folder: :func:`create_folder` creates (or takes the empty ``run_folder``), locks it and
-writes the run's records (``config.yml``, ``args.yml`` of :func:`resolved_options`, ``command.txt``);
+writes the run's records (``config.yml`` of
+:func:`~sb3_cpesfa.experiment.config.recorded_hyperparams`, ``args.yml`` of :func:`resolved_options`,
+``command.txt``);
 :func:`discard_new_run` removes them again when the run stops before it trained."""
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import sb3_cpesfa
+from sb3_cpesfa.experiment.config import recorded_hyperparams
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.folders import (
     ARGS_FILE,
@@ -97,7 +100,7 @@ def create_folder(exp: Experiment) -> Path:
     exp.lock, exp.run_folder = lock, folder
     config_folder = folder / exp.env.name
     try:
-        write_yaml(config_folder / CONFIG_FILE, exp.config.hyperparams)
+        write_yaml(config_folder / CONFIG_FILE, recorded_hyperparams(exp.algo, exp.config.hyperparams))
         write_yaml(config_folder / ARGS_FILE, args_record(exp))
         write_text(config_folder / COMMAND_FILE, shlex.join(options.command or ["cpesfa", "train"]) + "\n")
     except OSError as err:

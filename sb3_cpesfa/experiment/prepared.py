@@ -93,10 +93,13 @@ def close_training(exp: Experiment) -> None:
 
 def release_lock(exp: Experiment) -> None:
     """
-    Release the run folder's lock if this process holds it.
+    Release the run folder's lock if this process holds it (it never raises: a lock file that cannot be
+    removed is left empty, with a note in ``exp.notes``).
 
     :param exp: The experiment.
     """
     if exp.lock is not None:
-        exp.lock.release()
+        note = exp.lock.release()
         exp.lock = None
+        if note is not None:
+            exp.notes.append(note)

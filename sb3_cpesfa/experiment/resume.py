@@ -35,6 +35,7 @@ from sb3_cpesfa.experiment.folders import (
 from sb3_cpesfa.experiment.locks import RunLock
 from sb3_cpesfa.experiment.options import RESUME_OPTIONS, TrainOptions, options_from_record
 from sb3_cpesfa.experiment.prepared import Experiment, close_envs
+from sb3_cpesfa.experiment.saved_models import damage_of
 
 
 def resume_options(
@@ -89,9 +90,9 @@ def _load_checkpoint(exp: Experiment, checkpoint: Checkpoint, device: str) -> Ba
     except (
         Exception
     ) as err:  # a truncated zip, a corrupt pickle, a wrong file: not loadable, whatever the type
-        raise ValueError(
-            f"{checkpoint.model_path.name} cannot be loaded ({type(err).__name__}: {err})"
-        ) from err
+        cause = damage_of(err) or err  # (SB3 words a damaged zip as "Error: the file ... wasn't a zip-file")
+        why = str(cause).removeprefix("Error: ")
+        raise ValueError(f"{checkpoint.model_path.name} cannot be loaded ({type(cause).__name__}: {why})") from err
     if checkpoint.buffer_path is not None:
         try:
             model.load_replay_buffer(checkpoint.buffer_path)  # type: ignore[attr-defined]

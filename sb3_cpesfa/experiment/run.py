@@ -12,8 +12,10 @@ Every file is written atomically, and one process at a time writes a run folder
 (:class:`~sb3_cpesfa.experiment.locks.RunLock`). Training stops at the first non-finite number
 (:class:`~sb3_cpesfa.common.safety.FiniteCheckCallback`;
 :class:`~sb3_cpesfa.experiment.errors.TrainingDiverged`, nothing saved), at a failed write
-(:class:`~sb3_cpesfa.experiment.errors.WriteFailed`, e.g. a full disk) and cleanly at the first
-SIGINT/SIGTERM (a checkpoint is saved). See ``docs/reliability.md``.
+(:class:`~sb3_cpesfa.experiment.errors.WriteFailed`, e.g. a full disk), when the run folder is deleted
+or replaced (:class:`~sb3_cpesfa.experiment.errors.RunFolderLost`) and cleanly at the first
+SIGINT/SIGTERM (a checkpoint is saved). The lock's release never hides the error that stopped a run.
+See ``docs/reliability.md``.
 """
 
 from __future__ import annotations
@@ -90,7 +92,10 @@ def run(exp: Experiment, console: Console | None = None, progress: bool = True) 
         or the env breaks the SF task contract while training (no valid ``info["phi"]``; a new run's
         folder is removed unless a model was saved before).
     :raises TrainingDiverged: at a non-finite loss, φ, reward, gradient or parameter.
-    :raises WriteFailed: when a file of the run cannot be written (e.g. a full disk).
+    :raises WriteFailed: when a file of the run cannot be written (e.g. a full disk), naming it and the
+        step.
+    :raises RunFolderLost: when the run folder is deleted, moved or replaced while training (nothing is
+        created again).
     :raises StoppedBeforeTraining: at a signal before the first step.
     """
     # From here on the first signal only sets a flag: one during the set-up stops the run before its

@@ -13,6 +13,7 @@ import json
 import os
 import re
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -71,6 +72,40 @@ def sniff_class_name(entry: object) -> str | None:
     return None
 
 
+#: What a zip whose content is damaged raises while it is read: zipfile's errors (a bad CRC, a bad
+#: header) and zlib's (a compressed entry that does not decompress).
+ZIP_DAMAGE = (zipfile.BadZipFile, zlib.error, EOFError)
+
+
+def damage_of(err: BaseException) -> BaseException | None:
+    """
+    :param err: An error of reading or loading a model zip.
+    :return: The zip damage (:data:`ZIP_DAMAGE`) that it is or that caused it (SB3's ``load`` turns a
+        ``BadZipFile`` into ``ValueError("Error: the file ... wasn't a zip-file")``), else ``None``.
+    """
+    seen: BaseException | None = err
+    visited: set[int] = set()
+    while seen is not None and id(seen) not in visited:
+        if isinstance(seen, ZIP_DAMAGE):
+            return seen
+        visited.add(id(seen))
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+def damaged_model(path: Path, damage: BaseException) -> ConfigError:
+    """
+    :param path: A model zip.
+    :param damage: What reading it raised (:func:`damage_of`).
+    :return: The error that says it is damaged and what to do.
+    """
+    what = str(damage).removeprefix("Error: ") or type(damage).__name__
+    return ConfigError(
+        f"{path} is damaged ({what}): it is not a model that can be loaded. Use an undamaged copy of it, "
+        "or another model of its run (task_<k>_<EnvName>.zip, rl_model_<N>_steps.zip)."
+    )
+
+
 def read_saved_model(path: str | os.PathLike[str]) -> SavedModel:
     """
     Read what kind of model a zip holds.
@@ -83,12 +118,16 @@ def read_saved_model(path: str | os.PathLike[str]) -> SavedModel:
     if not file.is_file():
         raise ConfigError(f"Model file not found: {file}")
     try:
-        with zipfile.ZipFile(file) as archive:
-            raw = archive.read("data")
+        archive = zipfile.ZipFile(file)
     except zipfile.BadZipFile as err:
         raise ConfigError(f"{file} is not a zip file (is it a model saved by SB3?).") from err
+    try:
+        with archive:
+            raw = archive.read("data")
     except KeyError as err:
         raise ConfigError(f"{file} is a zip but not an SB3 model (it has no 'data' entry).") from err
+    except ZIP_DAMAGE as err:
+        raise damaged_model(file, err) from err
     try:
         data = json.loads(raw)
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
