@@ -277,15 +277,20 @@ def _stop_for_write(err: WriteFailed) -> None:
 def _stop_for_lost_folder(err: RunFolderLost) -> None:
     """Print that a run's folder was lost while it trained (one ``Error:`` line)."""
     if err.resumable:
-        then = f"Make sure no other process writes it, then resume with: {_resume_command(err.run_folder)}"
+        then = (
+            f"Fix that (no other process may write it), then resume with: {_resume_command(err.run_folder)}"
+        )
     else:
-        then = "Start a new run (a run folder that was moved resumes from its new place: cpesfa train --resume DIR)."
+        then = (
+            "Start a new run (a run folder that was moved resumes where it is now: "
+            "cpesfa train --resume DIR)."
+        )
     typer.echo(f"Error: {err}. {then}", err=True)
 
 
 def _run_training(experiment: Experiment, progress: bool) -> RunResult:
-    """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status
-    (the notes it made on the way, e.g. about a lock file it could not remove, before it)."""
+    """:func:`~sb3_cpesfa.experiment.run.run` (:func:`_run_and_report`); after a failure also the notes
+    the run made on the way (e.g. about a lock file it could not remove)."""
     shown = len(experiment.notes)
     try:
         return _run_and_report(experiment, progress)
@@ -296,6 +301,7 @@ def _run_training(experiment: Experiment, progress: bool) -> RunResult:
 
 
 def _run_and_report(experiment: Experiment, progress: bool) -> RunResult:
+    """:func:`~sb3_cpesfa.experiment.run.run`; its failures as one ``Error:`` line and an exit status."""
     from sb3_cpesfa.common.gradient_step import CompileUpdateError
     from sb3_cpesfa.experiment.checkpoints import last_good_model
     from sb3_cpesfa.experiment.errors import (

@@ -34,7 +34,6 @@ for _id, _kwargs in _LINES:
         gym.register(_id, entry_point="toy_envs:LineEnv", kwargs=_kwargs)
 
 
-
 def offset_reward_line() -> gym.Env:
     """:return: A LineEnv whose rewards a ``TransformReward`` wrapper raises by 1."""
     from toy_envs import LineEnv

@@ -184,7 +184,9 @@ def test_a_failed_save_is_named_with_its_step_and_not_hidden_by_the_lock(
     assert "stale lock" not in resumed.stderr and not (folder / LOCK_FILE).exists()
 
 
-def test_a_failed_write_of_the_final_model_is_one_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_failed_write_of_the_final_model_is_one_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from sb3_cpesfa.experiment import checkpoints
 
     folder = tmp_path / FOLDER
@@ -284,7 +286,16 @@ def _default(algo: str, key: str) -> object:
 
 
 #: Constructor arguments that no test config here sets.
-UNSET = ("learning_rate", "gamma", "tau", "buffer_size", "train_freq", "gradient_steps", "ent_coef", "n_steps")
+UNSET = (
+    "learning_rate",
+    "gamma",
+    "tau",
+    "buffer_size",
+    "train_freq",
+    "gradient_steps",
+    "ent_coef",
+    "n_steps",
+)
 
 
 def test_config_yml_of_an_own_env_records_every_hyperparameter(tmp_path: Path) -> None:
@@ -298,7 +309,11 @@ def test_config_yml_of_an_own_env_records_every_hyperparameter(tmp_path: Path) -
     assert config["steps_per_task"] == 600  # and the run settings, as before
     assert not {"seed", "device", "verbose", "tensorboard_log"} & set(config)  # args.yml records those
     model = get_algo("cpesfa_sac").algo_class.load(tmp_path / FOLDER / "ReliableLine-v0.zip", device="cpu")
-    assert (model.gamma, model.tau, model.learning_rate) == (config["gamma"], config["tau"], config["learning_rate"])
+    assert (model.gamma, model.tau, model.learning_rate) == (
+        config["gamma"],
+        config["tau"],
+        config["learning_rate"],
+    )
 
 
 def test_config_yml_of_an_mo_gymnasium_env_records_every_hyperparameter(tmp_path: Path) -> None:

@@ -213,8 +213,8 @@ class PhiReplayBuffer(ReplayBuffer):
             self._reward_warned = True
             warnings.warn(
                 EnvContractWarning(
-                    f"The env's reward is not φᵀw any more (its first steps' were): {what}. The "
-                    "successor-feature algorithms learn from φᵀw alone, so the rest of the reward is not "
+                    f"The env's reward is not φᵀw any more (it was at first): {what}. The "
+                    "successor-feature algorithms learn from φᵀw alone, so what the reward adds is not "
                     "learnt. Reported once."
                 ),
                 stacklevel=3,

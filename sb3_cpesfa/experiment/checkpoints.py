@@ -73,7 +73,11 @@ def describe_run_file(path: str | os.PathLike[str], env_name: str) -> str | None
         return "the replay buffer of the checkpoint"
     if task_model is not None:
         return f"the model of task {task_model.group(1)}"
-    known = {f"{env_name}.zip": "the final model", EVALUATIONS_FILE: "the evaluations", MONITOR_FILE: "the monitor log"}
+    known = {
+        f"{env_name}.zip": "the final model",
+        EVALUATIONS_FILE: "the evaluations",
+        MONITOR_FILE: "the monitor log",
+    }
     return known.get(name)
 
 

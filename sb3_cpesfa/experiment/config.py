@@ -505,9 +505,10 @@ def recorded_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any]) -> dict
     """
     What a run's ``config.yml`` records: every hyperparameter the run trains with. The resolved
     config's own values (run settings included) come first, then each other constructor argument that a
-    config may set, at the constructor's default (:meth:`~sb3_cpesfa.experiment.algos.AlgoSpec.constructor_defaults`),
-    so that the file states the run in full whatever env it is (an own env or an MO-Gymnasium env has no
-    entry in the package's files) and a run reads the same after a default changes. Left out: arguments
+    config may set, at the constructor's default
+    (:meth:`~sb3_cpesfa.experiment.algos.AlgoSpec.constructor_defaults`), so that the file states the
+    run in full whatever env it is (an own env or an MO-Gymnasium env has no entry in the package's
+    files) and a run reads the same after a default changes. Left out: arguments
     whose default is not plain YAML (a class), those the options set (:data:`RUN_OPTION_KEYS`) and
     ``action_noise`` (a config gives ``noise_type``/``noise_std``).
 

@@ -159,8 +159,7 @@ class RunLock:
             return "was replaced by a file"
         except OSError as err:
             return f"cannot be reached ({err.strerror or err})"
-        held = os.fstat(self._fd)
-        if (found.st_dev, found.st_ino) != (held.st_dev, held.st_ino):
+        if found.st_ino != os.fstat(self._fd).st_ino:  # (as acquire compares them)
             return f"was replaced (its lock file {LOCK_FILE} is not this run's)"
         return None
 
@@ -193,7 +192,9 @@ class RunLock:
         try:
             os.ftruncate(self._fd, 0)
         except OSError:
-            return f"Could not remove the lock file {self.path} ({why}); remove it once the folder is writable."
+            return (
+                f"Could not remove the lock file {self.path} ({why}); remove it once the folder is writable."
+            )
         return (
             f"Could not remove the lock file {self.path} ({why}); it is empty and locks nothing now "
             "(remove it once the folder is writable)."

@@ -92,7 +92,9 @@ def _load_checkpoint(exp: Experiment, checkpoint: Checkpoint, device: str) -> Ba
     ) as err:  # a truncated zip, a corrupt pickle, a wrong file: not loadable, whatever the type
         cause = damage_of(err) or err  # (SB3 words a damaged zip as "Error: the file ... wasn't a zip-file")
         why = str(cause).removeprefix("Error: ")
-        raise ValueError(f"{checkpoint.model_path.name} cannot be loaded ({type(cause).__name__}: {why})") from err
+        raise ValueError(
+            f"{checkpoint.model_path.name} cannot be loaded ({type(cause).__name__}: {why})"
+        ) from err
     if checkpoint.buffer_path is not None:
         try:
             model.load_replay_buffer(checkpoint.buffer_path)  # type: ignore[attr-defined]

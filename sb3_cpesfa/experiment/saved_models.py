@@ -99,7 +99,12 @@ def damaged_model(path: Path, damage: BaseException) -> ConfigError:
     :param damage: What reading it raised (:func:`damage_of`).
     :return: The error that says it is damaged and what to do.
     """
-    what = str(damage).removeprefix("Error: ") or type(damage).__name__
+    if isinstance(damage, zlib.error):
+        what = "its compressed data does not decompress"
+    elif isinstance(damage, EOFError):
+        what = "it ends too early"
+    else:
+        what = str(damage).removeprefix("Error: ") or type(damage).__name__
     return ConfigError(
         f"{path} is damaged ({what}): it is not a model that can be loaded. Use an undamaged copy of it, "
         "or another model of its run (task_<k>_<EnvName>.zip, rl_model_<N>_steps.zip)."
