@@ -509,8 +509,9 @@ def recorded_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any]) -> dict
     (:meth:`~sb3_cpesfa.experiment.algos.AlgoSpec.constructor_defaults`), so that the file states the
     run in full whatever env it is (an own env or an MO-Gymnasium env has no entry in the package's
     files) and a run reads the same after a default changes. Left out: arguments
-    whose default is not plain YAML (a class), those the options set (:data:`RUN_OPTION_KEYS`) and
-    ``action_noise`` (a config gives ``noise_type``/``noise_std``).
+    whose default is ``None`` (the algorithm's own choice; rl-zoo3's ``enjoy`` reads a ``null``
+    ``replay_buffer_class`` as a name) or not plain YAML (a class), those the options set
+    (:data:`RUN_OPTION_KEYS`) and ``action_noise`` (a config gives ``noise_type``/``noise_std``).
 
     :param algo: The algorithm.
     :param hyperparams: The resolved config (:attr:`ResolvedConfig.hyperparams`).
@@ -520,7 +521,7 @@ def recorded_hyperparams(algo: AlgoSpec, hyperparams: Mapping[str, Any]) -> dict
     defaults = {
         key: value
         for key, value in sorted(algo.constructor_defaults().items())
-        if key in settable and key not in hyperparams
+        if key in settable and key not in hyperparams and value is not None
     }
     return {**copy.deepcopy(dict(hyperparams)), **defaults}
 
