@@ -154,10 +154,15 @@ def transfer(
     ] = None,
     w: Annotated[
         list[str] | None,
-        typer.Option("--w", help="A weight to evaluate on, e.g. 0.5,0.5,0,0; repeat it for several."),
+        typer.Option(
+            "--w", help="A weight to evaluate on, e.g. 0.5,0.5,0,0; repeat it for several.", metavar="W"
+        ),
     ] = None,
     random_w: Annotated[
-        int, typer.Option("--random-w", help="Also evaluate on K weights drawn from the env's weight space.")
+        int,
+        typer.Option(
+            "--random-w", help="Also evaluate on K weights drawn from the env's weight space.", metavar="K"
+        ),
     ] = 0,
     w_seed: Annotated[
         int | None,

@@ -218,8 +218,9 @@ def test_help_shows_the_run_settings_defaults_of_each_env() -> None:
 
 
 def test_flags_are_shown_and_parsed_as_flags(tmp_path: Path) -> None:
-    for command in (["train"], ["eval"], ["benchmark"], ["plot"], ["report"], ["list"], []):
+    for command in (["train"], ["eval"], ["benchmark"], ["plot"], ["report"], ["transfer"], ["list"], []):
         assert "<bool>" not in help_text(*command), command  # a flag takes no value
+    assert "<list[" not in help_row(help_text("transfer"), "--w")  # named by what one value is
     train = help_text("train")
     assert "--no-eval-gpi" in help_row(train, "--eval-gpi") and "[default: no-eval-gpi]" in train
     assert "--no-gpi" in help_row(help_text("eval"), "--gpi")
