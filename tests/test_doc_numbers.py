@@ -261,3 +261,24 @@ def test_the_readmes_library_figures_are_the_library_evaluation() -> None:
         f"keeps the nine tasks at {mean('final_gpi')} where the current actor keeps {mean('final_actor')}"
         in readme
     )
+
+
+TRANSFER_BLOCK = re.compile(r"<!-- transfer-table: ([^>]+?) -->\n(.*?)<!-- /transfer-table -->", re.S)
+
+
+def test_transfer_tables_are_their_summaries() -> None:
+    """A table between ``<!-- transfer-table: PATH -->`` markers is the one that
+    ``benchmarks/transfer_seeds.py --table`` makes of the summary.json at PATH."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("transfer_seeds", ROOT / "benchmarks" / "transfer_seeds.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    found = [
+        (doc, m) for doc in _documents() for m in TRANSFER_BLOCK.finditer(doc.read_text(encoding="utf-8"))
+    ]
+    assert found, "no transfer table in the docs"
+    for doc, match in found:
+        summary = json.loads((ROOT / match.group(1)).read_text(encoding="utf-8"))
+        assert match.group(2) == module.markdown_table(summary), doc

@@ -1,0 +1,143 @@
+"""Transfer over seeds: the ``transfer.json`` files of several ``cpesfa transfer`` runs, one per seed.
+
+Reads ``<folder>/<name>/seed_<k>/transfer.json`` for every ``name`` given, and writes one summary: for
+each name and measure (``zero_shot``, ``actor_zero_shot``, ``gpi_pd_zero_shot``, ...) the mean over seeds
+of each seed's mean score over the weights with a bootstrap CI over seeds, the mean over seeds of each
+seed's worst weight, and the mean score of every weight over seeds.
+
+    python benchmarks/transfer_seeds.py docs/results/transfer/reacher cpesfa_sac_gpi_pd sf_sac_gpi \\
+        --json docs/results/transfer/reacher/summary.json
+
+``--table`` prints the summary as the Markdown table that docs/results/transfer/README.md shows
+(:func:`markdown_table`; a test checks that the page's table is the one of its summary.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_cpesfa.experiment.scores import bootstrap_ci
+
+
+def seed_files(folder: Path, name: str) -> list[Path]:
+    """:return: The ``transfer.json`` of each seed of ``name``, by seed."""
+    files = sorted(folder.glob(f"{name}/seed_*/transfer.json"), key=lambda p: int(p.parent.name[5:]))
+    if not files:
+        raise SystemExit(f"no {folder / name}/seed_*/transfer.json")
+    return files
+
+
+def summary_of(files: list[Path]) -> dict[str, Any]:
+    """The summary over seeds of one name's runs (see the module docstring)."""
+    runs = [json.loads(path.read_text(encoding="utf-8")) for path in files]
+    weights = [[tuple(row["w"]) for row in run["weights"]] for run in runs]
+    if any(w != weights[0] for w in weights):
+        raise SystemExit(f"the runs of {files[0].parent.parent} did not evaluate the same weights")
+    measures: dict[str, Any] = {}
+    for measure in runs[0]["summary"]:
+        per_seed = np.array([[row["scores"][measure] for row in run["weights"]] for run in runs], dtype=float)
+        means = per_seed.mean(axis=1)
+        ci = bootstrap_ci(means)
+        measures[measure] = {
+            "mean": float(means.mean()),
+            "ci": None if ci is None else [float(ci[0]), float(ci[1])],
+            "worst": float(per_seed.min(axis=1).mean()),
+            "per_seed_mean": means.tolist(),
+            "per_weight_mean": per_seed.mean(axis=0).tolist(),
+        }
+    first = runs[0]
+    return {
+        "algo": first["algo"],
+        "env": first["env"],
+        "trained": first["trained"]["task_weights"],
+        "steps_per_task": first["trained"]["steps_per_task"],
+        "seeds": [run["seed"] for run in runs],
+        "commits": sorted({run["commit"] for run in runs}),
+        "commands": [run["command"] for run in runs],
+        "versions": first["versions"],
+        "weights": [list(w) for w in weights[0]],
+        "sources": [row["source"] for row in first["weights"]],
+        "distances": [row["distance_to_trained"] for row in first["weights"]],
+        "measures": measures,
+    }
+
+
+#: How the table names each measure of a transfer.json.
+MEASURE_NAMES = {
+    "zero_shot": "GPI (library)",
+    "actor_zero_shot": "current actor alone",
+    "gpi_pd_zero_shot": "GPI-PD (morl-baselines), trained beside",
+}
+
+
+def markdown_table(summary: dict[str, Any]) -> str:
+    """
+    :param summary: What :func:`summary_of` gives, by run name.
+    :return: One row per run name and measure: mean zero-shot score over the weights [95% bootstrap CI
+        over seeds], the mean over seeds of the worst weight's score, and the seeds; then
+        :func:`weights_table`.
+    """
+    lines = [
+        "| runs | algorithm | acting | mean score [95% CI over seeds] | worst weight (seed mean) | seeds |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, entry in summary.items():
+        for measure, values in entry["measures"].items():
+            ci = values["ci"]
+            shown = f"{values['mean']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
+            acting = MEASURE_NAMES.get(measure, measure)
+            seeds = len(entry["seeds"])
+            lines.append(
+                f"| {name} | {entry['algo']} | {acting} | {shown} | {values['worst']:.3f} | {seeds} |"
+            )
+    return "\n".join(lines) + "\n\n" + weights_table(summary)
+
+
+def weights_table(summary: dict[str, Any]) -> str:
+    """
+    :param summary: What :func:`summary_of` gives, by run name (the same weights in every run).
+    :return: One row per weight, nearest to the trained tasks first: its source, its distance to the
+        nearest trained task and each run's and measure's score, mean over seeds.
+    """
+    first = next(iter(summary.values()))
+    columns = [(name, m) for name, entry in summary.items() for m in entry["measures"]]
+    header = " | ".join(f"{name}: {MEASURE_NAMES.get(m, m)}" for name, m in columns)
+    lines = [f"| w | from | distance | {header} |", "|---|---|---|" + "---|" * len(columns)]
+    order = sorted(range(len(first["weights"])), key=lambda i: first["distances"][i])
+    for i in order:
+        w = "[" + ", ".join(f"{x:g}" for x in first["weights"][i]) + "]"
+        cells = " | ".join(f"{summary[name]['measures'][m]['per_weight_mean'][i]:.3f}" for name, m in columns)
+        lines.append(f"| {w} | {first['sources'][i]} | {first['distances'][i]:.3f} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("folder", type=Path, help="the folder holding <name>/seed_<k>/transfer.json")
+    parser.add_argument("names", nargs="+", help="the runs' folder names (one algorithm or setting each)")
+    parser.add_argument("--json", type=Path, help="write the summary here")
+    parser.add_argument("--table", action="store_true", help="print the summary as a Markdown table")
+    args = parser.parse_args()
+    summary = {name: summary_of(seed_files(args.folder, name)) for name in args.names}
+    for name, entry in summary.items():
+        for measure, values in entry["measures"].items():
+            ci = values["ci"]
+            shown = "" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]"
+            seeds = len(entry["seeds"])
+            mean, worst = values["mean"], values["worst"]
+            print(f"{name:22s} {measure:24s} {mean:.3f}{shown}  worst {worst:.3f}  ({seeds} seeds)")
+    if args.table:
+        print(markdown_table(summary), end="")
+    if args.json is not None:
+        args.json.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
