@@ -69,7 +69,7 @@ def summary_of(files: list[Path]) -> dict[str, Any]:
 
 #: How the table names each measure of a transfer.json.
 MEASURE_NAMES = {
-    "zero_shot": "GPI (library)",
+    "zero_shot": "GPI",
     "actor_zero_shot": "current actor alone",
     "gpi_pd_zero_shot": "GPI-PD (morl-baselines), trained beside",
 }
