@@ -52,14 +52,20 @@ def _actor_loss(
     actor: DiscreteActor,
     critic: DiscreteSFCritic,
     obs: th.Tensor,
+    policy: tuple[th.Tensor, th.Tensor] | None,
     chi: th.Tensor | None,
     ent_coef: th.Tensor,
     task_bar: th.Tensor,
     chi_grad: bool,
 ) -> tuple[th.Tensor, None]:
-    """Discrete SAC's actor loss ``Σ_a π(a|s)(α log π(a|s) - min_heads Q(s, a))``; Q is a constant
-    except through χπ with ``chi_grad``."""
-    probs, log_probs = actor.action_probs(obs)
+    """
+    Discrete SAC's actor loss ``Σ_a π(a|s)(α log π(a|s) - min_heads Q(s, a))``; Q is a constant
+    except through χπ with ``chi_grad``.
+
+    :param policy: ``π(·|s)`` and ``log π(·|s)`` already computed with their graph (the eager step's
+        one pass), or ``None`` to compute them here.
+    """
+    probs, log_probs = actor.action_probs(obs) if policy is None else policy
     if chi_grad:
         chi = critic.represent(linear_layers(actor), detach_actor=False)
         q = critic.all_actions(obs, chi) @ task_bar
@@ -146,9 +152,13 @@ def discrete_soft_sf_step(
     4. the actor's update with the updated ψ heads.
     """
     obs = data.observations
+    # Eagerly the pass on s keeps its graph and the actor's loss below reuses it; a compiled step
+    # computes it again there, inside the function it differentiates.
+    with th.set_grad_enabled(not steps.functional):
+        policy = model.actor.action_probs(obs)
     with th.no_grad():
-        probs, log_probs = model.actor.action_probs(obs)
         next_policy = model.actor.action_probs(data.next_observations)
+    probs, log_probs = (x.detach() for x in policy)
     ent_coef, ent_loss = entropy_step(steps, model, (probs * log_probs).sum(dim=1, keepdim=True))
     with th.no_grad():
         rows = model.critic.actor_rows(model._actor_layers)
@@ -163,7 +173,8 @@ def discrete_soft_sf_step(
     )
 
     def actor_objective(params: dict[str, th.Tensor] | None) -> tuple[th.Tensor, None]:
-        return steps.call(params, _actor_loss, obs, chi, ent_coef, task_bar, model.actor_chi_grad)
+        drawn = policy if params is None else None
+        return steps.call(params, _actor_loss, obs, drawn, chi, ent_coef, task_bar, model.actor_chi_grad)
 
     actor_loss, _ = steps.minimize(
         model.actor.optimizer, model._actor_trained, actor_objective, through=model._critic_trained
