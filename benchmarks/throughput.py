@@ -1,28 +1,34 @@
 """Throughput: SB3 SAC, CPeSFASAC and (when ``sbx-rl`` is installed) SBX's SAC on cpesfa/Reacher-v0.
 
-All use the paper's Table 2 sizes (actor [64, 64], critic [256, 256], batch 128, lr 1e-3, gamma
-0.95), one training env, one gradient step per env step, the same thread count (``--threads``: torch's
-threads, and JAX's when SBX runs: XLA's CPU thread pool is cut to one thread when it is 1). Each
+All use the same sizes and settings, those ``cpesfa train --env reacher`` trains CPeSFA-SAC with
+(actor [64, 64], critic [256, 256], lr 3e-4, batch 256, gamma 0.95; ``--paper``: the paper's Table 2,
+lr 1e-3 and batch 128), one training env, one gradient step per env step, the same thread count
+(``--threads``: torch's threads, and JAX's when SBX runs: XLA's CPU thread pool is cut to one thread
+when it is 1). Each
 repeat builds the models (seed = the repeat's index), warms them up (learning_starts plus a few
 hundred training steps, untimed; for SBX also its JIT compilation), then times ``--steps`` env steps of
 ``learn`` for each, taking turns every ``--block`` steps with the order reversed every other turn: a
 machine whose speed drifts over seconds then slows all alike. Prints each repeat's steps/s and
 ratios, the median steps/s of each algorithm and the median of the repeats' ratios to SB3 SAC.
 
-Every algorithm runs at its package's defaults: CPeSFASAC with the fused Adam it builds by default,
-SB3 SAC with PyTorch's default Adam (its per-tensor loop on the CPU). ``--fused-adam`` gives SB3 SAC
+Every algorithm runs at its package's defaults: CPeSFASAC with the fused Adam it builds by default
+and the gradient step its ``compile_update="auto"`` chooses for the main job (a ``learn`` of
+:data:`MAIN_JOB_STEPS` steps: compiled on the CPU where inductor's C++ compiler is there), SB3 SAC
+with PyTorch's default Adam (its per-tensor loop on the CPU). ``cpesfa_sac_eager`` is CPeSFASAC with
+``compile_update=False``, the eager step, timed in the same turns. ``--fused-adam`` gives SB3 SAC
 the fused Adam too, which measures what is left once that is equal. ``--onednn`` adds CPeSFASAC with
 its opt-in ``onednn_products`` (the critic's wide products through oneDNN; another rounding), timed
-in the same turns as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with its opt-in ``compile_update``
-(each gradient step one ``torch.compile`` program; compiled in the warm-up, untimed) as
-``cpesfa_sac_compiled``; both flags also add the two options together, ``cpesfa_sac_compiled_onednn``.
+eagerly too, in the same turns as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with
+``compile_update=True`` and ``onednn_products=False`` (the compiled step with PyTorch's products;
+compiled in the warm-up, untimed) as ``cpesfa_sac_compiled``; both flags also add
+``compile_update=True`` with ``onednn_products=True``, ``cpesfa_sac_compiled_onednn``.
 
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
 ``--library N`` measures a later task of a multi-task job instead: before timing, every CPeSFASAC
 model takes N snapshots into its policy library (:func:`with_library`, in the warm-up), so each of
 its gradient steps also fits one library policy (``library_training``, ``library_batch=1``, the
-defaults); SB3 SAC and SBX are as before.
+defaults; ``--library-train-freq N``: in one gradient step of every N); SB3 SAC and SBX are as before.
 
 ``--device cuda`` runs SB3 SAC and CPeSFASAC (and the ``--onednn``/``--compile`` variants) on CUDA;
 SBX is then left out (JAX picks its own device). Every timed block ends with a CUDA synchronisation,
@@ -54,11 +60,21 @@ from stable_baselines3 import SAC
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import CPeSFASAC
+from sb3_cpesfa.common.gradient_step import resolve_compile
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.options import check_device
 
 SIZES = {"net_arch": {"pi": [64, 64], "qf": [256, 256]}}
-COMMON: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128, "gamma": 0.95, "learning_starts": 200}
+COMMON: dict[str, Any] = {"learning_rate": 3e-4, "batch_size": 256, "gamma": 0.95, "learning_starts": 300}
+#: The paper's Table 2 settings (``--paper``).
+PAPER: dict[str, Any] = {"learning_rate": 1e-3, "batch_size": 128}
+#: The env steps of the main job (``cpesfa train --env reacher --tasks 1-9``), for which the default
+#: ``cpesfa_sac`` row chooses its gradient step as ``compile_update="auto"`` would.
+MAIN_JOB_STEPS = 9 * 5000
+#: CPeSFASAC's library options of the run (``--library-train-freq``).
+LIBRARY_OPTIONS: dict[str, Any] = {}
+#: CPeSFASAC with ``compile_update=False``, the eager step.
+EAGER = "cpesfa_sac_eager"
 #: SBX's SAC, measured when ``sbx-rl`` is installed (``pip install -e ".[sbx]"``).
 SBX = "sbx_sac"
 #: CPeSFASAC with ``policy_kwargs=dict(onednn_products=True)`` (``--onednn``).
@@ -82,9 +98,11 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None, d
     """
     Build a model with the identical sizes.
 
-    :param algo: ``sac``, ``cpesfa_sac``, ``sf_sac`` (CPeSFASAC without a policy representation),
-        ``cpesfa_sac_onednn`` (CPeSFASAC with ``onednn_products``), ``cpesfa_sac_compiled`` (with
-        ``compile_update``), ``cpesfa_sac_compiled_onednn`` (with both) or ``sbx_sac``.
+    :param algo: ``sac``, ``cpesfa_sac`` (CPeSFASAC as the main job runs it), ``cpesfa_sac_eager``
+        (``compile_update=False``), ``sf_sac`` (eager, without a policy representation),
+        ``cpesfa_sac_onednn`` (eager, ``onednn_products=True``), ``cpesfa_sac_compiled``
+        (``compile_update=True``, ``onednn_products=False``), ``cpesfa_sac_compiled_onednn`` (both
+        ``True``) or ``sbx_sac``.
     :param seed: The seed.
     :param optimizer_kwargs: The torch optimizer's arguments (default: each package's own).
     :param device: The PyTorch device of the SB3 and CPeSFASAC models (SBX: JAX's own choice).
@@ -102,13 +120,15 @@ def make(algo: str, seed: int, optimizer_kwargs: dict[str, Any] | None = None, d
         return SAC("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, device=device, **COMMON)
     if algo == "sf_sac":  # the ablation without a policy representation
         policy_kwargs["repr_dim"] = 0
-    if algo in (ONEDNN, COMPILED_ONEDNN):
-        policy_kwargs["onednn_products"] = True
-    compile_update = algo in (COMPILED, COMPILED_ONEDNN)
-    return CPeSFASAC(
-        "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, compile_update=compile_update,
-        device=device, **COMMON,
-    )  # fmt: skip
+    if algo in (ONEDNN, COMPILED_ONEDNN, COMPILED):
+        policy_kwargs["onednn_products"] = algo != COMPILED
+    model = CPeSFASAC(
+        "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, device=device, **COMMON, **LIBRARY_OPTIONS
+    )
+    # What compile_update="auto" chooses for the main job (each timed block is a short learn of its own).
+    main_job = resolve_compile("auto", model.device, MAIN_JOB_STEPS, model._compile_refusal)
+    model.compile_update = {"cpesfa_sac": main_job, COMPILED: True, COMPILED_ONEDNN: True}.get(algo, False)
+    return model
 
 
 def variant_timing_parser(description: str | None) -> argparse.ArgumentParser:
@@ -208,6 +228,12 @@ def steps_per_second(
     return {algo: steps / seconds for algo, seconds in elapsed.items()}
 
 
+def default_compiles(device: str) -> bool:
+    """Whether the ``cpesfa_sac`` row (the main job's default) runs the compiled step on ``device``."""
+    model = make("cpesfa_sac", 0, None, device)
+    return bool(model.compile_update)
+
+
 def resolve_device(device: str) -> th.device:
     """``device`` as SB3 resolves it (``auto``: CUDA when there is one)."""
     return th.device(("cuda" if th.cuda.is_available() else "cpu") if device == "auto" else device)
@@ -228,11 +254,15 @@ def main() -> None:
     parser.add_argument("--block", type=int, default=250, help="env steps of one algorithm before switching")
     parser.add_argument("--threads", type=int, default=1, help="torch (and JAX) threads for all")
     parser.add_argument("--fused-adam", action="store_true", help="give SB3 SAC Adam(fused=True) too")
+    parser.add_argument("--paper", action="store_true", help="the paper's lr 1e-3 and batch 128 for all")
     parser.add_argument("--no-sbx", action="store_true", help="leave SBX out even when it is installed")
     parser.add_argument("--onednn", action="store_true", help="also CPeSFASAC with onednn_products=True")
     parser.add_argument("--compile", action="store_true", help="also CPeSFASAC with compile_update=True")
     parser.add_argument(
         "--library", type=int, default=0, help="policies in CPeSFASAC's library while timed (a later task)"
+    )
+    parser.add_argument(
+        "--library-train-freq", type=int, default=1, help="CPeSFASAC's library_train_freq (with --library)"
     )
     parser.add_argument("--device", default="cpu", help="PyTorch device of SB3 SAC and CPeSFASAC (e.g. cuda)")
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
@@ -245,10 +275,16 @@ def main() -> None:
     refuse_existing(parser, args.force, args.json)
     if args.steps < 1 or args.repeats < 1 or args.block < 1 or args.threads < 1:
         parser.error("--steps, --repeats, --block and --threads must be positive")
+    if args.library_train_freq < 1:
+        parser.error("--library-train-freq must be positive")
+    LIBRARY_OPTIONS["library_train_freq"] = args.library_train_freq
     if not 0 <= args.library <= 16:
         parser.error("--library must be between 0 and 16 (CPeSFASAC's library_size)")
     th.set_num_threads(args.threads)
-    algos = ["sac", "cpesfa_sac", *([ONEDNN] if args.onednn else []), *([COMPILED] if args.compile else [])]
+    if args.paper:
+        COMMON.update(PAPER)
+    algos = ["sac", "cpesfa_sac", EAGER]
+    algos += [*([ONEDNN] if args.onednn else []), *([COMPILED] if args.compile else [])]
     if args.onednn and args.compile:
         algos.append(COMPILED_ONEDNN)
     sbx_here = resolve_device(args.device).type == "cpu" and importlib.util.find_spec("sbx") is not None
@@ -272,9 +308,11 @@ def main() -> None:
     median_ratios = {algo: statistics.median(values) for algo, values in ratios.items()}
     adam = "Adam(fused=True)" if args.fused_adam else "Adam (torch default)"
     library = f", CPeSFASAC with {args.library} library policies" if args.library else ""
+    step = "compiled" if default_compiles(args.device) else "eager"
     print(
         f"\nmedian over {args.repeats} runs of {args.steps} steps in blocks of {args.block}, "
-        f"{args.threads} thread(s), device {device_name(args.device)}, SB3 SAC with {adam}{library}:"
+        f"{args.threads} thread(s), device {device_name(args.device)}, SB3 SAC with {adam}{library}, "
+        f"lr {COMMON['learning_rate']}, batch {COMMON['batch_size']}; cpesfa_sac's default step: {step}:"
     )
     for algo in algos:
         ratio = f"  ratio to SB3 SAC {median_ratios[algo]:.3f}" if algo in median_ratios else ""
@@ -291,7 +329,10 @@ def main() -> None:
             "steps": args.steps,
             "repeats": args.repeats,
             "fused_adam": args.fused_adam,
+            "settings": dict(COMMON),
+            "default_step": "compiled" if default_compiles(args.device) else "eager",
             "library": args.library,
+            "library_train_freq": args.library_train_freq,
             "device": device_name(args.device),
             "command": shlex.join(["python", "benchmarks/throughput.py", *sys.argv[1:]]),
             "machine": f"{platform.processor() or platform.machine()}, torch {th.__version__}",

@@ -83,6 +83,7 @@ OPR_SPACE: Mapping[str, Suggest] = {
     "encoder_arch": one_of(*ENCODER_ARCHS),
     "library_size": one_of(4, 8, 16, 32),
     "library_batch": integers(1, 4),
+    "library_train_freq": integers(1, 4),
 }
 #: The search space of each algorithm with a sampler: trial param name -> how it is drawn.
 SEARCH_SPACES: Mapping[str, Mapping[str, Suggest]] = {

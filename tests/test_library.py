@@ -104,6 +104,8 @@ def test_library_size_zero_keeps_nothing() -> None:
         ("library_size", 2.5, TypeError),  # not an integer
         ("library_snapshot_freq", -3, ValueError),
         ("library_batch", 0, ValueError),
+        ("library_train_freq", 0, ValueError),
+        ("library_train_freq", 1.5, TypeError),
         ("gpi_collect_steps", "10", TypeError),
         ("library_training", "yes", ValueError),
     ],
@@ -325,6 +327,16 @@ def test_library_training_fits_library_chi_through_the_encoder() -> None:
     encoder_grads = [p.grad for p in model.critic.encoder.parameters() if p.grad is not None]
     assert encoder_grads and any(g.abs().sum() > 0 for g in encoder_grads)
     assert all(p.grad is None for p in model.actor.parameters())  # targets and χ_i need no actor gradient
+
+
+@pytest.mark.parametrize("cls", [CPeSFASAC, CPeSFADiscreteSAC])
+def test_library_train_freq_fits_the_library_in_one_step_of_every_n(cls: type) -> None:
+    env = gym.make("cpesfa/ReacherDiscrete-v0") if cls is CPeSFADiscreteSAC else None
+    model = trained(cls, library_train_freq=3, **({} if env is None else {"env": env}))
+    fits = [model._library_batch(16) is not None for _ in range(9)]
+    assert sum(fits) == 3 and all(fits[k] == fits[k + 3] for k in range(6))
+    every = trained(cls, **({} if env is None else {"env": env}))
+    assert every.library_train_freq == 1 and all(every._library_batch(16) is not None for _ in range(3))
 
 
 def test_library_training_changes_the_update_only_when_on() -> None:

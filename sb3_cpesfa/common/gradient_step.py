@@ -5,19 +5,28 @@ each of its losses through ``steps.minimize`` (a :class:`Steps`). :class:`Gradie
 
 * **eagerly** (the default): ``minimize`` is autograd's ``backward`` and the optimizer's own
   ``step``, as in SB3;
-* **compiled** (``compile_update=True``): ``minimize`` takes the gradients by ``torch.func`` and steps
-  Adam by PyTorch's functional ``adam`` on the optimizer's own state, so that the whole step is one
-  graph that ``torch.compile(fullgraph=True)`` turns into one inductor program.
+* **compiled**: ``minimize`` takes the gradients by ``torch.func`` and steps Adam by PyTorch's
+  functional ``adam`` on the optimizer's own state, so that the whole step is one graph that
+  ``torch.compile(fullgraph=True)`` turns into one inductor program.
+
+An algorithm's ``compile_update`` option chooses: ``True``, ``False``, or ``"auto"`` (the default of the
+algorithms that have it), which :func:`resolve_compile` decides at each ``learn``: compiled on the CPU
+for a ``learn`` of at least :data:`AUTO_COMPILE_STEPS` gradient steps when inductor's C++ compiler is
+there and the model's options allow it, eager otherwise.
 
 Both run the same function, so a loss or a target is written once. The compiled step computes the
 eager update up to float rounding (compiled code sums in other orders and fuses operations).
 Compiling takes tens of seconds, at the first step of each program key (e.g. the number of library
 policies a step fits): this module's logger (``sb3_cpesfa.common.gradient_step``) says so at ``INFO``.
+PyTorch keeps the compiled kernels and graphs in its on-disk cache (``TORCHINDUCTOR_CACHE_DIR``), so a
+later run of the same code and shapes builds its programs in seconds.
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import shutil
 import time
 import types
 from collections.abc import Callable, Hashable, Iterable, Sequence
@@ -40,6 +49,52 @@ Objective = Callable[[Params | None], tuple[th.Tensor, Any]]
 #: The ``torch.compiler`` function that drops dynamo's guards on the networks' modules (recent PyTorch
 #: versions have it; without it ``compile_update`` is refused).
 GUARD_FILTER = "skip_guard_on_all_nn_modules_unsafe"
+
+
+#: The values of an algorithm's ``compile_update`` option.
+COMPILE_SETTINGS = (True, False, "auto")
+#: ``compile_update="auto"`` compiles a ``learn`` of at least this many gradient steps: building the
+#: programs takes about half a minute with PyTorch's cache cold, which a step that is some 3 ms faster
+#: earns back in about as many steps (docs/benchmarks.md, "Throughput").
+AUTO_COMPILE_STEPS = 10_000
+
+
+def compiler_missing() -> str | None:
+    """
+    Why inductor could not build CPU kernels here: the C++ compiler it would call (``CXX``, else
+    inductor's ``cpp.cxx`` setting) is not on the ``PATH``.
+
+    :return: The reason, or ``None`` when the compiler is there.
+    """
+    from torch._inductor import config
+
+    names = [os.environ["CXX"]] if os.environ.get("CXX") else [c for c in config.cpp.cxx if c]
+    if any(shutil.which(name) for name in names):
+        return None
+    return f"no C++ compiler for inductor ({' or '.join(names) or 'none configured'} not found)"
+
+
+def resolve_compile(
+    setting: object, device: th.device, gradient_steps: int, refusal: Callable[[], str | None]
+) -> bool:
+    """
+    Whether a ``learn`` runs the compiled step.
+
+    :param setting: The model's ``compile_update``: ``True``, ``False`` or ``"auto"``.
+    :param device: The model's device (``"auto"`` compiles on the CPU only).
+    :param gradient_steps: The gradient steps the ``learn`` will take.
+    :param refusal: Why the model's options rule the compiled step out (``None``: they do not).
+    :return: ``setting`` itself when it is ``True`` or ``False``; for ``"auto"``, whether every
+        condition holds: the CPU, at least :data:`AUTO_COMPILE_STEPS` steps, no refusal, a C++ compiler.
+    """
+    if setting != "auto":
+        return bool(setting)
+    return (
+        device.type == "cpu"
+        and gradient_steps >= AUTO_COMPILE_STEPS
+        and refusal() is None
+        and compiler_missing() is None
+    )
 
 
 class CompileUpdateError(RuntimeError):
@@ -246,6 +301,7 @@ class GradientStep:
         #: Why ``torch.compile`` could not build a program (then every step runs eagerly), or ``None``.
         self.failed: str | None = None
         self._eager = Steps(module, functional=False)
+        self._functional: Steps | None = None  # built at the first compiled step, its rates kept current
         self._programs: dict[Hashable, Callable[..., Any]] = {}
         self._rates: tuple[tuple[float, ...], list[tuple[th.optim.Optimizer, list[th.Tensor]]]] = ((), [])
 
@@ -267,7 +323,10 @@ class GradientStep:
         :return: What the step function returns.
         """
         if self.compiled and self.failed is None and self._has_state(trained):
-            steps = Steps(self.module, functional=True, rates=self._rate_tensors())
+            if self._functional is None:
+                self._functional = Steps(self.module, functional=True)
+            steps = self._functional
+            steps.rates = self._rate_tensors()
             try:
                 return self._run(key, steps, inputs)
             except CompileUpdateError as err:

@@ -1,12 +1,14 @@
 """
 Float32 matrix products of the wide layers through oneDNN instead of PyTorch's default CPU GEMM
-(``onednn_products``, opt-in; docs/benchmarks.md, "oneDNN products").
+(the policies' ``onednn_products``; docs/benchmarks.md, "oneDNN products").
 
 On CPUs where PyTorch's default float32 GEMM is slow for the critics' sizes (on an AMD EPYC with
 AVX-512 a 128x256 by 256x256 product takes about 200 µs with it and about 110 µs with oneDNN), the
 hidden-to-hidden layers of the ψ heads are computed with oneDNN's float32 kernel, forward and
 backward. The arithmetic is float32 throughout, but in another summation order: the results differ
-from :func:`torch.nn.functional.linear` by float rounding, so the option is off by default.
+from :func:`torch.nn.functional.linear` by float rounding. The option's default, ``None``, routes the
+products of a compiled gradient step (``compile_update``), which differs from the eager step by float
+rounding anyway, and leaves the eager step's products to PyTorch; ``True`` routes the eager ones too.
 
 Only products where both sides of the weight have at least :data:`MIN_WIDTH` entries go through
 oneDNN (each call costs about 15 µs more, more than the smaller products take), on CPU float32
@@ -34,15 +36,17 @@ ONEDNN_AVAILABLE: bool = th.backends.mkldnn.is_available() and hasattr(th.ops.mk
 MIN_WIDTH = 128
 
 
-def check_onednn_products(value: object) -> bool:
+def check_onednn_products(value: object) -> bool | None:
     """
     Validate the ``onednn_products`` option.
 
     :param value: The option's value.
     :return: The value.
-    :raises ValueError: When it is not ``True`` or ``False`` (as the package's other on/off options), or
-        ``True`` and this PyTorch build has no oneDNN.
+    :raises ValueError: When it is not ``True``, ``False`` or ``None``, or ``True`` and this PyTorch
+        build has no oneDNN.
     """
+    if value is None:
+        return None
     value = check_flag("onednn_products", value)
     if value and not ONEDNN_AVAILABLE:
         raise ValueError(
@@ -110,7 +114,15 @@ class _OneDNNLinear(th.autograd.Function):
         return grad_x, grad_weight, grad_bias
 
 
-def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None, onednn: bool) -> th.Tensor:
+def routed(onednn: bool | None) -> bool:
+    """
+    Whether an ``onednn_products`` setting routes the products computed now: ``True`` always, ``None``
+    inside a ``torch.compile`` program (the compiled gradient step), ``False`` never.
+    """
+    return onednn is True or (onednn is None and th.compiler.is_compiling())
+
+
+def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None, onednn: bool | None) -> th.Tensor:
     """
     :func:`torch.nn.functional.linear`, with the product through oneDNN when ``onednn`` is set and the
     product qualifies (CPU float32 tensors, both weight sides at least :data:`MIN_WIDTH`).
@@ -118,11 +130,11 @@ def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None, onednn: bool
     :param x: Inputs, shape (..., in_features).
     :param weight: Weights, shape (out_features, in_features).
     :param bias: Biases, shape (out_features,), or ``None``.
-    :param onednn: Whether qualifying products go through oneDNN.
+    :param onednn: Whether qualifying products go through oneDNN (``None``: in a compiled program).
     :return: ``x @ weight.T + bias``, shape (..., out_features).
     """
     if not (
-        onednn
+        routed(onednn)
         and ONEDNN_AVAILABLE
         and min(weight.shape) >= MIN_WIDTH
         and x.device.type == "cpu"
@@ -143,7 +155,7 @@ def linear(x: th.Tensor, weight: th.Tensor, bias: th.Tensor | None, onednn: bool
     return out.view(*x.shape[:-1], weight.shape[0])
 
 
-def mlp(layers: nn.Module | Iterable[nn.Module], x: th.Tensor, onednn: bool) -> th.Tensor:
+def mlp(layers: nn.Module | Iterable[nn.Module], x: th.Tensor, onednn: bool | None) -> th.Tensor:
     """
     Run ``layers`` on ``x`` one after the other; with ``onednn``, each plain ``nn.Linear`` through
     :func:`linear` (its module call, hooks and subclasses' ``forward`` are then skipped). Without it,
@@ -151,9 +163,10 @@ def mlp(layers: nn.Module | Iterable[nn.Module], x: th.Tensor, onednn: bool) -> 
 
     :param layers: An ``nn.Sequential`` (its children are run), or the modules, first first.
     :param x: The input.
-    :param onednn: Whether qualifying products go through oneDNN.
+    :param onednn: Whether qualifying products go through oneDNN (``None``: in a compiled program).
     :return: The last module's output.
     """
+    route = routed(onednn)
     for layer in layers.children() if isinstance(layers, nn.Module) else layers:
-        x = linear(x, layer.weight, layer.bias, True) if onednn and type(layer) is nn.Linear else layer(x)
+        x = linear(x, layer.weight, layer.bias, True) if route and type(layer) is nn.Linear else layer(x)
     return x

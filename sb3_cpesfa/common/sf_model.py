@@ -19,6 +19,7 @@ from sb3_cpesfa.common.buffers import (
     n_step_buffer_set_up,
     phi_buffer_setup,
 )
+from sb3_cpesfa.common.gradient_step import refusal, resolve_compile
 from sb3_cpesfa.common.saved_class import check_saved_class, class_path
 from sb3_cpesfa.common.signatures import check_keywords
 from sb3_cpesfa.common.task_models import broadcast_task, env_phi_dim
@@ -41,7 +42,10 @@ class SFModel:
     * **envs**: an action space of another kind is a ``TypeError`` naming the algorithm to use, a
       ``Box`` without finite bounds and ``Dict``/``Tuple`` observations are refused, an env given by
       ``set_env`` gets the model's task, a reward-normalising ``VecNormalize`` is refused;
-    * **loading**: ``load`` refuses a zip saved by another algorithm.
+    * **loading**: ``load`` refuses a zip saved by another algorithm;
+    * **the compiled step**: each ``learn`` decides whether the gradient steps run compiled
+      (``compile_update``, :func:`~sb3_cpesfa.common.gradient_step.resolve_compile`), read by the
+      step as :attr:`compiled_step`.
 
     An algorithm's ``__init__`` calls SB3's with ``_init_setup_model=False`` and
     ``**self._sb3_kwargs(kwargs)``, sets its own attributes, then calls :meth:`_finish_init`.
@@ -53,6 +57,11 @@ class SFModel:
     supports_n_steps: ClassVar[bool] = False
     #: What each hyperparameter must be (:mod:`sb3_cpesfa.common.value_ranges`), checked once at set-up.
     hyperparameter_checks: ClassVar[Mapping[str, Check]] = {}
+
+    #: The algorithm's ``compile_update`` option (``False`` where the algorithm has none).
+    compile_update: bool | str = False
+    #: What ``compile_update="auto"`` chose at the last ``learn``.
+    _auto_compiled: bool = False
 
     phi_dim: int
     task: np.ndarray
@@ -166,7 +175,7 @@ class SFModel:
         self.algorithm_class = class_path(type(self))
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_initial_task"]  # type: ignore[misc]
+        return [*super()._excluded_save_params(), "_initial_task", "_auto_compiled"]  # type: ignore[misc]
 
     # --- tasks --------------------------------------------------------------------------------------
 
@@ -267,6 +276,38 @@ class SFModel:
         """
         check_saved_class(cls, path)
         return super().load(path, *args, **kwargs)  # type: ignore[misc]
+
+    def _compile_refusal(self) -> str | None:
+        """Why the model's options rule the compiled step out (``None``: they do not); by default,
+        optimizers other than plain Adam."""
+        optimizers = [getattr(getattr(self, "policy", None), "optimizer", None)]
+        optimizers += [getattr(getattr(self, name, None), "optimizer", None) for name in ("actor", "critic")]
+        optimizers.append(getattr(self, "ent_coef_optimizer", None))
+        return refusal(optimizers)
+
+    def _setup_learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> tuple[int, Any]:
+        total, callback = super()._setup_learn(total_timesteps, *args, **kwargs)  # type: ignore[misc]
+        if self.compile_update == "auto":
+            device: th.device = self.device  # type: ignore[attr-defined]
+            steps = self._planned_gradient_steps(total)
+            self._auto_compiled = resolve_compile("auto", device, steps, self._compile_refusal)
+        return total, callback
+
+    def _planned_gradient_steps(self, total_timesteps: int) -> int:
+        """The gradient steps a ``learn`` up to ``total_timesteps`` env steps takes (as SB3 schedules
+        them: ``gradient_steps`` every ``train_freq`` env steps after ``learning_starts``)."""
+        steps = max(0, total_timesteps - max(self.num_timesteps, self.learning_starts))  # type: ignore[attr-defined]
+        freq, per_rollout = self.train_freq, self.gradient_steps  # type: ignore[attr-defined]
+        if freq.unit.value == "step" and per_rollout > 0:
+            steps = steps * per_rollout // max(1, freq.frequency)
+        return steps
+
+    @property
+    def compiled_step(self) -> bool:
+        """Whether the gradient steps run compiled: ``compile_update`` when it is ``True`` or ``False``,
+        for ``"auto"`` what the last ``learn`` chose
+        (:func:`~sb3_cpesfa.common.gradient_step.resolve_compile`)."""
+        return self._auto_compiled if self.compile_update == "auto" else bool(self.compile_update)
 
     def learn(
         self: SelfSFModel,

@@ -43,7 +43,8 @@ class TaskQNetwork(BasePolicy):
     :param activation_fn: Activation of the hidden layers.
     :param normalize_images: Whether to divide images by 255.
     :param onednn_products: Compute the hidden-to-hidden products on the CPU with oneDNN's float32
-        kernel (see :mod:`sb3_cpesfa.common.onednn`; off by default: it changes float rounding).
+        kernel (see :mod:`sb3_cpesfa.common.onednn`): ``None`` (the default) in the
+        compiled step only, ``True`` eagerly too; it changes float rounding.
     """
 
     action_space: spaces.Discrete
@@ -59,7 +60,7 @@ class TaskQNetwork(BasePolicy):
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
-        onednn_products: bool = False,
+        onednn_products: bool | None = None,
     ) -> None:
         super().__init__(
             observation_space,
@@ -122,7 +123,8 @@ class SFValuePolicy(DQNPolicy):
     :param phi_dim: Number d of successor features.
     :param net_arch: Hidden sizes of the ψ network (default: paper Tables 3-4, [256, 256]).
     :param onednn_products: Compute the network's hidden-to-hidden products on the CPU with oneDNN's float32
-        kernel (see :mod:`sb3_cpesfa.common.onednn`; off by default: it changes float rounding).
+        kernel (see :mod:`sb3_cpesfa.common.onednn`): ``None`` (the default) in the
+        compiled step only, ``True`` eagerly too; it changes float rounding.
     :param kwargs: Passed to :class:`~stable_baselines3.dqn.policies.DQNPolicy`; ``optimizer_kwargs``
         gets ``fused=True`` unless it chooses an implementation (see
         :func:`~sb3_cpesfa.common.speed.fast_optimizer_kwargs`).
@@ -139,7 +141,7 @@ class SFValuePolicy(DQNPolicy):
         lr_schedule: Schedule,
         phi_dim: int,
         net_arch: list[int] | None = None,
-        onednn_products: bool = False,
+        onednn_products: bool | None = None,
         **kwargs: Any,
     ) -> None:
         self.phi_dim = phi_dim
@@ -215,8 +217,6 @@ class SFValueAlgorithm(SFModel, DQN):
     action_space: spaces.Discrete
     action_space_types: ClassVar[tuple[type[spaces.Space], ...]] = (spaces.Discrete,)
     hyperparameter_checks: ClassVar[Mapping[str, Check]] = {**DQN_CHECKS, "exploration_restart": FLAG}
-    #: Compile the gradient step (an algorithm's ``compile_update`` option; off where it has none).
-    compile_update: bool = False
     #: Values of :meth:`_loss` that :meth:`train` also logs under a key of the SF namespace (``sf/``),
     #: by their ``train/`` name.
     sf_log_keys: ClassVar[Mapping[str, str]] = {}
@@ -284,7 +284,7 @@ class SFValueAlgorithm(SFModel, DQN):
         self._losses = LossModule(self.q_net, self._loss)
         name = f"{type(self).__name__}'s gradient step"
         self._step = GradientStep(
-            value_step, self._losses, [self.policy.optimizer], self.compile_update, name, self._describe_key
+            value_step, self._losses, [self.policy.optimizer], self.compiled_step, name, self._describe_key
         )
         self._trained_of: dict[int, Params] = {}
 
@@ -321,7 +321,7 @@ class SFValueAlgorithm(SFModel, DQN):
         :return: The values to log (``train/<key>``).
         """
         key, trained = self._trained()
-        self._step.compiled = self.compile_update
+        self._step.compiled = self.compiled_step
         values = self._step(key, self, data, trained, trained=trained.values())
         return {name: float(value) for name, value in values.items()}
 

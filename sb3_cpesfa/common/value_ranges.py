@@ -137,6 +137,14 @@ def non_negative() -> Check:
 #: An on/off option: ``True`` or ``False``, nothing else that is truthy.
 FLAG = Check(range=((lambda v: isinstance(v, (bool, np.bool_))), "True or False"))
 
+#: ``compile_update``: ``True``, ``False`` or ``"auto"``.
+COMPILE_SETTING = Check(
+    range=(
+        (lambda v: isinstance(v, (bool, np.bool_)) or (isinstance(v, str) and v == "auto")),
+        "True, False or 'auto'",
+    )
+)
+
 #: SB3's off-policy algorithms' hyperparameters.
 OFF_POLICY_CHECKS: dict[str, Check] = {
     "batch_size": integer(1),
@@ -177,6 +185,7 @@ LIBRARY_CHECKS: dict[str, Check] = {
     "library_snapshot_freq": integer(0),
     "library_training": FLAG,
     "library_batch": integer(1),
+    "library_train_freq": integer(1),
     "gpi_collect_steps": integer(0),
 }
 

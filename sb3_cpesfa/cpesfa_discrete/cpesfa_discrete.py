@@ -214,9 +214,10 @@ class CPeSFADiscreteSAC(CPeSFASAC):
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: task ends only).
     :param library_training: Also fit ψ(s, ·, χ_i) of library policies every gradient step.
     :param library_batch: Library policies fitted per gradient step.
+    :param library_train_freq: Fit library policies in every this many gradient steps (1: every step).
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI.
-    :param compile_update: Run each gradient step as ``torch.compile`` programs (as CPeSFA-SAC's
-        option). It needs Adam optimizers and no ``actor_chi_grad``.
+    :param compile_update: Run each gradient step as ``torch.compile`` programs, ``True``, ``False``
+        or ``"auto"`` (as CPeSFA-SAC's option). ``True`` needs Adam optimizers and no ``actor_chi_grad``.
     :param learning_rate: Learning rate of every optimizer.
     :param batch_size: Minibatch size.
     :param ent_coef: Entropy coefficient α, or ``"auto"`` / ``"auto_<init>"`` to learn it (as SAC).
@@ -255,8 +256,9 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         library_snapshot_freq: int = 0,
         library_training: bool = True,
         library_batch: int = 1,
+        library_train_freq: int = 1,
         gpi_collect_steps: int = 0,
-        compile_update: bool = False,
+        compile_update: bool | str = "auto",
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         ent_coef: str | float = "auto",
@@ -286,7 +288,8 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         self.target_entropy_ratio = target_entropy_ratio
         self._init_options(
             sf_loss, actor_chi_grad, False, compile_update,
-            library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps,
+            library_size, library_snapshot_freq, library_training, library_batch, library_train_freq,
+            gpi_collect_steps,
         )  # fmt: skip
         self._finish_init(task, _init_setup_model)
 

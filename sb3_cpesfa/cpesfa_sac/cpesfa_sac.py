@@ -42,7 +42,7 @@ from sb3_cpesfa.common.soft_sf import (
     trained_parameters,
 )
 from sb3_cpesfa.common.utils import polyak_update
-from sb3_cpesfa.common.value_ranges import FLAG, LIBRARY_CHECKS, SAC_CHECKS, Check, one_of
+from sb3_cpesfa.common.value_ranges import COMPILE_SETTING, FLAG, LIBRARY_CHECKS, SAC_CHECKS, Check, one_of
 from sb3_cpesfa.cpesfa_sac.policies import CPeSFAPolicy, SFCritic
 
 __all__ = ["SF_LOSSES", "CPeSFASAC", "SFLoss", "soft_sf_step"]
@@ -255,12 +255,15 @@ class CPeSFASAC(SFModel, SAC):
     :param library_training: Every gradient step also fits ψ(s, a, χ_i) of library policies, with
         targets from their own next actions (keeps ψ right for past policies' χ).
     :param library_batch: Library policies fitted per gradient step with ``library_training``.
+    :param library_train_freq: Fit library policies in every this many gradient steps (1: every step).
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI over the
         library and the current actor (0: always the current actor).
     :param compile_update: Run each gradient step as ``torch.compile`` programs
         (:mod:`sb3_cpesfa.common.gradient_step`): the same step up to float rounding; the first step
-        of each program compiles it (tens of seconds). It needs Adam optimizers, no gSDE and no
-        ``actor_chi_grad``.
+        of each program compiles it (tens of seconds, seconds from PyTorch's cache). ``True`` needs
+        Adam optimizers, no gSDE and no ``actor_chi_grad``; ``"auto"`` compiles where that holds, on
+        the CPU, for a ``learn`` of at least
+        :data:`~sb3_cpesfa.common.gradient_step.AUTO_COMPILE_STEPS` gradient steps (else eager).
     :param learning_rate: Learning rate of every optimizer.
     :param batch_size: Minibatch size.
     :param kwargs: Passed to :class:`stable_baselines3.SAC`; its ``n_steps`` > 1 gives n-step TD
@@ -276,6 +279,10 @@ class CPeSFASAC(SFModel, SAC):
     critic_target: SFCritic  # type: ignore[assignment]
     replay_buffer: PhiReplayBuffer
     library: PolicyLibrary
+    #: Fit library policies in every this many gradient steps (the attribute of zips saved without it).
+    library_train_freq: int = 1
+    #: Gradient steps since library policies were last fitted, modulo ``library_train_freq``.
+    _library_turn: int = 0
     #: What each hyperparameter must be (checked once, at set-up: :mod:`sb3_cpesfa.common.value_ranges`).
     hyperparameter_checks: ClassVar[Mapping[str, Check]] = {
         **SAC_CHECKS,
@@ -283,7 +290,7 @@ class CPeSFASAC(SFModel, SAC):
         "sf_loss": one_of(SF_LOSSES),
         "actor_chi_grad": FLAG,
         "clip_psi_targets": FLAG,
-        "compile_update": FLAG,
+        "compile_update": COMPILE_SETTING,
     }
 
     def __init__(
@@ -298,8 +305,9 @@ class CPeSFASAC(SFModel, SAC):
         library_snapshot_freq: int = 0,
         library_training: bool = True,
         library_batch: int = 1,
+        library_train_freq: int = 1,
         gpi_collect_steps: int = 0,
-        compile_update: bool = False,
+        compile_update: bool | str = "auto",
         learning_rate: float = 3e-4,
         batch_size: int = 256,
         _init_setup_model: bool = True,
@@ -315,7 +323,8 @@ class CPeSFASAC(SFModel, SAC):
         )
         self._init_options(
             sf_loss, actor_chi_grad, clip_psi_targets, compile_update,
-            library_size, library_snapshot_freq, library_training, library_batch, gpi_collect_steps,
+            library_size, library_snapshot_freq, library_training, library_batch, library_train_freq,
+            gpi_collect_steps,
         )  # fmt: skip
         self._finish_init(task, _init_setup_model)
 
@@ -324,11 +333,12 @@ class CPeSFASAC(SFModel, SAC):
         sf_loss: SFLoss,
         actor_chi_grad: bool,
         clip_psi_targets: bool,
-        compile_update: bool,
+        compile_update: bool | str,
         library_size: int,
         library_snapshot_freq: int,
         library_training: bool,
         library_batch: int,
+        library_train_freq: int,
         gpi_collect_steps: int,
     ) -> None:
         """Set the options of the soft SF critic and of the policy library (checked at set-up)."""
@@ -340,6 +350,7 @@ class CPeSFASAC(SFModel, SAC):
         self.library_size = library_size
         self.library_snapshot_freq = library_snapshot_freq
         self.library_batch = library_batch
+        self.library_train_freq = library_train_freq
         self.gpi_collect_steps = gpi_collect_steps
         self._library_records: list[dict[str, Any]] = []
         self._acting_by_gpi = False
@@ -350,9 +361,9 @@ class CPeSFASAC(SFModel, SAC):
         optimizers = (self.actor.optimizer, self.critic.optimizer, self.ent_coef_optimizer)
         name = f"{type(self).__name__}'s gradient step"
         self._step = GradientStep(
-            type(self).step_function, self._networks, optimizers, self.compile_update, name, _describe_key
+            type(self).step_function, self._networks, optimizers, self.compiled_step, name, _describe_key
         )
-        if self.compile_update:
+        if self.compile_update is True:
             reason = self._compile_refusal()
             if reason is not None:
                 raise ValueError(
@@ -524,7 +535,7 @@ class CPeSFASAC(SFModel, SAC):
 
         :return: α, the critic loss and the actor loss.
         """
-        self._step.compiled = self.compile_update
+        self._step.compiled = self.compiled_step
         noise = self._policy_noise(2 * len(data.observations))  # a ~ π(s), a' ~ π(s')
         library = self._library_batch(len(data.observations))
         losses = self._step(
@@ -558,8 +569,12 @@ class CPeSFASAC(SFModel, SAC):
         return th.empty(rows, self.actor.action_dist.action_dim, device=self.device).normal_()
 
     def _library_batch(self, batch: int) -> LibraryBatch | None:
-        """The library policies this step fits (``library_batch`` drawn at random), or ``None``."""
+        """The library policies this step fits (``library_batch`` drawn at random, in one gradient step
+        of every ``library_train_freq``), or ``None``."""
         if not (self.library_training and len(self.library) and self.library.usable):
+            return None
+        self._library_turn = (self._library_turn + 1) % self.library_train_freq
+        if self._library_turn:
             return None
         index = self.library.sample(self.library_batch)
         assert index is not None

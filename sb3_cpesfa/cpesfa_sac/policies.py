@@ -45,7 +45,8 @@ class SFCritic(BaseModel):
     :param n_critics: Number of ψ heads (clipped double Q).
     :param share_features_extractor: Whether the extractor is shared with the actor.
     :param onednn_products: Compute the heads' hidden-to-hidden products on the CPU with oneDNN's
-        float32 kernel (see :mod:`sb3_cpesfa.common.onednn`; off by default: it changes float rounding).
+        float32 kernel (see :mod:`sb3_cpesfa.common.onednn`): ``None`` (the default) in the
+        compiled step only, ``True`` eagerly too; it changes float rounding.
     """
 
     features_extractor: BaseFeaturesExtractor
@@ -63,7 +64,7 @@ class SFCritic(BaseModel):
         normalize_images: bool = True,
         n_critics: int = 2,
         share_features_extractor: bool = True,
-        onednn_products: bool = False,
+        onednn_products: bool | None = None,
     ) -> None:
         super().__init__(
             observation_space,
@@ -194,7 +195,8 @@ class CPeSFAPolicy(SACPolicy):
     :param encoder_arch: Hidden sizes of each actor layer's OPR encoder (default: paper Table 2).
     :param onednn_products: Compute the critic's hidden-to-hidden products on the CPU with oneDNN's
         float32 kernel: faster where PyTorch's default CPU GEMM is slow for these sizes, the same
-        arithmetic in another summation order (off by default; see :mod:`sb3_cpesfa.common.onednn`).
+        arithmetic in another summation order (``None``, the default: in the compiled step only; see
+        :mod:`sb3_cpesfa.common.onednn`).
     :param kwargs: Passed to :class:`~stable_baselines3.sac.policies.SACPolicy` (``n_critics``,
         ``activation_fn``, ``share_features_extractor``, ...). ``optimizer_kwargs`` gets
         ``fused=True`` unless it chooses an implementation (see
@@ -215,7 +217,7 @@ class CPeSFAPolicy(SACPolicy):
         net_arch: list[int] | dict[str, list[int]] | None = None,
         repr_dim: int = 16,
         encoder_arch: list[int] | None = None,
-        onednn_products: bool = False,
+        onednn_products: bool | None = None,
         **kwargs: Any,
     ) -> None:
         self.onednn_products = check_onednn_products(onednn_products)

@@ -62,7 +62,7 @@ class PeSFANetwork(TaskQNetwork):
         decoder_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
-        onednn_products: bool = False,
+        onednn_products: bool | None = None,
     ) -> None:
         super().__init__(
             observation_space,

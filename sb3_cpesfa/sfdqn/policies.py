@@ -45,7 +45,7 @@ class GPISFNetwork(TaskQNetwork):
         net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
         normalize_images: bool = True,
-        onednn_products: bool = False,
+        onednn_products: bool | None = None,
     ) -> None:
         super().__init__(
             observation_space,

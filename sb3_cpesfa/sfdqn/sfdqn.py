@@ -14,7 +14,7 @@ from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.gradient_step import Params, refusal
 from sb3_cpesfa.common.sf_losses import sf_td_loss
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
-from sb3_cpesfa.common.value_ranges import FLAG, Check, one_of
+from sb3_cpesfa.common.value_ranges import COMPILE_SETTING, Check, one_of
 from sb3_cpesfa.sfdqn.policies import GPISFNetwork, SFDQNPolicy
 from sb3_cpesfa.tasks import validate_task
 
@@ -49,9 +49,10 @@ class SFDQN(SFValueAlgorithm):
     :param task: First task weights (default: the env's current task).
     :param target_action: ``"gpi"`` or ``"greedy"``, see above.
     :param compile_update: Run each gradient step as a ``torch.compile`` program
-        (:mod:`sb3_cpesfa.common.gradient_step`): the same update up to float rounding. It
-        needs Adam (any number of parameter groups; no amsgrad, maximize or weight decay). The first
-        step of every head compiles that head's program (seconds to tens of seconds).
+        (:mod:`sb3_cpesfa.common.gradient_step`): the same update up to float rounding; ``True``,
+        ``False`` or ``"auto"`` (as CPeSFA-SAC's option). It needs Adam (any number of parameter
+        groups; no amsgrad, maximize or weight decay). The first step of every head compiles that
+        head's program (seconds to tens of seconds).
     :param learning_rate: Learning rate (paper Table 4).
     :param batch_size: Minibatch size (paper Table 4).
     :param kwargs: Passed to :class:`~sb3_cpesfa.common.value_based.SFValueAlgorithm`
@@ -67,7 +68,7 @@ class SFDQN(SFValueAlgorithm):
     q_net_target: GPISFNetwork
     hyperparameter_checks: ClassVar[Mapping[str, Check]] = {
         **SFValueAlgorithm.hyperparameter_checks,
-        "compile_update": FLAG,
+        "compile_update": COMPILE_SETTING,
         "target_action": one_of(TARGET_ACTIONS),
     }
 
@@ -77,7 +78,7 @@ class SFDQN(SFValueAlgorithm):
         env: GymEnv | str | None,
         task: object | None = None,
         target_action: TargetAction = "gpi",
-        compile_update: bool = False,
+        compile_update: bool | str = False,
         learning_rate: float = 1e-3,
         batch_size: int = 128,
         _init_setup_model: bool = True,
@@ -106,7 +107,7 @@ class SFDQN(SFValueAlgorithm):
         n_heads = 1 if self.sf_tasks is None else len(self.sf_tasks)
         self.policy_kwargs = {**self.policy_kwargs, "n_heads": n_heads}
         super()._setup_model()
-        reason = refusal([self.policy.optimizer]) if self.compile_update else None
+        reason = refusal([self.policy.optimizer]) if self.compile_update is True else None
         if reason is not None:
             raise ValueError(
                 f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
