@@ -563,7 +563,7 @@ def train(
     for note in experiment.notes[shown:]:
         typer.echo(f"Note: {note}", err=True)
     table = Table(title=f"{algo} on {experiment.env.env_id}: final evaluation of each task")
-    for column in ("#", "task", "w", "return (mean ± std)", "upper bound", "score"):
+    for column in ("#", "task", "w", "return (mean ± std)", "upper bound", "score", "wall time"):
         table.add_column(column, justify="left" if column in ("task", "w") else "right")
     for task in result.tasks:
         table.add_row(
@@ -573,6 +573,7 @@ def train(
             "—" if task.mean is None else f"{task.mean:.2f} ± {_fmt(task.std)}",
             _fmt(task.upper_bound),
             _fmt(task.score, ".3f"),
+            "—" if task.wall_time_s is None else f"{task.wall_time_s:.1f} s",
         )
     console.print(table)
     console.print(

@@ -1,7 +1,9 @@
-"""SB3's own EvalCallback follows a TaskScheduleCallback's task in the same learn()."""
+"""The TaskScheduleCallback in a learn(): SB3's own EvalCallback follows its task, and each task
+records its wall time."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -72,3 +74,12 @@ def test_callbacks_without_an_sf_eval_env_are_left_alone() -> None:
     model.learn(schedule.total_timesteps, callback=[schedule, other])
     assert schedule.followers == []
     np.testing.assert_array_equal(model.get_env().get_attr("task")[0], TASKS[1])
+
+
+def test_each_task_records_its_wall_time() -> None:
+    model = SAC("MlpPolicy", DummyVecEnv([LineEnv]), learning_starts=10_000, seed=0)
+    schedule = TaskScheduleCallback(TASKS, steps_per_task=40, on_task_end=lambda _: time.sleep(0.05))
+    model.learn(schedule.total_timesteps, callback=schedule)
+    ended = list(schedule.task_wall_times_s.values())
+    assert sorted(schedule.task_wall_times_s) == list(range(len(TASKS)))
+    assert all(seconds >= 0.05 for seconds in ended)  # the task-end hook's time counts to its task

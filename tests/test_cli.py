@@ -58,6 +58,8 @@ def run_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert result.exit_code == 0, result.output
     folder = logs / "cpesfa_sac" / f"{ENV}_1"
     assert f"Run folder: {folder}" in result.stdout
+    assert "wall time" in result.stdout  # each task's seconds in the final table
+    assert re.search(r"\d+\.\d s │\n", result.stdout), result.stdout
     return folder
 
 

@@ -307,7 +307,7 @@ def test_the_compiled_sfdqn_step_computes_the_eager_update() -> None:
 def test_what_the_sfdqn_program_cannot_compute_is_refused() -> None:
     with pytest.raises(ValueError, match=r"compile_update cannot be used here: .*an optimizer is SGD"):
         SFDQN("MlpPolicy", Corridor(), compile_update=True, policy_kwargs={"optimizer_class": th.optim.SGD})
-    with pytest.raises(ValueError, match="compile_update must be True, False or .auto."):
+    with pytest.raises(ValueError, match=r"compile_update must be True, False or .auto."):
         SFDQN("MlpPolicy", Corridor(), compile_update="on")
 
 
@@ -345,7 +345,7 @@ def test_what_the_program_cannot_compute_is_refused(kwargs: dict[str, Any], mess
 def test_what_the_discrete_program_cannot_compute_is_refused() -> None:
     with pytest.raises(ValueError, match="compile_update cannot be used here: actor_chi_grad"):
         CPeSFADiscreteSAC("MlpPolicy", Corridor(), compile_update=True, actor_chi_grad=True)
-    with pytest.raises(ValueError, match="compile_update must be True, False or .auto."):
+    with pytest.raises(ValueError, match=r"compile_update must be True, False or .auto."):
         CPeSFADiscreteSAC("MlpPolicy", Corridor(), compile_update=1)
 
 

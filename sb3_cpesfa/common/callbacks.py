@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -39,7 +40,9 @@ class TaskScheduleCallback(BaseCallback):
     They are written as ``results_gpi`` and ``ep_lengths_gpi``.
 
     At the end of each task a model with a policy library (``snapshot_policy``) stores its actor there,
-    before ``on_task_end`` runs.
+    before ``on_task_end`` runs. ``task_wall_times_s`` holds the seconds each task of this ``learn``
+    took, training and evaluations (a task that started in an earlier ``learn``, e.g. before a resume,
+    counts from this one's start).
 
     Every evaluation is written to SB3's logger (``self.logger.record``) and dumped at its own step, as
     SB3's :class:`~stable_baselines3.common.callbacks.EvalCallback` does, so TensorBoard (``-tb``) shows
@@ -124,6 +127,9 @@ class TaskScheduleCallback(BaseCallback):
         #: Other callbacks holding an eval env that follow the schedule: (callback, runs before this one).
         self.followers: list[tuple[BaseCallback, bool]] = []
         self._pending_followers: np.ndarray | None = None
+        #: Seconds each finished task took in this ``learn``, by schedule position.
+        self.task_wall_times_s: dict[int, float] = {}
+        self._task_started = time.perf_counter()
 
     def _set_schedule(self, tasks: Sequence[Sequence[float]] | np.ndarray, steps_per_task: int) -> None:
         """Validate and set the task weights and the steps per task."""
@@ -231,6 +237,7 @@ class TaskScheduleCallback(BaseCallback):
                 self.evaluations_length_gpi = data["ep_lengths_gpi"][keep].tolist()
 
     def _on_training_start(self) -> None:
+        self._task_started = time.perf_counter()
         # learn()'s locals hold the callback list this callback is part of: find the eval envs in it.
         self.followers = []
         before = True
@@ -286,6 +293,9 @@ class TaskScheduleCallback(BaseCallback):
             snapshot()
         if self.on_task_end is not None:
             self.on_task_end(self.task_index)
+        now = time.perf_counter()
+        self.task_wall_times_s[self.task_index] = now - self._task_started
+        self._task_started = now
         if self.task_index + 1 >= self.n_tasks:
             return False  # the schedule is done
         self._switch_to(self.task_index + 1)

@@ -30,6 +30,8 @@ class TaskResult:
     :param std: Its standard deviation over episodes.
     :param upper_bound: The env's bound on the return (``None`` if it has none).
     :param score: ``mean / upper_bound`` (``None`` if not defined).
+    :param wall_time_s: Seconds the task took in this process, training and evaluations (``None`` for a
+        task that ended in an earlier process, before a resume).
     """
 
     position: int
@@ -39,6 +41,7 @@ class TaskResult:
     std: float | None
     upper_bound: float | None
     score: float | None
+    wall_time_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -96,5 +99,6 @@ def final_results(exp: Experiment, schedule: TaskScheduleCallback) -> list[TaskR
         mean = float(np.mean(returns[-1])) if returns else None
         std = float(np.std(returns[-1])) if returns else None
         score = None if mean is None else normalised_score(mean, bound)
-        results.append(TaskResult(position, task_id, w.tolist(), mean, std, bound, score))
+        seconds = schedule.task_wall_times_s.get(position)
+        results.append(TaskResult(position, task_id, w.tolist(), mean, std, bound, score, seconds))
     return results
