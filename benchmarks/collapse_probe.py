@@ -37,7 +37,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 from stable_baselines3 import SAC
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -148,7 +148,10 @@ def main() -> None:
         found = diagnose_checkpoints(args.checkpoints, args.window)
         if args.output is not None:
             args.output.parent.mkdir(parents=True, exist_ok=True)
-            args.output.write_text(json.dumps({"records": found}, indent=1) + "\n", encoding="utf-8")
+            args.output.write_text(
+                json.dumps({"provenance": script_provenance(), "records": found}, indent=1) + "\n",
+                encoding="utf-8",
+            )
         return
     env_id = "cpesfa/Reacher-v0"
     w = task_table("reacher")[args.task - 1]
@@ -202,7 +205,9 @@ def main() -> None:
         meta.update(task_weights=w.tolist(), bound=bound)
         meta["seconds"] = time.perf_counter() - start
         args.output.write_text(
-            json.dumps({"args": meta, "records": records}, indent=1) + "\n", encoding="utf-8"
+            json.dumps({"provenance": script_provenance(), "args": meta, "records": records}, indent=1)
+            + "\n",
+            encoding="utf-8",
         )
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 
 from sb3_cpesfa.experiment.algos import get_algo
 from sb3_cpesfa.experiment.env_specs import env_name
@@ -100,7 +100,9 @@ def main() -> None:
             print(f"  task {row['task']}: {reached}; ent_coef {coef}")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
+        args.json.write_text(
+            json.dumps({"provenance": script_provenance(), **results}, indent=1) + "\n", encoding="utf-8"
+        )
 
 
 if __name__ == "__main__":

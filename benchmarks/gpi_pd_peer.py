@@ -48,7 +48,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa import tasks_from_spec
@@ -213,6 +213,7 @@ def main() -> None:
     th.set_num_threads(1)
     task_ids, weights = tasks_from_spec("reacher", args.tasks)
     header: dict[str, Any] = {
+        "provenance": script_provenance(),
         "benchmark": "gpi_pd_peer",
         "env_id": ENV_ID,
         "protocol": PROTOCOL,

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser, with_library
 
 from sb3_cpesfa.experiment.build import prepare
@@ -110,7 +110,12 @@ def main() -> None:
     )
     print(f"\n{note}")
     if args.json is not None:
-        args.json.write_text(json.dumps({"note": note, "batch": args.batch, "rows": rows}, indent=1) + "\n")
+        args.json.write_text(
+            json.dumps(
+                {"provenance": script_provenance(), "note": note, "batch": args.batch, "rows": rows}, indent=1
+            )
+            + "\n"
+        )
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -67,6 +67,7 @@ def main() -> None:
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         payload = {
+            "provenance": script_provenance(),
             "args": {k: str(v) for k, v in vars(args).items()},
             "bound": bound,
             "seconds": seconds,

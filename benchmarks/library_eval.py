@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa.experiment.algos import algo_of_saved_model
@@ -199,7 +199,15 @@ def main() -> None:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(
-            json.dumps({"n_episodes": args.n_episodes, "seed": args.seed, "runs": runs}, indent=1)
+            json.dumps(
+                {
+                    "provenance": script_provenance(),
+                    "n_episodes": args.n_episodes,
+                    "seed": args.seed,
+                    "runs": runs,
+                },
+                indent=1,
+            )
         )
 
 

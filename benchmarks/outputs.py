@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
+
+from sb3_cpesfa.experiment.provenance import provenance
 
 
 def add_force_argument(parser: argparse.ArgumentParser) -> None:
@@ -27,3 +32,16 @@ def refuse_existing(parser: argparse.ArgumentParser, force: bool, *paths: str | 
     for path in paths:
         if path is not None and Path(path).exists() and not force:
             parser.error(f"{path} exists; choose another file name, or give --force to replace it")
+
+
+def script_provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    """
+    The ``provenance`` block of a result a benchmark script measures now
+    (:func:`~sb3_cpesfa.experiment.provenance.provenance`), its command written as run from the
+    repository's root.
+
+    :param argv: The script's command line (default: :data:`sys.argv`).
+    :return: The block.
+    """
+    args = list(sys.argv if argv is None else argv)
+    return provenance(["python", f"benchmarks/{Path(args[0]).name}", *args[1:]])

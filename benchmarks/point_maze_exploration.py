@@ -23,7 +23,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
 from sb3_cpesfa.envs.point_maze import SFPointMazeEnv
@@ -95,7 +95,10 @@ def main() -> None:
         print(f"| {name} | {row['goal_fraction']:.2f} | {row['mean_cells']:.1f} | {row['mean_return']:.2f} |")
     print(f"\n{args.episodes} episodes of 800 steps each, task 1, reset seeds {args.seed}..")
     if args.json is not None:
-        args.json.write_text(json.dumps({"episodes": args.episodes, "rows": rows}, indent=1) + "\n")
+        args.json.write_text(
+            json.dumps({"provenance": script_provenance(), "episodes": args.episodes, "rows": rows}, indent=1)
+            + "\n"
+        )
 
 
 if __name__ == "__main__":

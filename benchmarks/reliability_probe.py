@@ -43,7 +43,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = REPO / "tests"
@@ -495,8 +495,8 @@ def main() -> None:
     total, handled = len(cases), sum(c.handled for c in cases)
     print(f"{'all':<52} {total:>5} {handled:>7}")
     if args.json is not None:
-        record = {"command": shlex.join(sys.argv), "tried": total, "handled": handled, "groups": groups,
-                  "cases": [asdict(c) for c in cases]}  # fmt: skip
+        record = {"provenance": script_provenance(), "command": shlex.join(sys.argv), "tried": total,
+                  "handled": handled, "groups": groups, "cases": [asdict(c) for c in cases]}  # fmt: skip
         args.json.write_text(json.dumps(record, indent=2) + "\n")
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 
 from sb3_cpesfa.experiment.run_scores import RunScores, load_finished_runs
 
@@ -102,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped {run}", file=sys.stderr)
     result = stability(runs, args.after, args.bar)
     result["command"] = "python benchmarks/stability.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    result["provenance"] = script_provenance(None if argv is None else ["stability.py", *argv])
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(json.dumps(result, indent=2) + "\n")

@@ -49,7 +49,7 @@ from typing import Any
 
 import gymnasium as gym
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 from stable_baselines3 import SAC
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -281,6 +281,7 @@ def main() -> None:
         print(f"  {algo:18s} {median[algo]:7.1f} steps/s{ratio}")
     if args.json:
         record = {
+            "provenance": script_provenance(),
             "runs": results,
             "median": median,
             "ratio": median_ratios["cpesfa_sac"],

@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -120,6 +120,7 @@ def main() -> None:
         args.output.write_text(
             json.dumps(
                 {
+                    "provenance": script_provenance(),
                     "args": vars(args) | {"output": str(args.output)},
                     "runs": runs,
                     "wall_seconds": wall,

@@ -16,12 +16,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sb3_cpesfa.experiment.provenance import provenance
 from sb3_cpesfa.experiment.scores import bootstrap_ci
+
+#: The key of the summary's own provenance block (the other keys are run names).
+PROVENANCE = "provenance"
 
 
 def seed_files(folder: Path, name: str) -> list[Path]:
@@ -30,6 +35,16 @@ def seed_files(folder: Path, name: str) -> list[Path]:
     if not files:
         raise SystemExit(f"no {folder / name}/seed_*/transfer.json")
     return files
+
+
+def made_by(run: dict[str, Any]) -> dict[str, Any]:
+    """:return: The provenance block of a ``transfer.json`` (its top-level keys in files without one)."""
+    return run.get("provenance", run)
+
+
+def runs_of(summary: dict[str, Any]) -> dict[str, Any]:
+    """:return: The entries of a summary by run name, without its own provenance block."""
+    return {name: entry for name, entry in summary.items() if name != PROVENANCE}
 
 
 def summary_of(files: list[Path]) -> dict[str, Any]:
@@ -57,9 +72,9 @@ def summary_of(files: list[Path]) -> dict[str, Any]:
         "trained": first["trained"]["task_weights"],
         "steps_per_task": first["trained"]["steps_per_task"],
         "seeds": [run["seed"] for run in runs],
-        "commits": sorted({run["commit"] for run in runs}),
+        "commits": sorted({str(made_by(run)["commit"]) for run in runs}),
         "commands": [run["command"] for run in runs],
-        "versions": first["versions"],
+        "versions": made_by(first)["versions"],
         "weights": [list(w) for w in weights[0]],
         "sources": [row["source"] for row in first["weights"]],
         "distances": [row["distance_to_trained"] for row in first["weights"]],
@@ -86,7 +101,7 @@ def markdown_table(summary: dict[str, Any]) -> str:
         "| runs | algorithm | acting | mean score [95% CI over seeds] | worst weight (seed mean) | seeds |",
         "|---|---|---|---|---|---|",
     ]
-    for name, entry in summary.items():
+    for name, entry in runs_of(summary).items():
         for measure, values in entry["measures"].items():
             ci = values["ci"]
             shown = f"{values['mean']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
@@ -104,8 +119,9 @@ def weights_table(summary: dict[str, Any]) -> str:
     :return: One row per weight, nearest to the trained tasks first: its source, its distance to the
         nearest trained task and each run's and measure's score, mean over seeds.
     """
-    first = next(iter(summary.values()))
-    columns = [(name, m) for name, entry in summary.items() for m in entry["measures"]]
+    runs = runs_of(summary)
+    first = next(iter(runs.values()))
+    columns = [(name, m) for name, entry in runs.items() for m in entry["measures"]]
     header = " | ".join(f"{name}: {MEASURE_NAMES.get(m, m)}" for name, m in columns)
     lines = [f"| w | from | distance | {header} |", "|---|---|---|" + "---|" * len(columns)]
     order = sorted(range(len(first["weights"])), key=lambda i: first["distances"][i])
@@ -136,7 +152,11 @@ def main() -> None:
     if args.table:
         print(markdown_table(summary), end="")
     if args.json is not None:
-        args.json.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+        record = {
+            PROVENANCE: provenance(["python", "benchmarks/transfer_seeds.py", *sys.argv[1:]]),
+            **summary,
+        }
+        args.json.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":

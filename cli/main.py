@@ -245,8 +245,9 @@ def _expand_multi_value(args: Sequence[str]) -> list[str]:
 
 
 class CpesfaCommand(TyperCommand):
-    """A command of the app: its help shows flags as flags and the run settings' defaults per env, and a
-    value given to a flag (``--eval-gpi true``) is an error that says how to give it."""
+    """A command of the app: its help shows flags as flags and the run settings' defaults per env, a
+    value given to a flag (``--eval-gpi true``) is an error that says how to give it, and its command
+    line is kept (``ctx.meta["cpesfa.argv"]``) for the files that record it."""
 
     def get_params(self, ctx: ClickContext) -> list[ClickParameter]:
         return _show_flags_as_flags(super().get_params(ctx))
@@ -259,6 +260,7 @@ class CpesfaCommand(TyperCommand):
         from typer._click.exceptions import UsageError
 
         given = list(args)  # (click's parser consumes the list)
+        ctx.meta.setdefault("cpesfa.argv", list(given))
         try:
             return super().parse_args(ctx, args)
         except UsageError as err:
@@ -920,6 +922,7 @@ def plot(
 
 @app.command(cls=CpesfaCommand)
 def report(
+    ctx: typer.Context,
     runs: Annotated[
         list[Path],
         typer.Argument(help="Run folders, or folders holding them (logs/, logs/<algo>).", metavar="RUNS"),
@@ -954,7 +957,8 @@ def report(
     from sb3_cpesfa.experiment.scores import CONFIDENCE
 
     with _user_errors():
-        result = write_report(runs, output, throughput, defaults_of=algo_defaults, force=force)
+        command = ["cpesfa", ctx.info_name or "report", *ctx.meta.get("cpesfa.argv", [])]
+        result = write_report(runs, output, throughput, algo_defaults, force, command)
     for skipped in result.skipped:
         typer.echo(f"Warning: skipped {skipped}", err=True)
     console = _console()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -317,6 +318,11 @@ def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> 
         assert f"({name})" in text
     assert (out / "keep.txt").read_text() == "other file"
     summary = json.loads((out / "summary.json").read_text())
+    made = summary["provenance"]
+    assert made["recorded"] == "at measurement" and made["cpu"] and made["versions"]["torch"]
+    assert made["command"] == shlex.join(
+        ["cpesfa", "report", str(logs), "-o", str(out), "--throughput", str(throughput)]
+    )
     (group,) = summary["groups"]
     assert group["env_id"] == "cpesfa/Reacher-v0" and group["upper_bounds"] == [50.0, 50.0]
     cpesfa = group["algorithms"]["cpesfa_sac"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -67,7 +68,9 @@ def _record(out: Path) -> dict[str, Any]:
 def test_transfer_records_how_it_was_made(few_shot_out: Path) -> None:
     record = _record(few_shot_out)
     assert record["command"][:2] == ["cpesfa", "transfer"] and "--random-w" in record["command"]
-    assert "commit" in record and record["versions"]["sb3-cpesfa"] is not None
+    made = record["provenance"]
+    assert made["recorded"] == "at measurement" and made["command"] == shlex.join(record["command"])
+    assert "commit" in made and made["versions"]["sb3-cpesfa"] is not None and made["cpu"]
     assert record["algo"] == "cpesfa_sac" and record["env"] == "cpesfa/Reacher-v0"
     assert record["acting"] == "library"
     assert record["seed"] == 0 and record["w_seed"] == 7 and record["eval_episodes"] == 1

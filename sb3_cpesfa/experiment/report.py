@@ -23,6 +23,7 @@ from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
 from sb3_cpesfa.experiment.folders import check_output, write_text
 from sb3_cpesfa.experiment.locks import is_locked
+from sb3_cpesfa.experiment.provenance import provenance
 from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
@@ -259,12 +260,14 @@ def _algo_summary(algo: AlgoResult) -> dict[str, Any]:
     }
 
 
-def report_summary(report: Report) -> dict[str, Any]:
+def report_summary(report: Report, made: dict[str, Any]) -> dict[str, Any]:
     """
     :param report: The report.
+    :param made: Its :func:`~sb3_cpesfa.experiment.provenance.provenance` block.
     :return: Its numbers as JSON-ready data (``summary.json``).
     """
     return {
+        "provenance": made,
         "definitions": _definitions(),
         "confidence": CONFIDENCE,
         "bootstrap_resamples": BOOTSTRAP_RESAMPLES,
@@ -348,6 +351,7 @@ def write_report(
     throughput: str | os.PathLike[str] | None = None,
     defaults_of: DefaultsOf | None = None,
     force: bool = False,
+    command: Sequence[str] = ("cpesfa", "report"),
 ) -> Report:
     """
     Write the benchmark report of finished runs into a folder: ``report.md``, ``summary.json``,
@@ -362,6 +366,7 @@ def write_report(
     :param defaults_of: The constructor defaults of an algorithm by name (:func:`group_runs`; the CLI
         gives ``AlgoSpec.constructor_defaults``).
     :param force: Replace the folder's report even when it holds runs this one lacks.
+    :param command: The command line that writes it, for the provenance block of ``summary.json``.
     :return: What was written.
     :raises ConfigError: for missing or corrupt inputs, no finished run, a bad output folder, or one
         holding a report of other runs (without ``force``).
@@ -387,5 +392,5 @@ def write_report(
         files.append(throughput_figure(measured, out / THROUGHPUT_FIGURE))
     report = Report(groups, skipped, measured, files)
     write_text(out / REPORT_FILE, report_markdown(report, out))
-    write_text(out / SUMMARY_FILE, json.dumps(report_summary(report), indent=2) + "\n")
+    write_text(out / SUMMARY_FILE, json.dumps(report_summary(report, provenance(command)), indent=2) + "\n")
     return report

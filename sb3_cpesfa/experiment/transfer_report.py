@@ -1,5 +1,6 @@
 """The outputs of ``cpesfa transfer`` (:mod:`~sb3_cpesfa.experiment.transfer`): ``transfer.json`` (every
-score, the summaries and how they were made: the command, the commit, the seeds, the weights, the
+score, the summaries and how they were made: the seeds, the weights, and the
+:func:`~sb3_cpesfa.experiment.provenance.provenance` block of the command, the commit, the CPU and the
 versions) and ``transfer.png`` (a heatmap of measure x evaluated weight).
 
 Each summary is over the evaluated weights of one trained model: the mean with a 95% percentile-bootstrap
@@ -11,12 +12,9 @@ from __future__ import annotations
 
 import json
 import os
-import platform
-import subprocess
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +23,7 @@ import numpy as np
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import new_figure, save_png
 from sb3_cpesfa.experiment.folders import check_output, write_text
+from sb3_cpesfa.experiment.provenance import provenance
 from sb3_cpesfa.experiment.scores import CONFIDENCE, Statistic, summarise
 from sb3_cpesfa.experiment.transfer import MEASURES, TransferResult
 from sb3_cpesfa.tasks import format_task
@@ -38,16 +37,6 @@ RUN_FOLDER = "run"
 SCORE_DEFINITION = (
     "mean return of deterministic episodes / the env's upper bound of the task w (its best possible "
     "return, or a bound on it; the package's envs define it for any w)"
-)
-#: The packages whose versions the JSON records.
-VERSIONED = (
-    "sb3-cpesfa",
-    "stable-baselines3",
-    "torch",
-    "gymnasium",
-    "numpy",
-    "mo-gymnasium",
-    "morl-baselines",
 )
 
 
@@ -97,31 +86,6 @@ def check_transfer_output(output: str | os.PathLike[str]) -> Path:
             f"`output` {folder} is not empty (nothing in it is replaced): give a new or empty folder."
         )
     return folder
-
-
-def git_commit() -> str | None:
-    """:return: The commit of the git checkout the package runs from (``None`` outside one)."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / ".git").exists():
-        return None
-    try:
-        found = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True, timeout=10
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return found.stdout.strip() or None
-
-
-def versions() -> dict[str, str | None]:
-    """:return: The version of each package of :data:`VERSIONED` and of Python (``None``: not installed)."""
-    found: dict[str, str | None] = {"python": platform.python_version()}
-    for name in VERSIONED:
-        try:
-            found[name] = version(name)
-        except PackageNotFoundError:
-            found[name] = None
-    return found
 
 
 def _trained_record(result: TransferResult) -> dict[str, Any]:
@@ -177,9 +141,8 @@ def transfer_record(result: TransferResult, command: Sequence[str]) -> dict[str,
     )
     return {
         "command": list(command),
-        "commit": git_commit(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "versions": versions(),
+        "provenance": provenance(command),
         "algo": result.trained.algo.name,
         "env": result.trained.env.env_id,
         "acting": result.trained.acting,
