@@ -13,7 +13,7 @@ look like on the latest ``--window`` transitions of the replay buffer:
 * ``obs_abs_max``: the largest |observation| per dimension of the window (the arm's velocities are
   the unbounded ones).
 
-    python benchmarks/collapse_probe.py --algo cpesfa_sac --steps 30000 -o docs/benchmarks/collapse_s0.json
+    python benchmarks/collapse_probe.py --algo cpesfa_sac --steps 30000 -o collapse_s0.json
     python benchmarks/collapse_probe.py --algo sac --learning-rate 3e-4 --batch-size 256 --steps 30000
     python benchmarks/collapse_probe.py --algo sac --learning-rate 3e-4 --batch-size 256 --target-entropy 0
 

@@ -3,12 +3,13 @@ below ``--bar`` of the task's upper bound.
 
 Reads run folders as ``cpesfa report`` does (finished runs only) and, per run, finds the lowest
 normalised evaluation score of each task after its warm-up; per algorithm it lists the seeds, the
-lowest score with its env step, and whether every run clears the bar. The late collapse of long
-single-task Reacher runs (docs/benchmarks.md, "The late collapse") is measured with:
+lowest score with its env step, and whether every run clears the bar. The late falls of long
+single-task Reacher runs (docs/benchmarks.md, "Stability on Reacher at the shipped settings") are
+measured with:
 
     cpesfa benchmark --env reacher --algos cpesfa_sac,sf_sac,sac,sac_relabel --seeds 5 --tasks 1 \\
         --steps-per-task 30000 --eval-freq 1000 --eval-episodes 5 -f logs/collapse
-    python benchmarks/stability.py logs/collapse -o docs/results/stability/reacher_task1_30000.json
+    python benchmarks/stability.py logs/collapse -o stability.json
 
 Writes the records as JSON (``-o``) and prints a markdown table.
 """

@@ -6,7 +6,7 @@ TaskScheduleCallback run; prints, per task, the mean over seeds of the final eva
 of the first evaluation after the switch to that task (the jumpstart), and writes the raw numbers
 as JSON. Runs go in parallel, one per worker process.
 
-    python benchmarks/transfer.py --steps-per-task 4000 --seeds 2 --workers 2 -o docs/benchmarks/transfer.json
+    python benchmarks/transfer.py --steps-per-task 4000 --seeds 2 --workers 2 -o transfer.json
 """
 
 from __future__ import annotations

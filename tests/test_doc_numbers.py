@@ -5,6 +5,12 @@ of ``cpesfa report`` (PATH relative to the repository's root; several, separated
 whose rows come from several reports). It has one row per algorithm (or report row) of those files,
 and every metric cell, ``mean [low, high]`` or a mean alone, must read as the file's value does when
 rounded to the cell's decimals. A cell in parentheses is a note, not a number.
+
+A table between ``<!-- numbers-from-json: PATH -->`` and ``<!-- /numbers-from-json -->`` quotes any
+committed JSON result file (several PATHs, separated by spaces, for a table drawn from several): every
+number in a row's cells but the first (the row's label) must be a number of those files, written to
+the number's decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is 19472; a minus sign,
+U+2212 or ``-``, makes it negative).
 """
 
 from __future__ import annotations
@@ -137,6 +143,72 @@ def _check_table(sources: str, table: str) -> list[str]:
     return wrong
 
 
+JSON_BLOCK = re.compile(r"<!-- numbers-from-json: ([^>]+?) -->\n(.*?)<!-- /numbers-from-json -->", re.S)
+#: A number as the docs write it: a minus sign (ASCII or U+2212), digits with optional thousands
+#: commas, and decimals. A dash between two numbers (an en dash) is a range, not a minus.
+NUMBER = re.compile(r"(?<![\w.])([-\u2212]?)(\d{1,3}(?:,\d{3})+|\d+)(?:\.(\d+))?(?![\w])")
+
+
+def _json_tables() -> list[tuple[str, str, str]]:
+    """(document, result files, table text) of every ``numbers-from-json`` block of the README and docs/."""
+    return [
+        (str(doc.relative_to(ROOT)), source, table)
+        for doc in _documents()
+        for source, table in JSON_BLOCK.findall(doc.read_text(encoding="utf-8"))
+    ]
+
+
+def _json_numbers(data: Any) -> list[float]:
+    """Every number (not a boolean) anywhere in a JSON value."""
+    if isinstance(data, bool):
+        return []
+    if isinstance(data, int | float):
+        return [float(data)]
+    if isinstance(data, dict):
+        return [x for value in data.values() for x in _json_numbers(value)]
+    if isinstance(data, list):
+        return [x for value in data for x in _json_numbers(value)]
+    return []
+
+
+def _written(values: list[float], decimals: int) -> set[str]:
+    """The values as the docs would write them to ``decimals`` places (zero without a sign)."""
+    written = set()
+    for value in values:
+        text = f"{value:.{decimals}f}"
+        written.add(text[1:] if text.startswith("-") and float(text) == 0 else text)
+    return written
+
+
+def _numbers_in(cell: str) -> list[tuple[str, int]]:
+    """The numbers of a table cell, as written (minus as ``-``, no thousands commas), with their decimals."""
+    return [
+        (("-" if sign else "") + whole.replace(",", "") + (f".{frac}" if frac else ""), len(frac or ""))
+        for sign, whole, frac in NUMBER.findall(cell)
+    ]
+
+
+def _check_json_table(sources: str, table: str) -> list[str]:
+    """What is wrong in a ``numbers-from-json`` table: each number that no value of the files reads as."""
+    values = [x for source in sources.split() for x in _json_numbers(_load(source))]
+    by_decimals: dict[int, set[str]] = {}
+    wrong = []
+    rows = [line for line in table.splitlines() if line.startswith("|")][2:]
+    assert rows, f"a table quoting {sources} has no rows"
+    for line in rows:
+        cells = _cells(line)
+        for cell in cells[1:]:
+            for number, decimals in _numbers_in(cell):
+                written = by_decimals.setdefault(decimals, _written(values, decimals))
+                if number not in written:
+                    wrong.append(f"{cells[0]}: {number} (in {cell!r}) is no number of {sources}")
+    return wrong
+
+
+def _load(source: str) -> Any:
+    return json.loads((ROOT / source).read_text(encoding="utf-8"))
+
+
 def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
     sources = [source for doc, source, _ in _quoted_tables() if doc == "README.md"]
     assert sources == ["docs/results/reacher_zoo/summary.json"]
@@ -148,6 +220,50 @@ def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str)
         assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
     wrong = _check_table(source, table)
     assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
+
+
+@pytest.mark.parametrize(("doc", "source", "table"), _json_tables(), ids=lambda value: str(value)[:40])
+def test_json_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
+    for path in source.split():
+        assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
+    wrong = _check_json_table(source, table)
+    assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
+
+
+def test_the_json_check_reads_numbers_as_the_docs_write_them() -> None:
+    assert _numbers_in("0.939 (5000), \u22120.29, 19,472 and 0.92\u20130.98; n_critics: 3") == [
+        ("0.939", 3),
+        ("5000", 0),
+        ("-0.29", 2),
+        ("19472", 0),
+        ("0.92", 2),
+        ("0.98", 2),
+        ("3", 0),
+    ]
+    assert _numbers_in("task_3 x2 v0.1") == []
+    assert _written([-0.0001, 0.9391, 19472.0], 3) == {"0.000", "0.939", "19472.000"}
+
+
+def _with_last_digit_changed(table: str) -> str:
+    """The table with the last digit of its first number with decimals (outside the row labels) raised
+    by one (9 becomes 0)."""
+    lines = table.splitlines()
+    for i, line in enumerate(lines):
+        if not line.startswith("|") or i < 2:
+            continue
+        label, rest = line.split("|", 2)[1:]
+        for match in NUMBER.finditer(rest):
+            if match.group(3):
+                end = match.end() - 1
+                changed = rest[:end] + str((int(rest[end]) + 1) % 10) + rest[end + 1 :]
+                return "\n".join([*lines[:i], f"|{label}|{changed}", *lines[i + 1 :]])
+    pytest.fail("the table has no number with decimals to change")
+
+
+@pytest.mark.parametrize(("doc", "source", "table"), _json_tables(), ids=lambda value: str(value)[:40])
+def test_a_changed_digit_in_a_json_quoted_table_is_caught(doc: str, source: str, table: str) -> None:
+    """One digit changed in a number of a quoted table fails the check."""
+    assert _check_json_table(source, _with_last_digit_changed(table)), doc
 
 
 def test_a_changed_number_is_caught() -> None:

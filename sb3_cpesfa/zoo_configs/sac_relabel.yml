@@ -17,11 +17,11 @@ cpesfa/Reacher-v0:
   policy: MlpPolicy
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95  # the paper's Table 2 for Reacher (50-step episodes)
-  # SB3's SAC defaults, not Table 2's 1e-3 and 128: those collapse in long runs (docs/benchmarks.md, "The late collapse")
+  # SB3's SAC defaults, not Table 2's 1e-3 and 128: those collapse in long runs (docs/benchmarks.md, "Stability on Reacher at the shipped settings")
   learning_rate: 0.0003
   batch_size: 256
   # Not SB3's -dim(A) = -2, where the policy turns nearly deterministic and long runs collapse
-  target_entropy: 0  # docs/benchmarks.md, "The late collapse"
+  target_entropy: 0  # docs/benchmarks.md, "Stability on Reacher at the shipped settings"
   # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
   policy_kwargs:
     net_arch:

@@ -15,7 +15,7 @@ cpesfa/Reacher-v0:
   callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
   gamma: 0.95  # the paper's Table 2 for Reacher (50-step episodes)
   # Not SB3's -dim(A) = -2, where the policy turns nearly deterministic and long runs collapse
-  target_entropy: 0  # docs/benchmarks.md, "The late collapse"
+  target_entropy: 0  # docs/benchmarks.md, "Stability on Reacher at the shipped settings"
   # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
   policy_kwargs:
     net_arch:
