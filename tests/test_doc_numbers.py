@@ -8,9 +8,10 @@ rounded to the cell's decimals. A cell in parentheses is a note, not a number.
 
 A table between ``<!-- numbers-from-json: PATH -->`` and ``<!-- /numbers-from-json -->`` quotes any
 committed JSON result file (several PATHs, separated by spaces, for a table drawn from several): every
-number in a row's cells but the first (the row's label) must be a number of those files, written to
-the number's decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is 19472; a minus sign,
-U+2212 or ``-``, makes it negative).
+``mean [low, high]`` in a row's cells but the first (the row's label) must be one statistic of those
+files (an object with that ``mean`` and ``ci``), and every other number a number of the files, each
+written to its decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is 19472; a minus
+sign, U+2212 or ``-``, makes it negative).
 """
 
 from __future__ import annotations
@@ -171,6 +172,23 @@ def _json_numbers(data: Any) -> list[float]:
     return []
 
 
+def _statistics(data: Any) -> list[tuple[float, float, float]]:
+    """(mean, low, high) of every object with a ``mean`` and a two-value ``ci`` anywhere in a JSON value."""
+    if isinstance(data, list):
+        return [stat for value in data for stat in _statistics(value)]
+    if not isinstance(data, dict):
+        return []
+    found = [stat for value in data.values() for stat in _statistics(value)]
+    ci = data.get("ci")
+    if isinstance(data.get("mean"), int | float) and isinstance(ci, list) and len(ci) == 2 and None not in ci:
+        found.append((float(data["mean"]), float(ci[0]), float(ci[1])))
+    return found
+
+
+#: A statistic as the tables write it: mean [low, high].
+STATISTIC = re.compile(r"(-?\d+\.\d+) \[(-?\d+\.\d+), (-?\d+\.\d+)\]")
+
+
 def _written(values: list[float], decimals: int) -> set[str]:
     """The values as the docs would write them to ``decimals`` places (zero without a sign)."""
     written = set()
@@ -190,7 +208,9 @@ def _numbers_in(cell: str) -> list[tuple[str, int]]:
 
 def _check_json_table(sources: str, table: str) -> list[str]:
     """What is wrong in a ``numbers-from-json`` table: each number that no value of the files reads as."""
-    values = [x for source in sources.split() for x in _json_numbers(_load(source))]
+    data = [_load(source) for source in sources.split()]
+    values = [x for one in data for x in _json_numbers(one)]
+    statistics = [stat for one in data for stat in _statistics(one)]
     by_decimals: dict[int, set[str]] = {}
     wrong = []
     rows = [line for line in table.splitlines() if line.startswith("|")][2:]
@@ -198,7 +218,13 @@ def _check_json_table(sources: str, table: str) -> list[str]:
     for line in rows:
         cells = _cells(line)
         for cell in cells[1:]:
-            for number, decimals in _numbers_in(cell):
+            for stat in STATISTIC.finditer(cell):
+                places = len(stat.group(1).split(".")[1])
+                if tuple(stat.groups()) not in {
+                    tuple(f"{x:.{places}f}" for x in known) for known in statistics
+                }:
+                    wrong.append(f"{cells[0]}: {stat.group(0)} is no statistic (mean [CI]) of {sources}")
+            for number, decimals in _numbers_in(STATISTIC.sub(" ", cell)):
                 written = by_decimals.setdefault(decimals, _written(values, decimals))
                 if number not in written:
                     wrong.append(f"{cells[0]}: {number} (in {cell!r}) is no number of {sources}")
