@@ -19,8 +19,8 @@ Scores are return / the env's upper bound. Every episode is deterministic, the f
 seeded (``--seed``), as in ``cpesfa eval``. A run of an algorithm without a policy library (sfdqn, whose
 ``predict`` is already GPI over its per-task ψ, or sf-sac, pesfa) gets the measurements of its own
 ``predict`` only: the final model on every task and the jumpstart, recorded as the actor's (``"gpi"``
-entries are ``null``). Prints a table (mean over runs, 95% bootstrap CI) and
-writes everything as JSON::
+entries are ``null``). Prints a table (mean over runs, 95% bootstrap CI: :func:`evaluation_summary`) and
+writes everything as JSON, the summary with it::
 
     python benchmarks/library_eval.py bench/library/cpesfa-sac/* --json docs/results/library/cpesfa-sac.json
 """
@@ -165,13 +165,58 @@ def evaluate_run(folder: Path, n_episodes: int, seed: int) -> dict[str, Any]:
     }
 
 
-def _line(name: str, matrix: list[list[float]]) -> str:
-    if not matrix or any(row is None or not row for row in matrix):
+#: The runs x tasks measurements of an evaluation, by the key its summary gives them.
+MEASURES = ("final_actor", "final_gpi", "jumpstart_actor", "jumpstart_gpi", "library_error",
+            "library_plain_error", "own_critic_error")  # fmt: skip
+
+
+def measure_matrix(runs: list[dict[str, Any]], key: str) -> list[list[float]] | None:
+    """
+    :param runs: The runs of one evaluation (the ``runs`` of its JSON).
+    :param key: One of :data:`MEASURES`.
+    :return: Its runs x tasks matrix, or ``None`` when a run lacks it (no library, or not recorded).
+    """
+    if key.startswith("library_"):
+        field = key[len("library_") :]
+        rows = [[entry.get(field) for entry in run["library"]] for run in runs]
+    else:
+        rows = [run.get(key) for run in runs]
+    if any(not row or any(x is None for x in row) for row in rows):
+        return None
+    return rows
+
+
+def evaluation_summary(runs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """
+    The statistics this script prints, of each measure of :data:`MEASURES` the runs hold: the mean over
+    runs of each run's mean over tasks with its 95% bootstrap CI, the mean over runs of each task and
+    the lowest and highest of those.
+
+    :param runs: The runs of one evaluation.
+    :return: By measure: ``mean``, ``ci``, ``per_task``, ``lowest`` and ``highest``.
+    """
+    found = {}
+    for key in MEASURES:
+        matrix = measure_matrix(runs, key)
+        if matrix is None:
+            continue
+        stat = summarise(np.asarray(matrix, dtype=float))
+        per_task = np.asarray(matrix, dtype=float).mean(axis=0)
+        found[key] = {
+            "mean": stat.mean,
+            "ci": None if stat.ci is None else list(stat.ci),
+            "per_task": per_task.tolist(),
+            "lowest": float(per_task.min()),
+            "highest": float(per_task.max()),
+        }
+    return found
+
+
+def _line(name: str, entry: dict[str, Any] | None, runs: int) -> str:
+    if entry is None:
         return f"  {name:<34}     n/a"
-    stat = summarise(np.asarray(matrix))
-    ci = "" if stat.ci is None else f" [{stat.ci[0]:.3f}, {stat.ci[1]:.3f}]"
-    lowest = float(np.min(np.asarray(matrix).mean(axis=0)))
-    return f"  {name:<34} {stat.mean:7.3f}{ci}  (min over tasks {lowest:.3f}, {stat.runs} runs)"
+    ci = "" if entry["ci"] is None else f" [{entry['ci'][0]:.3f}, {entry['ci'][1]:.3f}]"
+    return f"  {name:<34} {entry['mean']:7.3f}{ci}  (min over tasks {entry['lowest']:.3f}, {runs} runs)"
 
 
 def main() -> None:
@@ -185,17 +230,19 @@ def main() -> None:
     refuse_existing(parser, args.force, args.json)
     th.set_num_threads(1)
     runs = [evaluate_run(folder, args.n_episodes, args.seed) for folder in args.folders]
-    errors = [[entry["error"] for entry in run["library"]] for run in runs]
+    summary = evaluation_summary(runs)
     print(f"{runs[0]['algo']} on {runs[0]['env']}, tasks {runs[0]['tasks']}:")
     acting = "current actor" if runs[0]["final_gpi"] is not None else "its predict"  # SF-DQN's is GPI
-    print(_line(f"final model, {acting}", [run["final_actor"] for run in runs]))
-    print(_line("final model, GPI", [run["final_gpi"] for run in runs]))
-    print(_line(f"jumpstart, {acting} of task k on k+1", [run["jumpstart_actor"] for run in runs]))
-    print(_line("jumpstart, GPI after task k on k+1", [run["jumpstart_gpi"] for run in runs]))
-    print(_line("|psi(s0,a0,chi_i)^T w_i - G_i| final", errors))
-    plain = [[entry["plain_error"] for entry in run["library"]] for run in runs]
-    print(_line("plain part, sampled episodes, final", plain))
-    print(_line("|Q(s0,a0) - G| own critic at task end", [run["own_critic_error"] for run in runs]))
+    for key, name in (
+        ("final_actor", f"final model, {acting}"),
+        ("final_gpi", "final model, GPI"),
+        ("jumpstart_actor", f"jumpstart, {acting} of task k on k+1"),
+        ("jumpstart_gpi", "jumpstart, GPI after task k on k+1"),
+        ("library_error", "|psi(s0,a0,chi_i)^T w_i - G_i| final"),
+        ("library_plain_error", "plain part, sampled episodes, final"),
+        ("own_critic_error", "|Q(s0,a0) - G| own critic at task end"),
+    ):
+        print(_line(name, summary.get(key), len(runs)))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(
@@ -205,6 +252,7 @@ def main() -> None:
                     "n_episodes": args.n_episodes,
                     "seed": args.seed,
                     "runs": runs,
+                    "summary": summary,
                 },
                 indent=1,
             )

@@ -9,8 +9,9 @@ rounded to the cell's decimals. A cell in parentheses is a note, not a number.
 A table between ``<!-- numbers-from-json: PATH -->`` and ``<!-- /numbers-from-json -->`` quotes any
 committed JSON result file (several PATHs, separated by spaces, for a table drawn from several): every
 ``mean [low, high]`` in a row's cells but the first (the row's label) must be one statistic of those
-files (an object with that ``mean`` and ``ci``), and every other number a number of the files, each
-written to its decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is 19472; a minus
+files (an object with that ``mean`` and ``ci``), and every other number a number of the files; a
+row of three or more cells that are each one number (a row per task or per step, or one record)
+must read, in its order, as part of one list of the files, or be numbers of one object of them. Each number is written to its decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is 19472; a minus
 sign, U+2212 or ``-``, makes it negative).
 """
 
@@ -185,6 +186,46 @@ def _statistics(data: Any) -> list[tuple[float, float, float]]:
     return found
 
 
+def _number_lists(data: Any) -> list[list[float]]:
+    """Every list of numbers (no booleans) anywhere in a JSON value."""
+    if isinstance(data, dict):
+        return [found for value in data.values() for found in _number_lists(value)]
+    if not isinstance(data, list):
+        return []
+    found = [x for value in data for x in _number_lists(value)]
+    if data and all(isinstance(x, int | float) and not isinstance(x, bool) for x in data):
+        found.append([float(x) for x in data])
+    return found
+
+
+def _number_objects(data: Any) -> list[list[float]]:
+    """The numbers among the values of every object anywhere in a JSON value, one list per object."""
+    if isinstance(data, list):
+        return [found for value in data for found in _number_objects(value)]
+    if not isinstance(data, dict):
+        return []
+    found = [found for value in data.values() for found in _number_objects(value)]
+    found.append([float(x) for x in data.values() if isinstance(x, int | float) and not isinstance(x, bool)])
+    return found
+
+
+def _of_one_object(row: list[tuple[str, int]], values: list[float]) -> bool:
+    """Whether every number of a row is one of ``values`` (one object's numbers), at its decimals."""
+    return all(number in _written(values, decimals) for number, decimals in row)
+
+
+def _reads_as_part_of(row: list[tuple[str, int]], values: list[float]) -> bool:
+    """Whether the numbers of a row, in order, are some of ``values`` in their order, at their decimals."""
+    position = 0
+    for number, decimals in row:
+        while position < len(values) and _written([values[position]], decimals) != {number}:
+            position += 1
+        if position == len(values):
+            return False
+        position += 1
+    return True
+
+
 #: A statistic as the tables write it: mean [low, high].
 STATISTIC = re.compile(r"(-?\d+\.\d+) \[(-?\d+\.\d+), (-?\d+\.\d+)\]")
 
@@ -211,12 +252,27 @@ def _check_json_table(sources: str, table: str) -> list[str]:
     data = [_load(source) for source in sources.split()]
     values = [x for one in data for x in _json_numbers(one)]
     statistics = [stat for one in data for stat in _statistics(one)]
+    lists = [found for one in data for found in _number_lists(one)]
+    objects = [found for one in data for found in _number_objects(one)]
     by_decimals: dict[int, set[str]] = {}
     wrong = []
     rows = [line for line in table.splitlines() if line.startswith("|")][2:]
     assert rows, f"a table quoting {sources} has no rows"
     for line in rows:
         cells = _cells(line)
+        singles = [_numbers_in(cell.replace("**", "")) for cell in cells[1:]]
+        if len(singles) >= 3 and all(
+            len(numbers) == 1 and not STATISTIC.search(cell)
+            for numbers, cell in zip(singles, cells[1:], strict=True)
+        ):
+            row = [n[0] for n in singles]
+            if not any(_reads_as_part_of(row, found) for found in lists) and not any(
+                _of_one_object(row, found) for found in objects
+            ):
+                wrong.append(
+                    f"{cells[0]}: {' '.join(n[0][0] for n in singles)} is no list nor object of {sources}"
+                )
+            continue
         for cell in cells[1:]:
             for stat in STATISTIC.finditer(cell):
                 places = len(stat.group(1).split(".")[1])
@@ -232,7 +288,25 @@ def _check_json_table(sources: str, table: str) -> list[str]:
 
 
 def _load(source: str) -> Any:
-    return json.loads((ROOT / source).read_text(encoding="utf-8"))
+    """A result file, with the statistics ``benchmarks/library_eval.py`` derives from its runs when it
+    is one of that script's evaluations (``derived``)."""
+    data = json.loads((ROOT / source).read_text(encoding="utf-8"))
+    runs = data.get("runs") if isinstance(data, dict) else None
+    if isinstance(runs, list) and runs and isinstance(runs[0], dict) and "final_actor" in runs[0]:
+        return {**data, "derived": _library_eval().evaluation_summary(runs)}
+    return data
+
+
+def _library_eval() -> Any:
+    """``benchmarks/library_eval.py`` as a module (its folder on the path for its ``outputs`` import)."""
+    import sys
+
+    folder = str(ROOT / "benchmarks")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    import library_eval
+
+    return library_eval
 
 
 def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
