@@ -259,8 +259,8 @@ def _check_json_table(sources: str, table: str) -> list[str]:
     rows = [line for line in table.splitlines() if line.startswith("|")][2:]
     assert rows, f"a table quoting {sources} has no rows"
     for line in rows:
-        cells = _cells(line)
-        singles = [_numbers_in(cell.replace("**", "")) for cell in cells[1:]]
+        cells = [cell.replace("**", "") for cell in _cells(line)]
+        singles = [_numbers_in(cell) for cell in cells[1:]]
         if len(singles) >= 3 and all(
             len(numbers) == 1 and not STATISTIC.search(cell)
             for numbers, cell in zip(singles, cells[1:], strict=True)
