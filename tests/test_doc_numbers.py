@@ -11,8 +11,10 @@ committed JSON result file (several PATHs, separated by spaces, for a table draw
 ``mean [low, high]`` in a row's cells but the first (the row's label) must be one statistic of those
 files (an object with that ``mean`` and ``ci``), and every other number a number of the files; a
 row of three or more cells that are each one number (a row per task or per step, or one record)
-must read, in its order, as part of one list of the files, or be numbers of one object of them. Each number is written to its decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is 19472; a minus
-sign, U+2212 or ``-``, makes it negative).
+must read, in its order, as part of one list of the files, or be numbers of one object of them.
+Each number is written to its decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is
+19472; a minus sign, U+2212 or ``-``, makes it negative). The statistics that
+``benchmarks/library_eval.py`` derives from its runs count as numbers of its files.
 """
 
 from __future__ import annotations
