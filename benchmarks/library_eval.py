@@ -176,6 +176,7 @@ def measure_matrix(runs: list[dict[str, Any]], key: str) -> list[list[float]] | 
     :param key: One of :data:`MEASURES`.
     :return: Its runs x tasks matrix, or ``None`` when a run lacks it (no library, or not recorded).
     """
+    rows: list[Any]
     if key.startswith("library_"):
         field = key[len("library_") :]
         rows = [[entry.get(field) for entry in run["library"]] for run in runs]
