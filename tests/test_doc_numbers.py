@@ -347,19 +347,19 @@ def test_the_json_check_reads_numbers_as_the_docs_write_them() -> None:
 
 
 def _with_last_digit_changed(table: str) -> str:
-    """The table with the last digit of its first number with decimals (outside the row labels) raised
-    by one (9 becomes 0)."""
+    """The table with the last digit of its first number outside the row labels (its first number with
+    decimals, when it has one) raised by one (9 becomes 0)."""
     lines = table.splitlines()
-    for i, line in enumerate(lines):
-        if not line.startswith("|") or i < 2:
-            continue
-        label, rest = line.split("|", 2)[1:]
-        for match in NUMBER.finditer(rest):
-            if match.group(3):
+    rows = [i for i, line in enumerate(lines) if line.startswith("|") and i >= 2]
+    for wanted in (lambda m: bool(m.group(3)), lambda m: True):
+        for i in rows:
+            label, rest = lines[i].split("|", 2)[1:]
+            match = next((m for m in NUMBER.finditer(rest) if wanted(m)), None)
+            if match is not None:
                 end = match.end() - 1
                 changed = rest[:end] + str((int(rest[end]) + 1) % 10) + rest[end + 1 :]
                 return "\n".join([*lines[:i], f"|{label}|{changed}", *lines[i + 1 :]])
-    pytest.fail("the table has no number with decimals to change")
+    pytest.fail("the table has no number to change")
 
 
 @pytest.mark.parametrize(("doc", "source", "table"), _json_tables(), ids=lambda value: str(value)[:40])
