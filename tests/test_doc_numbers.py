@@ -500,3 +500,36 @@ def test_transfer_tables_are_their_summaries() -> None:
     for doc, match in found:
         summary = json.loads((ROOT / match.group(1)).read_text(encoding="utf-8"))
         assert match.group(2) == module.markdown_table(summary), doc
+
+
+def _final_scores(output: Path) -> list[str]:
+    """The final score of each task in the table ``cpesfa train`` printed (its last column)."""
+    return re.findall(r"│ ([\d.]+) │\n", output.read_text(encoding="utf-8"))
+
+
+def test_the_learning_check_table_is_its_runs_outputs() -> None:
+    """docs/results/learning_check/README.md: each job's row is the final scores its output.txt printed
+    (the mean their mean), and the 5-seed row the end scores of the report it names."""
+    folder = ROOT / "docs" / "results"
+    runs = {
+        "Reacher, `a24ecd0`": folder / "learning_check" / "reacher" / "output.txt",
+        "Reacher, `fa2e61e`": folder / "main_job" / "output.txt",
+        "Reacher discrete, `a24ecd0`": folder / "learning_check" / "reacher_discrete" / "output.txt",
+    }
+    rows = {
+        _cells(line)[0]: _cells(line)[1:]
+        for line in (folder / "learning_check" / "README.md").read_text(encoding="utf-8").splitlines()
+        if line.startswith("| Reacher")
+    }
+    for prefix, output in runs.items():
+        (cells,) = [cells for label, cells in rows.items() if label.startswith(prefix)]
+        scores = _final_scores(output)
+        assert len(scores) == 9 and cells[:9] == scores, prefix
+        assert cells[9] == f"{sum(float(x) for x in scores) / 9:.3f}", prefix
+    (cells,) = [cells for label, cells in rows.items() if label.startswith("Reacher discrete, 5 seeds")]
+    zoo = _load("docs/results/reacher_discrete_zoo/summary.json")["groups"][0]["algorithms"][
+        "cpesfa_discrete"
+    ]
+    assert cells[:9] == [f"{x:.3f}" for x in zoo["end_score_per_task"]]
+    low, high = zoo["end_score"]["ci"]
+    assert cells[9] == f"{zoo['end_score']['mean']:.3f} [{low:.3f}, {high:.3f}]"
