@@ -184,17 +184,10 @@ def _versions() -> str:
     """:return: This package's version and those of the libraries a bug report needs, one line."""
     from importlib.metadata import PackageNotFoundError, version
 
-    names = (
-        "sb3-cpesfa",
-        "stable-baselines3",
-        "torch",
-        "gymnasium",
-        "gymnasium-robotics",
-        "mujoco",
-        "minigrid",
-    )
+    from sb3_cpesfa.experiment.provenance import VERSIONED
+
     found = []
-    for name in names:
+    for name in VERSIONED:
         try:
             found.append(f"{name} {version(name)}")
         except PackageNotFoundError:

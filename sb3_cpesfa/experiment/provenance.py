@@ -20,12 +20,13 @@ from typing import Any
 AT_MEASUREMENT = "at measurement"
 #: The ``recorded`` value of a block recovered afterwards from the repository's history.
 RECOVERED = "recovered from the repository history"
-#: The packages whose versions a block records (a package that is not installed is ``None``).
+#: The packages whose versions a block records (a package that is not installed is ``None``) and
+#: ``cpesfa --version`` prints.
 VERSIONED = (
     "sb3-cpesfa",
-    "torch",
     "stable-baselines3",
     "sb3-contrib",
+    "torch",
     "gymnasium",
     "gymnasium-robotics",
     "mujoco",
