@@ -21,9 +21,10 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The fields a reader needs and the list of docs/results/README.md names when they are missing.
 REQUIRED = ("commit", "command", "cpu", "versions")
 LISTED = ("commit", "cpu", "torch_threads", "versions")
-#: Result files written by ``benchmarks/throughput.py`` and ``cpesfa transfer`` before their writers
-#: recorded a provenance block; they record their command (and the transfer files their commit and
-#: versions) at the top level.
+#: Result files of the throughput benchmarks, of the compiled-update reports and of ``cpesfa transfer``,
+#: written before their writers recorded a provenance block: the throughput files record their
+#: command, the transfer files their command, commit and versions, at the top level. Once such a file
+#: holds a block, the block is checked as every other.
 OWN_KEYS = re.compile(
     r"^docs/(results/transfer/|results/layout_throughput/|benchmarks/compile_update/|results/throughput\.json|benchmarks/throughput)"
 )
@@ -49,22 +50,15 @@ def _block(path: str) -> Any:
     return json.loads((ROOT / path).read_text(encoding="utf-8")).get("provenance")
 
 
-def _cases() -> list[Any]:
-    return [
-        pytest.param(path, marks=pytest.mark.xfail(strict=True, reason="records its own top-level keys"))
-        if OWN_KEYS.match(path)
-        else path
-        for path in _result_files()
-    ]
-
-
 def test_there_are_result_files() -> None:
     assert len(_result_files()) > 10
 
 
-@pytest.mark.parametrize("path", _cases())
+@pytest.mark.parametrize("path", _result_files())
 def test_a_result_file_records_its_provenance(path: str) -> None:
     block = _block(path)
+    if block is None and OWN_KEYS.match(path):
+        pytest.xfail("records its provenance in top-level keys of its own")
     assert isinstance(block, dict), f"{path} has no provenance block"
     assert set(block) == set(KEYS), f"{path}: {sorted(set(block) ^ set(KEYS))}"
     assert block["recorded"] in (AT_MEASUREMENT, RECOVERED)
