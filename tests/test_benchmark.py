@@ -87,6 +87,7 @@ def test_every_algorithm_and_seed_is_an_ordinary_run_folder(benchmark_folder: Pa
     assert summary["command"].startswith("cpesfa benchmark --env reacher")
     command = ["cpesfa", "benchmark", *TINY, "-f", os.fspath(benchmark_folder)]
     assert shlex.split(summary["command"]) == command
+    assert summary["provenance"]["command"] == summary["command"] and summary["provenance"]["cpu"]
     assert [job["outcome"] for job in summary["jobs"]] == ["finished"] * 4
     assert all(job["wall_time_s"] > 0 for job in summary["jobs"])
 

@@ -48,6 +48,7 @@ from sb3_cpesfa.experiment.job import TrainJob
 from sb3_cpesfa.experiment.job_processes import JobProcesses, relay_stop_signals
 from sb3_cpesfa.experiment.locks import check_not_in_use, is_locked
 from sb3_cpesfa.experiment.options import TrainOptions, option_names
+from sb3_cpesfa.experiment.provenance import provenance
 from sb3_cpesfa.experiment.run_data import SUMMARY_FILE, BenchmarkRecord, read_summary
 
 #: Where the jobs' output goes, inside the log folder.
@@ -530,6 +531,7 @@ def _write_summary(
         paths = {"run_folder": os.fspath(result.run_folder), "log_file": os.fspath(result.log_file)}
         jobs.append({**asdict(result), **paths})
     summary = {
+        "provenance": provenance(command),
         "command": shlex.join(command),
         "env": plan.env_id,
         "algos": list(options.algos),
