@@ -3,12 +3,13 @@ below ``--bar`` of the task's upper bound.
 
 Reads run folders as ``cpesfa report`` does (finished runs only) and, per run, finds the lowest
 normalised evaluation score of each task after its warm-up; per algorithm it lists the seeds, the
-lowest score with its env step, and whether every run clears the bar. The late collapse of long
-single-task Reacher runs (docs/benchmarks.md, "The late collapse") is measured with:
+lowest score with its env step, and whether every run clears the bar. The late falls of long
+single-task Reacher runs (docs/benchmarks.md, "Stability on Reacher at the shipped settings") are
+measured with:
 
     cpesfa benchmark --env reacher --algos cpesfa_sac,sf_sac,sac,sac_relabel --seeds 5 --tasks 1 \\
         --steps-per-task 30000 --eval-freq 1000 --eval-episodes 5 -f logs/collapse
-    python benchmarks/stability.py logs/collapse -o docs/results/stability/reacher_task1_30000.json
+    python benchmarks/stability.py logs/collapse -o stability.json
 
 Writes the records as JSON (``-o``) and prints a markdown table.
 """
@@ -22,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 
 from sb3_cpesfa.experiment.run_scores import RunScores, load_finished_runs
 
@@ -102,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped {run}", file=sys.stderr)
     result = stability(runs, args.after, args.bar)
     result["command"] = "python benchmarks/stability.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    result["provenance"] = script_provenance(None if argv is None else ["stability.py", *argv])
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(json.dumps(result, indent=2) + "\n")

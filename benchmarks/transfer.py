@@ -6,7 +6,7 @@ TaskScheduleCallback run; prints, per task, the mean over seeds of the final eva
 of the first evaluation after the switch to that task (the jumpstart), and writes the raw numbers
 as JSON. Runs go in parallel, one per worker process.
 
-    python benchmarks/transfer.py --steps-per-task 4000 --seeds 2 --workers 2 -o docs/benchmarks/transfer.json
+    python benchmarks/transfer.py --steps-per-task 4000 --seeds 2 --workers 2 -o transfer.json
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from outputs import add_force_argument, refuse_existing
+from outputs import add_force_argument, refuse_existing, script_provenance
 from stable_baselines3.common.monitor import Monitor
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
@@ -120,6 +120,7 @@ def main() -> None:
         args.output.write_text(
             json.dumps(
                 {
+                    "provenance": script_provenance(),
                     "args": vars(args) | {"output": str(args.output)},
                     "runs": runs,
                     "wall_seconds": wall,

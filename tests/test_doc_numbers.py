@@ -5,6 +5,16 @@ of ``cpesfa report`` (PATH relative to the repository's root; several, separated
 whose rows come from several reports). It has one row per algorithm (or report row) of those files,
 and every metric cell, ``mean [low, high]`` or a mean alone, must read as the file's value does when
 rounded to the cell's decimals. A cell in parentheses is a note, not a number.
+
+A table between ``<!-- numbers-from-json: PATH -->`` and ``<!-- /numbers-from-json -->`` quotes any
+committed JSON result file (several PATHs, separated by spaces, for a table drawn from several): every
+``mean [low, high]`` in a row's cells but the first (the row's label) must be one statistic of those
+files (an object with that ``mean`` and ``ci``), and every other number a number of the files; a
+row of three or more cells that are each one number (a row per task or per step, or one record)
+must read, in its order, as part of one list of the files, or be numbers of one object of them.
+Each number is written to its decimals (``0.939`` is a value that rounds to 0.939; ``19,472`` is
+19472; a minus sign, U+2212 or ``-``, makes it negative). The statistics that
+``benchmarks/library_eval.py`` derives from its runs count as numbers of its files.
 """
 
 from __future__ import annotations
@@ -137,6 +147,170 @@ def _check_table(sources: str, table: str) -> list[str]:
     return wrong
 
 
+JSON_BLOCK = re.compile(r"<!-- numbers-from-json: ([^>]+?) -->\n(.*?)<!-- /numbers-from-json -->", re.S)
+#: A number as the docs write it: a minus sign (ASCII or U+2212), digits with optional thousands
+#: commas, and decimals. A dash between two numbers (an en dash) is a range, not a minus.
+NUMBER = re.compile(r"(?<![\w.])([-\u2212]?)(\d{1,3}(?:,\d{3})+|\d+)(?:\.(\d+))?(?![\w])")
+
+
+def _json_tables() -> list[tuple[str, str, str]]:
+    """(document, result files, table text) of every ``numbers-from-json`` block of the README and docs/."""
+    return [
+        (str(doc.relative_to(ROOT)), source, table)
+        for doc in _documents()
+        for source, table in JSON_BLOCK.findall(doc.read_text(encoding="utf-8"))
+    ]
+
+
+def _json_numbers(data: Any) -> list[float]:
+    """Every number (not a boolean) anywhere in a JSON value."""
+    if isinstance(data, bool):
+        return []
+    if isinstance(data, int | float):
+        return [float(data)]
+    if isinstance(data, dict):
+        return [x for value in data.values() for x in _json_numbers(value)]
+    if isinstance(data, list):
+        return [x for value in data for x in _json_numbers(value)]
+    return []
+
+
+def _statistics(data: Any) -> list[tuple[float, float, float]]:
+    """(mean, low, high) of every object with a ``mean`` and a two-value ``ci`` anywhere in a JSON value."""
+    if isinstance(data, list):
+        return [stat for value in data for stat in _statistics(value)]
+    if not isinstance(data, dict):
+        return []
+    found = [stat for value in data.values() for stat in _statistics(value)]
+    ci = data.get("ci")
+    if isinstance(data.get("mean"), int | float) and isinstance(ci, list) and len(ci) == 2 and None not in ci:
+        found.append((float(data["mean"]), float(ci[0]), float(ci[1])))
+    return found
+
+
+def _number_lists(data: Any) -> list[list[float]]:
+    """Every list of numbers (no booleans) anywhere in a JSON value."""
+    if isinstance(data, dict):
+        return [found for value in data.values() for found in _number_lists(value)]
+    if not isinstance(data, list):
+        return []
+    found = [x for value in data for x in _number_lists(value)]
+    if data and all(isinstance(x, int | float) and not isinstance(x, bool) for x in data):
+        found.append([float(x) for x in data])
+    return found
+
+
+def _number_objects(data: Any) -> list[list[float]]:
+    """The numbers among the values of every object anywhere in a JSON value, one list per object."""
+    if isinstance(data, list):
+        return [found for value in data for found in _number_objects(value)]
+    if not isinstance(data, dict):
+        return []
+    found = [found for value in data.values() for found in _number_objects(value)]
+    found.append([float(x) for x in data.values() if isinstance(x, int | float) and not isinstance(x, bool)])
+    return found
+
+
+def _of_one_object(row: list[tuple[str, int]], values: list[float]) -> bool:
+    """Whether every number of a row is one of ``values`` (one object's numbers), at its decimals."""
+    return all(number in _written(values, decimals) for number, decimals in row)
+
+
+def _reads_as_part_of(row: list[tuple[str, int]], values: list[float]) -> bool:
+    """Whether the numbers of a row, in order, are some of ``values`` in their order, at their decimals."""
+    position = 0
+    for number, decimals in row:
+        while position < len(values) and _written([values[position]], decimals) != {number}:
+            position += 1
+        if position == len(values):
+            return False
+        position += 1
+    return True
+
+
+#: A statistic as the tables write it: mean [low, high].
+STATISTIC = re.compile(r"(-?\d+\.\d+) \[(-?\d+\.\d+), (-?\d+\.\d+)\]")
+
+
+def _written(values: list[float], decimals: int) -> set[str]:
+    """The values as the docs would write them to ``decimals`` places (zero without a sign)."""
+    written = set()
+    for value in values:
+        text = f"{value:.{decimals}f}"
+        written.add(text[1:] if text.startswith("-") and float(text) == 0 else text)
+    return written
+
+
+def _numbers_in(cell: str) -> list[tuple[str, int]]:
+    """The numbers of a table cell, as written (minus as ``-``, no thousands commas), with their decimals."""
+    return [
+        (("-" if sign else "") + whole.replace(",", "") + (f".{frac}" if frac else ""), len(frac or ""))
+        for sign, whole, frac in NUMBER.findall(cell)
+    ]
+
+
+def _check_json_table(sources: str, table: str) -> list[str]:
+    """What is wrong in a ``numbers-from-json`` table: each number that no value of the files reads as."""
+    data = [_load(source) for source in sources.split()]
+    values = [x for one in data for x in _json_numbers(one)]
+    statistics = [stat for one in data for stat in _statistics(one)]
+    lists = [found for one in data for found in _number_lists(one)]
+    objects = [found for one in data for found in _number_objects(one)]
+    by_decimals: dict[int, set[str]] = {}
+    wrong = []
+    rows = [line for line in table.splitlines() if line.startswith("|")][2:]
+    assert rows, f"a table quoting {sources} has no rows"
+    for line in rows:
+        cells = [cell.replace("**", "") for cell in _cells(line)]
+        singles = [_numbers_in(cell) for cell in cells[1:]]
+        if len(singles) >= 3 and all(
+            len(numbers) == 1 and not STATISTIC.search(cell)
+            for numbers, cell in zip(singles, cells[1:], strict=True)
+        ):
+            row = [n[0] for n in singles]
+            if not any(_reads_as_part_of(row, found) for found in lists) and not any(
+                _of_one_object(row, found) for found in objects
+            ):
+                wrong.append(
+                    f"{cells[0]}: {' '.join(n[0][0] for n in singles)} is no list nor object of {sources}"
+                )
+            continue
+        for cell in cells[1:]:
+            for stat in STATISTIC.finditer(cell):
+                places = len(stat.group(1).split(".")[1])
+                if tuple(stat.groups()) not in {
+                    tuple(f"{x:.{places}f}" for x in known) for known in statistics
+                }:
+                    wrong.append(f"{cells[0]}: {stat.group(0)} is no statistic (mean [CI]) of {sources}")
+            for number, decimals in _numbers_in(STATISTIC.sub(" ", cell)):
+                written = by_decimals.setdefault(decimals, _written(values, decimals))
+                if number not in written:
+                    wrong.append(f"{cells[0]}: {number} (in {cell!r}) is no number of {sources}")
+    return wrong
+
+
+def _load(source: str) -> Any:
+    """A result file, with the statistics ``benchmarks/library_eval.py`` derives from its runs when it
+    is one of that script's evaluations (``derived``)."""
+    data = json.loads((ROOT / source).read_text(encoding="utf-8"))
+    runs = data.get("runs") if isinstance(data, dict) else None
+    if isinstance(runs, list) and runs and isinstance(runs[0], dict) and "final_actor" in runs[0]:
+        return {**data, "derived": _library_eval().evaluation_summary(runs)}
+    return data
+
+
+def _library_eval() -> Any:
+    """``benchmarks/library_eval.py`` as a module (its folder on the path for its ``outputs`` import)."""
+    import sys
+
+    folder = str(ROOT / "benchmarks")
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    import library_eval
+
+    return library_eval
+
+
 def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
     sources = [source for doc, source, _ in _quoted_tables() if doc == "README.md"]
     assert sources == ["docs/results/reacher_zoo/summary.json"]
@@ -148,6 +322,50 @@ def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str)
         assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
     wrong = _check_table(source, table)
     assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
+
+
+@pytest.mark.parametrize(("doc", "source", "table"), _json_tables(), ids=lambda value: str(value)[:40])
+def test_json_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
+    for path in source.split():
+        assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
+    wrong = _check_json_table(source, table)
+    assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
+
+
+def test_the_json_check_reads_numbers_as_the_docs_write_them() -> None:
+    assert _numbers_in("0.939 (5000), \u22120.29, 19,472 and 0.92\u20130.98; n_critics: 3") == [
+        ("0.939", 3),
+        ("5000", 0),
+        ("-0.29", 2),
+        ("19472", 0),
+        ("0.92", 2),
+        ("0.98", 2),
+        ("3", 0),
+    ]
+    assert _numbers_in("task_3 x2 v0.1") == []
+    assert _written([-0.0001, 0.9391, 19472.0], 3) == {"0.000", "0.939", "19472.000"}
+
+
+def _with_last_digit_changed(table: str) -> str:
+    """The table with the last digit of its first number outside the row labels (its first number with
+    decimals, when it has one) raised by one (9 becomes 0)."""
+    lines = table.splitlines()
+    rows = [i for i, line in enumerate(lines) if line.startswith("|") and i >= 2]
+    for wanted in (lambda m: bool(m.group(3)), lambda m: True):
+        for i in rows:
+            label, rest = lines[i].split("|", 2)[1:]
+            match = next((m for m in NUMBER.finditer(rest) if wanted(m)), None)
+            if match is not None:
+                end = match.end() - 1
+                changed = rest[:end] + str((int(rest[end]) + 1) % 10) + rest[end + 1 :]
+                return "\n".join([*lines[:i], f"|{label}|{changed}", *lines[i + 1 :]])
+    pytest.fail("the table has no number to change")
+
+
+@pytest.mark.parametrize(("doc", "source", "table"), _json_tables(), ids=lambda value: str(value)[:40])
+def test_a_changed_digit_in_a_json_quoted_table_is_caught(doc: str, source: str, table: str) -> None:
+    """One digit changed in a number of a quoted table fails the check."""
+    assert _check_json_table(source, _with_last_digit_changed(table)), doc
 
 
 def test_a_changed_number_is_caught() -> None:
@@ -282,3 +500,36 @@ def test_transfer_tables_are_their_summaries() -> None:
     for doc, match in found:
         summary = json.loads((ROOT / match.group(1)).read_text(encoding="utf-8"))
         assert match.group(2) == module.markdown_table(summary), doc
+
+
+def _final_scores(output: Path) -> list[str]:
+    """The final score of each task in the table ``cpesfa train`` printed (its last column)."""
+    return re.findall(r"│ ([\d.]+) │\n", output.read_text(encoding="utf-8"))
+
+
+def test_the_learning_check_table_is_its_runs_outputs() -> None:
+    """docs/results/learning_check/README.md: each job's row is the final scores its output.txt printed
+    (the mean their mean), and the 5-seed row the end scores of the report it names."""
+    folder = ROOT / "docs" / "results"
+    runs = {
+        "Reacher, `a24ecd0`": folder / "learning_check" / "reacher" / "output.txt",
+        "Reacher, `fa2e61e`": folder / "main_job" / "output.txt",
+        "Reacher discrete, `a24ecd0`": folder / "learning_check" / "reacher_discrete" / "output.txt",
+    }
+    rows = {
+        _cells(line)[0]: _cells(line)[1:]
+        for line in (folder / "learning_check" / "README.md").read_text(encoding="utf-8").splitlines()
+        if line.startswith("| Reacher")
+    }
+    for prefix, output in runs.items():
+        (cells,) = [cells for label, cells in rows.items() if label.startswith(prefix)]
+        scores = _final_scores(output)
+        assert len(scores) == 9 and cells[:9] == scores, prefix
+        assert cells[9] == f"{sum(float(x) for x in scores) / 9:.3f}", prefix
+    (cells,) = [cells for label, cells in rows.items() if label.startswith("Reacher discrete, 5 seeds")]
+    zoo = _load("docs/results/reacher_discrete_zoo/summary.json")["groups"][0]["algorithms"][
+        "cpesfa_discrete"
+    ]
+    assert cells[:9] == [f"{x:.3f}" for x in zoo["end_score_per_task"]]
+    low, high = zoo["end_score"]["ci"]
+    assert cells[9] == f"{zoo['end_score']['mean']:.3f} [{low:.3f}, {high:.3f}]"
