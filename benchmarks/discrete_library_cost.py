@@ -13,6 +13,7 @@ env), timed in one run with alternating blocks (``benchmarks/throughput.py``'s
 
     python benchmarks/discrete_library_cost.py --env grid-world --steps 1000
     python benchmarks/discrete_library_cost.py --env grid-world --steps 2000 --compile
+    python benchmarks/discrete_library_cost.py --env reacher-discrete --steps 2000 --compile --json out.json
 
 Prints a markdown table (docs/results/library.md, Grid World).
 """
@@ -22,6 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch as th
+from outputs import add_force_argument, refuse_existing, write_result
 from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser, with_library
 
 from sb3_cpesfa.experiment.build import prepare
@@ -42,7 +44,10 @@ def main() -> None:
     parser = variant_timing_parser(__doc__)
     parser.add_argument("--env", default="grid-world", help="env alias or id (a Discrete-action SF env)")
     parser.add_argument("--compile", action="store_true", help="also the first and last with compile_update")
+    parser.add_argument("--json", help="also write the measurement to this JSON file")
+    add_force_argument(parser)
     args = parse_variant_timing(parser)
+    refuse_existing(parser, args.force, args.json)
     th.set_num_threads(1)
     models = {
         "empty library": build(args.env, True, 0),
@@ -66,6 +71,9 @@ def main() -> None:
     print(
         f"\n{args.env}: {args.steps} env steps per variant in blocks of {args.block}, 1 thread, "
         f"torch {th.__version__}."
+    )
+    write_result(
+        args.json, {"env": args.env, "steps": args.steps, "block": args.block, "ms_per_env_step": ms}
     )
 
 

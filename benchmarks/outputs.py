@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -45,3 +46,19 @@ def script_provenance(argv: Sequence[str] | None = None) -> dict[str, Any]:
     """
     args = list(sys.argv if argv is None else argv)
     return provenance(["python", f"benchmarks/{Path(args[0]).name}", *args[1:]])
+
+
+def write_result(path: str | Path | None, record: dict[str, Any]) -> None:
+    """
+    Write ``record`` with its ``provenance`` block first (:func:`script_provenance`) as indented JSON
+    to ``path`` (its folder made when missing); nothing when ``path`` is ``None``.
+
+    :param path: The output file (checked by :func:`refuse_existing` before the work).
+    :param record: The measurement.
+    """
+    if path is None:
+        return
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", encoding="utf-8") as handle:
+        json.dump({"provenance": script_provenance(), **record}, handle, indent=2)
+        handle.write("\n")

@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch as th
+from outputs import add_force_argument, refuse_existing, write_result
 from throughput import interleaved_seconds, parse_variant_timing, variant_timing_parser
 
 from sb3_cpesfa.experiment.build import prepare
@@ -42,7 +43,10 @@ def build(env: str, compile_update: bool, heads: int) -> Any:
 def main() -> None:
     parser = variant_timing_parser(__doc__)
     parser.add_argument("--env", default="grid-world", help="env alias or id (a Discrete-action SF env)")
+    parser.add_argument("--json", help="also write the measurement to this JSON file")
+    add_force_argument(parser)
     args = parse_variant_timing(parser)
+    refuse_existing(parser, args.force, args.json)
     th.set_num_threads(1)
     models = {
         f"{heads} head{'s' if heads > 1 else ''}{', compile_update' if compiled else ''}": build(
@@ -56,14 +60,17 @@ def main() -> None:
     seconds = interleaved_seconds(
         models, lambda m, n: m.learn(n, reset_num_timesteps=False), args.steps, args.block
     )
+    ms = {name: value / args.steps * 1e3 for name, value in seconds.items()}
     print("| variant | ms per env step | steps/s |")
     print("|---|---|---|")
-    for name, value in seconds.items():
-        ms = value / args.steps * 1e3
-        print(f"| {name} | {ms:.2f} | {1e3 / ms:.1f} |")
+    for name, value in ms.items():
+        print(f"| {name} | {value:.2f} | {1e3 / value:.1f} |")
     print(
         f"\n{args.env}: {args.steps} env steps per variant in blocks of {args.block}, 1 thread, "
         f"torch {th.__version__}."
+    )
+    write_result(
+        args.json, {"env": args.env, "steps": args.steps, "block": args.block, "ms_per_env_step": ms}
     )
 
 
