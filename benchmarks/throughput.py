@@ -325,6 +325,7 @@ def main() -> None:
             "ratio": median_ratios["cpesfa_sac"],
             "ratios": ratios["cpesfa_sac"],
             "ratios_to_sac": median_ratios,
+            "ratio_ranges": {algo: [min(values), max(values)] for algo, values in ratios.items()},
             "block": args.block,
             "threads": args.threads,
             "steps": args.steps,

@@ -3,7 +3,10 @@
 Reads ``<folder>/<name>/seed_<k>/transfer.json`` for every ``name`` given, and writes one summary: for
 each name and measure (``zero_shot``, ``actor_zero_shot``, ``gpi_pd_zero_shot``, ...) the mean over seeds
 of each seed's mean score over the weights with a bootstrap CI over seeds, the mean over seeds of each
-seed's worst weight, and the mean score of every weight over seeds.
+seed's worst weight, and the mean score of every weight over seeds; for the measures whose episodes
+the model's critic also valued (``value_estimates`` beside ``discounted_returns``), the value error:
+each seed's mean over the weights of ``|Q(s0, a0) - measured discounted return|`` (in the units of
+the discounted return), its mean over seeds with a bootstrap CI (``value_error``).
 
     python benchmarks/transfer_seeds.py docs/results/transfer/reacher cpesfa_sac_gpi_pd sf_sac_gpi \\
         --json docs/results/transfer/reacher/summary.json
@@ -65,6 +68,9 @@ def summary_of(files: list[Path]) -> dict[str, Any]:
             "per_seed_mean": means.tolist(),
             "per_weight_mean": per_seed.mean(axis=0).tolist(),
         }
+        error = value_error(runs, measure)
+        if error is not None:
+            measures[measure]["value_error"] = error
     first = runs[0]
     return {
         "algo": first["algo"],
@@ -79,6 +85,27 @@ def summary_of(files: list[Path]) -> dict[str, Any]:
         "sources": [row["source"] for row in first["weights"]],
         "distances": [row["distance_to_trained"] for row in first["weights"]],
         "measures": measures,
+    }
+
+
+def value_error(runs: list[dict[str, Any]], measure: str) -> dict[str, Any] | None:
+    """
+    The critic's value error on ``measure``'s episodes: per seed the mean over the weights of
+    ``|mean Q(s0, a0) - mean discounted return|``; over seeds its mean with a bootstrap CI. ``None``
+    when the runs hold no value estimates for the measure.
+    """
+    per_seed = []
+    for run in runs:
+        rows = [row.get(measure) for row in run["weights"]]
+        if any(not isinstance(row, dict) or "value_estimates" not in row for row in rows):
+            return None
+        errors = [abs(np.mean(row["value_estimates"]) - np.mean(row["discounted_returns"])) for row in rows]
+        per_seed.append(float(np.mean(errors)))
+    ci = bootstrap_ci(np.array(per_seed))
+    return {
+        "mean": float(np.mean(per_seed)),
+        "ci": None if ci is None else [float(ci[0]), float(ci[1])],
+        "per_seed": per_seed,
     }
 
 
@@ -148,7 +175,9 @@ def main() -> None:
             shown = "" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]"
             seeds = len(entry["seeds"])
             mean, worst = values["mean"], values["worst"]
-            print(f"{name:22s} {measure:24s} {mean:.3f}{shown}  worst {worst:.3f}  ({seeds} seeds)")
+            error = values.get("value_error")
+            errors = "" if error is None else f"  value error {error['mean']:.3f}"
+            print(f"{name:22s} {measure:24s} {mean:.3f}{shown}  worst {worst:.3f}{errors}  ({seeds} seeds)")
     if args.table:
         print(markdown_table(summary), end="")
     if args.json is not None:
