@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import gymnasium as gym
 import pytest
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
@@ -13,7 +14,7 @@ from torch import nn
 from toy_envs import Corridor, LineEnv
 
 from sb3_cpesfa import CPeSFASAC
-from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
+from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode, squashed_gaussian_action
 from sb3_cpesfa.cpesfa_discrete import CPeSFADiscreteSAC
 from sb3_cpesfa.pesfa import PeSFA
 from sb3_cpesfa.sfdqn import SFDQN
@@ -159,3 +160,26 @@ def test_policies_switch_what_sb3_switches(builder: Callable[..., BaseAlgorithm]
         switch(policy, not mode)
         policy.set_training_mode(mode)
         assert flags(policy) == expected
+
+
+@pytest.mark.parametrize("deterministic", [False, True])
+def test_the_acting_shortcut_gives_sb3s_actions_and_draws(deterministic: bool) -> None:
+    from stable_baselines3.sac.policies import SACPolicy
+
+    model = CPeSFASAC("MlpPolicy", gym.make("cpesfa/Reacher-v0"), seed=0)
+    obs = th.as_tensor(model.observation_space.sample()[None].repeat(64, axis=0))
+    th.manual_seed(1)
+    sb3 = SACPolicy._predict(model.policy, obs, deterministic)
+    after_sb3 = th.rand(3)
+    th.manual_seed(1)
+    ours = model.policy._predict(obs, deterministic)
+    after_ours = th.rand(3)
+    assert th.equal(sb3, ours) and th.equal(after_sb3, after_ours)  # the same stream afterwards too
+    assert squashed_gaussian_action(model.actor, obs, deterministic) is not None
+
+
+def test_the_acting_shortcut_leaves_gsde_to_sb3() -> None:
+    model = CPeSFASAC("MlpPolicy", gym.make("cpesfa/Reacher-v0"), use_sde=True, seed=0)
+    obs = th.zeros(2, *model.observation_space.shape)
+    assert squashed_gaussian_action(model.actor, obs, False) is None
+    assert model.policy._predict(obs, False).shape == (2, *model.action_space.shape)

@@ -350,13 +350,14 @@ class GradientStep:
         """
         The program of ``key``: ``function`` compiled with a code object of its own (torch.compile
         keeps its programs and its limit of recompilations per code object, and every model's program
-        is another), dynamo's guards on the modules skipped.
+        is another), dynamo's guards on the modules skipped, its kernels called from a C++ wrapper
+        (inductor's ``cpp_wrapper``: less per-step overhead than the Python one).
         """
         program = self._programs.get(key)
         if program is None:
             code = self.function.__code__.replace()
             function = types.FunctionType(code, self.function.__globals__, self.function.__name__)
-            options = {"guard_filter_fn": getattr(th.compiler, GUARD_FILTER)}
+            options = {"guard_filter_fn": getattr(th.compiler, GUARD_FILTER), "cpp_wrapper": True}
             program = th.compile(function, fullgraph=True, dynamic=False, options=options)
             self._programs[key] = program
         return program

@@ -1,7 +1,8 @@
 """
-Shortcuts for per-step costs of SB3's training loop on small networks (docs/benchmarks.md, "Cost
-model"): the train/eval mode switch SB3 makes twice per env step (exact), and the optimizer's
-per-tensor loop (PyTorch's fused implementation: the same formula, float rounding aside).
+Shortcuts for per-step costs of SB3's training loop on small networks (docs/benchmarks.md, "Speed"):
+the train/eval mode switch SB3 makes twice per env step (exact), the SAC actor's action at every env
+step (exact: the same draws and arithmetic without building a distribution object), and the
+optimizer's per-tensor loop (PyTorch's fused implementation: the same formula, float rounding aside).
 """
 
 from __future__ import annotations
@@ -76,3 +77,33 @@ def fast_optimizer_kwargs(
     elif "foreach" in parameters:
         kwargs["foreach"] = True
     return kwargs
+
+
+def squashed_gaussian_action(actor: Any, obs: th.Tensor, deterministic: bool) -> th.Tensor | None:
+    """
+    SB3's ``actor(obs, deterministic)`` for its SAC actor, computed without building the
+    distribution objects: ``tanh(μ)``, or ``tanh(μ + ε·σ)`` with ε drawn as ``Normal.rsample`` draws it
+    (``torch.empty(shape).normal_()``), so the actions and the random stream are bit for bit SB3's.
+
+    :param actor: The actor.
+    :param obs: Preprocessed observations (what SB3's ``_predict`` gets).
+    :param deterministic: The mean action instead of a sample.
+    :return: Actions in [-1, 1]; ``None`` when the actor is not SB3's own squashed Gaussian one (a
+        subclass with its own ``forward``, gSDE), for which SB3's call is to be used.
+    """
+    from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+    from stable_baselines3.sac.policies import Actor
+
+    if (
+        not isinstance(actor, Actor)
+        or type(actor).forward is not Actor.forward
+        or actor.use_sde
+        or type(actor.action_dist) is not SquashedDiagGaussianDistribution
+    ):
+        return None
+    mean, log_std, _ = actor.get_action_dist_params(obs)
+    if deterministic:
+        return th.tanh(mean)
+    std = th.ones_like(mean) * log_std.exp()  # DiagGaussianDistribution.proba_distribution
+    eps = th.empty(mean.shape, dtype=mean.dtype, device=mean.device).normal_()  # Normal.rsample
+    return th.tanh(mean + eps * std)

@@ -455,7 +455,7 @@ class CPeSFASAC(SFModel, SAC):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in logs.items():
             if values:
-                self.logger.record(key, np.mean(values))
+                self.logger.record(key, sum(values) / len(values))
         if self.library.usable:
             self.logger.record("library/size", len(self.library))
 

@@ -17,7 +17,7 @@ from torch.nn import functional as F
 
 from sb3_cpesfa.common.encoders import OPREncoder, linear_layers
 from sb3_cpesfa.common.onednn import check_onednn_products, mlp
-from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode
+from sb3_cpesfa.common.speed import fast_optimizer_kwargs, set_train_mode, squashed_gaussian_action
 
 #: Paper Table 2: actor MLP([64, 64]), CPeSFA network MLP([256, 256]).
 DEFAULT_NET_ARCH: dict[str, list[int]] = {"pi": [64, 64], "qf": [256, 256]}
@@ -246,6 +246,12 @@ class CPeSFAPolicy(SACPolicy):
         set_train_mode(self.actor, mode)
         set_train_mode(self.critic, mode)
         self.training = mode
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        """The actor's action, as SB3's SAC policy computes it
+        (:func:`~sb3_cpesfa.common.speed.squashed_gaussian_action`: the same actions, faster)."""
+        actions = squashed_gaussian_action(self.actor, observation, deterministic)  # type: ignore[arg-type]
+        return super()._predict(observation, deterministic) if actions is None else actions
 
     def make_encoder(self) -> OPREncoder | None:
         """The OPR encoder for this policy's actor, or ``None`` when ``repr_dim == 0``."""
