@@ -8,7 +8,7 @@ env), timed in one run with alternating blocks (``benchmarks/throughput.py``'s
 * 8 library policies (as after 8 tasks), ``library_training=False`` (the discrete default);
 * 8 library policies, ``library_training=True`` (one of them fitted per gradient step).
 
-``--compile`` adds the first and the last with the opt-in ``compile_update`` (each gradient step one
+``--compile`` adds the first and the last with ``compile_update=True`` (each gradient step one
 ``torch.compile`` program; compiled in the untimed warm-up), timed in the same turns.
 
     python benchmarks/discrete_library_cost.py --env grid-world --steps 1000

@@ -81,6 +81,7 @@ def time_job(algo: str, env: str, tasks: str, seed: int, folder: Path) -> dict[s
     record.update(parse(done.stdout))
     if not record["tasks"] or record["learn"] is None:
         raise SystemExit(f"could not read the final table of {algo}'s run:\n{done.stdout[-2000:]}")
+    record["task_wall_times_s"] = [task["wall_time_s"] for task in record["tasks"]]
     return record
 
 

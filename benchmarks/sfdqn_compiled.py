@@ -1,4 +1,4 @@
-"""SF-DQN with and without its opt-in ``compile_update``, at the shipped settings of a discrete env.
+"""SF-DQN with and without ``compile_update``, at the shipped settings of a discrete env.
 
 Four models of ``sfdqn`` as ``cpesfa train`` builds them (the package's config for the env), timed in
 one run with alternating blocks (``benchmarks/throughput.py``'s ``interleaved_seconds``), one thread,

@@ -41,15 +41,16 @@ def throughput_table(record: dict[str, Any]) -> str:
 
 
 def main_job_table(record: dict[str, Any]) -> str:
-    """Each run's per-task wall times, its ``learn`` time and its process's wall time."""
+    """Each run's per-task wall times; then a table of its ``learn`` time and its process's wall time."""
     runs = record["runs"]
-    n = len(runs[0]["tasks"])
+    n = len(runs[0]["task_wall_times_s"])
     header = " | ".join(f"task {k + 1}" for k in range(n))
-    lines = [f"| algorithm | {header} | learn | whole command |", "|---|" + "---|" * (n + 2)]
+    lines = [f"| algorithm | {header} |", "|---|" + "---|" * n]
     for run in runs:
-        tasks = " | ".join(f"{t['wall_time_s']:.1f}" for t in run["tasks"])
-        learn, total = run["learn"]["seconds"], run["process_wall_time_s"]
-        lines.append(f"| {run['algo']} | {tasks} | {learn:.1f} | {total:.1f} |")
+        lines.append(f"| {run['algo']} | " + " | ".join(f"{t:.1f}" for t in run["task_wall_times_s"]) + " |")
+    lines += ["", "| algorithm | `learn` (s) | whole command (s) |", "|---|---|---|"]
+    for run in runs:
+        lines.append(f"| {run['algo']} | {run['learn']['seconds']:.1f} | {run['process_wall_time_s']:.1f} |")
     return "\n".join(lines)
 
 
@@ -62,10 +63,10 @@ def compile_table(record: dict[str, Any]) -> str:
 
 
 def cost_table(record: dict[str, Any]) -> str:
-    """Milliseconds per env step and steps/s of each variant."""
-    lines = ["| variant | ms per env step | steps/s |", "|---|---|---|"]
+    """Milliseconds per env step of each variant."""
+    lines = ["| variant | ms per env step |", "|---|---|"]
     for name, ms in record["ms_per_env_step"].items():
-        lines.append(f"| {name} | {ms:.2f} | {1e3 / ms:.1f} |")
+        lines.append(f"| {name} | {ms:.2f} |")
     return "\n".join(lines)
 
 

@@ -1,4 +1,4 @@
-"""Ways to a faster gradient step: another GEMM (process-wide, or the opt-in onednn_products), torch.compile.
+"""Ways to a faster gradient step: another GEMM (process-wide, or onednn_products=True), torch.compile.
 
 The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one thread), each filled with
 ``learning_starts`` plus 400 env steps, then ``model.train(--block)`` on each variant in turn,
@@ -11,7 +11,7 @@ The models of ``throughput.py`` (identical sizes on cpesfa/Reacher-v0, one threa
   bfloat16; whether it does depends on the CPU (``ONEDNN_VERBOSE=1`` names the kernel:
   ``brg_matmul:avx512_core`` with float32 tensors is its float32 kernel). The script prints whether
   this CPU has AMX and how far one product is from float64 with each GEMM, which tells the two apart;
-* ``cpesfa_sac + onednn_products``: the package's opt-in, the critic's products of both sides at least
+* ``cpesfa_sac + onednn_products``: the package's option, the critic's products of both sides at least
   128 through oneDNN's float32 kernel (``torch.ops.mkldnn._linear_pointwise``) and every other
   product as shipped; unlike the process-wide setting above it never allows bfloat16;
 * ``cpesfa_sac with 8 library policies`` and ``… + onednn_products``: the same two with a library of 8

@@ -17,8 +17,8 @@ and the gradient step its ``compile_update="auto"`` chooses for the main job (a 
 with PyTorch's default Adam (its per-tensor loop on the CPU). ``cpesfa_sac_eager`` is CPeSFASAC with
 ``compile_update=False``, the eager step, timed in the same turns. ``--fused-adam`` gives SB3 SAC
 the fused Adam too, which measures what is left once that is equal. ``--onednn`` adds CPeSFASAC with
-its opt-in ``onednn_products`` (the critic's wide products through oneDNN; another rounding), timed
-eagerly too, in the same turns as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with
+``onednn_products=True`` and the eager step (the critic's wide products through oneDNN; another
+rounding), in the same turns, as ``cpesfa_sac_onednn``; ``--compile`` CPeSFASAC with
 ``compile_update=True`` and ``onednn_products=False`` (the compiled step with PyTorch's products;
 compiled in the warm-up, untimed) as ``cpesfa_sac_compiled``; both flags also add
 ``compile_update=True`` with ``onednn_products=True``, ``cpesfa_sac_compiled_onednn``.

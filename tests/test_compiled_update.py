@@ -1,4 +1,5 @@
-"""The opt-in compile_update: the eager step's update up to float rounding, and where it does not apply.
+"""compile_update: the compiled step computes the eager update up to float rounding; where it does not
+apply.
 
 Compiling takes tens of seconds, so one model of each kind is compiled once (module fixtures) and the
 CLI test compiles one more.

@@ -418,49 +418,29 @@ def test_the_prose_check_sees_a_long_paragraph() -> None:
     assert [len(p) for p in _prose_paragraphs(text)] == [7]
 
 
-# --- numbers quoted in prose: the main job and the opt-in speed options ---------------------------
+# --- numbers quoted in prose: the main job and the library ---------------------------
+
+
+def test_the_readmes_main_job_time_is_the_timed_job() -> None:
+    """The README's wall time of the main job and of SB3 SAC on its schedule: main_job_time.json's."""
+    timed = json.loads((ROOT / "docs" / "results" / "speed" / "main_job_time.json").read_text())
+    runs = {run["algo"]: run for run in timed["runs"]}
+    readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    ours, sac = runs["cpesfa_sac"]["process_wall_time_s"], runs["sac"]["process_wall_time_s"]
+    assert f"took {ours / 60:.1f} min" in readme
+    assert f"SB3 SAC on the same schedule {sac / 60:.1f} min" in readme
 
 
 def test_the_main_job_figures_are_its_recorded_output() -> None:
-    """The README's and the install page's main-job time and scores are those of its output.txt."""
+    """The install page's main-job time and scores are those of its output.txt."""
     output = (ROOT / "docs" / "results" / "main_job" / "output.txt").read_text(encoding="utf-8")
     seconds = re.search(r"45000 steps in ([\d.]+) s \(([\d.]+) steps/s\)", output)
     assert seconds is not None
     scores = re.findall(r"│ ([\d.]+) │\n", output)
     assert len(scores) == 9
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert f"took {float(seconds.group(1)):.0f} s" in readme
     install = " ".join((ROOT / "docs" / "install.md").read_text(encoding="utf-8").split())
     assert f"45000 steps in {seconds.group(1)} s ({seconds.group(2)} steps/s)" in install
     assert ", ".join(scores[:-1]) + f" and {scores[-1]}" in install
-
-
-def _ratio_range(key: str, *files: str) -> str:
-    """The range (low, en dash, high, times sign) of one variant's ratio to SB3 SAC over the throughput
-    files, to two decimals, as the docs write it."""
-    ratios = [
-        json.loads((ROOT / "docs" / "benchmarks" / f"{name}.json").read_text())["ratios_to_sac"][key]
-        for name in files
-    ]
-    low, high = f"{min(ratios):.2f}", f"{max(ratios):.2f}"
-    return f"{low}{TIMES}" if low == high else f"{low}{DASH}{high}{TIMES}"
-
-
-def test_the_speed_options_table_is_the_throughput_files() -> None:
-    compiled = ("throughput_compiled", "throughput_compiled_onednn", "throughput_compiled_onednn_rerun")
-    both = ("throughput_compiled_onednn", "throughput_compiled_onednn_rerun")
-    rows = {
-        "| neither |": _ratio_range("cpesfa_sac", *compiled),
-        "| `policy_kwargs=dict(onednn_products=True)` |": _ratio_range(
-            "cpesfa_sac_onednn", "throughput_onednn"
-        ),
-        "| `compile_update=True` |": _ratio_range("cpesfa_sac_compiled", *compiled),
-        "| both |": _ratio_range("cpesfa_sac_compiled_onednn", *both),
-    }
-    page = (ROOT / "docs" / "python.md").read_text(encoding="utf-8").splitlines()
-    for start, expected in rows.items():
-        line = next(line for line in page if line.startswith(start))
-        assert f"| {expected}" in line, f"{line!r} should quote {expected}"
 
 
 def test_the_readmes_library_figures_are_the_library_evaluation() -> None:

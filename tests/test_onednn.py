@@ -1,4 +1,5 @@
-"""The opt-in oneDNN products: F.linear's values and gradients up to rounding, and the same training."""
+"""The oneDNN products (onednn_products): F.linear's values and gradients up to rounding, and the same
+training."""
 
 from __future__ import annotations
 

@@ -21,13 +21,11 @@ ROOT = Path(__file__).resolve().parents[1]
 #: The fields a reader needs and the list of docs/results/README.md names when they are missing.
 REQUIRED = ("commit", "command", "cpu", "versions")
 LISTED = ("commit", "cpu", "torch_threads", "versions")
-#: Result files of the throughput benchmarks, of the compiled-update reports and of ``cpesfa transfer``,
-#: written before their writers recorded a provenance block: the throughput files record their
-#: command, the transfer files their command, commit and versions, at the top level. Once such a file
-#: holds a block, the block is checked as every other.
-OWN_KEYS = re.compile(
-    r"^docs/(results/transfer/|results/layout_throughput/|benchmarks/compile_update/|results/throughput\.json|benchmarks/throughput)"
-)
+#: Result files of the throughput benchmark and of ``cpesfa transfer`` written before their writers
+#: recorded a provenance block: the throughput files record their command, the transfer files their
+#: command, commit and versions, at the top level (checked). Once such a file holds a block, the block
+#: is checked as every other.
+OWN_KEYS = re.compile(r"^docs/(results/transfer/|results/layout_throughput/|results/throughput\.json)")
 LIST = re.compile(r"<!-- provenance-list -->\n(.*?)<!-- /provenance-list -->", re.S)
 
 
@@ -58,7 +56,11 @@ def test_there_are_result_files() -> None:
 def test_a_result_file_records_its_provenance(path: str) -> None:
     block = _block(path)
     if block is None and OWN_KEYS.match(path):
-        pytest.xfail("records its provenance in top-level keys of its own")
+        data = json.loads((ROOT / path).read_text(encoding="utf-8"))
+        assert data.get("command"), f"{path} records no command"
+        if path.endswith("transfer.json"):
+            assert data.get("commit") and data.get("versions"), f"{path} records no commit or versions"
+        return
     assert isinstance(block, dict), f"{path} has no provenance block"
     assert set(block) == set(KEYS), f"{path}: {sorted(set(block) ^ set(KEYS))}"
     assert block["recorded"] in (AT_MEASUREMENT, RECOVERED)
