@@ -316,19 +316,17 @@ def test_the_readme_quotes_its_headline_table_from_a_committed_file() -> None:
     assert sources == ["docs/results/reacher_zoo/summary.json"]
 
 
-@pytest.mark.parametrize(("doc", "source", "table"), _quoted_tables(), ids=lambda value: str(value)[:40])
-def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
-    for path in source.split():
-        assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
-    wrong = _check_table(source, table)
-    assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
+#: Every quoted table with its check: report summaries (``numbers-from``) and other JSON files.
+QUOTED = [(*quoted, "summary") for quoted in _quoted_tables()] + [
+    (*quoted, "json") for quoted in _json_tables()
+]
 
 
-@pytest.mark.parametrize(("doc", "source", "table"), _json_tables(), ids=lambda value: str(value)[:40])
-def test_json_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str) -> None:
+@pytest.mark.parametrize(("doc", "source", "table", "kind"), QUOTED, ids=lambda value: str(value)[:40])
+def test_quoted_numbers_are_the_files_numbers(doc: str, source: str, table: str, kind: str) -> None:
     for path in source.split():
         assert (ROOT / path).is_file(), f"{doc} quotes {path}, which is not in the repository"
-    wrong = _check_json_table(source, table)
+    wrong = (_check_table if kind == "summary" else _check_json_table)(source, table)
     assert not wrong, f"{doc} quotes numbers {source} does not hold:\n" + "\n".join(wrong)
 
 
