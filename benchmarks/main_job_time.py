@@ -77,7 +77,11 @@ def time_job(algo: str, env: str, tasks: str, seed: int, folder: Path) -> dict[s
     seconds = time.perf_counter() - start
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
-    record = {"algo": algo, "command": " ".join(["cpesfa", *args]), "process_wall_time_s": seconds}
+    record: dict[str, Any] = {
+        "algo": algo,
+        "command": " ".join(["cpesfa", *args]),
+        "process_wall_time_s": seconds,
+    }
     record.update(parse(done.stdout))
     if not record["tasks"] or record["learn"] is None:
         raise SystemExit(f"could not read the final table of {algo}'s run:\n{done.stdout[-2000:]}")
