@@ -7,14 +7,24 @@ import io
 import logging
 import re
 from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from rich.console import Console
+from sb3_cpesfa_cli.main import app
 from toy_envs import LineEnv
+from typer.testing import CliRunner
 
 from sb3_cpesfa import CPeSFASAC, TaskScheduleCallback
-from sb3_cpesfa.experiment.progress import PACKAGE_LOGGER, Pace, RichProgressCallback, task_text
+from sb3_cpesfa.experiment.progress import (
+    PACKAGE_LOGGER,
+    Pace,
+    PackageLogLines,
+    RichProgressCallback,
+    task_text,
+)
 from sb3_cpesfa.experiment.schedule import TaskList
 
 LINE = "compile_update: compiling a test program"
@@ -44,11 +54,11 @@ def package_logger() -> Iterator[logging.Logger]:
 def _shown_on_console(logger: logging.Logger) -> str:
     """What the display prints of one INFO line logged while it trains."""
     out = io.StringIO()
-    callback = RichProgressCallback(schedule=None, tasks=None, console=Console(file=out))  # type: ignore[arg-type]
+    lines = PackageLogLines(Console(file=out))
     handlers = list(logger.handlers)
-    callback._show_package_log()
+    lines.show()
     logging.getLogger(f"{PACKAGE_LOGGER}.common.gradient_step").info(LINE)
-    callback._hide_package_log()
+    lines.hide()
     assert logger.handlers == handlers  # nothing of the display's is left on the logger
     return out.getvalue()
 
@@ -146,3 +156,24 @@ def test_on_a_terminal_the_bar_shows_the_same_fields() -> None:
     final = [frame for frame in re.split(r"[\r\n]", text) if "80/80" in frame][-1]  # the bar at the end
     assert "task 2/2 w=[0, 1]" in final and f"eval: {last_eval:.2f}" in final
     assert "ETA 0:00:00" in final and "steps/s" in final
+
+
+def test_without_the_display_the_package_lines_go_to_stderr(
+    package_logger: logging.Logger, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """``cpesfa train --no-progress``: a line the package logs while training (as the compiled step's
+    build does) is printed on stderr, once."""
+    learn = CPeSFASAC.learn
+
+    def learn_and_log(self: CPeSFASAC, *args: Any, **kwargs: Any) -> CPeSFASAC:
+        logging.getLogger(f"{PACKAGE_LOGGER}.common.gradient_step").info(LINE)
+        return learn(self, *args, **kwargs)
+
+    monkeypatch.setattr(CPeSFASAC, "learn", learn_and_log)
+    args = ["train", "--env", "reacher", "--tasks", "1", "--steps-per-task", "60", "--no-progress",
+            "-params", "learning_starts:30", "batch_size:16", "-f", str(tmp_path)]  # fmt: skip
+    handlers = list(package_logger.handlers)
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert result.stderr.count(LINE) == 1
+    assert package_logger.handlers == handlers  # nothing left on the logger

@@ -129,6 +129,43 @@ def _shown_by_logging(logger: logging.Logger) -> bool:
     return False
 
 
+class PackageLogLines:
+    """
+    The package's ``INFO`` log lines (e.g. that the compiled gradient step is being built, which
+    stalls training for seconds to tens of seconds) printed on a rich console between :meth:`show` and
+    :meth:`hide`, unless the program's logging configuration prints them already.
+
+    :param console: Where the lines go.
+    """
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+        self._handler: _ConsoleHandler | None = None
+        self._level = logging.NOTSET
+
+    def show(self) -> None:
+        """Print the package's ``INFO`` lines from now on (once: a second call does nothing)."""
+        if self._handler is not None:
+            return
+        logger = logging.getLogger(PACKAGE_LOGGER)
+        if _shown_by_logging(logger):
+            return  # the program's own logging configuration prints them already: once is enough
+        self._level = logger.level
+        if logger.getEffectiveLevel() > logging.INFO:
+            logger.setLevel(logging.INFO)
+        self._handler = _ConsoleHandler(self.console)
+        logger.addHandler(self._handler)
+
+    def hide(self) -> None:
+        """Stop printing them; the logger's level is as before :meth:`show`."""
+        if self._handler is None:
+            return
+        logger = logging.getLogger(PACKAGE_LOGGER)
+        logger.removeHandler(self._handler)
+        logger.setLevel(self._level)
+        self._handler = None
+
+
 class RichProgressCallback(BaseCallback):
     """
     Show the progress of a :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback` run as a rich
@@ -169,29 +206,7 @@ class RichProgressCallback(BaseCallback):
         self._pace = Pace(0)
         self._task_start = (0.0, 0)  # when and at which step the task being trained started here
         self._ended_at = -1  # the schedule step of the last task end shown
-        self._log_handler: _ConsoleHandler | None = None
-        self._logger_level = logging.NOTSET
-
-    def _show_package_log(self) -> None:
-        """Show the package's ``INFO`` lines on the console until :meth:`_hide_package_log`."""
-        if self._log_handler is not None:
-            return
-        logger = logging.getLogger(PACKAGE_LOGGER)
-        if _shown_by_logging(logger):
-            return  # the program's own logging configuration prints them already: once is enough
-        self._logger_level = logger.level
-        if logger.getEffectiveLevel() > logging.INFO:
-            logger.setLevel(logging.INFO)
-        self._log_handler = _ConsoleHandler(self.console)
-        logger.addHandler(self._log_handler)
-
-    def _hide_package_log(self) -> None:
-        if self._log_handler is None:
-            return
-        logger = logging.getLogger(PACKAGE_LOGGER)
-        logger.removeHandler(self._log_handler)
-        logger.setLevel(self._logger_level)
-        self._log_handler = None
+        self._log_lines = PackageLogLines(self.console)
 
     def _description(self) -> str:
         return task_text(self.tasks, self.schedule.task_index)
@@ -253,7 +268,7 @@ class RichProgressCallback(BaseCallback):
         self._pace.start(self._start_time, start_done, self.model.num_timesteps)
         self._task_start = (self._start_time, start_done)
         self._ended_at = start_done
-        self._show_package_log()
+        self._log_lines.show()
         if not self.console.is_terminal:
             self._plain = True
             step = max(1, round(self.schedule.total_timesteps * LINE_FRACTION))
@@ -315,7 +330,7 @@ class RichProgressCallback(BaseCallback):
         return True
 
     def _on_training_end(self) -> None:
-        self._hide_package_log()
+        self._log_lines.hide()
         if self._plain:
             if self._done() != self._printed_done:
                 self._print_line()  # the last step (once, however often training end is signalled)

@@ -45,7 +45,7 @@ from sb3_cpesfa.experiment.folders import MONITOR_PREFIX, final_model_path
 from sb3_cpesfa.experiment.interrupt import StopOnSignalCallback, StopSignals
 from sb3_cpesfa.experiment.locks import FolderCheckCallback
 from sb3_cpesfa.experiment.prepared import Experiment, close_envs, close_training
-from sb3_cpesfa.experiment.progress import RichProgressCallback
+from sb3_cpesfa.experiment.progress import PackageLogLines, RichProgressCallback
 from sb3_cpesfa.experiment.results import RunResult, final_results
 
 
@@ -141,8 +141,12 @@ def _callbacks(
 
 
 def _learn(exp: Experiment, callbacks: _Callbacks, remaining: int) -> float:
-    """Train the ``remaining`` steps of the schedule; :return: the seconds it took."""
+    """Train the ``remaining`` steps of the schedule; :return: the seconds it took. Without the progress
+    display the package's ``INFO`` lines (the compiled step being built) go to stderr as plain lines."""
     start = time.perf_counter()
+    log_lines = PackageLogLines(Console(stderr=True)) if callbacks.display is None else None
+    if log_lines is not None:
+        log_lines.show()
     try:
         exp.model.learn(
             remaining,
@@ -155,6 +159,8 @@ def _learn(exp: Experiment, callbacks: _Callbacks, remaining: int) -> float:
         callbacks.finite_check.on_training_end()  # unhooks the optimizers, also when learn raised
         if callbacks.display is not None:
             callbacks.display.on_training_end()
+        if log_lines is not None:
+            log_lines.hide()
     return wall_time
 
 
