@@ -1,8 +1,9 @@
 """Cost model of an env step on benchmarks/throughput.py's setup, measured by taking parts away.
 
-Every variant is the same model as ``benchmarks/throughput.py`` builds (Table 2 sizes, one gradient
-step per env step, one thread) with one thing changed; all are timed in one run, ``--steps`` env
-steps each in turns of ``--block`` with the order reversed every other turn, after 500 untimed steps.
+Every variant is the same model as ``benchmarks/throughput.py`` builds (the shipped sizes and
+settings, one gradient step per env step, one thread) with one thing changed; all are timed in one
+run, ``--steps`` env steps each in turns of ``--block`` with the order reversed every other turn,
+after 500 untimed steps.
 The difference between two rows is what that part costs per env step:
 
 * ``sac`` / ``sac, fused Adam``: SB3's SAC, with PyTorch's default Adam (a per-tensor loop on the
@@ -18,7 +19,7 @@ The gradient step alone (the env left out) is measured by ``benchmarks/gradient_
 
     python benchmarks/cost_model.py --steps 1000
 
-Prints a markdown table (docs/benchmarks.md, "Cost model").
+Prints a markdown table (what docs/benchmarks.md, "Where the time goes", summarises).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """
 Float32 matrix products of the wide layers through oneDNN instead of PyTorch's default CPU GEMM
-(the policies' ``onednn_products``; docs/benchmarks.md, "oneDNN products").
+(the policies' ``onednn_products``; docs/benchmarks.md, "Speed").
 
 On CPUs where PyTorch's default float32 GEMM is slow for the critics' sizes (on an AMD EPYC with
 AVX-512 a 128x256 by 256x256 product takes about 200 µs with it and about 110 µs with oneDNN), the
