@@ -111,17 +111,23 @@ def test_the_pace_is_measured_from_the_first_learning_step() -> None:
     assert resumed.eta(2.0, 520, 600) == pytest.approx(8.0)
 
 
-def test_the_lines_show_the_current_tasks_evaluation_and_each_tasks_wall_time() -> None:
+def _two_tasks_shown(console: Console, **display_kwargs: Any) -> TaskScheduleCallback:
+    """Two tasks of 40 steps trained with the display on ``console``; :return: the schedule."""
     model = CPeSFASAC("MlpPolicy", LineEnv(), policy_kwargs=TINY, learning_starts=20, batch_size=16, seed=0)
     weights = np.array([[1.0, 0.0], [0.0, 1.0]])
     schedule = TaskScheduleCallback(
         weights, steps_per_task=40, eval_env=LineEnv(), eval_freq=40, n_eval_episodes=1
     )
-    out = io.StringIO()
     display = RichProgressCallback(
-        schedule, TaskList((None, None), weights), console=Console(file=out, width=300)
+        schedule, TaskList((None, None), weights), console=console, **display_kwargs
     )
     model.learn(schedule.total_timesteps, callback=[schedule, display])
+    return schedule
+
+
+def test_the_lines_show_the_current_tasks_evaluation_and_each_tasks_wall_time() -> None:
+    out = io.StringIO()
+    schedule = _two_tasks_shown(Console(file=out, width=300))
     lines = out.getvalue().splitlines()
     ends = [line for line in lines if " done in " in line]
     first_eval = float(np.mean(schedule.evaluations_results[0]))
@@ -139,17 +145,9 @@ def test_the_lines_show_the_current_tasks_evaluation_and_each_tasks_wall_time() 
 
 
 def test_on_a_terminal_the_bar_shows_the_same_fields() -> None:
-    model = CPeSFASAC("MlpPolicy", LineEnv(), policy_kwargs=TINY, learning_starts=20, batch_size=16, seed=0)
-    weights = np.array([[1.0, 0.0], [0.0, 1.0]])
-    schedule = TaskScheduleCallback(
-        weights, steps_per_task=40, eval_env=LineEnv(), eval_freq=40, n_eval_episodes=1
-    )
     out = io.StringIO()
     console = Console(file=out, width=200, force_terminal=True, color_system=None)
-    display = RichProgressCallback(
-        schedule, TaskList((None, None), weights), console=console, refresh_every=1
-    )
-    model.learn(schedule.total_timesteps, callback=[schedule, display])
+    schedule = _two_tasks_shown(console, refresh_every=1)
     text = out.getvalue()
     last_eval = float(np.mean(schedule.evaluations_results[1]))
     assert text.count(" done in ") == 2 and "task 1/2 done in" in text and "task 2/2 done in" in text

@@ -152,6 +152,7 @@ class SFModel:
         self._setup_task(initial_task)
         self._initial_task = None
         self._record_algorithm_class()
+        self._check_compile_update()
 
     def _resolve_hyperparameters(self) -> None:
         """Hook after the hyperparameters are checked and before anything is built (e.g. to work out a
@@ -276,6 +277,15 @@ class SFModel:
         """
         check_saved_class(cls, path)
         return super().load(path, *args, **kwargs)  # type: ignore[misc]
+
+    def _check_compile_update(self) -> None:
+        """:raises ValueError: for ``compile_update=True`` where the model's options rule the compiled
+        step out (naming why); ``"auto"`` then runs the eager step instead."""
+        reason = self._compile_refusal() if self.compile_update is True else None
+        if reason is not None:
+            raise ValueError(
+                f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
+            )
 
     def _compile_refusal(self) -> str | None:
         """Why the model's options rule the compiled step out (``None``: they do not); by default,

@@ -11,6 +11,8 @@ import inspect
 from typing import Any
 
 import torch as th
+from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
+from stable_baselines3.sac.policies import Actor
 from torch import nn
 
 
@@ -79,7 +81,7 @@ def fast_optimizer_kwargs(
     return kwargs
 
 
-def squashed_gaussian_action(actor: Any, obs: th.Tensor, deterministic: bool) -> th.Tensor | None:
+def squashed_gaussian_action(actor: nn.Module, obs: th.Tensor, deterministic: bool) -> th.Tensor | None:
     """
     SB3's ``actor(obs, deterministic)`` for its SAC actor, computed without building the
     distribution objects: ``tanh(μ)``, or ``tanh(μ + ε·σ)`` with ε drawn as ``Normal.rsample`` draws it
@@ -91,9 +93,6 @@ def squashed_gaussian_action(actor: Any, obs: th.Tensor, deterministic: bool) ->
     :return: Actions in [-1, 1]; ``None`` when the actor is not SB3's own squashed Gaussian one (a
         subclass with its own ``forward``, gSDE), for which SB3's call is to be used.
     """
-    from stable_baselines3.common.distributions import SquashedDiagGaussianDistribution
-    from stable_baselines3.sac.policies import Actor
-
     if (
         not isinstance(actor, Actor)
         or type(actor).forward is not Actor.forward

@@ -15,7 +15,7 @@ from stable_baselines3.common.type_aliases import GymEnv, PyTorchObs
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
 from sb3_cpesfa.common.discrete_queries import discrete_successor_features
 from sb3_cpesfa.common.encoders import linear_layers
-from sb3_cpesfa.common.gradient_step import Steps, refusal
+from sb3_cpesfa.common.gradient_step import Steps
 from sb3_cpesfa.common.sf_losses import (
     SFLoss,
     clip_phi_part,
@@ -301,7 +301,7 @@ class CPeSFADiscreteSAC(CPeSFASAC):
     def _compile_refusal(self) -> str | None:
         if self.actor_chi_grad:
             return "actor_chi_grad differentiates the actor through its own representation"
-        return refusal((self.actor.optimizer, self.critic.optimizer, self.ent_coef_optimizer))
+        return super()._compile_refusal()  # the optimizers
 
     def _policy_noise(self, rows: int) -> th.Tensor | None:
         return None  # the expectations over actions are exact: nothing is drawn

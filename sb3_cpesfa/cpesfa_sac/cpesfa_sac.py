@@ -16,7 +16,7 @@ from stable_baselines3.sac.policies import Actor
 
 from sb3_cpesfa.common.buffers import PhiReplayBuffer, PhiReplayBufferSamples
 from sb3_cpesfa.common.encoders import linear_layers
-from sb3_cpesfa.common.gradient_step import GradientStep, Steps, refusal
+from sb3_cpesfa.common.gradient_step import GradientStep, Steps
 from sb3_cpesfa.common.library import LibraryPolicy, PolicyLibrary
 from sb3_cpesfa.common.safety import check_finite
 from sb3_cpesfa.common.sf_losses import (
@@ -363,12 +363,6 @@ class CPeSFASAC(SFModel, SAC):
         self._step = GradientStep(
             type(self).step_function, self._networks, optimizers, self.compiled_step, name, _describe_key
         )
-        if self.compile_update is True:
-            reason = self._compile_refusal()
-            if reason is not None:
-                raise ValueError(
-                    f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
-                )
 
     def _compile_refusal(self) -> str | None:
         """Why ``compile_update`` cannot compute this model's step, or ``None``."""
@@ -376,7 +370,7 @@ class CPeSFASAC(SFModel, SAC):
             return "gSDE (use_sde) draws its noise inside the actor"
         if self.actor_chi_grad:
             return "actor_chi_grad differentiates the actor through its own representation"
-        return refusal((self.actor.optimizer, self.critic.optimizer, self.ent_coef_optimizer))
+        return super()._compile_refusal()  # the optimizers
 
     def _create_aliases(self) -> None:
         super()._create_aliases()

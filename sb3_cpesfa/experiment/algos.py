@@ -268,6 +268,12 @@ CPESFA_SAC_SIZES: Mapping[str, Any] = _frozen(
     {"policy_kwargs": {"net_arch": {key: list(sizes) for key, sizes in DEFAULT_NET_ARCH.items()}}}
 )
 
+#: What an ablation without the policy representation fixes and how its saved models are told apart.
+WITHOUT_CHI: dict[str, Any] = {
+    "fixed": _frozen({"policy_kwargs": {"repr_dim": 0}}),
+    "saved_check": _repr_dim_is_zero,
+}
+
 register_algo(
     AlgoSpec(
         name="cpesfa_sac",
@@ -282,8 +288,7 @@ register_algo(
         name="sf_sac",
         algo_class=CPeSFASAC,
         summary="CPeSFA-SAC without policy representation (repr_dim 0): what OPR adds",
-        fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
-        saved_check=_repr_dim_is_zero,
+        **WITHOUT_CHI,
     )
 )
 register_algo(
@@ -328,8 +333,7 @@ register_algo(
         name="sf_discrete",
         algo_class=CPeSFADiscreteSAC,
         summary="CPeSFA-Discrete without policy representation (repr_dim 0): what OPR adds",
-        fixed=_frozen({"policy_kwargs": {"repr_dim": 0}}),
-        saved_check=_repr_dim_is_zero,
+        **WITHOUT_CHI,
     )
 )
 register_algo(

@@ -11,7 +11,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_cpesfa.common.buffers import PhiReplayBufferSamples
-from sb3_cpesfa.common.gradient_step import Params, refusal
+from sb3_cpesfa.common.gradient_step import Params
 from sb3_cpesfa.common.sf_losses import sf_td_loss
 from sb3_cpesfa.common.value_based import SFValueAlgorithm
 from sb3_cpesfa.common.value_ranges import COMPILE_SETTING, Check, one_of
@@ -107,11 +107,6 @@ class SFDQN(SFValueAlgorithm):
         n_heads = 1 if self.sf_tasks is None else len(self.sf_tasks)
         self.policy_kwargs = {**self.policy_kwargs, "n_heads": n_heads}
         super()._setup_model()
-        reason = refusal([self.policy.optimizer]) if self.compile_update is True else None
-        if reason is not None:
-            raise ValueError(
-                f"compile_update cannot be used here: {reason}. Turn it off (compile_update=False)."
-            )
 
     def task_index(self, w: object) -> int | None:
         """
