@@ -26,9 +26,10 @@ compiled in the warm-up, untimed) as ``cpesfa_sac_compiled``; both flags also ad
     python benchmarks/throughput.py --steps 2000 --repeats 5 --json docs/results/throughput.json
 
 ``--library N`` measures a later task of a multi-task job instead: before timing, every CPeSFASAC
-model takes N snapshots into its policy library (:func:`with_library`, in the warm-up), so each of
-its gradient steps also fits one library policy (``library_training``, ``library_batch=1``, the
-defaults; ``--library-train-freq N``: in one gradient step of every N); SB3 SAC and SBX are as before.
+model takes N snapshots into its policy library (:func:`with_library`, in the warm-up), so that its
+gradient steps also fit one library policy (``library_training``, ``library_batch=1``, the defaults),
+in one gradient step of every ``library_train_freq`` (CPeSFASAC's default; ``--library-train-freq N``:
+of every N); SB3 SAC and SBX are as before.
 
 ``--device cuda`` runs SB3 SAC and CPeSFASAC (and the ``--onednn``/``--compile`` variants) on CUDA;
 SBX is then left out (JAX picks its own device). Every timed block ends with a CUDA synchronisation,
@@ -43,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import inspect
 import json
 import os
 import platform
@@ -262,7 +264,10 @@ def main() -> None:
         "--library", type=int, default=0, help="policies in CPeSFASAC's library while timed (a later task)"
     )
     parser.add_argument(
-        "--library-train-freq", type=int, default=1, help="CPeSFASAC's library_train_freq (with --library)"
+        "--library-train-freq",
+        type=int,
+        default=None,
+        help="CPeSFASAC's library_train_freq (with --library; default: CPeSFASAC's)",
     )
     parser.add_argument("--device", default="cpu", help="PyTorch device of SB3 SAC and CPeSFASAC (e.g. cuda)")
     parser.add_argument("--json", help="also write the measurement to this JSON file (for cpesfa report)")
@@ -275,6 +280,8 @@ def main() -> None:
     refuse_existing(parser, args.force, args.json)
     if args.steps < 1 or args.repeats < 1 or args.block < 1 or args.threads < 1:
         parser.error("--steps, --repeats, --block and --threads must be positive")
+    if args.library_train_freq is None:
+        args.library_train_freq = inspect.signature(CPeSFASAC).parameters["library_train_freq"].default
     if args.library_train_freq < 1:
         parser.error("--library-train-freq must be positive")
     LIBRARY_OPTIONS["library_train_freq"] = args.library_train_freq

@@ -185,7 +185,7 @@ def test_every_model_compiles_a_program_of_its_own() -> None:
 
 def grow_library(models: tuple[CPeSFASAC, ...], batch: int) -> None:
     """Three library policies of three tasks (an update apart, so that their actors differ), then a
-    fourth task, fitting ``batch`` library policies per gradient step."""
+    fourth task, fitting ``batch`` library policies in every gradient step."""
     for k, task in enumerate(([1.0, 0.0], [0.0, 1.0], [0.5, -0.5])):
         for model in models:
             model.set_task(task)
@@ -193,6 +193,7 @@ def grow_library(models: tuple[CPeSFASAC, ...], batch: int) -> None:
         for model in models:
             assert model.snapshot_policy(), k
             model.library_batch = batch
+            model.library_train_freq = 1
     for model in models:
         model.set_task([1.0, 1.0])
     assert all(model.library_training and len(model.library) for model in models)

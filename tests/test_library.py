@@ -335,8 +335,16 @@ def test_library_train_freq_fits_the_library_in_one_step_of_every_n(cls: type) -
     model = trained(cls, library_train_freq=3, **({} if env is None else {"env": env}))
     fits = [model._library_batch(16) is not None for _ in range(9)]
     assert sum(fits) == 3 and all(fits[k] == fits[k + 3] for k in range(6))
-    every = trained(cls, **({} if env is None else {"env": env}))
-    assert every.library_train_freq == 1 and all(every._library_batch(16) is not None for _ in range(3))
+    every = trained(cls, library_train_freq=1, **({} if env is None else {"env": env}))
+    assert all(every._library_batch(16) is not None for _ in range(3))
+
+
+@pytest.mark.parametrize(("cls", "freq"), [(CPeSFASAC, 2), (CPeSFADiscreteSAC, 1)])
+def test_library_train_freq_defaults(cls: type, freq: int) -> None:
+    env = gym.make("cpesfa/ReacherDiscrete-v0") if cls is CPeSFADiscreteSAC else None
+    model = trained(cls, **({} if env is None else {"env": env}))
+    fits = [model._library_batch(16) is not None for _ in range(4)]
+    assert model.library_train_freq == freq and sum(fits) == 4 // freq
 
 
 def test_library_training_changes_the_update_only_when_on() -> None:
@@ -346,7 +354,9 @@ def test_library_training_changes_the_update_only_when_on() -> None:
         on.library_training
         and tiny(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0")).library_training
     )
-    assert off._library_batch(16) is None and on._library_batch(16) is not None
+    turns = range(on.library_train_freq)  # a fit in one step of every library_train_freq
+    assert all(off._library_batch(16) is None for _ in turns)
+    assert any(on._library_batch(16) is not None for _ in turns)
     same = [th.equal(a, b) for a, b in zip(off.critic.parameters(), on.critic.parameters(), strict=True)]
     assert not all(same)  # task 2's updates also fitted the task-1 snapshot
 

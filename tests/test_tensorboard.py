@@ -149,10 +149,10 @@ def test_the_critic_loss_parts_are_the_task_and_the_library_losses() -> None:
 def _filled(compile_update: bool) -> CPeSFASAC:
     model = CPeSFASAC(
         "MlpPolicy", LineEnv(), policy_kwargs=TINY, learning_starts=64, batch_size=32, seed=0,
-        compile_update=compile_update,
+        compile_update=compile_update, library_train_freq=1,
     )  # fmt: skip
     model.learn(64)  # no gradient step yet
-    model.snapshot_policy()  # one library policy to fit
+    model.snapshot_policy()  # one library policy to fit in every step
     return model
 
 

@@ -255,7 +255,8 @@ class CPeSFASAC(SFModel, SAC):
     :param library_training: Every gradient step also fits ψ(s, a, χ_i) of library policies, with
         targets from their own next actions (keeps ψ right for past policies' χ).
     :param library_batch: Library policies fitted per gradient step with ``library_training``.
-    :param library_train_freq: Fit library policies in every this many gradient steps (1: every step).
+    :param library_train_freq: Fit library policies in every this many gradient steps (2, the default:
+        every second step; 1: every step).
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI over the
         library and the current actor (0: always the current actor).
     :param compile_update: Run each gradient step as ``torch.compile`` programs
@@ -305,7 +306,7 @@ class CPeSFASAC(SFModel, SAC):
         library_snapshot_freq: int = 0,
         library_training: bool = True,
         library_batch: int = 1,
-        library_train_freq: int = 1,
+        library_train_freq: int = 2,
         gpi_collect_steps: int = 0,
         compile_update: bool | str = "auto",
         learning_rate: float = 3e-4,
