@@ -7,7 +7,7 @@ time (start to exit: imports, env set-up, compiling the gradient step where the 
 training, evaluations, saving), the seconds its ``learn`` took (the ``N steps in X s`` line) and each
 task's wall time and final score (the columns of the final table).
 
-    python benchmarks/main_job_time.py --json docs/results/main_job_time/main_job_time.json
+    python benchmarks/main_job_time.py --json docs/results/speed/main_job_time.json
 
 Nothing else should run on the machine meanwhile: the times are the machine's whole attention.
 """
@@ -15,7 +15,6 @@ Nothing else should run on the machine meanwhile: the times are the machine's wh
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import re
 import shutil
@@ -26,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from outputs import add_force_argument, refuse_existing, script_provenance
+from outputs import add_force_argument, refuse_existing, write_result
 
 #: A task row of ``cpesfa train``'s final table: #, task, w, return, upper bound, score, wall time.
 ROW = re.compile(
@@ -112,11 +111,7 @@ def main() -> None:
                 f"{record['learn']['seconds']:.0f} s; per task (s): {shown}",
                 flush=True,
             )
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump({"provenance": script_provenance(), "runs": runs}, handle, indent=2)
-            handle.write("\n")
+    write_result(args.json, {"runs": runs})
 
 
 if __name__ == "__main__":

@@ -58,7 +58,6 @@ def write_result(path: str | Path | None, record: dict[str, Any]) -> None:
     """
     if path is None:
         return
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", encoding="utf-8") as handle:
-        json.dump({"provenance": script_provenance(), **record}, handle, indent=2)
-        handle.write("\n")
+    text = json.dumps({"provenance": script_provenance(), **record}, indent=2) + "\n"  # before the file
+    Path(path).parent.mkdir(parents=True, exist_ok=True)  # is emptied: it may be a tracked one replaced
+    Path(path).write_text(text, encoding="utf-8")

@@ -113,6 +113,21 @@ def test_the_report_names_the_benchmark_command_and_its_wall_time(
     assert "- Wall time: " in text and "(2 jobs at once)" in text
 
 
+def test_the_reports_provenance_is_the_benchmarks(benchmark_folder: Path, tmp_path: Path) -> None:
+    """A report of benchmark log folders records the code, CPU and threads its runs were measured with,
+    and the benchmark's command before its own."""
+    benchmark = json.loads((benchmark_folder / SUMMARY_FILE).read_text())["provenance"]
+    assert benchmark["torch_threads"] == 1  # the runs' (--num-threads), not the benchmark process's
+    result = invoke("report", benchmark_folder, "-o", tmp_path)
+    assert result.exit_code == 0, result.output
+    made = json.loads((tmp_path / "summary.json").read_text())["provenance"]
+    assert {key: made[key] for key in ("commit", "cpu", "torch_threads", "versions")} == {
+        key: benchmark[key] for key in ("commit", "cpu", "torch_threads", "versions")
+    }
+    first, report = made["command"].split("\n")
+    assert first == benchmark["command"] and report.startswith("cpesfa report ")
+
+
 def test_the_report_says_when_the_benchmark_was_stopped_and_what_ran_before(
     benchmark_folder: Path, tmp_path: Path
 ) -> None:

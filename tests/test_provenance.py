@@ -84,3 +84,17 @@ def test_a_benchmark_script_records_its_command_from_the_repository_root() -> No
 
     made = script_provenance(["/somewhere/benchmarks/stability.py", "logs", "-o", "out.json"])
     assert made["command"] == "python benchmarks/stability.py logs -o out.json"
+
+
+def test_a_derived_block_gives_the_measurements_code_and_every_command() -> None:
+    made = {"recorded": "at measurement", "commit": "c", "dirty": False, "command": "cpesfa report x",
+            "cpu": "here", "torch_threads": 2, "versions": {"torch": "2"}}  # fmt: skip
+    one = {**made, "commit": "a", "command": "cpesfa benchmark 1", "torch_threads": 1}
+    two = {**one, "commit": "b", "command": "cpesfa benchmark 2", "dirty": True}
+    assert prov.derived(made, []) == made
+    same = prov.derived(made, [one, {**one, "command": "cpesfa benchmark 3"}])
+    assert same["commit"] == "a" and same["torch_threads"] == 1 and same["dirty"] is False
+    assert same["command"] == "cpesfa benchmark 1\ncpesfa benchmark 3\ncpesfa report x"
+    apart = prov.derived(made, [one, two])
+    assert apart["commit"] == ["a", "b"] and apart["dirty"] is True and apart["versions"] == {"torch": "2"}
+    assert prov.derived(made, [{**one, "dirty": None}])["dirty"] is None

@@ -531,7 +531,8 @@ def _write_summary(
         paths = {"run_folder": os.fspath(result.run_folder), "log_file": os.fspath(result.log_file)}
         jobs.append({**asdict(result), **paths})
     summary = {
-        "provenance": provenance(command),
+        # The runs' thread count: each job is its own process.
+        "provenance": {**provenance(command), "torch_threads": options.num_threads},
         "command": shlex.join(command),
         "env": plan.env_id,
         "algos": list(options.algos),

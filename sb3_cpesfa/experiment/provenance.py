@@ -139,3 +139,37 @@ def provenance(command: Sequence[str] | str) -> dict[str, Any]:
         "torch_threads": torch_threads(),
         "versions": versions(),
     }
+
+
+def _one_or_all(values: Sequence[Any]) -> Any:
+    """The value when all are equal, else the distinct ones in order (``None`` for none)."""
+    distinct: list[Any] = []
+    for value in values:
+        if value not in distinct:
+            distinct.append(value)
+    return distinct[0] if len(distinct) == 1 else (distinct or None)
+
+
+def derived(made: dict[str, Any], measured: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """
+    The ``provenance`` block of a result computed from results measured earlier (a report of runs):
+    the code, CPU, threads and versions they were measured with, and every command that made it.
+
+    :param made: The block of the command that computes the result now (:func:`provenance`).
+    :param measured: The blocks of the measurements it reads (e.g. each ``cpesfa benchmark``'s).
+    :return: ``made`` without measurements; else ``commit``, ``cpu``, ``torch_threads`` and ``versions``
+        of the measurements (one value when they agree, else the distinct values), ``dirty`` if any
+        was, and ``command`` their commands then ``made``'s, one a line.
+    """
+    if not measured:
+        return made
+    dirty = [block.get("dirty") for block in measured]
+    return {
+        "recorded": AT_MEASUREMENT,
+        "commit": _one_or_all([block.get("commit") for block in measured]),
+        "dirty": None if None in dirty else any(dirty),
+        "command": "\n".join([*(str(block["command"]) for block in measured), str(made["command"])]),
+        "cpu": _one_or_all([block.get("cpu") for block in measured]),
+        "torch_threads": _one_or_all([block.get("torch_threads") for block in measured]),
+        "versions": _one_or_all([block.get("versions") for block in measured]),
+    }

@@ -23,8 +23,8 @@ from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
 from sb3_cpesfa.experiment.folders import check_output, write_text
 from sb3_cpesfa.experiment.locks import is_locked
-from sb3_cpesfa.experiment.provenance import provenance
-from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, load_benchmark_records
+from sb3_cpesfa.experiment.provenance import derived, provenance
+from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, BenchmarkRecord, load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
     DefaultsOf,
@@ -260,6 +260,17 @@ def _algo_summary(algo: AlgoResult) -> dict[str, Any]:
     }
 
 
+def _benchmark_blocks(records: list[BenchmarkRecord]) -> list[dict[str, Any]]:
+    """The ``provenance`` blocks of the benchmarks whose runs a report reads, each with the commands of
+    the earlier benchmarks of its log folder before its own."""
+    blocks = []
+    for record in records:
+        if record.provenance:
+            commands = [*record.earlier_commands, str(record.provenance["command"])]
+            blocks.append({**record.provenance, "command": "\n".join(commands)})
+    return blocks
+
+
 def report_summary(report: Report, made: dict[str, Any]) -> dict[str, Any]:
     """
     :param report: The report.
@@ -366,7 +377,9 @@ def write_report(
     :param defaults_of: The constructor defaults of an algorithm by name (:func:`group_runs`; the CLI
         gives ``AlgoSpec.constructor_defaults``).
     :param force: Replace the folder's report even when it holds runs this one lacks.
-    :param command: The command line that writes it, for the provenance block of ``summary.json``.
+    :param command: The command line that writes it, for the provenance block of ``summary.json``
+        (when every path is a benchmark log folder, the block also gives the code, CPU, threads and
+        versions the benchmarks measured with: :func:`~sb3_cpesfa.experiment.provenance.derived`).
     :return: What was written.
     :raises ConfigError: for missing or corrupt inputs, no finished run, a bad output folder, or one
         holding a report of other runs (without ``force``).
@@ -379,7 +392,8 @@ def write_report(
     groups = group_runs(runs, defaults_of)
     if not force:
         check_replaceable(out, groups, measured is not None)
-    for record in load_benchmark_records(paths):
+    records = load_benchmark_records(paths)
+    for record in records:
         for group in groups:
             if group.env_id == record.env_id and group.steps_per_task == record.steps_per_task:
                 group.benchmarks.append(record)
@@ -392,5 +406,6 @@ def write_report(
         files.append(throughput_figure(measured, out / THROUGHPUT_FIGURE))
     report = Report(groups, skipped, measured, files)
     write_text(out / REPORT_FILE, report_markdown(report, out))
-    write_text(out / SUMMARY_FILE, json.dumps(report_summary(report, provenance(command)), indent=2) + "\n")
+    made = derived(provenance(command), _benchmark_blocks(records) if len(records) == len(paths) else [])
+    write_text(out / SUMMARY_FILE, json.dumps(report_summary(report, made), indent=2) + "\n")
     return report

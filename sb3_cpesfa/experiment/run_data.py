@@ -172,6 +172,7 @@ class BenchmarkRecord:
         whose runs this one skipped or resumed.
     :param pending_run_folders: The run folders of the jobs that had not ended when the file was
         written (empty when ``complete``).
+    :param provenance: Its ``provenance`` block (``None`` in files from before the key).
     """
 
     path: Path
@@ -185,6 +186,7 @@ class BenchmarkRecord:
     complete: bool = True
     earlier_commands: tuple[str, ...] = ()
     pending_run_folders: tuple[str, ...] = ()
+    provenance: dict[str, Any] | None = None
 
 
 def read_summary(log_folder: Path) -> BenchmarkRecord | None:
@@ -217,6 +219,7 @@ def read_summary(log_folder: Path) -> BenchmarkRecord | None:
             bool(data.get("complete", True)),  # files from before the key: written at the end
             tuple(str(command) for command in data.get("earlier_commands", [])),
             tuple(str(job["run_folder"]) for job in data["jobs"] if job["outcome"] == "pending"),
+            data.get("provenance"),
         )
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ConfigError(f"{path} is not a benchmark summary of cpesfa benchmark: {err!r}") from err
