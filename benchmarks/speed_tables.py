@@ -2,8 +2,8 @@
 
     python benchmarks/speed_tables.py docs/results/speed
 
-Reads the folder's ``throughput_first_task.json``, ``throughput_library8.json``,
-``throughput_library8_freq2.json`` (``benchmarks/throughput.py``), ``main_job_time.json``
+Reads the folder's ``throughput_first_task.json``, ``throughput_later_task.json``,
+``throughput_library8.json`` (``benchmarks/throughput.py``), ``main_job_time.json``
 (``benchmarks/main_job_time.py``), ``compile_time.json`` (``benchmarks/compile_time.py``),
 ``discrete_library_cost.json`` and ``sfdqn_compiled.json``, each where it is there, and prints one table
 per file; the page quotes them under ``numbers-from-json`` markers, which a test checks.
@@ -72,8 +72,8 @@ def cost_table(record: dict[str, Any]) -> str:
 
 TABLES = {
     "throughput_first_task.json": throughput_table,
+    "throughput_later_task.json": throughput_table,
     "throughput_library8.json": throughput_table,
-    "throughput_library8_freq2.json": throughput_table,
     "main_job_time.json": main_job_table,
     "compile_time.json": compile_table,
     "discrete_library_cost.json": cost_table,
