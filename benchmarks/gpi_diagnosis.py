@@ -4,7 +4,9 @@ For every model zip given (a model with a policy library: cpesfa-sac, cpesfa-dis
 e.g. a run's final model, or its task-end model ``task_<k>_<EnvName>.zip`` to look at the transfer
 from tasks 1..k) and every weight of ``--w``:
 
-* **GPI**: the score of deterministic episodes acting by GPI (``cpesfa eval --gpi``);
+* **GPI**: the score of deterministic episodes acting by GPI (``cpesfa eval --gpi``), and with
+  ``--spread S`` also GPI whose candidates add each actor's sigma points at spread S
+  (``gpi_predict(..., spread=S)``);
 * **each policy alone**: the score of every stored policy and of the current actor acting alone, and
   the best of them (the policy a hindsight choice would take: GPI can beat it, since it switches
   between the policies from state to state, and falls short of it when the critic misranks them);
@@ -28,6 +30,7 @@ over models, and writes everything as JSON with ``--json``::
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +42,6 @@ import sb3_cpesfa  # noqa: F401  (registers the environments)
 from sb3_cpesfa.common.value_estimates import value_estimate
 from sb3_cpesfa.experiment.algos import algo_of_saved_model
 from sb3_cpesfa.experiment.env_specs import normalised_score, resolve_run_env, set_env_task, upper_bound
-from sb3_cpesfa.experiment.evaluate import evaluate_model
 from sb3_cpesfa.experiment.folders import find_args_file, read_run_args
 from sb3_cpesfa.experiment.saved_models import read_saved_model
 from sb3_cpesfa.experiment.scores import summarise
@@ -47,6 +49,7 @@ from sb3_cpesfa.experiment.scores import summarise
 #: The per-weight measures averaged over weights and models, with their labels.
 MEASURES = {
     "gpi": "GPI",
+    "gpi_spread": "GPI, sigma points",
     "best_alone": "best policy alone",
     "current_alone": "current actor alone",
     "value_error": "value error at s0",
@@ -71,16 +74,16 @@ def _action(model: Any, obs: np.ndarray, index: int | None) -> np.ndarray:
 
 
 def _episodes(
-    model: Any, env: Any, index: int | None, n_episodes: int, seed: int
+    model: Any, env: Any, act: Callable[[np.ndarray], np.ndarray], n_episodes: int, seed: int
 ) -> tuple[list[float], list[float]]:
-    """Returns and discounted returns of deterministic episodes of policy ``index`` alone."""
+    """Returns and discounted returns of episodes that take ``act(obs)``, the first one seeded."""
     gamma = float(model.gamma)
     returns, discounted_returns = [], []
     for episode in range(n_episodes):
         obs, _ = env.reset(seed=seed if episode == 0 else None)
         total, discounted, discount, done = 0.0, 0.0, 1.0, False
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(_action(model, obs, index))
+            obs, reward, terminated, truncated, _ = env.step(act(obs))
             total += float(reward)
             discounted += discount * float(reward)
             discount *= gamma
@@ -101,19 +104,23 @@ def _spearman(x: np.ndarray, y: np.ndarray) -> float | None:
 
 
 def diagnose_weight(
-    model: Any, path: Path, env: Any, w: np.ndarray, trained: np.ndarray, n_episodes: int, seed: int
+    model: Any, env: Any, w: np.ndarray, trained: np.ndarray, n_episodes: int, seed: int, spread: float
 ) -> dict[str, Any]:
     """Every measurement of one model on one weight (see the module docstring)."""
     set_env_task(env, w)
     model.set_task(w)
     bound = upper_bound(env, w)
-    text = ",".join(repr(float(x)) for x in w)
-    gpi = evaluate_model(path, w=[text], n_episodes=n_episodes, seed=seed, gpi=True).tasks[0]
+
+    def gpi_score(width: float) -> float | None:
+        act = lambda obs: model.gpi_predict(obs, w, deterministic=True, spread=width)[0]  # noqa: E731
+        return normalised_score(float(np.mean(_episodes(model, env, act, n_episodes, seed)[0])), bound)
+
     indices: list[int | None] = [*range(len(model.policy_library)), None]  # the current actor last
     alone: list[float | None] = []
     measured = []
     for index in indices:
-        returns, discounted = _episodes(model, env, index, n_episodes, seed)
+        act = lambda obs, index=index: _action(model, obs, index)  # noqa: E731
+        returns, discounted = _episodes(model, env, act, n_episodes, seed)
         alone.append(normalised_score(float(np.mean(returns)), bound))
         measured.append(discounted[0])  # from the seeded first state, as the values below
     obs, _ = env.reset(seed=seed)
@@ -129,7 +136,8 @@ def diagnose_weight(
     best = int(np.nanargmax(scores)) if np.isfinite(scores).any() else None
     return {
         "w": [float(x) for x in w],
-        "gpi": gpi.score,
+        "gpi": gpi_score(0.0),
+        "gpi_spread": gpi_score(spread) if spread else None,
         "alone": alone,
         "best_alone": None if best is None else float(scores[best]),
         "best_policy": best,
@@ -144,7 +152,9 @@ def diagnose_weight(
     }
 
 
-def diagnose_model(path: Path, weights: list[np.ndarray], n_episodes: int, seed: int) -> dict[str, Any]:
+def diagnose_model(
+    path: Path, weights: list[np.ndarray], n_episodes: int, seed: int, spread: float = 0.0
+) -> dict[str, Any]:
     """Every weight's measurements for one model zip."""
     spec = algo_of_saved_model(read_saved_model(path))
     model: Any = spec.algo_class.load(path, device="cpu")
@@ -157,7 +167,7 @@ def diagnose_model(path: Path, weights: list[np.ndarray], n_episodes: int, seed:
     env.action_space.seed(seed)
     trained = np.array([entry.task for entry in model.policy_library], dtype=np.float64)
     try:
-        rows = [diagnose_weight(model, path, env, w, trained, n_episodes, seed) for w in weights]
+        rows = [diagnose_weight(model, env, w, trained, n_episodes, seed, spread) for w in weights]
     finally:
         env.close()
     return {"model": str(path), "algo": spec.name, "trained": trained.tolist(), "weights": rows}
@@ -170,6 +180,8 @@ def summary(models: list[dict[str, Any]]) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     for key in MEASURES:
+        if any(row[key] is None for model in models for row in model["weights"]):
+            continue  # not measured (GPI with sigma points without --spread)
         matrix = np.array(
             [[np.nan if row[key] is None else row[key] for row in model["weights"]] for model in models],
             dtype=float,
@@ -186,6 +198,13 @@ def summary(models: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _statistic(entry: dict[str, Any]) -> str:
+    """``mean [low, high]``, or a dash when undefined."""
+    if entry["mean"] is None:
+        return "—"
+    return f"{entry['mean']:.3f} [{entry['ci'][0]:.3f}, {entry['ci'][1]:.3f}]"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -194,6 +213,9 @@ def main() -> None:
     parser.add_argument("--w", action="append", type=_parse_w, required=True, help="a weight; repeat it")
     parser.add_argument("-n", "--n-episodes", type=int, default=5, help="episodes per evaluation")
     parser.add_argument("--seed", type=int, default=0, help="seed of each evaluation's first reset")
+    parser.add_argument(
+        "--spread", type=float, default=0.0, help="also GPI with each actor's sigma points at this spread"
+    )
     parser.add_argument("--json", type=Path, help="write the measurements here")
     add_force_argument(parser)
     args = parser.parse_args()
@@ -205,29 +227,19 @@ def main() -> None:
         parser.error(f"no such model zip: {', '.join(missing)}")
     th.set_num_threads(1)
     weights = [np.array(w, dtype=np.float64) for w in args.w]
-    models = [diagnose_model(path, weights, args.n_episodes, args.seed) for path in args.models]
+    if args.spread < 0:
+        parser.error("--spread must be >= 0")
+    models = [diagnose_model(path, weights, args.n_episodes, args.seed, args.spread) for path in args.models]
     result = summary(models)
-    print(" | ".join(["w", *MEASURES.values()]))
+    shown = [key for key in MEASURES if key in result]
+    print(" | ".join(["w", *(MEASURES[key] for key in shown)]))
     for j, w in enumerate(weights):
-        cells = [f"{result[key]['per_weight'][j]:.3f}" for key in MEASURES]
+        cells = [f"{result[key]['per_weight'][j]:.3f}" for key in shown]
         print(" | ".join([np.array2string(w, precision=2, separator=","), *cells]))
-    print(
-        " | ".join(
-            [
-                "mean [95% CI over models]",
-                *(
-                    "—"
-                    if result[key]["mean"] is None
-                    else f"{result[key]['mean']:.3f} [{result[key]['ci'][0]:.3f}, {result[key]['ci'][1]:.3f}]"
-                    for key in MEASURES
-                ),
-            ]
-        )
-    )
+    print(" | ".join(["mean [95% CI over models]", *(_statistic(result[key]) for key in shown)]))
     print(f"rank correlation of GPI's score with the distance: {result['gpi_distance_correlation']}")
-    write_result(
-        args.json, {"n_episodes": args.n_episodes, "seed": args.seed, "models": models, "summary": result}
-    )
+    record = {"n_episodes": args.n_episodes, "seed": args.seed, "spread": args.spread, "models": models}
+    write_result(args.json, {**record, "summary": result})
 
 
 if __name__ == "__main__":

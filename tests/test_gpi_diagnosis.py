@@ -44,19 +44,20 @@ def model_zip(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_each_policy_alone_and_gpi_agree_with_cpesfa_eval(model_zip: Path) -> None:
     script = _script()
     weights = [np.array(UNSEEN), np.array([1.0, 0.0, 0.0, 0.0])]
-    found = script.diagnose_model(model_zip, weights, n_episodes=2, seed=3)
+    found = script.diagnose_model(model_zip, weights, n_episodes=2, seed=3, spread=1.0)
     assert found["algo"] == "cpesfa_sac" and len(found["trained"]) == 3
     for w, row in zip(weights, found["weights"], strict=True):
         text = [",".join(str(x) for x in w)]
         actor = evaluate_model(model_zip, w=text, n_episodes=2, seed=3).tasks[0]
         gpi = evaluate_model(model_zip, w=text, n_episodes=2, seed=3, gpi=True).tasks[0]
         assert row["current_alone"] == pytest.approx(actor.score)
-        assert row["gpi"] == pytest.approx(gpi.score)
+        assert row["gpi"] == pytest.approx(gpi.score) and isinstance(row["gpi_spread"], float)
         assert len(row["alone"]) == len(row["values_s0"]) == 4  # three stored policies and the actor
         assert row["best_alone"] == max(row["alone"]) and row["picks_best"] in (0.0, 1.0)
         assert 0 <= row["gpi_pick"] < 4 and np.isfinite(row["value_error"])
     assert found["weights"][1]["distance"] == 0.0  # task 1 was trained
     assert found["weights"][0]["distance"] == pytest.approx(np.linalg.norm(np.array(UNSEEN) - [1, 0, 0, 0]))
+    assert script.diagnose_model(model_zip, weights[:1], 1, 3)["weights"][0]["gpi_spread"] is None
     summary = script.summary([found, found])
     assert summary["gpi"]["mean"] == pytest.approx(np.mean([row["gpi"] for row in found["weights"]]))
     assert len(summary["best_alone"]["per_weight"]) == 2

@@ -602,3 +602,45 @@ def test_eval_gpi_refuses_algorithms_without_a_library(tmp_path: Path, command: 
     if command == "train":
         assert "keeps none (CPeSFA-SAC without policy representation" in result.stderr
     assert not any(tmp_path.iterdir())
+
+
+def test_gpi_with_sigma_points_adds_candidates_and_never_lowers_the_gpi_value() -> None:
+    model = trained()
+    obs = sample_obs(model, 6)
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    with th.no_grad():
+        means = model.library.candidates(obs_tensor, deterministic=True)
+        spread = model.library.candidates(obs_tensor, deterministic=True, spread=1.5)
+        mean, log_std, _ = model.actor.get_action_dist_params(obs_tensor)
+    dim = model.action_space.shape[0]
+    assert spread.shape == (len(means) * (1 + 2 * dim), 6, dim)
+    th.testing.assert_close(spread[: len(means)], means)
+    first_shift = mean.clone()
+    first_shift[:, 0] += 1.5 * log_std.exp()[:, 0]
+    th.testing.assert_close(spread[len(means) + (len(means) - 1) * 2 * dim], th.tanh(first_shift))
+    plain, _ = model.gpi_predict(obs, deterministic=True)
+    assert np.array_equal(model.gpi_predict(obs, deterministic=True, spread=0)[0], plain)
+    wider, _ = model.gpi_predict(obs, deterministic=True, spread=1.5)
+    assert np.all(model.library.gpi_q_values(obs, wider) >= model.library.gpi_q_values(obs, plain) - 1e-6)
+
+
+@pytest.mark.parametrize(
+    ("spread", "deterministic", "error", "message"),
+    [
+        (-1.0, True, ValueError, ">= 0"),
+        ("1", True, TypeError, "a number"),
+        (1.0, False, ValueError, "deterministic"),
+    ],
+)
+def test_gpi_refuses_a_spread_it_cannot_take(
+    spread: Any, deterministic: bool, error: type, message: str
+) -> None:
+    model = trained()
+    with pytest.raises(error, match=message):
+        model.gpi_predict(sample_obs(model, 2), deterministic=deterministic, spread=spread)
+
+
+def test_discrete_gpi_refuses_a_spread() -> None:
+    model = trained(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0"))
+    with pytest.raises(ValueError, match="discrete GPI already compares every action"):
+        model.gpi_predict(sample_obs(model, 2), deterministic=True, spread=1.0)

@@ -343,6 +343,7 @@ class PolicyLibrary:
         w: object | None = None,
         deterministic: bool = True,
         *,
+        spread: float = 0.0,
         state: tuple[np.ndarray, ...] | None = None,
         episode_start: np.ndarray | None = None,
     ) -> tuple[np.ndarray, None]:
@@ -353,22 +354,27 @@ class PolicyLibrary:
         ``True``.
 
         Box actions: the candidates are each actor's action at s (its mean with ``deterministic``,
-        else a sample). Discrete actions: with ``deterministic`` every action is a candidate (GPI as
-        Barreto et al.), else each actor's sampled action.
+        else a sample), and with ``spread`` also its sigma points. Discrete actions: with
+        ``deterministic`` every action is a candidate (GPI as Barreto et al.), else each actor's
+        sampled action.
 
         :param observation: One observation or a batch.
         :param w: Task weights (default: the current task).
         :param deterministic: See above.
+        :param spread: With ``deterministic`` and Box actions, also take as candidates each actor's
+            ``tanh(μ ± spread·σ_i e_i)`` for every action dimension i (μ, σ its Gaussian before the
+            squashing): 2·dim(A) more per actor (0: the means only).
         :param state: SB3's recurrent state: ignored (the policies have none).
         :param episode_start: SB3's episode starts: ignored.
         :return: The actions in the env's units, and ``None``.
         """
         self._require("GPI")
+        self._check_spread(spread, deterministic)
         obs_tensor, vectorized = self.model.policy.obs_to_tensor(observation)
         if not isinstance(obs_tensor, th.Tensor):
             raise TypeError("GPI supports array observations, not dict observations.")
         with th.no_grad():
-            chosen = self.model._gpi_actions(obs_tensor, self._weights_bar(w), deterministic)
+            chosen = self.model._gpi_actions(obs_tensor, self._weights_bar(w), deterministic, float(spread))
         return self._env_actions(chosen, vectorized), None
 
     def _env_actions(self, actions: th.Tensor, vectorized: bool) -> np.ndarray:
@@ -397,10 +403,36 @@ class PolicyLibrary:
         values = (psi @ w_bar).min(dim=2).values.max(dim=0).values.view(n_candidates, n_obs)
         return candidates[values.argmax(dim=0), th.arange(n_obs, device=candidates.device)]
 
-    def candidates(self, obs: th.Tensor, deterministic: bool) -> th.Tensor:
-        """Every library actor's and the current actor's action at ``obs``, shape (n_policies + 1, n, ...)."""
-        actions = [actor(obs, deterministic=deterministic) for actor in self.actors()]
-        actions.append(self.model.actor(obs, deterministic=deterministic))
+    def _check_spread(self, spread: object, deterministic: bool) -> None:
+        """:raises TypeError, ValueError: for a ``spread`` GPI cannot take (see :meth:`gpi_predict`)."""
+        if isinstance(spread, bool) or not isinstance(spread, (int, float)):
+            raise TypeError(f"spread must be a number >= 0, got {spread!r}")
+        if not np.isfinite(spread) or spread < 0:
+            raise ValueError(f"spread must be a finite number >= 0, got {spread!r}")
+        if spread and not (
+            deterministic and isinstance(self.model.action_space, spaces.Box) and not self.model.use_sde
+        ):
+            raise ValueError(
+                "spread adds sigma points to deterministic GPI over Gaussian actors (Box actions, no "
+                "gSDE); give deterministic=True, or leave spread at 0 (discrete GPI already compares "
+                "every action)."
+            )
+
+    def candidates(self, obs: th.Tensor, deterministic: bool, spread: float = 0.0) -> th.Tensor:
+        """
+        Every library actor's and the current actor's action at ``obs`` and, with ``spread``, each one's
+        sigma points ``tanh(μ ± spread·σ_i e_i)`` (see :meth:`gpi_predict`).
+
+        :return: Shape (n_candidates, n, ...): the actors' actions first, in library order, the current
+            actor last.
+        """
+        actors: list[Any] = [*self.actors(), self.model.actor]
+        actions = [actor(obs, deterministic=deterministic) for actor in actors]
+        for actor in actors if spread else []:
+            mean, log_std, _ = actor.get_action_dist_params(obs)  # SB3's SAC actor
+            shifts = th.diag_embed(spread * log_std.exp())  # (n, dim, dim): row i shifts dimension i
+            for sign in (1.0, -1.0):
+                actions.extend(th.tanh(mean + sign * shifts[:, i]) for i in range(mean.shape[-1]))
         return th.stack(actions)
 
     def predict(

@@ -315,7 +315,10 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         """ψ of every library policy (and the current one), all actions: (P, batch, heads, |A|, d+1)."""
         return self.critic.all_actions(obs, self.library.chis(self.critic, current=current))
 
-    def _gpi_actions(self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool) -> th.Tensor:
+    def _gpi_actions(
+        self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool, spread: float = 0.0
+    ) -> th.Tensor:
+        # ``spread`` is 0 here (PolicyLibrary.gpi_predict refuses it for discrete actions).
         if deterministic:  # every action is a candidate: argmax_a max_j Q_j(s, a)
             q = self._policies_psi(obs, None, current=True) @ w_bar  # (J, n, heads, |A|)
             return q.min(dim=2).values.max(dim=0).values.argmax(dim=1)

@@ -591,9 +591,12 @@ class CPeSFASAC(SFModel, SAC):
         (P, batch, heads, d+1)."""
         return self.critic(obs, actions, self.library.chis(self.critic, current=current))
 
-    def _gpi_actions(self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool) -> th.Tensor:
-        """The GPI action at each observation, among every actor's action there."""
-        return self.library.gpi_choose(obs, self.library.candidates(obs, deterministic), w_bar)
+    def _gpi_actions(
+        self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool, spread: float = 0.0
+    ) -> th.Tensor:
+        """The GPI action at each observation, among every actor's action there (and, with ``spread``,
+        their sigma points: :meth:`PolicyLibrary.candidates`)."""
+        return self.library.gpi_choose(obs, self.library.candidates(obs, deterministic, spread), w_bar)
 
     @property
     def keeps_library(self) -> bool:
