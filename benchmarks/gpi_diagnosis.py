@@ -14,9 +14,11 @@ from tasks 1..k) and every weight of ``--w``:
   action a_j is a candidate and the critic's value of it under policy j is ``Q_j(s0, a_j) =
   ψ_j(s0, a_j)ᵀ[w, 1]`` (min over heads; the soft value, which GPI acts on); beside it, the
   discounted return policy j then measures from s0 (``value_error``: their absolute difference,
-  mean over the policies), whether the candidate GPI takes at s0 is the action of the policy that
-  measures the highest discounted return from s0 (``picks_best``), and the rank correlation of the
-  critic's values with the measured returns over the policies (``rank_correlation``);
+  mean over the policies), whether the policy the critic values highest at s0 is one that measures
+  the highest discounted return from s0 (``ranks_best_first``), and the rank correlation of the
+  critic's values with the measured returns over the policies (``rank_correlation``); the candidate
+  GPI takes at s0 is recorded too (``gpi_pick``: it may be another policy's action than the best
+  one's, valued under the best one);
 * **distance**: the Euclidean distance from the weight to the nearest task the library's policies
   were trained for.
 
@@ -53,7 +55,7 @@ MEASURES = {
     "best_alone": "best policy alone",
     "current_alone": "current actor alone",
     "value_error": "value error at s0",
-    "picks_best": "s0 pick is the best",
+    "ranks_best_first": "critic ranks the best first",
     "rank_correlation": "rank correlation",
     "distance": "distance",
 }
@@ -146,7 +148,7 @@ def diagnose_weight(
         "discounted_returns_s0": measured,
         "value_error": float(np.nanmean(np.abs(valued - returns_s0))),
         "gpi_pick": pick,
-        "picks_best": float(returns_s0[pick] >= returns_s0.max() - 1e-9),
+        "ranks_best_first": float(returns_s0[int(np.nanargmax(valued))] >= returns_s0.max() - 1e-9),
         "rank_correlation": _spearman(valued, returns_s0),
         "distance": float(np.min(np.linalg.norm(trained - w, axis=1))),
     }
