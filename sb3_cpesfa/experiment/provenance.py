@@ -69,9 +69,11 @@ def git_commit(root: Path = _ROOT) -> str | None:
 def git_dirty(root: Path = _ROOT) -> bool | None:
     """
     :param root: The checkout.
-    :return: Whether its tracked files differ from the commit (``None`` outside a git checkout).
+    :return: Whether its tracked files outside ``docs/`` (the code that measures: the package, the CLI,
+        the scripts, the configs) differ from the commit (``None`` outside a git checkout). Changes
+        under ``docs/``, where results are written, do not count.
     """
-    changes = _git("status", "--porcelain", "--untracked-files=no", root=root)
+    changes = _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs", root=root)
     return None if changes is None else bool(changes)
 
 
