@@ -7,6 +7,9 @@ from tasks 1..k) and every weight of ``--w``:
 * **GPI**: the score of deterministic episodes acting by GPI (``cpesfa eval --gpi``), and with
   ``--spread S`` also GPI whose candidates add each actor's sigma points at spread S
   (``gpi_predict(..., spread=S)``);
+* **the best-valued policy's own action**: at each state, the action of the policy whose own value
+  ``Q_j(s, a_j)`` is highest (GPI's choice among the candidates, each valued only under the policy it
+  came from: no policy's critic values another policy's action);
 * **each policy alone**: the score of every stored policy and of the current actor acting alone, and
   the best of them (the policy a hindsight choice would take: GPI can beat it, since it switches
   between the policies from state to state, and falls short of it when the critic misranks them);
@@ -52,6 +55,7 @@ from sb3_cpesfa.experiment.scores import summarise
 MEASURES = {
     "gpi": "GPI",
     "gpi_spread": "GPI, sigma points",
+    "own_action": "best-valued policy's own action",
     "best_alone": "best policy alone",
     "current_alone": "current actor alone",
     "value_error": "value error at s0",
@@ -95,6 +99,19 @@ def _episodes(
     return returns, discounted_returns
 
 
+def _own_values(
+    model: Any, obs: np.ndarray, indices: list[int | None], w: np.ndarray
+) -> tuple[np.ndarray, list[float]]:
+    """Each policy's action at ``obs`` and the critic's value of it under that policy, ``Q_j(s, a_j)``
+    (the current actor's from its own χ)."""
+    candidates = np.stack([_action(model, obs, index) for index in indices])
+    many = np.repeat(obs[None], len(candidates) - 1, axis=0)
+    library_values = model.library_q_values(many, candidates[:-1], w=w)  # (policies, policies)
+    values = [float(library_values[j, j]) for j in range(len(indices) - 1)]
+    current = value_estimate(model, obs, candidates[-1], w)
+    return candidates, [*values, float("nan") if current is None else current]
+
+
 def _spearman(x: np.ndarray, y: np.ndarray) -> float | None:
     """Spearman's rank correlation (``None`` for fewer than 3 points or a constant side)."""
     if len(x) < 3:
@@ -126,20 +143,23 @@ def diagnose_weight(
         alone.append(normalised_score(float(np.mean(returns)), bound))
         measured.append(discounted[0])  # from the seeded first state, as the values below
     obs, _ = env.reset(seed=seed)
-    candidates = np.stack([_action(model, obs, index) for index in indices])
+    candidates, values = _own_values(model, obs, indices, w)
     many = np.repeat(obs[None], len(candidates), axis=0)
-    library_values = model.library_q_values(many[:-1], candidates[:-1], w=w)  # (policies, policies)
-    values = [float(library_values[j, j]) for j in range(len(indices) - 1)]  # Q_j(s0, a_j)
-    current_value = value_estimate(model, obs, candidates[-1], w)
-    values.append(float("nan") if current_value is None else current_value)
     pick = int(np.argmax(model.library.gpi_q_values(many, candidates, w=w)))
     valued, returns_s0 = np.array(values), np.array(measured)
+
+    def own_action(state: np.ndarray) -> np.ndarray:
+        actions, own = _own_values(model, state, indices, w)
+        return actions[int(np.nanargmax(own))]
+
+    own_returns = _episodes(model, env, own_action, n_episodes, seed)[0]
     scores = np.array([np.nan if s is None else s for s in alone], dtype=float)
     best = int(np.nanargmax(scores)) if np.isfinite(scores).any() else None
     return {
         "w": [float(x) for x in w],
         "gpi": gpi_score(0.0),
         "gpi_spread": gpi_score(spread) if spread else None,
+        "own_action": normalised_score(float(np.mean(own_returns)), bound),
         "alone": alone,
         "best_alone": None if best is None else float(scores[best]),
         "best_policy": best,

@@ -55,6 +55,8 @@ def test_each_policy_alone_and_gpi_agree_with_cpesfa_eval(model_zip: Path) -> No
         assert len(row["alone"]) == len(row["values_s0"]) == 4  # three stored policies and the actor
         assert row["best_alone"] == max(row["alone"]) and row["ranks_best_first"] in (0.0, 1.0)
         assert 0 <= row["gpi_pick"] < 4 and np.isfinite(row["value_error"])
+        assert row["best_alone"] >= row["alone"][int(np.nanargmax(row["values_s0"]))]
+        assert isinstance(row["own_action"], float)
     assert found["weights"][1]["distance"] == 0.0  # task 1 was trained
     assert found["weights"][0]["distance"] == pytest.approx(np.linalg.norm(np.array(UNSEEN) - [1, 0, 0, 0]))
     assert script.diagnose_model(model_zip, weights[:1], 1, 3)["weights"][0]["gpi_spread"] is None
