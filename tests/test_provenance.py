@@ -43,15 +43,17 @@ def test_a_tracked_change_makes_the_tree_dirty(tmp_path: Path) -> None:
 
     git("init", "-q")
     (tmp_path / "docs").mkdir()
-    for name in ("f.txt", "docs/result.json"):
+    (tmp_path / "sb3_cpesfa").mkdir()
+    for name in ("sb3_cpesfa/f.py", "docs/result.json", "README.md"):
         (tmp_path / name).write_text("a")
-    git("add", "f.txt", "docs/result.json")
+    git("add", "sb3_cpesfa/f.py", "docs/result.json", "README.md")
     git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "f")
     assert prov.git_dirty(tmp_path) is False and len(prov.git_commit(tmp_path) or "") == 40
     (tmp_path / "new.txt").write_text("untracked files do not count")
     (tmp_path / "docs" / "result.json").write_text("a result written under docs/ does not either")
+    (tmp_path / "README.md").write_text("nor the README")
     assert prov.git_dirty(tmp_path) is False
-    (tmp_path / "f.txt").write_text("b")
+    (tmp_path / "sb3_cpesfa" / "f.py").write_text("b")
     assert prov.git_dirty(tmp_path) is True
 
 

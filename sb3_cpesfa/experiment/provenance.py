@@ -66,14 +66,19 @@ def git_commit(root: Path = _ROOT) -> str | None:
     return _git("rev-parse", "HEAD", root=root) or None
 
 
+#: The parts of the checkout that measure: the package (with its configs), the CLI, the benchmark
+#: scripts and the project file; changes elsewhere (docs, where results are written; the README) do not
+#: make a measurement's code dirty.
+CODE_PATHS = ("sb3_cpesfa", "cli", "benchmarks", "pyproject.toml")
+
+
 def git_dirty(root: Path = _ROOT) -> bool | None:
     """
     :param root: The checkout.
-    :return: Whether its tracked files outside ``docs/`` (the code that measures: the package, the CLI,
-        the scripts, the configs) differ from the commit (``None`` outside a git checkout). Changes
-        under ``docs/``, where results are written, do not count.
+    :return: Whether its tracked files of :data:`CODE_PATHS` differ from the commit (``None`` outside
+        a git checkout).
     """
-    changes = _git("status", "--porcelain", "--untracked-files=no", "--", ".", ":(exclude)docs", root=root)
+    changes = _git("status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS, root=root)
     return None if changes is None else bool(changes)
 
 
