@@ -74,7 +74,11 @@ def test_train_writes_an_rl_zoo_run_folder(run_folder: Path) -> None:
         f"{ENV}/config.yml",
         f"{ENV}/args.yml",
         f"{ENV}/command.txt",
+        f"{ENV}/provenance.json",
     }
+    made = json.loads((run_folder / ENV / "provenance.json").read_text())["provenance"]
+    assert made["command"] == (run_folder / ENV / "command.txt").read_text().strip()
+    assert made["cpu"] and made["versions"]["torch"] and made["torch_threads"] == 1
     args = yaml.safe_load((run_folder / ENV / "args.yml").read_text())
     assert args["algo"] == "cpesfa_sac" and args["env"] == "cpesfa/Reacher-v0"
     assert args["tasks"] == [1, 2] and args["task_weights"] == [[1, 0, 0, 0], [0, 1, 0, 0]]

@@ -2,7 +2,8 @@
 
 A run folder holds ``<EnvName>.zip`` (the final model), ``task_<k>_<EnvName>.zip`` (the model at the
 end of the k-th task of the schedule), ``evaluations.npz``, ``0.monitor.csv`` and
-``<EnvName>/config.yml``, ``<EnvName>/args.yml``, ``<EnvName>/command.txt``; with ``--save-freq`` or
+``<EnvName>/config.yml``, ``<EnvName>/args.yml``, ``<EnvName>/command.txt``,
+``<EnvName>/provenance.json`` (the commit, CPU, threads and versions it started with); with ``--save-freq`` or
 after an interrupt also checkpoints ``rl_model_<N>_steps.zip`` and ``rl_model_replay_buffer_<N>_steps.pkl``
 (:mod:`~sb3_cpesfa.experiment.checkpoints`), and while a process writes it, its lock ``cpesfa.lock``
 (:mod:`~sb3_cpesfa.experiment.locks`). Every file but the monitor log is written atomically.
@@ -33,6 +34,9 @@ from sb3_cpesfa.tasks import task_table, tasks_from_spec
 ARGS_FILE = "args.yml"
 CONFIG_FILE = "config.yml"
 COMMAND_FILE = "command.txt"
+#: The run's ``provenance`` block (:func:`~sb3_cpesfa.experiment.provenance.provenance`), written when
+#: the run starts: the commit, the CPU, the threads and the versions it trains with.
+PROVENANCE_FILE = "provenance.json"
 #: ``Monitor`` file prefix: SB3 writes ``0.monitor.csv``.
 MONITOR_PREFIX = "0"
 

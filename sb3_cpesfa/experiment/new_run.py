@@ -7,6 +7,7 @@ writes the run's records (``config.yml`` of
 from __future__ import annotations
 
 import dataclasses
+import json
 import shlex
 import shutil
 from pathlib import Path
@@ -20,6 +21,7 @@ from sb3_cpesfa.experiment.folders import (
     ARGS_FILE,
     COMMAND_FILE,
     CONFIG_FILE,
+    PROVENANCE_FILE,
     create_run_folder,
     write_text,
     write_yaml,
@@ -28,6 +30,7 @@ from sb3_cpesfa.experiment.input_checks import folder_contents
 from sb3_cpesfa.experiment.locks import LOCK_FILE, RunLock
 from sb3_cpesfa.experiment.options import TrainOptions, record_options
 from sb3_cpesfa.experiment.prepared import Experiment, release_lock
+from sb3_cpesfa.experiment.provenance import provenance
 
 
 def resolved_options(exp: Experiment) -> TrainOptions:
@@ -106,7 +109,12 @@ def create_folder(exp: Experiment) -> Path:
     try:
         write_yaml(config_folder / CONFIG_FILE, recorded_hyperparams(exp.algo, exp.config.hyperparams))
         write_yaml(config_folder / ARGS_FILE, args_record(exp))
-        write_text(config_folder / COMMAND_FILE, shlex.join(options.command or ["cpesfa", "train"]) + "\n")
+        command = options.command or ["cpesfa", "train"]
+        write_text(config_folder / COMMAND_FILE, shlex.join(command) + "\n")
+        block = provenance(command)
+        if options.num_threads is not None:  # the threads it trains on (set later, in this process)
+            block["torch_threads"] = options.num_threads
+        write_text(config_folder / PROVENANCE_FILE, json.dumps({"provenance": block}, indent=2) + "\n")
     except OSError as err:
         shutil.rmtree(folder if created else config_folder, ignore_errors=True)
         release_lock(exp)
