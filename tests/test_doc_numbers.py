@@ -369,7 +369,7 @@ def test_a_changed_digit_in_a_json_quoted_table_is_caught(doc: str, source: str,
 def test_a_changed_number_is_caught() -> None:
     """The check reads every cell: one digit changed in the README's table fails it."""
     _, source, table = next(t for t in _quoted_tables() if t[0] == "README.md")
-    changed = table.replace("0.899 [0.890, 0.908]", "0.898 [0.890, 0.908]", 1)
+    changed = table.replace("0.900 [0.891, 0.909]", "0.899 [0.891, 0.909]", 1)
     assert changed != table
     assert any("end score" in line for line in _check_table(source, changed))
 
@@ -434,29 +434,32 @@ def test_the_main_job_figures_are_its_recorded_output() -> None:
     output = (ROOT / "docs" / "results" / "main_job" / "output.txt").read_text(encoding="utf-8")
     seconds = re.search(r"45000 steps in ([\d.]+) s \(([\d.]+) steps/s\)", output)
     assert seconds is not None
-    scores = re.findall(r"│ ([\d.]+) │\n", output)
+    scores = TASK_ROW.findall(output)
     assert len(scores) == 9
     install = " ".join((ROOT / "docs" / "install.md").read_text(encoding="utf-8").split())
     assert f"45000 steps in {seconds.group(1)} s ({seconds.group(2)} steps/s)" in install
     assert ", ".join(scores[:-1]) + f" and {scores[-1]}" in install
 
 
-def test_the_readmes_library_figures_are_the_library_evaluation() -> None:
-    """The README's GPI and current-actor figures: the mean over runs of each run's mean over tasks."""
-    runs = json.loads(
-        (ROOT / "docs" / "results" / "library" / "cpesfa_sac_reacher_eval_gpi.json").read_text(
-            encoding="utf-8"
-        )
-    )["runs"]
+def test_the_readmes_library_figures_are_the_transfer_results() -> None:
+    """The README's GPI figures: the transfer summaries' means over seeds (after tasks 1 to 9 on the
+    nine tasks, with the peers; zero-shot from tasks 1 to 4 at the default library_train_freq)."""
+    transfer = ROOT / "docs" / "results" / "transfer"
+    nine = json.loads((transfer / "reacher_nine" / "summary.json").read_text(encoding="utf-8"))
+    freq = json.loads((transfer / "reacher_library_train_freq" / "summary.json").read_text(encoding="utf-8"))
 
-    def mean(key: str) -> str:
-        return f"{sum(sum(run[key]) / len(run[key]) for run in runs) / len(runs):.3f}"
+    def mean(run: dict[str, Any], measure: str) -> str:
+        return f"{run['measures'][measure]['mean']:.3f}"
 
+    ours, peer = nine["cpesfa_sac_gpi_pd"], nine["sf_sac_gpi"]
     readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
     assert (
-        f"keeps the nine tasks at {mean('final_gpi')} where the current actor keeps {mean('final_actor')}"
-        in readme
-    )
+        f"keeps them at {mean(ours, 'zero_shot')} where the current actor keeps "
+        f"{mean(ours, 'actor_zero_shot')}, level with morl-baselines' GPI-PD trained beside it "
+        f"({mean(ours, 'gpi_pd_zero_shot')}) and above one critic per stored policy "
+        f"({mean(peer, 'zero_shot')}); zero-shot on ten weights never trained it scores "
+        f"{mean(freq['freq2'], 'zero_shot')} from tasks 1\N{EN DASH}4"
+    ) in readme
 
 
 TRANSFER_BLOCK = re.compile(r"<!-- transfer-table: ([^>]+?) -->\n(.*?)<!-- /transfer-table -->", re.S)
@@ -480,9 +483,14 @@ def test_transfer_tables_are_their_summaries() -> None:
         assert match.group(2) == module.markdown_table(summary), doc
 
 
+#: A task row of ``cpesfa train``'s final table: #, task, w, return, upper bound, score (then, from
+#: when the table has it, the task's wall time).
+TASK_ROW = re.compile(r"^│ *\d+ *│[^│]*│[^│]*│[^│]*│[^│]*│ *([-\d.]+) *│(?:[^│]*│)?$", re.M)
+
+
 def _final_scores(output: Path) -> list[str]:
-    """The final score of each task in the table ``cpesfa train`` printed (its last column)."""
-    return re.findall(r"│ ([\d.]+) │\n", output.read_text(encoding="utf-8"))
+    """The final score of each task in the table ``cpesfa train`` printed."""
+    return TASK_ROW.findall(output.read_text(encoding="utf-8"))
 
 
 def test_the_learning_check_table_is_its_runs_outputs() -> None:
@@ -491,7 +499,7 @@ def test_the_learning_check_table_is_its_runs_outputs() -> None:
     folder = ROOT / "docs" / "results"
     runs = {
         "Reacher, `a24ecd0`": folder / "learning_check" / "reacher" / "output.txt",
-        "Reacher, `fa2e61e`": folder / "main_job" / "output.txt",
+        "Reacher, `fa2e61e`": folder / "learning_check" / "reacher_fa2e61e" / "output.txt",
         "Reacher discrete, `a24ecd0`": folder / "learning_check" / "reacher_discrete" / "output.txt",
     }
     rows = {
