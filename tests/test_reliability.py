@@ -739,11 +739,11 @@ def _train_in_process(tmp_path: Path, fail_after: int) -> tuple[Result, Path]:
 
 
 def test_a_full_disk_during_training_is_one_error_and_keeps_the_checkpoints(tmp_path: Path) -> None:
-    result, folder = _train_in_process(tmp_path, fail_after=5)  # 3 config files, then a checkpoint
+    result, folder = _train_in_process(tmp_path, fail_after=6)  # 4 config files, then a checkpoint
     assert result.exit_code == 1, result.output
     errors = error_lines(result.stderr)
     assert len(errors) == 1 and "No space left on device" in errors[0], result.stderr
-    # the 6th write: the evaluation at step 200 (the checkpoint of that step comes after it)
+    # the 7th write: the evaluation at step 200 (the checkpoint of that step comes after it)
     assert errors[0].startswith(
         f"Error: could not save the evaluations at step 200 to {folder}/evaluations.npz: "
         "No space left on device. Training stopped there; free some space"

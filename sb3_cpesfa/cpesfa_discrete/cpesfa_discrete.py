@@ -212,8 +212,9 @@ class CPeSFADiscreteSAC(CPeSFASAC):
         end of an episode (Grid World's goal): a large entropy bonus for staying alive outweighs it.
     :param library_size: Most actor snapshots the policy library keeps (as :class:`CPeSFASAC`).
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: task ends only).
-    :param library_training: Also fit ψ(s, ·, χ_i) of library policies every gradient step.
-    :param library_batch: Library policies fitted per gradient step.
+    :param library_training: Also fit ψ(s, ·, χ_i) of library policies, in one gradient step of every
+        ``library_train_freq``.
+    :param library_batch: Library policies fitted per fitting gradient step.
     :param library_train_freq: Fit library policies in every this many gradient steps (1: every step).
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI.
     :param compile_update: Run each gradient step as ``torch.compile`` programs, ``True``, ``False``

@@ -252,9 +252,10 @@ class CPeSFASAC(SFModel, SAC):
     :param library_size: Most actor snapshots the policy library keeps (0: none).
     :param library_snapshot_freq: Also snapshot the actor every this many env steps (0: only at the
         end of each task of a :class:`~sb3_cpesfa.common.callbacks.TaskScheduleCallback` schedule).
-    :param library_training: Every gradient step also fits ψ(s, a, χ_i) of library policies, with
-        targets from their own next actions (keeps ψ right for past policies' χ).
-    :param library_batch: Library policies fitted per gradient step with ``library_training``.
+    :param library_training: Gradient steps also fit ψ(s, a, χ_i) of library policies (in one step of
+        every ``library_train_freq``), with targets from their own next actions (keeps ψ right for
+        past policies' χ).
+    :param library_batch: Library policies fitted per fitting gradient step with ``library_training``.
     :param library_train_freq: Fit library policies in every this many gradient steps (2, the default:
         every second step; 1: every step).
     :param gpi_collect_steps: Collect the first this many env steps of every new task by GPI over the
