@@ -221,9 +221,11 @@ def summary(models: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _statistic(entry: dict[str, Any]) -> str:
-    """``mean [low, high]``, or a dash when undefined."""
+    """``mean [low, high]``; the mean alone without a CI (one model); a dash when undefined."""
     if entry["mean"] is None:
         return "—"
+    if entry["ci"] is None:
+        return f"{entry['mean']:.3f}"
     return f"{entry['mean']:.3f} [{entry['ci'][0]:.3f}, {entry['ci'][1]:.3f}]"
 
 

@@ -63,3 +63,4 @@ def test_each_policy_alone_and_gpi_agree_with_cpesfa_eval(model_zip: Path) -> No
     summary = script.summary([found, found])
     assert summary["gpi"]["mean"] == pytest.approx(np.mean([row["gpi"] for row in found["weights"]]))
     assert len(summary["best_alone"]["per_weight"]) == 2
+    assert script._statistic({"mean": 0.5, "ci": None}) == "0.500"  # one model: no CI to print

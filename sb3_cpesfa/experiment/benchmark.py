@@ -531,8 +531,7 @@ def _write_summary(
         paths = {"run_folder": os.fspath(result.run_folder), "log_file": os.fspath(result.log_file)}
         jobs.append({**asdict(result), **paths})
     summary = {
-        # The runs' thread count: each job is its own process.
-        "provenance": {**provenance(command), "torch_threads": options.num_threads},
+        "provenance": provenance(command, threads=options.num_threads),  # each job a process of its own
         "command": shlex.join(command),
         "env": plan.env_id,
         "algos": list(options.algos),

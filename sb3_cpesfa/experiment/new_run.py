@@ -111,9 +111,7 @@ def create_folder(exp: Experiment) -> Path:
         write_yaml(config_folder / ARGS_FILE, args_record(exp))
         command = options.command or ["cpesfa", "train"]
         write_text(config_folder / COMMAND_FILE, shlex.join(command) + "\n")
-        block = provenance(command)
-        if options.num_threads is not None:  # the threads it trains on (set later, in this process)
-            block["torch_threads"] = options.num_threads
+        block = provenance(command, threads=options.num_threads)  # the threads are set later
         write_text(config_folder / PROVENANCE_FILE, json.dumps({"provenance": block}, indent=2) + "\n")
     except OSError as err:
         shutil.rmtree(folder if created else config_folder, ignore_errors=True)

@@ -129,11 +129,13 @@ def command_line(command: Sequence[str] | str) -> str:
     return command if isinstance(command, str) else shlex.join(command)
 
 
-def provenance(command: Sequence[str] | str) -> dict[str, Any]:
+def provenance(command: Sequence[str] | str, threads: int | None = None) -> dict[str, Any]:
     """
     The ``provenance`` block of a result measured now, by this process.
 
     :param command: The command line that measures it (its arguments, or one line).
+    :param threads: The torch threads it measures with, when not this process's now (a run that sets
+        them later, jobs in processes of their own); ``None``: :func:`torch_threads`.
     :return: The block: ``recorded`` (:data:`AT_MEASUREMENT`), ``commit``, ``dirty`` (whether the
         checkout had uncommitted changes), ``command``, ``cpu``, ``torch_threads`` and ``versions``.
     """
@@ -143,7 +145,7 @@ def provenance(command: Sequence[str] | str) -> dict[str, Any]:
         "dirty": git_dirty(),
         "command": command_line(command),
         "cpu": cpu_model(),
-        "torch_threads": torch_threads(),
+        "torch_threads": torch_threads() if threads is None else threads,
         "versions": versions(),
     }
 
