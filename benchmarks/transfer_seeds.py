@@ -112,6 +112,7 @@ def value_error(runs: list[dict[str, Any]], measure: str) -> dict[str, Any] | No
 #: How the table names each measure of a transfer.json.
 MEASURE_NAMES = {
     "zero_shot": "GPI",
+    "switching_zero_shot": "policy switching",
     "actor_zero_shot": "current actor alone",
     "gpi_pd_zero_shot": "GPI-PD (morl-baselines), trained beside",
 }

@@ -637,6 +637,14 @@ def evaluate(
             "--gpi/--no-gpi", help="Act by GPI over the model's policy library instead of its actor."
         ),
     ] = False,
+    switching: Annotated[
+        bool,
+        typer.Option(
+            "--switching",
+            help="With --gpi: act by policy switching over the library (the action of the policy whose "
+            "value of its own action is highest) instead of GPI.",
+        ),
+    ] = False,
 ) -> None:
     """
     Evaluate a saved model on each task: return, normalised score, and its value estimate next to
@@ -645,7 +653,7 @@ def evaluate(
     from stable_baselines3 import SAC
 
     from sb3_cpesfa.experiment.algos import get_algo
-    from sb3_cpesfa.experiment.evaluate import GPI_VALUE_ESTIMATE, VALUE_ESTIMATE, evaluate_model
+    from sb3_cpesfa.experiment.evaluate import evaluate_model
     from sb3_cpesfa.tasks import format_task
 
     with _user_errors():
@@ -661,12 +669,17 @@ def evaluate(
             video=video,
             device=device,
             gpi=gpi,
+            switching=switching,
         )
     if json_output:
         typer.echo(json.dumps(result.to_dict()))
         return
     mode = "deterministic" if deterministic else "stochastic"
-    acting = ", acting by GPI over its policy library" if result.gpi else ""
+    acting = {
+        "policy": "",
+        "gpi": ", acting by GPI over its policy library",
+        "switching": ", acting by policy switching over its policy library",
+    }[result.acting]
     episodes = f"{result.n_episodes} {mode} episode{'s' if result.n_episodes != 1 else ''}"
     table = Table(title=f"{result.algo} on {result.env_id}: {episodes} per task{acting}")
     columns = ("task", "w", "return (mean ± std)", "score", "disc. return", "Q(s0, a0)", "Q - disc.")
@@ -685,7 +698,7 @@ def evaluate(
     console = _console()
     console.print(table)
     console.print(
-        f"Q(s0, a0): {GPI_VALUE_ESTIMATE if result.gpi else VALUE_ESTIMATE}; "
+        f"Q(s0, a0): {result.value_estimate}; "
         f"disc. return: Σ γ^t r_t with γ = {result.gamma:g} (the model's).",
         highlight=False,
     )

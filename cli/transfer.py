@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 #: The table's heading of each measure (:data:`~sb3_cpesfa.experiment.transfer.MEASURES` has them in full).
 COLUMNS = {
     "zero_shot": "zero-shot GPI",
+    "switching_zero_shot": "zero-shot switching",
     "actor_zero_shot": "zero-shot actor",
     "jumpstart": "jumpstart",
     "auc": "AUC",
@@ -184,6 +185,14 @@ def transfer(
             "(needs the morl extra).",
         ),
     ] = False,
+    switching: Annotated[
+        bool,
+        typer.Option(
+            "--switching",
+            help="Also act zero-shot by policy switching over the library (the action of the policy "
+            "whose value of its own action is highest).",
+        ),
+    ] = False,
     seed: Annotated[
         int | None,
         typer.Option(
@@ -212,6 +221,7 @@ def transfer(
     from sb3_cpesfa.experiment.gpi_pd import check_gpi_pd_env, require_morl_baselines
     from sb3_cpesfa.experiment.transfer import (
         check_few_shot_steps,
+        check_switching,
         check_transfer_algo,
         default_eval_episodes,
         evaluation_weights,
@@ -231,8 +241,9 @@ def transfer(
             _refuse_training_options(ctx)
             trained = trained_model(from_run)
             env_spec, trained_w = trained.env, np.array(trained.run_args.task_weights)
+            check_switching(trained.acting, trained.algo.name, switching)
         else:
-            check_transfer_algo(algo)
+            check_switching(check_transfer_algo(algo), algo, switching)
             env_spec, trained_w = trained_tasks(env, tasks)
         weights = evaluation_weights(env_spec, trained_w, w, random_w, w_seed)
         few_shot_eval_freq_or_none(check_few_shot_steps(few_shot_steps), few_shot_eval_freq)
@@ -280,6 +291,7 @@ def _measure_and_write(
                 params["gpi_pd"],
                 params["device"] or "auto",
                 report=lambda line: err_console.print(line, highlight=False),
+                switching=params["switching"],
             )
             files = write_transfer(result, folder, command)
     except NonFiniteError as err:

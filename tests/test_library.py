@@ -644,3 +644,90 @@ def test_discrete_gpi_refuses_a_spread() -> None:
     model = trained(CPeSFADiscreteSAC, env=gym.make("cpesfa/ReacherDiscrete-v0"))
     with pytest.raises(ValueError, match="discrete GPI already compares every action"):
         model.gpi_predict(sample_obs(model, 2), deterministic=True, spread=1.0)
+
+
+# --- policy switching ----------------------------------------------------------------------------------
+
+
+def test_switching_values_each_candidate_under_its_own_policy(monkeypatch: pytest.MonkeyPatch) -> None:
+    model = trained()
+    obs = sample_obs(model, 1)
+    n_policies = len(model.policy_library) + 1
+    assert n_policies == 3
+    # values[j][c]: policy j's value of candidate c. GPI takes the largest of any column (candidate 0,
+    # valued 9 by policy 1); switching the largest of the diagonal (candidate 1, valued 3 by its own policy).
+    values = th.tensor([[1.0, 0.0, 0.0], [9.0, 3.0, 0.0], [0.0, 0.0, 2.0]])
+
+    def psi_at(obs: th.Tensor, actions: th.Tensor, current: bool) -> th.Tensor:
+        psi = th.zeros(n_policies, len(actions), 2, model.phi_dim + 1)
+        psi[..., -1] = values[:, :, None]  # one observation: the batch is the candidates, in order
+        return psi
+
+    monkeypatch.setattr(model.library, "psi_at", psi_at)
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    with th.no_grad():
+        candidates = model.library._env_actions(
+            model.library.candidates(obs_tensor, deterministic=True), True
+        )
+    assert not np.allclose(candidates[0], candidates[1])
+    np.testing.assert_allclose(model.gpi_predict(obs)[0][0], candidates[0], rtol=1e-6)
+    np.testing.assert_allclose(model.gpi_predict(obs, switching=True)[0][0], candidates[1], rtol=1e-6)
+    assert model.library.switching_q_values(obs).tolist() == [[1.0, 3.0, 2.0]]
+
+
+@pytest.mark.parametrize("cls", [CPeSFASAC, SFGPISAC, CPeSFADiscreteSAC])
+def test_switching_acts_with_the_action_of_the_best_valued_policy(cls: type) -> None:
+    env = gym.make("cpesfa/ReacherDiscrete-v0") if cls is CPeSFADiscreteSAC else None
+    model = trained(cls, env=env) if env is not None else trained(cls)
+    obs = sample_obs(model, 6)
+    w = [0.3] * model.phi_dim
+    own = model.library.switching_q_values(obs, w)  # (6, policies + current)
+    n_library = len(model.policy_library)
+    assert own.shape == (6, n_library + 1)
+    for j in range(n_library):  # each stored policy's value of its own action, as the library values it
+        action = model.library_predict(obs, j)[0]
+        np.testing.assert_allclose(
+            own[:, j], model.library_q_values(obs, action, w)[:, j], rtol=1e-5, atol=1e-6
+        )
+    current = model.predict(obs, deterministic=True)[0]
+    np.testing.assert_allclose(
+        own[:, -1], model.q_values(obs, current, w=w).min(axis=1), rtol=1e-5, atol=1e-6
+    )
+    actions = [model.library_predict(obs, j)[0] for j in range(n_library)] + [current]
+    expected = np.stack([actions[j][i] for i, j in enumerate(own.argmax(axis=1))])
+    np.testing.assert_allclose(model.gpi_predict(obs, w, switching=True)[0], expected, rtol=1e-6)
+
+
+def test_switching_with_sigma_points_values_each_under_its_actor() -> None:
+    model = trained()
+    obs = sample_obs(model, 4)
+    plain = model.library.switching_q_values(obs)
+    wider = model.library.switching_q_values(obs, spread=1.0)
+    n = plain.shape[1]
+    dim = model.action_space.shape[0]
+    assert wider.shape == (4, n * (1 + 2 * dim))
+    np.testing.assert_allclose(wider[:, :n], plain, rtol=1e-6)
+    obs_tensor, _ = model.policy.obs_to_tensor(obs)
+    with th.no_grad():
+        candidates = model.library.candidates(obs_tensor, True, spread=1.0).numpy()  # (C, 4, dim), scaled
+    last = n + (n - 1) * 2 * dim  # the current actor's first sigma point
+    current = model.q_values(obs, model.policy.unscale_action(candidates[last]), w=None).min(axis=1)
+    np.testing.assert_allclose(wider[:, last], current, rtol=1e-5, atol=1e-6)
+
+
+def test_switching_must_be_a_bool() -> None:
+    model = trained()
+    with pytest.raises(TypeError, match="switching must be True or False"):
+        model.gpi_predict(sample_obs(model, 2), switching="yes")
+
+
+def test_eval_switching_through_the_cli(logs: Path) -> None:
+    model = _train(logs, "cpesfa_sac")
+    result = invoke("eval", model, "--gpi", "--switching", "--n-episodes", "1", "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["acting"] == "switching" and "policy switching acted on" in data["value_estimate"]
+    table = invoke("eval", model, "--gpi", "--switching", "--n-episodes", "1")
+    assert table.exit_code == 0 and "acting by policy" in table.stdout and "switching" in table.stdout
+    alone = invoke("eval", model, "--switching")
+    assert alone.exit_code == 2 and "give it with --gpi" in alone.stderr and "Traceback" not in alone.output

@@ -15,6 +15,7 @@ from sb3_cpesfa_cli.main import app
 from sb3_cpesfa_cli.transfer import COLUMNS
 from typer.testing import CliRunner, Result
 
+from sb3_cpesfa.experiment.checkpoints import tasks_trained
 from sb3_cpesfa.experiment.env_specs import resolve_env, upper_bound
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.transfer import (
@@ -157,6 +158,62 @@ def test_transfer_from_a_run_evaluates_the_table_tasks_not_trained(
     assert not (out / "run").exists()
 
 
+def test_from_a_task_end_model_counts_only_the_tasks_it_trained_on(
+    few_shot_out: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "task1"
+    model = few_shot_out / "run" / "task_1_cpesfa-Reacher-v0.zip"
+    result = invoke("transfer", "--from", model, "--eval-episodes", "1", "--no-progress", "-o", out)
+    assert result.exit_code == 0, result.output
+    record = _record(out)
+    assert record["trained"]["task_ids"] == [1] and record["trained"]["model"] == str(model)
+    assert [row["source"] for row in record["weights"]] == [f"task {k}" for k in range(2, 10)]
+    assert record["weights"][0]["distance_to_trained"] == pytest.approx(np.sqrt(2.0))
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [
+        ("task_2_E.zip", 2),
+        ("task_9_E.zip", 3),
+        ("rl_model_100_steps.zip", 1),
+        ("rl_model_101_steps.zip", 2),
+        ("rl_model_300_steps.zip", 3),
+        ("E.zip", 3),
+        ("task_2_Other.zip", 3),
+    ],
+)
+def test_tasks_trained_by_a_model_of_a_run(name: str, expected: int) -> None:
+    assert tasks_trained(Path("run") / name, "E", steps_per_task=100, n_tasks=3) == expected
+
+
+def test_switching_is_measured_beside_gpi(few_shot_out: Path, tmp_path: Path) -> None:
+    out = tmp_path / "switching"
+    result = invoke(
+        "transfer", "--from", few_shot_out / "run", "--w", UNSEEN, "--eval-episodes", "2", "--switching",
+        "--no-progress", "-o", out,
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "zero-shot switching" in result.stdout
+    record = _record(out)
+    assert list(record["measures"]) == ["zero_shot", "switching_zero_shot", "actor_zero_shot"]
+    row = record["weights"][0]
+    switching = row["switching_zero_shot"]
+    score = np.mean(switching["returns"]) / row["upper_bound"]
+    assert row["scores"]["switching_zero_shot"] == pytest.approx(score)
+    assert len(switching["returns"]) == len(switching["value_estimates"]) == 2
+    assert record["summary"]["switching_zero_shot"]["n"] == 1
+
+
+def test_switching_needs_a_policy_library(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    result = invoke(
+        "transfer", "--algo", "sfdqn", "--env", "reacher-discrete", "--tasks", "1-2", "--switching", "-o", out
+    )
+    assert_bad_input(result, "--switching acts over a policy library; sfdqn has none")
+    assert not out.exists()
+
+
 def test_sfdqn_transfers_by_gpi_over_its_heads(tmp_path: Path) -> None:
     out = tmp_path / "sfdqn"
     result = invoke(
@@ -256,7 +313,7 @@ def test_gpi_pd_runs_beside_when_installed(tmp_path: Path) -> None:
     pytest.importorskip("morl_baselines")
     out = tmp_path / "peer"
     few = ["--few-shot-steps", "20", "--few-shot-eval-freq", "10"]
-    result = invoke("transfer", *TINY, "--w", UNSEEN, "--gpi-pd", *few, "-o", out)
+    result = invoke("transfer", *TINY, "--w", UNSEEN, "--gpi-pd", "--switching", *few, "-o", out)
     assert result.exit_code == 0, result.output
     record = _record(out)
     row = record["weights"][0]
@@ -312,10 +369,13 @@ def test_every_library_algorithm_transfers_by_gpi(algo: str, env: str, nets: str
     result = invoke(
         "transfer", "--algo", algo, "--env", env, "--tasks", "1-2", "--steps-per-task", "100",
         "--eval-episodes", "1", "--seed", "2", "--no-progress", "-params", nets, "learning_starts:50",
-        "batch_size:32", "--w", UNSEEN, "--few-shot-steps", "20", "--few-shot-eval-freq", "10", "-o", out,
+        "batch_size:32", "--w", UNSEEN, "--few-shot-steps", "20", "--few-shot-eval-freq", "10", "--switching",
+        "-o", out,
     )  # fmt: skip
     assert result.exit_code == 0, result.output
     record = _record(out)
     assert record["algo"] == algo and record["acting"] == "library"
-    assert list(record["measures"]) == ["zero_shot", "actor_zero_shot", "jumpstart", "auc", "final"]
+    assert list(record["measures"]) == [
+        "zero_shot", "switching_zero_shot", "actor_zero_shot", "jumpstart", "auc", "final",
+    ]  # fmt: skip
     assert record["weights"][0]["few_shot"]["timesteps"] == [10, 20]

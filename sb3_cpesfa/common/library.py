@@ -5,8 +5,9 @@ parameters it sees, not only the current one. A model's :class:`PolicyLibrary` (
 keeps snapshots of the actor (parameters only) with the task weights each was trained for, values
 state-action pairs under each of them (:meth:`~PolicyLibrary.q_values`), and acts by generalised
 policy improvement (GPI; Barreto et al. 2017) over the library and the current actor
-(:meth:`~PolicyLibrary.gpi_predict`). The model supplies how a set of policies is valued
-(``_policies_psi``) and which actions GPI considers (``_gpi_actions``).
+(:meth:`~PolicyLibrary.gpi_predict`), or by policy switching (Chang et al. 2004: the action of the
+policy whose value of its own action is highest, ``gpi_predict(..., switching=True)``). The model supplies
+how a set of policies is valued (``_policies_psi``) and which actions GPI considers (``_gpi_actions``).
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ def _read_only(array: np.ndarray) -> np.ndarray:
     return view
 
 
+def _pick(candidates: th.Tensor, values: th.Tensor) -> th.Tensor:
+    """The candidate of highest value at each observation: candidates (C, n, ...), values (C, n)."""
+    return candidates[values.argmax(dim=0), th.arange(candidates.shape[1], device=candidates.device)]
+
+
 def module_arrays(module: nn.Module) -> dict[str, np.ndarray]:
     """A module's state_dict as NumPy copies (what a library snapshot stores)."""
     return {name: t.detach().cpu().numpy().copy() for name, t in module.state_dict().items()}
@@ -67,7 +73,9 @@ class PolicyLibrary:
 
     **GPI.** :meth:`gpi_predict` takes the candidate actions of every library actor and of the current
     actor at s and acts with the candidate of highest ``max_j Q_j(s, a)``, ``Q_j = ψ(s, a, χ_j)ᵀ[w, 1]``
-    (min over critic heads), j over the library and the current actor.
+    (min over critic heads), j over the library and the current actor. With ``switching`` it acts by
+    policy switching instead: each candidate is valued only under the policy it came from, and the
+    candidate of highest ``Q_j(s, a_j)`` is taken (:meth:`switching_q_values`).
 
     The records live in the model's ``_library_records`` (a list the model saves in its zip); this
     object reads and changes that list and caches tensors built from it.
@@ -344,6 +352,7 @@ class PolicyLibrary:
         deterministic: bool = True,
         *,
         spread: float = 0.0,
+        switching: bool = False,
         state: tuple[np.ndarray, ...] | None = None,
         episode_start: np.ndarray | None = None,
     ) -> tuple[np.ndarray, None]:
@@ -358,23 +367,36 @@ class PolicyLibrary:
         ``deterministic`` every action is a candidate (GPI as Barreto et al.), else each actor's
         sampled action.
 
+        With ``switching``, it acts by policy switching (Chang et al. 2004): the candidates are each
+        actor's own actions (as above; Discrete too), each valued only under the actor it came from, and
+        the candidate of highest ``Q_j(s, a_j)`` is taken. It compares one value per candidate where GPI
+        compares every policy's value of every candidate.
+
         :param observation: One observation or a batch.
         :param w: Task weights (default: the current task).
         :param deterministic: See above.
         :param spread: With ``deterministic`` and Box actions, also take as candidates each actor's
             ``tanh(μ ± spread·σ_i e_i)`` for every action dimension i (μ, σ its Gaussian before the
             squashing): 2·dim(A) more per actor (0: the means only).
+        :param switching: Act by policy switching instead of GPI.
         :param state: SB3's recurrent state: ignored (the policies have none).
         :param episode_start: SB3's episode starts: ignored.
         :return: The actions in the env's units, and ``None``.
         """
         self._require("GPI")
         self._check_spread(spread, deterministic)
+        if not isinstance(switching, bool):
+            raise TypeError(f"switching must be True or False, got {switching!r}")
         obs_tensor, vectorized = self.model.policy.obs_to_tensor(observation)
         if not isinstance(obs_tensor, th.Tensor):
             raise TypeError("GPI supports array observations, not dict observations.")
+        w_bar = self._weights_bar(w)
         with th.no_grad():
-            chosen = self.model._gpi_actions(obs_tensor, self._weights_bar(w), deterministic, float(spread))
+            if switching:
+                candidates, values = self._switching(obs_tensor, w_bar, deterministic, float(spread))
+                chosen = _pick(candidates, values)
+            else:
+                chosen = self.model._gpi_actions(obs_tensor, w_bar, deterministic, float(spread))
         return self._env_actions(chosen, vectorized), None
 
     def _env_actions(self, actions: th.Tensor, vectorized: bool) -> np.ndarray:
@@ -396,12 +418,55 @@ class PolicyLibrary:
         :param w_bar: [w, 1].
         :return: The chosen actions, shape (n, ...).
         """
+        return _pick(candidates, self._candidate_values(obs, candidates, w_bar).max(dim=0).values)
+
+    def _candidate_values(self, obs: th.Tensor, candidates: th.Tensor, w_bar: th.Tensor) -> th.Tensor:
+        """``Q_j(s, a_c)`` of every policy j (the library's, then the current one) at every candidate c,
+        min over critic heads: shape (J, C, n)."""
         n_candidates, n_obs = candidates.shape[:2]
         repeated = obs.repeat(n_candidates, *([1] * (obs.dim() - 1)))  # candidate-major: (C * n, ...)
         flat = candidates.reshape(n_candidates * n_obs, *candidates.shape[2:])
         psi = self.psi_at(repeated, flat, current=True)  # (J, C * n, heads, d+1)
-        values = (psi @ w_bar).min(dim=2).values.max(dim=0).values.view(n_candidates, n_obs)
-        return candidates[values.argmax(dim=0), th.arange(n_obs, device=candidates.device)]
+        return (psi @ w_bar).min(dim=2).values.view(-1, n_candidates, n_obs)
+
+    def _switching(
+        self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool, spread: float
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """The candidates (C, n, ...) and each one's value under the policy it came from, (C, n)."""
+        candidates = self.candidates(obs, deterministic, spread)
+        values = self._candidate_values(obs, candidates, w_bar)
+        n_policies = values.shape[0]
+        owners = th.arange(n_policies, device=values.device)
+        if spread:  # each actor's sigma points follow the actors' actions, 2·dim(A) per actor
+            owners = th.cat([owners, owners.repeat_interleave(2 * candidates.shape[-1])])
+        return candidates, values[owners, th.arange(len(owners), device=values.device)]
+
+    def switching_q_values(
+        self,
+        observation: np.ndarray,
+        w: object | None = None,
+        deterministic: bool = True,
+        *,
+        spread: float = 0.0,
+    ) -> np.ndarray:
+        """
+        What policy switching compares: each candidate's value under the policy it came from,
+        ``Q_j(s, a_j)`` (min over critic heads).
+
+        :param observation: Observations, shape ``(n, *obs_shape)`` (or one observation).
+        :param w: Task weights (default: the current task).
+        :param deterministic: The candidates as in :meth:`gpi_predict`: each actor's mean (Box) or most
+            likely action (Discrete), else a sample.
+        :param spread: Add each actor's sigma points, as in :meth:`gpi_predict`.
+        :return: Shape (n, n_candidates): the library's policies in order, the current actor, then with
+            ``spread`` each actor's sigma points.
+        """
+        self._require("policy switching")
+        self._check_spread(spread, deterministic)
+        obs_tensor, _ = self.model.policy.obs_to_tensor(observation)
+        with th.no_grad():
+            values = self._switching(obs_tensor, self._weights_bar(w), deterministic, float(spread))[1]
+        return values.t().cpu().numpy()
 
     def _check_spread(self, spread: object, deterministic: bool) -> None:
         """:raises TypeError, ValueError: for a ``spread`` GPI cannot take (see :meth:`gpi_predict`)."""

@@ -53,6 +53,11 @@ def model_file(folder: Path, steps: int) -> Path:
     return folder / f"{CHECKPOINT_PREFIX}_{steps}_steps.zip"
 
 
+def task_model_file(folder: Path, env_name: str, k: int) -> Path:
+    """:return: The model a run saves at the end of its k-th task (counting from 1) in ``folder``."""
+    return folder / f"task_{k}_{env_name}.zip"
+
+
 def buffer_file(folder: Path, steps: int) -> Path:
     """:return: The replay-buffer pickle of the checkpoint at ``steps`` in ``folder``."""
     return folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl"
@@ -79,6 +84,29 @@ def describe_run_file(path: str | os.PathLike[str], env_name: str) -> str | None
         MONITOR_FILE: "the monitor log",
     }
     return known.get(name)
+
+
+def tasks_trained(path: str | os.PathLike[str], env_name: str, steps_per_task: int, n_tasks: int) -> int:
+    """
+    How many tasks of its run's schedule a model zip of the run had trained on.
+
+    :param path: A model zip of the run: the model of task k (``task_<k>_<EnvName>.zip``), a checkpoint
+        (``rl_model_<N>_steps.zip``: the tasks begun by step N) or the final model (every task).
+    :param env_name: The run's env name (``cpesfa-Reacher-v0``).
+    :param steps_per_task: The run's env steps per task.
+    :param n_tasks: The tasks of its schedule.
+    :return: A number in 1..``n_tasks``.
+    """
+    name = Path(path).name
+    task_model = re.fullmatch(r"task_(\d+)_" + re.escape(env_name) + r"\.zip", name)
+    checkpoint = _MODEL.fullmatch(name)
+    if task_model is not None:
+        begun = int(task_model.group(1))
+    elif checkpoint is not None:
+        begun = -(-int(checkpoint.group(1)) // max(steps_per_task, 1))
+    else:
+        begun = n_tasks
+    return min(max(begun, 1), n_tasks)
 
 
 def save_model(model: BaseAlgorithm, path: Path) -> None:

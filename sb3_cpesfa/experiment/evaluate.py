@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import importlib.util
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +60,11 @@ VALUE_ESTIMATE = (
 GPI_VALUE_ESTIMATE = (
     "max over the policy library and the current policy of min over critic heads of Q_j(s0, a0), "
     "a0 = GPI's first action"
+)
+#: What :attr:`TaskEvaluation.value_estimates` holds when policy switching acted.
+SWITCHING_VALUE_ESTIMATE = (
+    "max over the policy library and the current policy of min over critic heads of Q_j(s0, a_j), "
+    "a_j = policy j's deterministic first action (the value policy switching acted on)"
 )
 #: Most frames a video keeps (longer episodes are subsampled).
 MAX_VIDEO_FRAMES = 300
@@ -148,7 +154,8 @@ class Evaluation:
     :param seed: Seed of each task's first reset (``None``: unseeded).
     :param tasks: One evaluation per task.
     :param video: The video written, if any.
-    :param gpi: Whether GPI over the model's policy library acted (``gpi_predict``) instead of its actor.
+    :param gpi: Whether the model acted over its policy library (``gpi_predict``) instead of by its actor.
+    :param switching: With ``gpi``, whether it acted by policy switching instead of GPI.
     """
 
     model_path: Path
@@ -161,6 +168,19 @@ class Evaluation:
     tasks: list[TaskEvaluation]
     video: Path | None = None
     gpi: bool = False
+    switching: bool = False
+
+    @property
+    def acting(self) -> str:
+        """How the model acted: ``"policy"`` (its actor), ``"gpi"`` or ``"switching"``."""
+        return ("switching" if self.switching else "gpi") if self.gpi else "policy"
+
+    @property
+    def value_estimate(self) -> str:
+        """What the value estimates are (:data:`VALUE_ESTIMATE` and its GPI and switching versions)."""
+        return {"policy": VALUE_ESTIMATE, "gpi": GPI_VALUE_ESTIMATE, "switching": SWITCHING_VALUE_ESTIMATE}[
+            self.acting
+        ]
 
     def to_dict(self) -> dict[str, Any]:
         """The evaluation as JSON-ready data."""
@@ -172,8 +192,8 @@ class Evaluation:
             "deterministic": self.deterministic,
             "n_episodes": self.n_episodes,
             "seed": self.seed,
-            "acting": "gpi" if self.gpi else "policy",
-            "value_estimate": GPI_VALUE_ESTIMATE if self.gpi else VALUE_ESTIMATE,
+            "acting": self.acting,
+            "value_estimate": self.value_estimate,
             "video": None if self.video is None else str(self.video),
             "tasks": [task.to_dict() for task in self.tasks],
         }
@@ -186,7 +206,7 @@ def _episode(
     gamma: float,
     deterministic: bool,
     seed: int | None,
-    gpi: bool = False,
+    acting: str = "policy",
 ) -> tuple[float, float, float | None]:
     obs, _ = env.reset(seed=seed)
     total, discounted, discount = 0.0, 0.0, 1.0
@@ -196,13 +216,11 @@ def _episode(
         if env.spec is not None and env.spec.max_episode_steps
         else MAX_EPISODE_STEPS
     )
-    act = model.gpi_predict if gpi else model.predict  # type: ignore[attr-defined]
+    act = _predict(model, acting)
     for step in range(limit):
         action, _ = act(obs, deterministic=deterministic)
         if step == 0:
-            value = (
-                gpi_value_estimate(model, obs, action, w) if gpi else value_estimate(model, obs, action, w)
-            )
+            value = _first_value(model, obs, action, w, deterministic, acting)
         obs, reward, terminated, truncated, _ = env.step(action)
         total += float(reward)
         discounted += discount * float(reward)
@@ -210,6 +228,27 @@ def _episode(
         if terminated or truncated:
             break
     return total, discounted, value
+
+
+def _predict(model: BaseAlgorithm, acting: str) -> Callable[..., tuple[np.ndarray, Any]]:
+    """The model's ``predict`` for how it acts (:attr:`Evaluation.acting`)."""
+    if acting == "policy":
+        return model.predict
+    return partial(model.gpi_predict, switching=acting == "switching")  # type: ignore[attr-defined]
+
+
+def _first_value(
+    model: BaseAlgorithm, obs: np.ndarray, action: np.ndarray, w: np.ndarray, deterministic: bool, acting: str
+) -> float | None:
+    """The model's value of an episode's first state and action (:attr:`Evaluation.value_estimate`);
+    ``None`` for stochastic policy switching (its value is of a draw the episode did not take)."""
+    if acting == "policy":
+        return value_estimate(model, obs, action, w)
+    if acting == "gpi":
+        return gpi_value_estimate(model, obs, action, w)
+    if not deterministic:
+        return None
+    return float(model.library.switching_q_values(np.asarray(obs)[None], w=w).max())  # type: ignore[attr-defined]
 
 
 def _env_spec(env: str | None, run_args: RunArgs | None) -> EnvSpec:
@@ -255,7 +294,13 @@ def _check_video_path(video: str | os.PathLike[str] | None, env: EnvSpec) -> Pat
 
 
 def record_video(
-    model: BaseAlgorithm, env: EnvSpec, w: np.ndarray, path: Path, deterministic: bool, seed: int | None
+    model: BaseAlgorithm,
+    env: EnvSpec,
+    w: np.ndarray,
+    path: Path,
+    deterministic: bool,
+    seed: int | None,
+    acting: str = "policy",
 ) -> Path:
     """
     Write one episode of the model on task ``w`` as a GIF or MP4 (at most :data:`MAX_VIDEO_FRAMES` frames).
@@ -266,6 +311,8 @@ def record_video(
     :param path: The ``.gif`` or ``.mp4`` file.
     :param deterministic: Use the deterministic policy.
     :param seed: Seed of the episode's reset.
+    :param acting: How the model acts: ``"policy"`` (its actor), ``"gpi"`` or ``"switching"`` over its
+        policy library (:attr:`Evaluation.acting`).
     :return: ``path``.
     """
     import imageio.v3 as iio
@@ -277,8 +324,9 @@ def record_video(
         obs, _ = render_env.reset(seed=seed)
         frames = [render_env.render()]
         done = False
+        act = _predict(model, acting)
         while not done:
-            action, _ = model.predict(obs, deterministic=deterministic)
+            action, _ = act(obs, deterministic=deterministic)
             obs, _, terminated, truncated, _ = render_env.step(action)
             frames.append(render_env.render())
             done = terminated or truncated or len(frames) > MAX_EPISODE_STEPS
@@ -333,6 +381,7 @@ def evaluate_model(
     video: str | os.PathLike[str] | None = None,
     device: str = "auto",
     gpi: bool = False,
+    switching: bool = False,
 ) -> Evaluation:
     """
     Evaluate a saved model on each task of a task list.
@@ -351,8 +400,11 @@ def evaluate_model(
     :param video: Write one episode of the first task to this ``.gif``/``.mp4``.
     :param device: PyTorch device.
     :param gpi: Act by GPI over the model's policy library (``gpi_predict``) instead of its actor.
+    :param switching: With ``gpi``, act by policy switching over the library instead of GPI
+        (``gpi_predict(..., switching=True)``).
     :return: The evaluation.
-    :raises ConfigError: for invalid input (``gpi`` for a model without a policy library included).
+    :raises ConfigError: for invalid input (``gpi`` for a model without a policy library included, and
+        ``switching`` without ``gpi``).
     """
     path = Path(model_path)
     if path.is_dir():
@@ -364,6 +416,11 @@ def evaluate_model(
         check_seed(seed)
     if tasks is not None and w is not None:
         raise ConfigError("Give either `tasks` or `w`, not both.")
+    if switching and not gpi:
+        raise ConfigError(
+            "`switching` is a way of acting over the policy library: give it with `gpi` (--gpi --switching)."
+        )
+    acting = ("switching" if switching else "gpi") if gpi else "policy"
     args_file = find_args_file(path) if path.is_file() else None
     run_args = read_run_args(args_file) if args_file is not None else None
     spec = _resolve_algo(path, algo, run_args)
@@ -401,7 +458,7 @@ def evaluate_model(
             set_env_task(eval_env, weights)
             _set_model_task(model, weights)
             episodes = [
-                _episode(model, eval_env, weights, gamma, deterministic, seed if i == 0 else None, gpi)
+                _episode(model, eval_env, weights, gamma, deterministic, seed if i == 0 else None, acting)
                 for i in range(n_episodes)
             ]
             values = [value for _, _, value in episodes]
@@ -417,11 +474,21 @@ def evaluate_model(
                 )
             )
         if video_path is not None:
-            record_video(model, env_spec, task_list.weights[0], video_path, deterministic, seed)
+            record_video(model, env_spec, task_list.weights[0], video_path, deterministic, seed, acting)
     finally:
         eval_env.close()
     return Evaluation(
-        path, spec.name, env_spec.env_id, gamma, deterministic, n_episodes, seed, results, video_path, gpi
+        path,
+        spec.name,
+        env_spec.env_id,
+        gamma,
+        deterministic,
+        n_episodes,
+        seed,
+        results,
+        video_path,
+        gpi,
+        switching,
     )
 
 

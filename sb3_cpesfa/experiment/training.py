@@ -31,6 +31,7 @@ from sb3_cpesfa.experiment.checkpoints import (
     save_checkpoint,
     save_model,
     save_model_as,
+    task_model_file,
 )
 from sb3_cpesfa.experiment.env_specs import upper_bound
 from sb3_cpesfa.experiment.errors import (
@@ -95,7 +96,7 @@ def _task_end_hook(
         done = schedule.evaluations_timesteps and schedule.evaluations_timesteps[-1] == schedule.num_timesteps
         if not done:
             schedule.evaluate()  # every task gets a final evaluation, whatever eval_freq is
-        path = folder / f"task_{position + 1}_{exp.env.name}.zip"
+        path = task_model_file(folder, exp.env.name, position + 1)
         save_model(exp.model, path)
         saved_at[path] = exp.model.num_timesteps
 
@@ -204,7 +205,7 @@ def _save_final(exp: Experiment, folder: Path, callbacks: _Callbacks, remaining:
     if callbacks.checkpoints is not None:
         callbacks.checkpoints.flush()
     model_path = final_model_path(folder, exp.env.name)
-    last_task = folder / f"task_{len(exp.tasks)}_{exp.env.name}.zip"
+    last_task = task_model_file(folder, exp.env.name, len(exp.tasks))
     same = callbacks.saved_at.get(last_task) == model.num_timesteps  # nothing trained since: the same model
     save_model_as(model, model_path, last_task if same else None)
     # Finished: earlier checkpoints were fallbacks for an interrupted run; the last one stays.

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
 from sb3_cpesfa.common.safety import FiniteCheckCallback
 from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, algo_of_saved_model, get_algo
-from sb3_cpesfa.experiment.checkpoints import list_checkpoints
+from sb3_cpesfa.experiment.checkpoints import list_checkpoints, task_model_file, tasks_trained
 from sb3_cpesfa.experiment.env_specs import (
     EnvSpec,
     import_env_module,
@@ -102,7 +102,8 @@ class TrainedModel:
     A trained model to transfer from.
 
     :param model_path: The model zip.
-    :param run_args: Its run's ``args.yml`` (the trained tasks, their steps, the seed).
+    :param run_args: Its run's ``args.yml`` (the trained tasks, their steps, the seed), its schedule cut
+        to the tasks the model had trained on (a task-end model or a checkpoint holds the first ones).
     :param algo: The algorithm.
     :param env: The env it was trained on.
     :param acting: How it acts by GPI.
@@ -118,15 +119,20 @@ class TrainedModel:
     buffer_path: Path | None
 
 
-def _buffer_of(model_path: Path, run_args: RunArgs) -> Path | None:
+def _buffer_of(model_path: Path, run_args: RunArgs, schedule_tasks: int) -> Path | None:
     """The replay buffer saved at the same step as a model: a checkpoint's own, or for a run's final
-    model, the checkpoint at the schedule's end."""
+    model or a task-end model, the checkpoint at the end of its last task.
+
+    :param schedule_tasks: The tasks of the run's whole schedule (``run_args`` holds the model's)."""
     folder = run_args.run_folder
+    env_name = run_args.path.parent.name
     end = run_args.steps_per_task * len(run_args.task_weights)
+    task_end = model_path == task_model_file(folder, env_name, len(run_args.task_weights))
+    final = model_path == final_model_path(folder, env_name) and len(run_args.task_weights) == schedule_tasks
     for checkpoint in list_checkpoints(model_path.parent):
         if checkpoint.model_path == model_path:
             return checkpoint.buffer_path
-    if model_path == final_model_path(folder, run_args.path.parent.name):
+    if task_end or final:
         for checkpoint in list_checkpoints(folder):
             if checkpoint.steps == end:
                 return checkpoint.buffer_path
@@ -137,7 +143,8 @@ def trained_model(path: str | os.PathLike[str]) -> TrainedModel:
     """
     The model of a finished run to transfer from.
 
-    :param path: A run folder (its final model) or a model zip of a run.
+    :param path: A run folder (its final model) or a model zip of a run: its final model, the model of
+        task k (``task_<k>_<EnvName>.zip``, trained on the run's first k tasks) or a checkpoint.
     :return: The model, its run and its replay buffer (if one was saved at the same step).
     :raises ConfigError: for a path that is not a run's model, or a model that does not act by GPI.
     """
@@ -153,12 +160,16 @@ def trained_model(path: str | os.PathLike[str]) -> TrainedModel:
             "give the run folder it was trained in."
         )
     run_args = read_run_args(args_file)
+    n_tasks = len(run_args.task_weights)
+    k = tasks_trained(model_path, args_file.parent.name, run_args.steps_per_task, n_tasks)
+    if k < n_tasks:
+        run_args = replace(run_args, task_ids=run_args.task_ids[:k], task_weights=run_args.task_weights[:k])
     algo = algo_of_saved_model(read_saved_model(model_path))
     acting = check_transfer_algo(algo, model_path)
     if run_args.env_arg is not None:
         import_env_module(run_args.env_arg)
     env = resolve_env(run_args.env_id)
-    return TrainedModel(model_path, run_args, algo, env, acting, _buffer_of(model_path, run_args))
+    return TrainedModel(model_path, run_args, algo, env, acting, _buffer_of(model_path, run_args, n_tasks))
 
 
 @dataclass(frozen=True)
@@ -368,7 +379,13 @@ class FewShot:
 
 
 def zero_shot(
-    trained: TrainedModel, weights: np.ndarray, episodes: int, seed: int, device: str, gpi: bool = True
+    trained: TrainedModel,
+    weights: np.ndarray,
+    episodes: int,
+    seed: int,
+    device: str,
+    gpi: bool = True,
+    switching: bool = False,
 ) -> list[TaskEvaluation]:
     """
     Evaluate a trained model on each weight without training: by GPI (``gpi``), else by its current
@@ -380,6 +397,8 @@ def zero_shot(
     :param seed: Seed of each weight's first reset.
     :param device: PyTorch device.
     :param gpi: Act by GPI.
+    :param switching: With ``gpi``, act by policy switching over the library instead (a model with a
+        policy library).
     :return: One evaluation per weight.
     """
     evaluation = evaluate_model(
@@ -390,6 +409,7 @@ def zero_shot(
         seed=seed,
         device=device,
         gpi=gpi and trained.acting == "library",
+        switching=switching,
     )
     return evaluation.tasks
 
@@ -458,6 +478,7 @@ def few_shot(
 #: The measures of a transfer, in the order the table, the JSON and the figure show them, with their labels.
 MEASURES: dict[str, str] = {
     "zero_shot": "zero-shot (GPI)",
+    "switching_zero_shot": "zero-shot, policy switching",
     "actor_zero_shot": "zero-shot, current actor alone",
     "jumpstart": "few-shot jumpstart",
     "auc": "few-shot AUC",
@@ -479,6 +500,7 @@ class WeightResult:
     :param upper_bound: The env's upper bound of the task (``None`` if it has none).
     :param zero_shot: The evaluation by GPI before any training on it.
     :param actor: The evaluation of the current actor alone (models with a policy library; else ``None``).
+    :param switching: The evaluation by policy switching over the library (``None`` unless asked for).
     :param few_shot: The few-shot phase (``None`` without one).
     :param gpi_pd: GPI-PD's zero-shot episode returns (``None`` without the peer).
     :param gpi_pd_few_shot: GPI-PD's few-shot phase (``None`` without the peer or without one).
@@ -492,10 +514,13 @@ class WeightResult:
     few_shot: FewShot | None = None
     gpi_pd: list[float] | None = None
     gpi_pd_few_shot: FewShot | None = None
+    switching: TaskEvaluation | None = None
 
     def scores(self) -> dict[str, float | None]:
         """:return: The score of each measure of :data:`MEASURES` that was measured (``None``: undefined)."""
         out: dict[str, float | None] = {"zero_shot": self.zero_shot.score}
+        if self.switching is not None:
+            out["switching_zero_shot"] = self.switching.score
         if self.actor is not None:
             out["actor_zero_shot"] = self.actor.score
         if self.few_shot is not None:
@@ -577,6 +602,7 @@ def measure_transfer(
     gpi_pd: bool = False,
     device: str = "auto",
     report: Callable[[str], None] | None = None,
+    switching: bool = False,
 ) -> TransferResult:
     """
     Measure the transfer of a trained model to each evaluation weight: zero-shot by GPI (and by the
@@ -594,6 +620,7 @@ def measure_transfer(
     :param gpi_pd: Measure GPI-PD beside it (needs the ``morl`` extra).
     :param device: PyTorch device.
     :param report: Called with a line of progress as each part ends.
+    :param switching: Also measure zero-shot by policy switching over the library (a model with one).
     :return: The result.
     :raises ConfigError: for invalid input (before anything is trained).
     """
@@ -601,6 +628,7 @@ def measure_transfer(
     episodes, seed = _check_episodes(episodes), check_seed(seed)
     steps = check_few_shot_steps(few_shot_steps)
     eval_freq = few_shot_eval_freq_or_none(steps, few_shot_eval_freq)
+    check_switching(trained.acting, trained.algo.name, switching)
     if gpi_pd:
         from sb3_cpesfa.experiment.gpi_pd import check_gpi_pd_env, require_morl_baselines
 
@@ -611,6 +639,10 @@ def measure_transfer(
     actor = None
     if trained.acting == "library":
         actor = zero_shot(trained, weights.weights, episodes, seed, device, gpi=False)
+    switched: list[TaskEvaluation | None] = [None] * len(gpi)
+    if switching:
+        switched = list(zero_shot(trained, weights.weights, episodes, seed, device, switching=True))
+        say(f"zero-shot by policy switching on {len(switched)} weights: done")
     curves: list[FewShot | None] = [None] * len(gpi)
     if steps > 0 and eval_freq is not None:
         for k, w in enumerate(weights.weights):
@@ -629,11 +661,28 @@ def measure_transfer(
             gpi[k],
             None if actor is None else actor[k],
             curves[k],
-            *(peer[k] if peer is not None else (None, None)),
+            gpi_pd=None if peer is None else peer[k][0],
+            gpi_pd_few_shot=None if peer is None else peer[k][1],
+            switching=switched[k],
         )
         for k, (w, source) in enumerate(zip(weights.weights, weights.sources, strict=True))
     ]
     return TransferResult(trained, weights, rows, seed, episodes, steps, eval_freq, seed if gpi_pd else None)
+
+
+def check_switching(acting: Acting, algo: str, switching: bool) -> None:
+    """
+    :param acting: How the algorithm's models act by GPI (:func:`check_transfer_algo`).
+    :param algo: The algorithm's name (for the message).
+    :param switching: Whether policy switching is asked for.
+    :raises ConfigError: for policy switching with an algorithm that has no policy library.
+    """
+    if switching and acting != "library":
+        raise ConfigError(
+            f"`switching` acts over a policy library; {algo} has none (its GPI over ψ heads "
+            "already takes each head's own best action, which is what policy switching compares): leave "
+            "out `switching`."
+        )
 
 
 def _text(score: float | None) -> str:

@@ -120,6 +120,7 @@ def _weight_record(result: TransferResult, k: int) -> dict[str, Any]:
         "upper_bound": row.upper_bound,
         "scores": row.scores(),
         "zero_shot": row.zero_shot.to_dict(),
+        "switching_zero_shot": None if row.switching is None else row.switching.to_dict(),
         "actor_zero_shot": None if row.actor is None else row.actor.to_dict(),
         "few_shot": None if row.few_shot is None else row.few_shot.to_dict(),
         "gpi_pd_zero_shot_returns": row.gpi_pd,
