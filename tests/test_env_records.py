@@ -32,6 +32,7 @@ PACKAGE_ENVS = {
     "cpesfa/ReacherDiscrete-v0": ("reacher-discrete", "reacher", 50, 5000),
     "cpesfa/GridWorld-v0": ("grid-world", "objects", 200, 30000),
     "cpesfa/PointMaze-v0": ("point-maze", "objects", 800, 20000),
+    "cpesfa/PointMazeDiscrete-v0": ("point-maze-discrete", "objects", 800, 20000),
 }
 
 

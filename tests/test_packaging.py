@@ -40,7 +40,13 @@ def test_license_is_an_spdx_expression_and_the_configs_are_package_data() -> Non
 def test_import_registers_the_environments() -> None:
     import sb3_cpesfa  # noqa: F401
 
-    ids = ("cpesfa/Reacher-v0", "cpesfa/ReacherDiscrete-v0", "cpesfa/GridWorld-v0", "cpesfa/PointMaze-v0")
+    ids = (
+        "cpesfa/Reacher-v0",
+        "cpesfa/ReacherDiscrete-v0",
+        "cpesfa/GridWorld-v0",
+        "cpesfa/PointMaze-v0",
+        "cpesfa/PointMazeDiscrete-v0",
+    )
     assert all(env_id in gym.registry for env_id in ids)
 
 

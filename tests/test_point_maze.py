@@ -244,3 +244,26 @@ def test_importing_point_maze_prints_nothing() -> None:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stderr == "" and done.stdout == ""
+
+
+def test_the_discrete_variant_applies_the_nine_forces():
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+
+    from sb3_cpesfa.envs.core import NINE_ACTIONS
+    from sb3_cpesfa.envs.point_maze import SFPointMazeDiscreteEnv
+
+    env = gym.make("cpesfa/PointMazeDiscrete-v0")
+    assert isinstance(env.unwrapped, SFPointMazeDiscreteEnv)
+    assert env.action_space == gym.spaces.Discrete(9) and env.spec.max_episode_steps == POINT_MAZE_HORIZON
+    gym_check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped)
+    continuous = SFPointMazeEnv()
+    actions = [0, 8, 4, 2, 6, 1, 7, 3, 5, 8, 8]
+    obs_d, _ = env.reset(seed=3)
+    obs_c, _ = continuous.reset(seed=3)
+    for k in actions:
+        obs_d, reward_d, *_ = env.step(k)
+        obs_c, reward_c, *_ = continuous.step(NINE_ACTIONS[k])
+        np.testing.assert_array_equal(obs_d, obs_c)
+        assert reward_d == reward_c
+    assert env.unwrapped.upper_bound() == continuous.upper_bound()

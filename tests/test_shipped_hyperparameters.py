@@ -27,6 +27,7 @@ CONVERTED = {"noise_type", "noise_std", "train_freq"}
 
 REACHER, POINT_MAZE = "cpesfa/Reacher-v0", "cpesfa/PointMaze-v0"
 REACHER_DISCRETE, GRID_WORLD = "cpesfa/ReacherDiscrete-v0", "cpesfa/GridWorld-v0"
+POINT_MAZE_DISCRETE = "cpesfa/PointMazeDiscrete-v0"
 TABLE_2_NETS = {"net_arch": {"pi": [64, 64], "qf": [256, 256]}}
 REACHER_SAC = {"gamma": 0.95, "learning_rate": 3e-4, "batch_size": 256, "target_entropy": 0}
 POINT_MAZE_SAC = {
@@ -87,9 +88,20 @@ SHIPPED: dict[tuple[str, str], dict[str, Any]] = {
         "target_entropy_ratio": 0.7,
         "policy_kwargs": {**TABLE_2_NETS, "repr_dim": 48, "encoder_arch": [32, 32]},
     },
+    ("cpesfa_discrete", POINT_MAZE_DISCRETE): {
+        "gamma": 0.99,
+        "learning_rate": 1e-3,
+        "batch_size": 128,
+        "target_entropy_ratio": 0.7,
+        "policy_kwargs": {**TABLE_2_NETS, "repr_dim": 32, "encoder_arch": [32, 32]},
+    },
     **{
         ("sf_discrete", env_id): {**values, "policy_kwargs": {**TABLE_2_NETS, "repr_dim": 0}}
         for env_id, values in (
+            (
+                POINT_MAZE_DISCRETE,
+                {"gamma": 0.99, "learning_rate": 1e-3, "batch_size": 128, "target_entropy_ratio": 0.7},
+            ),
             (
                 REACHER_DISCRETE,
                 {"gamma": 0.95, "learning_rate": 1e-3, "batch_size": 128, "target_entropy_ratio": 0.98},
@@ -104,6 +116,16 @@ SHIPPED: dict[tuple[str, str], dict[str, Any]] = {
     ("sfdqn", GRID_WORLD): {"gamma": 0.9, **DQN_SETTINGS, "policy_kwargs": {"net_arch": [256, 256]}},
     ("pesfa", REACHER_DISCRETE): {"gamma": 0.95, **DQN_SETTINGS, "policy_kwargs": PESFA_NETS},
     ("pesfa", GRID_WORLD): {"gamma": 0.9, **DQN_SETTINGS, "policy_kwargs": PESFA_NETS},
+    ("sfdqn", POINT_MAZE_DISCRETE): {
+        "gamma": 0.99,
+        **DQN_SETTINGS,
+        "policy_kwargs": {"net_arch": [256, 256]},
+    },
+    ("pesfa", POINT_MAZE_DISCRETE): {
+        "gamma": 0.99,
+        **DQN_SETTINGS,
+        "policy_kwargs": {**PESFA_NETS, "repr_dim": 24},
+    },
 }
 
 

@@ -105,7 +105,24 @@ POINT_MAZE = register_env(
     )
 )
 
-_LAZY = {"POINT_MAZE_HORIZON", "SFPointMazeEnv", "point_maze_upper_bound"}
+#: The record of ``cpesfa/PointMazeDiscrete-v0`` (alias ``point-maze-discrete``): Point Maze with the 9
+#: discrete forces {-1, 0, 1}^2, for the discrete-action algorithms.
+POINT_MAZE_DISCRETE = register_env(
+    EnvRecord(
+        env_id="cpesfa/PointMazeDiscrete-v0",
+        entry_point="sb3_cpesfa.envs.point_maze:SFPointMazeDiscreteEnv",
+        max_episode_steps=800,  # as POINT_MAZE's
+        tasks=OBJECT_TASKS,
+        task_family="objects",
+        alias="point-maze-discrete",
+        steps_per_task=20000,
+        eval_freq=2000,
+        eval_episodes=5,
+        upper_bound="sb3_cpesfa.envs.point_maze:point_maze_upper_bound",
+    )
+)
+
+_LAZY = {"POINT_MAZE_HORIZON", "SFPointMazeEnv", "SFPointMazeDiscreteEnv", "point_maze_upper_bound"}
 
 
 def __getattr__(name: str) -> Any:
@@ -125,12 +142,14 @@ __all__ = [
     "ENV_RECORDS",
     "GRID_WORLD",
     "POINT_MAZE",
+    "POINT_MAZE_DISCRETE",
     "POINT_MAZE_HORIZON",
     "REACHER",
     "REACHER_DISCRETE",
     "EnvRecord",
     "MOTaskWrapper",
     "SFGridWorldEnv",
+    "SFPointMazeDiscreteEnv",
     "SFPointMazeEnv",
     "SFReacherDiscreteEnv",
     "SFReacherEnv",

@@ -19,6 +19,10 @@ import numpy as np
 from sb3_cpesfa.common.utils import warn_renamed
 from sb3_cpesfa.tasks import validate_task
 
+#: The 9 discrete actions {-1, 0, 1}^2 of the discretised envs (paper appendix A), index -> the two
+#: components of the continuous action it applies.
+NINE_ACTIONS = np.array([(a, b) for a in (-1.0, 0.0, 1.0) for b in (-1.0, 0.0, 1.0)], dtype=np.float32)
+
 
 class SFTaskMixin:
     """

@@ -17,7 +17,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from sb3_cpesfa.envs.core import SFTaskMixin
+from sb3_cpesfa.envs.core import NINE_ACTIONS, SFTaskMixin
 from sb3_cpesfa.envs.grid_world import N_OBJECT_TYPES, GridLayout, parse_grid_map
 from sb3_cpesfa.envs.robotics import GOAL, RESET, Maze, PointEnv, point_maze
 from sb3_cpesfa.tasks import task_table, validate_task
@@ -312,3 +312,28 @@ class SFPointMazeEnv(gym.Env, SFTaskMixin, EzPickle):
         :return: The bound.
         """
         return point_maze_upper_bound(self._task if w is None else w, self._grid_map)
+
+
+class SFPointMazeDiscreteEnv(SFPointMazeEnv):
+    """
+    :class:`SFPointMazeEnv` with the 9 discrete actions {-1, 0, 1}^2 (Reacher's discretisation, paper
+    appendix A; the paper discretises Point Maze without saying how): action ``k`` applies the force
+    :data:`~sb3_cpesfa.envs.core.NINE_ACTIONS` ``[k]``. For the discrete-action algorithms
+    (CPeSFA-Discrete, SF-DQN, PeSFA).
+
+    :param task: Initial task weights (default: task 1 of the ``"objects"`` table).
+    :param kwargs: Passed to :class:`SFPointMazeEnv`.
+    """
+
+    def __init__(self, task: object | None = None, **kwargs: Any) -> None:
+        super().__init__(task=task, **kwargs)
+        self.action_space = spaces.Discrete(len(NINE_ACTIONS))
+
+    def step(self, action: np.integer | int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:  # type: ignore[override]
+        """
+        Push the ball with the force of discrete action ``action`` for one step.
+
+        :param action: An index into :data:`~sb3_cpesfa.envs.core.NINE_ACTIONS`.
+        :return: As :meth:`SFPointMazeEnv.step`.
+        """
+        return super().step(NINE_ACTIONS[int(action)])

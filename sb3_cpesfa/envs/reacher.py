@@ -10,7 +10,7 @@ from gymnasium import spaces
 from gymnasium.envs.mujoco.reacher_v5 import ReacherEnv
 from gymnasium.utils import EzPickle
 
-from sb3_cpesfa.envs.core import SFTaskMixin
+from sb3_cpesfa.envs.core import NINE_ACTIONS, SFTaskMixin
 from sb3_cpesfa.tasks import task_table, validate_task
 
 #: The four fixed targets (x, y) in metres, relative to the arm's base.
@@ -24,7 +24,7 @@ ELBOW_RANGE = 3.0
 #: Scale applied to the joint velocities in the observation (as MO-Gymnasium's mo-reacher does).
 VELOCITY_SCALE = 0.1
 #: The 9 discrete actions {-1, 0, 1}^2 of the discrete variant, index -> (torque0, torque1).
-DISCRETE_TORQUES = np.array([(a, b) for a in (-1.0, 0.0, 1.0) for b in (-1.0, 0.0, 1.0)], dtype=np.float32)
+DISCRETE_TORQUES = NINE_ACTIONS
 #: Start configuration (shoulder, elbow) in radians; uniform noise of +-0.1 rad is added at reset.
 START_QPOS = np.array([0.0, np.pi / 2])
 

@@ -35,3 +35,17 @@ cpesfa/GridWorld-v0:
       qf: [256, 256]
     repr_dim: 48  # the paper's Table 2 for this env
     encoder_arch: [32, 32]
+
+cpesfa/PointMazeDiscrete-v0:
+  n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (the env record)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
+  gamma: 0.99  # the paper's Table 2 for Point Maze
+  target_entropy_ratio: 0.7  # Grid World's value and reason: the goal must be found by the policy's entropy
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 32  # the paper's Table 2 for Point Maze
+    encoder_arch: [32, 32]

@@ -34,3 +34,16 @@ cpesfa/GridWorld-v0:
       pi: [64, 64]
       qf: [256, 256]
     repr_dim: 0  # fixed by sf_discrete: no policy representation
+
+cpesfa/PointMazeDiscrete-v0:
+  n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (the env record)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
+  gamma: 0.99  # the paper's Table 2 for Point Maze
+  target_entropy_ratio: 0.7  # cpesfa_discrete.yml's value and reason: the two differ only in repr_dim
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
+  policy_kwargs:
+    net_arch:
+      pi: [64, 64]
+      qf: [256, 256]
+    repr_dim: 0  # fixed by sf_discrete: no policy representation

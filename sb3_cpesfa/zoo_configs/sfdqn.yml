@@ -36,3 +36,18 @@ cpesfa/GridWorld-v0:
   # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
   policy_kwargs:
     net_arch: [256, 256]
+
+cpesfa/PointMazeDiscrete-v0:
+  n_timesteps: 180000  # tasks 1-9 x steps_per_task 20000 (the env record)
+  policy: MlpPolicy
+  callback: sb3_cpesfa.zoo.TaskSchedule  # tasks 1-9 of the env's table in sequence
+  gamma: 0.99  # the paper's Table 4 (SF's hyperparameters) for Point Maze
+  # Not in the paper: the DQN settings of the other envs (this env has no sanity runs of its own)
+  train_freq: 1  # a gradient step per env step (DQN's default: 4)
+  learning_starts: 500  # (DQN's default: 100)
+  target_update_interval: 500  # (DQN's default: 10000)
+  # 3% of the schedule's steps (5400 of 180000), from every task's first step (exploration_restart)
+  exploration_fraction: 0.03
+  # The networks' sizes, stated in full so that a partial override (-params policy_kwargs:{...}) keeps the rest
+  policy_kwargs:
+    net_arch: [256, 256]
