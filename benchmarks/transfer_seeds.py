@@ -170,6 +170,12 @@ def main() -> None:
     parser.add_argument("--table", action="store_true", help="print the summary as a Markdown table")
     args = parser.parse_args()
     summary = {name: summary_of(seed_files(args.folder, name)) for name in args.names}
+    evaluated = {name: entry["weights"] for name, entry in summary.items()}
+    if any(weights != evaluated[args.names[0]] for weights in evaluated.values()):
+        raise SystemExit(
+            f"the runs of {', '.join(args.names)} did not evaluate the same weights: summarise each set of "
+            "runs that did on its own"
+        )
     for name, entry in summary.items():
         for measure, values in entry["measures"].items():
             ci = values["ci"]
