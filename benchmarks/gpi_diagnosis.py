@@ -7,9 +7,10 @@ from tasks 1..k) and every weight of ``--w``:
 * **GPI**: the score of deterministic episodes acting by GPI (``cpesfa eval --gpi``), and with
   ``--spread S`` also GPI whose candidates add each actor's sigma points at spread S
   (``gpi_predict(..., spread=S)``);
-* **the best-valued policy's own action**: at each state, the action of the policy whose own value
-  ``Q_j(s, a_j)`` is highest (GPI's choice among the candidates, each valued only under the policy it
-  came from: no policy's critic values another policy's action);
+* **policy switching, the best-valued policy's own action** (as ``gpi_predict(..., switching=True)``,
+  here with episodes that continue the env's random stream after the others): at each state, the action
+  of the policy whose own value ``Q_j(s, a_j)`` is highest (GPI's choice among the candidates, each
+  valued only under the policy it came from: no policy's critic values another policy's action);
 * **each policy alone**: the score of every stored policy and of the current actor acting alone, and
   the best of them (the policy a hindsight choice would take: GPI can beat it, since it switches
   between the policies from state to state, and falls short of it when the critic misranks them);
@@ -55,7 +56,7 @@ from sb3_cpesfa.experiment.scores import summarise
 MEASURES = {
     "gpi": "GPI",
     "gpi_spread": "GPI, sigma points",
-    "own_action": "best-valued policy's own action",
+    "own_action": "policy switching (best-valued policy's own action)",
     "best_alone": "best policy alone",
     "current_alone": "current actor alone",
     "value_error": "value error at s0",

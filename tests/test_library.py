@@ -730,4 +730,8 @@ def test_eval_switching_through_the_cli(logs: Path) -> None:
     table = invoke("eval", model, "--gpi", "--switching", "--n-episodes", "1")
     assert table.exit_code == 0 and "acting by policy" in table.stdout and "switching" in table.stdout
     alone = invoke("eval", model, "--switching")
-    assert alone.exit_code == 2 and "give it with --gpi" in alone.stderr and "Traceback" not in alone.output
+    assert (
+        alone.exit_code == 2
+        and "give it together with --gpi" in alone.stderr
+        and "Traceback" not in alone.output
+    )

@@ -418,7 +418,7 @@ def evaluate_model(
         raise ConfigError("Give either `tasks` or `w`, not both.")
     if switching and not gpi:
         raise ConfigError(
-            "`switching` is a way of acting over the policy library: give it with `gpi` (--gpi --switching)."
+            "`switching` is a way of acting over the policy library: give it together with `gpi`."
         )
     acting = ("switching" if switching else "gpi") if gpi else "policy"
     args_file = find_args_file(path) if path.is_file() else None

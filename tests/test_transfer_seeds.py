@@ -1,0 +1,35 @@
+"""``benchmarks/transfer_seeds.py``: the summary over seeds of committed ``cpesfa transfer`` runs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "benchmarks" / "transfer_seeds.py"
+SWITCHING = ROOT / "docs" / "results" / "transfer" / "switching"
+
+
+def _run(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *map(str, args)], capture_output=True, text=True, cwd=ROOT, check=False
+    )
+
+
+def test_the_summary_of_committed_runs_is_the_committed_summary(tmp_path: Path) -> None:
+    out = tmp_path / "summary.json"
+    result = _run(SWITCHING, "cpesfa_discrete_four", "--json", out)
+    assert result.returncode == 0, result.stderr
+    made = json.loads(out.read_text(encoding="utf-8"))
+    committed = json.loads((SWITCHING / "discrete_four_summary.json").read_text(encoding="utf-8"))
+    assert made["cpesfa_discrete_four"] == committed["cpesfa_discrete_four"]
+    assert "cpesfa_discrete_four" in result.stdout and "switching_zero_shot" in result.stdout
+
+
+def test_runs_that_evaluated_other_weights_are_not_put_in_one_summary(tmp_path: Path) -> None:
+    out = tmp_path / "summary.json"
+    result = _run(SWITCHING, "cpesfa_sac_nine", "cpesfa_sac_four", "--json", out)
+    assert result.returncode != 0 and not out.exists()
+    assert "did not evaluate the same weights" in result.stderr and "Traceback" not in result.stderr
