@@ -27,6 +27,7 @@ import numpy as np
 
 from sb3_cpesfa.experiment.provenance import provenance
 from sb3_cpesfa.experiment.scores import bootstrap_ci
+from sb3_cpesfa.experiment.transfer import MEASURES
 
 #: The key of the summary's own provenance block (the other keys are run names).
 PROVENANCE = "provenance"
@@ -109,13 +110,18 @@ def value_error(runs: list[dict[str, Any]], measure: str) -> dict[str, Any] | No
     }
 
 
-#: How the table names each measure of a transfer.json.
+#: How the table names the zero-shot measures of a transfer.json (the others: as ``cpesfa transfer`` does).
 MEASURE_NAMES = {
     "zero_shot": "GPI",
     "switching_zero_shot": "policy switching",
     "actor_zero_shot": "current actor alone",
     "gpi_pd_zero_shot": "GPI-PD (morl-baselines), trained beside",
 }
+
+
+def measure_name(measure: str) -> str:
+    """:return: How the tables name a measure (:data:`MEASURE_NAMES`, else ``cpesfa transfer``'s label)."""
+    return MEASURE_NAMES.get(measure) or MEASURES.get(measure, measure)
 
 
 def markdown_table(summary: dict[str, Any]) -> str:
@@ -133,7 +139,7 @@ def markdown_table(summary: dict[str, Any]) -> str:
         for measure, values in entry["measures"].items():
             ci = values["ci"]
             shown = f"{values['mean']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
-            acting = MEASURE_NAMES.get(measure, measure)
+            acting = measure_name(measure)
             seeds = len(entry["seeds"])
             lines.append(
                 f"| {name} | {entry['algo']} | {acting} | {shown} | {values['worst']:.3f} | {seeds} |"
@@ -150,7 +156,7 @@ def weights_table(summary: dict[str, Any]) -> str:
     runs = runs_of(summary)
     first = next(iter(runs.values()))
     columns = [(name, m) for name, entry in runs.items() for m in entry["measures"]]
-    header = " | ".join(f"{name}: {MEASURE_NAMES.get(m, m)}" for name, m in columns)
+    header = " | ".join(f"{name}: {measure_name(m)}" for name, m in columns)
     lines = [f"| w | from | distance | {header} |", "|---|---|---|" + "---|" * len(columns)]
     order = sorted(range(len(first["weights"])), key=lambda i: first["distances"][i])
     for i in order:
