@@ -320,9 +320,16 @@ def test_report_writes_markdown_json_and_figures(logs: Path, tmp_path: Path) -> 
     summary = json.loads((out / "summary.json").read_text())
     made = summary["provenance"]
     assert made["recorded"] == "at measurement" and made["cpu"] and made["versions"]["torch"]
-    assert made["command"] == shlex.join(
+    *trained, reported = made["command"].split("\n")
+    assert reported == shlex.join(
         ["cpesfa", "report", str(logs), "-o", str(out), "--throughput", str(throughput)]
     )
+    # plain train runs: the code and commands are those each run recorded when it started
+    runs = sorted(logs.glob(f"*/{ENV}_*/{ENV}/provenance.json"))
+    unfinished = logs / "sac" / f"{ENV}_2"
+    started = [json.loads(path.read_text())["provenance"] for path in runs if unfinished not in path.parents]
+    assert sorted(trained) == sorted(block["command"] for block in started) and len(trained) == 3
+    assert made["commit"] == started[0]["commit"]
     (group,) = summary["groups"]
     assert group["env_id"] == "cpesfa/Reacher-v0" and group["upper_bounds"] == [50.0, 50.0]
     cpesfa = group["algorithms"]["cpesfa_sac"]

@@ -21,10 +21,10 @@ from typing import Any
 
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
-from sb3_cpesfa.experiment.folders import check_output, write_text
+from sb3_cpesfa.experiment.folders import PROVENANCE_FILE, check_output, write_text
 from sb3_cpesfa.experiment.locks import is_locked
 from sb3_cpesfa.experiment.provenance import derived, provenance
-from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, BenchmarkRecord, load_benchmark_records
+from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, BenchmarkRecord, RunData, load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
     DefaultsOf,
@@ -271,6 +271,19 @@ def _benchmark_blocks(records: list[BenchmarkRecord]) -> list[dict[str, Any]]:
     return blocks
 
 
+def _run_blocks(runs: Sequence[RunData]) -> list[dict[str, Any]]:
+    """The ``provenance`` blocks the runs wrote when they started (``<EnvName>/provenance.json``), or
+    none unless every run has one (a run of an earlier version, or of rl-zoo3, has none)."""
+    blocks = []
+    for run in runs:
+        try:
+            block = json.loads((run.args.path.parent / PROVENANCE_FILE).read_text(encoding="utf-8"))
+            blocks.append(dict(block["provenance"]))
+        except (OSError, ValueError, KeyError, TypeError):
+            return []
+    return blocks
+
+
 def report_summary(report: Report, made: dict[str, Any]) -> dict[str, Any]:
     """
     :param report: The report.
@@ -378,8 +391,9 @@ def write_report(
         gives ``AlgoSpec.constructor_defaults``).
     :param force: Replace the folder's report even when it holds runs this one lacks.
     :param command: The command line that writes it, for the provenance block of ``summary.json``
-        (when every path is a benchmark log folder, the block also gives the code, CPU, threads and
-        versions the benchmarks measured with: :func:`~sb3_cpesfa.experiment.provenance.derived`).
+        (the block also gives the code, CPU, threads and versions the runs were measured with
+        (:func:`~sb3_cpesfa.experiment.provenance.derived`): the benchmarks' when every path is a
+        benchmark log folder, else the runs' own when every run recorded one).
     :return: What was written.
     :raises ConfigError: for missing or corrupt inputs, no finished run, a bad output folder, or one
         holding a report of other runs (without ``force``).
@@ -406,6 +420,9 @@ def write_report(
         files.append(throughput_figure(measured, out / THROUGHPUT_FIGURE))
     report = Report(groups, skipped, measured, files)
     write_text(out / REPORT_FILE, report_markdown(report, out))
-    made = derived(provenance(command), _benchmark_blocks(records) if len(records) == len(paths) else [])
+    measured_by = (
+        _benchmark_blocks(records) if len(records) == len(paths) else _run_blocks([r.data for r in runs])
+    )
+    made = derived(provenance(command), measured_by)
     write_text(out / SUMMARY_FILE, json.dumps(report_summary(report, made), indent=2) + "\n")
     return report
