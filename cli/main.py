@@ -1055,8 +1055,17 @@ app.command("transfer", cls=ZooCommand)(_transfer)
 
 
 def main() -> None:
-    """Run the ``cpesfa`` app (the console script)."""
-    app()
+    """
+    Run the ``cpesfa`` app (the console script). Once the command is done, SIGINT and SIGTERM are
+    ignored while the interpreter shuts down
+    (:func:`~sb3_cpesfa.experiment.interrupt.ignore_stop_signals`).
+    """
+    from sb3_cpesfa.experiment.interrupt import ignore_stop_signals
+
+    try:
+        app()
+    finally:
+        ignore_stop_signals()
 
 
 if __name__ == "__main__":

@@ -219,6 +219,21 @@ def test_stop_signals_leave_an_ignored_signal_ignored() -> None:
         signal.signal(signal.SIGINT, before)
 
 
+def test_a_signal_while_the_cli_shuts_down_changes_nothing() -> None:
+    # An exit handler that sends SIGINT and SIGTERM: as a Ctrl-C just after the command's work is done.
+    code = (
+        "import atexit, os, signal, sys\n"
+        "atexit.register(lambda: [os.kill(os.getpid(), s) for s in (signal.SIGINT, signal.SIGTERM)])\n"
+        "from sb3_cpesfa_cli.main import main\n"
+        "sys.argv = ['cpesfa', 'list']\n"
+        "main()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr
+    assert "Environments" in done.stdout
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Two uninterrupted runs with the same seed, in one log folder (run 1 and run 2)."""

@@ -93,3 +93,15 @@ class StopOnSignalCallback(BaseCallback):
         model: Any = self.model
         model._update_info_buffer(infos, dones)
         model._store_transition(replay_buffer, actions, new_obs, rewards, dones, infos)
+
+
+def ignore_stop_signals() -> None:
+    """
+    Ignore SIGINT and SIGTERM from now on (in the main thread; elsewhere nothing). For a command whose
+    work is done and whose exit status is decided: a signal while the interpreter shuts down would
+    otherwise end the process without its message, or raise ``KeyboardInterrupt`` inside an exit
+    handler and print a traceback. A signal that is ignored already stays ignored.
+    """
+    if threading.current_thread() is threading.main_thread():
+        for signum in SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)

@@ -26,6 +26,7 @@ from sb3_cpesfa.experiment.errors import (
     TrainingDiverged,
     WriteFailed,
 )
+from sb3_cpesfa.experiment.interrupt import ignore_stop_signals
 from sb3_cpesfa.experiment.options import (
     RESUME_OPTIONS,
     TrainOptions,
@@ -174,4 +175,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    ignore_stop_signals()  # the job is done: a signal while the interpreter shuts down changes nothing
+    sys.exit(status)
