@@ -369,6 +369,25 @@ def _resolve_algo(path: Path, algo: str | None, run_args: RunArgs | None) -> Alg
     return found
 
 
+def _check_evaluation(n_episodes: int, seed: int | None, both: bool, gpi: bool, switching: bool) -> str:
+    """
+    :return: How the model acts (:attr:`Evaluation.acting`).
+    :raises ConfigError: for a bad ``n_episodes`` or ``seed``, both ``tasks`` and ``w`` (``both``), or
+        ``switching`` without ``gpi``.
+    """
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
+        raise ConfigError(f"`n_episodes` must be an integer >= 1, got {n_episodes!r}.")
+    if seed is not None:
+        check_seed(seed)
+    if both:
+        raise ConfigError("Give either `tasks` or `w`, not both.")
+    if switching and not gpi:
+        raise ConfigError(
+            "`switching` is a way of acting over the policy library: give it together with `gpi`."
+        )
+    return ("switching" if switching else "gpi") if gpi else "policy"
+
+
 def evaluate_model(
     model_path: str | os.PathLike[str],
     env: str | None = None,
@@ -410,17 +429,7 @@ def evaluate_model(
     if path.is_dir():
         path = final_model_file(path)
     check_device(device)
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
-        raise ConfigError(f"`n_episodes` must be an integer >= 1, got {n_episodes!r}.")
-    if seed is not None:
-        check_seed(seed)
-    if tasks is not None and w is not None:
-        raise ConfigError("Give either `tasks` or `w`, not both.")
-    if switching and not gpi:
-        raise ConfigError(
-            "`switching` is a way of acting over the policy library: give it together with `gpi`."
-        )
-    acting = ("switching" if switching else "gpi") if gpi else "policy"
+    acting = _check_evaluation(n_episodes, seed, tasks is not None and w is not None, gpi, switching)
     args_file = find_args_file(path) if path.is_file() else None
     run_args = read_run_args(args_file) if args_file is not None else None
     spec = _resolve_algo(path, algo, run_args)
