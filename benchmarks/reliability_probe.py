@@ -451,7 +451,8 @@ def disk_full_cases(work: Path) -> Iterator[Case]:
             return  # this machine cannot mount one: not counted
         status = int(Path(f"{out}.status").read_text())
         stderr = Path(f"{out}.stderr").read_text()
-        problem = "" if status == 0 else _one_error(status, stderr, 1 if "training stopped" in stderr.lower() else 2)
+        expected = 1 if "training stopped" in stderr.lower() else 2  # a full disk while training: 1
+        problem = "" if status == 0 else _one_error(status, stderr, expected)
         if not problem and out.exists() and list(out.rglob(".*.tmp")):
             problem = "temporary files left"
         yield Case("a full disk (tmpfs)", f"{size} tmpfs", not problem, problem)
