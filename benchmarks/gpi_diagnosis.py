@@ -7,7 +7,7 @@ from tasks 1..k) and every weight of ``--w``:
 * **GPI**: the score of deterministic episodes acting by GPI (``cpesfa eval --gpi``), and with
   ``--spread S`` also GPI whose candidates add each actor's sigma points at spread S
   (``gpi_predict(..., spread=S)``);
-* **policy switching, the best-valued policy's own action** (as ``gpi_predict(..., switching=True)``,
+* **policy switching, the best-valued policy's own action** (``gpi_predict(..., switching=True)``,
   here with episodes that continue the env's random stream after the others): at each state, the action
   of the policy whose own value ``Q_j(s, a_j)`` is highest (GPI's choice among the candidates, each
   valued only under the policy it came from: no policy's critic values another policy's action);
@@ -45,7 +45,6 @@ import torch as th
 from outputs import add_force_argument, refuse_existing, write_result
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
-from sb3_cpesfa.common.value_estimates import value_estimate
 from sb3_cpesfa.experiment.algos import algo_of_saved_model
 from sb3_cpesfa.experiment.env_specs import normalised_score, resolve_run_env, set_env_task, upper_bound
 from sb3_cpesfa.experiment.folders import find_args_file, read_run_args
@@ -100,19 +99,6 @@ def _episodes(
     return returns, discounted_returns
 
 
-def _own_values(
-    model: Any, obs: np.ndarray, indices: list[int | None], w: np.ndarray
-) -> tuple[np.ndarray, list[float]]:
-    """Each policy's action at ``obs`` and the critic's value of it under that policy, ``Q_j(s, a_j)``
-    (the current actor's from its own χ)."""
-    candidates = np.stack([_action(model, obs, index) for index in indices])
-    many = np.repeat(obs[None], len(candidates) - 1, axis=0)
-    library_values = model.library_q_values(many, candidates[:-1], w=w)  # (policies, policies)
-    values = [float(library_values[j, j]) for j in range(len(indices) - 1)]
-    current = value_estimate(model, obs, candidates[-1], w)
-    return candidates, [*values, float("nan") if current is None else current]
-
-
 def _spearman(x: np.ndarray, y: np.ndarray) -> float | None:
     """Spearman's rank correlation (``None`` for fewer than 3 points or a constant side)."""
     if len(x) < 3:
@@ -144,16 +130,13 @@ def diagnose_weight(
         alone.append(normalised_score(float(np.mean(returns)), bound))
         measured.append(discounted[0])  # from the seeded first state, as the values below
     obs, _ = env.reset(seed=seed)
-    candidates, values = _own_values(model, obs, indices, w)
+    candidates = np.stack([_action(model, obs, index) for index in indices])
+    values = model.library.switching_q_values(obs[None], w)[0].tolist()  # Q_j(s0, a_j), in `indices` order
     many = np.repeat(obs[None], len(candidates), axis=0)
     pick = int(np.argmax(model.library.gpi_q_values(many, candidates, w=w)))
     valued, returns_s0 = np.array(values), np.array(measured)
-
-    def own_action(state: np.ndarray) -> np.ndarray:
-        actions, own = _own_values(model, state, indices, w)
-        return actions[int(np.nanargmax(own))]
-
-    own_returns = _episodes(model, env, own_action, n_episodes, seed)[0]
+    switch = lambda obs: model.gpi_predict(obs, w, deterministic=True, switching=True)[0]  # noqa: E731
+    own_returns = _episodes(model, env, switch, n_episodes, seed)[0]
     scores = np.array([np.nan if s is None else s for s in alone], dtype=float)
     best = int(np.nanargmax(scores)) if np.isfinite(scores).any() else None
     return {

@@ -6,6 +6,7 @@ run settings and upper bound. Point Maze's module (and so gymnasium-robotics, wh
 is imported only when the env is first made or one of its names is first read.
 """
 
+import dataclasses
 import importlib
 from typing import Any
 
@@ -57,19 +58,14 @@ REACHER = register_env(
         upper_bound="sb3_cpesfa.envs.reacher:reacher_upper_bound",
     )
 )
-#: The record of ``cpesfa/ReacherDiscrete-v0`` (alias ``reacher-discrete``): 9 discrete torque pairs.
+#: The record of ``cpesfa/ReacherDiscrete-v0`` (alias ``reacher-discrete``): 9 discrete torque pairs,
+#: every other field as Reacher's.
 REACHER_DISCRETE = register_env(
-    EnvRecord(
+    dataclasses.replace(
+        REACHER,
         env_id="cpesfa/ReacherDiscrete-v0",
         entry_point="sb3_cpesfa.envs.reacher:SFReacherDiscreteEnv",
-        max_episode_steps=REACHER_HORIZON,
-        tasks=REACHER_TASKS,
-        task_family="reacher",
         alias="reacher-discrete",
-        steps_per_task=5000,
-        eval_freq=1000,
-        eval_episodes=5,
-        upper_bound="sb3_cpesfa.envs.reacher:reacher_upper_bound",
     )
 )
 #: The record of ``cpesfa/GridWorld-v0`` (alias ``grid-world``): four moves, the object tasks.
@@ -106,19 +102,13 @@ POINT_MAZE = register_env(
 )
 
 #: The record of ``cpesfa/PointMazeDiscrete-v0`` (alias ``point-maze-discrete``): Point Maze with the 9
-#: discrete forces {-1, 0, 1}^2, for the discrete-action algorithms.
+#: discrete forces {-1, 0, 1}^2, for the discrete-action algorithms; every other field as Point Maze's.
 POINT_MAZE_DISCRETE = register_env(
-    EnvRecord(
+    dataclasses.replace(
+        POINT_MAZE,
         env_id="cpesfa/PointMazeDiscrete-v0",
         entry_point="sb3_cpesfa.envs.point_maze:SFPointMazeDiscreteEnv",
-        max_episode_steps=800,  # as POINT_MAZE's
-        tasks=OBJECT_TASKS,
-        task_family="objects",
         alias="point-maze-discrete",
-        steps_per_task=20000,
-        eval_freq=2000,
-        eval_episodes=5,
-        upper_bound="sb3_cpesfa.envs.point_maze:point_maze_upper_bound",
     )
 )
 

@@ -58,6 +58,12 @@ def task_model_file(folder: Path, env_name: str, k: int) -> Path:
     return folder / f"task_{k}_{env_name}.zip"
 
 
+def _task_of_model(name: str, env_name: str) -> int | None:
+    """:return: k for the file name of :func:`task_model_file` ``(…, env_name, k)``, else ``None``."""
+    match = re.fullmatch(r"task_(\d+)_" + re.escape(env_name) + r"\.zip", name)
+    return None if match is None else int(match.group(1))
+
+
 def buffer_file(folder: Path, steps: int) -> Path:
     """:return: The replay-buffer pickle of the checkpoint at ``steps`` in ``folder``."""
     return folder / f"{CHECKPOINT_PREFIX}_replay_buffer_{steps}_steps.pkl"
@@ -71,13 +77,13 @@ def describe_run_file(path: str | os.PathLike[str], env_name: str) -> str | None
         ``None`` for a file that is none of the run's own.
     """
     name = Path(path).name
-    task_model = re.fullmatch(r"task_(\d+)_" + re.escape(env_name) + r"\.zip", name)
+    task = _task_of_model(name, env_name)
     if _MODEL.fullmatch(name):
         return "the checkpoint"
     if _BUFFER.fullmatch(name):
         return "the replay buffer of the checkpoint"
-    if task_model is not None:
-        return f"the model of task {task_model.group(1)}"
+    if task is not None:
+        return f"the model of task {task}"
     known = {
         f"{env_name}.zip": "the final model",
         EVALUATIONS_FILE: "the evaluations",
@@ -98,10 +104,10 @@ def tasks_trained(path: str | os.PathLike[str], env_name: str, steps_per_task: i
     :return: A number in 1..``n_tasks``.
     """
     name = Path(path).name
-    task_model = re.fullmatch(r"task_(\d+)_" + re.escape(env_name) + r"\.zip", name)
+    task = _task_of_model(name, env_name)
     checkpoint = _MODEL.fullmatch(name)
-    if task_model is not None:
-        begun = int(task_model.group(1))
+    if task is not None:
+        begun = task
     elif checkpoint is not None:
         begun = -(-int(checkpoint.group(1)) // max(steps_per_task, 1))
     else:

@@ -140,6 +140,11 @@ class TaskEvaluation:
         return data
 
 
+def acting_of(gpi: bool, switching: bool) -> str:
+    """:return: How a model acts: ``"policy"`` (its actor), ``"gpi"`` or ``"switching"`` over its library."""
+    return ("switching" if switching else "gpi") if gpi else "policy"
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """
@@ -173,7 +178,7 @@ class Evaluation:
     @property
     def acting(self) -> str:
         """How the model acted: ``"policy"`` (its actor), ``"gpi"`` or ``"switching"``."""
-        return ("switching" if self.switching else "gpi") if self.gpi else "policy"
+        return acting_of(self.gpi, self.switching)
 
     @property
     def value_estimate(self) -> str:
@@ -369,9 +374,8 @@ def _resolve_algo(path: Path, algo: str | None, run_args: RunArgs | None) -> Alg
     return found
 
 
-def _check_evaluation(n_episodes: int, seed: int | None, both: bool, gpi: bool, switching: bool) -> str:
+def _check_evaluation(n_episodes: int, seed: int | None, both: bool, gpi: bool, switching: bool) -> None:
     """
-    :return: How the model acts (:attr:`Evaluation.acting`).
     :raises ConfigError: for a bad ``n_episodes`` or ``seed``, both ``tasks`` and ``w`` (``both``), or
         ``switching`` without ``gpi``.
     """
@@ -385,7 +389,6 @@ def _check_evaluation(n_episodes: int, seed: int | None, both: bool, gpi: bool, 
         raise ConfigError(
             "`switching` is a way of acting over the policy library: give it together with `gpi`."
         )
-    return ("switching" if switching else "gpi") if gpi else "policy"
 
 
 def evaluate_model(
@@ -429,7 +432,8 @@ def evaluate_model(
     if path.is_dir():
         path = final_model_file(path)
     check_device(device)
-    acting = _check_evaluation(n_episodes, seed, tasks is not None and w is not None, gpi, switching)
+    _check_evaluation(n_episodes, seed, tasks is not None and w is not None, gpi, switching)
+    acting = acting_of(gpi, switching)
     args_file = find_args_file(path) if path.is_file() else None
     run_args = read_run_args(args_file) if args_file is not None else None
     spec = _resolve_algo(path, algo, run_args)

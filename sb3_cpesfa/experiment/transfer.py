@@ -119,22 +119,19 @@ class TrainedModel:
     buffer_path: Path | None
 
 
-def _buffer_of(model_path: Path, run_args: RunArgs, schedule_tasks: int) -> Path | None:
+def _buffer_of(model_path: Path, run_args: RunArgs) -> Path | None:
     """The replay buffer saved at the same step as a model: a checkpoint's own, or for a run's final
-    model or a task-end model, the checkpoint at the end of its last task.
-
-    :param schedule_tasks: The tasks of the run's whole schedule (``run_args`` holds the model's)."""
+    model or a task-end model, the checkpoint at the end of its last task (``run_args`` holds the
+    model's tasks)."""
     folder = run_args.run_folder
     env_name = run_args.path.parent.name
-    end = run_args.steps_per_task * len(run_args.task_weights)
-    task_end = model_path == task_model_file(folder, env_name, len(run_args.task_weights))
-    final = model_path == final_model_path(folder, env_name) and len(run_args.task_weights) == schedule_tasks
+    n_tasks = len(run_args.task_weights)
     for checkpoint in list_checkpoints(model_path.parent):
         if checkpoint.model_path == model_path:
             return checkpoint.buffer_path
-    if task_end or final:
+    if model_path in (task_model_file(folder, env_name, n_tasks), final_model_path(folder, env_name)):
         for checkpoint in list_checkpoints(folder):
-            if checkpoint.steps == end:
+            if checkpoint.steps == run_args.steps_per_task * n_tasks:
                 return checkpoint.buffer_path
     return None
 
@@ -169,7 +166,7 @@ def trained_model(path: str | os.PathLike[str]) -> TrainedModel:
     if run_args.env_arg is not None:
         import_env_module(run_args.env_arg)
     env = resolve_env(run_args.env_id)
-    return TrainedModel(model_path, run_args, algo, env, acting, _buffer_of(model_path, run_args, n_tasks))
+    return TrainedModel(model_path, run_args, algo, env, acting, _buffer_of(model_path, run_args))
 
 
 @dataclass(frozen=True)
