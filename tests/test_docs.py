@@ -49,6 +49,25 @@ def test_docs_links_point_at_files_in_the_repository() -> None:
     assert not broken, "broken links:\n" + "\n".join(broken)
 
 
+def test_code_cites_doc_sections_that_exist() -> None:
+    """A comment or docstring citing ``docs/<page>.md, "<section>"`` names a heading of that page."""
+    citation = re.compile(r'(docs/[\w/.-]+\.md),\s+"([^"]+)"')
+    continuation = re.compile(r"\n[ \t]*(?:#:?|\*)?[ \t]*")
+    wrong = []
+    for path in _tracked_files():
+        if path.suffix not in {".py", ".yml", ".yaml", ".toml"} or not path.is_file():
+            continue
+        # Comments wrap: a citation may run on over the next comment line.
+        text = continuation.sub(" ", path.read_text(encoding="utf-8"))
+        for page, section in citation.findall(text):
+            target = ROOT / page
+            lines = target.read_text(encoding="utf-8").splitlines() if target.is_file() else []
+            headings = {line.lstrip("#").strip() for line in lines if line.startswith("#")}
+            if section not in headings:
+                wrong.append(f"{path.relative_to(ROOT)}: {page}, {section!r}")
+    assert not wrong, "citations of doc sections that do not exist:\n" + "\n".join(wrong)
+
+
 def test_the_python_guide_builds_the_model_cpesfa_train_would(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -55,7 +55,7 @@ GUARD_FILTER = "skip_guard_on_all_nn_modules_unsafe"
 COMPILE_SETTINGS = (True, False, "auto")
 #: ``compile_update="auto"`` compiles a ``learn`` of at least this many gradient steps: building the
 #: programs takes about half a minute with PyTorch's cache cold, which a step that is some 3 ms faster
-#: earns back in about as many steps (docs/benchmarks.md, "Throughput").
+#: earns back in about as many steps (docs/benchmarks.md, "Building the compiled step").
 AUTO_COMPILE_STEPS = 10_000
 
 
