@@ -11,6 +11,13 @@ the discounted return), its mean over seeds with a bootstrap CI (``value_error``
     python benchmarks/transfer_seeds.py docs/results/transfer/reacher cpesfa_sac_gpi_pd sf_sac_gpi \\
         --json docs/results/transfer/reacher/summary.json
 
+A name ``LABEL=A+B`` pools the seeds of the run folders ``A`` and ``B`` (paths under ``folder``) into one
+entry ``LABEL``, with the measures that every one of those runs holds; the folders must hold different
+seeds and the same weights:
+
+    python benchmarks/transfer_seeds.py docs/results/transfer \\
+        switching=switching/cpesfa_sac_four+zero_shot_ten_seeds/cpesfa_sac_gpi_pd --json pooled.json
+
 ``--table`` prints the summary as the Markdown table that docs/results/transfer/README.md shows
 (:func:`markdown_table`; a test checks that the page's table is the one of its summary.json).
 """
@@ -35,10 +42,32 @@ PROVENANCE = "provenance"
 
 def seed_files(folder: Path, name: str) -> list[Path]:
     """:return: The ``transfer.json`` of each seed of ``name``, by seed."""
-    files = sorted(folder.glob(f"{name}/seed_*/transfer.json"), key=lambda p: int(p.parent.name[5:]))
+    files = sorted(folder.glob(f"{name}/seed_*/transfer.json"), key=seed_of)
     if not files:
         raise SystemExit(f"no {folder / name}/seed_*/transfer.json")
     return files
+
+
+def seed_of(path: Path) -> int:
+    """:return: The seed of a ``<name>/seed_<k>/transfer.json``."""
+    return int(path.parent.name.removeprefix("seed_"))
+
+
+def entry_files(folder: Path, name: str) -> tuple[str, list[Path]]:
+    """
+    :param name: A run folder's name, or ``LABEL=A+B+...`` to pool the seeds of several run folders.
+    :return: The entry's label and the ``transfer.json`` of each of its seeds, by seed.
+    """
+    label, pooled, parts = name.partition("=")
+    if not pooled:
+        return name, seed_files(folder, name)
+    if not label or not all(parts.split("+")):
+        raise SystemExit(f"{name!r}: a pooled entry is LABEL=FOLDER+FOLDER (run folders under {folder})")
+    files = sorted((path for part in parts.split("+") for path in seed_files(folder, part)), key=seed_of)
+    seeds = [seed_of(path) for path in files]
+    if len(set(seeds)) != len(seeds):
+        raise SystemExit(f"{name!r}: the pooled run folders share a seed; pool runs of different seeds")
+    return label, files
 
 
 def made_by(run: dict[str, Any]) -> dict[str, Any]:
@@ -58,7 +87,7 @@ def summary_of(files: list[Path]) -> dict[str, Any]:
     if any(w != weights[0] for w in weights):
         raise SystemExit(f"the runs of {files[0].parent.parent} did not evaluate the same weights")
     measures: dict[str, Any] = {}
-    for measure in runs[0]["summary"]:
+    for measure in [m for m in runs[0]["summary"] if all(m in run["summary"] for run in runs)]:
         per_seed = np.array([[row["scores"][measure] for row in run["weights"]] for run in runs], dtype=float)
         means = per_seed.mean(axis=1)
         ci = bootstrap_ci(means)
@@ -171,15 +200,20 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("folder", type=Path, help="the folder holding <name>/seed_<k>/transfer.json")
-    parser.add_argument("names", nargs="+", help="the runs' folder names (one algorithm or setting each)")
+    parser.add_argument(
+        "names",
+        nargs="+",
+        help="the runs' folder names (one algorithm or setting each), or LABEL=A+B to pool",
+    )
     parser.add_argument("--json", type=Path, help="write the summary here")
     parser.add_argument("--table", action="store_true", help="print the summary as a Markdown table")
     args = parser.parse_args()
-    summary = {name: summary_of(seed_files(args.folder, name)) for name in args.names}
-    evaluated = {name: entry["weights"] for name, entry in summary.items()}
-    if any(weights != evaluated[args.names[0]] for weights in evaluated.values()):
+    entries = dict(entry_files(args.folder, name) for name in args.names)
+    summary = {label: summary_of(files) for label, files in entries.items()}
+    evaluated = [entry["weights"] for entry in summary.values()]
+    if any(weights != evaluated[0] for weights in evaluated):
         raise SystemExit(
-            f"the runs of {', '.join(args.names)} did not evaluate the same weights: summarise each set of "
+            f"the runs of {', '.join(summary)} did not evaluate the same weights: summarise each set of "
             "runs that did on its own"
         )
     for name, entry in summary.items():

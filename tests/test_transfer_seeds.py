@@ -33,3 +33,35 @@ def test_runs_that_evaluated_other_weights_are_not_put_in_one_summary(tmp_path: 
     result = _run(SWITCHING, "cpesfa_sac_nine", "cpesfa_sac_four", "--json", out)
     assert result.returncode != 0 and not out.exists()
     assert "did not evaluate the same weights" in result.stderr and "Traceback" not in result.stderr
+
+
+def _split_seeds(tmp_path: Path, parts: dict[str, list[int]]) -> Path:
+    """Copies seeds of ``cpesfa_discrete_four`` into run folders of ``tmp_path``, as ``parts`` says."""
+    for part, seeds in parts.items():
+        for seed in seeds:
+            target = tmp_path / part / f"seed_{seed}"
+            target.mkdir(parents=True)
+            source = SWITCHING / "cpesfa_discrete_four" / f"seed_{seed}" / "transfer.json"
+            (target / "transfer.json").write_bytes(source.read_bytes())
+    return tmp_path
+
+
+def test_a_pooled_entry_is_the_summary_of_all_its_seeds(tmp_path: Path) -> None:
+    folder = _split_seeds(tmp_path / "runs", {"a": [0, 1], "b": [2, 3, 4]})
+    out = tmp_path / "summary.json"
+    result = _run(folder, "both=a+b", "--json", out)
+    assert result.returncode == 0, result.stderr
+    pooled = json.loads(out.read_text(encoding="utf-8"))["both"]
+    committed = json.loads((SWITCHING / "discrete_four_summary.json").read_text(encoding="utf-8"))
+    assert pooled["seeds"] == [0, 1, 2, 3, 4]
+    assert pooled["measures"] == committed["cpesfa_discrete_four"]["measures"]
+
+
+def test_pooled_run_folders_that_share_a_seed_are_refused(tmp_path: Path) -> None:
+    folder = _split_seeds(tmp_path / "runs", {"a": [0, 1], "b": [1, 2]})
+    out = tmp_path / "summary.json"
+    result = _run(folder, "both=a+b", "--json", out)
+    assert result.returncode != 0 and not out.exists()
+    assert "share a seed" in result.stderr and "Traceback" not in result.stderr
+    malformed = _run(folder, "both=a+", "--json", out)
+    assert malformed.returncode != 0 and "LABEL=FOLDER+FOLDER" in malformed.stderr
