@@ -12,11 +12,12 @@ the discounted return), its mean over seeds with a bootstrap CI (``value_error``
         --json docs/results/transfer/reacher/summary.json
 
 A name ``LABEL=A+B`` pools the seeds of the run folders ``A`` and ``B`` (paths under ``folder``) into one
-entry ``LABEL``, with the measures that every one of those runs holds; the folders must hold different
-seeds and the same weights:
+entry ``LABEL``, with the measures that every one of those runs holds, or with those a ``:m1,m2``
+suffix names; the folders must hold different seeds and the same weights:
 
     python benchmarks/transfer_seeds.py docs/results/transfer \\
-        switching=switching/cpesfa_sac_four+zero_shot_ten_seeds/cpesfa_sac_gpi_pd --json pooled.json
+        gpi_pd=reacher/cpesfa_sac_gpi_pd+zero_shot_ten_seeds/cpesfa_sac_gpi_pd:gpi_pd_zero_shot \\
+        --json pooled.json
 
 ``--table`` prints the summary as the Markdown table that docs/results/transfer/README.md shows
 (:func:`markdown_table`; a test checks that the page's table is the one of its summary.json).
@@ -53,21 +54,28 @@ def seed_of(path: Path) -> int:
     return int(path.parent.name.removeprefix("seed_"))
 
 
-def entry_files(folder: Path, name: str) -> tuple[str, list[Path]]:
+def entry_files(folder: Path, name: str) -> tuple[str, list[Path], list[str] | None]:
     """
-    :param name: A run folder's name, or ``LABEL=A+B+...`` to pool the seeds of several run folders.
-    :return: The entry's label and the ``transfer.json`` of each of its seeds, by seed.
+    :param name: A run folder's name, or ``LABEL=A+B+...[:m1,m2]`` to pool the seeds of several run
+        folders (and keep the measures named).
+    :return: The entry's label, the ``transfer.json`` of each of its seeds (by seed) and the measures
+        to keep (``None``: all that every run holds).
     """
-    label, pooled, parts = name.partition("=")
+    label, pooled, spec = name.partition("=")
     if not pooled:
-        return name, seed_files(folder, name)
-    if not label or not all(parts.split("+")):
-        raise SystemExit(f"{name!r}: a pooled entry is LABEL=FOLDER+FOLDER (run folders under {folder})")
+        return name, seed_files(folder, name), None
+    parts, _, kept = spec.partition(":")
+    measures = kept.split(",") if kept else None
+    if not label or not all(parts.split("+")) or (measures is not None and not all(measures)):
+        raise SystemExit(
+            f"{name!r}: a pooled entry is LABEL=FOLDER+FOLDER, or LABEL=FOLDER+FOLDER:MEASURE,MEASURE "
+            f"(run folders under {folder})"
+        )
     files = sorted((path for part in parts.split("+") for path in seed_files(folder, part)), key=seed_of)
     seeds = [seed_of(path) for path in files]
     if len(set(seeds)) != len(seeds):
         raise SystemExit(f"{name!r}: the pooled run folders share a seed; pool runs of different seeds")
-    return label, files
+    return label, files, measures
 
 
 def made_by(run: dict[str, Any]) -> dict[str, Any]:
@@ -80,14 +88,23 @@ def runs_of(summary: dict[str, Any]) -> dict[str, Any]:
     return {name: entry for name, entry in summary.items() if name != PROVENANCE}
 
 
-def summary_of(files: list[Path]) -> dict[str, Any]:
-    """The summary over seeds of one name's runs (see the module docstring)."""
+def summary_of(files: list[Path], kept: list[str] | None = None) -> dict[str, Any]:
+    """
+    The summary over seeds of one name's runs (see the module docstring).
+
+    :param files: The runs' ``transfer.json``, one per seed.
+    :param kept: The measures to summarise (``None``: every measure all the runs hold).
+    """
     runs = [json.loads(path.read_text(encoding="utf-8")) for path in files]
     weights = [[tuple(row["w"]) for row in run["weights"]] for run in runs]
     if any(w != weights[0] for w in weights):
         raise SystemExit(f"the runs of {files[0].parent.parent} did not evaluate the same weights")
+    shared = [m for m in runs[0]["summary"] if all(m in run["summary"] for run in runs)]
+    missing = sorted(set(kept or ()) - set(shared))
+    if missing:
+        raise SystemExit(f"not every run of {files[0].parent.parent} holds the measures {', '.join(missing)}")
     measures: dict[str, Any] = {}
-    for measure in [m for m in runs[0]["summary"] if all(m in run["summary"] for run in runs)]:
+    for measure in [m for m in shared if kept is None or m in kept]:
         per_seed = np.array([[row["scores"][measure] for row in run["weights"]] for run in runs], dtype=float)
         means = per_seed.mean(axis=1)
         ci = bootstrap_ci(means)
@@ -208,8 +225,8 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write the summary here")
     parser.add_argument("--table", action="store_true", help="print the summary as a Markdown table")
     args = parser.parse_args()
-    entries = dict(entry_files(args.folder, name) for name in args.names)
-    summary = {label: summary_of(files) for label, files in entries.items()}
+    entries = [entry_files(args.folder, name) for name in args.names]
+    summary = {label: summary_of(files, kept) for label, files, kept in entries}
     evaluated = [entry["weights"] for entry in summary.values()]
     if any(weights != evaluated[0] for weights in evaluated):
         raise SystemExit(

@@ -55,6 +55,12 @@ def test_a_pooled_entry_is_the_summary_of_all_its_seeds(tmp_path: Path) -> None:
     committed = json.loads((SWITCHING / "discrete_four_summary.json").read_text(encoding="utf-8"))
     assert pooled["seeds"] == [0, 1, 2, 3, 4]
     assert pooled["measures"] == committed["cpesfa_discrete_four"]["measures"]
+    kept = _run(folder, "both=a+b:switching_zero_shot", "--json", out)
+    assert kept.returncode == 0, kept.stderr
+    only = json.loads(out.read_text(encoding="utf-8"))["both"]["measures"]
+    assert only == {
+        "switching_zero_shot": committed["cpesfa_discrete_four"]["measures"]["switching_zero_shot"]
+    }
 
 
 def test_pooled_run_folders_that_share_a_seed_are_refused(tmp_path: Path) -> None:
@@ -65,3 +71,5 @@ def test_pooled_run_folders_that_share_a_seed_are_refused(tmp_path: Path) -> Non
     assert "share a seed" in result.stderr and "Traceback" not in result.stderr
     malformed = _run(folder, "both=a+", "--json", out)
     assert malformed.returncode != 0 and "LABEL=FOLDER+FOLDER" in malformed.stderr
+    unknown = _run(folder, "one=a:gpi_pd_zero_shot", "--json", out)
+    assert unknown.returncode != 0 and "gpi_pd_zero_shot" in unknown.stderr and not out.exists()
