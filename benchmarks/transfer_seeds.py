@@ -16,7 +16,7 @@ entry ``LABEL``, with the measures that every one of those runs holds, or with t
 suffix names; the folders must hold different seeds and the same weights:
 
     python benchmarks/transfer_seeds.py docs/results/transfer \\
-        gpi_pd=reacher/cpesfa_sac_gpi_pd+zero_shot_ten_seeds/cpesfa_sac_gpi_pd:gpi_pd_zero_shot \\
+        gpi_pd=reacher/cpesfa_sac_gpi_pd+zero_shot_pooled/cpesfa_sac_gpi_pd:gpi_pd_zero_shot \\
         --json pooled.json
 
 ``--table`` prints the summary as the Markdown table that docs/results/transfer/README.md shows
