@@ -443,7 +443,7 @@ def test_the_main_job_figures_are_its_recorded_output() -> None:
 
 def test_the_readmes_library_figures_are_the_transfer_results() -> None:
     """The README's library figures: the transfer summaries' means over seeds (after tasks 1 to 9 on the
-    nine tasks, with the peers; zero-shot from tasks 1 to 4, with GPI-PD's from the same seeds)."""
+    nine tasks, with the peers; zero-shot from tasks 1 to 4, with GPI-PD's, pooled over nine seeds)."""
     transfer = ROOT / "docs" / "results" / "transfer"
 
     def summary(*parts: str) -> dict[str, Any]:
@@ -453,17 +453,19 @@ def test_the_readmes_library_figures_are_the_transfer_results() -> None:
         return f"{run['measures'][measure]['mean']:.3f}"
 
     nine, switching = summary("reacher_nine", "summary.json"), summary("switching", "nine_summary.json")
-    four = summary("switching", "four_summary.json")["cpesfa_sac_four"]
+    pooled = summary("zero_shot_pooled", "summary.json")
+    four, gpi_pd_four = pooled["cpesfa_sac"], pooled["gpi_pd"]
     ours, peer = switching["cpesfa_sac_nine"], nine["sf_sac_gpi"]
-    gpi_pd_four = summary("reacher", "summary.json")["cpesfa_sac_gpi_pd"]
     readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
     assert (
         f"keeps them at {mean(ours, 'switching_zero_shot')} where the current actor keeps "
         f"{mean(ours, 'actor_zero_shot')}, ahead of morl-baselines' GPI-PD trained beside it "
         f"({mean(nine['cpesfa_sac_gpi_pd'], 'gpi_pd_zero_shot')}) and of one critic per stored policy "
-        f"({mean(peer, 'zero_shot')}), CIs apart; GPI over it keeps {mean(ours, 'zero_shot')}. Zero-shot on "
-        f"ten weights never trained it scores {mean(four, 'switching_zero_shot')} from tasks 1\N{EN DASH}4, "
-        f"level with GPI-PD's {mean(gpi_pd_four, 'gpi_pd_zero_shot')}"
+        f"({mean(peer, 'zero_shot')}), CIs apart (5 seeds each); GPI over it keeps "
+        f"{mean(ours, 'zero_shot')}. "
+        f"Zero-shot on ten weights never trained it scores {mean(four, 'switching_zero_shot')} from tasks "
+        f"1\N{EN DASH}4, level with GPI-PD's {mean(gpi_pd_four, 'gpi_pd_zero_shot')} "
+        f"({len(four['seeds'])} seeds each;"
     ) in readme
 
 
