@@ -128,6 +128,27 @@ def test_the_reports_provenance_is_the_benchmarks(benchmark_folder: Path, tmp_pa
     assert first == benchmark["command"] and report.startswith("cpesfa report ")
 
 
+def test_a_benchmark_that_recorded_no_provenance_leaves_its_fields_unknown(
+    benchmark_folder: Path, tmp_path: Path
+) -> None:
+    """Reported beside one that recorded it, a benchmark folder of an earlier version (no provenance in
+    its benchmark.json) gives its command and ``None`` for its code, CPU, threads and versions: the
+    report does not claim the other's for it."""
+    older = tmp_path / "older"
+    shutil.copytree(benchmark_folder, older)
+    summary = json.loads((older / SUMMARY_FILE).read_text())
+    del summary["provenance"]
+    (older / SUMMARY_FILE).write_text(json.dumps(summary))
+    benchmark = json.loads((benchmark_folder / SUMMARY_FILE).read_text())["provenance"]
+    result = invoke("report", benchmark_folder, older, "-o", tmp_path / "out", "--force")
+    assert result.exit_code == 0, result.output
+    made = json.loads((tmp_path / "out" / "summary.json").read_text())["provenance"]
+    for key in ("commit", "cpu", "torch_threads", "versions"):
+        assert made[key] == [benchmark[key], None], key
+    assert made["dirty"] is None
+    assert made["command"].split("\n")[:2] == [benchmark["command"], summary["command"]]
+
+
 def test_the_report_says_when_the_benchmark_was_stopped_and_what_ran_before(
     benchmark_folder: Path, tmp_path: Path
 ) -> None:

@@ -21,7 +21,7 @@ from typing import Any
 
 from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
-from sb3_cpesfa.experiment.folders import PROVENANCE_FILE, check_output, write_text
+from sb3_cpesfa.experiment.folders import COMMAND_FILE, PROVENANCE_FILE, check_output, write_text
 from sb3_cpesfa.experiment.locks import is_locked
 from sb3_cpesfa.experiment.provenance import derived, provenance
 from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, BenchmarkRecord, RunData, load_benchmark_records
@@ -260,27 +260,42 @@ def _algo_summary(algo: AlgoResult) -> dict[str, Any]:
     }
 
 
+def _unrecorded(command: str) -> dict[str, Any]:
+    """The block of a measurement that recorded no provenance: its command, every other field unknown."""
+    return {"commit": None, "dirty": None, "command": command, "cpu": None, "torch_threads": None,
+            "versions": None}  # fmt: skip
+
+
 def _benchmark_blocks(records: list[BenchmarkRecord]) -> list[dict[str, Any]]:
     """The ``provenance`` blocks of the benchmarks whose runs a report reads, each with the commands of
-    the earlier benchmarks of its log folder before its own."""
+    the earlier benchmarks of its log folder before its own; a benchmark of an earlier version, which
+    recorded none, gives its commands and ``None`` for the rest."""
     blocks = []
     for record in records:
         if record.provenance:
-            commands = [*record.earlier_commands, str(record.provenance["command"])]
-            blocks.append({**record.provenance, "command": "\n".join(commands)})
+            commands = "\n".join([*record.earlier_commands, str(record.provenance["command"])])
+            blocks.append({**record.provenance, "command": commands})
+        else:
+            blocks.append(_unrecorded("\n".join([*record.earlier_commands, record.command])))
     return blocks
 
 
 def _run_blocks(runs: Sequence[RunData]) -> list[dict[str, Any]]:
-    """The ``provenance`` blocks the runs wrote when they started (``<EnvName>/provenance.json``), or
-    none unless every run has one (a run of an earlier version, or of rl-zoo3, has none)."""
+    """The ``provenance`` blocks the runs wrote when they started (``<EnvName>/provenance.json``); a run
+    that wrote none (of an earlier version, or of rl-zoo3) gives the command of its ``command.txt``, if
+    any, and ``None`` for the rest."""
     blocks = []
     for run in runs:
+        folder = run.args.path.parent
         try:
-            block = json.loads((run.args.path.parent / PROVENANCE_FILE).read_text(encoding="utf-8"))
+            block = json.loads((folder / PROVENANCE_FILE).read_text(encoding="utf-8"))
             blocks.append(dict(block["provenance"]))
         except (OSError, ValueError, KeyError, TypeError):
-            return []
+            try:
+                command = (folder / COMMAND_FILE).read_text(encoding="utf-8").strip()
+            except OSError:
+                command = f"(no command recorded for run {folder.parent.name})"
+            blocks.append(_unrecorded(command))
     return blocks
 
 
@@ -393,7 +408,8 @@ def write_report(
     :param command: The command line that writes it, for the provenance block of ``summary.json``
         (the block also gives the code, CPU, threads and versions the runs were measured with
         (:func:`~sb3_cpesfa.experiment.provenance.derived`): the benchmarks' when every path is a
-        benchmark log folder, else the runs' own when every run recorded one).
+        benchmark log folder, else the runs' own; ``None`` among them for a benchmark or run that
+        recorded none).
     :return: What was written.
     :raises ConfigError: for missing or corrupt inputs, no finished run, a bad output folder, or one
         holding a report of other runs (without ``force``).
