@@ -39,8 +39,9 @@ from sb3_cpesfa.tasks import OBJECT_TASKS, REACHER_TASKS
 # `--steps-per-task`, `--eval-freq`, `--eval-episodes` (or the same keys in `-conf` or `-params`)
 # override them. The paper gives no step counts. Reacher: task 1's learning curve levels off before
 # 5000 steps (docs/benchmarks.md, "Reacher task 1 at the defaults"); Point Maze: at least 25 episodes
-# of its 800-step limit per task; Grid World: 30000 (docs/benchmarks.md, "At the zoo budget: 30000
-# steps per task"), one evaluation episode, as the env and the deterministic policy are deterministic.
+# of its 800-step limit per task; Grid World: 30000 (docs/benchmarks.md, "Learning curves behind the
+# `steps_per_task` defaults"), one evaluation episode, as the env and the deterministic policy are
+# deterministic.
 # The hyperparameter files' n_timesteps (for rl_zoo3) are the env's 9 tasks x steps_per_task;
 # tests/test_zoo.py checks that the two agree.
 #: The record of ``cpesfa/Reacher-v0`` (alias ``reacher``): torques, Table 1's Reacher tasks.
