@@ -344,26 +344,31 @@ def test_the_json_check_reads_numbers_as_the_docs_write_them() -> None:
     assert _written([-0.0001, 0.9391, 19472.0], 3) == {"0.000", "0.939", "19472.000"}
 
 
-def _with_last_digit_changed(table: str) -> str:
+def _with_last_digit_changed(table: str, sources: str) -> str:
     """The table with the last digit of its first number outside the row labels (its first number with
-    decimals, when it has one) raised by one (9 becomes 0)."""
+    decimals, when it has one) raised by one (9 becomes 0), skipping a number whose changed value is
+    itself a value of the files (no check could tell it from the file's)."""
+    values = [x for source in sources.split() for x in _json_numbers(_load(source))]
     lines = table.splitlines()
     rows = [i for i, line in enumerate(lines) if line.startswith("|") and i >= 2]
     for wanted in (lambda m: bool(m.group(3)), lambda m: True):
         for i in rows:
             label, rest = lines[i].split("|", 2)[1:]
-            match = next((m for m in NUMBER.finditer(rest) if wanted(m)), None)
-            if match is not None:
+            for match in NUMBER.finditer(rest):
+                if not wanted(match):
+                    continue
                 end = match.end() - 1
                 changed = rest[:end] + str((int(rest[end]) + 1) % 10) + rest[end + 1 :]
-                return "\n".join([*lines[:i], f"|{label}|{changed}", *lines[i + 1 :]])
+                (number, decimals), *_ = _numbers_in(changed[match.start() : match.end()])
+                if number not in _written(values, decimals):
+                    return "\n".join([*lines[:i], f"|{label}|{changed}", *lines[i + 1 :]])
     pytest.fail("the table has no number to change")
 
 
 @pytest.mark.parametrize(("doc", "source", "table"), _json_tables(), ids=lambda value: str(value)[:40])
 def test_a_changed_digit_in_a_json_quoted_table_is_caught(doc: str, source: str, table: str) -> None:
     """One digit changed in a number of a quoted table fails the check."""
-    assert _check_json_table(source, _with_last_digit_changed(table)), doc
+    assert _check_json_table(source, _with_last_digit_changed(table, source)), doc
 
 
 def test_a_changed_number_is_caught() -> None:

@@ -1,8 +1,9 @@
 """Every JSON result file under docs/ says where it comes from: a ``provenance`` block with the commit of
 the code measured, the command, the CPU and the library versions
 (:func:`~sb3_cpesfa.experiment.provenance.provenance`). A block written at measurement holds every
-field; a block recovered afterwards from the repository's history holds ``None`` where the history does
-not show a field, and docs/results/README.md lists those files and what they miss.
+field (a report of runs of which some recorded none holds ``None`` among its values); a block recovered
+afterwards from the repository's history holds ``None`` where the history does not show a field; and
+docs/results/README.md lists every file that lacks a field, with what it lacks.
 """
 
 from __future__ import annotations
@@ -71,20 +72,40 @@ def test_a_result_file_records_its_provenance(path: str) -> None:
     commits = block["commit"] if isinstance(block["commit"], list) else [block["commit"]]
     for commit in commits:
         assert commit is None or re.fullmatch(r"[0-9a-f]{40}", commit), f"{path}: commit {commit!r}"
-    assert block["versions"] is None or isinstance(block["versions"], dict)
+    versions = block["versions"] if isinstance(block["versions"], list) else [block["versions"]]
+    assert all(one is None or isinstance(one, dict) for one in versions), f"{path}: versions"
+
+
+#: How a recovered block says that the history names the machine's cores but not its CPU model.
+NO_CPU_MODEL = "the CPU model was not recorded"
 
 
 def _missing(block: dict[str, Any]) -> str:
-    return ", ".join(key for key in LISTED if block[key] is None) or "—"
+    """The fields of ``LISTED`` a block lacks; a CPU without its model counts as missing."""
+    return ", ".join(key for key in LISTED if _unknown(block[key], key)) or "—"
+
+
+def _unknown(value: Any, key: str) -> bool:
+    """Whether a field is missing: ``None``, a list of values with ``None`` among them (a result derived
+    from measurements of which one did not record it), or a CPU without its model."""
+    if isinstance(value, list):
+        return any(_unknown(one, key) for one in value)
+    return value is None or (key == "cpu" and NO_CPU_MODEL in str(value))
 
 
 def provenance_list(files: list[str]) -> str:
-    """The table of docs/results/README.md: the recovered files, grouped by the fields they miss."""
+    """The table of docs/results/README.md: the recovered files and the files that record their provenance
+    at their top level without a CPU, grouped by the fields they miss."""
     groups: dict[str, list[str]] = {}
     for path in files:
         block = _block(path)
-        if isinstance(block, dict) and block["recorded"] == RECOVERED:
+        if isinstance(block, dict) and (block["recorded"] == RECOVERED or _missing(block) != "—"):
             groups.setdefault(_missing(block), []).append(path)
+        elif block is None and OWN_KEYS.match(path):
+            data = json.loads((ROOT / path).read_text(encoding="utf-8"))
+            top = {key: data.get(key) for key in LISTED}
+            if top["cpu"] is None:
+                groups.setdefault(_missing(top), []).append(path)
     lines = ["| missing | files |", "|---|---|"]
     for missing, paths in sorted(groups.items()):
         lines.append(f"| {missing} | {', '.join(f'`{p}`' for p in paths)} |")
@@ -102,3 +123,6 @@ def test_the_list_names_a_missing_field() -> None:
     block = {key: "x" for key in KEYS} | {"commit": None, "versions": None}
     assert _missing(block) == "commit, versions"
     assert _missing({key: "x" for key in KEYS}) == "—"
+    assert _missing({key: "x" for key in KEYS} | {"cpu": f"2 CPU cores; {NO_CPU_MODEL}"}) == "cpu"
+    derived = {key: "x" for key in KEYS} | {"commit": ["a", None], "versions": [{}, None]}
+    assert _missing(derived) == "commit, versions"
