@@ -10,6 +10,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "transfer_seeds.py"
 SWITCHING = ROOT / "docs" / "results" / "transfer" / "switching"
+DISCRETE = ROOT / "docs" / "results" / "transfer" / "reacher_discrete"
 
 
 def _run(*args: str | Path) -> subprocess.CompletedProcess[str]:
@@ -20,12 +21,12 @@ def _run(*args: str | Path) -> subprocess.CompletedProcess[str]:
 
 def test_the_summary_of_committed_runs_is_the_committed_summary(tmp_path: Path) -> None:
     out = tmp_path / "summary.json"
-    result = _run(SWITCHING, "cpesfa_discrete_four", "--json", out)
+    result = _run(DISCRETE, "cpesfa_discrete", "--json", out)
     assert result.returncode == 0, result.stderr
     made = json.loads(out.read_text(encoding="utf-8"))
-    committed = json.loads((SWITCHING / "discrete_four_summary.json").read_text(encoding="utf-8"))
-    assert made["cpesfa_discrete_four"] == committed["cpesfa_discrete_four"]
-    assert "cpesfa_discrete_four" in result.stdout and "switching_zero_shot" in result.stdout
+    committed = json.loads((DISCRETE / "summary.json").read_text(encoding="utf-8"))
+    assert made["cpesfa_discrete"] == committed["cpesfa_discrete"]
+    assert "cpesfa_discrete" in result.stdout and "switching_zero_shot" in result.stdout
 
 
 def test_runs_that_evaluated_other_weights_are_not_put_in_one_summary(tmp_path: Path) -> None:
@@ -36,12 +37,13 @@ def test_runs_that_evaluated_other_weights_are_not_put_in_one_summary(tmp_path: 
 
 
 def _split_seeds(tmp_path: Path, parts: dict[str, list[int]]) -> Path:
-    """Copies seeds of ``cpesfa_discrete_four`` into run folders of ``tmp_path``, as ``parts`` says."""
+    """Copies seeds of the committed ``cpesfa_discrete`` runs into run folders of ``tmp_path``, as ``parts``
+    says."""
     for part, seeds in parts.items():
         for seed in seeds:
             target = tmp_path / part / f"seed_{seed}"
             target.mkdir(parents=True)
-            source = SWITCHING / "cpesfa_discrete_four" / f"seed_{seed}" / "transfer.json"
+            source = DISCRETE / "cpesfa_discrete" / f"seed_{seed}" / "transfer.json"
             (target / "transfer.json").write_bytes(source.read_bytes())
     return tmp_path
 
@@ -52,15 +54,13 @@ def test_a_pooled_entry_is_the_summary_of_all_its_seeds(tmp_path: Path) -> None:
     result = _run(folder, "both=a+b", "--json", out)
     assert result.returncode == 0, result.stderr
     pooled = json.loads(out.read_text(encoding="utf-8"))["both"]
-    committed = json.loads((SWITCHING / "discrete_four_summary.json").read_text(encoding="utf-8"))
+    committed = json.loads((DISCRETE / "summary.json").read_text(encoding="utf-8"))
     assert pooled["seeds"] == [0, 1, 2, 3, 4]
-    assert pooled["measures"] == committed["cpesfa_discrete_four"]["measures"]
+    assert pooled["measures"] == committed["cpesfa_discrete"]["measures"]
     kept = _run(folder, "both=a+b:switching_zero_shot", "--json", out)
     assert kept.returncode == 0, kept.stderr
     only = json.loads(out.read_text(encoding="utf-8"))["both"]["measures"]
-    assert only == {
-        "switching_zero_shot": committed["cpesfa_discrete_four"]["measures"]["switching_zero_shot"]
-    }
+    assert only == {"switching_zero_shot": committed["cpesfa_discrete"]["measures"]["switching_zero_shot"]}
 
 
 def test_pooled_run_folders_that_share_a_seed_are_refused(tmp_path: Path) -> None:
