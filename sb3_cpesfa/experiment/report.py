@@ -23,7 +23,7 @@ from sb3_cpesfa.experiment.errors import ConfigError
 from sb3_cpesfa.experiment.figures import cumulative_figure, scores_figure
 from sb3_cpesfa.experiment.folders import COMMAND_FILE, PROVENANCE_FILE, check_output, write_text
 from sb3_cpesfa.experiment.locks import is_locked
-from sb3_cpesfa.experiment.provenance import derived, provenance
+from sb3_cpesfa.experiment.provenance import KEYS, derived, provenance
 from sb3_cpesfa.experiment.run_data import GPI_SUFFIX, BenchmarkRecord, RunData, load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
@@ -262,8 +262,7 @@ def _algo_summary(algo: AlgoResult) -> dict[str, Any]:
 
 def _unrecorded(command: str) -> dict[str, Any]:
     """The block of a measurement that recorded no provenance: its command, every other field unknown."""
-    return {"commit": None, "dirty": None, "command": command, "cpu": None, "torch_threads": None,
-            "versions": None}  # fmt: skip
+    return {**dict.fromkeys(KEYS), "command": command}
 
 
 def _benchmark_blocks(records: list[BenchmarkRecord]) -> list[dict[str, Any]]:
