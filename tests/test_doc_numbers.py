@@ -459,7 +459,7 @@ def test_the_readmes_library_figures_are_the_transfer_results() -> None:
 
     nine, switching = summary("reacher_nine", "summary.json"), summary("switching", "nine_summary.json")
     pooled = summary("zero_shot_pooled", "summary.json")
-    four, gpi_pd_four = pooled["cpesfa_sac"], pooled["gpi_pd"]
+    four = gpi_pd_four = pooled["seeds_0_8"]
     ours, peer = switching["cpesfa_sac_nine"], nine["sf_sac_gpi"]
     readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
     assert (
