@@ -673,6 +673,20 @@ def test_switching_values_each_candidate_under_its_own_policy(monkeypatch: pytes
     np.testing.assert_allclose(model.gpi_predict(obs)[0][0], candidates[0], rtol=1e-6)
     np.testing.assert_allclose(model.gpi_predict(obs, switching=True)[0][0], candidates[1], rtol=1e-6)
     assert model.library.switching_q_values(obs).tolist() == [[1.0, 3.0, 2.0]]
+    # Between the two, candidate c is valued share·own + (1 - share)·best: [9 - 8 share, 3, 2].
+    np.testing.assert_allclose(model.gpi_predict(obs, switching=0.5)[0][0], candidates[0], rtol=1e-6)
+    np.testing.assert_allclose(model.gpi_predict(obs, switching=0.8)[0][0], candidates[1], rtol=1e-6)
+    np.testing.assert_allclose(model.gpi_predict(obs, switching=1)[0][0], candidates[1], rtol=1e-6)
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0])
+def test_switching_share_at_its_ends_is_gpi_and_policy_switching(share: float) -> None:
+    model = trained()
+    obs = sample_obs(model, 8)
+    w = [0.3] * model.phi_dim
+    np.testing.assert_array_equal(
+        model.gpi_predict(obs, w, switching=share)[0], model.gpi_predict(obs, w, switching=bool(share))[0]
+    )
 
 
 @pytest.mark.parametrize("cls", [CPeSFASAC, SFGPISAC, CPeSFADiscreteSAC])
@@ -715,10 +729,13 @@ def test_switching_with_sigma_points_values_each_under_its_actor() -> None:
     np.testing.assert_allclose(wider[:, last], current, rtol=1e-5, atol=1e-6)
 
 
-def test_switching_must_be_a_bool() -> None:
+def test_switching_must_be_a_bool_or_a_share() -> None:
     model = trained()
-    with pytest.raises(TypeError, match="switching must be True or False"):
+    with pytest.raises(TypeError, match="switching must be True, False or a number in"):
         model.gpi_predict(sample_obs(model, 2), switching="yes")
+    for share in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match=r"switching must be a number in \[0, 1\]"):
+            model.gpi_predict(sample_obs(model, 2), switching=share)
 
 
 def test_eval_switching_through_the_cli(logs: Path) -> None:

@@ -54,6 +54,20 @@ def _pick(candidates: th.Tensor, values: th.Tensor) -> th.Tensor:
     return candidates[values.argmax(dim=0), th.arange(candidates.shape[1], device=candidates.device)]
 
 
+def _switching_share(switching: object) -> float:
+    """The share of a candidate's value that is its own policy's (``gpi_predict``'s ``switching``).
+
+    :raises TypeError, ValueError: for anything but a bool or a number in [0, 1].
+    """
+    if isinstance(switching, bool):
+        return float(switching)
+    if not isinstance(switching, (int, float, np.integer, np.floating)):
+        raise TypeError(f"switching must be True, False or a number in [0, 1], got {switching!r}")
+    if not 0.0 <= float(switching) <= 1.0:
+        raise ValueError(f"switching must be a number in [0, 1], got {switching!r}")
+    return float(switching)
+
+
 def module_arrays(module: nn.Module) -> dict[str, np.ndarray]:
     """A module's state_dict as NumPy copies (what a library snapshot stores)."""
     return {name: t.detach().cpu().numpy().copy() for name, t in module.state_dict().items()}
@@ -352,7 +366,7 @@ class PolicyLibrary:
         deterministic: bool = True,
         *,
         spread: float = 0.0,
-        switching: bool = False,
+        switching: bool | float = False,
         state: tuple[np.ndarray, ...] | None = None,
         episode_start: np.ndarray | None = None,
     ) -> tuple[np.ndarray, None]:
@@ -370,7 +384,11 @@ class PolicyLibrary:
         With ``switching``, it acts by policy switching (Chang et al. 2004): the candidates are each
         actor's own actions (as above; Discrete too), each valued only under the actor it came from, and
         the candidate of highest ``Q_j(s, a_j)`` is taken. It compares one value per candidate where GPI
-        compares every policy's value of every candidate.
+        compares every policy's value of every candidate. A ``switching`` strictly between 0 and 1 acts
+        between the two: the same candidates, each valued as
+        ``switching·Q_j(s, a_j) + (1 - switching)·max_k Q_k(s, a_j)``, its own policy's value mixed
+        with the best of every policy's value of it (with Box actions, or any stochastic candidates, 0
+        is GPI exactly and 1 policy switching).
 
         :param observation: One observation or a batch.
         :param w: Task weights (default: the current task).
@@ -378,22 +396,23 @@ class PolicyLibrary:
         :param spread: With ``deterministic`` and Box actions, also take as candidates each actor's
             ``tanh(μ ± spread·σ_i e_i)`` for every action dimension i (μ, σ its Gaussian before the
             squashing): 2·dim(A) more per actor (0: the means only).
-        :param switching: Act by policy switching instead of GPI.
+        :param switching: Act by policy switching instead of GPI (``True``), or a number in [0, 1]: the
+            share of each candidate's value that is its own policy's (``False`` or 0: GPI, ``True`` or
+            1: policy switching).
         :param state: SB3's recurrent state: ignored (the policies have none).
         :param episode_start: SB3's episode starts: ignored.
         :return: The actions in the env's units, and ``None``.
         """
         self._require("GPI")
         self._check_spread(spread, deterministic)
-        if not isinstance(switching, bool):
-            raise TypeError(f"switching must be True or False, got {switching!r}")
+        share = _switching_share(switching)
         obs_tensor, vectorized = self.model.policy.obs_to_tensor(observation)
         if not isinstance(obs_tensor, th.Tensor):
             raise TypeError("GPI supports array observations, not dict observations.")
         w_bar = self._weights_bar(w)
         with th.no_grad():
-            if switching:
-                candidates, values = self._switching(obs_tensor, w_bar, deterministic, float(spread))
+            if share:
+                candidates, values = self._switching(obs_tensor, w_bar, deterministic, float(spread), share)
                 chosen = _pick(candidates, values)
             else:
                 chosen = self.model._gpi_actions(obs_tensor, w_bar, deterministic, float(spread))
@@ -430,16 +449,21 @@ class PolicyLibrary:
         return (psi @ w_bar).min(dim=2).values.view(-1, n_candidates, n_obs)
 
     def _switching(
-        self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool, spread: float
+        self, obs: th.Tensor, w_bar: th.Tensor, deterministic: bool, spread: float, share: float = 1.0
     ) -> tuple[th.Tensor, th.Tensor]:
-        """The candidates (C, n, ...) and each one's value under the policy it came from, (C, n)."""
+        """The candidates (C, n, ...) and each one's value under the policy it came from, (C, n); with
+        ``share`` below 1, that value times ``share`` plus ``1 - share`` times the best policy's value
+        of the candidate."""
         candidates = self.candidates(obs, deterministic, spread)
         values = self._candidate_values(obs, candidates, w_bar)
         n_policies = values.shape[0]
         owners = th.arange(n_policies, device=values.device)
         if spread:  # each actor's sigma points follow the actors' actions, 2·dim(A) per actor
             owners = th.cat([owners, owners.repeat_interleave(2 * candidates.shape[-1])])
-        return candidates, values[owners, th.arange(len(owners), device=values.device)]
+        own = values[owners, th.arange(len(owners), device=values.device)]
+        if share == 1.0:
+            return candidates, own
+        return candidates, share * own + (1.0 - share) * values.max(dim=0).values
 
     def switching_q_values(
         self,

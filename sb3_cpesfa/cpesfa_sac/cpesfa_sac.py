@@ -616,8 +616,8 @@ class CPeSFASAC(SFModel, SAC):
     def gpi_predict(
         self, observation: np.ndarray, w: object | None = None, deterministic: bool = True, **kwargs: Any
     ) -> tuple[np.ndarray, None]:
-        """Act by GPI over the library and the current actor, or with ``switching=True`` by policy switching
-        (:meth:`PolicyLibrary.gpi_predict`)."""
+        """Act by GPI over the library and the current actor, by policy switching (``switching=True``) or
+        between the two (``switching`` a number in (0, 1)): :meth:`PolicyLibrary.gpi_predict`."""
         return self.library.gpi_predict(observation, w, deterministic, **kwargs)
 
     def library_q_values(self, obs: np.ndarray, actions: np.ndarray, w: object | None = None) -> np.ndarray:
