@@ -387,8 +387,8 @@ class PolicyLibrary:
         compares every policy's value of every candidate. A ``switching`` strictly between 0 and 1 acts
         between the two: the same candidates, each valued as
         ``switching·Q_j(s, a_j) + (1 - switching)·max_k Q_k(s, a_j)``, its own policy's value mixed
-        with the best of every policy's value of it (with Box actions, or any stochastic candidates, 0
-        is GPI exactly and 1 policy switching).
+        with the best of every policy's value of it: near 0 it acts as GPI with Box actions, while
+        deterministic Discrete GPI compares every action, not only the policies' own.
 
         :param observation: One observation or a batch.
         :param w: Task weights (default: the current task).
