@@ -3,20 +3,18 @@ tiny trained run; its numbers agree with ``cpesfa eval`` where they measure the 
 
 from __future__ import annotations
 
-import importlib
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from benchmark_scripts import benchmark_script
 from sb3_cpesfa_cli.main import app
 from typer.testing import CliRunner
 
 from sb3_cpesfa.experiment.evaluate import evaluate_model
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "--env", "reacher", "--tasks", "1-3", "--steps-per-task", "100", "--eval-episodes", "1", "--seed", "0",
     "--no-progress", "-params", "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}",
@@ -26,11 +24,7 @@ UNSEEN = [0.25, 0.25, 0.25, 0.25]
 
 
 def _script() -> Any:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        return importlib.import_module("gpi_diagnosis")
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+    return benchmark_script("gpi_diagnosis")
 
 
 @pytest.fixture(scope="module")

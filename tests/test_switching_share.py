@@ -3,18 +3,16 @@
 
 from __future__ import annotations
 
-import importlib
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from benchmark_scripts import benchmark_script
 from sb3_cpesfa_cli.main import app
 from typer.testing import CliRunner
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "--env", "reacher", "--tasks", "1-2", "--steps-per-task", "100", "--eval-episodes", "2", "--seed", "0",
     "--no-progress", "-params", "policy_kwargs:{net_arch:[16],repr_dim:4,encoder_arch:[8]}",
@@ -23,11 +21,7 @@ TINY = [
 
 
 def _script() -> Any:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        return importlib.import_module("switching_share")
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+    return benchmark_script("switching_share")
 
 
 @pytest.fixture(scope="module")
