@@ -11,7 +11,8 @@ The weights are the run's own (those of its ``transfer.json``), or with ``--rand
 from the env's weight space with ``--w-seed``, none of them a trained task or one of the run's own
 weights: a validation set to choose a share on before it is scored on the run's weights. On the run's
 own weights, shares 0 and 1 reproduce the GPI and policy-switching scores of its ``transfer.json``;
-the script checks it and records the largest difference (``reproduced``).
+the script checks it and records the largest difference (``reproduced``), and each run's training
+commit (``trained_at``, from its ``transfer.json``).
 
 Prints the mean over runs of each run's mean score with a 95% bootstrap CI over runs and the mean over
 runs of each run's worst weight, per share, and writes every score with ``--json``::
@@ -86,7 +87,13 @@ def score_run(folder: Path, shares: list[float], random_w: int, w_seed: int | No
             rows.append({"w": [float(x) for x in w], "scores": scores})
     finally:
         env.close()
-    out: dict[str, Any] = {"folder": str(folder), "seed": seed, "eval_episodes": episodes, "weights": rows}
+    out: dict[str, Any] = {
+        "folder": str(folder),
+        "trained_at": record["provenance"].get("commit"),
+        "seed": seed,
+        "eval_episodes": episodes,
+        "weights": rows,
+    }
     if not random_w:
         out["reproduced"] = _reproduced(record, rows, shares)
     return out

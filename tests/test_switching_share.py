@@ -41,6 +41,7 @@ def test_shares_zero_and_one_reproduce_gpi_and_switching(transfer_out: Path) -> 
     script = _script()
     found = script.score_run(transfer_out, [0.0, 0.5, 1.0], random_w=0, w_seed=None)
     assert len(found["weights"]) == 2 and found["seed"] == 0 and found["eval_episodes"] == 2
+    assert found["trained_at"] is None or len(found["trained_at"]) == 40
     assert found["reproduced"]["zero_shot"]["same"] and found["reproduced"]["switching_zero_shot"]["same"]
     assert all(isinstance(row["scores"]["0.5"], float) for row in found["weights"])
     result = script.summary([found, found], [0.0, 0.5, 1.0])
