@@ -25,6 +25,9 @@ from typing import Any
 import numpy as np
 from outputs import add_force_argument, refuse_existing, script_provenance
 
+from sb3_cpesfa.experiment.provenance import derived
+from sb3_cpesfa.experiment.report import measurement_blocks
+from sb3_cpesfa.experiment.run_data import load_benchmark_records
 from sb3_cpesfa.experiment.run_scores import RunScores, load_finished_runs
 
 
@@ -103,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"skipped {run}", file=sys.stderr)
     result = stability(runs, args.after, args.bar)
     result["command"] = "python benchmarks/stability.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    result["provenance"] = script_provenance(None if argv is None else ["stability.py", *argv])
+    made = script_provenance(None if argv is None else ["stability.py", *argv])
+    result["provenance"] = derived(
+        made, measurement_blocks(args.paths, load_benchmark_records(args.paths), runs)
+    )
     if args.output is not None:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(json.dumps(result, indent=2) + "\n")

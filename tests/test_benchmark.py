@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from benchmark_scripts import benchmark_script
 from sb3_cpesfa_cli.main import app
 from typer.testing import CliRunner, Result
 
@@ -126,6 +127,20 @@ def test_the_reports_provenance_is_the_benchmarks(benchmark_folder: Path, tmp_pa
     }
     first, report = made["command"].split("\n")
     assert first == benchmark["command"] and report.startswith("cpesfa report ")
+
+
+def test_the_stability_scripts_provenance_is_the_benchmarks(benchmark_folder: Path, tmp_path: Path) -> None:
+    """``benchmarks/stability.py`` records what its runs were measured with, as a report does."""
+    stability = benchmark_script("stability")
+    out = tmp_path / "stability.json"
+    assert stability.main([str(benchmark_folder), "-o", str(out)]) == 0
+    benchmark = json.loads((benchmark_folder / SUMMARY_FILE).read_text())["provenance"]
+    made = json.loads(out.read_text())["provenance"]
+    assert {key: made[key] for key in ("commit", "cpu", "torch_threads", "versions")} == {
+        key: benchmark[key] for key in ("commit", "cpu", "torch_threads", "versions")
+    }
+    first, script = made["command"].split("\n")
+    assert first == benchmark["command"] and script.startswith("python benchmarks/stability.py ")
 
 
 def test_a_benchmark_that_recorded_no_provenance_leaves_its_fields_unknown(

@@ -29,6 +29,7 @@ from sb3_cpesfa.experiment.run_scores import (
     AlgoResult,
     DefaultsOf,
     GroupResult,
+    RunScores,
     SkippedRun,
     group_runs,
     load_finished_runs,
@@ -279,6 +280,23 @@ def _benchmark_blocks(records: list[BenchmarkRecord]) -> list[dict[str, Any]]:
     return blocks
 
 
+def measurement_blocks(
+    paths: Sequence[str | os.PathLike[str]], records: list[BenchmarkRecord], runs: Sequence[RunScores]
+) -> list[dict[str, Any]]:
+    """
+    The ``provenance`` blocks of what measured the runs a result reads: the benchmarks' when every path
+    is a benchmark log folder, else the runs' own (for :func:`~sb3_cpesfa.experiment.provenance.derived`).
+
+    :param paths: The paths the runs were read from.
+    :param records: Their benchmark records (:func:`~sb3_cpesfa.experiment.run_data.load_benchmark_records`).
+    :param runs: The runs read.
+    :return: The blocks.
+    """
+    if len(records) == len(paths):
+        return _benchmark_blocks(records)
+    return _run_blocks([run.data for run in runs])
+
+
 def _run_blocks(runs: Sequence[RunData]) -> list[dict[str, Any]]:
     """The ``provenance`` blocks the runs wrote when they started (``<EnvName>/provenance.json``); a run
     that wrote none (of an earlier version, or of rl-zoo3) gives the command of its ``command.txt``, if
@@ -422,6 +440,7 @@ def write_report(
     if not force:
         check_replaceable(out, groups, measured is not None)
     records = load_benchmark_records(paths)
+    measured_by = measurement_blocks(paths, records, runs)
     for record in records:
         for group in groups:
             if group.env_id == record.env_id and group.steps_per_task == record.steps_per_task:
@@ -435,9 +454,6 @@ def write_report(
         files.append(throughput_figure(measured, out / THROUGHPUT_FIGURE))
     report = Report(groups, skipped, measured, files)
     write_text(out / REPORT_FILE, report_markdown(report, out))
-    measured_by = (
-        _benchmark_blocks(records) if len(records) == len(paths) else _run_blocks([r.data for r in runs])
-    )
     made = derived(provenance(command), measured_by)
     write_text(out / SUMMARY_FILE, json.dumps(report_summary(report, made), indent=2) + "\n")
     return report
