@@ -447,8 +447,9 @@ def test_the_main_job_figures_are_its_recorded_output() -> None:
 
 
 def test_the_readmes_library_figures_are_the_transfer_results() -> None:
-    """The README's library figures: the transfer summaries' means over seeds (after tasks 1 to 9 on the
-    nine tasks, with the peers; zero-shot from tasks 1 to 4, with GPI-PD's, pooled over nine seeds)."""
+    """The README's library figures: the share of highest validation mean between GPI and policy
+    switching, its scores zero-shot from tasks 1 to 4 (nine seeds) and after tasks 1 to 9 on the nine
+    tasks (five seeds), and the peers' from the transfer summaries; its CIs are apart from GPI-PD's."""
     transfer = ROOT / "docs" / "results" / "transfer"
 
     def summary(*parts: str) -> dict[str, Any]:
@@ -457,20 +458,27 @@ def test_the_readmes_library_figures_are_the_transfer_results() -> None:
     def mean(run: dict[str, Any], measure: str) -> str:
         return f"{run['measures'][measure]['mean']:.3f}"
 
-    nine, switching = summary("reacher_nine", "summary.json"), summary("switching", "nine_summary.json")
-    pooled = summary("zero_shot_pooled", "summary.json")
-    four = gpi_pd_four = pooled["seeds_0_8"]
-    ours, peer = switching["cpesfa_sac_nine"], nine["sf_sac_gpi"]
+    validation = summary("switching_share", "validation.json")["summary"]
+    share = max(validation, key=lambda key: validation[key]["mean"])
+    test, after_nine = summary("switching_share", "test.json"), summary("switching_share", "nine.json")
+    nine = summary("reacher_nine", "summary.json")
+    four = summary("zero_shot_pooled", "summary.json")["seeds_0_8"]
+    ours_four, ours_nine = test["summary"][share], after_nine["summary"][share]
+    peer_four, peer_nine = (
+        four["measures"]["gpi_pd_zero_shot"],
+        nine["cpesfa_sac_gpi_pd"]["measures"]["gpi_pd_zero_shot"],
+    )
+    assert ours_four["ci"][0] > peer_four["ci"][1] and ours_nine["ci"][0] > peer_nine["ci"][1]
+    assert ours_four["runs"] == len(four["seeds"]) == 9 and ours_nine["runs"] == 5
     readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
     assert (
-        f"keeps them at {mean(ours, 'switching_zero_shot')} where the current actor keeps "
-        f"{mean(ours, 'actor_zero_shot')}, ahead of morl-baselines' GPI-PD trained beside it "
-        f"({mean(nine['cpesfa_sac_gpi_pd'], 'gpi_pd_zero_shot')}) and of one critic per stored policy "
-        f"({mean(peer, 'zero_shot')}), CIs apart (5 seeds each); GPI over it keeps "
-        f"{mean(ours, 'zero_shot')}. "
-        f"Zero-shot on ten weights never trained it scores {mean(four, 'switching_zero_shot')} from tasks "
-        f"1\N{EN DASH}4, level with GPI-PD's {mean(gpi_pd_four, 'gpi_pd_zero_shot')} "
-        f"({len(four['seeds'])} seeds each;"
+        f"`gpi_predict(obs, w, switching={float(share):g})` (between GPI and policy switching, the share "
+        "chosen on validation weights) leads every peer with CIs apart: zero-shot on ten weights never "
+        f"trained, from tasks 1\N{EN DASH}4, {ours_four['mean']:.3f} against morl-baselines' GPI-PD's "
+        f"{peer_four['mean']:.3f} (9 seeds each); after the nine tasks, on them, {ours_nine['mean']:.3f} "
+        f"against GPI-PD's {peer_nine['mean']:.3f} and one critic per stored policy's "
+        f"{mean(nine['sf_sac_gpi'], 'zero_shot')} (5 seeds each), where the current actor keeps "
+        f"{mean(nine['cpesfa_sac_gpi_pd'], 'actor_zero_shot')}"
     ) in readme
 
 
