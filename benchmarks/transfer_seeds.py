@@ -99,6 +99,15 @@ def summary_of(files: list[Path], kept: list[str] | None = None) -> dict[str, An
     weights = [[tuple(row["w"]) for row in run["weights"]] for run in runs]
     if any(w != weights[0] for w in weights):
         raise SystemExit(f"the runs of {files[0].parent.parent} did not evaluate the same weights")
+    # a run of an earlier version recorded no share: it switched by policy switching (share 1)
+    shares = {
+        float(run.get("switching_share") or 1.0) for run in runs if "switching_zero_shot" in run["summary"]
+    }
+    if len(shares) > 1:
+        raise SystemExit(
+            f"the runs of {files[0].parent.parent} switched at different shares "
+            f"({', '.join(map(str, sorted(shares)))}): summarise the runs of each share on their own"
+        )
     shared = [m for m in runs[0]["summary"] if all(m in run["summary"] for run in runs)]
     missing = sorted(set(kept or ()) - set(shared))
     if missing:
@@ -132,6 +141,7 @@ def summary_of(files: list[Path], kept: list[str] | None = None) -> dict[str, An
         "sources": [row["source"] for row in first["weights"]],
         "distances": [row["distance_to_trained"] for row in first["weights"]],
         "measures": measures,
+        **({"switching_share": shares.pop()} if shares - {1.0} else {}),
     }
 
 
@@ -165,8 +175,15 @@ MEASURE_NAMES = {
 }
 
 
-def measure_name(measure: str) -> str:
-    """:return: How the tables name a measure (:data:`MEASURE_NAMES`, else ``cpesfa transfer``'s label)."""
+def measure_name(measure: str, share: float | None = None) -> str:
+    """
+    :param measure: A measure of ``transfer.json``.
+    :param share: The share of policy switching of its runs' switching measure (``None`` or 1: policy
+        switching).
+    :return: How the tables name it (:data:`MEASURE_NAMES`, else ``cpesfa transfer``'s label).
+    """
+    if measure == "switching_zero_shot" and share is not None and share < 1:
+        return f"GPI and policy switching at share {share:g}"
     return MEASURE_NAMES.get(measure) or MEASURES.get(measure, measure)
 
 
@@ -185,7 +202,7 @@ def markdown_table(summary: dict[str, Any]) -> str:
         for measure, values in entry["measures"].items():
             ci = values["ci"]
             shown = f"{values['mean']:.3f}" + ("" if ci is None else f" [{ci[0]:.3f}, {ci[1]:.3f}]")
-            acting = measure_name(measure)
+            acting = measure_name(measure, entry.get("switching_share"))
             seeds = len(entry["seeds"])
             lines.append(
                 f"| {name} | {entry['algo']} | {acting} | {shown} | {values['worst']:.3f} | {seeds} |"
@@ -202,7 +219,9 @@ def weights_table(summary: dict[str, Any]) -> str:
     runs = runs_of(summary)
     first = next(iter(runs.values()))
     columns = [(name, m) for name, entry in runs.items() for m in entry["measures"]]
-    header = " | ".join(f"{name}: {measure_name(m)}" for name, m in columns)
+    header = " | ".join(
+        f"{name}: {measure_name(m, runs[name].get('switching_share'))}" for name, m in columns
+    )
     lines = [f"| w | from | distance | {header} |", "|---|---|---|" + "---|" * len(columns)]
     order = sorted(range(len(first["weights"])), key=lambda i: first["distances"][i])
     for i in order:

@@ -645,6 +645,15 @@ def evaluate(
             "value of its own action is highest) instead of GPI.",
         ),
     ] = False,
+    switching_share: Annotated[
+        float | None,
+        typer.Option(
+            "--switching-share",
+            metavar="S",
+            help="With --gpi: act between GPI and policy switching, each policy's action valued as S x "
+            "its own policy's value + (1 - S) x the best policy's value (1: --switching, 0: GPI).",
+        ),
+    ] = None,
 ) -> None:
     """
     Evaluate a saved model on each task: return, normalised score, and its value estimate next to
@@ -669,7 +678,7 @@ def evaluate(
             video=video,
             device=device,
             gpi=gpi,
-            switching=switching,
+            switching=switching if switching_share is None else switching_share,
         )
     if json_output:
         typer.echo(json.dumps(result.to_dict()))
@@ -680,6 +689,9 @@ def evaluate(
         "gpi": ", acting by GPI over its policy library",
         "switching": ", acting by policy switching over its policy library",
     }[result.acting]
+    if result.switching_share is not None and result.switching_share < 1:
+        share = result.switching_share
+        acting = f", acting between GPI and policy switching (share {share:g}) over its policy library"
     episodes = f"{result.n_episodes} {mode} episode{'s' if result.n_episodes != 1 else ''}"
     table = Table(title=f"{result.algo} on {result.env_id}: {episodes} per task{acting}")
     columns = ("task", "w", "return (mean ± std)", "score", "disc. return", "Q(s0, a0)", "Q - disc.")

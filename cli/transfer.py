@@ -110,7 +110,11 @@ def _print_result(result: TransferResult, console: Console) -> None:
         title=f"{trained.algo.name} on {trained.env.env_id}: trained on {len(args.task_weights)} tasks x "
         f"{args.steps_per_task} steps, scores on {len(result.rows)} weights"
     )
-    for column in ("w", "from", "upper bound", *(COLUMNS[m] for m in measures)):
+    columns = dict(COLUMNS)
+    share = result.switching_share
+    if share is not None and share < 1:
+        columns["switching_zero_shot"] = f"zero-shot share {share:g}"
+    for column in ("w", "from", "upper bound", *(columns[m] for m in measures)):
         table.add_column(column, justify="left" if column in ("w", "from") else "right")
     for row in result.rows:
         scores = row.scores()
@@ -193,6 +197,16 @@ def transfer(
             "whose value of its own action is highest).",
         ),
     ] = False,
+    switching_share: Annotated[
+        float | None,
+        typer.Option(
+            "--switching-share",
+            metavar="S",
+            help="Act zero-shot between GPI and policy switching instead of --switching: each policy's "
+            "action valued as S x its own policy's value + (1 - S) x the best policy's value "
+            "(1: policy switching).",
+        ),
+    ] = None,
     seed: Annotated[
         int | None,
         typer.Option(
@@ -241,9 +255,9 @@ def transfer(
             _refuse_training_options(ctx)
             trained = trained_model(from_run)
             env_spec, trained_w = trained.env, np.array(trained.run_args.task_weights)
-            check_switching(trained.acting, trained.algo.name, switching)
+            check_switching(trained.acting, trained.algo.name, _switching(switching, switching_share))
         else:
-            check_switching(check_transfer_algo(algo), algo, switching)
+            check_switching(check_transfer_algo(algo), algo, _switching(switching, switching_share))
             env_spec, trained_w = trained_tasks(env, tasks)
         weights = evaluation_weights(env_spec, trained_w, w, random_w, w_seed)
         few_shot_eval_freq_or_none(check_few_shot_steps(few_shot_steps), few_shot_eval_freq)
@@ -254,6 +268,21 @@ def transfer(
     if trained is None:
         trained = _train(ctx, folder, command, progress)
     _measure_and_write(ctx, trained, weights, episodes, folder, command)
+
+
+def _switching(switching: bool, share: float | None) -> bool | float:
+    """
+    What ``measure_transfer``'s ``switching`` is for ``--switching`` and ``--switching-share``.
+
+    :raises ConfigError: for a share of 0 (GPI, which the transfer measures anyway).
+    """
+    from sb3_cpesfa.experiment.errors import ConfigError
+
+    if share == 0:
+        raise ConfigError(
+            "`--switching-share 0` is GPI, which transfer measures anyway: give a share above 0."
+        )
+    return switching if share is None else share
 
 
 def _measure_and_write(
@@ -291,7 +320,7 @@ def _measure_and_write(
                 params["gpi_pd"],
                 params["device"] or "auto",
                 report=lambda line: err_console.print(line, highlight=False),
-                switching=params["switching"],
+                switching=_switching(params["switching"], params["switching_share"]),
             )
             files = write_transfer(result, folder, command)
     except NonFiniteError as err:

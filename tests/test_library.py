@@ -752,3 +752,22 @@ def test_eval_switching_through_the_cli(logs: Path) -> None:
         and "give it together with --gpi" in alone.stderr
         and "Traceback" not in alone.output
     )
+    assert data["switching_share"] == 1.0
+
+
+def test_eval_between_gpi_and_switching_through_the_cli(logs: Path) -> None:
+    model = _train(logs, "cpesfa_sac")
+    result = invoke("eval", model, "--gpi", "--switching-share", "0.5", "--n-episodes", "1", "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["acting"] == "switching" and data["switching_share"] == 0.5
+    assert "0.5·Q_j(s0, a_j) + (1 - 0.5)·max_k Q_k(s0, a_j)" in data["value_estimate"]
+    table = invoke("eval", model, "--gpi", "--switching-share", "0.5", "--n-episodes", "1")
+    assert table.exit_code == 0 and "between GPI and policy switching (share 0.5)" in " ".join(
+        table.stdout.split()
+    )
+    gpi = json.loads(invoke("eval", model, "--gpi", "--n-episodes", "1", "--json").stdout)
+    assert gpi["switching_share"] is None
+    wrong = invoke("eval", model, "--gpi", "--switching-share", "2")
+    assert wrong.exit_code == 2 and "switching must be a number in [0, 1]" in wrong.stderr
+    assert "Traceback" not in wrong.output

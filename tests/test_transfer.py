@@ -203,6 +203,36 @@ def test_switching_is_measured_beside_gpi(few_shot_out: Path, tmp_path: Path) ->
     assert row["scores"]["switching_zero_shot"] == pytest.approx(score)
     assert len(switching["returns"]) == len(switching["value_estimates"]) == 2
     assert record["summary"]["switching_zero_shot"]["n"] == 1
+    assert record["switching_share"] == 1.0
+
+
+def test_a_share_between_gpi_and_switching_is_measured_and_named(few_shot_out: Path, tmp_path: Path) -> None:
+    out = tmp_path / "share"
+    result = invoke(
+        "transfer", "--from", few_shot_out / "run", "--w", UNSEEN, "--eval-episodes", "2",
+        "--switching-share", "0.5", "--no-progress", "-o", out,
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "zero-shot share 0.5" in result.stdout
+    record = _record(out)
+    assert record["switching_share"] == 0.5
+    assert record["measures"]["switching_zero_shot"] == "zero-shot, GPI and policy switching at share 0.5"
+    evaluation = record["weights"][0]["switching_zero_shot"]
+    assert len(evaluation["returns"]) == 2 and all(np.isfinite(evaluation["value_estimates"]))
+
+
+@pytest.mark.parametrize(
+    ("share", "message"),
+    [("1.5", "switching must be a number in [0, 1]"), ("-0.1", "switching must be a number in [0, 1]"),
+     ("0", "is GPI, which transfer measures anyway")],
+)  # fmt: skip
+def test_a_share_outside_zero_to_one_is_refused(
+    few_shot_out: Path, tmp_path: Path, share: str, message: str
+) -> None:
+    out = tmp_path / "share"
+    result = invoke("transfer", "--from", few_shot_out / "run", "--switching-share", share, "-o", out)
+    assert_bad_input(result, message)
+    assert not out.exists()
 
 
 def test_switching_needs_a_policy_library(tmp_path: Path) -> None:

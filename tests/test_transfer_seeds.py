@@ -73,3 +73,28 @@ def test_pooled_run_folders_that_share_a_seed_are_refused(tmp_path: Path) -> Non
     assert malformed.returncode != 0 and "LABEL=FOLDER+FOLDER" in malformed.stderr
     unknown = _run(folder, "one=a:gpi_pd_zero_shot", "--json", out)
     assert unknown.returncode != 0 and "gpi_pd_zero_shot" in unknown.stderr and not out.exists()
+
+
+def _set_share(folder: Path, seeds: list[int], share: float) -> None:
+    for seed in seeds:
+        path = folder / "runs" / f"seed_{seed}" / "transfer.json"
+        record = json.loads(path.read_text(encoding="utf-8"))
+        path.write_text(json.dumps({**record, "switching_share": share}), encoding="utf-8")
+
+
+def test_runs_that_switched_at_other_shares_are_not_put_in_one_summary(tmp_path: Path) -> None:
+    folder = _split_seeds(tmp_path, {"runs": [0, 1]})
+    _set_share(folder, [1], 0.5)
+    result = _run(folder, "runs", "--table")
+    assert result.returncode != 0 and "switched at different shares (0.5, 1.0)" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_a_share_below_one_names_its_measure(tmp_path: Path) -> None:
+    folder = _split_seeds(tmp_path, {"runs": [0, 1]})
+    _set_share(folder, [0, 1], 0.25)
+    out = tmp_path / "summary.json"
+    result = _run(folder, "runs", "--table", "--json", out)
+    assert result.returncode == 0, result.stderr
+    assert "| GPI and policy switching at share 0.25 |" in result.stdout
+    assert json.loads(out.read_text(encoding="utf-8"))["runs"]["switching_share"] == 0.25

@@ -54,9 +54,12 @@ def _pick(candidates: th.Tensor, values: th.Tensor) -> th.Tensor:
     return candidates[values.argmax(dim=0), th.arange(candidates.shape[1], device=candidates.device)]
 
 
-def _switching_share(switching: object) -> float:
-    """The share of a candidate's value that is its own policy's (``gpi_predict``'s ``switching``).
+def switching_share(switching: object) -> float:
+    """
+    The share of a candidate's value that is its own policy's, from ``gpi_predict``'s ``switching``.
 
+    :param switching: ``True`` (1: policy switching), ``False`` (0: GPI) or a number in [0, 1].
+    :return: The share, a float in [0, 1].
     :raises TypeError, ValueError: for anything but a bool or a number in [0, 1].
     """
     if isinstance(switching, bool):
@@ -405,7 +408,7 @@ class PolicyLibrary:
         """
         self._require("GPI")
         self._check_spread(spread, deterministic)
-        share = _switching_share(switching)
+        share = switching_share(switching)
         obs_tensor, vectorized = self.model.policy.obs_to_tensor(observation)
         if not isinstance(obs_tensor, th.Tensor):
             raise TypeError("GPI supports array observations, not dict observations.")
@@ -472,24 +475,30 @@ class PolicyLibrary:
         deterministic: bool = True,
         *,
         spread: float = 0.0,
+        share: float = 1.0,
     ) -> np.ndarray:
         """
         What policy switching compares: each candidate's value under the policy it came from,
-        ``Q_j(s, a_j)`` (min over critic heads).
+        ``Q_j(s, a_j)`` (min over critic heads); with ``share`` below 1, what ``gpi_predict(...,
+        switching=share)`` compares, ``share·Q_j(s, a_j) + (1 - share)·max_k Q_k(s, a_j)``.
 
         :param observation: Observations, shape ``(n, *obs_shape)`` (or one observation).
         :param w: Task weights (default: the current task).
         :param deterministic: The candidates as in :meth:`gpi_predict`: each actor's mean (Box) or most
             likely action (Discrete), else a sample.
         :param spread: Add each actor's sigma points, as in :meth:`gpi_predict`.
+        :param share: The share of each candidate's value that is its own policy's, in (0, 1].
         :return: Shape (n, n_candidates): the library's policies in order, the current actor, then with
             ``spread`` each actor's sigma points.
         """
         self._require("policy switching")
         self._check_spread(spread, deterministic)
+        own = switching_share(share)
+        if not own:
+            raise ValueError("share must be above 0 (at 0 GPI compares every policy's value: gpi_q_values)")
         obs_tensor, _ = self.model.policy.obs_to_tensor(observation)
         with th.no_grad():
-            values = self._switching(obs_tensor, self._weights_bar(w), deterministic, float(spread))[1]
+            values = self._switching(obs_tensor, self._weights_bar(w), deterministic, float(spread), own)[1]
         return values.t().cpu().numpy()
 
     def _check_spread(self, spread: object, deterministic: bool) -> None:

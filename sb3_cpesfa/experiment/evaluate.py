@@ -25,6 +25,7 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_cpesfa.common.io import atomic_write
+from sb3_cpesfa.common.library import switching_share
 from sb3_cpesfa.common.value_estimates import gpi_value_estimate, value_estimate
 from sb3_cpesfa.experiment.algos import AlgoSpec, algo_of_saved_model, get_algo, library_algo_names
 from sb3_cpesfa.experiment.env_specs import (
@@ -65,6 +66,13 @@ GPI_VALUE_ESTIMATE = (
 SWITCHING_VALUE_ESTIMATE = (
     "max over the policy library and the current policy of min over critic heads of Q_j(s0, a_j), "
     "a_j = policy j's deterministic first action (the value policy switching acted on)"
+)
+#: What :attr:`TaskEvaluation.value_estimates` holds when the model acted between GPI and policy
+#: switching (``{share}``: its share, ``gpi_predict(..., switching=share)``).
+SHARE_VALUE_ESTIMATE = (
+    "max over the policy library and the current policy of {share:g}·Q_j(s0, a_j) + (1 - {share:g})·"
+    "max_k Q_k(s0, a_j), min over critic heads, a_j = policy j's deterministic first action (the value "
+    "it acted on)"
 )
 #: Most frames a video keeps (longer episodes are subsampled).
 MAX_VIDEO_FRAMES = 300
@@ -140,8 +148,9 @@ class TaskEvaluation:
         return data
 
 
-def acting_of(gpi: bool, switching: bool) -> str:
-    """:return: How a model acts: ``"policy"`` (its actor), ``"gpi"`` or ``"switching"`` over its library."""
+def acting_of(gpi: bool, switching: bool | float) -> str:
+    """:return: How a model acts: ``"policy"`` (its actor), ``"gpi"`` or ``"switching"`` over its library
+    (any share of policy switching above 0: ``gpi_predict(..., switching=share)``)."""
     return ("switching" if switching else "gpi") if gpi else "policy"
 
 
@@ -160,7 +169,8 @@ class Evaluation:
     :param tasks: One evaluation per task.
     :param video: The video written, if any.
     :param gpi: Whether the model acted over its policy library (``gpi_predict``) instead of by its actor.
-    :param switching: With ``gpi``, whether it acted by policy switching instead of GPI.
+    :param switching: With ``gpi``, whether it acted by policy switching instead of GPI, or the share
+        of policy switching it acted with (``gpi_predict(..., switching=share)``; 1: policy switching).
     """
 
     model_path: Path
@@ -173,7 +183,7 @@ class Evaluation:
     tasks: list[TaskEvaluation]
     video: Path | None = None
     gpi: bool = False
-    switching: bool = False
+    switching: bool | float = False
 
     @property
     def acting(self) -> str:
@@ -183,9 +193,16 @@ class Evaluation:
     @property
     def value_estimate(self) -> str:
         """What the value estimates are (:data:`VALUE_ESTIMATE` and its GPI and switching versions)."""
+        if self.acting == "switching" and float(self.switching) < 1:
+            return SHARE_VALUE_ESTIMATE.format(share=float(self.switching))
         return {"policy": VALUE_ESTIMATE, "gpi": GPI_VALUE_ESTIMATE, "switching": SWITCHING_VALUE_ESTIMATE}[
             self.acting
         ]
+
+    @property
+    def switching_share(self) -> float | None:
+        """The share of policy switching it acted with (1: policy switching), ``None`` unless it switched."""
+        return float(self.switching) if self.acting == "switching" else None
 
     def to_dict(self) -> dict[str, Any]:
         """The evaluation as JSON-ready data."""
@@ -198,6 +215,7 @@ class Evaluation:
             "n_episodes": self.n_episodes,
             "seed": self.seed,
             "acting": self.acting,
+            "switching_share": self.switching_share,
             "value_estimate": self.value_estimate,
             "video": None if self.video is None else str(self.video),
             "tasks": [task.to_dict() for task in self.tasks],
@@ -212,6 +230,7 @@ def _episode(
     deterministic: bool,
     seed: int | None,
     acting: str = "policy",
+    share: float = 1.0,
 ) -> tuple[float, float, float | None]:
     obs, _ = env.reset(seed=seed)
     total, discounted, discount = 0.0, 0.0, 1.0
@@ -221,11 +240,11 @@ def _episode(
         if env.spec is not None and env.spec.max_episode_steps
         else MAX_EPISODE_STEPS
     )
-    act = _predict(model, acting)
+    act = _predict(model, acting, share)
     for step in range(limit):
         action, _ = act(obs, deterministic=deterministic)
         if step == 0:
-            value = _first_value(model, obs, action, w, deterministic, acting)
+            value = _first_value(model, obs, action, w, deterministic, acting, share)
         obs, reward, terminated, truncated, _ = env.step(action)
         total += float(reward)
         discounted += discount * float(reward)
@@ -235,15 +254,21 @@ def _episode(
     return total, discounted, value
 
 
-def _predict(model: BaseAlgorithm, acting: str) -> Callable[..., tuple[np.ndarray, Any]]:
-    """The model's ``predict`` for how it acts (:attr:`Evaluation.acting`)."""
+def _predict(model: BaseAlgorithm, acting: str, share: float = 1.0) -> Callable[..., tuple[np.ndarray, Any]]:
+    """The model's ``predict`` for how it acts (:attr:`Evaluation.acting`; ``share``: of switching)."""
     if acting == "policy":
         return model.predict
-    return partial(model.gpi_predict, switching=acting == "switching")  # type: ignore[attr-defined]
+    return partial(model.gpi_predict, switching=share if acting == "switching" else False)  # type: ignore[attr-defined]
 
 
 def _first_value(
-    model: BaseAlgorithm, obs: np.ndarray, action: np.ndarray, w: np.ndarray, deterministic: bool, acting: str
+    model: BaseAlgorithm,
+    obs: np.ndarray,
+    action: np.ndarray,
+    w: np.ndarray,
+    deterministic: bool,
+    acting: str,
+    share: float = 1.0,
 ) -> float | None:
     """The model's value of an episode's first state and action (:attr:`Evaluation.value_estimate`);
     ``None`` for stochastic policy switching (its value is of a draw the episode did not take)."""
@@ -253,7 +278,8 @@ def _first_value(
         return gpi_value_estimate(model, obs, action, w)
     if not deterministic:
         return None
-    return float(model.library.switching_q_values(np.asarray(obs)[None], w=w).max())  # type: ignore[attr-defined]
+    values = model.library.switching_q_values(np.asarray(obs)[None], w=w, share=share)  # type: ignore[attr-defined]
+    return float(values.max())
 
 
 def _env_spec(env: str | None, run_args: RunArgs | None) -> EnvSpec:
@@ -306,6 +332,7 @@ def record_video(
     deterministic: bool,
     seed: int | None,
     acting: str = "policy",
+    share: float = 1.0,
 ) -> Path:
     """
     Write one episode of the model on task ``w`` as a GIF or MP4 (at most :data:`MAX_VIDEO_FRAMES` frames).
@@ -318,6 +345,7 @@ def record_video(
     :param seed: Seed of the episode's reset.
     :param acting: How the model acts: ``"policy"`` (its actor), ``"gpi"`` or ``"switching"`` over its
         policy library (:attr:`Evaluation.acting`).
+    :param share: With ``"switching"``, its share (:attr:`Evaluation.switching_share`).
     :return: ``path``.
     """
     import imageio.v3 as iio
@@ -329,7 +357,7 @@ def record_video(
         obs, _ = render_env.reset(seed=seed)
         frames = [render_env.render()]
         done = False
-        act = _predict(model, acting)
+        act = _predict(model, acting, share)
         while not done:
             action, _ = act(obs, deterministic=deterministic)
             obs, _, terminated, truncated, _ = render_env.step(action)
@@ -374,10 +402,13 @@ def _resolve_algo(path: Path, algo: str | None, run_args: RunArgs | None) -> Alg
     return found
 
 
-def _check_evaluation(n_episodes: int, seed: int | None, both: bool, gpi: bool, switching: bool) -> None:
+def _check_evaluation(
+    n_episodes: int, seed: int | None, both: bool, gpi: bool, switching: bool | float
+) -> float:
     """
-    :raises ConfigError: for a bad ``n_episodes`` or ``seed``, both ``tasks`` and ``w`` (``both``), or
-        ``switching`` without ``gpi``.
+    :return: The share of policy switching ``switching`` gives (0: GPI).
+    :raises ConfigError: for a bad ``n_episodes``, ``seed`` or ``switching``, both ``tasks`` and ``w``
+        (``both``), or ``switching`` without ``gpi``.
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
         raise ConfigError(f"`n_episodes` must be an integer >= 1, got {n_episodes!r}.")
@@ -385,10 +416,15 @@ def _check_evaluation(n_episodes: int, seed: int | None, both: bool, gpi: bool, 
         check_seed(seed)
     if both:
         raise ConfigError("Give either `tasks` or `w`, not both.")
-    if switching and not gpi:
+    try:
+        share = switching_share(switching)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"`switching`: {err}.") from err
+    if share and not gpi:
         raise ConfigError(
             "`switching` is a way of acting over the policy library: give it together with `gpi`."
         )
+    return share
 
 
 def evaluate_model(
@@ -403,7 +439,7 @@ def evaluate_model(
     video: str | os.PathLike[str] | None = None,
     device: str = "auto",
     gpi: bool = False,
-    switching: bool = False,
+    switching: bool | float = False,
 ) -> Evaluation:
     """
     Evaluate a saved model on each task of a task list.
@@ -423,7 +459,8 @@ def evaluate_model(
     :param device: PyTorch device.
     :param gpi: Act by GPI over the model's policy library (``gpi_predict``) instead of its actor.
     :param switching: With ``gpi``, act by policy switching over the library instead of GPI
-        (``gpi_predict(..., switching=True)``).
+        (``gpi_predict(..., switching=True)``), or between the two with this share of policy switching
+        (a number in [0, 1]: ``gpi_predict(..., switching=share)``).
     :return: The evaluation.
     :raises ConfigError: for invalid input (``gpi`` for a model without a policy library included, and
         ``switching`` without ``gpi``).
@@ -432,8 +469,8 @@ def evaluate_model(
     if path.is_dir():
         path = final_model_file(path)
     check_device(device)
-    _check_evaluation(n_episodes, seed, tasks is not None and w is not None, gpi, switching)
-    acting = acting_of(gpi, switching)
+    share = _check_evaluation(n_episodes, seed, tasks is not None and w is not None, gpi, switching)
+    acting = acting_of(gpi, share)
     args_file = find_args_file(path) if path.is_file() else None
     run_args = read_run_args(args_file) if args_file is not None else None
     spec = _resolve_algo(path, algo, run_args)
@@ -471,7 +508,9 @@ def evaluate_model(
             set_env_task(eval_env, weights)
             _set_model_task(model, weights)
             episodes = [
-                _episode(model, eval_env, weights, gamma, deterministic, seed if i == 0 else None, acting)
+                _episode(
+                    model, eval_env, weights, gamma, deterministic, seed if i == 0 else None, acting, share
+                )
                 for i in range(n_episodes)
             ]
             values = [value for _, _, value in episodes]
@@ -487,7 +526,9 @@ def evaluate_model(
                 )
             )
         if video_path is not None:
-            record_video(model, env_spec, task_list.weights[0], video_path, deterministic, seed, acting)
+            record_video(
+                model, env_spec, task_list.weights[0], video_path, deterministic, seed, acting, share
+            )
     finally:
         eval_env.close()
     return Evaluation(
@@ -501,7 +542,7 @@ def evaluate_model(
         results,
         video_path,
         gpi,
-        switching,
+        share,
     )
 
 

@@ -25,6 +25,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 from sb3_cpesfa.common.callbacks import TaskScheduleCallback
+from sb3_cpesfa.common.library import switching_share
 from sb3_cpesfa.common.safety import FiniteCheckCallback
 from sb3_cpesfa.experiment.algos import ALGOS, AlgoSpec, algo_of_saved_model, get_algo
 from sb3_cpesfa.experiment.checkpoints import list_checkpoints, task_model_file, tasks_trained
@@ -382,7 +383,7 @@ def zero_shot(
     seed: int,
     device: str,
     gpi: bool = True,
-    switching: bool = False,
+    switching: bool | float = False,
 ) -> list[TaskEvaluation]:
     """
     Evaluate a trained model on each weight without training: by GPI (``gpi``), else by its current
@@ -395,7 +396,7 @@ def zero_shot(
     :param device: PyTorch device.
     :param gpi: Act by GPI.
     :param switching: With ``gpi``, act by policy switching over the library instead (a model with a
-        policy library).
+        policy library), or between GPI and policy switching at this share of switching.
     :return: One evaluation per weight.
     """
     evaluation = evaluate_model(
@@ -543,6 +544,8 @@ class TransferResult:
     :param few_shot_steps: Env steps of the few-shot phase (0: none).
     :param few_shot_eval_freq: Env steps between few-shot evaluations (``None`` without a few-shot phase).
     :param gpi_pd_seed: Seed GPI-PD trained with (``None`` without the peer).
+    :param switching_share: The share of policy switching its switching evaluation acted with
+        (``gpi_predict(..., switching=share)``; 1: policy switching; ``None`` without one).
     """
 
     trained: TrainedModel
@@ -553,11 +556,19 @@ class TransferResult:
     few_shot_steps: int
     few_shot_eval_freq: int | None
     gpi_pd_seed: int | None = None
+    switching_share: float | None = None
 
     def measures(self) -> list[str]:
         """:return: The measures of :data:`MEASURES` this result has, in order."""
         found = {name for row in self.rows for name in row.scores()}
         return [name for name in MEASURES if name in found]
+
+    def label(self, measure: str) -> str:
+        """:return: A measure's label (:data:`MEASURES`; the switching one names a share below 1)."""
+        share = self.switching_share
+        if measure == "switching_zero_shot" and share is not None and share < 1:
+            return f"zero-shot, GPI and policy switching at share {share:g}"
+        return MEASURES[measure]
 
     def score_matrix(self) -> np.ndarray:
         """:return: Measures (rows, :meth:`measures`) x weights, NaN where a score is undefined."""
@@ -599,7 +610,7 @@ def measure_transfer(
     gpi_pd: bool = False,
     device: str = "auto",
     report: Callable[[str], None] | None = None,
-    switching: bool = False,
+    switching: bool | float = False,
 ) -> TransferResult:
     """
     Measure the transfer of a trained model to each evaluation weight: zero-shot by GPI (and by the
@@ -617,7 +628,9 @@ def measure_transfer(
     :param gpi_pd: Measure GPI-PD beside it (needs the ``morl`` extra).
     :param device: PyTorch device.
     :param report: Called with a line of progress as each part ends.
-    :param switching: Also measure zero-shot by policy switching over the library (a model with one).
+    :param switching: Also measure zero-shot by policy switching over the library (a model with one),
+        or with a number in (0, 1] between GPI and policy switching at that share of switching
+        (``gpi_predict(..., switching=share)``; 0: not measured).
     :return: The result.
     :raises ConfigError: for invalid input (before anything is trained).
     """
@@ -625,7 +638,7 @@ def measure_transfer(
     episodes, seed = _check_episodes(episodes), check_seed(seed)
     steps = check_few_shot_steps(few_shot_steps)
     eval_freq = few_shot_eval_freq_or_none(steps, few_shot_eval_freq)
-    check_switching(trained.acting, trained.algo.name, switching)
+    share = check_switching(trained.acting, trained.algo.name, switching)
     if gpi_pd:
         from sb3_cpesfa.experiment.gpi_pd import check_gpi_pd_env, require_morl_baselines
 
@@ -637,9 +650,10 @@ def measure_transfer(
     if trained.acting == "library":
         actor = zero_shot(trained, weights.weights, episodes, seed, device, gpi=False)
     switched: list[TaskEvaluation | None] = [None] * len(gpi)
-    if switching:
-        switched = list(zero_shot(trained, weights.weights, episodes, seed, device, switching=True))
-        say(f"zero-shot by policy switching on {len(switched)} weights: done")
+    if share:
+        switched = list(zero_shot(trained, weights.weights, episodes, seed, device, switching=share))
+        how = "policy switching" if share == 1 else f"GPI and policy switching at share {share:g}"
+        say(f"zero-shot by {how} on {len(switched)} weights: done")
     curves: list[FewShot | None] = [None] * len(gpi)
     if steps > 0 and eval_freq is not None:
         for k, w in enumerate(weights.weights):
@@ -664,22 +678,31 @@ def measure_transfer(
         )
         for k, (w, source) in enumerate(zip(weights.weights, weights.sources, strict=True))
     ]
-    return TransferResult(trained, weights, rows, seed, episodes, steps, eval_freq, seed if gpi_pd else None)
+    return TransferResult(
+        trained, weights, rows, seed, episodes, steps, eval_freq, seed if gpi_pd else None, share or None
+    )
 
 
-def check_switching(acting: Acting, algo: str, switching: bool) -> None:
+def check_switching(acting: Acting, algo: str, switching: bool | float) -> float:
     """
     :param acting: How the algorithm's models act by GPI (:func:`check_transfer_algo`).
     :param algo: The algorithm's name (for the message).
-    :param switching: Whether policy switching is asked for.
-    :raises ConfigError: for policy switching with an algorithm that has no policy library.
+    :param switching: Whether policy switching is asked for, or its share (a number in [0, 1]).
+    :return: The share of policy switching (1: policy switching, 0: none asked for).
+    :raises ConfigError: for a ``switching`` that is no bool or number in [0, 1], and for policy
+        switching with an algorithm that has no policy library.
     """
-    if switching and acting != "library":
+    try:
+        share = switching_share(switching)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"`switching`: {err}.") from err
+    if share and acting != "library":
         raise ConfigError(
             f"`switching` acts over a policy library; {algo} has none (its GPI over ψ heads "
             "already takes each head's own best action, which is what policy switching compares): leave "
             "out `switching`."
         )
+    return share
 
 
 def _text(score: float | None) -> str:

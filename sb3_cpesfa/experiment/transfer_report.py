@@ -25,7 +25,7 @@ from sb3_cpesfa.experiment.figures import new_figure, save_png
 from sb3_cpesfa.experiment.folders import check_output, write_text
 from sb3_cpesfa.experiment.provenance import provenance
 from sb3_cpesfa.experiment.scores import CONFIDENCE, Statistic, summarise
-from sb3_cpesfa.experiment.transfer import MEASURES, TransferResult
+from sb3_cpesfa.experiment.transfer import TransferResult
 from sb3_cpesfa.tasks import format_task
 
 #: The files a transfer writes into its output folder.
@@ -62,7 +62,8 @@ class Summary:
 def summaries(result: TransferResult) -> dict[str, Summary]:
     """
     :param result: A transfer.
-    :return: The :class:`Summary` of each of its measures, in the order of :data:`MEASURES`.
+    :return: The :class:`Summary` of each of its measures, in the order of
+        :data:`~sb3_cpesfa.experiment.transfer.MEASURES`.
     """
     out = {}
     for name, row in zip(result.measures(), result.score_matrix(), strict=True):
@@ -156,8 +157,9 @@ def transfer_record(result: TransferResult, command: Sequence[str]) -> dict[str,
         "few_shot_eval_freq": result.few_shot_eval_freq,
         "gpi_pd_seed": result.gpi_pd_seed,
         "gpi_pd_protocol": None if result.gpi_pd_seed is None else gpi_pd_protocol(result.few_shot_steps > 0),
+        "switching_share": result.switching_share,
         "score": SCORE_DEFINITION,
-        "measures": {name: MEASURES[name] for name in result.measures()},
+        "measures": {name: result.label(name) for name in result.measures()},
         "confidence": CONFIDENCE,
         "summary": {name: s.to_dict() for name, s in summaries(result).items()},
         "weights": [_weight_record(result, k) for k in range(len(result.rows))],
@@ -187,7 +189,7 @@ def transfer_figure(result: TransferResult, path: Path) -> Path:
     :return: Its path.
     """
     matrix = result.score_matrix()
-    labels = [MEASURES[name] for name in result.measures()]
+    labels = [result.label(name) for name in result.measures()]
     columns = [format_task(row.w) for row in result.rows]
     fig = new_figure(max(6.0, 1.1 * len(columns) + 3.0), 1.0 + 0.55 * len(labels) + 1.2)
     ax = fig.add_subplot()
