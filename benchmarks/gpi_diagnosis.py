@@ -79,7 +79,7 @@ def _action(model: Any, obs: np.ndarray, index: int | None) -> np.ndarray:
     return model.library_predict(obs, index, deterministic=True)[0]
 
 
-def run_episodes(
+def _episodes(
     model: Any, env: Any, act: Callable[[np.ndarray], np.ndarray], n_episodes: int, seed: int
 ) -> tuple[list[float], list[float]]:
     """Returns and discounted returns of episodes that take ``act(obs)``, the first one seeded."""
@@ -119,14 +119,14 @@ def diagnose_weight(
 
     def gpi_score(width: float) -> float | None:
         act = lambda obs: model.gpi_predict(obs, w, deterministic=True, spread=width)[0]  # noqa: E731
-        return normalised_score(float(np.mean(run_episodes(model, env, act, n_episodes, seed)[0])), bound)
+        return normalised_score(float(np.mean(_episodes(model, env, act, n_episodes, seed)[0])), bound)
 
     indices: list[int | None] = [*range(len(model.policy_library)), None]  # the current actor last
     alone: list[float | None] = []
     measured = []
     for index in indices:
         act = lambda obs, index=index: _action(model, obs, index)  # noqa: E731
-        returns, discounted = run_episodes(model, env, act, n_episodes, seed)
+        returns, discounted = _episodes(model, env, act, n_episodes, seed)
         alone.append(normalised_score(float(np.mean(returns)), bound))
         measured.append(discounted[0])  # from the seeded first state, as the values below
     obs, _ = env.reset(seed=seed)
@@ -136,7 +136,7 @@ def diagnose_weight(
     pick = int(np.argmax(model.library.gpi_q_values(many, candidates, w=w)))
     valued, returns_s0 = np.array(values), np.array(measured)
     switch = lambda obs: model.gpi_predict(obs, w, deterministic=True, switching=True)[0]  # noqa: E731
-    own_returns = run_episodes(model, env, switch, n_episodes, seed)[0]
+    own_returns = _episodes(model, env, switch, n_episodes, seed)[0]
     scores = np.array([np.nan if s is None else s for s in alone], dtype=float)
     best = int(np.nanargmax(scores)) if np.isfinite(scores).any() else None
     return {

@@ -4,8 +4,8 @@
 ``s·Q_j(s, a_j) + (1 - s)·max_k Q_k(s, a_j)``: 0 is GPI, 1 policy switching. For every output folder
 of ``cpesfa transfer`` given (its ``transfer.json`` and the model it trained into ``run/``, or the
 model it was given with ``--from``), this scores the
-model zero-shot at each share of ``--shares``, with the episodes of ``cpesfa transfer``: the run's seed
-for each weight's first reset, its episodes per weight, deterministic actions.
+model zero-shot at each share of ``--shares`` as ``cpesfa transfer --switching-share`` does: the run's
+seed for each weight's first reset, its episodes per weight, deterministic actions.
 
 The weights are the run's own (those of its ``transfer.json``), or with ``--random-w K`` K weights drawn
 from the env's weight space with ``--w-seed``, none of them a trained task or one of the run's own
@@ -30,13 +30,12 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from gpi_diagnosis import run_episodes
 from outputs import add_force_argument, refuse_existing, write_result
 
 import sb3_cpesfa  # noqa: F401  (registers the environments)
-from sb3_cpesfa.experiment.env_specs import normalised_score, set_env_task, upper_bound
+from sb3_cpesfa.experiment.env_specs import upper_bound
 from sb3_cpesfa.experiment.scores import summarise
-from sb3_cpesfa.experiment.transfer import draw_weights, trained_model, weight_space
+from sb3_cpesfa.experiment.transfer import draw_weights, trained_model, weight_space, zero_shot
 
 #: Largest difference from a ``transfer.json`` score that still counts as reproduced.
 TOLERANCE = 1e-9
@@ -58,35 +57,34 @@ def _model_of(folder: Path, record: dict[str, Any]) -> Path:
 
 
 def score_run(folder: Path, shares: list[float], random_w: int, w_seed: int | None) -> dict[str, Any]:
-    """Every share's score on every weight for one transfer run (see the module docstring)."""
+    """Every share's score on every weight for one transfer run (see the module docstring), each share
+    evaluated as ``cpesfa transfer`` evaluates (:func:`~sb3_cpesfa.experiment.transfer.zero_shot`)."""
     record = json.loads((folder / "transfer.json").read_text(encoding="utf-8"))
     trained = trained_model(_model_of(folder, record))
     seed, episodes = int(record["seed"]), int(record["eval_episodes"])
     own = np.array([row["w"] for row in record["weights"]], dtype=np.float64)
-    model: Any = trained.algo.algo_class.load(trained.model_path, device="cpu")
-    env = trained.env.make()
-    try:
-        if random_w:
-            tasks = np.array(record["trained"]["task_weights"], dtype=np.float64)
+    weights = own
+    if random_w:
+        assert w_seed is not None
+        tasks = np.array(record["trained"]["task_weights"], dtype=np.float64)
+        env = trained.env.make()
+        try:
             bound = lambda w: upper_bound(env, w)  # noqa: E731
-            assert w_seed is not None
             weights = draw_weights(
                 weight_space(trained.env), random_w, w_seed, bound, np.vstack([tasks, own])
             )
-        else:
-            weights = own
-        rows = []
-        for w in weights:
-            set_env_task(env, w)
-            model.set_task(w)
-            scores = {}
-            for share in shares:
-                act = lambda obs, s=share, w=w: model.gpi_predict(obs, w, deterministic=True, switching=s)[0]  # noqa: E731
-                returns = run_episodes(model, env, act, episodes, seed)[0]
-                scores[str(share)] = normalised_score(float(np.mean(returns)), upper_bound(env, w))
-            rows.append({"w": [float(x) for x in w], "scores": scores})
-    finally:
-        env.close()
+        finally:
+            env.close()
+    scores = {
+        str(share): [
+            task.score for task in zero_shot(trained, weights, episodes, seed, "cpu", switching=share)
+        ]
+        for share in shares
+    }
+    rows = [
+        {"w": [float(x) for x in w], "scores": {share: values[k] for share, values in scores.items()}}
+        for k, w in enumerate(weights)
+    ]
     out: dict[str, Any] = {
         "folder": str(folder),
         "trained_at": record["provenance"].get("commit"),
